@@ -1,0 +1,1 @@
+"""edgedeform application layer: command-line interface, rendering and GUI."""

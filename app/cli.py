@@ -1,0 +1,117 @@
+"""Command-line entry point: ``edgedeform <command> [options]``.
+
+The subcommands live in ``app/commands/<name>.py`` (see :mod:`app.commands` for the contract);
+this module only assembles the parser, dispatches, and turns the project's typed errors into a
+one-line message and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from types import ModuleType
+
+from app.commands import COMMAND_MODULES
+
+PROG = "edgedeform"
+EXIT_USAGE = 2  # argparse's status for a bad command line; also used for EdgeDeformError
+EXIT_INTERRUPTED = 130
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version(PROG)
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def load_command_modules(names: Sequence[str] = COMMAND_MODULES) -> list[ModuleType]:
+    """Import ``app.commands.<name>`` for each name whose module exists, in order.
+
+    A missing command module is skipped; an import error *inside* an existing module (a missing
+    dependency, a typo) is raised, so a broken command does not silently disappear.
+    """
+    modules = []
+    for name in names:
+        qualified = f"app.commands.{name}"
+        try:
+            modules.append(importlib.import_module(qualified))
+        except ModuleNotFoundError as exc:
+            if exc.name != qualified:
+                raise
+    return modules
+
+
+def build_parser(modules: Sequence[ModuleType] | None = None) -> argparse.ArgumentParser:
+    """The top-level parser with one subparser per loaded command module."""
+    if modules is None:
+        modules = load_command_modules()
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description="Deform triangle meshes with edge-collapse key points, embedded deformation "
+        "and Gauss-Newton.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for module in modules:
+        before = set(subparsers.choices)
+        module.add_parser(subparsers)
+        for name in set(subparsers.choices) - before:
+            subparsers.choices[name].set_defaults(_run=module.run)
+    return parser
+
+
+def _project_error_types() -> tuple[type[BaseException], ...]:
+    """``(core.errors.EdgeDeformError,)`` once core exists, else ``()``."""
+    try:
+        from core.errors import EdgeDeformError
+    except ImportError:
+        return ()
+    return (EdgeDeformError,)
+
+
+def _one_line(message: object) -> str:
+    return " ".join(str(message).split())
+
+
+def _error(message: str) -> None:
+    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI with ``argv`` (default ``sys.argv[1:]``) and return the exit status.
+
+    Exit status: what the command returns (0 on success); 2 for a bad command line or a
+    ``core.errors.EdgeDeformError`` / ``OSError`` (printed as ``edgedeform: error: <message>`` on
+    one line, no traceback); 130 on Ctrl-C. Other exceptions are bugs and keep their traceback.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error already printed
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    try:
+        status = args._run(args)
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return EXIT_INTERRUPTED
+    except OSError as exc:
+        if exc.filename is not None and exc.strerror:
+            _error(f"{exc.strerror}: {exc.filename}")
+        else:
+            _error(exc)
+        return EXIT_USAGE
+    except Exception as exc:
+        if isinstance(exc, _project_error_types()):
+            _error(exc)
+            return EXIT_USAGE
+        raise
+    return 0 if status is None else int(status)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

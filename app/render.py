@@ -1,0 +1,247 @@
+"""Deterministic off-screen rendering shared by the CLI, the GUI's image export and the tests.
+
+Every setting that changes pixels is fixed here: window size, background, surface colour and
+material, the light kit, no anti-aliasing, a theme of pyvista's defaults (so a user's global theme
+cannot leak in) and a camera computed from bounds rather than from ``reset_camera``.
+
+Views (the camera looks at the centre of the reference bounds; "up" is the screen's up):
+
+============  ==============================  ======  =============================
+view          camera sits on the side of      up      shows
+============  ==============================  ======  =============================
+``"iso"``     +x, -y, +z (a diagonal)         +z      three faces, x to the right
+``"front"``   -y                              +z      the x-z plane (x right, z up)
+``"side"``    +x                              +z      the y-z plane (y right, z up)
+``"top"``     +z                              +y      the x-y plane (x right, y up)
+============  ==============================  ======  =============================
+
+The camera is fitted to ``reference_bounds``: its distance makes the bounding sphere of those
+bounds (times a margin) fill the view. Pass the *undeformed* mesh's bounds when rendering a
+deformed mesh so that the motion is visible and frames of one session line up.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+# Without an X display, VTK's default (GLX) window prints "bad X server connection" before it
+# falls back; go straight to EGL off-screen rendering instead.
+if not os.environ.get("DISPLAY"):
+    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
+
+import pyvista as pv  # noqa: E402
+
+VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    # name: (direction from focal point to camera, view-up)
+    "iso": ((1.0, -1.0, 0.8), (0.0, 0.0, 1.0)),
+    "front": ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
+    "side": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
+    "top": ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
+}
+
+BACKGROUND = "white"
+SURFACE_COLOR = (0.85, 0.70, 0.50)  # a light tan
+EDGE_COLOR = (0.25, 0.25, 0.25)
+GRAPH_LINE_COLOR = (0.10, 0.20, 0.60)
+NODE_COLOR = (0.85, 0.10, 0.10)
+VIEW_ANGLE_DEG = 30.0
+FIT_MARGIN = 1.0  # the reference bounding sphere just fills the view (ample room to deform)
+SURFACE_OPACITY_WITH_GRAPH = 0.45
+
+
+def camera_for_bounds(
+    bounds: Sequence[float], view: str = "iso", aspect: float = 4 / 3
+) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
+    """Camera (position, focal point, view-up) that frames ``bounds`` from ``view``.
+
+    Parameters
+    ----------
+    bounds : sequence of 6 floats
+        ``(xmin, xmax, ymin, ymax, zmin, zmax)``.
+    view : {"iso", "front", "side", "top"}
+    aspect : float
+        Width / height of the image; a portrait image moves the camera back so the sphere fits
+        the narrower horizontal angle.
+
+    Returns
+    -------
+    tuple of three (3,) tuples
+        Position, focal point and view-up, as ``pyvista.Plotter.camera_position`` takes them.
+    """
+    if view not in VIEWS:
+        raise ValueError(f"unknown view {view!r}; choose one of {', '.join(VIEWS)}")
+    b = np.asarray(bounds, dtype=float).reshape(3, 2)
+    center = b.mean(axis=1)
+    radius = 0.5 * float(np.linalg.norm(b[:, 1] - b[:, 0]))
+    if not np.isfinite(radius) or radius <= 0.0:
+        radius = 1.0
+    half_angle = math.radians(VIEW_ANGLE_DEG) / 2.0
+    if aspect < 1.0:  # vertical view angle is fixed; the horizontal one is narrower
+        half_angle = math.atan(math.tan(half_angle) * aspect)
+    distance = FIT_MARGIN * radius / math.sin(half_angle)
+    direction, up = (np.asarray(v, dtype=float) for v in VIEWS[view])
+    direction /= np.linalg.norm(direction)
+    position = center + distance * direction
+    return tuple(position.tolist()), tuple(center.tolist()), tuple(up.tolist())
+
+
+def _graph_lines_polydata(points: np.ndarray, lines: np.ndarray) -> pv.PolyData:
+    """PolyData with one line cell per graph edge; ``lines`` is (E, 2) indices into points."""
+    lines = np.asarray(lines, dtype=np.int64).reshape(-1, 2)
+    cells = np.column_stack([np.full(len(lines), 2, dtype=np.int64), lines]).ravel()
+    return pv.PolyData(points, lines=cells)
+
+
+def build_plotter(
+    mesh: pv.PolyData,
+    *,
+    camera: str = "iso",
+    size: tuple[int, int] = (800, 600),
+    reference_bounds: Sequence[float] | None = None,
+    graph_points: np.ndarray | None = None,
+    graph_lines: np.ndarray | None = None,
+    node_colors: np.ndarray | None = None,
+) -> pv.Plotter:
+    """An off-screen plotter holding the fixed scene; the caller must ``close()`` it.
+
+    Parameters are those of :func:`render_mesh`. Every argument is checked before the plotter
+    (and its render window) is created, so a bad argument leaks nothing.
+    """
+    width, height = (int(v) for v in size)
+    if width <= 0 or height <= 0:
+        raise ValueError(f"image size must be positive, got {size!r}")
+    bounds = mesh.bounds if reference_bounds is None else reference_bounds
+    camera_position = camera_for_bounds(bounds, camera, aspect=width / height)
+    points = None
+    lines = None
+    node_kwargs: dict = {"color": NODE_COLOR}
+    if graph_points is not None and len(graph_points) > 0:
+        points = np.asarray(graph_points, dtype=float).reshape(-1, 3)
+        if graph_lines is not None and len(graph_lines):
+            lines = _graph_lines_polydata(points, graph_lines)
+        if node_colors is not None:
+            colors = np.asarray(node_colors)
+            if colors.shape != (len(points), 3):
+                raise ValueError(
+                    f"node_colors must have shape ({len(points)}, 3), got {colors.shape}"
+                )
+            if colors.dtype.kind == "f":
+                colors = np.clip(np.round(colors * 255.0), 0, 255)
+            node_kwargs = {"scalars": colors.astype(np.uint8), "rgb": True}
+
+    plotter = pv.Plotter(
+        off_screen=True,
+        window_size=[width, height],
+        lighting="light kit",
+        theme=pv.themes.Theme(),
+    )
+    try:
+        plotter.set_background(BACKGROUND)
+        plotter.add_mesh(
+            mesh,
+            color=SURFACE_COLOR,
+            scalars=None,
+            smooth_shading=True,
+            split_sharp_edges=True,
+            opacity=1.0 if points is None else SURFACE_OPACITY_WITH_GRAPH,
+            ambient=0.15,
+            diffuse=0.8,
+            specular=0.2,
+            specular_power=20.0,
+            show_scalar_bar=False,
+        )
+        if lines is not None:
+            plotter.add_mesh(lines, color=GRAPH_LINE_COLOR, line_width=2.0, show_scalar_bar=False)
+        if points is not None:
+            plotter.add_points(
+                pv.PolyData(points),
+                point_size=10.0,
+                render_points_as_spheres=True,
+                show_scalar_bar=False,
+                **node_kwargs,
+            )
+        plotter.camera_position = camera_position
+        plotter.camera.view_angle = VIEW_ANGLE_DEG
+        plotter.reset_camera_clipping_range()
+    except BaseException:
+        plotter.close()
+        raise
+    return plotter
+
+
+def render_mesh(
+    mesh: pv.PolyData,
+    path: str | os.PathLike,
+    *,
+    camera: str = "iso",
+    size: tuple[int, int] = (800, 600),
+    reference_bounds: Sequence[float] | None = None,
+    graph_points: np.ndarray | None = None,
+    graph_lines: np.ndarray | None = None,
+    node_colors: np.ndarray | None = None,
+) -> Path:
+    """Render ``mesh`` off screen with the fixed scene and write a PNG atomically.
+
+    Parameters
+    ----------
+    mesh : pyvista.PolyData
+        Surface to draw (not modified).
+    path : path-like
+        PNG to write; its folder is created if missing. The image is rendered to a temporary file
+        in that folder and moved into place with ``os.replace``, so readers never see half a file.
+    camera : {"iso", "front", "side", "top"}
+        View, see the module docstring.
+    size : (width, height)
+        Image size in pixels.
+    reference_bounds : sequence of 6 floats, optional
+        Bounds the camera frames; defaults to ``mesh.bounds``.
+    graph_points : (N, 3) float array, optional
+        Deformation-graph node positions, drawn as spheres; the surface turns translucent.
+    graph_lines : (E, 2) int array, optional
+        Graph edges as pairs of indices into ``graph_points``.
+    node_colors : (N, 3) array, optional
+        Per-node RGB, floats in [0, 1] or integers in [0, 255]; default all red.
+
+    Returns
+    -------
+    pathlib.Path
+        The written PNG.
+    """
+    path = Path(path)
+    plotter = build_plotter(
+        mesh,
+        camera=camera,
+        size=size,
+        reference_bounds=reference_bounds,
+        graph_points=graph_points,
+        graph_lines=graph_lines,
+        node_colors=node_colors,
+    )
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".png", dir=path.parent)
+        os.close(fd)
+        try:
+            plotter.screenshot(tmp_name, return_img=False)
+            os.replace(tmp_name, path)
+        except BaseException:
+            Path(tmp_name).unlink(missing_ok=True)
+            raise
+    finally:
+        plotter.close()
+    return path
+
+
+def compare_images(a_path: str | os.PathLike, b_path: str | os.PathLike) -> float:
+    """Mean per-pixel error between two images (0 for identical), via ``pyvista.compare_images``.
+
+    Uses VTK's image difference with a per-channel threshold of 1, so anti-aliasing noise of one
+    grey level does not count. Images of different sizes raise ``RuntimeError``.
+    """
+    return float(pv.compare_images(str(a_path), str(b_path), threshold=1, use_vtk=True))

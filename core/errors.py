@@ -1,0 +1,31 @@
+"""Typed errors of edgedeform: each carries one sentence a user can act on.
+
+The command line prints ``edgedeform: error: <message>`` and exits 2; the GUI shows the
+message in a dialog. Nothing else in the project raises bare exceptions for bad input.
+"""
+
+from __future__ import annotations
+
+
+class EdgeDeformError(Exception):
+    """Base class of every error edgedeform reports to a user."""
+
+
+class MeshReadError(EdgeDeformError):
+    """The file could not be read as a mesh (missing, empty, unknown format, corrupt)."""
+
+
+class MeshValidationError(EdgeDeformError):
+    """The mesh was read but cannot be deformed (no faces, non-finite coordinates, too small)."""
+
+
+class ConstraintError(EdgeDeformError):
+    """A constraint names a vertex that does not exist or is not a key point, or a bad target."""
+
+
+class SessionError(EdgeDeformError):
+    """A session file is malformed, refers to a missing mesh, or does not match its mesh."""
+
+
+class OutputError(EdgeDeformError):
+    """An output file could not be written (unsupported extension, would overwrite the input)."""

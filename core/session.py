@@ -1,0 +1,224 @@
+"""Session files: one JSON format for the GUI and the command line.
+
+::
+
+    {
+      "edgedeform_session": 1,
+      "mesh": "relative/to/this/file.ply",      # or an absolute path
+      "mesh_sha256": "…",                        # optional: refuse a different mesh
+      "nodes": 200, "k": 4, "weights": "sumner",
+      "fixed": [vertex ids],
+      "moved": [{"vertex": id, "to": [x, y, z]}],
+      "solver": {"w_reg": 10.0, "w_rot": 1.0, "epsilon": 1e-6, "max_iterations": 50}
+    }
+
+Vertex ids are the mesh file's own point indices. Floats are written with Python's shortest
+round-trip repr, so a saved session reproduces the GUI's result bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from core.errors import EdgeDeformError, SessionError
+from core.intake import file_sha256, read_mesh
+from core.output import write_text
+from core.skin import WEIGHT_MODES
+
+SESSION_VERSION = 1
+SOLVER_DEFAULTS = {"w_reg": 10.0, "w_rot": 1.0, "epsilon": 1e-6, "max_iterations": 50}
+
+
+@dataclass
+class Session:
+    """A mesh, the graph settings and the constraints: everything a deformation depends on."""
+
+    mesh: Path
+    nodes: int = 200
+    k: int = 4
+    weights: str = "sumner"
+    fixed: list[int] = field(default_factory=list)
+    moved: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    solver: dict[str, float] = field(default_factory=lambda: dict(SOLVER_DEFAULTS))
+    mesh_sha256: str | None = None
+
+    def to_json(self, base: Path | None = None) -> dict[str, Any]:
+        """The JSON document; the mesh path is made relative to ``base`` when it can be."""
+        mesh = Path(self.mesh)
+        if base is not None:
+            try:
+                mesh = Path(os.path.relpath(mesh.resolve(), base.resolve()))
+            except ValueError:  # another drive on Windows
+                mesh = mesh.resolve()
+        document: dict[str, Any] = {
+            "edgedeform_session": SESSION_VERSION,
+            "mesh": mesh.as_posix(),
+        }
+        if self.mesh_sha256:
+            document["mesh_sha256"] = self.mesh_sha256
+        document.update(
+            nodes=self.nodes,
+            k=self.k,
+            weights=self.weights,
+            fixed=[int(v) for v in self.fixed],
+            moved=[
+                {"vertex": int(v), "to": [float(c) for c in to]} for v, to in self.moved.items()
+            ],
+            solver=dict(self.solver),
+        )
+        return document
+
+
+def _fail(source: str, message: str) -> SessionError:
+    return SessionError(f"{source}: {message}")
+
+
+def _integer(value: Any, what: str, source: str, minimum: int = 0) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise _fail(source, f"{what} must be an integer of at least {minimum}, not {value!r}.")
+    return value
+
+
+def _finite(value: Any, what: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise _fail(source, f"{what} must be a finite number, not {value!r}.")
+    return float(value)
+
+
+def session_from_json(document: Any, base: Path, source: str = "session") -> Session:
+    """Validate a parsed JSON document; relative mesh paths are resolved against ``base``."""
+    if not isinstance(document, dict):
+        raise _fail(source, "the top level must be a JSON object.")
+    if document.get("edgedeform_session") != SESSION_VERSION:
+        raise _fail(
+            source, f'not an edgedeform session (needs "edgedeform_session": {SESSION_VERSION}).'
+        )
+    mesh = document.get("mesh")
+    if not isinstance(mesh, str) or not mesh:
+        raise _fail(source, '"mesh" must be a path to the mesh file.')
+    mesh_path = Path(mesh) if Path(mesh).is_absolute() else base / mesh
+    nodes = _integer(document.get("nodes", 200), '"nodes"', source, 4)
+    k = _integer(document.get("k", 4), '"k"', source, 1)
+    weights = document.get("weights", "sumner")
+    if weights not in WEIGHT_MODES:
+        raise _fail(source, f'"weights" must be one of {", ".join(WEIGHT_MODES)}, not {weights!r}.')
+    fixed_raw = document.get("fixed", [])
+    if not isinstance(fixed_raw, list):
+        raise _fail(source, '"fixed" must be a list of vertex ids.')
+    fixed = [_integer(v, "a fixed vertex id", source) for v in fixed_raw]
+    moved_raw = document.get("moved", [])
+    if not isinstance(moved_raw, list):
+        raise _fail(source, '"moved" must be a list of {"vertex": id, "to": [x, y, z]}.')
+    moved: dict[int, tuple[float, float, float]] = {}
+    for item in moved_raw:
+        if not isinstance(item, dict) or "vertex" not in item or "to" not in item:
+            raise _fail(source, 'each "moved" entry must be {"vertex": id, "to": [x, y, z]}.')
+        vertex = _integer(item["vertex"], "a moved vertex id", source)
+        to = item["to"]
+        if not isinstance(to, list) or len(to) != 3:
+            raise _fail(source, f'the "to" of vertex {vertex} must be three numbers.')
+        moved[vertex] = tuple(_finite(c, f"the target of vertex {vertex}", source) for c in to)
+    overlap = set(fixed) & set(moved)
+    if overlap:
+        raise _fail(source, f"vertex {min(overlap)} is both fixed and moved.")
+    solver_raw = document.get("solver", {})
+    if not isinstance(solver_raw, dict):
+        raise _fail(source, '"solver" must be an object.')
+    unknown = set(solver_raw) - set(SOLVER_DEFAULTS)
+    if unknown:
+        raise _fail(source, f'unknown solver setting "{sorted(unknown)[0]}".')
+    solver = dict(SOLVER_DEFAULTS)
+    for key, value in solver_raw.items():
+        if key == "max_iterations":
+            solver[key] = _integer(value, '"max_iterations"', source, 1)
+        else:
+            solver[key] = _finite(value, f'"{key}"', source)
+            if solver[key] <= 0:
+                raise _fail(source, f'"{key}" must be positive.')
+    sha = document.get("mesh_sha256")
+    if sha is not None and not isinstance(sha, str):
+        raise _fail(source, '"mesh_sha256" must be a hex string.')
+    return Session(mesh_path, nodes, k, weights, fixed, moved, solver, sha)
+
+
+def load_session(path: str | os.PathLike) -> Session:
+    """Read and validate a session file (SessionError with one sentence on any problem)."""
+    path = Path(path)
+    source = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SessionError(f"cannot read the session {path} ({exc.__class__.__name__}).") from None
+    try:
+        document = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise _fail(source, f"malformed JSON at line {exc.lineno}, column {exc.colno}.") from None
+    return session_from_json(document, path.parent, source)
+
+
+def save_session(session: Session, path: str | os.PathLike) -> Path:
+    """Write the session atomically; the mesh path is stored relative to the session's folder."""
+    path = Path(path)
+    document = session.to_json(base=path.parent)
+    return write_text(path, json.dumps(document, indent=2) + "\n")
+
+
+def session_from_deformer(
+    deformer, mesh_path: str | os.PathLike, with_hash: bool = True
+) -> Session:
+    """A session describing a ``Deformer``'s mesh file, settings and current constraints."""
+    mesh_path = Path(mesh_path)
+    solver = deformer.solver
+    return Session(
+        mesh=mesh_path,
+        nodes=deformer.n_nodes_requested,
+        k=deformer.k,
+        weights=deformer.weights,
+        fixed=deformer.fixed_vertex_ids,
+        moved={v: tuple(float(c) for c in t) for v, t in deformer.moved_targets.items()},
+        solver={
+            "w_reg": solver.w_reg,
+            "w_rot": solver.w_rot,
+            "epsilon": deformer.epsilon,
+            "max_iterations": deformer.max_iterations,
+        },  # fmt: skip
+        mesh_sha256=file_sha256(mesh_path) if with_hash and mesh_path.is_file() else None,
+    )
+
+
+def build_deformer(session: Session, progress: Callable[[float], bool | None] | None = None):
+    """Read the session's mesh, check its hash, build a ``Deformer`` and apply the constraints."""
+    from core.deformer import Deformer  # local: deformer is the heavier import
+
+    if not Path(session.mesh).is_file():
+        raise SessionError(f"the session's mesh {session.mesh} does not exist.")
+    if session.mesh_sha256 and file_sha256(session.mesh) != session.mesh_sha256:
+        raise SessionError(
+            f"the mesh {session.mesh} differs from the one this session was made on (hash mismatch)."
+        )
+    mesh = read_mesh(session.mesh)
+    named = session.fixed + list(session.moved)
+    if named and max(named) >= mesh.n_points:
+        raise SessionError(
+            f"the session names vertex {max(named)}, but {session.mesh} has {mesh.n_points} points."
+        )
+    deformer = Deformer(
+        mesh, nodes=session.nodes, k=session.k, weights=session.weights,
+        w_reg=session.solver["w_reg"], w_rot=session.solver["w_rot"],
+        epsilon=session.solver["epsilon"], max_iterations=int(session.solver["max_iterations"]),
+        progress=progress,
+    )  # fmt: skip
+    try:
+        if session.fixed:
+            deformer.fix(session.fixed)
+        if session.moved:
+            deformer.move(session.moved)
+    except EdgeDeformError as exc:
+        raise SessionError(f"the session does not fit its mesh: {exc}") from None
+    return deformer

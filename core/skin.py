@@ -1,0 +1,184 @@
+"""Skinning: K nearest nodes and weights per vertex, and blending of points and normals (Eq. 3–4).
+
+Node i maps a point v to ``R_i (v − P_i) + P_i + T_i`` (Eq. 3). A vertex is the weighted sum
+of the maps of its K nearest nodes (Eq. 4)::
+
+    v' = Σ_i w_i [R_i (v − P_i) + P_i + T_i] = (Σ_i w_i R_i) v + Σ_i w_i (P_i + T_i − R_i P_i)
+
+so blending first sums the K affine maps (a 3×3 matrix and a 3-vector per vertex) and then
+applies that map once. Weights:
+
+- ``uniform``: the paper's w_i = 1/K;
+- ``sumner``: Sumner 2007's w_i ∝ (1 − ‖v − P_i‖ / d_max)², d_max the distance to the (K+1)-th
+  nearest node, normalised to sum 1. They reach zero where a node leaves the neighbourhood, so
+  the deformed surface stays continuous.
+
+Normals map by Σ_i w_i cof(R_i) n, then normalise (cof(R) = det(R) R^{-T}, the cofactor matrix,
+needs no inverse and equals R^{-T} up to a positive scale for the near-rotations the solver
+produces).
+
+The K-nearest look-up uses open3d's KD-tree (batch ``open3d.core.nns`` search), once per mesh.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numba as nb
+import numpy as np
+
+WeightMode = Literal["uniform", "sumner"]
+WEIGHT_MODES: tuple[str, ...] = ("uniform", "sumner")
+
+
+@dataclass(frozen=True)
+class Skin:
+    """Per-vertex blending data.
+
+    Attributes
+    ----------
+    node_ids : (n, K) int64
+        Indices of each vertex's K nearest nodes, nearest first.
+    weights : (n, K) float64
+        Blending weights; each row sums to 1.
+    """
+
+    node_ids: np.ndarray
+    weights: np.ndarray
+
+
+def nearest_nodes(
+    points: np.ndarray, node_positions: np.ndarray, k: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """K nearest nodes of every point by open3d's KD-tree.
+
+    Returns
+    -------
+    ids : (n, k) int64, nearest first
+    distances : (n, k) float64, Euclidean (not squared)
+    """
+    import open3d.core as o3c  # imported here: open3d's import is slow and needs libusb
+
+    k = min(k, len(node_positions))
+    index = o3c.nns.NearestNeighborSearch(o3c.Tensor(np.ascontiguousarray(node_positions)))
+    index.knn_index()
+    ids, squared = index.knn_search(o3c.Tensor(np.ascontiguousarray(points, dtype=np.float64)), k)
+    ids = ids.numpy().astype(np.int64).reshape(len(points), k)
+    distances = np.sqrt(squared.numpy().astype(np.float64)).reshape(len(points), k)
+    return ids, distances
+
+
+def weights_from_distances(distances: np.ndarray, k: int, mode: WeightMode) -> np.ndarray:
+    """Blending weights (n, k) from sorted distances (n, k) or (n, k + 1) (Sumner's d_max).
+
+    ``distances[:, k]``, when present, is d_max; otherwise the farthest of the k is used,
+    slightly enlarged, so that every node keeps a positive weight.
+    """
+    n = len(distances)
+    if mode == "uniform":
+        return np.full((n, k), 1.0 / k)
+    if mode != "sumner":
+        raise ValueError(f"unknown weight mode {mode!r}; use one of {WEIGHT_MODES}")
+    if distances.shape[1] > k:
+        d_max = distances[:, k]
+    else:
+        d_max = distances[:, k - 1] * (1.0 + 1e-6) + 1e-300
+    with np.errstate(invalid="ignore", divide="ignore"):
+        raw = (1.0 - distances[:, :k] / d_max[:, None]) ** 2
+    raw[~np.isfinite(raw)] = 0.0
+    total = raw.sum(axis=1)
+    # A vertex equidistant from its K+1 nearest nodes gets all-zero weights: use 1/K there.
+    flat = total <= 0.0
+    raw[flat] = 1.0
+    total[flat] = k
+    return raw / total[:, None]
+
+
+def compute_skin(
+    points: np.ndarray, node_positions: np.ndarray, k: int = 4, mode: WeightMode = "sumner"
+) -> Skin:
+    """K nearest nodes and weights for every point (Eq. 4 or Sumner's weights)."""
+    if mode not in WEIGHT_MODES:
+        raise ValueError(f"unknown weight mode {mode!r}; use one of {WEIGHT_MODES}")
+    if k < 1:
+        raise ValueError("k must be at least 1")
+    k = min(k, len(node_positions))
+    extra = 1 if mode == "sumner" and len(node_positions) > k else 0
+    ids, distances = nearest_nodes(points, node_positions, k + extra)
+    return Skin(node_ids=ids[:, :k].copy(), weights=weights_from_distances(distances, k, mode))
+
+
+def node_affine_maps(
+    node_positions: np.ndarray, rotations: np.ndarray, translations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Each node's map as v ↦ A_i v + b_i: A_i = R_i, b_i = P_i + T_i − R_i P_i (Eq. 3)."""
+    offsets = node_positions + translations - np.einsum("mij,mj->mi", rotations, node_positions)
+    return np.ascontiguousarray(rotations), np.ascontiguousarray(offsets)
+
+
+@nb.njit(parallel=True, cache=True)
+def _blend_points(points, node_ids, weights, matrices, offsets):
+    n, k = node_ids.shape
+    out = np.empty((n, 3))
+    for j in nb.prange(n):
+        m = np.zeros((3, 3))
+        c = np.zeros(3)
+        for s in range(k):
+            i = node_ids[j, s]
+            w = weights[j, s]
+            m += w * matrices[i]
+            c += w * offsets[i]
+        p = points[j]
+        for a in range(3):
+            out[j, a] = m[a, 0] * p[0] + m[a, 1] * p[1] + m[a, 2] * p[2] + c[a]
+    return out
+
+
+@nb.njit(parallel=True, cache=True)
+def _blend_normals(normals, node_ids, weights, cofactors):
+    n, k = node_ids.shape
+    out = np.empty((n, 3))
+    for j in nb.prange(n):
+        m = np.zeros((3, 3))
+        for s in range(k):
+            m += weights[j, s] * cofactors[node_ids[j, s]]
+        q = normals[j]
+        norm = 0.0
+        for a in range(3):
+            out[j, a] = m[a, 0] * q[0] + m[a, 1] * q[1] + m[a, 2] * q[2]
+            norm += out[j, a] * out[j, a]
+        norm = np.sqrt(norm)
+        if norm > 0.0:
+            for a in range(3):
+                out[j, a] /= norm
+    return out
+
+
+def blend_points(
+    points: np.ndarray,
+    skin: Skin,
+    node_positions: np.ndarray,
+    rotations: np.ndarray,
+    translations: np.ndarray,
+) -> np.ndarray:
+    """Deformed points (n, 3) by Eq. 4 with the skin's weights."""
+    matrices, offsets = node_affine_maps(node_positions, rotations, translations)
+    return _blend_points(
+        np.ascontiguousarray(points, dtype=np.float64), skin.node_ids, skin.weights,
+        matrices, offsets,
+    )  # fmt: skip
+
+
+def cofactor_matrices(rotations: np.ndarray) -> np.ndarray:
+    """cof(R) = det(R) R^{-T} for a stack (m, 3, 3), without inverting."""
+    c0, c1, c2 = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+    return np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=2)
+
+
+def blend_normals(normals: np.ndarray, skin: Skin, rotations: np.ndarray) -> np.ndarray:
+    """Deformed unit normals (n, 3): Σ w_i cof(R_i) n, normalised."""
+    return _blend_normals(
+        np.ascontiguousarray(normals, dtype=np.float64), skin.node_ids, skin.weights,
+        np.ascontiguousarray(cofactor_matrices(rotations)),
+    )  # fmt: skip

@@ -1,0 +1,67 @@
+"""Shared fixtures: small meshes made here, and the real meshes of ../shared/meshes."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import pyvista as pv
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_MESHES = Path(os.environ.get("EDGEDEFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
+SAMPLES = REPO / "sample_meshes"
+
+pv.OFF_SCREEN = True
+
+
+def shared_mesh(name: str) -> Path:
+    """Path of a mesh in ../shared/meshes; skips the test cleanly when it is absent."""
+    path = SHARED_MESHES / name
+    if not path.is_file():
+        pytest.skip(f"{path} is not available")
+    return path
+
+
+def icosphere(subdivisions: int = 2, radius: float = 1.0) -> pv.PolyData:
+    return pv.Icosphere(radius=radius, nsub=subdivisions)
+
+
+def bumpy_sphere(subdivisions: int = 2, seed: int = 0) -> pv.PolyData:
+    """A sphere with deterministic radial noise: no two collapse costs tie by symmetry."""
+    mesh = icosphere(subdivisions)
+    rng = np.random.default_rng(seed)
+    points = np.asarray(mesh.points) * (1.0 + 0.05 * rng.standard_normal((mesh.n_points, 1)))
+    return pv.PolyData.from_regular_faces(points, np.asarray(mesh.regular_faces))
+
+
+def bumpy_grid(n: int = 14, seed: int = 1, holes: bool = False) -> pv.PolyData:
+    """An open height-field surface (one boundary loop), optionally with two square holes."""
+    rng = np.random.default_rng(seed)
+    xs, ys = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
+    zs = 0.05 * rng.standard_normal(xs.shape)
+    points = np.column_stack([xs.ravel(), ys.ravel(), zs.ravel()])
+    idx = np.arange(n * n).reshape(n, n)
+    quads = []
+    for i in range(n - 1):
+        for j in range(n - 1):
+            if holes and ((3 <= i <= 4 and 3 <= j <= 4) or (8 <= i <= 9 and 8 <= j <= 9)):
+                continue
+            quads.append((idx[i, j], idx[i + 1, j], idx[i + 1, j + 1]))
+            quads.append((idx[i, j], idx[i + 1, j + 1], idx[i, j + 1]))
+    mesh = pv.PolyData.from_regular_faces(points, np.array(quads))
+    return mesh.clean() if holes else mesh
+
+
+def two_spheres() -> pv.PolyData:
+    a = bumpy_sphere(2, seed=3)
+    b = bumpy_sphere(2, seed=4).translate((3.0, 0.0, 0.0))
+    return a.merge(b, merge_points=False)
+
+
+@pytest.fixture
+def bar_mesh() -> pv.PolyData:
+    """A closed box-shaped bar, long along x (the classic bending test), ~1,500 points."""
+    bar = pv.Box(bounds=(0, 4, 0, 1, 0, 1), level=12, quads=False).clean().triangulate()
+    return bar

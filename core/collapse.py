@@ -293,26 +293,43 @@ def collapse_edge(u, v, faces, head, next_corner, face_alive):
 
 # ----------------------------------------------------------------------------------------------
 # The same rules, fast (what ``simplify`` runs). ``best_edge`` above states the rules plainly and
-# ``simplify_reference`` drives it; the functions below compute exactly the same thing — the same
+# ``simplify_reference`` drives it; the code below computes exactly the same thing — the same
 # floating-point operations in the same order, so the same costs bit for bit and the same
 # validity answers — but
 #
-# - keep every face's unit normal in ``normals`` (recomputed only for re-attached faces) and
-#   every vertex's face count in ``n_faces``, instead of recomputing them per candidate;
-# - use preallocated scratch arrays and per-vertex marker arrays (a fresh tag per use) instead
-#   of allocating lists and searching them: a ring is O(valence), not O(valence²);
-# - test the cheap validity rules (face counts, orientation) before the link condition.
+# - every face's unit normal is kept in ``normals`` (recomputed only when a face is
+#   re-attached) and every vertex's face count in ``vtab[:, _N_FACES]``;
+# - nothing is allocated per call, and few arrays are passed: each array argument of a numba
+#   function costs two atomic reference-count updates per call, which dominated the first
+#   version. So the state lives in a handful of tables — ``corners`` (a face's three vertices and
+#   the next corner of each of its corners' vertex lists), ``vtab`` (per-vertex rows), ``work``
+#   (scratch rows) and one heap array — and the hot loops are written out in place;
+# - small rings are searched linearly in scratch, large ones (a star vertex on a flat region can
+#   gather hundreds of faces) with per-vertex marker rows, so a ring costs O(valence);
+# - all candidate costs are computed first and validity is tested cheapest first, stopping at the
+#   first valid one (the plain loop's result is the cheapest valid (cost, v) with a finite cost
+#   too; when a cost is NaN, where the plain loop's order matters, the plain order is used);
+# - the cheap validity rules (face counts, orientation) go before the link condition (the rules
+#   are a conjunction without side effects, so their order does not change the answer).
 #
-# The scratch arrays travel as one tuple ``work`` (see ``_workspace``).
+# Every vertex's corner list only ever holds corners of alive faces (a collapse deletes the faces
+# of the edge and relinks all three of their vertices' lists), so the fast path does not test
+# ``face_alive`` while walking a list.
 # ----------------------------------------------------------------------------------------------
+
+# Rings gathered from at most this many face corners are searched linearly, larger ones marked.
+_SMALL_RING = 24
+# Columns of ``vtab`` (one row per vertex) and rows of ``work`` (scratch).
+_HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS = range(6)
+_FU, _OTHER, _RING, _EDGE_FACES, _FV, _RING_V, _SHARED, _AFFECTED, _OPPOSITE, _TAGS = range(10)
 
 
 @nb.njit(cache=True)
-def _store_unit_normal(positions, faces, f, normals):
+def _store_unit_normal(positions, corners, f, normals):
     """normals[f] = _unit_normal(positions, faces, f), with the same operations."""
-    i0 = faces[f, 0]
-    i1 = faces[f, 1]
-    i2 = faces[f, 2]
+    i0 = corners[f, 0]
+    i1 = corners[f, 1]
+    i2 = corners[f, 2]
     a0 = positions[i1, 0] - positions[i0, 0]
     a1 = positions[i1, 1] - positions[i0, 1]
     a2 = positions[i1, 2] - positions[i0, 2]
@@ -329,440 +346,481 @@ def _store_unit_normal(positions, faces, f, normals):
 
 
 @nb.njit(cache=True)
-def _face_normals(positions, faces):
-    normals = np.empty((len(faces), 3))
-    for f in range(len(faces)):
-        _store_unit_normal(positions, faces, f, normals)
-    return normals
-
-
-@nb.njit(cache=True)
-def _face_counts(faces, n):
-    counts = np.zeros(n, np.int64)
-    for f in range(len(faces)):
+def _fast_tables(positions, faces, head, next_corner):
+    """(corners, normals, vtab) for the fast path from the plain state."""
+    n = len(positions)
+    n_faces = len(faces)
+    corners = np.empty((n_faces, 6), np.int64)
+    normals = np.empty((n_faces, 3))
+    vtab = np.zeros((n, 6), np.int64)
+    for f in range(n_faces):
         for k in range(3):
-            counts[faces[f, k]] += 1
-    return counts
+            corners[f, k] = faces[f, k]
+            corners[f, 3 + k] = next_corner[3 * f + k]
+            vtab[faces[f, k], _N_FACES] += 1
+        _store_unit_normal(positions, corners, f, normals)
+    for v in range(n):
+        vtab[v, _HEAD] = head[v]
+    return corners, normals, vtab
 
 
-def _workspace(n_vertices: int, n_faces: int) -> tuple[np.ndarray, ...]:
-    """Scratch for the fast path: (faces of u, ring of u, edge-face counts, faces of v, ring of
-    v, opposite vertices, marker, slot, marker of v's ring, tags, shared faces)."""
-    size = max(n_vertices, n_faces) + 1
-    return (
-        np.empty(n_faces + 1, np.int64), np.empty(size, np.int64), np.empty(size, np.int64),
-        np.empty(n_faces + 1, np.int64), np.empty(size, np.int64), np.empty(n_faces + 1, np.int64),
-        np.zeros(n_vertices, np.int64), np.zeros(n_vertices, np.int64),
-        np.zeros(n_vertices, np.int64), np.zeros(2, np.int64), np.empty(n_faces + 1, np.int64),
-    )  # fmt: skip
-
-
-@nb.njit(cache=True)
-def _gather_faces(v, head, next_corner, face_alive, out):
-    """Alive faces of v into ``out`` in corner-list order (as ``_faces_of``); returns the count."""
-    count = 0
-    c = head[v]
-    while c >= 0:
-        if face_alive[c // 3]:
-            out[count] = c // 3
-            count += 1
-        c = next_corner[c]
-    return count
+def _work_table(n_vertices: int, n_faces: int) -> np.ndarray:
+    """Scratch rows; only their first few entries are touched (except for star vertices)."""
+    work = np.empty((10, 2 * max(n_vertices, n_faces) + 2), np.int64)
+    work[_TAGS, :2] = 0
+    return work
 
 
 @nb.njit(cache=True)
-def _gather_ring(u, fu, nu, faces, ring, edge_faces, mark, slot, tags):
-    """Neighbours of u in first-seen order (as ``_ring``) and their edge-face counts."""
-    tags[0] += 1
-    tag = tags[0]
-    m = 0
-    for i in range(nu):
-        f = fu[i]
-        for k in range(3):
-            w = faces[f, k]
-            if w == u:
-                continue
-            if mark[w] != tag:
-                mark[w] = tag
-                slot[w] = m
-                ring[m] = w
-                edge_faces[m] = 1
-                m += 1
-            else:
-                edge_faces[slot[w]] += 1
-    return m
+def _next(corners, c):
+    return corners[c // 3, 3 + c % 3]
 
 
 @nb.njit(cache=True)
-def _edge_cost_fast(u, v, positions, faces, fu, nu, normals, shared):
-    """``edge_cost(u, v, positions, faces, fu[:nu])`` with cached normals, O(valence)."""
+def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
+    """``_is_valid(u, v, ...)`` for v = ring slot j of the ring ``_best_edge_fast`` gathered."""
+    v = work[_RING, j]
     n_shared = 0
     for i in range(nu):
-        if _has(faces[fu[i]], v):
-            shared[n_shared] = fu[i]
+        if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
             n_shared += 1
-    importance = 0.0
-    for i in range(nu):
-        t = fu[i]
-        if _has(faces[t], v):
-            continue
-        t0 = normals[t, 0]
-        t1 = normals[t, 1]
-        t2 = normals[t, 2]
-        smallest = np.inf
-        for j in range(n_shared):
-            s = shared[j]
-            d = 1.0 - (t0 * normals[s, 0] + t1 * normals[s, 1] + t2 * normals[s, 2])
-            if d < smallest:
-                smallest = d
-        importance += smallest
-    d0 = positions[v, 0] - positions[u, 0]
-    d1 = positions[v, 1] - positions[u, 1]
-    d2 = positions[v, 2] - positions[u, 2]
-    return np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * importance
-
-
-@nb.njit(cache=True)
-def _keeps_orientation(positions, f0, f1, f2, g0, g1, g2):
-    """The orientation rule of ``_is_valid`` for face (f0, f1, f2) re-attached as (g0, g1, g2)."""
-    a0 = positions[f1, 0] - positions[f0, 0]
-    a1 = positions[f1, 1] - positions[f0, 1]
-    a2 = positions[f1, 2] - positions[f0, 2]
-    b0 = positions[f2, 0] - positions[f0, 0]
-    b1 = positions[f2, 1] - positions[f0, 1]
-    b2 = positions[f2, 2] - positions[f0, 2]
-    o0 = a1 * b2 - a2 * b1
-    o1 = a2 * b0 - a0 * b2
-    o2 = a0 * b1 - a1 * b0
-    a0 = positions[g1, 0] - positions[g0, 0]
-    a1 = positions[g1, 1] - positions[g0, 1]
-    a2 = positions[g1, 2] - positions[g0, 2]
-    b0 = positions[g2, 0] - positions[g0, 0]
-    b1 = positions[g2, 1] - positions[g0, 1]
-    b2 = positions[g2, 2] - positions[g0, 2]
-    n0 = a1 * b2 - a2 * b1
-    n1 = a2 * b0 - a0 * b2
-    n2 = a0 * b1 - a1 * b0
-    dot = o0 * n0 + o1 * n1 + o2 * n2
-    old_len2 = o0 * o0 + o1 * o1 + o2 * o2
-    new_len2 = n0 * n0 + n1 * n1 + n2 * n2
-    return not (dot <= 0.0 or dot * dot < MIN_NORMAL_COS2 * old_len2 * new_len2)
-
-
-@nb.njit(cache=True)
-def _is_valid_fast(u, v, positions, faces, head, next_corner, face_alive, n_faces, fu, nu,
-                   ring, m, work):  # fmt: skip
-    """``_is_valid`` (a conjunction of side-effect-free rules, so their order is free)."""
-    fv = work[3]
-    mark_v = work[8]
-    tags = work[9]
-    n_shared = 0
-    n_rest = 0
-    for i in range(nu):
-        f = fu[i]
-        if _has(faces[f], v):
-            n_shared += 1
-            w = faces[f, 0] + faces[f, 1] + faces[f, 2] - u - v
-            if n_faces[w] <= 1:
+            # The vertex opposite the edge must keep a face once this one is gone.
+            f = work[_FU, i]
+            w = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
+            if vtab[w, _N_FACES] <= 1:
                 return False
-        else:
-            n_rest += 1
-    if n_rest == 0 and n_faces[v] == n_shared:
+    if n_shared == nu and vtab[v, _N_FACES] == n_shared:
         return False
+    # Orientation of every re-attached face (the arithmetic of ``_area_vector``).
     for i in range(nu):
-        f = fu[i]
-        if _has(faces[f], v):
+        if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
             continue
-        c0 = faces[f, 0]
-        c1 = faces[f, 1]
-        c2 = faces[f, 2]
-        if not _keeps_orientation(
-            positions, c0, c1, c2, v if c0 == u else c0, v if c1 == u else c1, v if c2 == u else c2
-        ):
+        f = work[_FU, i]
+        f0 = corners[f, 0]
+        f1 = corners[f, 1]
+        f2 = corners[f, 2]
+        g0 = v if f0 == u else f0
+        g1 = v if f1 == u else f1
+        g2 = v if f2 == u else f2
+        a0 = positions[f1, 0] - positions[f0, 0]
+        a1 = positions[f1, 1] - positions[f0, 1]
+        a2 = positions[f1, 2] - positions[f0, 2]
+        b0 = positions[f2, 0] - positions[f0, 0]
+        b1 = positions[f2, 1] - positions[f0, 1]
+        b2 = positions[f2, 2] - positions[f0, 2]
+        o0 = a1 * b2 - a2 * b1
+        o1 = a2 * b0 - a0 * b2
+        o2 = a0 * b1 - a1 * b0
+        a0 = positions[g1, 0] - positions[g0, 0]
+        a1 = positions[g1, 1] - positions[g0, 1]
+        a2 = positions[g1, 2] - positions[g0, 2]
+        b0 = positions[g2, 0] - positions[g0, 0]
+        b1 = positions[g2, 1] - positions[g0, 1]
+        b2 = positions[g2, 2] - positions[g0, 2]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        dot = o0 * n0 + o1 * n1 + o2 * n2
+        old_len2 = o0 * o0 + o1 * o1 + o2 * o2
+        new_len2 = n0 * n0 + n1 * n1 + n2 * n2
+        if dot <= 0.0 or dot * dot < MIN_NORMAL_COS2 * old_len2 * new_len2:
             return False
-    # Ring of v, as marks.
-    nv = _gather_faces(v, head, next_corner, face_alive, fv)
-    tags[1] += 1
-    tag = tags[1]
+    # Faces and ring of v (marked when large).
+    nv = 0
+    c = vtab[v, _HEAD]
+    while c >= 0:
+        work[_FV, nv] = c // 3
+        nv += 1
+        c = _next(corners, c)
+    large = 2 * nv > _SMALL_RING
+    if large:
+        work[_TAGS, 1] += 1
+    tag = work[_TAGS, 1]
+    m_v = 0
     for i in range(nv):
-        g = fv[i]
+        g = work[_FV, i]
         for k in range(3):
-            w = faces[g, k]
-            if w != v:
-                mark_v[w] = tag
+            w = corners[g, k]
+            if w == v:
+                continue
+            if large:
+                if vtab[w, _MARK_V] != tag:
+                    vtab[w, _MARK_V] = tag
+                    work[_RING_V, m_v] = w
+                    m_v += 1
+            else:
+                s = 0
+                while s < m_v and work[_RING_V, s] != w:
+                    s += 1
+                if s == m_v:
+                    work[_RING_V, m_v] = w
+                    m_v += 1
+    # Link condition: common neighbours == opposite vertices (one per shared face).
     common = 0
-    for j in range(m):
-        w = ring[j]
-        if w != v and mark_v[w] == tag:
+    for k in range(m):
+        if k != j and _in_ring_v(work[_RING, k], vtab, work, m_v, large, tag):
             common += 1
     if common != n_shared:
         return False
+    # The re-attached face (v, a, b) must not exist already.
     for i in range(nu):
-        f = fu[i]
-        if _has(faces[f], v):
+        a = work[_OTHER, 2 * i]
+        b = work[_OTHER, 2 * i + 1]
+        if a == j or b == j or b < 0:
             continue
-        a = -1
-        b = -1
-        for k in range(3):
-            if faces[f, k] != u:
-                if a < 0:
-                    a = faces[f, k]
-                else:
-                    b = faces[f, k]
-        if mark_v[a] == tag and mark_v[b] == tag:
-            for j in range(nv):
-                g = fv[j]
-                if _has(faces[g], a) and _has(faces[g], b):
+        a = work[_RING, a]
+        b = work[_RING, b]
+        if _in_ring_v(a, vtab, work, m_v, large, tag) and _in_ring_v(
+            b, vtab, work, m_v, large, tag
+        ):
+            for k in range(nv):
+                g = work[_FV, k]
+                has_a = corners[g, 0] == a or corners[g, 1] == a or corners[g, 2] == a
+                has_b = corners[g, 0] == b or corners[g, 1] == b or corners[g, 2] == b
+                if has_a and has_b:
                     return False
     return True
 
 
+@nb.njit(cache=True, inline="always")
+def _in_ring_v(w, vtab, work, m_v, large, tag):
+    if large:
+        return vtab[w, _MARK_V] == tag
+    for s in range(m_v):
+        if work[_RING_V, s] == w:
+            return True
+    return False
+
+
 @nb.njit(cache=True)
-def _best_edge_fast(u, positions, faces, head, next_corner, face_alive, normals, n_faces, work):
-    """``best_edge(u, ...)``: the same (cost, v), from the caches and scratch."""
-    fu = work[0]
-    ring = work[1]
-    edge_faces = work[2]
-    nu = _gather_faces(u, head, next_corner, face_alive, fu)
+def _best_edge_fast(u, positions, normals, corners, vtab, work, costs):
+    """``best_edge(u, ...)``: the same (cost, v), from the tables."""
+    # Faces of u, in list order.
+    nu = 0
+    c = vtab[u, _HEAD]
+    while c >= 0:
+        work[_FU, nu] = c // 3
+        nu += 1
+        c = _next(corners, c)
     if nu == 0:
         return INVALID, -1
-    m = _gather_ring(u, fu, nu, faces, ring, edge_faces, work[6], work[7], work[9])
+    # Ring of u in first-seen order (as ``_ring``), edge-face counts, and for face i the ring
+    # slots of its two other corners in work[_OTHER, 2i], work[_OTHER, 2i + 1].
+    m = 0
+    large = 2 * nu > _SMALL_RING
+    if large:
+        work[_TAGS, 0] += 1
+    tag = work[_TAGS, 0]
+    for i in range(nu):
+        f = work[_FU, i]
+        work[_OTHER, 2 * i + 1] = -1
+        o = 0
+        for k in range(3):
+            w = corners[f, k]
+            if w == u:
+                continue
+            if large:
+                if vtab[w, _MARK] == tag:
+                    s = vtab[w, _SLOT]
+                else:
+                    vtab[w, _MARK] = tag
+                    vtab[w, _SLOT] = m
+                    s = m
+            else:
+                s = 0
+                while s < m and work[_RING, s] != w:
+                    s += 1
+            if s == m:
+                work[_RING, m] = w
+                work[_EDGE_FACES, m] = 1
+                m += 1
+            else:
+                work[_EDGE_FACES, s] += 1
+            if o < 2:
+                work[_OTHER, 2 * i + o] = s
+            o += 1
     on_boundary = False
     for j in range(m):
-        if edge_faces[j] == 1:
+        if work[_EDGE_FACES, j] == 1:
             on_boundary = True
+    # Every candidate's cost (``edge_cost``'s operations, normals from the cache).
+    has_nan = False
+    for j in range(m):
+        if on_boundary and work[_EDGE_FACES, j] != 1:
+            costs[j] = INVALID  # skipped, as in ``best_edge``
+            continue
+        v = work[_RING, j]
+        n_shared = 0
+        for i in range(nu):
+            if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+                work[_SHARED, n_shared] = work[_FU, i]
+                n_shared += 1
+        importance = 0.0
+        for i in range(nu):
+            if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+                continue
+            t = work[_FU, i]
+            t0 = normals[t, 0]
+            t1 = normals[t, 1]
+            t2 = normals[t, 2]
+            smallest = np.inf
+            for k in range(n_shared):
+                s = work[_SHARED, k]
+                d = 1.0 - (t0 * normals[s, 0] + t1 * normals[s, 1] + t2 * normals[s, 2])
+                if d < smallest:
+                    smallest = d
+            importance += smallest
+        d0 = positions[v, 0] - positions[u, 0]
+        d1 = positions[v, 1] - positions[u, 1]
+        d2 = positions[v, 2] - positions[u, 2]
+        costs[j] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * importance
+        if np.isnan(costs[j]):
+            has_nan = True
+    if not has_nan:
+        # Cheapest (cost, v) first; the first valid one is ``best_edge``'s answer.
+        while True:
+            best_j = -1
+            for j in range(m):
+                if costs[j] < INVALID and (
+                    best_j < 0
+                    or costs[j] < costs[best_j]
+                    or (costs[j] == costs[best_j] and work[_RING, j] < work[_RING, best_j])
+                ):
+                    best_j = j
+            if best_j < 0:
+                return INVALID, -1
+            if _is_valid_fast(u, best_j, positions, corners, vtab, work, nu, m):
+                return costs[best_j], work[_RING, best_j]
+            costs[best_j] = INVALID
+    # A NaN cost: ``best_edge``'s own loop, in ring order.
     best_cost = INVALID
     best_v = -1
     for j in range(m):
-        v = ring[j]
-        if on_boundary and edge_faces[j] != 1:
+        v = work[_RING, j]
+        if on_boundary and work[_EDGE_FACES, j] != 1:
             continue
-        cost = _edge_cost_fast(u, v, positions, faces, fu, nu, normals, work[10])
+        cost = costs[j]
         if cost > best_cost or (cost == best_cost and v > best_v):
             continue
-        if _is_valid_fast(u, v, positions, faces, head, next_corner, face_alive, n_faces, fu, nu,
-                          ring, m, work):  # fmt: skip
+        if _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
             best_cost = cost
             best_v = v
     return best_cost, best_v
 
 
 @nb.njit(cache=True)
-def _collapse_fast(u, v, positions, faces, head, next_corner, face_alive, normals, n_faces, work):
-    """``collapse_edge(u, v, ...)``, keeping ``normals`` and ``n_faces`` up to date."""
-    fu = work[0]
-    opposite = work[5]
-    nu = _gather_faces(u, head, next_corner, face_alive, fu)
+def _relink_fast(v, extra_head, corners, vtab, face_alive):
+    """``_relink`` on the fast tables."""
+    new_head = -1
+    tail = -1
+    for start in (vtab[v, _HEAD], extra_head):
+        c = start
+        while c >= 0:
+            following = _next(corners, c)
+            if face_alive[c // 3]:
+                if tail < 0:
+                    new_head = c
+                else:
+                    corners[tail // 3, 3 + tail % 3] = c
+                tail = c
+            c = following
+    if tail >= 0:
+        corners[tail // 3, 3 + tail % 3] = -1
+    vtab[v, _HEAD] = new_head
+
+
+@nb.njit(cache=True)
+def _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
+    """``collapse_edge(u, v, ...)`` on the fast tables, keeping normals and face counts."""
+    nu = 0
+    c = vtab[u, _HEAD]
+    while c >= 0:
+        work[_FU, nu] = c // 3
+        nu += 1
+        c = _next(corners, c)
     for i in range(nu):
-        f = fu[i]
-        if _has(faces[f], v):
+        f = work[_FU, i]
+        if corners[f, 0] == v or corners[f, 1] == v or corners[f, 2] == v:
             face_alive[f] = False
             for k in range(3):
-                n_faces[faces[f, k]] -= 1
+                vtab[corners[f, k], _N_FACES] -= 1
     n_opposite = 0
     for i in range(nu):
-        f = fu[i]
+        f = work[_FU, i]
         if face_alive[f]:
             for k in range(3):
-                if faces[f, k] == u:
-                    faces[f, k] = v
-            _store_unit_normal(positions, faces, f, normals)
-            n_faces[v] += 1
+                if corners[f, k] == u:
+                    corners[f, k] = v
+            _store_unit_normal(positions, corners, f, normals)
+            vtab[v, _N_FACES] += 1
         else:
-            opposite[n_opposite] = faces[f, 0] + faces[f, 1] + faces[f, 2] - u - v
+            work[_OPPOSITE, n_opposite] = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
             n_opposite += 1
-    n_faces[u] = 0
-    _relink(v, head[u], head, next_corner, face_alive)
-    head[u] = -1
+    vtab[u, _N_FACES] = 0
+    _relink_fast(v, vtab[u, _HEAD], corners, vtab, face_alive)
+    vtab[u, _HEAD] = -1
     for i in range(n_opposite):
-        _relink(opposite[i], -1, head, next_corner, face_alive)
+        _relink_fast(work[_OPPOSITE, i], -1, corners, vtab, face_alive)
 
 
 # ----------------------------------------------------------------------------------------------
-# Array-based binary min-heap on (cost, u, v) with a stamp per entry for lazy invalidation.
+# Indexed binary min-heap: one row (cost, u, v) per vertex u that has a valid collapse, ordered by
+# (cost, u) (u is unique), and vtab[u, _POS] its row (-1 when absent). Ids are exact in float64.
+# The heap holds exactly the current best edge of every vertex, so it pops the same edge as a heap
+# of stamped entries with lazy deletion would, without the stale entries.
 # ----------------------------------------------------------------------------------------------
 
 
-@nb.njit(cache=True)
-def _less(cost, hu, hv, i, j):
-    if cost[i] != cost[j]:
-        return cost[i] < cost[j]
-    if hu[i] != hu[j]:
-        return hu[i] < hu[j]
-    return hv[i] < hv[j]
+@nb.njit(cache=True, inline="always")
+def _less(heap, i, j):
+    if heap[i, 0] != heap[j, 0]:
+        return heap[i, 0] < heap[j, 0]
+    return heap[i, 1] < heap[j, 1]
+
+
+@nb.njit(cache=True, inline="always")
+def _swap(heap, vtab, i, j):
+    for k in range(3):
+        heap[i, k], heap[j, k] = heap[j, k], heap[i, k]
+    vtab[int(heap[i, 1]), _POS] = i
+    vtab[int(heap[j, 1]), _POS] = j
 
 
 @nb.njit(cache=True)
-def _swap(cost, hu, hv, hs, i, j):
-    cost[i], cost[j] = cost[j], cost[i]
-    hu[i], hu[j] = hu[j], hu[i]
-    hv[i], hv[j] = hv[j], hv[i]
-    hs[i], hs[j] = hs[j], hs[i]
-
-
-@nb.njit(cache=True)
-def _heap_push(cost, hu, hv, hs, size, c, u, v, s):
-    i = size
-    cost[i] = c
-    hu[i] = u
-    hv[i] = v
-    hs[i] = s
-    while i > 0:
-        parent = (i - 1) // 2
-        if _less(cost, hu, hv, i, parent):
-            _swap(cost, hu, hv, hs, i, parent)
-            i = parent
-        else:
-            break
-    return size + 1
-
-
-@nb.njit(cache=True)
-def _heap_pop(cost, hu, hv, hs, size):
-    """Move the smallest entry to index ``size - 1`` and restore the heap on the rest."""
-    last = size - 1
-    _swap(cost, hu, hv, hs, 0, last)
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= last:
-            break
-        smallest = left
-        right = left + 1
-        if right < last and _less(cost, hu, hv, right, left):
-            smallest = right
-        if _less(cost, hu, hv, smallest, i):
-            _swap(cost, hu, hv, hs, i, smallest)
-            i = smallest
-        else:
-            break
-    return last
-
-
-@nb.njit(cache=True)
-def _grow(a, n):
-    out = np.empty(n, a.dtype)
-    out[: len(a)] = a
-    return out
-
-
-@nb.njit(cache=True)
-def _sift_down(cost, hu, hv, hs, i, size):
+def _sift_down(heap, vtab, i, size):
     while True:
         left = 2 * i + 1
         if left >= size:
             break
         smallest = left
         right = left + 1
-        if right < size and _less(cost, hu, hv, right, left):
+        if right < size and _less(heap, right, left):
             smallest = right
-        if _less(cost, hu, hv, smallest, i):
-            _swap(cost, hu, hv, hs, i, smallest)
+        if _less(heap, smallest, i):
+            _swap(heap, vtab, i, smallest)
             i = smallest
         else:
             break
 
 
 @nb.njit(cache=True)
-def _compact(cost, hu, hv, hs, size, vertex_alive, stamp):
-    """Drop the stale entries and re-heapify; returns the new size.
+def _sift_up(heap, vtab, i):
+    while i > 0:
+        parent = (i - 1) // 2
+        if _less(heap, i, parent):
+            _swap(heap, vtab, i, parent)
+            i = parent
+        else:
+            break
 
-    Only current entries (alive u, stamp == stamp[u]) are ever acted on, at most one per u, and
-    their keys (cost, u, v) are distinct, so the order in which they leave the heap does not
-    depend on its layout: compacting cannot change the collapse sequence.
-    """
-    kept = 0
-    for i in range(size):
-        u = hu[i]
-        if vertex_alive[u] and hs[i] == stamp[u]:
-            cost[kept] = cost[i]
-            hu[kept] = u
-            hv[kept] = hv[i]
-            hs[kept] = hs[i]
-            kept += 1
-    for i in range(kept // 2 - 1, -1, -1):
-        _sift_down(cost, hu, hv, hs, i, kept)
-    return kept
+
+@nb.njit(cache=True)
+def _heap_set(heap, vtab, size, u, c, v):
+    """Give u the entry (c, u, v), or none when v < 0; returns the new size."""
+    i = vtab[u, _POS]
+    if v < 0:
+        if i < 0:
+            return size
+        last = size - 1
+        vtab[u, _POS] = -1
+        if i != last:
+            for k in range(3):
+                heap[i, k] = heap[last, k]
+            vtab[int(heap[i, 1]), _POS] = i
+            _sift_down(heap, vtab, i, last)
+            _sift_up(heap, vtab, i)
+        return last
+    if i < 0:
+        i = size
+        size += 1
+        vtab[u, _POS] = i
+        heap[i, 0] = c
+        heap[i, 1] = u
+        heap[i, 2] = v
+        _sift_up(heap, vtab, i)
+        return size
+    heap[i, 0] = c
+    heap[i, 2] = v
+    _sift_down(heap, vtab, i, size)
+    _sift_up(heap, vtab, i)
+    return size
+
+
+@nb.njit(cache=True)
+def _initial_heap(positions, normals, corners, vtab, work, costs):
+    n = len(positions)
+    heap = np.empty((max(n, 1), 3))
+    size = 0
+    for u in range(n):
+        c, v = _best_edge_fast(u, positions, normals, corners, vtab, work, costs)
+        vtab[u, _POS] = -1
+        if v >= 0:
+            heap[size, 0] = c
+            heap[size, 1] = u
+            heap[size, 2] = v
+            vtab[u, _POS] = size
+            size += 1
+    for i in range(size // 2 - 1, -1, -1):
+        _sift_down(heap, vtab, i, size)
+    return heap, size
 
 
 @nb.njit(cache=True)
 def _run_collapses(
-    positions, faces, head, next_corner, face_alive, normals, n_faces, work, vertex_alive, stamp,
-    heap_cost, heap_u, heap_v, heap_stamp, heap_size, n_alive, target, max_steps,
-    sequence, n_done,
+    positions, normals, corners, vtab, work, costs, face_alive, vertex_alive,
+    heap, heap_size, n_alive, target, max_steps, sequence, n_done,
 ):  # fmt: skip
-    """Up to ``max_steps`` greedy collapses; returns the (possibly grown) heap and counters."""
-    affected = work[4]
+    """Up to ``max_steps`` greedy collapses; returns the heap size and counters."""
     steps = 0
     while n_alive > target and heap_size > 0 and steps < max_steps:
-        heap_size = _heap_pop(heap_cost, heap_u, heap_v, heap_stamp, heap_size)
-        u = heap_u[heap_size]
-        v = heap_v[heap_size]
-        if not vertex_alive[u] or heap_stamp[heap_size] != stamp[u]:
+        u = int(heap[0, 1])
+        v = int(heap[0, 2])
+        # An opposite vertex losing faces elsewhere can make an entry invalid without touching
+        # u; re-check, and re-queue u's true best edge when it changed.
+        c, b = _best_edge_fast(u, positions, normals, corners, vtab, work, costs)
+        if b != v or c != heap[0, 0]:
+            heap_size = _heap_set(heap, vtab, heap_size, u, c, b)
             continue
-        # An opposite vertex losing faces elsewhere can make a stamped entry invalid without
-        # touching u; re-check, and re-queue u's true best edge when it changed.
-        c, b = _best_edge_fast(u, positions, faces, head, next_corner, face_alive, normals,
-                               n_faces, work)  # fmt: skip
-        if b != v or c != heap_cost[heap_size]:
-            stamp[u] += 1
-            if b >= 0:
-                heap_size = _heap_push(
-                    heap_cost, heap_u, heap_v, heap_stamp, heap_size, c, u, b, stamp[u]
-                )
-            continue
-        _collapse_fast(u, v, positions, faces, head, next_corner, face_alive, normals, n_faces,
-                       work)  # fmt: skip
+        heap_size = _heap_set(heap, vtab, heap_size, u, INVALID, -1)
+        _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
         vertex_alive[u] = False
         sequence[n_done, 0] = u
         sequence[n_done, 1] = v
         n_done += 1
         n_alive -= 1
         steps += 1
-        # v and its ring, in the order of ``_ring``.
-        nv = _gather_faces(v, head, next_corner, face_alive, work[3])
-        n_affected = 1 + _gather_ring(v, work[3], nv, faces, affected[1:], work[2], work[6],
-                                      work[7], work[9])  # fmt: skip
-        affected[0] = v
-        if heap_size + n_affected > len(heap_cost):
-            heap_size = _compact(heap_cost, heap_u, heap_v, heap_stamp, heap_size, vertex_alive,
-                                 stamp)  # fmt: skip
-            if 2 * (heap_size + n_affected) > len(heap_cost):
-                capacity = 2 * len(heap_cost) + n_affected
-                heap_cost = _grow(heap_cost, capacity)
-                heap_u = _grow(heap_u, capacity)
-                heap_v = _grow(heap_v, capacity)
-                heap_stamp = _grow(heap_stamp, capacity)
+        # v and its ring, in the order of ``_ring``: every vertex whose best edge may change.
+        n_affected = 1
+        work[_AFFECTED, 0] = v
+        large = 2 * vtab[v, _N_FACES] > _SMALL_RING
+        if large:
+            work[_TAGS, 0] += 1
+        tag = work[_TAGS, 0]
+        c = vtab[v, _HEAD]
+        while c >= 0:
+            f = c // 3
+            for k in range(3):
+                w = corners[f, k]
+                if w == v:
+                    continue
+                if large:
+                    seen = vtab[w, _MARK] == tag
+                    vtab[w, _MARK] = tag
+                else:
+                    seen = False
+                    for i in range(1, n_affected):
+                        if work[_AFFECTED, i] == w:
+                            seen = True
+                            break
+                if not seen:
+                    work[_AFFECTED, n_affected] = w
+                    n_affected += 1
+            c = _next(corners, c)
         for i in range(n_affected):
-            a = affected[i]
-            stamp[a] += 1
-            c, b = _best_edge_fast(a, positions, faces, head, next_corner, face_alive, normals,
-                                   n_faces, work)  # fmt: skip
-            if b >= 0:
-                heap_size = _heap_push(
-                    heap_cost, heap_u, heap_v, heap_stamp, heap_size, c, a, b, stamp[a]
-                )
-    return heap_cost, heap_u, heap_v, heap_stamp, heap_size, n_alive, n_done
-
-
-@nb.njit(cache=True)
-def _initial_heap(positions, faces, head, next_corner, face_alive, normals, n_faces, work, n):
-    heap_cost = np.empty(n, np.float64)
-    heap_u = np.empty(n, np.int64)
-    heap_v = np.empty(n, np.int64)
-    heap_stamp = np.zeros(n, np.int64)
-    size = 0
-    for u in range(n):
-        c, v = _best_edge_fast(u, positions, faces, head, next_corner, face_alive, normals,
-                               n_faces, work)  # fmt: skip
-        if v >= 0:
-            heap_cost[size] = c
-            heap_u[size] = u
-            heap_v[size] = v
-            size += 1
-    for i in range(size // 2 - 1, -1, -1):
-        _sift_down(heap_cost, heap_u, heap_v, heap_stamp, i, size)
-    return heap_cost, heap_u, heap_v, heap_stamp, size
+            a = work[_AFFECTED, i]
+            c, b = _best_edge_fast(a, positions, normals, corners, vtab, work, costs)
+            heap_size = _heap_set(heap, vtab, heap_size, a, c, b)
+    return heap_size, n_alive, n_done
 
 
 # ----------------------------------------------------------------------------------------------
@@ -900,25 +958,22 @@ def simplify(
     _check_target(vertices, faces, target)
     state = _CollapseState(vertices, faces)
     n_alive = int(state.vertex_alive.sum())
-    normals = _face_normals(state.positions, state.faces)
-    n_faces = _face_counts(state.faces, len(state.positions))
-    work = _workspace(len(state.positions), len(state.faces))
-    heap = _initial_heap(
-        state.positions, state.faces, state.head, state.next_corner, state.face_alive, normals,
-        n_faces, work, len(state.positions),
-    )  # fmt: skip
-    heap_cost, heap_u, heap_v, heap_stamp, heap_size = heap
-    stamp = np.zeros(len(state.positions), dtype=np.int64)
+    corners, normals, vtab = _fast_tables(state.positions, state.faces, state.head,
+                                          state.next_corner)  # fmt: skip
+    work = _work_table(len(state.positions), len(state.faces))
+    costs = np.empty(work.shape[1])
+    tables = (state.positions, normals, corners, vtab, work, costs)
+    heap, heap_size = _initial_heap(*tables)
     total = max(n_alive - target, 1)
     chunk = 20000 if progress is not None else np.iinfo(np.int64).max
     while n_alive > target and heap_size > 0:
-        (heap_cost, heap_u, heap_v, heap_stamp, heap_size, n_alive, state.n_done) = _run_collapses(
-            state.positions, state.faces, state.head, state.next_corner, state.face_alive,
-            normals, n_faces, work, state.vertex_alive, stamp, heap_cost, heap_u, heap_v,
-            heap_stamp, heap_size, n_alive, target, chunk, state.sequence, state.n_done,
+        heap_size, n_alive, state.n_done = _run_collapses(
+            *tables, state.face_alive, state.vertex_alive, heap, heap_size, n_alive, target,
+            chunk, state.sequence, state.n_done,
         )  # fmt: skip
         if progress is not None and progress(min(state.n_done / total, 1.0)):
             raise InterruptedError("simplification cancelled")
+    state.faces[:] = corners[:, :3]
     return state.result(target)
 
 

@@ -19,10 +19,15 @@ import numpy as np
 import pyvista as pv
 
 from core.collapse import KeyPoints, simplify
+from core.connectivity import compute_graph_skin
 from core.errors import ConstraintError, MeshValidationError
 from core.intake import TriMesh, prepare_mesh
+from core.sampling import farthest_point_nodes, geodesic_owners, sumner_graph_edges
 from core.skin import WEIGHT_MODES, Skin, blend_normals, blend_points, compute_skin
 from core.solver import GraphSolver, SolveStats, identity_transforms
+
+SAMPLING_MODES = ("collapse", "farthest")
+BLENDING_MODES = ("euclidean", "graph")
 
 
 @dataclass(frozen=True)
@@ -67,6 +72,13 @@ class Deformer:
         Gauss–Newton tolerance (the paper's ε).
     max_iterations : int
         Gauss–Newton iterations per ``solve`` at most.
+    sampling : {"collapse", "farthest"}
+        Nodes from the paper's edge collapse (default) or Sumner's even sampling
+        (farthest-point nodes, graph edges from shared neighbourhoods); see ``core.sampling``.
+    blending : {"euclidean", "graph"}
+        K nearest nodes in space (the paper) or among the graph neighbourhood of each vertex's
+        owner node, so parts close in space but not along the surface do not drag each other
+        (``core.connectivity``).
     progress : callable, optional
         ``progress(fraction)`` during simplification; returning True cancels.
     """
@@ -82,10 +94,16 @@ class Deformer:
         w_rot: float = 1.0,
         epsilon: float = 1e-6,
         max_iterations: int = 50,
+        sampling: str = "collapse",
+        blending: str = "euclidean",
         progress: Callable[[float], bool | None] | None = None,
     ) -> None:
         if weights not in WEIGHT_MODES:
             raise ValueError(f"weights must be one of {WEIGHT_MODES}, not {weights!r}")
+        if sampling not in SAMPLING_MODES:
+            raise ValueError(f"sampling must be one of {SAMPLING_MODES}, not {sampling!r}")
+        if blending not in BLENDING_MODES:
+            raise ValueError(f"blending must be one of {BLENDING_MODES}, not {blending!r}")
         if int(nodes) < 4:
             raise ValueError("nodes must be at least 4")
         if int(k) < 1:
@@ -103,18 +121,41 @@ class Deformer:
         self.weights = weights
         self.epsilon = float(epsilon)
         self.max_iterations = int(max_iterations)
-        self.keypoints: KeyPoints = simplify(self.tri.vertices, self.tri.faces, nodes, progress)
-        self.rest_positions = self.tri.vertices[self.keypoints.node_vertices]
-        self.node_vertex_ids: np.ndarray = self.tri.vertex_to_user[self.keypoints.node_vertices]
-        self.graph_edges: np.ndarray = self.keypoints.graph_edges
-        self.skin: Skin = compute_skin(self.tri.points, self.rest_positions, self.k, weights)
+        self.sampling = sampling
+        self.blending = blending
+        self.keypoints: KeyPoints | None = None
+        if sampling == "collapse":
+            self.keypoints = simplify(self.tri.vertices, self.tri.faces, nodes, progress)
+            node_vertices = self.keypoints.node_vertices
+            self.graph_edges: np.ndarray = self.keypoints.graph_edges
+            owner = self.keypoints.owner
+        else:
+            node_vertices = farthest_point_nodes(self.tri.vertices, nodes)
+            self.graph_edges = sumner_graph_edges(
+                self.tri.vertices, self.tri.vertices[node_vertices], self.k
+            )
+            owner = geodesic_owners(self.tri.vertices, self.tri.faces, node_vertices)
+        self.node_vertices = node_vertices  # clean-mesh vertex ids of the nodes
+        self.rest_positions = self.tri.vertices[node_vertices]
+        self.node_vertex_ids: np.ndarray = self.tri.vertex_to_user[node_vertices]
+        # Owner node of every user point (-1 for points no face uses).
+        self.point_owner = np.where(
+            self.tri.user_to_vertex >= 0, owner[np.maximum(self.tri.user_to_vertex, 0)], -1
+        )
+        if blending == "graph":
+            self.skin: Skin = compute_graph_skin(
+                self.tri.points, self.point_owner, self.rest_positions, self.graph_edges,
+                self.k, weights,
+            )  # fmt: skip
+        else:
+            self.skin = compute_skin(self.tri.points, self.rest_positions, self.k, weights)
         self.solver = GraphSolver(
             self.rest_positions, self.graph_edges, scale=self.tri.bbox_diagonal,
             w_reg=w_reg, w_rot=w_rot,
         )  # fmt: skip
         # Node index of every user point that is (welded onto) a key point, else -1.
         vertex_node = np.full(n_vertices, -1, dtype=np.int64)
-        vertex_node[self.keypoints.node_vertices] = np.arange(len(self.rest_positions))
+        vertex_node[node_vertices] = np.arange(len(self.rest_positions))
         self._user_node = np.where(
             self.tri.user_to_vertex >= 0, vertex_node[np.maximum(self.tri.user_to_vertex, 0)], -1
         )

@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import re
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -131,10 +132,12 @@ def read_off(path: str | os.PathLike) -> pv.PolyData:
         if len(body) < n_points + n_faces:
             raise ValueError
         points = np.array([[float(v) for v in row[:3]] for row in body[:n_points]])
-        polygons = [
-            [int(v) for v in row[1 : 1 + int(row[0])]]
-            for row in body[n_points : n_points + n_faces]
-        ]
+        polygons = []
+        for row in body[n_points : n_points + n_faces]:
+            polygon = [int(v) for v in row[1 : 1 + int(row[0])]]
+            if len(polygon) != int(row[0]):
+                raise ValueError  # a face row with fewer indices than it announces
+            polygons.append(polygon)
     except (ValueError, IndexError):
         raise MeshReadError(f"{path} is a truncated or malformed OFF file.") from None
     points = points.reshape(-1, 3)
@@ -152,18 +155,25 @@ def read_obj(path: str | os.PathLike) -> pv.PolyData:
     """
     positions: list[list[float]] = []
     polygons: list[list[int]] = []
+    number = 0
     try:
         with open(path, encoding="utf-8", errors="replace") as stream:
-            for line in stream:
-                if line.startswith("v "):
-                    positions.append([float(v) for v in line.split()[1:4]])
-                elif line.startswith("f "):
-                    refs = [int(item.split("/", 1)[0]) for item in line.split()[1:]]
+            for number, line in enumerate(stream, start=1):  # noqa: B007 (used in the error)
+                words = line.split()
+                if not words:
+                    continue
+                if words[0] == "v":
+                    coordinates = [float(v) for v in words[1:4]]
+                    if len(coordinates) < 3:
+                        raise ValueError
+                    positions.append(coordinates)
+                elif words[0] == "f":
+                    refs = [int(item.split("/", 1)[0]) for item in words[1:]]
                     count = len(positions)
                     # OBJ indices are 1-based; negative ones count back from the last vertex.
                     polygons.append([r - 1 if r > 0 else count + r for r in refs])
     except ValueError:
-        raise MeshReadError(f"{path} is a malformed OBJ file.") from None
+        raise MeshReadError(f"{path} is a malformed OBJ file (line {number}).") from None
     points = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     faces = _fan_triangulate(polygons)
     if faces.size and (faces.min() < 0 or faces.max() >= len(points)):
@@ -171,19 +181,244 @@ def read_obj(path: str | os.PathLike) -> pv.PolyData:
     return _polydata_from_triangles(points, faces)
 
 
+class _VtkMessages:
+    """Text VTK printed while a file was read (its errors and warnings), for the one sentence."""
+
+    def __init__(self) -> None:
+        self.window = None
+
+    @property
+    def text(self) -> str:
+        return self.window.GetOutput() if self.window is not None else ""
+
+    def first_error(self) -> str | None:
+        """The first message line that reports an error ("Error reading binary data!"), if any.
+
+        VTK writes "ERROR: In file.cxx, line N" or "Generic Warning: In ..." before each message;
+        those location lines and the "vtkReader (0x...): " prefix are left out.
+        """
+        for line in self.text.splitlines():
+            line = line.strip()
+            if not line or line.startswith(("ERROR: In ", "Warning: In ", "Generic Warning: In ")):
+                continue
+            if "error" in line.lower():
+                return re.sub(r"^vtk\w+ \(0x[0-9a-fA-F]+\): ", "", line)
+        return None
+
+
 @contextlib.contextmanager
 def _vtk_quiet():
-    """Silence VTK's own error printing: a bad file becomes one MeshReadError, not a dump."""
-    from vtkmodules.vtkCommonCore import vtkObject
+    """Silence VTK while reading and collect what it says instead.
 
-    previous = vtkObject.GetGlobalWarningDisplay()
-    vtkObject.GlobalWarningDisplayOff()
+    A bad file becomes one MeshReadError, not a dump: VTK's output window is replaced by a string
+    window (whose text the caller inspects), VTK's logger is muted, and the Python ``logging``
+    records and warnings that pyvista's readers emit are suppressed.
+    """
+    import logging
+
+    from vtkmodules.vtkCommonCore import vtkLogger, vtkOutputWindow, vtkStringOutputWindow
+
+    messages = _VtkMessages()
+    window = vtkStringOutputWindow()
+    previous_window = vtkOutputWindow.GetInstance()
+    previous_verbosity = vtkLogger.GetCurrentVerbosityCutoff()
+    vtkOutputWindow.SetInstance(window)
+    messages.window = window
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+    previous_disable = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            yield
+            yield messages
     finally:
-        vtkObject.SetGlobalWarningDisplay(previous)
+        logging.disable(previous_disable)
+        vtkLogger.SetStderrVerbosity(vtkLogger.ConvertToVerbosity(previous_verbosity))
+        vtkOutputWindow.SetInstance(previous_window)
+
+
+# -- checks before VTK sees a file: its STL reader silently reads part of a truncated file and
+#    its PLY reader crashes the process (segmentation fault) on a truncated binary file or on
+#    face indices out of range.
+
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}  # fmt: skip
+_PLY_INDEX_NAMES = ("vertex_indices", "vertex_index")
+
+
+def check_stl(path: Path) -> None:
+    """Refuse a truncated binary STL (fewer bytes than its header's triangle count needs) or a
+    truncated ASCII STL (no ``endsolid``) before VTK, which reads the part that is there."""
+    size = path.stat().st_size
+    with open(path, "rb") as stream:
+        head = stream.read(1024)
+        stream.seek(max(size - 1024, 0))
+        tail = stream.read()
+    count = int.from_bytes(head[80:84], "little") if size >= 84 else -1
+    if count >= 0 and size >= 84 + 50 * count:
+        if count == 0:
+            raise MeshReadError(f"{path} is a binary STL with no triangles.")
+        return  # binary; trailing bytes beyond the triangles are VTK's to judge
+    if head.lstrip().lower().startswith(b"solid") and b"\0" not in head:
+        if b"endsolid" not in tail.lower():
+            raise MeshReadError(f"{path} is a truncated ASCII STL file (it has no endsolid line).")
+        return
+    if count > 0:
+        raise MeshReadError(
+            f"{path} is truncated or not an STL file: its header announces {count} triangles "
+            f"({84 + 50 * count} bytes) but the file has {size} bytes."
+        )
+    raise MeshReadError(f"{path} is not an STL file.")
+
+
+def _ply_header(path: Path, data: bytes) -> tuple[str, list, int]:
+    """(format, elements, body offset) of a PLY file; elements are (name, count, properties)
+    with properties ("name", dtype) or ("name", count dtype, item dtype) for lists."""
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise MeshReadError(f"{path} is not a PLY file (no ply ... end_header header).")
+    newline = data.find(b"\n", end)
+    body = newline + 1 if newline >= 0 else len(data)
+    fmt = ""
+    elements: list = []
+    try:
+        for line in data[:end].decode("ascii", errors="replace").splitlines()[1:]:
+            words = line.split()
+            if not words or words[0] in ("comment", "obj_info"):
+                continue
+            if words[0] == "format":
+                fmt = words[1]
+            elif words[0] == "element":
+                elements.append((words[1], int(words[2]), []))
+            elif words[0] == "property" and words[1] == "list":
+                elements[-1][2].append((words[4], _PLY_TYPES[words[2]], _PLY_TYPES[words[3]]))
+            elif words[0] == "property":
+                elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
+    except (IndexError, KeyError, ValueError):
+        raise MeshReadError(f"{path} has a malformed PLY header.") from None
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise MeshReadError(f"{path} has an unknown PLY format {fmt!r}.")
+    if any(count < 0 for _, count, _ in elements):
+        raise MeshReadError(f"{path} has a malformed PLY header (a negative element count).")
+    return fmt, elements, body
+
+
+def _ply_binary_faces(path, data, offset, count, properties, order) -> tuple[int, list]:
+    """Walk one binary element with list properties; returns (end offset, [index arrays])."""
+    truncated = MeshReadError(f"{path} is a truncated binary PLY file.")
+    # Fast path: every list as long as the first row's (all triangles, say): one strided view.
+    lengths = []
+    probe = offset
+    for prop in properties:
+        if len(prop) == 2:
+            probe += np.dtype(prop[1]).itemsize
+            continue
+        length_type = np.dtype(prop[1]).newbyteorder(order)
+        if probe + length_type.itemsize > len(data):
+            raise truncated
+        length = int(np.frombuffer(data, length_type, 1, probe)[0])
+        lengths.append(length)
+        probe += length_type.itemsize + length * np.dtype(prop[2]).itemsize
+    fields = []
+    for index, prop in enumerate(properties):
+        if len(prop) == 2:
+            fields.append((f"f{index}", np.dtype(prop[1]).newbyteorder(order)))
+        else:
+            fields.append((f"n{index}", np.dtype(prop[1]).newbyteorder(order)))
+            fields.append((f"l{index}", np.dtype(prop[2]).newbyteorder(order), (lengths.pop(0),)))
+    row = np.dtype(fields)
+    list_ids = [i for i, prop in enumerate(properties) if len(prop) == 3]
+    if offset + row.itemsize * count <= len(data):
+        table = np.frombuffer(data, row, count, offset)
+        if all(np.all(table[f"n{i}"] == table.dtype[f"l{i}"].shape[0]) for i in list_ids):
+            lists = [table[f"l{i}"].reshape(-1) for i in list_ids]
+            return offset + row.itemsize * count, lists
+    # Mixed polygon sizes: walk row by row.
+    lists: list = [[] for p in properties if len(p) == 3]
+    for _ in range(count):
+        slot = 0
+        for prop in properties:
+            if len(prop) == 2:
+                offset += np.dtype(prop[1]).itemsize
+                continue
+            length_type = np.dtype(prop[1]).newbyteorder(order)
+            item_type = np.dtype(prop[2]).newbyteorder(order)
+            if offset + length_type.itemsize > len(data):
+                raise truncated
+            length = int(np.frombuffer(data, length_type, 1, offset)[0])
+            offset += length_type.itemsize
+            if length < 0 or offset + length * item_type.itemsize > len(data):
+                raise truncated
+            lists[slot].append(np.frombuffer(data, item_type, length, offset))
+            offset += length * item_type.itemsize
+            slot += 1
+    return offset, [np.concatenate(items) if items else np.empty(0, np.int64) for items in lists]
+
+
+def check_ply(path: Path) -> None:
+    """Refuse a truncated PLY or one whose faces name vertices that do not exist, before VTK
+    (whose reader crashes on the first and reads zeros for the missing part of the second)."""
+    data = path.read_bytes()
+    fmt, elements, offset = _ply_header(path, data)
+    n_vertices = next((count for name, count, _ in elements if name == "vertex"), 0)
+    indices: list = []
+    if fmt == "ascii":
+        lines = [line for line in data[offset:].split(b"\n") if line.strip()]
+        needed = sum(count for _, count, _ in elements)
+        if len(lines) < needed:
+            raise MeshReadError(
+                f"{path} is a truncated ASCII PLY file: its header announces {needed} rows, "
+                f"the file has {len(lines)}."
+            )
+        row = 0
+        for name, count, properties in elements:
+            if name == "face" and len(properties) == 1 and len(properties[0]) == 3:
+                try:
+                    for line in lines[row : row + count]:
+                        words = line.split()
+                        length = int(words[0])
+                        if len(words) < 1 + length:
+                            raise ValueError
+                        indices.append(np.array(words[1 : 1 + length], dtype=np.int64))
+                except ValueError:
+                    raise MeshReadError(f"{path} has a malformed face row.") from None
+            row += count
+    else:
+        order = "<" if fmt == "binary_little_endian" else ">"
+        for name, count, properties in elements:
+            if all(len(prop) == 2 for prop in properties):
+                offset += count * sum(np.dtype(prop[1]).itemsize for prop in properties)
+                if offset > len(data):
+                    raise MeshReadError(f"{path} is a truncated binary PLY file.")
+                continue
+            offset, lists = _ply_binary_faces(path, data, offset, count, properties, order)
+            if name == "face":
+                names = [prop[0] for prop in properties if len(prop) == 3]
+                which = next((names.index(n) for n in _PLY_INDEX_NAMES if n in names), 0)
+                indices.append(lists[which].astype(np.int64))
+    if indices:
+        flat = np.concatenate(indices)
+        if flat.size and (flat.min() < 0 or flat.max() >= n_vertices):
+            raise MeshReadError(f"{path} has faces that refer to vertices that do not exist.")
+
+
+def _check_cells(data, path: Path) -> None:
+    """Refuse cells that name points that do not exist (VTK filters would crash on them)."""
+    n_points = data.n_points
+    arrays = []
+    if isinstance(data, pv.PolyData):
+        for cells in (data.GetPolys(), data.GetStrips(), data.GetLines(), data.GetVerts()):
+            if cells is not None and cells.GetNumberOfCells():
+                arrays.append(pv.convert_array(cells.GetConnectivityArray()))
+    elif hasattr(data, "cell_connectivity"):
+        arrays.append(np.asarray(data.cell_connectivity))
+    for connectivity in arrays:
+        if connectivity.size and (connectivity.min() < 0 or connectivity.max() >= n_points):
+            raise MeshReadError(f"{path} has cells that refer to points that do not exist.")
 
 
 def read_mesh(path: str | os.PathLike) -> pv.PolyData:
@@ -204,19 +439,34 @@ def read_mesh(path: str | os.PathLike) -> pv.PolyData:
         )
     if path.stat().st_size == 0:
         raise MeshReadError(f"{path} is an empty (zero-byte) file.")
-    if suffix == ".off":
-        return read_off(path)
-    if suffix == ".obj":
-        return read_obj(path)
+    if suffix in (".off", ".obj"):
+        data = read_off(path) if suffix == ".off" else read_obj(path)
+        if data.n_points == 0:
+            raise MeshReadError(f"{path} holds no vertices (it is empty or not a mesh file).")
+        return data
+    if suffix == ".stl":
+        check_stl(path)
+    elif suffix == ".ply":
+        check_ply(path)
     try:
-        with _vtk_quiet():
+        with _vtk_quiet() as messages:
             data = pv.read(path)
+            if isinstance(data, pv.MultiBlock):
+                data = data.combine()
+            if data is None:
+                raise ValueError("no data")
+            _check_cells(data, path)
+            if not isinstance(data, pv.PolyData):
+                data = data.extract_surface()
+    except MeshReadError:
+        raise
     except Exception as exc:  # VTK readers raise many kinds; the user needs one sentence.
         raise MeshReadError(f"{path} could not be read as a mesh ({exc}).") from None
-    if isinstance(data, pv.MultiBlock):
-        data = data.combine().extract_surface()
-    if not isinstance(data, pv.PolyData):
-        data = data.extract_surface()
+    error = messages.first_error()
+    if error:
+        raise MeshReadError(f"{path} is corrupt or truncated (VTK: {error}).")
+    if data.n_points == 0:
+        raise MeshReadError(f"{path} holds no points (it is empty, truncated or not a mesh file).")
     return data
 
 
@@ -237,7 +487,7 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
     Raises
     ------
     MeshValidationError
-        No points, no triangles, non-finite coordinates.
+        No points, no triangles, non-finite or overflowing coordinates, only degenerate faces.
     """
     points = np.asarray(mesh.points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
@@ -245,6 +495,12 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
     if not np.isfinite(points).all():
         bad = int((~np.isfinite(points).all(axis=1)).sum())
         raise MeshValidationError(f"{source} has {bad} points with NaN or infinite coordinates.")
+    with np.errstate(over="ignore", invalid="ignore"):
+        overflows = not np.isfinite(np.linalg.norm(np.ptp(points, axis=0)))
+    if overflows:
+        raise MeshValidationError(
+            f"{source} has coordinates too large to compute with (its bounding box overflows)."
+        )
     triangles = polydata_triangles(mesh)
     if len(triangles) == 0:
         raise MeshValidationError(f"{source} has no faces (a point cloud cannot be deformed).")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -50,10 +51,24 @@ def check_output_path(
     return path
 
 
+def _new_file_mode(path: Path) -> int:
+    """Permission bits for ``path``: those of the file it replaces, else 0o666 less the umask
+    (``mkstemp`` creates its file 0o600, which would hide outputs from the user's group)."""
+    try:
+        return stat.S_IMODE(path.stat().st_mode)
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
     """Call ``write(temp_path)`` and rename the temporary file onto ``path``.
 
-    The temporary file keeps the target's extension (VTK writers choose the format by it).
+    The temporary file keeps the target's extension (VTK writers choose the format by it) and
+    takes the permissions of the file it replaces (or the umask's, for a new file). If ``write``
+    raises — or the process is interrupted — the temporary file is removed and ``path`` keeps
+    its old content.
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
@@ -62,6 +77,8 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> 
     temp = Path(temp_name)
     try:
         write(temp)
+        with contextlib.suppress(OSError):  # a file system without permission bits
+            os.chmod(temp, _new_file_mode(path))
         os.replace(temp, path)
     except BaseException:
         with contextlib.suppress(OSError):

@@ -120,6 +120,8 @@ def session_from_json(document: Any, base: Path, source: str = "session") -> Ses
         if not isinstance(item, dict) or "vertex" not in item or "to" not in item:
             raise _fail(source, 'each "moved" entry must be {"vertex": id, "to": [x, y, z]}.')
         vertex = _integer(item["vertex"], "a moved vertex id", source)
+        if vertex in moved:
+            raise _fail(source, f"vertex {vertex} is moved twice.")
         to = item["to"]
         if not isinstance(to, list) or len(to) != 3:
             raise _fail(source, f'the "to" of vertex {vertex} must be three numbers.')
@@ -159,6 +161,8 @@ def load_session(path: str | os.PathLike) -> Session:
         document = json.loads(text)
     except json.JSONDecodeError as exc:
         raise _fail(source, f"malformed JSON at line {exc.lineno}, column {exc.colno}.") from None
+    except (ValueError, RecursionError) as exc:  # 5,000-digit integers, [[[[...]]]] 100,000 deep
+        raise _fail(source, f"unreadable JSON ({exc.__class__.__name__}).") from None
     return session_from_json(document, path.parent, source)
 
 
@@ -200,7 +204,8 @@ def build_deformer(session: Session, progress: Callable[[float], bool | None] | 
         raise SessionError(f"the session's mesh {session.mesh} does not exist.")
     if session.mesh_sha256 and file_sha256(session.mesh) != session.mesh_sha256:
         raise SessionError(
-            f"the mesh {session.mesh} differs from the one this session was made on (hash mismatch)."
+            f"the mesh {session.mesh} differs from the one this session was made on "
+            "(hash mismatch)."
         )
     mesh = read_mesh(session.mesh)
     named = session.fixed + list(session.moved)

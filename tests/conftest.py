@@ -65,3 +65,27 @@ def bar_mesh() -> pv.PolyData:
     """A closed box-shaped bar, long along x (the classic bending test), ~1,500 points."""
     bar = pv.Box(bounds=(0, 4, 0, 1, 0, 1), level=12, quads=False).clean().triangulate()
     return bar
+
+
+def u_bend(gap: float = 0.1, arm: float = 4.0, level: int = 14) -> pv.PolyData:
+    """A 1 × 1 bar bent into a U whose two arms run parallel, ``gap`` apart.
+
+    The arms are close in space but far apart along the surface: the test case for
+    connectivity-aware blending. Arm 1 lies at y > 0, arm 2 at y < 0, both towards −x… +x.
+    """
+    radius = 0.5 + gap / 2
+    length = 2 * arm + np.pi * radius
+    box = pv.Box(bounds=(0, length, -0.5, 0.5, -0.5, 0.5), level=level, quads=False)
+    box = box.clean().triangulate()
+    u, y, z = np.asarray(box.points, dtype=float).T
+    phi = np.clip((u - arm) / radius, 0, np.pi)
+    centre = np.column_stack([-radius * np.sin(phi), radius * np.cos(phi)])
+    normal = np.column_stack([-np.sin(phi), np.cos(phi)])
+    centre[u < arm] = np.column_stack([arm - u[u < arm], np.full((u < arm).sum(), radius)])
+    beyond = u > arm + np.pi * radius
+    centre[beyond] = np.column_stack(
+        [u[beyond] - arm - np.pi * radius, np.full(beyond.sum(), -radius)]
+    )
+    xy = centre + y[:, None] * normal
+    points = np.column_stack([xy, z])
+    return pv.PolyData.from_regular_faces(points, np.asarray(box.regular_faces))

@@ -72,7 +72,7 @@ def test_obj_keeps_its_v_lines_across_texture_seams(tmp_path):
     "content, message",
     [
         (b"", "empty"),
-        (b"\x00\x01garbage" * 10, "could not|no faces|no points"),
+        (b"\x00\x01garbage" * 10, "could not|no faces|no points|not an STL"),
     ],
 )
 def test_bad_files_get_one_clear_error(tmp_path, content, message):

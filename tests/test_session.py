@@ -41,7 +41,15 @@ def test_round_trip_reproduces_the_deformation_exactly(tmp_path):
         ({"edgedeform_session": 1, "mesh": "a.ply", "k": 0}, '"k"'),
         ({"edgedeform_session": 1, "mesh": "a.ply", "weights": "cubic"}, '"weights"'),
         ({"edgedeform_session": 1, "mesh": "a.ply", "fixed": [-1]}, "fixed vertex id"),
-        ({"edgedeform_session": 1, "mesh": "a.ply", "fixed": [1], "moved": [{"vertex": 1, "to": [0, 0, 0]}]}, "both"),  # noqa: E501
+        (
+            {
+                "edgedeform_session": 1,
+                "mesh": "a.ply",
+                "fixed": [1],
+                "moved": [{"vertex": 1, "to": [0, 0, 0]}],
+            },
+            "both",
+        ),  # noqa: E501
         ({"edgedeform_session": 1, "mesh": "a.ply", "solver": {"w_reg": -1}}, "positive"),
         ({"edgedeform_session": 1, "mesh": "a.ply", "solver": {"speed": 1}}, "unknown"),
     ],

@@ -21,14 +21,15 @@ def _reference_energy(positions, edges, x, w_reg, w_rot):
     """F straight from the paper's sums (Eq. in section 3), node by node."""
     blocks = x.reshape(-1, 12)
     total = 0.0
-    for i, l in np.concatenate([edges, edges[:, ::-1]]):
-        r_i, t_i, t_l = blocks[i, :9].reshape(3, 3), blocks[i, 9:], blocks[l, 9:]
-        residual = r_i @ (positions[l] - positions[i]) + positions[i] + t_i - (positions[l] + t_l)
+    for i, j in np.concatenate([edges, edges[:, ::-1]]):
+        r_i, t_i, t_j = blocks[i, :9].reshape(3, 3), blocks[i, 9:], blocks[j, 9:]
+        residual = r_i @ (positions[j] - positions[i]) + positions[i] + t_i - (positions[j] + t_j)
         total += w_reg * residual @ residual
     for b in blocks:
         c1, c2, c3 = b[:9].reshape(3, 3).T
-        total += w_rot * ((c1 @ c2) ** 2 + (c1 @ c3) ** 2 + (c2 @ c3) ** 2
-                          + (c1 @ c1 - 1) ** 2 + (c2 @ c2 - 1) ** 2 + (c3 @ c3 - 1) ** 2)  # fmt: skip
+        orthogonality = (c1 @ c2) ** 2 + (c1 @ c3) ** 2 + (c2 @ c3) ** 2
+        unit_length = (c1 @ c1 - 1) ** 2 + (c2 @ c2 - 1) ** 2 + (c3 @ c3 - 1) ** 2
+        total += w_rot * (orthogonality + unit_length)
     return total
 
 

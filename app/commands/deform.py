@@ -47,8 +47,9 @@ def run(args: argparse.Namespace) -> int:
         from app.render import render_mesh
 
         written.append(
-            render_mesh(result, args.screenshot, camera=args.camera,
-                        reference_bounds=deformer.mesh.bounds)  # fmt: skip
+            render_mesh(
+                result, args.screenshot, camera=args.camera, reference_bounds=deformer.mesh.bounds
+            )  # fmt: skip
         )
     stats = deformer.stats
     print(

@@ -247,7 +247,9 @@ class EditModel:
             raise EdgeDeformError("there is no mesh to describe; open one first.")
         if self.deformer is None:
             s = self.settings
-            session = Session(self.mesh_path, s.nodes, s.k, s.weights, solver=dict(self.solver_settings))
+            session = Session(
+                self.mesh_path, s.nodes, s.k, s.weights, solver=dict(self.solver_settings)
+            )
         else:
             session = session_from_deformer(self.deformer, self.mesh_path, with_hash=False)
         session.mesh_sha256 = self.mesh_sha256
@@ -314,7 +316,9 @@ class EditModel:
     def toggle_fixed(self, vertex_id: int) -> Change | None:
         """Fixed becomes free; free or moved becomes fixed (at its rest position)."""
         before = self.constraint_of(vertex_id)
-        return self._change("fix" if before != FIXED else "free", {vertex_id: None if before == FIXED else FIXED})
+        return self._change(
+            "fix" if before != FIXED else "free", {vertex_id: None if before == FIXED else FIXED}
+        )
 
     def fix(self, vertex_id: int) -> Change | None:
         """Hold a key point at its rest position."""

@@ -1,0 +1,134 @@
+"""``edgedeform check``: headless regression checks of saved deformations against baselines."""
+
+from __future__ import annotations
+
+import argparse
+
+from app.commands.render import CAMERAS
+
+EPILOG = """\
+exit status: 0 every check within tolerance, 1 a check out of tolerance, 2 a check could not run
+(bad session, missing baseline, ...; with --batch: any such case).
+
+batch folder convention (--batch DIR, not recursive):
+  DIR/NAME.json      a session
+  DIR/NAME.png       its baseline image:  edgedeform render DIR/NAME.json -o DIR/NAME.png
+  DIR/NAME.ref.ply   optional reference mesh (any mesh extension): the expected deformed mesh,
+                     e.g. from  edgedeform deform DIR/NAME.json -o DIR/NAME.ref.ply
+Without --baseline, a single SESSION uses the same convention. A failed check writes
+NAME.actual.png (its rendering) and NAME.diff.png (differing pixels in red) into --diff-dir,
+else next to --output, else next to the baseline (with --batch: into DIR).
+"""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "check",
+        help="re-run sessions and compare with baseline images and reference meshes",
+        description="Re-run the deformation of SESSION.json, render it off screen (as `edgedeform "
+        "render` does) and compare with a baseline image and, optionally, a reference mesh. "
+        "Prints the image error (mean per-pixel error, 0 for identical images) and the max and "
+        "mean vertex distance divided by the bounding-box diagonal. With --batch DIR, checks "
+        "every session of a folder in parallel processes and prints a summary table.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("session", nargs="?", metavar="SESSION", help="session file (.json)")
+    parser.add_argument("--baseline", help="baseline PNG (default: SESSION's NAME.png beside it)")
+    parser.add_argument("--batch", metavar="DIR", help="check every NAME.json of DIR instead")
+    parser.add_argument(
+        "--tolerance", type=float, default=200.0,
+        help="largest image error that passes (200; identical renders give 0)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--reference-mesh", metavar="REF",
+        help="expected deformed mesh, same points in the same order (without --baseline: "
+        "NAME.ref.* beside the session, if any)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--mesh-tolerance", type=float, default=1e-5,
+        help="largest max vertex distance / bbox diagonal that passes (1e-5)",
+    )  # fmt: skip
+    parser.add_argument("--camera", default="iso", choices=CAMERAS,
+                        help="view; must be the baseline's (iso)")  # fmt: skip
+    parser.add_argument("--size", nargs=2, type=int, metavar=("W", "H"),
+                        help="image size (default: the baseline's)")  # fmt: skip
+    parser.add_argument("-o", "--output", help="also keep the rendering as this PNG")
+    parser.add_argument("--diff-dir", help="folder for NAME.actual.png / NAME.diff.png on failure")
+    parser.add_argument("--jobs", type=int, help="with --batch: parallel processes (all cores)")
+    parser.add_argument("--timeout", type=float, help="with --batch: seconds per case (none)")
+    parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
+    return parser
+
+
+def _run_one(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from app.regression import RegressionError, check_session, find_reference
+
+    session = Path(args.session)
+    if args.jobs is not None or args.timeout is not None:
+        raise RegressionError("--jobs and --timeout go with --batch.")
+    baseline = Path(args.baseline) if args.baseline else session.with_suffix(".png")
+    reference = args.reference_mesh
+    if reference is None and not args.baseline:
+        reference = find_reference(session)
+    result = check_session(
+        session, baseline, tolerance=args.tolerance, reference=reference,
+        mesh_tolerance=args.mesh_tolerance, camera=args.camera, size=args.size,
+        output=args.output, diff_dir=args.diff_dir,
+    )  # fmt: skip
+    if args.json:
+        print(result.to_json())
+        return result.exit_status
+    for line in result.figures():
+        print(line)
+    if result.status == "pass":
+        print(f"{session.name}: pass")
+    else:
+        print(f"{session.name}: FAIL; wrote {result.actual_image} and {result.diff_image}")
+    return result.exit_status
+
+
+def _run_batch(args: argparse.Namespace) -> int:
+    import sys
+
+    from app.regression import RegressionError, batch_exit_status, run_batch, summary_table
+
+    for option, name in ((args.baseline, "--baseline"), (args.reference_mesh, "--reference-mesh"),
+                         (args.output, "--output"), (args.size, "--size")):  # fmt: skip
+        if option is not None:
+            raise RegressionError(f"{name} goes with a single SESSION, not with --batch.")
+    if args.jobs is not None and args.jobs < 1:
+        raise RegressionError("--jobs must be at least 1.")
+    if args.timeout is not None and not args.timeout > 0:
+        raise RegressionError("--timeout must be a positive number of seconds.")
+    interactive = sys.stderr.isatty()
+
+    def progress(done: int, total: int, result) -> None:
+        width = 20
+        bar = "#" * round(width * done / total) + "." * (width - round(width * done / total))
+        end = "\r" if interactive and done < total else "\n"
+        note = f" ({result.message})" if result.message else ""
+        print(f"check [{bar}] {done}/{total} {result.name}: {result.status}{note}",
+              end=end, file=sys.stderr, flush=True)  # fmt: skip
+
+    results = run_batch(
+        args.batch, jobs=args.jobs, tolerance=args.tolerance,
+        mesh_tolerance=args.mesh_tolerance, camera=args.camera, diff_dir=args.diff_dir,
+        timeout=args.timeout, progress=progress,
+    )  # fmt: skip
+    if args.json:
+        for result in results:
+            print(result.to_json())
+    else:
+        print(summary_table(results))
+    return batch_exit_status(results)
+
+
+def run(args: argparse.Namespace) -> int:
+    from app.regression import RegressionError
+
+    if (args.session is None) == (args.batch is None):
+        raise RegressionError("give either one SESSION or --batch DIR.")
+    return _run_batch(args) if args.batch else _run_one(args)

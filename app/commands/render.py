@@ -1,0 +1,67 @@
+"""``edgedeform render SESSION.json -o OUT.png``: a deterministic off-screen render of a session's
+result (or of a mesh file as it is), for baselines and reports."""
+
+from __future__ import annotations
+
+import argparse
+
+from app.commands import MESH_SUFFIXES
+
+CAMERAS = ["iso", "front", "side", "top"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "render",
+        help="render a session's deformed mesh (or a mesh) to a PNG, off screen",
+        description="Re-run the deformation of SESSION.json and render the result off screen with "
+        "fixed lighting, background and a camera fitted to the undeformed mesh's bounds (so the "
+        "motion shows and images of one session line up). Given a mesh file instead of a "
+        "session, render the mesh as it is. The same input gives the same pixels on every run; "
+        "such an image is the baseline that `edgedeform check` compares with.",
+    )
+    parser.add_argument(
+        "input", metavar="SESSION", help=f"session file (.json), or a mesh ({MESH_SUFFIXES})"
+    )
+    parser.add_argument("-o", "--output", required=True, help="PNG to write")
+    parser.add_argument("--camera", default="iso", choices=CAMERAS, help="view (iso)")
+    parser.add_argument(
+        "--size", nargs=2, type=int, default=[800, 600], metavar=("W", "H"),
+        help="image size in pixels (800 600)",
+    )  # fmt: skip
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from app.regression import render_result
+    from core.errors import OutputError
+    from core.output import check_output_path
+
+    width, height = args.size
+    if width <= 0 or height <= 0 or width * height > 100_000_000:
+        raise OutputError(f"--size {width} {height} is not a usable image size.")
+    source = Path(args.input)
+    if source.suffix.lower() == ".json":
+        from core.session import build_deformer, load_session
+
+        session = load_session(source)
+        check_output_path(args.output, [session.mesh, source], (".png",))
+        deformer = build_deformer(session)
+        result = deformer.deform()
+        bounds = deformer.mesh.bounds
+        what = f"{source.name} ({deformer.n_nodes} nodes, {deformer.stats.stop_reason})"
+    else:
+        from core.intake import prepare_mesh, read_mesh
+
+        check_output_path(args.output, [source], (".png",))
+        result = read_mesh(source)
+        prepare_mesh(result, source=str(source))  # the same checks as for deforming it
+        bounds = result.bounds
+        what = source.name
+
+    written = render_result(result, args.output, reference_bounds=bounds, camera=args.camera,
+                            size=(width, height))  # fmt: skip
+    print(f"rendered {what}: wrote {written}")
+    return 0

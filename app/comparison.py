@@ -1,0 +1,444 @@
+"""``edgedeform compare``: the variants of the method on one set of constraints, against Open3D.
+
+For one session (a mesh, a node count and constraints) every variant — edge-collapse key points
+(the paper) or farthest-point nodes (Sumner), equal 1/K weights (the paper) or Sumner's, Euclidean
+or connectivity-aware ("graph") blending — is built at the session's node count, given the same
+constraints, solved from the identity and measured with ``app.quality``:
+
+- against Open3D's ARAP on the full mesh with the same constraints: each variant's fixed key
+  points' vertices held at rest and its moved ones at their targets (so one reference per set
+  of key points, i.e. per sampling mode), mean and max distance / bbox diagonal;
+- against Open3D's ARAP with the *whole regions* constrained (every vertex of F at rest, every
+  vertex of H at M p): the deformation the scenario asks for, the same for all variants;
+- local distortion against the rest shape (edge length, ARAP energy, normal deviation, area).
+
+The constraints come from the session's ``"scenario"`` object (``app.scenarios``), or, for a plain
+session, from its own key points (``regions_from_session``). Open3D's ARAP has no stopping test:
+it runs the given number of local/global iterations from the rest shape; the *drift* — the
+distance between the results after N/2 and N iterations — says how far from converged it is.
+
+"Best" variant: the one with the smallest mean distance to its ARAP reference.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app import quality
+from app.scenarios import (
+    Regions,
+    apply_to_deformer,
+    read_scenario_spec,
+    regions_from_session,
+    regions_from_spec,
+)
+
+DEFAULT_ARAP_ITERATIONS = 400
+QUICK_ARAP_ITERATIONS = 60
+
+
+@dataclass(frozen=True)
+class Variant:
+    sampling: str
+    weights: str
+    blending: str
+
+    @property
+    def name(self) -> str:
+        return f"{self.sampling}/{self.weights}/{self.blending}"
+
+    @property
+    def is_paper(self) -> bool:
+        return (self.sampling, self.weights, self.blending) == ("collapse", "uniform", "euclidean")
+
+
+# The paper's variant first, then every other combination.
+VARIANTS: tuple[Variant, ...] = tuple(
+    Variant(s, w, b)
+    for s in ("collapse", "farthest")
+    for w in ("uniform", "sumner")
+    for b in ("euclidean", "graph")
+)
+
+
+@dataclass
+class VariantRun:
+    """One variant's deformer, result (clean vertex order) and per-vertex ARAP energy."""
+
+    variant: Variant
+    deformer: Any
+    points: np.ndarray | None
+    energy: np.ndarray | None
+    row: dict[str, Any]
+
+
+@dataclass
+class CaseResult:
+    """Everything ``compare`` measured on one session: a JSON-able summary and the meshes."""
+
+    summary: dict[str, Any]
+    rest: Any  # PolyData of the clean rest mesh
+    runs: list[VariantRun]
+    view: str
+    up: str
+
+    @property
+    def paper(self) -> VariantRun | None:
+        return next((r for r in self.runs if r.variant.is_paper and r.points is not None), None)
+
+    @property
+    def best(self) -> VariantRun | None:
+        name = self.summary.get("best")
+        return next((r for r in self.runs if r.variant.name == name), None)
+
+
+def _log_default(message: str) -> None:
+    print(message, flush=True)
+
+
+def _arap(tri, ids, positions, iterations: int, drift: bool) -> tuple[np.ndarray, dict]:
+    start = time.perf_counter()
+    result = quality.arap_reference(tri.vertices, tri.faces, ids, positions, iterations)
+    info: dict[str, Any] = {
+        "constrained_vertices": int(len(ids)),
+        "iterations": int(iterations),
+        "seconds": round(time.perf_counter() - start, 2),
+    }
+    if drift and iterations >= 2:
+        half = quality.arap_reference(tri.vertices, tri.faces, ids, positions, iterations // 2)
+        moved = quality.reference_distance(result, half, tri.bbox_diagonal)
+        info["drift_mean"], info["drift_max"] = moved["mean"], moved["max"]
+    return result, info
+
+
+def compare_session(
+    session_path: str | os.PathLike,
+    *,
+    arap_iterations: int = DEFAULT_ARAP_ITERATIONS,
+    drift: bool = True,
+    region_reference: bool = True,
+    variants: Sequence[Variant] = VARIANTS,
+    log: Callable[[str], None] = _log_default,
+) -> CaseResult:
+    """Run every variant on the session's constraints and measure it (see the module)."""
+    import pyvista as pv
+
+    from core import Deformer
+    from core.errors import EdgeDeformError
+    from core.intake import read_mesh
+    from core.session import build_deformer, load_session
+
+    session_path = Path(session_path)
+    session = load_session(session_path)
+    spec = read_scenario_spec(session_path)
+    base = build_deformer(session)  # checks the mesh (hash, ids) and gives the plain regions
+    mesh = base.mesh
+    if spec is not None:
+        regions: Regions = regions_from_spec(spec, np.asarray(mesh.points, float), session_path.parent)
+    else:
+        regions = regions_from_session(session, base)
+        spec = {"name": session_path.stem, "title": session_path.stem, "view": "iso", "up": "z"}
+    tri = base.tri
+    diagonal = tri.bbox_diagonal
+    rest = tri.vertices
+    log(
+        f"{spec['name']}: {Path(session.mesh).name}, {len(rest)} vertices, {session.nodes} nodes; "
+        f"fixed region {int(regions.fixed.sum())} points, handle {int(regions.handle.sum())}"
+    )
+    references: dict[str, dict[str, Any]] = {}
+    reference_points: dict[str, np.ndarray] = {}
+    runs: list[VariantRun] = []
+    settings = dict(
+        nodes=session.nodes, k=session.k, w_reg=session.solver["w_reg"],
+        w_rot=session.solver["w_rot"], epsilon=session.solver["epsilon"],
+        max_iterations=int(session.solver["max_iterations"]),
+    )  # fmt: skip
+    for variant in variants:
+        start = time.perf_counter()
+        if variant.sampling == "collapse" and variant.blending == "euclidean" and (
+            variant.weights == session.weights
+        ):
+            deformer = base
+        else:
+            deformer = Deformer(
+                mesh, weights=variant.weights, sampling=variant.sampling,
+                blending=variant.blending, **settings,
+            )  # fmt: skip
+        build_s = time.perf_counter() - start
+        n_fixed, n_moved = apply_to_deformer(deformer, regions)
+        row: dict[str, Any] = {
+            "variant": variant.name, "sampling": variant.sampling, "weights": variant.weights,
+            "blending": variant.blending, "paper": variant.is_paper,
+            "fixed_nodes": n_fixed, "moved_nodes": n_moved, "build_s": round(build_s, 2),
+        }  # fmt: skip
+        if n_moved == 0:
+            row["error"] = "no key point lies in the handle region"
+            log(f"  {variant.name:32s} skipped: {row['error']}")
+            runs.append(VariantRun(variant, deformer, None, None, row))
+            continue
+        try:
+            result = deformer.deform()
+        except EdgeDeformError as exc:
+            row["error"] = str(exc)
+            log(f"  {variant.name:32s} failed: {exc}")
+            runs.append(VariantRun(variant, deformer, None, None, row))
+            continue
+        stats = deformer.stats
+        points = quality.clean_points(deformer, np.asarray(result.points, dtype=np.float64))
+        if variant.sampling not in references:
+            ids, positions = quality.keypoint_constraints(deformer)
+            log(f"  Open3D ARAP, {variant.sampling} key points ({len(ids)} constrained) …")
+            ref, info = _arap(tri, ids, positions, arap_iterations, drift)
+            info["distortion"], _ = quality.distortion(rest, ref, tri.faces)
+            references[variant.sampling] = info
+            reference_points[variant.sampling] = ref
+        summary, energy = quality.distortion(rest, points, tri.faces)
+        row.update(
+            iterations=stats.iterations, stop_reason=stats.stop_reason,
+            solve_ms=round(stats.solve_ms, 1), blend_ms=round(stats.blend_ms, 1),
+            reference=quality.reference_distance(points, reference_points[variant.sampling],
+                                                 diagonal),
+            distortion=summary,
+        )  # fmt: skip
+        runs.append(VariantRun(variant, deformer, points, energy, row))
+        log(
+            f"  {variant.name:32s} {n_fixed:3d} fixed {n_moved:3d} moved  vs ARAP "
+            f"{100 * row['reference']['mean']:.2f}% / {100 * row['reference']['max']:.2f}%  "
+            f"edge p95 {100 * summary['edge_p95']:.2f}%  ARAP energy {100 * summary['arap_mean']:.2f}%"
+        )
+    if region_reference:
+        ids, positions = regions.arap_constraints(tri)
+        log(f"  Open3D ARAP, whole regions ({len(ids)} constrained) …")
+        ref, info = _arap(tri, ids, positions, arap_iterations, drift=False)
+        info["distortion"], _ = quality.distortion(rest, ref, tri.faces)
+        references["regions"] = info
+        for run in runs:
+            if run.points is not None:
+                run.row["regions"] = quality.reference_distance(run.points, ref, diagonal)
+    done = [r for r in runs if r.points is not None]
+    best = min(done, key=lambda r: r.row["reference"]["mean"]) if done else None
+    summary = {
+        "name": spec["name"],
+        "title": spec.get("title", spec["name"]),
+        "session": str(session_path),
+        "mesh": Path(session.mesh).name,
+        "vertices": int(len(rest)),
+        "faces": int(len(tri.faces)),
+        "nodes": int(session.nodes),
+        "k": int(session.k),
+        "fixed_points": int(regions.fixed.sum()),
+        "handle_points": int(regions.handle.sum()),
+        "bbox_diagonal": diagonal,
+        "arap_iterations": int(arap_iterations),
+        "references": references,
+        "variants": [r.row for r in runs],
+        "best": best.variant.name if best else None,
+    }
+    rest_mesh = pv.PolyData.from_regular_faces(rest, tri.faces)
+    return CaseResult(summary, rest_mesh, runs, spec.get("view", "iso"), spec.get("up", "z"))
+
+
+# -- output -----------------------------------------------------------------------------------
+
+
+def _pct(value: float | None, digits: int = 2, signed: bool = False) -> str:
+    if value is None:
+        return "–"
+    return f"{100 * value:+.{digits}f}" if signed else f"{100 * value:.{digits}f}"
+
+
+TABLE_HEADER = (
+    "| variant | fixed / moved nodes | vs ARAP mean % | vs ARAP max % | vs regions mean % "
+    "| edge mean % | edge p95 % | ARAP energy mean % | ARAP energy p95 % | normal mean ° "
+    "| normal p95 ° | area Δ % | solve ms |"
+)
+TABLE_RULE = "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+
+
+def _distortion_cells(d: dict[str, float]) -> list[str]:
+    return [
+        _pct(d["edge_mean"]), _pct(d["edge_p95"]), _pct(d["arap_mean"]), _pct(d["arap_p95"]),
+        f"{d['normal_mean_deg']:.2f}", f"{d['normal_p95_deg']:.2f}",
+        _pct(d["area_change"], signed=True),
+    ]  # fmt: skip
+
+
+def markdown_table(summary: dict[str, Any]) -> str:
+    """The case's table: one row per variant (the paper's in bold, the best marked), then the
+    Open3D references' own distortion."""
+    lines = [TABLE_HEADER, TABLE_RULE]
+    for row in summary["variants"]:
+        name = f"`{row['variant']}`"
+        if row["paper"]:
+            name = f"**{name}** (paper)"
+        if row["variant"] == summary["best"]:
+            name += " ★"
+        nodes = f"{row['fixed_nodes']} / {row['moved_nodes']}"
+        if "error" in row:
+            lines.append(f"| {name} | {nodes} | {row['error']} |" + " |" * 10)
+            continue
+        regions = row.get("regions", {}).get("mean")
+        cells = [
+            name, nodes, _pct(row["reference"]["mean"]), _pct(row["reference"]["max"]),
+            _pct(regions), *_distortion_cells(row["distortion"]), f"{row['solve_ms']:.0f}",
+        ]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    labels = {
+        "collapse": "Open3D ARAP, collapse key points",
+        "farthest": "Open3D ARAP, farthest key points",
+        "regions": "Open3D ARAP, whole regions",
+    }
+    for key, info in summary["references"].items():
+        drift = ""
+        if "drift_mean" in info:
+            drift = f" (drift {_pct(info['drift_mean'], 3)} / {_pct(info['drift_max'], 2)})"
+        cells = [
+            f"*{labels.get(key, key)}*{drift}", f"{info['constrained_vertices']} vertices",
+            "0" if key != "regions" else "–", "0" if key != "regions" else "–",
+            "0" if key == "regions" else "–", *_distortion_cells(info["distortion"]),
+            f"{1000 * info['seconds']:.0f}",
+        ]  # fmt: skip
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def text_table(summary: dict[str, Any]) -> str:
+    """A plain-text table for the terminal."""
+    head = (
+        f"{'variant':34s} {'fix/mov':>8s} {'vsARAP%':>8s} {'max%':>7s} {'region%':>8s} "
+        f"{'edge%':>6s} {'e95%':>6s} {'arap%':>6s} {'a95%':>6s} {'nrm°':>6s} {'n95°':>6s} "
+        f"{'area%':>7s} {'ms':>6s}"
+    )
+    lines = [f"{summary['title']} — {summary['mesh']}, {summary['vertices']} vertices", head]
+    for row in summary["variants"]:
+        mark = (" P" if row["paper"] else "") + (" *" if row["variant"] == summary["best"] else "")
+        label = f"{row['variant']}{mark}"
+        nodes = f"{row['fixed_nodes']}/{row['moved_nodes']}"
+        if "error" in row:
+            lines.append(f"{label:34s} {nodes:>8s} {row['error']}")
+            continue
+        d = row["distortion"]
+        regions = row.get("regions", {}).get("mean")
+        lines.append(
+            f"{label:34s} {nodes:>8s} {_pct(row['reference']['mean']):>8s} "
+            f"{_pct(row['reference']['max']):>7s} {_pct(regions):>8s} {_pct(d['edge_mean']):>6s} "
+            f"{_pct(d['edge_p95']):>6s} {_pct(d['arap_mean']):>6s} {_pct(d['arap_p95']):>6s} "
+            f"{d['normal_mean_deg']:6.2f} {d['normal_p95_deg']:6.2f} "
+            f"{_pct(d['area_change'], signed=True):>7s} {row['solve_ms']:6.0f}"
+        )
+    for key, info in summary["references"].items():
+        d = info["distortion"]
+        drift = f" drift {_pct(info.get('drift_mean'), 3)}%" if "drift_mean" in info else ""
+        lines.append(
+            f"{'ARAP ' + key:34s} {info['constrained_vertices']:>8d} {'':>8s} {'':>7s} {'':>8s} "
+            f"{_pct(d['edge_mean']):>6s} {_pct(d['edge_p95']):>6s} {_pct(d['arap_mean']):>6s} "
+            f"{_pct(d['arap_p95']):>6s} {d['normal_mean_deg']:6.2f} {d['normal_p95_deg']:6.2f} "
+            f"{_pct(d['area_change'], signed=True):>7s} {1000 * info['seconds']:6.0f}{drift}"
+        )
+    lines.append("P = the paper's variant, * = best (smallest mean distance to its ARAP reference)")
+    return "\n".join(lines)
+
+
+def write_json(summary: dict[str, Any], path: str | os.PathLike) -> Path:
+    from core.output import write_text
+
+    return write_text(Path(path), json.dumps(summary, indent=2) + "\n")
+
+
+# -- figure -----------------------------------------------------------------------------------
+
+FIGURE_SIZE = (900, 300)
+COLORMAP = "viridis"
+
+
+def _camera(bounds, view: str, up: str, aspect: float):
+    from app.render import camera_for_bounds
+
+    position, focal, view_up = camera_for_bounds(bounds, view, aspect=aspect)
+    if up != "z" and view != "top":
+        view_up = tuple(float(v) for v in np.eye(3)["xyz".index(up)])
+    return position, focal, view_up
+
+
+def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) -> Path | None:
+    """Rest / paper variant / best variant side by side, the variants coloured by the per-vertex
+    ARAP energy a_i (one colour scale for both, 0 … the larger 95th percentile). Written
+    atomically; None when no variant ran."""
+    import pyvista as pv
+
+    from app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
+
+    paper, best = case.paper, case.best
+    shown = [r for r in (paper, best) if r is not None]
+    if not shown:
+        return None
+    if paper is not None and best is not None and paper.variant == best.variant:
+        shown = [paper]
+    path = Path(path)
+    width, height = (int(v) for v in size)
+    panels = 1 + len(shown)
+    rest = case.rest
+    all_points = np.vstack([rest.points] + [r.points for r in shown])
+    bounds = np.ravel(np.column_stack([all_points.min(axis=0), all_points.max(axis=0)]))
+    top = max(float(np.percentile(r.energy, 95)) for r in shown)
+    clim = (0.0, top if top > 0 else 1.0)
+    camera = _camera(bounds, case.view, case.up, aspect=(width / panels) / height)
+    plotter = pv.Plotter(
+        off_screen=True, window_size=[width, height], shape=(1, panels),
+        lighting="light kit", theme=pv.themes.Theme(), border=False,
+    )  # fmt: skip
+    try:
+        titles = ["rest"]
+        meshes: list[tuple[Any, np.ndarray | None]] = [(rest.copy(), None)]
+        for run in shown:
+            label = "paper" if run.variant.is_paper else "best"
+            if run is best and run is paper:
+                label = "paper = best"
+            mean = run.row["reference"]["mean"]
+            titles.append(f"{label}: {run.variant.name}\nvs ARAP {100 * mean:.2f}% of diagonal")
+            meshes.append((pv.PolyData.from_regular_faces(run.points, rest.regular_faces),
+                           run.energy))  # fmt: skip
+        for index, ((mesh, scalars), title) in enumerate(zip(meshes, titles, strict=True)):
+            plotter.subplot(0, index)
+            plotter.set_background(BACKGROUND)
+            kwargs: dict[str, Any] = dict(
+                smooth_shading=True, ambient=0.15, diffuse=0.8, specular=0.2,
+                specular_power=20.0, show_scalar_bar=False,
+            )  # fmt: skip
+            if scalars is None:
+                plotter.add_mesh(mesh, color=SURFACE_COLOR, **kwargs)
+            else:
+                mesh.point_data["ARAP energy"] = scalars
+                plotter.add_mesh(mesh, scalars="ARAP energy", cmap=COLORMAP, clim=clim, **kwargs)
+            plotter.add_text(title, position=(0.02, 0.86), viewport=True, font_size=7,
+                             color="black")  # fmt: skip
+            plotter.camera_position = camera
+            plotter.camera.view_angle = VIEW_ANGLE_DEG
+            plotter.reset_camera_clipping_range()
+        plotter.subplot(0, panels - 1)
+        plotter.add_scalar_bar(
+            title="ARAP energy a_i", n_labels=3, fmt="%.2f", color="black", vertical=False,
+            position_x=0.2, position_y=0.03, width=0.6, height=0.08, title_font_size=9,
+            label_font_size=8,
+        )  # fmt: skip
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".png", dir=path.parent)
+        os.close(fd)
+        try:
+            plotter.screenshot(tmp_name, return_img=False)
+            os.replace(tmp_name, path)
+        except BaseException:
+            Path(tmp_name).unlink(missing_ok=True)
+            raise
+    finally:
+        plotter.close()
+    return path

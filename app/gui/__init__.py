@@ -1,0 +1,16 @@
+"""edgedeform's interactive editor (Qt, pyvistaqt).
+
+Modules, from the bottom up:
+
+``state``        the GUI's own files: recovery session, recent files (no Qt)
+``model``        the editing model: constraints, undo history, dirty flag, autosave (no Qt)
+``scene``        actors in the 3-D view: surface, node spheres, graph lines, legend, overlays
+``live``         live drag frames with coalescing, on the GUI thread or in a worker
+``interaction``  picking and dragging nodes (VTK interactor style) and the editor glue
+``workers``      graph building in a thread with progress and Cancel
+``panel``        the side panel's widgets
+``window``       the main window: menus, tool bar, status bar, dialogs
+``main``         ``run``: the QApplication for ``edgedeform gui``
+
+Importing this package imports no Qt; ``app.gui.model`` and ``app.gui.state`` never do.
+"""

@@ -1,0 +1,277 @@
+"""Picking and dragging key points with the mouse; the camera keeps the rest of the mouse.
+
+:class:`NodeInteractorStyle` is VTK's trackball-camera style with the button handlers replaced:
+a left or right press is first offered to the :class:`NodeEditor`, which picks the node sphere
+under the pointer (``Scene.node_at``). On a node, the press is the editor's:
+
+* left press and release within ``CLICK_TOLERANCE_PX``: toggle fixed;
+* left press, move, release: drag the node in the plane through it that faces the camera —
+  every move maps the pointer to that plane and asks :class:`LiveDrag` for a frame (coalesced),
+  the release records one undo step and shows the exact (cold-solved) result;
+* right press: release the node (free it).
+
+Anywhere else the event goes to the camera unchanged (left rotate, middle pan, right or wheel
+zoom). The plane math: at the press the plane through the node's drawn centre with the view
+direction as normal is fixed; every pointer position is cast as a ray (through the near and far
+clipping planes) and met with that plane, and the node moves by the difference from where the
+press ray met it: ``target = anchor + hit(x, y) − hit(x₀, y₀)``. The pointer therefore keeps its
+grip on the sphere, and the plane stays put while the clipping range follows the deforming mesh.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+from PySide6.QtCore import QObject, Signal
+from pyvista.plotting.render_window_interactor import (
+    InteractorStyleTrackballCamera,
+    RenderWindowInteractor,
+)
+
+from app.gui.live import LiveDrag
+from app.gui.model import EditModel, Frame
+from app.gui.scene import Scene
+
+CLICK_TOLERANCE_PX = 4
+FPS_WINDOW_S = 1.0
+
+
+class NodeInteractorStyle(InteractorStyleTrackballCamera):
+    """Trackball camera, except for presses that start on a node sphere."""
+
+    def __init__(
+        self, render_window_interactor: RenderWindowInteractor, editor: NodeEditor
+    ) -> None:
+        super().__init__(render_window_interactor)
+        self.editor = editor
+        self._node: int | None = None  # left press on this node
+        self._press_xy = (0, 0)
+        self._dragging = False
+        self._right_on_node = False
+        self.add_observer("MouseMoveEvent", self._on_move)
+        self.add_observer("RightButtonPressEvent", self._on_right_press)
+        self.add_observer("RightButtonReleaseEvent", self._on_right_release)
+        self.add_observer("CharEvent", lambda *_: None)  # no VTK key bindings ('q', 'w', 'e', …)
+
+    def _xy(self) -> tuple[int, int]:
+        x, y = self.GetInteractor().GetEventPosition()
+        return int(x), int(y)
+
+    # pyvista's capture mixin routes the left button here.
+    def _press(self, *_) -> None:
+        x, y = self._xy()
+        node = self.editor.node_at(x, y)
+        if node is None:
+            self.OnLeftButtonDown()
+            return
+        self._node, self._press_xy, self._dragging = node, (x, y), False
+
+    def _on_move(self, *_) -> None:
+        if self._node is None:
+            self.OnMouseMove()
+            return
+        x, y = self._xy()
+        if not self._dragging:
+            if max(abs(x - self._press_xy[0]), abs(y - self._press_xy[1])) <= CLICK_TOLERANCE_PX:
+                return
+            self._dragging = self.editor.begin_drag(self._node, *self._press_xy)
+            if not self._dragging:
+                self._node = None
+                return
+        self.editor.drag(x, y)
+
+    def _release(self, *_) -> None:
+        if self._node is None:
+            self.OnLeftButtonUp()
+            return
+        node, dragging = self._node, self._dragging
+        self._node, self._dragging = None, False
+        if dragging:
+            self.editor.drag(*self._xy())
+            self.editor.end_drag()
+        else:
+            self.editor.click_node(node)
+
+    def _on_right_press(self, *_) -> None:
+        node = None if self._node is not None else self.editor.node_at(*self._xy())
+        if node is None:
+            self._right_on_node = self._node is not None
+            if not self._right_on_node:
+                self.OnRightButtonDown()
+            return
+        self._right_on_node = True
+        self.editor.release_node(node)
+
+    def _on_right_release(self, *_) -> None:
+        if self._right_on_node:
+            self._right_on_node = False
+            return
+        self.OnRightButtonUp()
+
+    def cancel(self) -> None:
+        """Forget a press in progress (the editor cancels its drag itself)."""
+        self._node, self._dragging = None, False
+
+
+class NodeEditor(QObject):
+    """Connects picks and drags to the model, the live solver and the scene.
+
+    Signals
+    -------
+    frame_shown(Frame, float)
+        After a frame was drawn, with the render time in ms.
+    error(str)
+        A user-facing message (an edit the model refused).
+    """
+
+    frame_shown = Signal(object, float)
+    error = Signal(str)
+
+    def __init__(
+        self, model: EditModel, scene: Scene, live: LiveDrag, parent: QObject | None = None
+    ) -> None:
+        super().__init__(parent)
+        self.model = model
+        self.scene = scene
+        self.live = live
+        self.enabled = True
+        self.last_node: int | None = None
+        self.frame_log: list[dict[str, float]] = []  # one entry per drawn live frame
+        self._frame_times: deque[float] = deque()
+        self._drag: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._drag_states: np.ndarray | None = None
+        self.fps = 0.0
+        live.frame_ready.connect(self._show_live)
+        live.failed.connect(self.error)
+        model.subscribe(self._on_model)
+
+    # -- model events ---------------------------------------------------------------------------
+
+    def _on_model(self, event: str) -> None:
+        if event == "mesh":
+            self.scene.set_mesh(self.model.mesh, self.model.rest_frame())
+            self.scene.reset_camera()
+            self.render()
+        elif event == "graph":
+            d = self.model.deformer
+            self.scene.set_graph(d.rest_positions, d.graph_edges, d.tri.bbox_diagonal)
+            self.show_exact()
+        elif event == "constraints":
+            self.show_exact()
+
+    def show_exact(self) -> Frame | None:
+        """Solve cold, draw the result and the node states."""
+        if self.model.deformer is None or self.model.dragging:
+            return None
+        frame = self.model.exact_frame()
+        self.scene.update(frame)
+        self.scene.set_node_states(self.model.deformer.node_state())
+        self.frame_shown.emit(frame, self.render())
+        return frame
+
+    def render(self) -> float:
+        """Render now; the time it took in ms."""
+        start = time.perf_counter()
+        self.scene.plotter.render()
+        return (time.perf_counter() - start) * 1e3
+
+    # -- NodeInteractorStyle's handler ----------------------------------------------------------
+
+    def node_at(self, x: int, y: int) -> int | None:
+        """Node under display (x, y) when editing is possible, else None."""
+        if not self.enabled or self.model.deformer is None or self.model.dragging:
+            return None
+        return self.scene.node_at(x, y)
+
+    def click_node(self, node: int) -> None:
+        self.last_node = node
+        self._edit(self.model.toggle_fixed, node)
+
+    def release_node(self, node: int) -> None:
+        self.last_node = node
+        self._edit(self.model.release, node)
+
+    def _edit(self, verb, node: int) -> None:
+        try:
+            verb(self.model.node_vertex_id(node))
+        except Exception as exc:  # noqa: BLE001 - shown to the user, the scene stays as it was
+            self.error.emit(str(exc))
+
+    def begin_drag(self, node: int, x: int, y: int) -> bool:
+        """Start dragging ``node`` grabbed at display (x, y); False when it cannot be."""
+        anchor = self.scene.node_points[node]
+        normal = self.scene.view_direction()
+        grab = self.scene.pointer_on_plane(x, y, anchor, normal)
+        if grab is None:
+            return False
+        try:
+            self.live.begin(self.model.node_vertex_id(node))
+        except Exception as exc:  # noqa: BLE001
+            self.error.emit(str(exc))
+            return False
+        self.last_node = node
+        self._drag = (node, anchor, normal, grab)
+        self._drag_states = self.model.deformer.node_state()
+        self._drag_states[node] = 2
+        self.scene.set_node_states(self._drag_states)
+        self._frame_times.clear()
+        self.fps = 0.0
+        return True
+
+    def drag_target(self, x: int, y: int) -> np.ndarray | None:
+        """World target of the dragged node for the pointer at display (x, y)."""
+        _, anchor, normal, grab = self._drag
+        hit = self.scene.pointer_on_plane(x, y, anchor, normal)
+        return None if hit is None else anchor + (hit - grab)
+
+    def drag(self, x: int, y: int) -> None:
+        if self._drag is not None:
+            target = self.drag_target(x, y)
+            if target is not None:
+                self.live.request(target)
+
+    def end_drag(self) -> None:
+        if self._drag is None:
+            return
+        self._drag = None
+        try:
+            change = self.live.finish()
+        except Exception as exc:  # noqa: BLE001
+            self.error.emit(str(exc))
+            self.live.cancel()
+            change = None
+        if change is None:  # nothing recorded: draw the state as it is
+            self.show_exact()
+
+    def cancel_drag(self) -> None:
+        """Abandon a drag in progress (Esc)."""
+        if self._drag is None:
+            return
+        self._drag = None
+        self.live.cancel()
+        self.show_exact()
+
+    @property
+    def dragging(self) -> bool:
+        return self._drag is not None
+
+    def _show_live(self, frame: Frame) -> None:
+        if self._drag is None:
+            return
+        self.scene.update(frame)
+        render_ms = self.render()
+        now = time.perf_counter()
+        self._frame_times.append(now)
+        while self._frame_times and now - self._frame_times[0] > FPS_WINDOW_S:
+            self._frame_times.popleft()
+        if len(self._frame_times) > 1:
+            self.fps = (len(self._frame_times) - 1) / (self._frame_times[-1] - self._frame_times[0])
+        s = frame.stats
+        self.frame_log.append({
+            "solve_ms": s.solve_ms, "blend_ms": s.blend_ms, "normals_ms": frame.normals_ms,
+            "render_ms": render_ms, "iterations": s.iterations,
+            "frame_ms": s.solve_ms + s.blend_ms + frame.normals_ms + render_ms,
+        })  # fmt: skip
+        self.frame_shown.emit(frame, render_ms)

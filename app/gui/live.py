@@ -1,0 +1,163 @@
+"""Live deformation during a drag, with coalescing: the newest pointer position always wins.
+
+Mouse moves only store the latest target. At most one frame is in flight: when it is done the
+next one starts from whatever target is newest then, so a slow solve skips positions instead of
+queueing them and the mesh never trails the pointer by more than one frame.
+
+Two ways to compute a frame (``mode``):
+
+``"sync"``
+    On the GUI thread, from a zero-delay timer (input events that arrived meanwhile are handled
+    first, and just overwrite the target).
+``"thread"``
+    In one worker thread; the GUI thread only draws finished frames and keeps handling input
+    while the next one is computed. The worker touches only the deformer
+    (``EditModel.live_frame``); the GUI thread waits for it before ending the drag.
+``"auto"`` (default)
+    Starts synchronously and switches to the worker for the rest of the drag as soon as a frame's
+    solve and blend take longer than ``budget_ms``.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import Future, ThreadPoolExecutor
+
+import numpy as np
+from PySide6.QtCore import QObject, QTimer, Signal, Slot
+
+from app.gui.model import Change, EditModel, Frame
+
+LIVE_MODES = ("auto", "sync", "thread")
+FRAME_BUDGET_MS = 25.0
+
+
+class LiveDrag(QObject):
+    """Coalescing driver of ``EditModel.live_frame`` for one drag at a time."""
+
+    frame_ready = Signal(object)  # Frame
+    failed = Signal(str)
+    _worker_done = Signal(int, object)  # generation, Future
+
+    def __init__(
+        self, model: EditModel, parent: QObject | None = None, *, mode: str = "auto",
+        budget_ms: float = FRAME_BUDGET_MS,
+    ) -> None:  # fmt: skip
+        super().__init__(parent)
+        if mode not in LIVE_MODES:
+            raise ValueError(f"mode must be one of {LIVE_MODES}, not {mode!r}")
+        self.model = model
+        self.mode = mode
+        self.budget_ms = float(budget_ms)
+        self.threaded = False
+        self.frames_computed = 0
+        self.targets_received = 0
+        self._generation = 0
+        self._latest: np.ndarray | None = None
+        self._busy = False
+        self._future: Future | None = None
+        self._executor: ThreadPoolExecutor | None = None
+        self._worker_done.connect(self._on_worker_done)
+
+    @property
+    def active(self) -> bool:
+        return self.model.dragging
+
+    def begin(self, vertex_id: int) -> None:
+        """Start a drag of a key point."""
+        self.model.begin_drag(vertex_id)
+        self._generation += 1
+        self._latest = None
+        self._busy = False
+        self.threaded = self.mode == "thread"
+        self.frames_computed = 0
+        self.targets_received = 0
+
+    def request(self, target: np.ndarray) -> None:
+        """Ask for a frame with the dragged node at ``target``; replaces any pending target."""
+        if not self.model.dragging:
+            return
+        self._latest = np.asarray(target, dtype=np.float64).copy()
+        self.targets_received += 1
+        self._kick()
+
+    def finish(self) -> Change | None:
+        """End the drag at the newest target: one undo step (None when nothing moved)."""
+        self._settle()
+        if self._latest is not None:
+            self.model.drag_to(self._latest)
+            self._latest = None
+        return self.model.end_drag()
+
+    def cancel(self) -> None:
+        """Abandon the drag; the node goes back to what it was."""
+        self._settle()
+        self._latest = None
+        self.model.cancel_drag()
+
+    def shutdown(self) -> None:
+        """Stop the worker thread (call before the window goes away)."""
+        self._settle()
+        if self._executor is not None:
+            self._executor.shutdown(wait=True)
+            self._executor = None
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _settle(self) -> None:
+        """Wait for a frame in flight and drop every result not yet drawn."""
+        if self._future is not None:
+            try:
+                self._future.result()
+            except Exception:  # noqa: BLE001 - the drag is ending; its last frame does not matter
+                pass
+            self._future = None
+        self._generation += 1
+        self._busy = False
+
+    def _kick(self) -> None:
+        if self._busy or self._latest is None:
+            return
+        self._busy = True
+        if self.threaded:
+            target, self._latest = self._latest, None
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live-drag")
+            generation = self._generation
+            future = self._executor.submit(self.model.live_frame, target)
+            self._future = future
+            future.add_done_callback(lambda done: self._worker_done.emit(generation, done))
+        else:
+            QTimer.singleShot(0, self._run_sync)
+
+    @Slot()
+    def _run_sync(self) -> None:
+        self._busy = False
+        if not self.model.dragging or self._latest is None:
+            return
+        target, self._latest = self._latest, None
+        try:
+            frame = self.model.live_frame(target)
+        except Exception as exc:  # noqa: BLE001 - reported, the drag goes on
+            self.failed.emit(str(exc))
+            return
+        self._after_frame(frame)
+
+    @Slot(int, object)
+    def _on_worker_done(self, generation: int, future: Future) -> None:
+        if generation != self._generation:
+            return  # a result of an ended drag
+        self._future = None
+        self._busy = False
+        exc = future.exception()
+        if exc is not None:
+            self.failed.emit(str(exc))
+            return
+        self._after_frame(future.result())
+
+    def _after_frame(self, frame: Frame) -> None:
+        self.frames_computed += 1
+        cost = frame.stats.solve_ms + frame.stats.blend_ms + frame.normals_ms
+        if self.mode == "auto" and not self.threaded and cost > self.budget_ms:
+            self.threaded = True
+        self.frame_ready.emit(frame)
+        self._kick()

@@ -1,0 +1,713 @@
+"""The main window: menus, tool bar, side panel, status bar, dialogs, and the wiring between them.
+
+The window owns an :class:`~app.gui.model.EditModel` (the document), a
+:class:`~app.gui.scene.Scene` on a pyvistaqt ``QtInteractor`` (the view), a
+:class:`~app.gui.interaction.NodeEditor` with its interactor style (mouse → model), and at most one
+:class:`~app.gui.workers.TaskThread` (graph building). Every slot that can fail on user input is
+wrapped by :func:`guarded`: a typed error becomes a one-sentence dialog, never a crash.
+"""
+
+from __future__ import annotations
+
+import functools
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from PySide6.QtCore import Qt, Slot
+from PySide6.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
+from PySide6.QtWidgets import (
+    QApplication,
+    QDockWidget,
+    QFileDialog,
+    QLabel,
+    QMainWindow,
+    QMessageBox,
+    QWidget,
+)
+from pyvistaqt import QtInteractor
+
+from app.gui.interaction import NodeEditor, NodeInteractorStyle
+from app.gui.live import LiveDrag
+from app.gui.model import EditModel, Frame, GraphSettings
+from app.gui.panel import SidePanel
+from app.gui.scene import HELP_TEXT, Scene
+from app.gui.state import add_recent, clear_recovery, load_recent, read_recovery, recovery_path
+from app.gui.workers import TaskThread
+from core.errors import EdgeDeformError, OutputError
+from core.intake import MESH_EXTENSIONS, read_mesh
+from core.output import MESH_OUTPUT_EXTENSIONS, write_atomically, write_mesh
+from core.session import build_deformer, load_session
+
+TITLE = "edgedeform"
+SAMPLE_DIR = Path(__file__).resolve().parents[2] / "sample_meshes"
+MESH_FILTER = "Meshes (" + " ".join(f"*{e}" for e in MESH_EXTENSIONS) + ");;All files (*)"
+OUTPUT_FILTER = ";;".join(f"{e[1:].upper()} (*{e})" for e in MESH_OUTPUT_EXTENSIONS)
+SESSION_FILTER = "Sessions (*.json);;All files (*)"
+PNG_FILTER = "PNG images (*.png)"
+
+
+def _sentence(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
+        return f"{exc.strerror}: {exc.filename}"
+    return " ".join(str(exc).split()) or exc.__class__.__name__
+
+
+def guarded(method: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn any exception of a slot into an error dialog (typed errors without a traceback)."""
+
+    @functools.wraps(method)
+    def wrapper(self: MainWindow, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return method(self, *args, **kwargs)
+        except (EdgeDeformError, OSError) as exc:
+            self.show_error(_sentence(exc))
+        except Exception as exc:  # noqa: BLE001 - a bug; keep the window and the user's work
+            traceback.print_exc()
+            self.show_error(f"unexpected error: {_sentence(exc)}")
+        return None
+
+    return wrapper
+
+
+def sample_meshes() -> list[Path]:
+    """Mesh files in the repository's ``sample_meshes`` folder."""
+    if not SAMPLE_DIR.is_dir():
+        return []
+    return sorted(p for p in SAMPLE_DIR.iterdir() if p.suffix.lower() in MESH_EXTENSIONS)
+
+
+class MainWindow(QMainWindow):
+    """edgedeform's interactive editor.
+
+    Parameters
+    ----------
+    live_mode : {"auto", "sync", "thread"}
+        How drag frames are computed (see :mod:`app.gui.live`).
+    recovery_file : path, optional
+        Autosave target; default ``app.gui.state.recovery_path()``.
+    """
+
+    def __init__(
+        self,
+        live_mode: str = "auto",
+        recovery_file: Path | None = None,
+        parent: QWidget | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.setWindowTitle(TITLE)
+        self.setAcceptDrops(True)
+        self.recovery_file = recovery_path() if recovery_file is None else recovery_file
+        self.model = EditModel(self.recovery_file)
+        self.plotter = QtInteractor(self, off_screen=False, auto_update=False, multi_samples=0)
+        self.plotter.setAcceptDrops(False)  # drops go to the window, which opens them properly
+        self.plotter.iren.clear_key_event_callbacks()  # no pyvista key bindings; Qt actions rule
+        self.setCentralWidget(self.plotter)
+        self.scene = Scene(self.plotter)
+        self.live = LiveDrag(self.model, self, mode=live_mode)
+        self.editor = NodeEditor(self.model, self.scene, self.live, self)
+        self.style = NodeInteractorStyle(self.plotter.iren, self.editor)
+        self.plotter.iren.style = self.style
+        self.panel = SidePanel()
+        dock = QDockWidget("Controls", self)
+        dock.setObjectName("controls")
+        dock.setWidget(self.panel)
+        dock.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable)
+        self.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, dock)
+        self.task: TaskThread | None = None
+        self._task_success: Callable[[Any], None] | None = None
+        self._closing = False
+        self._build_actions()
+        self._build_menus()
+        self._build_toolbar()
+        self._build_status_bar()
+        self._connect_panel()
+        self.model.subscribe(self._on_model)
+        self.editor.frame_shown.connect(self._on_frame)
+        self.editor.error.connect(self.show_error)
+        self.resize(1200, 800)
+        self._update_ui()
+
+    # -- construction ---------------------------------------------------------------------------
+
+    def _action(self, text: str, slot: Callable[[], Any], shortcut=None, tip: str = "",
+                checkable: bool = False) -> QAction:  # fmt: skip
+        action = QAction(text, self)
+        if shortcut is not None:
+            shortcuts = shortcut if isinstance(shortcut, list) else [shortcut]
+            action.setShortcuts([QKeySequence(s) for s in shortcuts])
+        if tip:
+            action.setStatusTip(tip)
+            action.setToolTip(tip)
+        action.setCheckable(checkable)
+        if checkable:
+            action.toggled.connect(slot)
+        else:
+            action.triggered.connect(lambda _checked=False: slot())
+        return action
+
+    def _build_actions(self) -> None:
+        a = self._action
+        self.act_open = a("&Open mesh…", self.open_dialog, QKeySequence.StandardKey.Open,
+                          "Open an STL, PLY, OBJ, VTK, VTP or OFF file")  # fmt: skip
+        self.act_save_mesh = a("&Save deformed mesh as…", self.save_mesh_dialog, "Ctrl+S",
+                               "Write the deformed mesh (never onto the input)")  # fmt: skip
+        self.act_save_session = a("Save s&ession as…", self.save_session_dialog, "Ctrl+Shift+S",
+                                  "Write mesh, settings and constraints as a session")  # fmt: skip
+        self.act_load_session = a("&Load session…", self.load_session_dialog, "Ctrl+Shift+O",
+                                  "Open a session made here or by hand")  # fmt: skip
+        self.act_screenshot = a("Export screens&hot…", self.screenshot_dialog, "Ctrl+E",
+                                "Save the 3-D view as a PNG")  # fmt: skip
+        self.act_quit = a("&Quit", self.close, QKeySequence.StandardKey.Quit)
+        self.act_undo = a("&Undo", self.undo, ["Ctrl+Z"])
+        self.act_redo = a("&Redo", self.redo, ["Ctrl+Shift+Z", "Ctrl+Y"])
+        self.act_release = a("Re&lease last node", self.release_last, "Delete",
+                             "Free the node clicked or dragged last")  # fmt: skip
+        self.act_reset_all = a("Reset &all constraints", self.reset_all, "Ctrl+Shift+R",
+                               "Free every node (undoable)")  # fmt: skip
+        self.act_build = a("&Build graph", self.build_graph, "Ctrl+B",
+                           "Build key points and graph with the panel's settings")  # fmt: skip
+        self.act_cancel = a("&Cancel", self.cancel, "Esc", "Cancel the build or the drag")
+        self.act_lines = a("Graph &lines", self.set_lines_visible, "G", checkable=True)
+        self.act_lines.setChecked(True)
+        self.act_see_through = a("&See-through surface", self.set_see_through, "T", checkable=True)
+        self.act_help_overlay = a("&Help overlay", self.set_help_visible, "F1", checkable=True)
+        self.act_help_overlay.setChecked(True)
+        self.act_reset_camera = a("Reset &camera", self.reset_camera, "Home")
+        self.act_help = a("&Interaction…", self.show_help)
+        self.act_about = a("&About", self.show_about)
+
+    def _build_menus(self) -> None:
+        bar = self.menuBar()
+        file = bar.addMenu("&File")
+        file.addAction(self.act_open)
+        self.recent_menu = file.addMenu("Open &recent")
+        self.recent_menu.aboutToShow.connect(self._fill_recent_menu)
+        self.samples_menu = file.addMenu("Sample &meshes")
+        for path in sample_meshes():
+            action = self.samples_menu.addAction(path.name)
+            action.triggered.connect(lambda _checked=False, p=path: self.open_mesh(p))
+        self.samples_menu.setEnabled(bool(sample_meshes()))
+        file.addSeparator()
+        for action in (self.act_save_mesh, self.act_save_session, self.act_load_session,
+                       self.act_screenshot):  # fmt: skip
+            file.addAction(action)
+        file.addSeparator()
+        file.addAction(self.act_quit)
+        edit = bar.addMenu("&Edit")
+        for action in (self.act_undo, self.act_redo, self.act_release, self.act_reset_all,
+                       self.act_cancel):  # fmt: skip
+            edit.addAction(action)
+        graph = bar.addMenu("&Graph")
+        graph.addAction(self.act_build)
+        graph.addAction(self.act_cancel)
+        view = bar.addMenu("&View")
+        for action in (self.act_lines, self.act_see_through, self.act_help_overlay,
+                       self.act_reset_camera):  # fmt: skip
+            view.addAction(action)
+        help_menu = bar.addMenu("&Help")
+        help_menu.addAction(self.act_help)
+        help_menu.addAction(self.act_about)
+
+    def _build_toolbar(self) -> None:
+        tools = self.addToolBar("Main")
+        tools.setObjectName("main-toolbar")
+        for action in (self.act_open, self.act_save_mesh, self.act_save_session, None,
+                       self.act_undo, self.act_redo, self.act_reset_all, None,
+                       self.act_build, self.act_lines, self.act_reset_camera):  # fmt: skip
+            if action is None:
+                tools.addSeparator()
+            else:
+                tools.addAction(action)
+
+    def _build_status_bar(self) -> None:
+        status = self.statusBar()
+        self.mesh_label = QLabel("no mesh")
+        self.graph_label = QLabel("")
+        self.solve_label = QLabel("")
+        self.fps_label = QLabel("")
+        for label in (self.mesh_label, self.graph_label, self.solve_label, self.fps_label):
+            status.addPermanentWidget(label)
+
+    def _connect_panel(self) -> None:
+        p = self.panel
+        p.open_button.clicked.connect(self.open_dialog)
+        p.build_button.clicked.connect(self.build_graph)
+        p.cancel_button.clicked.connect(self.cancel)
+        p.show_lines.toggled.connect(self.act_lines.setChecked)
+        self.act_lines.toggled.connect(p.show_lines.setChecked)
+        p.see_through.toggled.connect(self.act_see_through.setChecked)
+        self.act_see_through.toggled.connect(p.see_through.setChecked)
+        p.show_help.toggled.connect(self.act_help_overlay.setChecked)
+        self.act_help_overlay.toggled.connect(p.show_help.setChecked)
+        p.undo_button.clicked.connect(self.undo)
+        p.redo_button.clicked.connect(self.redo)
+        p.reset_button.clicked.connect(self.reset_all)
+
+    # -- start-up -------------------------------------------------------------------------------
+
+    @guarded
+    def start(self, mesh: str | Path | None = None, session: str | Path | None = None) -> None:
+        """What ``edgedeform gui`` does once the window shows: recovery offer, then the file."""
+        if self.offer_recovery():
+            return
+        if session is not None:
+            self.load_session(session)
+        elif mesh is not None:
+            self.open_mesh(mesh)
+
+    def offer_recovery(self) -> bool:
+        """Offer to restore an unsaved session left by a run that did not end normally."""
+        try:
+            found = read_recovery(self.recovery_file)
+        except EdgeDeformError as exc:
+            clear_recovery(self.recovery_file)
+            self.statusBar().showMessage(f"discarded a broken recovery file ({exc})", 8000)
+            return False
+        if found is None:
+            return False
+        session, written = found
+        n = len(session.fixed) + len(session.moved)
+        answer = QMessageBox.question(
+            self, TITLE,
+            f"The last session ({Path(session.mesh).name}, {n} constrained nodes, saved "
+            f"{written or 'earlier'}) was not saved. Restore it?",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.Yes,
+        )  # fmt: skip
+        if answer != QMessageBox.StandardButton.Yes:
+            clear_recovery(self.recovery_file)
+            return False
+        self._start_session(session, path=None, saved=False, label="restoring the last session")
+        return True
+
+    # -- files ----------------------------------------------------------------------------------
+
+    def _start_folder(self) -> str:
+        path = self.model.mesh_path
+        return str(path.parent) if path is not None else str(Path.cwd())
+
+    @guarded
+    def open_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(self, "Open mesh", self._start_folder(), MESH_FILTER)
+        if path:
+            self.open_mesh(path)
+
+    @guarded
+    def open_mesh(self, path: str | Path, build: bool = True) -> bool:
+        """Open a mesh file (a ``.json`` is loaded as a session) and build its graph."""
+        path = Path(path)
+        if path.suffix.lower() == ".json":
+            return self.load_session(path)
+        if not self._confirm_discard("open another mesh"):
+            return False
+        QApplication.setOverrideCursor(Qt.CursorShape.WaitCursor)
+        try:
+            mesh = read_mesh(path)  # MeshReadError before anything changes
+            self._stop_task()
+            self.model.open_mesh(mesh, path)
+        finally:
+            QApplication.restoreOverrideCursor()
+        add_recent(path)
+        self.statusBar().showMessage(f"opened {path}", 5000)
+        if build:
+            self.build_graph()
+        return True
+
+    def _fill_recent_menu(self) -> None:
+        self.recent_menu.clear()
+        recent = load_recent()
+        for path in recent:
+            action = self.recent_menu.addAction(str(path))
+            action.triggered.connect(lambda _checked=False, p=path: self.open_mesh(p))
+        if not recent:
+            self.recent_menu.addAction("(none)").setEnabled(False)
+
+    @guarded
+    def save_mesh_dialog(self) -> None:
+        self._require_graph()
+        source = self.model.mesh_path
+        suggestion = source.with_name(f"{source.stem}_deformed{source.suffix.lower() or '.ply'}")
+        path, _ = QFileDialog.getSaveFileName(
+            self, "Save deformed mesh", str(suggestion), OUTPUT_FILTER
+        )
+        if path:
+            self.save_mesh(path)
+
+    @guarded
+    def save_mesh(self, path: str | Path) -> Path:
+        """Write the deformed mesh atomically (refuses to overwrite the input)."""
+        self._require_graph()
+        path = Path(path)
+        if not path.suffix:
+            path = path.with_suffix(".ply")
+        mesh = self.model.deformed_mesh()
+        written = write_mesh(mesh, path, protected=[self.model.mesh_path])
+        self.editor.show_exact()
+        self.statusBar().showMessage(f"saved {written}", 5000)
+        return written
+
+    @guarded
+    def save_session_dialog(self) -> bool:
+        if self.model.mesh_path is None:
+            raise EdgeDeformError("there is nothing to save; open a mesh first.")
+        default = self.model.session_path or self.model.mesh_path.with_suffix(".json")
+        path, _ = QFileDialog.getSaveFileName(self, "Save session", str(default), SESSION_FILTER)
+        if not path:
+            return False
+        return self.save_session(path) is not None
+
+    @guarded
+    def save_session(self, path: str | Path) -> Path:
+        """Write the session (mesh, settings, constraints) atomically."""
+        self._require_idle()
+        path = Path(path)
+        if not path.suffix:
+            path = path.with_suffix(".json")
+        if self.model.mesh_path is not None and path.resolve() == self.model.mesh_path.resolve():
+            raise OutputError(f"refusing to overwrite the input {path}; choose another name.")
+        written = self.model.save_session(path)
+        add_recent(written)
+        self.statusBar().showMessage(f"saved session {written}", 5000)
+        return written
+
+    @guarded
+    def load_session_dialog(self) -> None:
+        path, _ = QFileDialog.getOpenFileName(
+            self, "Load session", self._start_folder(), SESSION_FILTER
+        )
+        if path:
+            self.load_session(path)
+
+    @guarded
+    def load_session(self, path: str | Path) -> bool:
+        """Load a session: its mesh, graph settings and constraints (built in the worker)."""
+        session = load_session(path)  # SessionError before anything changes
+        if not self._confirm_discard("load a session"):
+            return False
+        self._start_session(session, path=Path(path), saved=True, label="loading the session")
+        add_recent(path)
+        return True
+
+    def _start_session(self, session, path: Path | None, saved: bool, label: str) -> None:
+        def done(deformer) -> None:
+            self.model.adopt_session(session, deformer, path=path, saved=saved)
+            self.panel.show_settings(self.model.settings)
+            self.scene.reset_camera()
+            self.editor.render()
+            self.statusBar().showMessage(f"{label}: done", 5000)
+
+        self._stop_task()
+        self._start_task(lambda progress: build_deformer(session, progress), label, done)
+
+    @guarded
+    def screenshot_dialog(self) -> None:
+        path, _ = QFileDialog.getSaveFileName(
+            self, "Export screenshot", self._start_folder(), PNG_FILTER
+        )
+        if path:
+            self.export_screenshot(path)
+
+    @guarded
+    def export_screenshot(self, path: str | Path) -> Path:
+        """Write the 3-D view as a PNG (atomically)."""
+        path = Path(path)
+        if path.suffix.lower() != ".png":
+            path = path.with_suffix(".png")
+        self.editor.render()
+        written = write_atomically(path, lambda temp: self.plotter.screenshot(str(temp)))
+        self.statusBar().showMessage(f"saved {written}", 5000)
+        return written
+
+    # -- graph building -------------------------------------------------------------------------
+
+    @guarded
+    def build_graph(self, settings: GraphSettings | None = None) -> None:
+        """Build key points and graph in the worker thread (the model changes only on success)."""
+        if self.model.mesh is None:
+            raise EdgeDeformError("there is no mesh; open one first.")
+        self._require_idle()
+        if self.task is not None:
+            raise EdgeDeformError("a build is already running; wait for it or cancel it.")
+        settings = self.panel.settings() if settings is None else settings
+        if (
+            self.model.constraints
+            and self.model.deformer is not None
+            and settings != self.model.settings
+        ):
+            answer = QMessageBox.question(
+                self, TITLE,
+                "A new graph keeps only the constraints on vertices that are key points of it "
+                "too, and starts a new undo history. Build it?",
+                QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+                QMessageBox.StandardButton.No,
+            )  # fmt: skip
+            if answer != QMessageBox.StandardButton.Yes:
+                return
+        mesh = self.model.mesh
+        solver = dict(self.model.solver_settings)
+
+        def task(progress):
+            from core.deformer import Deformer
+
+            return Deformer(
+                mesh, nodes=settings.nodes, k=settings.k, weights=settings.weights,
+                w_reg=solver["w_reg"], w_rot=solver["w_rot"], epsilon=solver["epsilon"],
+                max_iterations=int(solver["max_iterations"]), progress=progress,
+            )  # fmt: skip
+
+        def done(deformer) -> None:
+            first = self.model.deformer is None
+            kept, dropped = self.model.adopt_deformer(deformer)
+            note = f"; {dropped} constraints did not fit the new graph" if dropped else ""
+            self.statusBar().showMessage(f"graph built: {deformer.n_nodes} nodes{note}", 8000)
+            if first:
+                self.scene.reset_camera()
+                self.editor.render()
+
+        self._start_task(task, "building the graph", done)
+
+    def _start_task(self, task, label: str, on_success: Callable[[Any], None]) -> None:
+        thread = TaskThread(task, label, self)
+        thread.progress.connect(self._task_progress)
+        thread.succeeded.connect(self._task_succeeded)
+        thread.failed.connect(self._task_failed)
+        thread.cancelled.connect(self._task_cancelled)
+        thread.finished.connect(self._task_finished)
+        self.task = thread
+        self._task_success = on_success
+        self.editor.enabled = False
+        self.panel.set_building(True)
+        self.statusBar().showMessage(f"{label}…")
+        self._update_ui()
+        thread.start()
+
+    def _stop_task(self) -> None:
+        """Cancel a running task and wait for it (its late signals are ignored)."""
+        if self.task is not None:
+            task, self.task = self.task, None
+            task.cancel()
+            task.wait()
+            self._task_done_ui()
+
+    def _is_current(self) -> bool:
+        return self.sender() is not None and self.sender() is self.task
+
+    @Slot(float)
+    def _task_progress(self, fraction: float) -> None:
+        if self._is_current():
+            self.panel.progress.setValue(round(100 * fraction))
+
+    @Slot(object)
+    def _task_succeeded(self, result: Any) -> None:
+        if self._is_current() and not self.task.cancel_requested:
+            guarded(lambda window: self._task_success(result))(self)
+
+    @Slot(str)
+    def _task_failed(self, message: str) -> None:
+        if self._is_current():
+            self.show_error(message)
+
+    @Slot()
+    def _task_cancelled(self) -> None:
+        if self._is_current():
+            self.statusBar().showMessage("cancelled; nothing changed", 5000)
+
+    @Slot()
+    def _task_finished(self) -> None:
+        sender = self.sender()
+        if sender is self.task:
+            self.task = None
+            self._task_done_ui()
+        if isinstance(sender, TaskThread):
+            sender.deleteLater()
+
+    def _task_done_ui(self) -> None:
+        self._task_success = None
+        self.editor.enabled = True
+        self.panel.set_building(False)
+        self._update_ui()
+
+    @guarded
+    def cancel(self) -> None:
+        """Esc: cancel a drag in progress, else the running build."""
+        if self.editor.dragging:
+            self.style.cancel()
+            self.editor.cancel_drag()
+        elif self.task is not None:
+            self.task.cancel()
+            self.panel.cancel_button.setEnabled(False)
+            self.statusBar().showMessage("cancelling…")
+
+    # -- edits ----------------------------------------------------------------------------------
+
+    def _require_graph(self) -> None:
+        if self.model.deformer is None:
+            raise EdgeDeformError("there is no graph yet; build it first.")
+
+    def _require_idle(self) -> None:
+        if self.editor.dragging:
+            raise EdgeDeformError("finish the drag first.")
+
+    @guarded
+    def undo(self) -> None:
+        self._require_idle()
+        self.model.undo()
+
+    @guarded
+    def redo(self) -> None:
+        self._require_idle()
+        self.model.redo()
+
+    @guarded
+    def reset_all(self) -> None:
+        self._require_idle()
+        self.model.reset_all()
+
+    @guarded
+    def release_last(self) -> None:
+        self._require_graph()
+        self._require_idle()
+        node = self.editor.last_node
+        if node is None:
+            raise EdgeDeformError("no node was picked yet; right-click a node to release it.")
+        self.model.release(self.model.node_vertex_id(node))
+
+    # -- view -----------------------------------------------------------------------------------
+
+    def set_lines_visible(self, visible: bool) -> None:
+        self.scene.set_lines_visible(visible)
+        self.editor.render()
+
+    def set_see_through(self, on: bool) -> None:
+        self.scene.set_see_through(on)
+        self.editor.render()
+
+    def set_help_visible(self, visible: bool) -> None:
+        self.scene.set_help_visible(visible)
+        self.editor.render()
+
+    def reset_camera(self) -> None:
+        self.scene.reset_camera()
+        self.editor.render()
+
+    def show_help(self) -> None:
+        QMessageBox.information(self, f"{TITLE}: interaction", HELP_TEXT.replace("\n", "<br>"))
+
+    def show_about(self) -> None:
+        QMessageBox.about(
+            self, f"About {TITLE}",
+            "Deform triangle meshes with edge-collapse key points, embedded deformation and "
+            "Gauss–Newton.",
+        )  # fmt: skip
+
+    def show_error(self, message: str) -> None:
+        """One sentence in a dialog (and the status bar)."""
+        self.statusBar().showMessage(message, 10000)
+        QMessageBox.critical(self, TITLE, message)
+
+    # -- observing ------------------------------------------------------------------------------
+
+    def _on_model(self, event: str) -> None:
+        self._update_ui()
+
+    def _on_frame(self, frame: Frame, render_ms: float) -> None:
+        s = frame.stats
+        self.solve_label.setText(
+            f"solve {s.solve_ms:.1f} ms · blend {s.blend_ms + frame.normals_ms:.1f} ms · "
+            f"{s.iterations} it · render {render_ms:.0f} ms"
+        )
+        if self.editor.dragging:
+            self.fps_label.setText(f"{self.editor.fps:.0f} fps")
+        elif frame.exact:
+            self.fps_label.setText(
+                f"last drag {self.editor.fps:.0f} fps" if self.editor.fps else ""
+            )
+
+    def _update_ui(self) -> None:
+        m = self.model
+        has_mesh = m.mesh is not None
+        has_graph = m.deformer is not None
+        busy = self.task is not None
+        if has_mesh:
+            self.mesh_label.setText(f"{m.mesh_path.name} · {m.mesh.n_points:,} points · "
+                                    f"{m.mesh.n_cells:,} faces")  # fmt: skip
+        else:
+            self.mesh_label.setText("no mesh")
+        fixed, moved = m.counts()
+        if has_graph:
+            d = m.deformer
+            self.graph_label.setText(f"{d.n_nodes} nodes · {len(d.graph_edges)} edges · "
+                                     f"{fixed} fixed · {moved} moved")  # fmt: skip
+            self.panel.graph_info.setText(
+                f"{d.n_nodes} key points, {len(d.graph_edges)} edges, K={d.k}, {d.weights}"
+            )
+        else:
+            self.graph_label.setText("no graph")
+            self.panel.graph_info.setText("no graph")
+        self.panel.constraint_info.setText(f"{fixed} fixed, {moved} moved")
+        self.act_undo.setEnabled(m.can_undo and not busy)
+        self.act_undo.setText(f"&Undo {m.undo_label()}" if m.can_undo else "&Undo")
+        self.act_redo.setEnabled(m.can_redo and not busy)
+        self.act_redo.setText(f"&Redo {m.redo_label()}" if m.can_redo else "&Redo")
+        self.panel.undo_button.setEnabled(self.act_undo.isEnabled())
+        self.panel.redo_button.setEnabled(self.act_redo.isEnabled())
+        for action in (self.act_save_mesh, self.act_release, self.act_reset_all):
+            action.setEnabled(has_graph and not busy)
+        self.panel.reset_button.setEnabled(has_graph and not busy and bool(m.constraints))
+        self.act_save_session.setEnabled(has_mesh)
+        self.act_build.setEnabled(has_mesh and not busy)
+        self.panel.build_button.setEnabled(has_mesh and not busy)
+        self.act_screenshot.setEnabled(True)
+        name = m.mesh_path.name if has_mesh else ""
+        self.setWindowTitle(f"{TITLE} — {name}{' *' if m.dirty else ''}" if name else TITLE)
+        if m.autosave_error:
+            self.statusBar().showMessage(m.autosave_error, 8000)
+
+    # -- leaving --------------------------------------------------------------------------------
+
+    def _confirm_discard(self, action: str) -> bool:
+        """True when there are no unsaved edits or the user saved or discarded them."""
+        if not self.model.dirty:
+            return True
+        answer = QMessageBox.question(
+            self, TITLE,
+            f"The constraints have unsaved changes. Save the session before you {action}?",
+            QMessageBox.StandardButton.Save | QMessageBox.StandardButton.Discard
+            | QMessageBox.StandardButton.Cancel,
+            QMessageBox.StandardButton.Save,
+        )  # fmt: skip
+        if answer == QMessageBox.StandardButton.Save:
+            return bool(self.save_session_dialog())
+        return answer == QMessageBox.StandardButton.Discard
+
+    def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 - Qt override
+        if self._closing:
+            event.accept()
+            return
+        if self.editor.dragging:
+            self.style.cancel()
+            self.editor.cancel_drag()
+        if not self._confirm_discard("quit"):
+            event.ignore()
+            return
+        self._closing = True
+        self._stop_task()
+        self.live.shutdown()
+        clear_recovery(self.recovery_file)
+        self.plotter.close()
+        event.accept()
+
+    # -- drag and drop of files -----------------------------------------------------------------
+
+    def dragEnterEvent(self, event: QDragEnterEvent) -> None:  # noqa: N802 - Qt override
+        urls = event.mimeData().urls()
+        if urls and all(u.isLocalFile() for u in urls):
+            event.acceptProposedAction()
+
+    def dropEvent(self, event: QDropEvent) -> None:  # noqa: N802 - Qt override
+        urls = event.mimeData().urls()
+        if urls:
+            event.acceptProposedAction()
+            self.open_mesh(urls[0].toLocalFile())

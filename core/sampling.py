@@ -1,0 +1,75 @@
+"""Sumner et al.'s alternative to key points: nodes sampled uniformly over the surface.
+
+Used to compare with the paper's edge-collapse key points (``edgedeform compare``):
+
+- nodes: farthest-point sampling over the mesh vertices (deterministic: it starts at the
+  vertex nearest the centroid), which spreads nodes evenly like Sumner's Poisson-disk sampling;
+- graph edges: Sumner's rule — two nodes are connected when both are among the K + 1 nearest
+  nodes of some vertex;
+- owners: each vertex belongs to its nearest node along mesh edges (a geodesic Voronoi
+  partition by multi-source Dijkstra), which connectivity-aware blending needs.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+from core.skin import nearest_nodes
+
+
+@nb.njit(cache=True)
+def _farthest_points(vertices, count, start):
+    n = len(vertices)
+    chosen = np.empty(count, np.int64)
+    nearest = np.full(n, np.inf)
+    current = start
+    for s in range(count):
+        chosen[s] = current
+        best = -1.0
+        best_index = 0
+        for j in range(n):
+            d = 0.0
+            for a in range(3):
+                diff = vertices[j, a] - vertices[current, a]
+                d += diff * diff
+            if d < nearest[j]:
+                nearest[j] = d
+            if nearest[j] > best:
+                best = nearest[j]
+                best_index = j
+        current = best_index
+    return chosen
+
+
+def farthest_point_nodes(vertices: np.ndarray, count: int) -> np.ndarray:
+    """Vertex ids (count,) of a farthest-point sample, ascending."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    start = int(np.argmin(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))
+    return np.sort(_farthest_points(vertices, min(count, len(vertices)), start))
+
+
+def sumner_graph_edges(vertices: np.ndarray, node_positions: np.ndarray, k: int = 4) -> np.ndarray:
+    """(e, 2) node pairs that share the (K + 1)-nearest-node set of at least one vertex."""
+    ids, _ = nearest_nodes(vertices, node_positions, min(k + 1, len(node_positions)))
+    a, b = np.triu_indices(ids.shape[1], 1)
+    pairs = np.sort(np.stack([ids[:, a].ravel(), ids[:, b].ravel()], axis=1), axis=1)
+    return np.unique(pairs, axis=0)
+
+
+def geodesic_owners(
+    vertices: np.ndarray, faces: np.ndarray, node_vertices: np.ndarray
+) -> np.ndarray:
+    """(n,) node index nearest to each vertex along mesh edges (-1 where none is reachable)."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    lengths = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
+    n = len(vertices)
+    graph = sp.coo_matrix((lengths, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+    _, _, sources = dijkstra(
+        graph, directed=False, indices=node_vertices, min_only=True, return_predecessors=True
+    )
+    node_index = np.full(n, -1, dtype=np.int64)
+    node_index[node_vertices] = np.arange(len(node_vertices))
+    return np.where(sources >= 0, node_index[np.maximum(sources, 0)], -1)

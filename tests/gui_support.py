@@ -1,0 +1,110 @@
+"""Helpers of the GUI tests: a real window under Xvfb, dialogs captured, real mouse events.
+
+Mouse events are Qt events sent with ``QTest`` to the pyvistaqt ``QtInteractor`` widget; its
+``QVTKRenderWindowInteractor`` handlers turn them into VTK interactor events exactly as for a user.
+Screen positions come from projecting a node's world position through the renderer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from PySide6.QtCore import QPoint, Qt
+from PySide6.QtTest import QTest
+from PySide6.QtWidgets import QMessageBox
+
+BUILD_TIMEOUT_MS = 240_000  # a cold numba cache compiles the collapse kernels first
+
+
+@dataclass
+class Dialogs:
+    """Message boxes shown by the window, recorded instead of blocking the test."""
+
+    errors: list[str] = field(default_factory=list)
+    questions: list[str] = field(default_factory=list)
+    infos: list[str] = field(default_factory=list)
+    answers: list[QMessageBox.StandardButton] = field(default_factory=list)
+    default_answer: QMessageBox.StandardButton = QMessageBox.StandardButton.Discard
+
+    def critical(self, parent, title, text, *args, **kwargs):
+        self.errors.append(text)
+        return QMessageBox.StandardButton.Ok
+
+    def question(self, parent, title, text, buttons=None, default=None, *args, **kwargs):
+        self.questions.append(text)
+        answer = self.answers.pop(0) if self.answers else self.default_answer
+        if buttons is not None and not (buttons & answer):
+            # Discard is not offered (a yes/no question): "No" keeps everything as it is.
+            answer = QMessageBox.StandardButton.No
+        return answer
+
+    def information(self, parent, title, text, *args, **kwargs):
+        self.infos.append(text)
+        return QMessageBox.StandardButton.Ok
+
+
+def install_dialogs(monkeypatch) -> Dialogs:
+    dialogs = Dialogs()
+    monkeypatch.setattr(QMessageBox, "critical", dialogs.critical)
+    monkeypatch.setattr(QMessageBox, "question", dialogs.question)
+    monkeypatch.setattr(QMessageBox, "information", dialogs.information)
+    monkeypatch.setattr(QMessageBox, "about", dialogs.information)
+    return dialogs
+
+
+def wait_idle(qtbot, window, timeout: int = BUILD_TIMEOUT_MS) -> None:
+    """Wait until no build is running and the event queue is drained."""
+    qtbot.waitUntil(lambda: window.task is None, timeout=timeout)
+    qtbot.wait(20)
+
+
+def widget_point(window, display_xy) -> QPoint:
+    """Qt widget coordinates of a VTK display position (origin bottom left)."""
+    plotter = window.plotter
+    scale = plotter.devicePixelRatioF()
+    x, y = display_xy[0] / scale, display_xy[1] / scale
+    return QPoint(int(round(x)), int(round(plotter.height() - 1 - y)))
+
+
+def node_display(window, node: int) -> np.ndarray:
+    """Display (x, y, depth) of a node's sphere centre."""
+    return window.scene.world_to_display(window.scene.node_points[node])
+
+
+def pickable_nodes(window, margin_px: int = 40) -> list[int]:
+    """Nodes whose sphere centre pixel picks that very node, well inside the view."""
+    scene = window.scene
+    width, height = window.plotter.window_size
+    found = []
+    for node in range(len(scene.node_points)):
+        x, y, _ = node_display(window, node)
+        if not (margin_px < x < width - margin_px and margin_px < y < height - margin_px):
+            continue
+        if scene.node_at(int(round(x)), int(round(y))) == node:
+            found.append(node)
+    return found
+
+
+def _display_of_point(window, point: QPoint) -> tuple[int, int]:
+    plotter = window.plotter
+    return point.x(), plotter.height() - 1 - point.y()
+
+
+def click(window, point: QPoint, button=Qt.MouseButton.LeftButton) -> None:
+    QTest.mousePress(window.plotter, button, Qt.KeyboardModifier.NoModifier, point)
+    QTest.mouseRelease(window.plotter, button, Qt.KeyboardModifier.NoModifier, point)
+
+
+def drag(qtbot, window, start: QPoint, end: QPoint, steps: int = 12, button=Qt.MouseButton.LeftButton,
+         pause_ms: int = 0) -> None:  # fmt: skip
+    """Press at ``start``, move in ``steps`` to ``end`` (letting the event loop run), release."""
+    plotter = window.plotter
+    QTest.mousePress(plotter, button, Qt.KeyboardModifier.NoModifier, start)
+    for t in np.linspace(0.0, 1.0, steps + 1)[1:]:
+        p = QPoint(round(start.x() + t * (end.x() - start.x())),
+                   round(start.y() + t * (end.y() - start.y())))  # fmt: skip
+        QTest.mouseMove(plotter, p)
+        qtbot.wait(pause_ms)
+    QTest.mouseRelease(plotter, button, Qt.KeyboardModifier.NoModifier, end)
+    qtbot.wait(10)

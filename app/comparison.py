@@ -17,7 +17,9 @@ session, from its own key points (``regions_from_session``). Open3D's ARAP has n
 it runs the given number of local/global iterations from the rest shape; the *drift* — the
 distance between the results after N/2 and N iterations — says how far from converged it is.
 
-"Best" variant: the one with the smallest mean distance to its ARAP reference.
+"Best" variant: the smallest mean distance to the whole-regions ARAP reference (the one target
+all variants share) at the tables' precision (0.01 % of the diagonal), ties broken by the
+smaller mean ARAP energy.
 """
 
 from __future__ import annotations
@@ -120,6 +122,14 @@ def _arap(tri, ids, positions, iterations: int, drift: bool) -> tuple[np.ndarray
     return result, info
 
 
+def _rank(run: VariantRun) -> tuple[float, float]:
+    """Sort key of "best": the mean distance to the whole-regions reference (to the variant's own
+    key-point reference without one) at the tables' precision, 0.01 % of the diagonal; ties go
+    to the smaller mean ARAP energy."""
+    distance = run.row.get("regions", run.row["reference"])["mean"]
+    return round(distance * 1e4), run.row["distortion"]["arap_mean"]
+
+
 def compare_session(
     session_path: str | os.PathLike,
     *,
@@ -134,7 +144,6 @@ def compare_session(
 
     from core import Deformer
     from core.errors import EdgeDeformError
-    from core.intake import read_mesh
     from core.session import build_deformer, load_session
 
     session_path = Path(session_path)
@@ -143,9 +152,11 @@ def compare_session(
     base = build_deformer(session)  # checks the mesh (hash, ids) and gives the plain regions
     mesh = base.mesh
     if spec is not None:
-        regions: Regions = regions_from_spec(spec, np.asarray(mesh.points, float), session_path.parent)
+        regions: Regions = regions_from_spec(
+            spec, np.asarray(mesh.points, float), session_path.parent
+        )
     else:
-        regions = regions_from_session(session, base)
+        regions = regions_from_session(base)
         spec = {"name": session_path.stem, "title": session_path.stem, "view": "iso", "up": "z"}
     tri = base.tri
     diagonal = tri.bbox_diagonal
@@ -164,8 +175,10 @@ def compare_session(
     )  # fmt: skip
     for variant in variants:
         start = time.perf_counter()
-        if variant.sampling == "collapse" and variant.blending == "euclidean" and (
-            variant.weights == session.weights
+        if (
+            variant.sampling == "collapse"
+            and variant.blending == "euclidean"
+            and (variant.weights == session.weights)
         ):
             deformer = base
         else:
@@ -213,7 +226,8 @@ def compare_session(
         log(
             f"  {variant.name:32s} {n_fixed:3d} fixed {n_moved:3d} moved  vs ARAP "
             f"{100 * row['reference']['mean']:.2f}% / {100 * row['reference']['max']:.2f}%  "
-            f"edge p95 {100 * summary['edge_p95']:.2f}%  ARAP energy {100 * summary['arap_mean']:.2f}%"
+            f"edge p95 {100 * summary['edge_p95']:.2f}%  "
+            f"ARAP energy {100 * summary['arap_mean']:.2f}%"
         )
     if region_reference:
         ids, positions = regions.arap_constraints(tri)
@@ -225,7 +239,7 @@ def compare_session(
             if run.points is not None:
                 run.row["regions"] = quality.reference_distance(run.points, ref, diagonal)
     done = [r for r in runs if r.points is not None]
-    best = min(done, key=lambda r: r.row["reference"]["mean"]) if done else None
+    best = min(done, key=_rank) if done else None
     summary = {
         "name": spec["name"],
         "title": spec.get("title", spec["name"]),
@@ -344,7 +358,9 @@ def text_table(summary: dict[str, Any]) -> str:
             f"{_pct(d['arap_p95']):>6s} {d['normal_mean_deg']:6.2f} {d['normal_p95_deg']:6.2f} "
             f"{_pct(d['area_change'], signed=True):>7s} {1000 * info['seconds']:6.0f}{drift}"
         )
-    lines.append("P = the paper's variant, * = best (smallest mean distance to its ARAP reference)")
+    lines.append(
+        "P = the paper's variant, * = best (closest to the whole-regions ARAP; ties: lower energy)"
+    )
     return "\n".join(lines)
 
 
@@ -371,7 +387,8 @@ def _camera(bounds, view: str, up: str, aspect: float):
 
 def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) -> Path | None:
     """Rest / paper variant / best variant side by side, the variants coloured by the per-vertex
-    ARAP energy a_i (one colour scale for both, 0 … the larger 95th percentile). Written
+    ARAP energy a_i (one colour scale for both, 0 … the larger 95th percentile). Each title gives
+    the mean distance to the whole-regions ARAP reference and the mean a_i, in %. Written
     atomically; None when no variant ran."""
     import pyvista as pv
 
@@ -403,8 +420,12 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
             label = "paper" if run.variant.is_paper else "best"
             if run is best and run is paper:
                 label = "paper = best"
-            mean = run.row["reference"]["mean"]
-            titles.append(f"{label}: {run.variant.name}\nvs ARAP {100 * mean:.2f}% of diagonal")
+            mean = run.row.get("regions", run.row["reference"])["mean"]
+            energy = run.row["distortion"]["arap_mean"]
+            titles.append(
+                f"{label}: {run.variant.name}\n"
+                f"distance {100 * mean:.2f}%, energy {100 * energy:.1f}%"
+            )
             meshes.append((pv.PolyData.from_regular_faces(run.points, rest.regular_faces),
                            run.energy))  # fmt: skip
         for index, ((mesh, scalars), title) in enumerate(zip(meshes, titles, strict=True)):
@@ -419,15 +440,15 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
             else:
                 mesh.point_data["ARAP energy"] = scalars
                 plotter.add_mesh(mesh, scalars="ARAP energy", cmap=COLORMAP, clim=clim, **kwargs)
-            plotter.add_text(title, position=(0.02, 0.86), viewport=True, font_size=7,
+            plotter.add_text(title, position=(0.02, 0.87), viewport=True, font_size=6,
                              color="black")  # fmt: skip
             plotter.camera_position = camera
             plotter.camera.view_angle = VIEW_ANGLE_DEG
             plotter.reset_camera_clipping_range()
-        plotter.subplot(0, panels - 1)
+        plotter.subplot(0, 0)  # the bar of the last mesh's colours, beside the rest shape
         plotter.add_scalar_bar(
-            title="ARAP energy a_i", n_labels=3, fmt="%.2f", color="black", vertical=False,
-            position_x=0.2, position_y=0.03, width=0.6, height=0.08, title_font_size=9,
+            title="a_i", n_labels=3, fmt="%.2f", color="black", vertical=True,
+            position_x=0.03, position_y=0.08, width=0.07, height=0.45, title_font_size=9,
             label_font_size=8,
         )  # fmt: skip
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -435,6 +456,9 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
         os.close(fd)
         try:
             plotter.screenshot(tmp_name, return_img=False)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp_name, 0o666 & ~umask)  # mkstemp's 0600 is not meant for a figure
             os.replace(tmp_name, path)
         except BaseException:
             Path(tmp_name).unlink(missing_ok=True)

@@ -25,7 +25,7 @@ Local distortion against the rest shape (``distortion``):
 - ARAP energy per vertex after the best local rotation, N(i) the 1-ring, e_ij = p_j − p_i and
   e'_ij = p'_j − p'_i::
 
-      R_i = argmin_{R ∈ SO(3)} Σ_{j ∈ N(i)} ‖e'_ij − R e_ij‖²      (Kabsch: SVD of S_i = Σ e_ij e'_ijᵀ)
+      R_i = argmin_{R ∈ SO(3)} Σ_{j ∈ N(i)} ‖e'_ij − R e_ij‖²   (Kabsch: SVD of Σ e_ij e'_ijᵀ)
       a_i = sqrt( Σ_j ‖e'_ij − R_i e_ij‖² / Σ_j ‖e_ij‖² )
 
   a relative RMS edge error with the rotation taken out: 0 for a rigid motion, |s − 1| for a
@@ -61,7 +61,9 @@ def unique_edges(faces: np.ndarray) -> np.ndarray:
     return np.unique(np.sort(edges, axis=1), axis=0)
 
 
-def face_normals_and_areas(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def face_normals_and_areas(
+    vertices: np.ndarray, faces: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals (f, 3) (zero for degenerate faces) and face areas (f,)."""
     v = np.asarray(vertices, dtype=np.float64)
     cross = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
@@ -141,7 +143,9 @@ def normal_deviation(
     return np.degrees(np.arctan2(sine, cosine))
 
 
-def area_change(rest: np.ndarray, deformed: np.ndarray, faces: np.ndarray) -> tuple[float, np.ndarray]:
+def area_change(
+    rest: np.ndarray, deformed: np.ndarray, faces: np.ndarray
+) -> tuple[float, np.ndarray]:
     """Total relative area change A'/A − 1 and per-face |A'_f / A_f − 1| (f,)."""
     _, a_rest = face_normals_and_areas(rest, faces)
     _, a_new = face_normals_and_areas(deformed, faces)

@@ -10,9 +10,12 @@ folder they are found by name::
 
 Figures and what passes:
 
-- image error: mean per-pixel error of :func:`app.render.compare_images` (0 for identical
-  images); passes at or below ``tolerance`` (default 200, measured in ``tests/test_render.py``:
-  identical renders give 0, another software rasteriser up to 156, a 0.2 % shift about 400);
+- image error: VTK's thresholded image difference, :func:`app.render.compare_images` (0 for
+  identical images); passes at or below ``tolerance``. It grows with the image size: moving the
+  sample creature by 1 % of its length gives 78 at 160 x 120, 660 at 400 x 300 and 2,981 at the
+  default 800 x 600, by 0.2 % 389 there. The default 200 suits the default size (identical
+  renders give 0 on one machine, Mesa's other software rasteriser up to 156: see
+  ``tests/test_render.py``); pass a smaller tolerance for small images;
 - vertex distance: max and mean distance between the deformed points and the reference mesh's
   points (same count and order), divided by the bounding-box diagonal of the undeformed mesh;
   passes when the max is at or below ``mesh_tolerance`` (default 1e-5: float32 files round at
@@ -31,6 +34,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import zlib
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
@@ -108,18 +112,51 @@ class CheckResult:
 
 
 def png_size(path: str | os.PathLike) -> tuple[int, int]:
-    """(width, height) of a PNG from its header; RegressionError when it is not a PNG."""
+    """(width, height) of a PNG after checking all of it: chunk lengths and CRCs, IHDR first,
+    IEND last, and image data that inflates to the size the header announces.
+
+    VTK's PNG reader crashes the process on a truncated file, so nothing reaches it unchecked.
+    RegressionError (one sentence) when the file is missing or not a whole PNG.
+    """
     path = Path(path)
     if not path.is_file():
         raise RegressionError(
             f"the baseline {path} does not exist; make it with: edgedeform render SESSION.json "
             f"-o {path}"
         )
-    with open(path, "rb") as stream:
-        head = stream.read(24)
-    if len(head) < 24 or not head.startswith(PNG_SIGNATURE) or head[12:16] != b"IHDR":
+    data = path.read_bytes()
+    if not data.startswith(PNG_SIGNATURE) or data[12:16] != b"IHDR":
         raise RegressionError(f"{path} is not a PNG image.")
-    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    broken = RegressionError(f"{path} is a truncated or corrupt PNG image.")
+    offset, chunks, idat = len(PNG_SIGNATURE), [], []
+    while offset + 12 <= len(data):
+        length = int.from_bytes(data[offset : offset + 4], "big")
+        kind = data[offset + 4 : offset + 8]
+        body = data[offset + 8 : offset + 8 + length]
+        crc = data[offset + 8 + length : offset + 12 + length]
+        if len(crc) != 4 or zlib.crc32(kind + body) != int.from_bytes(crc, "big"):
+            raise broken  # cut short (the CRC is missing or covers fewer bytes) or damaged
+        chunks.append((kind, body))
+        if kind == b"IDAT":
+            idat.append(body)
+        offset += 12 + length
+        if kind == b"IEND":
+            break
+    if not chunks or chunks[-1][0] != b"IEND" or not idat:
+        raise broken
+    header = chunks[0][1]
+    width, height = int.from_bytes(header[0:4], "big"), int.from_bytes(header[4:8], "big")
+    depth, colour, interlace = header[8], header[9], header[12]
+    channels = {0: 1, 2: 3, 3: 1, 4: 2, 6: 4}.get(colour)
+    if channels is None or width == 0 or height == 0:
+        raise broken
+    try:
+        inflated = zlib.decompress(b"".join(idat))
+    except zlib.error:
+        raise broken from None
+    if not interlace and len(inflated) != height * (1 + (width * channels * depth + 7) // 8):
+        raise broken
+    return width, height
 
 
 def render_result(

@@ -186,7 +186,7 @@ def regions_from_spec(spec: Mapping[str, Any], points: np.ndarray, base: Path) -
     return Regions(fixed, handle, targets)
 
 
-def regions_from_session(session, deformer) -> Regions:
+def regions_from_session(deformer) -> Regions:
     """Regions for a plain session (no ``"scenario"``), built on its own key points.
 
     ``deformer`` is the session's own (``build_deformer``: edge-collapse key points). F is every
@@ -361,7 +361,8 @@ def scenario_by_name(name: str) -> Scenario:
 def write_scenario_session(
     scenario: Scenario, folder: str | os.PathLike, nodes: int = 200, meshes: Path = SHARED_MESHES
 ) -> Path:
-    """Write ``<folder>/<name>.json``: the edge-collapse variant's constraints + the regions."""
+    """Write ``<folder>/<name>.json``: the paper variant's key-point constraints (edge collapse,
+    uniform weights) and the regions."""
     from core import Deformer
     from core.intake import read_mesh
     from core.output import write_text
@@ -375,7 +376,7 @@ def write_scenario_session(
     points = np.asarray(mesh.points, dtype=np.float64)
     spec = scenario.spec(points, folder, meshes)
     regions = regions_from_spec(spec, points, folder)
-    deformer = Deformer(mesh, nodes=nodes)
+    deformer = Deformer(mesh, nodes=nodes, weights="uniform")  # the paper's variant
     apply_to_deformer(deformer, regions)
     session = session_from_deformer(deformer, mesh_path)
     document = session.to_json(base=folder)

@@ -320,7 +320,7 @@ def collapse_edge(u, v, faces, head, next_corner, face_alive):
 # Rings gathered from at most this many face corners are searched linearly, larger ones marked.
 _SMALL_RING = 24
 # Columns of ``vtab`` (one row per vertex) and rows of ``work`` (scratch).
-_HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS = range(6)
+_HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS, _CHANGED, _COMPUTED = range(8)
 _FU, _OTHER, _RING, _EDGE_FACES, _FV, _RING_V, _SHARED, _AFFECTED, _OPPOSITE, _TAGS = range(10)
 
 
@@ -352,7 +352,7 @@ def _fast_tables(positions, faces, head, next_corner):
     n_faces = len(faces)
     corners = np.empty((n_faces, 6), np.int64)
     normals = np.empty((n_faces, 3))
-    vtab = np.zeros((n, 6), np.int64)
+    vtab = np.zeros((n, 8), np.int64)
     for f in range(n_faces):
         for k in range(3):
             corners[f, k] = faces[f, k]
@@ -775,12 +775,26 @@ def _run_collapses(
     while n_alive > target and heap_size > 0 and steps < max_steps:
         u = int(heap[0, 1])
         v = int(heap[0, 2])
-        # An opposite vertex losing faces elsewhere can make an entry invalid without touching
-        # u; re-check, and re-queue u's true best edge when it changed.
-        c, b = _best_edge_fast(u, positions, normals, corners, vtab, work, costs)
-        if b != v or c != heap[0, 0]:
-            heap_size = _heap_set(heap, vtab, heap_size, u, c, b)
-            continue
+        # A collapse next door (an opposite vertex losing a face, a neighbour's new link) can
+        # make an entry invalid without touching u; re-check, and re-queue u's true best edge
+        # when it changed. best_edge(u) reads only the faces of u and of its neighbours, so
+        # when none of them changed since u's entry was computed, the re-check would give the
+        # entry back and is skipped.
+        computed = vtab[u, _COMPUTED]
+        stale = vtab[u, _CHANGED] > computed
+        c = vtab[u, _HEAD]
+        while c >= 0 and not stale:
+            f = c // 3
+            for k in range(3):
+                if vtab[corners[f, k], _CHANGED] > computed:
+                    stale = True
+            c = _next(corners, c)
+        if stale:
+            c, b = _best_edge_fast(u, positions, normals, corners, vtab, work, costs)
+            vtab[u, _COMPUTED] = n_done
+            if b != v or c != heap[0, 0]:
+                heap_size = _heap_set(heap, vtab, heap_size, u, c, b)
+                continue
         heap_size = _heap_set(heap, vtab, heap_size, u, INVALID, -1)
         _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
         vertex_alive[u] = False
@@ -816,9 +830,13 @@ def _run_collapses(
                     work[_AFFECTED, n_affected] = w
                     n_affected += 1
             c = _next(corners, c)
+        # Their faces changed (v, u's old neighbours, the opposite vertices are all here).
+        for i in range(n_affected):
+            vtab[work[_AFFECTED, i], _CHANGED] = n_done
         for i in range(n_affected):
             a = work[_AFFECTED, i]
             c, b = _best_edge_fast(a, positions, normals, corners, vtab, work, costs)
+            vtab[a, _COMPUTED] = n_done
             heap_size = _heap_set(heap, vtab, heap_size, a, c, b)
     return heap_size, n_alive, n_done
 

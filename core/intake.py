@@ -211,12 +211,18 @@ def _vtk_quiet():
     """Silence VTK while reading and collect what it says instead.
 
     A bad file becomes one MeshReadError, not a dump: VTK's output window is replaced by a string
-    window (whose text the caller inspects), VTK's logger is muted, and the Python ``logging``
-    records and warnings that pyvista's readers emit are suppressed.
+    window (whose text the caller inspects), VTK's logger is muted, and the warnings and root
+    ``logging`` records that pyvista's readers emit are dropped. (These settings are process-wide;
+    while a file is read, other threads' VTK messages are collected here too.)
     """
     import logging
 
     from vtkmodules.vtkCommonCore import vtkLogger, vtkOutputWindow, vtkStringOutputWindow
+
+    pyvista_folder = os.path.dirname(pv.__file__)
+
+    def not_from_pyvista(record: logging.LogRecord) -> bool:
+        return not record.pathname.startswith(pyvista_folder)
 
     messages = _VtkMessages()
     window = vtkStringOutputWindow()
@@ -225,14 +231,13 @@ def _vtk_quiet():
     vtkOutputWindow.SetInstance(window)
     messages.window = window
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
-    previous_disable = logging.root.manager.disable
-    logging.disable(logging.CRITICAL)
+    logging.root.addFilter(not_from_pyvista)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             yield messages
     finally:
-        logging.disable(previous_disable)
+        logging.root.removeFilter(not_from_pyvista)
         vtkLogger.SetStderrVerbosity(vtkLogger.ConvertToVerbosity(previous_verbosity))
         vtkOutputWindow.SetInstance(previous_window)
 

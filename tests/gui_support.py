@@ -96,8 +96,10 @@ def click(window, point: QPoint, button=Qt.MouseButton.LeftButton) -> None:
     QTest.mouseRelease(window.plotter, button, Qt.KeyboardModifier.NoModifier, point)
 
 
-def drag(qtbot, window, start: QPoint, end: QPoint, steps: int = 12, button=Qt.MouseButton.LeftButton,
-         pause_ms: int = 0) -> None:  # fmt: skip
+def drag(
+    qtbot, window, start: QPoint, end: QPoint, steps: int = 12,
+    button=Qt.MouseButton.LeftButton, pause_ms: int = 0,
+) -> None:  # fmt: skip
     """Press at ``start``, move in ``steps`` to ``end`` (letting the event loop run), release."""
     plotter = window.plotter
     QTest.mousePress(plotter, button, Qt.KeyboardModifier.NoModifier, start)

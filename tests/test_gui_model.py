@@ -139,7 +139,9 @@ def test_reset_all_is_undoable(model):
 
 
 def test_bad_vertex_is_refused_before_any_change(model):
-    not_a_node = next(v for v in range(model.mesh.n_points) if v not in model.deformer.node_vertex_ids)
+    not_a_node = next(
+        v for v in range(model.mesh.n_points) if v not in model.deformer.node_vertex_ids
+    )
     with pytest.raises(ConstraintError):
         model.fix(not_a_node)
     assert not model.can_undo and model.constraints == {}
@@ -192,7 +194,9 @@ def test_saved_session_reproduces_the_model(model, tmp_path):
     document = json.loads(path.read_text())
     assert document["nodes"] == NODES and document["mesh_sha256"] == model.mesh_sha256
     replay = build_deformer(load_session(path)).deform()
-    np.testing.assert_array_equal(np.asarray(replay.points), np.asarray(model.deformed_mesh().points))
+    np.testing.assert_array_equal(
+        np.asarray(replay.points), np.asarray(model.deformed_mesh().points)
+    )
     np.testing.assert_array_equal(np.asarray(model.deformed_mesh().points, dtype=np.float64),
                                   shown.astype(np.asarray(replay.points).dtype))  # fmt: skip
 

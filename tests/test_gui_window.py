@@ -156,7 +156,9 @@ def test_click_fixes_drag_moves_and_undo_restores(opened, qtbot, tmp_path):
     pointer_moved = np.array([end.x() - start.x(), start.y() - end.y()])  # display y points up
     moved_display = scene.world_to_display(np.asarray(target))
     np.testing.assert_allclose(moved_display[:2] - start_display[:2], pointer_moved, atol=1e-6)
-    assert np.linalg.norm(offset) > 0.05 * np.linalg.norm(np.ptp(model.deformer.rest_positions, axis=0))
+    assert np.linalg.norm(offset) > 0.05 * np.linalg.norm(
+        np.ptp(model.deformer.rest_positions, axis=0)
+    )
     np.testing.assert_allclose(scene.node_points[b], target, atol=1e-9)  # drawn where it was put
     assert scene.node_states()[b] == 2
     assert model.constraint_of(vid_a) == FIXED
@@ -283,11 +285,13 @@ def test_screenshot_matches_baseline(opened, qtbot, tmp_path):
     plain = tmp_path / "plain.png"
     w.scene.reset_camera(d.mesh.bounds)
     screenshot(w, plain)
-    xmin, xmax = int(np.argmin(d.rest_positions[:, 0])), int(np.argmax(d.rest_positions[:, 0]))
-    zmax = int(np.argmax(d.rest_positions[:, 2]))
-    w.model.fix(w.model.node_vertex_id(xmin))
-    w.model.fix(w.model.node_vertex_id(zmax))
-    w.model.move(w.model.node_vertex_id(xmax), d.rest_positions[xmax] + [0.0, 0.0, 1.2])
+    # Feet fixed, the nose raised: the neck bends.
+    z = d.rest_positions[:, 2]
+    height = float(np.ptp(z))
+    for node in np.flatnonzero(z < z.min() + 0.12 * height):
+        w.model.fix(w.model.node_vertex_id(int(node)))
+    nose = int(np.argmax(d.rest_positions[:, 0]))
+    w.model.move(w.model.node_vertex_id(nose), d.rest_positions[nose] + [0.0, 0.0, 0.3 * height])
     w.scene.reset_camera(d.mesh.bounds)
     image = screenshot(w, tmp_path / "gui_scene.png")
     baseline = BASELINES / "gui_creature.png"

@@ -6,6 +6,14 @@ import argparse
 
 from app.commands.render import CAMERAS
 
+DESCRIPTION = """\
+Re-run the deformation of SESSION.json, render it off screen as `edgedeform render` does, and
+compare it with a baseline image and, optionally, a reference mesh. Prints the image error
+(VTK's image difference: 0 for identical images, growing with the image size) and the max and
+mean vertex distance divided by the bounding-box diagonal. With --batch DIR, checks every
+session of a folder in separate processes and prints a summary table.
+"""
+
 EPILOG = """\
 exit status: 0 every check within tolerance, 1 a check out of tolerance, 2 a check could not run
 (bad session, missing baseline, ...; with --batch: any such case).
@@ -25,11 +33,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "check",
         help="re-run sessions and compare with baseline images and reference meshes",
-        description="Re-run the deformation of SESSION.json, render it off screen (as `edgedeform "
-        "render` does) and compare with a baseline image and, optionally, a reference mesh. "
-        "Prints the image error (mean per-pixel error, 0 for identical images) and the max and "
-        "mean vertex distance divided by the bounding-box diagonal. With --batch DIR, checks "
-        "every session of a folder in parallel processes and prints a summary table.",
+        description=DESCRIPTION,
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -38,7 +42,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--batch", metavar="DIR", help="check every NAME.json of DIR instead")
     parser.add_argument(
         "--tolerance", type=float, default=200.0,
-        help="largest image error that passes (200; identical renders give 0)",
+        help="largest image error that passes (200, for 800x600 images)",
     )  # fmt: skip
     parser.add_argument(
         "--reference-mesh", metavar="REF",

@@ -30,18 +30,31 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--scenarios", action="store_true", help="run the built-in scenarios instead of SESSION"
     )
     parser.add_argument("--only", nargs="+", metavar="NAME", help="scenarios to run (by name)")
-    parser.add_argument("--quick", action="store_true",
-                        help="fewer ARAP iterations; with --scenarios the three small cases only")
-    parser.add_argument("--arap-iterations", type=int,
-                        help="Open3D ARAP iterations (400; 60 with --quick)")
-    parser.add_argument("--no-drift", action="store_true",
-                        help="skip the N/2-iteration ARAP run that measures convergence")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="fewer ARAP iterations; with --scenarios the three small cases only",
+    )
+    parser.add_argument(
+        "--arap-iterations", type=int, help="Open3D ARAP iterations (400; 60 with --quick)"
+    )
+    parser.add_argument(
+        "--no-drift",
+        action="store_true",
+        help="skip the N/2-iteration ARAP run that measures convergence",
+    )
     parser.add_argument("--nodes", type=int, default=200, help="key points of the scenarios (200)")
-    parser.add_argument("--out-dir", default="out/quality",
-                        help="folder for the scenarios' sessions, JSON and figures")
+    parser.add_argument(
+        "--out-dir",
+        default="out/quality",
+        help="folder for the scenarios' sessions, JSON and figures",
+    )
     parser.add_argument("--figures-dir", help="folder for the scenario figures (OUT_DIR/figures)")
-    parser.add_argument("--markdown", help="markdown file to write (OUT_DIR/QUALITY.md); an "
-                        "existing file keeps everything outside its generated block")
+    parser.add_argument(
+        "--markdown",
+        help="markdown file to write (OUT_DIR/QUALITY.md); an "
+        "existing file keeps everything outside its generated block",
+    )
     parser.add_argument("--size", default="900x300", help="figure size WxH (900x300)")
     return parser  # fmt: skip
 
@@ -172,24 +185,29 @@ def scenarios_markdown(summaries, figure_paths, base, command: str, iterations: 
         "",
         "### Overview",
         "",
-        "| case | vertices | paper vs ARAP mean % | best variant | best vs ARAP mean % "
-        "| paper ARAP energy % | best ARAP energy % | Open3D ARAP energy % (collapse key points) |",
+        "Distances are to Open3D's ARAP with the whole regions constrained, in % of the bounding-"
+        "box diagonal; energies are the mean per-vertex ARAP energy a_i in %.",
+        "",
+        "| case | vertices | paper: distance | paper: energy | best variant | best: distance "
+        "| best: energy | Open3D ARAP (regions): energy |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for s in summaries:
         rows = {r["variant"]: r for r in s["variants"] if "error" not in r}
         paper = next((r for r in rows.values() if r["paper"]), None)
         best = rows.get(s["best"])
-        ref = s["references"].get("collapse")
+        ref = s["references"].get("regions")
 
-        def cell(row, key, sub):
-            return _pct(row[key][sub]) if row else "–"
+        def distance(row):
+            return _pct(row.get("regions", row["reference"])["mean"]) if row else "–"
+
+        def energy(row):
+            return _pct(row["distortion"]["arap_mean"]) if row else "–"
 
         lines.append(
-            f"| [{s['name']}](#{s['name']}) | {s['vertices']} | {cell(paper, 'reference', 'mean')}"
-            f" | `{s['best']}` | {cell(best, 'reference', 'mean')} "
-            f"| {cell(paper, 'distortion', 'arap_mean')} | {cell(best, 'distortion', 'arap_mean')}"
-            f" | {_pct(ref['distortion']['arap_mean']) if ref else '–'} |"
+            f"| [{s['name']}](#{s['name']}) | {s['vertices']} | {distance(paper)} | "
+            f"{energy(paper)} | `{s['best']}` | {distance(best)} | {energy(best)} | "
+            f"{_pct(ref['distortion']['arap_mean']) if ref else '–'} |"
         )
     for s, figure in zip(summaries, figure_paths, strict=True):
         lines += [

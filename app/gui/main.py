@@ -26,6 +26,21 @@ def check_display() -> None:
         )
 
 
+def _preload_before_qt() -> None:
+    """Import the heavy non-Qt modules before PySide6.
+
+    Once PySide6 is loaded, shiboken's import hook reads the source of every module imported
+    afterwards; open3d (which pulls in dash and plotly) and numba then take tens of seconds to
+    import on the first graph build instead of about one.
+    """
+    import core.deformer  # noqa: F401 - numba and the compiled kernels' modules
+
+    try:
+        import open3d  # noqa: F401 - imported lazily by core.skin otherwise
+    except ImportError:  # reported by core.skin when the graph is built
+        pass
+
+
 def run(
     mesh: str | os.PathLike | None = None,
     session: str | os.PathLike | None = None,
@@ -34,6 +49,7 @@ def run(
 ) -> int:
     """Open the main window (optionally on a mesh or a session) and run Qt's event loop."""
     check_display()
+    _preload_before_qt()
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication
 

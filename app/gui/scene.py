@@ -27,7 +27,8 @@ LINE_COLOR = (0.10, 0.20, 0.60)
 TEXT_COLOR = (0.15, 0.15, 0.15)
 # free, fixed, moved — also the legend.
 STATE_NAMES = ("free", "fixed", "moved")
-STATE_COLORS = np.array([[235, 235, 235], [40, 90, 220], [230, 60, 30]], dtype=np.uint8)
+STATE_COLORS = np.array([[235, 235, 235], [50, 110, 245], [235, 60, 30]], dtype=np.uint8)
+LEGEND_BACKGROUND = (0.22, 0.22, 0.25)
 SEE_THROUGH_OPACITY = 0.45
 # Sphere radius: this fraction of the median graph-edge length, kept between the two fractions
 # of the bounding-box diagonal below.
@@ -93,8 +94,10 @@ class Scene:
         self.clear()
         surface = mesh.copy(deep=True)
         surface.clear_data()
-        surface.points = np.asarray(frame.points, dtype=np.float64)
-        surface.point_data["Normals"] = np.asarray(frame.normals, dtype=np.float64)
+        # Copies: the scene writes into these arrays in place every frame, and VTK would
+        # otherwise share the model's memory (the rest normals, the user's points).
+        surface.points = np.array(frame.points, dtype=np.float64)
+        surface.point_data["Normals"] = np.array(frame.normals, dtype=np.float64)
         surface.point_data.active_normals_name = "Normals"
         self.surface = surface
         self.surface_actor = self.plotter.add_mesh(
@@ -117,8 +120,8 @@ class Scene:
         nodes.point_data.active_scalars_name = "colors"
         sphere = vtkSphereSource()
         sphere.SetRadius(self.radius)
-        sphere.SetThetaResolution(14)
-        sphere.SetPhiResolution(10)
+        sphere.SetThetaResolution(12)
+        sphere.SetPhiResolution(8)
         glyph = vtkGlyph3D()
         glyph.SetInputData(nodes)
         glyph.SetSourceConnection(sphere.GetOutputPort())
@@ -152,7 +155,7 @@ class Scene:
         self.lines_actor.SetVisibility(self.lines_visible)
         self.legend = self.plotter.add_legend(
             labels=[[name, tuple(STATE_COLORS[i] / 255.0)] for i, name in enumerate(STATE_NAMES)],
-            bcolor=(1.0, 1.0, 1.0), border=True, size=(0.13, 0.11), loc="upper right",
+            bcolor=LEGEND_BACKGROUND, border=True, size=(0.13, 0.11), loc="upper right",
             face="circle", name="legend",
         )  # fmt: skip
         self._picker.AddPickList(actor)
@@ -262,7 +265,8 @@ class Scene:
 
     def view_direction(self) -> np.ndarray:
         """(3,) unit direction the camera looks along."""
-        direction = np.array(self.renderer.GetActiveCamera().GetDirectionOfProjection(), dtype=float)
+        camera = self.renderer.GetActiveCamera()
+        direction = np.array(camera.GetDirectionOfProjection(), dtype=float)
         return direction / np.linalg.norm(direction)
 
     def pointer_on_plane(

@@ -615,15 +615,11 @@ class MainWindow(QMainWindow):
     def _on_frame(self, frame: Frame, render_ms: float) -> None:
         s = frame.stats
         self.solve_label.setText(
-            f"solve {s.solve_ms:.1f} ms · blend {s.blend_ms + frame.normals_ms:.1f} ms · "
-            f"{s.iterations} it · render {render_ms:.0f} ms"
+            f"solve {s.solve_ms:.1f} ms ({s.iterations} it), blend "
+            f"{s.blend_ms + frame.normals_ms:.1f} ms, draw {render_ms:.0f} ms"
         )
-        if self.editor.dragging:
-            self.fps_label.setText(f"{self.editor.fps:.0f} fps")
-        elif frame.exact:
-            self.fps_label.setText(
-                f"last drag {self.editor.fps:.0f} fps" if self.editor.fps else ""
-            )
+        self.fps_label.setText(f"{self.editor.fps:.0f} fps" if self.editor.fps else "")
+        self.fps_label.setToolTip("frames per second of the current or the last drag")
 
     def _update_ui(self) -> None:
         m = self.model
@@ -631,15 +627,15 @@ class MainWindow(QMainWindow):
         has_graph = m.deformer is not None
         busy = self.task is not None
         if has_mesh:
-            self.mesh_label.setText(f"{m.mesh_path.name} · {m.mesh.n_points:,} points · "
+            self.mesh_label.setText(f"{m.mesh_path.name}: {m.mesh.n_points:,} points, "
                                     f"{m.mesh.n_cells:,} faces")  # fmt: skip
         else:
             self.mesh_label.setText("no mesh")
         fixed, moved = m.counts()
         if has_graph:
             d = m.deformer
-            self.graph_label.setText(f"{d.n_nodes} nodes · {len(d.graph_edges)} edges · "
-                                     f"{fixed} fixed · {moved} moved")  # fmt: skip
+            self.graph_label.setText(f"{d.n_nodes} nodes, {len(d.graph_edges)} edges, "
+                                     f"{fixed} fixed, {moved} moved")  # fmt: skip
             self.panel.graph_info.setText(
                 f"{d.n_nodes} key points, {len(d.graph_edges)} edges, K={d.k}, {d.weights}"
             )
@@ -648,9 +644,9 @@ class MainWindow(QMainWindow):
             self.panel.graph_info.setText("no graph")
         self.panel.constraint_info.setText(f"{fixed} fixed, {moved} moved")
         self.act_undo.setEnabled(m.can_undo and not busy)
-        self.act_undo.setText(f"&Undo {m.undo_label()}" if m.can_undo else "&Undo")
+        self.act_undo.setToolTip(f"Undo {m.undo_label()} (Ctrl+Z)" if m.can_undo else "Undo")
         self.act_redo.setEnabled(m.can_redo and not busy)
-        self.act_redo.setText(f"&Redo {m.redo_label()}" if m.can_redo else "&Redo")
+        self.act_redo.setToolTip(f"Redo {m.redo_label()} (Ctrl+Shift+Z)" if m.can_redo else "Redo")
         self.panel.undo_button.setEnabled(self.act_undo.isEnabled())
         self.panel.redo_button.setEnabled(self.act_redo.isEnabled())
         for action in (self.act_save_mesh, self.act_release, self.act_reset_all):

@@ -1,0 +1,84 @@
+"""Handles anywhere: soft positional constraints on any surface vertex (Sumner's E_con).
+
+A key point can be held exactly (its T is eliminated from the unknowns). Any other vertex c is
+held softly: its *blended* position must be near the target q_c::
+
+    E_con = Σ_c ‖ṽ_c − q_c‖²,   ṽ_c = Σ_k w_ck [R_k (v_c − P_k) + P_k + T_k]      (Eq. 4)
+
+ṽ_c is linear in the unknowns, ṽ_c = J_c x + Σ_k w_ck P_k, so E_con adds a constant block
+w_con J_conᵀ J_con to JᵀJ (for a given set of handle vertices) and a target-dependent part to
+Jᵀf: dragging a vertex handle changes numbers only, never the sparsity pattern.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass(frozen=True)
+class SoftHandles:
+    """Linear model of the blended positions of the handle vertices, in solver units.
+
+    Attributes
+    ----------
+    jacobian : (3h, 12m) sparse CSR
+        Rows 3c + a: d ṽ_c[a] / d x.
+    offset : (3h,) float
+        Σ_k w_ck P_k, so ṽ = jacobian @ x + offset.
+    nodes : (h, K) int
+        The skin nodes of each handle (the pairs among them enter JᵀJ's pattern).
+    """
+
+    jacobian: sp.csr_matrix
+    offset: np.ndarray
+    nodes: np.ndarray
+
+
+def soft_handles(
+    points: np.ndarray,
+    node_ids: np.ndarray,
+    weights: np.ndarray,
+    node_positions: np.ndarray,
+    n_nodes: int,
+) -> SoftHandles:
+    """Build the linear blend model for handle vertices.
+
+    Parameters
+    ----------
+    points : (h, 3) float
+        Rest positions of the handle vertices (solver units).
+    node_ids, weights : (h, K)
+        Their skin (``core.skin.Skin`` rows).
+    node_positions : (m, 3) float
+        Rest node positions P (solver units).
+    n_nodes : int
+        m.
+    """
+    h, k = node_ids.shape
+    local = points[:, None, :] - node_positions[node_ids]  # (h, K, 3): v_c − P_k
+    rows = np.arange(3 * h).reshape(h, 1, 3)  # row 3c + a
+    # R_k[a, b] entries: weight · (v_c − P_k)_b, for a, b in 0..2.
+    r_rows = np.broadcast_to(rows[:, :, :, None], (h, k, 3, 3))
+    r_cols = 12 * node_ids[:, :, None, None] + 3 * np.arange(3)[None, None, :, None]
+    r_cols = r_cols + np.arange(3)[None, None, None, :]
+    r_vals = np.broadcast_to(
+        (weights[:, :, None] * local)[:, :, None, :], (h, k, 3, 3)
+    )
+    # T_k[a] entries: weight.
+    t_rows = np.broadcast_to(rows, (h, k, 3))
+    t_cols = 12 * node_ids[:, :, None] + 9 + np.arange(3)
+    t_vals = np.broadcast_to(weights[:, :, None], (h, k, 3))
+    jacobian = sp.csr_matrix(
+        (
+            np.concatenate([r_vals.ravel(), t_vals.ravel()]),
+            (np.concatenate([r_rows.ravel(), t_rows.ravel()]),
+             np.concatenate([r_cols.ravel(), t_cols.ravel()])),
+        ),
+        shape=(3 * h, 12 * n_nodes),
+    )  # fmt: skip
+    jacobian.sum_duplicates()
+    offset = np.einsum("hk,hka->ha", weights, node_positions[node_ids]).ravel()
+    return SoftHandles(jacobian=jacobian, offset=offset, nodes=node_ids.copy())

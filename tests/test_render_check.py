@@ -1,0 +1,258 @@
+"""``edgedeform render`` and ``edgedeform check`` (single and --batch): headless regression checks.
+
+Images are small (160 x 120) to keep this quick. The image error grows with the image size (a 1 %
+shift of the creature: 78 at 160 x 120, 660 at 400 x 300, 2,981 at 800 x 600); the default
+tolerance 200 is meant for the default 800 x 600 and still separates the cases here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import pyvista as pv
+from conftest import REPO, bumpy_sphere
+
+from app import regression
+from app.cli import main
+from app.regression import CheckResult, png_size
+from app.render import compare_images
+from core.intake import read_mesh
+from core.output import write_mesh
+
+SIZE = ["--size", "160", "120"]
+
+
+@pytest.fixture(scope="module")
+def case(tmp_path_factory):
+    """A session (bend.json) on a small sphere, its baseline bend.png and reference bend.ref.ply,
+    and a deliberately changed copy (changed.json: one target moved) with the same baseline."""
+    from core import Deformer
+    from core.session import save_session, session_from_deformer
+
+    folder = tmp_path_factory.mktemp("cases")
+    (folder / "meshes").mkdir()
+    mesh_path = write_mesh(bumpy_sphere(3), folder / "meshes" / "sphere.ply")
+    d = Deformer(read_mesh(mesh_path), nodes=40)
+    d.fix(d.node_vertex_ids[:4])
+    d.move({int(d.node_vertex_ids[30]): d.rest_positions[30] * 1.5})
+    session = save_session(session_from_deformer(d, mesh_path), folder / "bend.json")
+    assert main(["render", str(session), "-o", str(folder / "bend.png"), *SIZE]) == 0
+    assert main(["deform", str(session), "-o", str(folder / "bend.ref.ply")]) == 0
+    document = json.loads(session.read_text())
+    document["moved"][0]["to"][2] += 0.3
+    (folder / "changed.json").write_text(json.dumps(document))
+    return folder
+
+
+def one_line_error(status, capfd, pattern):
+    err = capfd.readouterr().err.strip().splitlines()
+    assert status == 2 and len(err) == 1 and err[0].startswith("edgedeform: error: "), err
+    assert pattern in err[0], err[0]
+
+
+def red_pixels(path) -> int:
+    image = pv.read(path)
+    pixels = np.asarray(image.active_scalars)[:, :3]
+    return int(np.all(pixels == (220, 0, 0), axis=1).sum())
+
+
+# -- render ---------------------------------------------------------------------------------------
+
+
+def test_render_is_deterministic_and_shows_the_motion(case, tmp_path, capfd):
+    session = case / "bend.json"
+    a, b, rest = tmp_path / "a.png", tmp_path / "b.png", tmp_path / "rest.png"
+    assert main(["render", str(session), "-o", str(a), *SIZE]) == 0
+    assert main(["render", str(session), "-o", str(b), *SIZE]) == 0
+    assert a.read_bytes() == b.read_bytes() and compare_images(a, b) == 0.0
+    assert png_size(a) == (160, 120)
+    # The mesh itself, undeformed: the camera is fitted to the same (undeformed) bounds.
+    assert main(["render", str(case / "meshes" / "sphere.ply"), "-o", str(rest), *SIZE]) == 0
+    assert compare_images(a, rest) > 200
+    umask = os.umask(0)
+    os.umask(umask)
+    assert stat.S_IMODE(a.stat().st_mode) == 0o666 & ~umask  # an ordinary file, not 0o600
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.png", "b.png", "rest.png"]
+    assert "wrote" in capfd.readouterr().out
+
+
+def test_render_cameras_give_distinct_images(case, tmp_path):
+    paths = []
+    for camera in ("iso", "front", "side", "top"):
+        paths.append(tmp_path / f"{camera}.png")
+        argv = ["render", str(case / "bend.json"), "-o", str(paths[-1]), "--camera", camera]
+        assert main([*argv, "--size", "80", "60"]) == 0
+    for i, first in enumerate(paths):
+        for second in paths[i + 1 :]:  # a bumpy sphere looks alike from every side, but not quite
+            assert compare_images(first, second) > 20
+
+
+@pytest.mark.parametrize(
+    "extra, pattern",
+    [(["--size", "0", "10"], "not a usable image size"),
+     (["-o", "x.jpg"], "use one of the extensions .png")],  # fmt: skip
+)
+def test_render_refuses_bad_options(case, tmp_path, capfd, extra, pattern):
+    argv = ["render", str(case / "bend.json"), "-o", str(tmp_path / "x.png"), *extra]
+    one_line_error(main(argv), capfd, pattern)
+    assert not (tmp_path / "x.png").exists()
+
+
+# -- check, one session ---------------------------------------------------------------------------
+
+
+def test_check_passes_on_its_own_baseline_and_reference(case, capfd):
+    status = main(["check", str(case / "bend.json")])  # NAME.png and NAME.ref.ply beside it
+    out = capfd.readouterr().out
+    assert status == 0, out
+    assert "image error 0.0 (tolerance 200): ok" in out
+    assert "vertex distance / bbox diagonal: max 0, mean 0" in out
+    assert not list(case.glob("bend.*.png"))  # no diff images on a pass
+
+
+def test_a_changed_deformation_fails_and_writes_a_diff(case, tmp_path, capfd):
+    diffs = tmp_path / "diffs"
+    argv = ["check", str(case / "changed.json"), "--baseline", str(case / "bend.png"),
+            "--diff-dir", str(diffs)]  # fmt: skip
+    assert main(argv) == 1
+    out = capfd.readouterr().out
+    assert "TOO HIGH" in out and "FAIL" in out
+    diff, actual = diffs / "changed.diff.png", diffs / "changed.actual.png"
+    assert png_size(diff) == png_size(actual) == png_size(case / "bend.png")
+    assert red_pixels(diff) > 100
+    assert compare_images(actual, case / "bend.png") > 200
+    # A tolerance that large lets it pass ...
+    assert main([*argv, "--tolerance", "1e9"]) == 0
+    # ... but not past the reference mesh.
+    reference = ["--reference-mesh", str(case / "bend.ref.ply")]
+    assert main([*argv, "--tolerance", "1e9", *reference]) == 1
+    out = capfd.readouterr().out
+    assert "vertex distance" in out and out.count("TOO HIGH") == 1
+
+
+def test_check_keeps_its_rendering_with_output_and_diffs_go_next_to_it(case, tmp_path, capfd):
+    kept = tmp_path / "render" / "changed.png"
+    kept.parent.mkdir()
+    argv = ["check", str(case / "changed.json"), "--baseline", str(case / "bend.png"),
+            "-o", str(kept)]  # fmt: skip
+    assert main(argv) == 1
+    assert kept.is_file() and (kept.parent / "changed.diff.png").is_file()
+    assert not (kept.parent / "changed.actual.png").exists()  # the output is the rendering
+
+
+def test_check_json_is_one_parsable_line(case, capfd):
+    assert main(["check", str(case / "bend.json"), "--json"]) == 0
+    lines = capfd.readouterr().out.strip().splitlines()
+    assert len(lines) == 1
+    result = CheckResult.from_json(lines[0])
+    assert result.status == "pass" and result.image_error == 0.0 and result.max_distance == 0.0
+
+
+@pytest.mark.parametrize(
+    "argv, pattern",
+    [
+        (["check"], "either one SESSION or --batch"),
+        (["check", "{case}/bend.json", "--batch", "{case}"], "either one SESSION or --batch"),
+        (["check", "{case}/bend.json", "--baseline", "{case}/none.png"], "does not exist"),
+        (["check", "{case}/bend.json", "--baseline", "{case}/bend.json"], "is not a PNG"),
+        # VTK's PNG reader crashes the process on these two: they never reach it.
+        (["check", "{case}/bend.json", "--baseline", "{case}/cut.png"], "truncated or corrupt"),
+        (["check", "{case}/bend.json", "--baseline", "{case}/flip.png"], "truncated or corrupt"),
+        (["check", "{case}/bend.json", "--size", "100", "100"], "differs from the baseline"),
+        (["check", "{case}/bend.json", "--tolerance", "nan"], "finite number"),
+        (["check", "{case}/bend.json", "--mesh-tolerance", "-1"], "finite number"),
+        (["check", "{case}/bend.json", "--jobs", "2"], "go with --batch"),
+        (["check", "{case}/bend.json", "--reference-mesh", "{case}/meshes/small.ply"],
+         "reference mesh has 42 points"),
+        (["check", "--batch", "{case}/meshes"], "holds no session files"),
+        (["check", "--batch", "{case}/nowhere"], "is not a folder"),
+        (["check", "--batch", "{case}", "--baseline", "{case}/bend.png"], "single SESSION"),
+        (["check", "--batch", "{case}", "--jobs", "0"], "at least 1"),
+    ],  # fmt: skip
+)
+def test_check_errors_exit_2_in_one_line(case, capfd, argv, pattern):
+    write_mesh(bumpy_sphere(1), case / "meshes" / "small.ply")
+    png = (case / "bend.png").read_bytes()
+    (case / "cut.png").write_bytes(png[: len(png) // 2])
+    (case / "flip.png").write_bytes(png[:300] + bytes([png[300] ^ 0xFF]) + png[301:])
+    status = main([a.format(case=case) for a in argv])
+    one_line_error(status, capfd, pattern)
+
+
+# -- check --batch --------------------------------------------------------------------------------
+
+
+def test_batch_checks_every_case_in_separate_processes(case, tmp_path):
+    """A real command line: one case passes, one fails, one cannot run; all three are reported."""
+    folder = tmp_path / "batch"
+    shutil.copytree(case, folder)
+    for path in folder.glob("*.diff.png"):
+        path.unlink()
+    shutil.copyfile(folder / "bend.png", folder / "changed.png")
+    broken = json.loads((folder / "bend.json").read_text())
+    broken["mesh"] = "meshes/missing.ply"
+    (folder / "broken.json").write_text(json.dumps(broken))
+    shutil.copyfile(folder / "bend.png", folder / "broken.png")
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    done = subprocess.run(
+        [sys.executable, "-m", "app.cli", "check", "--batch", str(folder), "--jobs", "2"],
+        capture_output=True, text=True, env=env, timeout=600,
+    )  # fmt: skip
+    assert done.returncode == 2, done.stderr  # an error outranks a failure
+    rows = {line.split()[0]: line.split()[1] for line in done.stdout.splitlines()[2:-1]}
+    assert rows == {"bend": "pass", "broken": "ERROR", "changed": "FAIL"}, done.stdout
+    assert "1 passed, 1 failed, 1 errors" in done.stdout
+    assert "does not exist" in done.stdout  # the broken case's one sentence
+    assert "Traceback" not in done.stderr
+    progress = [line for line in done.stderr.splitlines() if line.startswith("check [")]
+    assert [line.split()[2] for line in progress] == ["1/3", "2/3", "3/3"], done.stderr
+    assert red_pixels(folder / "changed.diff.png") > 100
+    assert not (folder / "bend.diff.png").exists()
+
+
+def test_batch_survives_crashes_and_timeouts(case, monkeypatch):
+    """Each case is its own process: one that aborts or hangs does not stop the others."""
+    passing = CheckResult("bend", "pass", image_error=0.0).to_json()
+    scripts = {"bend": f"print({passing!r})",
+               "changed": "import os; os.abort()",
+               "slow": "import time; time.sleep(60)"}  # fmt: skip
+    (case / "slow.json").write_text("{}")
+    monkeypatch.setattr(
+        regression, "_case_command",
+        lambda c, options: [sys.executable, "-c", scripts[c.name]],
+    )  # fmt: skip
+    seen = []
+    try:
+        results = regression.run_batch(
+            case, jobs=3, timeout=3.0, progress=lambda done, total, r: seen.append((done, total))
+        )
+    finally:
+        (case / "slow.json").unlink()
+    assert [r.name for r in results] == ["bend", "changed", "slow"]
+    assert [r.status for r in results] == ["pass", "error", "error"]
+    assert results[1].message.startswith("crashed (signal")
+    assert results[2].message == "timed out after 3 s"
+    assert sorted(seen) == [(1, 3), (2, 3), (3, 3)]
+    assert regression.batch_exit_status(results) == 2
+
+
+def test_summary_table_lines_up():
+    results = [
+        CheckResult("a", "pass", image_error=0.0, max_distance=0.0, mean_distance=0.0, seconds=1),
+        CheckResult("long_name", "fail", image_error=512.25, diff_image="x/long_name.diff.png"),
+        CheckResult("c", "error", message="the baseline c.png does not exist"),
+    ]
+    table = regression.summary_table(results).splitlines()
+    assert table[0].split()[:3] == ["case", "result", "image"]
+    assert table[2].startswith("a          pass")
+    assert "512.2" in table[3] and "x/long_name.diff.png" in table[3]
+    assert table[4].split()[1] == "ERROR" and table[-1] == "1 passed, 1 failed, 1 errors"
+    assert regression.batch_exit_status(results[:2]) == 1
+    assert regression.batch_exit_status(results[:1]) == 0

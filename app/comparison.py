@@ -1,13 +1,15 @@
 """``edgedeform compare``: the variants of the method on one set of constraints, against Open3D.
 
-For one session (a mesh, a node count and constraints) every variant — edge-collapse key points
-(the paper) or farthest-point nodes (Sumner), equal 1/K weights (the paper) or Sumner's, Euclidean
-or connectivity-aware ("graph") blending — is built at the session's node count, given the same
-constraints, solved from the identity and measured with ``app.quality``:
+For one session (a mesh, a node count and constraints) every variant (``make_variants``) — the
+paper's (edge collapse with its exact cost, equal 1/K weights, Euclidean blending), then every
+combination of edge-collapse key points with the tie-break α or farthest-point nodes (Sumner),
+equal or Sumner's weights, Euclidean or connectivity-aware ("graph") blending — is built at the
+session's node count, given the same constraints, solved from the identity and measured with
+``app.quality``:
 
 - against Open3D's ARAP on the full mesh with the same constraints: each variant's fixed key
   points' vertices held at rest and its moved ones at their targets (so one reference per set
-  of key points, i.e. per sampling mode), mean and max distance / bbox diagonal;
+  of key points), mean and max distance / bbox diagonal;
 - against Open3D's ARAP with the *whole regions* constrained (every vertex of F at rest, every
   vertex of H at M p): the deformation the scenario asks for, the same for all variants;
 - local distortion against the rest shape (edge length, ARAP energy, normal deviation, area).
@@ -26,7 +28,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -50,26 +51,68 @@ QUICK_ARAP_ITERATIONS = 60
 
 @dataclass(frozen=True)
 class Variant:
+    """One way of building the graph and the skin.
+
+    ``length_weight`` is the collapse cost's tie-break α (``Deformer(length_weight=…)``; 0 is the
+    paper's Eq. 2 exactly); it is ignored (None) for farthest-point sampling.
+    """
+
     sampling: str
     weights: str
     blending: str
+    length_weight: float | None = None
+
+    @property
+    def nodes_label(self) -> str:
+        """The key-point set: "collapse", "collapse(α=0)" or "farthest"."""
+        if self.sampling == "collapse" and self.length_weight == 0.0:
+            return "collapse(α=0)"
+        return self.sampling
 
     @property
     def name(self) -> str:
-        return f"{self.sampling}/{self.weights}/{self.blending}"
+        return f"{self.nodes_label}/{self.weights}/{self.blending}"
 
     @property
     def is_paper(self) -> bool:
-        return (self.sampling, self.weights, self.blending) == ("collapse", "uniform", "euclidean")
+        return self.name == "collapse(α=0)/uniform/euclidean"
+
+    def deformer_options(self) -> dict[str, Any]:
+        options: dict[str, Any] = dict(
+            sampling=self.sampling, weights=self.weights, blending=self.blending
+        )
+        if self.sampling == "collapse":
+            options["length_weight"] = self.length_weight
+        return options
+
+    def matches(self, deformer) -> bool:
+        """Whether ``deformer`` was built this way (so it can be reused)."""
+        same = (deformer.sampling, deformer.weights, deformer.blending) == (
+            self.sampling, self.weights, self.blending,
+        )  # fmt: skip
+        if self.sampling == "collapse":
+            same = same and getattr(deformer, "length_weight", None) == self.length_weight
+        return same
 
 
-# The paper's variant first, then every other combination.
-VARIANTS: tuple[Variant, ...] = tuple(
-    Variant(s, w, b)
-    for s in ("collapse", "farthest")
-    for w in ("uniform", "sumner")
-    for b in ("euclidean", "graph")
-)
+def _default_length_weight() -> float:
+    from core.deformer import DEFAULT_LENGTH_WEIGHT
+
+    return float(DEFAULT_LENGTH_WEIGHT)
+
+
+def make_variants() -> tuple[Variant, ...]:
+    """The paper's variant (edge collapse with its exact cost, α = 0, equal weights, Euclidean
+    blending), then every combination of {edge collapse with the default tie-break α,
+    farthest-point} × {uniform, sumner} × {euclidean, graph}."""
+    alpha = _default_length_weight()
+    paper = Variant("collapse", "uniform", "euclidean", 0.0)
+    return (paper,) + tuple(
+        Variant(s, w, b, alpha if s == "collapse" else None)
+        for s in ("collapse", "farthest")
+        for w in ("uniform", "sumner")
+        for b in ("euclidean", "graph")
+    )
 
 
 @dataclass
@@ -136,7 +179,7 @@ def compare_session(
     arap_iterations: int = DEFAULT_ARAP_ITERATIONS,
     drift: bool = True,
     region_reference: bool = True,
-    variants: Sequence[Variant] = VARIANTS,
+    variants: Sequence[Variant] | None = None,
     log: Callable[[str], None] = _log_default,
 ) -> CaseResult:
     """Run every variant on the session's constraints and measure it (see the module)."""
@@ -146,6 +189,8 @@ def compare_session(
     from core.errors import EdgeDeformError
     from core.session import build_deformer, load_session
 
+    if variants is None:
+        variants = make_variants()
     session_path = Path(session_path)
     session = load_session(session_path)
     spec = read_scenario_spec(session_path)
@@ -175,22 +220,16 @@ def compare_session(
     )  # fmt: skip
     for variant in variants:
         start = time.perf_counter()
-        if (
-            variant.sampling == "collapse"
-            and variant.blending == "euclidean"
-            and (variant.weights == session.weights)
-        ):
+        if variant.matches(base):
             deformer = base
         else:
-            deformer = Deformer(
-                mesh, weights=variant.weights, sampling=variant.sampling,
-                blending=variant.blending, **settings,
-            )  # fmt: skip
+            deformer = Deformer(mesh, **variant.deformer_options(), **settings)
         build_s = time.perf_counter() - start
         n_fixed, n_moved = apply_to_deformer(deformer, regions)
         row: dict[str, Any] = {
             "variant": variant.name, "sampling": variant.sampling, "weights": variant.weights,
-            "blending": variant.blending, "paper": variant.is_paper,
+            "blending": variant.blending, "length_weight": variant.length_weight,
+            "paper": variant.is_paper,
             "fixed_nodes": n_fixed, "moved_nodes": n_moved, "build_s": round(build_s, 2),
         }  # fmt: skip
         if n_moved == 0:
@@ -207,19 +246,21 @@ def compare_session(
             continue
         stats = deformer.stats
         points = quality.clean_points(deformer, np.asarray(result.points, dtype=np.float64))
-        if variant.sampling not in references:
+        key = variant.nodes_label
+        if key not in references:
             ids, positions = quality.keypoint_constraints(deformer)
-            log(f"  Open3D ARAP, {variant.sampling} key points ({len(ids)} constrained) …")
-            ref, info = _arap(tri, ids, positions, arap_iterations, drift)
+            log(f"  Open3D ARAP, {key} key points ({len(ids)} constrained) …")
+            # The drift (convergence) is measured on the first reference only: it costs half
+            # a reference again and is much the same for every set of key points.
+            ref, info = _arap(tri, ids, positions, arap_iterations, drift and not references)
             info["distortion"], _ = quality.distortion(rest, ref, tri.faces)
-            references[variant.sampling] = info
-            reference_points[variant.sampling] = ref
+            references[key] = info
+            reference_points[key] = ref
         summary, energy = quality.distortion(rest, points, tri.faces)
         row.update(
             iterations=stats.iterations, stop_reason=stats.stop_reason,
             solve_ms=round(stats.solve_ms, 1), blend_ms=round(stats.blend_ms, 1),
-            reference=quality.reference_distance(points, reference_points[variant.sampling],
-                                                 diagonal),
+            reference=quality.reference_distance(points, reference_points[key], diagonal),
             distortion=summary,
         )  # fmt: skip
         runs.append(VariantRun(variant, deformer, points, energy, row))
@@ -306,17 +347,14 @@ def markdown_table(summary: dict[str, Any]) -> str:
             _pct(regions), *_distortion_cells(row["distortion"]), f"{row['solve_ms']:.0f}",
         ]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
-    labels = {
-        "collapse": "Open3D ARAP, collapse key points",
-        "farthest": "Open3D ARAP, farthest key points",
-        "regions": "Open3D ARAP, whole regions",
-    }
+    labels = {"regions": "Open3D ARAP, whole regions"}
     for key, info in summary["references"].items():
         drift = ""
         if "drift_mean" in info:
             drift = f" (drift {_pct(info['drift_mean'], 3)} / {_pct(info['drift_max'], 2)})"
         cells = [
-            f"*{labels.get(key, key)}*{drift}", f"{info['constrained_vertices']} vertices",
+            f"*{labels.get(key, f'Open3D ARAP, {key} key points')}*{drift}",
+            f"{info['constrained_vertices']} vertices",
             "0" if key != "regions" else "–", "0" if key != "regions" else "–",
             "0" if key == "regions" else "–", *_distortion_cells(info["distortion"]),
             f"{1000 * info['seconds']:.0f}",
@@ -393,6 +431,7 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
     import pyvista as pv
 
     from app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
+    from core.output import write_atomically
 
     paper, best = case.paper, case.best
     shown = [r for r in (paper, best) if r is not None]
@@ -452,17 +491,7 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
             label_font_size=8,
         )  # fmt: skip
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.stem}-", suffix=".png", dir=path.parent)
-        os.close(fd)
-        try:
-            plotter.screenshot(tmp_name, return_img=False)
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp_name, 0o666 & ~umask)  # mkstemp's 0600 is not meant for a figure
-            os.replace(tmp_name, path)
-        except BaseException:
-            Path(tmp_name).unlink(missing_ok=True)
-            raise
+        write_atomically(path, lambda temp: plotter.screenshot(str(temp), return_img=False))
     finally:
         plotter.close()
     return path

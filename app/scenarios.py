@@ -361,8 +361,8 @@ def scenario_by_name(name: str) -> Scenario:
 def write_scenario_session(
     scenario: Scenario, folder: str | os.PathLike, nodes: int = 200, meshes: Path = SHARED_MESHES
 ) -> Path:
-    """Write ``<folder>/<name>.json``: the paper variant's key-point constraints (edge collapse,
-    uniform weights) and the regions."""
+    """Write ``<folder>/<name>.json``: the paper variant's graph settings and key-point
+    constraints (edge collapse with α = 0, uniform weights, Euclidean blending) and the regions."""
     from core import Deformer
     from core.intake import read_mesh
     from core.output import write_text
@@ -376,7 +376,7 @@ def write_scenario_session(
     points = np.asarray(mesh.points, dtype=np.float64)
     spec = scenario.spec(points, folder, meshes)
     regions = regions_from_spec(spec, points, folder)
-    deformer = Deformer(mesh, nodes=nodes, weights="uniform")  # the paper's variant
+    deformer = Deformer(mesh, nodes=nodes, weights="uniform", length_weight=0.0)  # the paper's
     apply_to_deformer(deformer, regions)
     session = session_from_deformer(deformer, mesh_path)
     document = session.to_json(base=folder)

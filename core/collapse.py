@@ -131,8 +131,11 @@ def _contains(values, w):
 
 
 @nb.njit(cache=True)
-def edge_cost(u, v, positions, faces, faces_u):
-    """C(u → v) = ‖v − u‖ · λ_u (Eq. 1–2) with u's current faces ``faces_u``."""
+def edge_cost(u, v, positions, faces, faces_u, length_weight=0.0):
+    """C(u → v) = ‖v − u‖ · (λ_u + α) with u's current faces ``faces_u``.
+
+    α = ``length_weight`` = 0 is the paper's cost (Eq. 1–2); see ``simplify``.
+    """
     n_shared = 0
     for f in faces_u:
         if _has(faces[f], v):
@@ -159,7 +162,8 @@ def edge_cost(u, v, positions, faces, faces_u):
                 smallest = d
         importance += smallest
     delta = positions[v] - positions[u]
-    return np.sqrt(delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2]) * importance
+    length = np.sqrt(delta[0] * delta[0] + delta[1] * delta[1] + delta[2] * delta[2])
+    return length * (importance + length_weight)
 
 
 @nb.njit(cache=True)
@@ -218,7 +222,7 @@ def _is_valid(u, v, positions, faces, faces_u, ring_u, head, next_corner, face_a
 
 
 @nb.njit(cache=True)
-def best_edge(u, positions, faces, head, next_corner, face_alive):
+def best_edge(u, positions, faces, head, next_corner, face_alive, length_weight=0.0):
     """Cheapest valid collapse leaving u: (cost, v); (inf, -1) when there is none.
 
     Ties go to the smaller v, so with the heap's (cost, u, v) order the whole sequence is
@@ -238,7 +242,7 @@ def best_edge(u, positions, faces, head, next_corner, face_alive):
         v = ring_u[j]
         if on_boundary and edge_faces[j] != 1:
             continue
-        cost = edge_cost(u, v, positions, faces, faces_u)
+        cost = edge_cost(u, v, positions, faces, faces_u, length_weight)
         if cost > best_cost or (cost == best_cost and v > best_v):
             continue
         if _is_valid(u, v, positions, faces, faces_u, ring_u, head, next_corner, face_alive):
@@ -493,7 +497,7 @@ def _in_ring_v(w, vtab, work, m_v, large, tag):
 
 
 @nb.njit(cache=True)
-def _best_edge_fast(u, positions, normals, corners, vtab, work, costs):
+def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
     """``best_edge(u, ...)``: the same (cost, v), from the tables."""
     # Faces of u, in list order.
     nu = 0
@@ -573,7 +577,7 @@ def _best_edge_fast(u, positions, normals, corners, vtab, work, costs):
         d0 = positions[v, 0] - positions[u, 0]
         d1 = positions[v, 1] - positions[u, 1]
         d2 = positions[v, 2] - positions[u, 2]
-        costs[j] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * importance
+        costs[j] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * (importance + length_weight)
         if np.isnan(costs[j]):
             has_nan = True
     if not has_nan:
@@ -747,12 +751,12 @@ def _heap_set(heap, vtab, size, u, c, v):
 
 
 @nb.njit(cache=True)
-def _initial_heap(positions, normals, corners, vtab, work, costs):
+def _initial_heap(positions, normals, corners, vtab, work, costs, length_weight):
     n = len(positions)
     heap = np.empty((max(n, 1), 3))
     size = 0
     for u in range(n):
-        c, v = _best_edge_fast(u, positions, normals, corners, vtab, work, costs)
+        c, v = _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
         vtab[u, _POS] = -1
         if v >= 0:
             heap[size, 0] = c
@@ -768,7 +772,7 @@ def _initial_heap(positions, normals, corners, vtab, work, costs):
 @nb.njit(cache=True)
 def _run_collapses(
     positions, normals, corners, vtab, work, costs, face_alive, vertex_alive,
-    heap, heap_size, n_alive, target, max_steps, sequence, n_done,
+    heap, heap_size, n_alive, target, max_steps, sequence, n_done, length_weight,
 ):  # fmt: skip
     """Up to ``max_steps`` greedy collapses; returns the heap size and counters."""
     steps = 0
@@ -790,7 +794,7 @@ def _run_collapses(
                     stale = True
             c = _next(corners, c)
         if stale:
-            c, b = _best_edge_fast(u, positions, normals, corners, vtab, work, costs)
+            c, b = _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
             vtab[u, _COMPUTED] = n_done
             if b != v or c != heap[0, 0]:
                 heap_size = _heap_set(heap, vtab, heap_size, u, c, b)
@@ -835,7 +839,7 @@ def _run_collapses(
             vtab[work[_AFFECTED, i], _CHANGED] = n_done
         for i in range(n_affected):
             a = work[_AFFECTED, i]
-            c, b = _best_edge_fast(a, positions, normals, corners, vtab, work, costs)
+            c, b = _best_edge_fast(a, positions, normals, corners, vtab, work, costs, length_weight)
             vtab[a, _COMPUTED] = n_done
             heap_size = _heap_set(heap, vtab, heap_size, a, c, b)
     return heap_size, n_alive, n_done
@@ -898,9 +902,9 @@ class _CollapseState:
         self.sequence = np.empty((max(int(self.vertex_alive.sum()) - 1, 0), 2), dtype=np.int64)
         self.n_done = 0
 
-    def best_edge(self, u: int) -> tuple[float, int]:
+    def best_edge(self, u: int, length_weight: float = 0.0) -> tuple[float, int]:
         return best_edge(u, self.positions, self.faces, self.head, self.next_corner,
-                         self.face_alive)  # fmt: skip
+                         self.face_alive, length_weight)  # fmt: skip
 
     def collapse(self, u: int, v: int) -> None:
         collapse_edge(u, v, self.faces, self.head, self.next_corner, self.face_alive)
@@ -954,6 +958,7 @@ def simplify(
     faces: np.ndarray,
     target: int = 200,
     progress: Callable[[float], bool | None] | None = None,
+    length_weight: float = 0.0,
 ) -> KeyPoints:
     """Collapse directed edges, cheapest first (Eq. 1–2), until ``target`` vertices remain.
 
@@ -968,12 +973,21 @@ def simplify(
     progress : callable, optional
         Called with the fraction done (0..1) every few thousand collapses; returning True
         cancels (``InterruptedError`` is raised).
+    length_weight : float
+        α in C(u → v) = ‖v − u‖ (λ_u + α). 0 (default) is the paper's cost exactly. On flat,
+        CAD-like parts λ_u is exactly 0 for most edges, every cost ties, and the paper's order
+        degenerates to vertex-id order, which heaps the key points in one corner; a small α
+        (``core.deformer.DEFAULT_LENGTH_WEIGHT``) makes such ties go to the shortest edge, so
+        collapses spread evenly, while barely changing the order elsewhere.
 
     Returns
     -------
     KeyPoints
     """
     _check_target(vertices, faces, target)
+    length_weight = float(length_weight)
+    if not length_weight >= 0.0:
+        raise ValueError("length_weight must be a non-negative number")
     state = _CollapseState(vertices, faces)
     n_alive = int(state.vertex_alive.sum())
     corners, normals, vtab = _fast_tables(state.positions, state.faces, state.head,
@@ -981,13 +995,13 @@ def simplify(
     work = _work_table(len(state.positions), len(state.faces))
     costs = np.empty(work.shape[1])
     tables = (state.positions, normals, corners, vtab, work, costs)
-    heap, heap_size = _initial_heap(*tables)
+    heap, heap_size = _initial_heap(*tables, length_weight)
     total = max(n_alive - target, 1)
     chunk = 20000 if progress is not None else np.iinfo(np.int64).max
     while n_alive > target and heap_size > 0:
         heap_size, n_alive, state.n_done = _run_collapses(
             *tables, state.face_alive, state.vertex_alive, heap, heap_size, n_alive, target,
-            chunk, state.sequence, state.n_done,
+            chunk, state.sequence, state.n_done, length_weight,
         )  # fmt: skip
         if progress is not None and progress(min(state.n_done / total, 1.0)):
             raise InterruptedError("simplification cancelled")
@@ -995,7 +1009,9 @@ def simplify(
     return state.result(target)
 
 
-def simplify_reference(vertices: np.ndarray, faces: np.ndarray, target: int = 200) -> KeyPoints:
+def simplify_reference(
+    vertices: np.ndarray, faces: np.ndarray, target: int = 200, length_weight: float = 0.0
+) -> KeyPoints:
     """Brute force: recompute every vertex's cheapest valid collapse each step, take the minimum.
 
     O(n²); for tests on small meshes only. Must give the same sequence as ``simplify``.
@@ -1005,7 +1021,7 @@ def simplify_reference(vertices: np.ndarray, faces: np.ndarray, target: int = 20
     while state.vertex_alive.sum() > target:
         best = (np.inf, -1, -1)
         for u in np.flatnonzero(state.vertex_alive):
-            cost, v = state.best_edge(int(u))
+            cost, v = state.best_edge(int(u), length_weight)
             if v >= 0 and (cost, int(u), v) < best:
                 best = (cost, int(u), v)
         if best[1] < 0:

@@ -27,6 +27,8 @@ from core.skin import WEIGHT_MODES, Skin, blend_normals, blend_points, compute_s
 from core.solver import GraphSolver, SolveStats, identity_transforms
 
 SAMPLING_MODES = ("collapse", "farthest")
+# α of ``core.collapse.simplify``: breaks the exact cost ties of flat regions by edge length.
+DEFAULT_LENGTH_WEIGHT = 1e-3
 BLENDING_MODES = ("euclidean", "graph")
 
 
@@ -75,6 +77,10 @@ class Deformer:
     sampling : {"collapse", "farthest"}
         Nodes from the paper's edge collapse (default) or Sumner's even sampling
         (farthest-point nodes, graph edges from shared neighbourhoods); see ``core.sampling``.
+    length_weight : float
+        α in the collapse cost ‖v − u‖ (λ_u + α); 0 is the paper's Eq. 2 exactly. The default
+        1e-3 only matters where the paper's costs tie (flat regions, where λ_u = 0): there the
+        shorter edge goes first, so key points spread instead of heaping by vertex id.
     blending : {"euclidean", "graph"}
         K nearest nodes in space (the paper) or among the graph neighbourhood of each vertex's
         owner node, so parts close in space but not along the surface do not drag each other
@@ -96,6 +102,7 @@ class Deformer:
         max_iterations: int = 50,
         sampling: str = "collapse",
         blending: str = "euclidean",
+        length_weight: float = DEFAULT_LENGTH_WEIGHT,
         progress: Callable[[float], bool | None] | None = None,
     ) -> None:
         if weights not in WEIGHT_MODES:
@@ -122,10 +129,13 @@ class Deformer:
         self.epsilon = float(epsilon)
         self.max_iterations = int(max_iterations)
         self.sampling = sampling
+        self.length_weight = float(length_weight)
         self.blending = blending
         self.keypoints: KeyPoints | None = None
         if sampling == "collapse":
-            self.keypoints = simplify(self.tri.vertices, self.tri.faces, nodes, progress)
+            self.keypoints = simplify(
+                self.tri.vertices, self.tri.faces, nodes, progress, length_weight
+            )
             node_vertices = self.keypoints.node_vertices
             self.graph_edges: np.ndarray = self.keypoints.graph_edges
             owner = self.keypoints.owner

@@ -7,6 +7,7 @@
       "mesh": "relative/to/this/file.ply",      # or an absolute path
       "mesh_sha256": "…",                        # optional: refuse a different mesh
       "nodes": 200, "k": 4, "weights": "sumner",
+      "graph": {"sampling": "collapse", "blending": "euclidean", "length_weight": 0.001},
       "fixed": [vertex ids],
       "moved": [{"vertex": id, "to": [x, y, z]}],
       "solver": {"w_reg": 10.0, "w_rot": 1.0, "epsilon": 1e-6, "max_iterations": 50}
@@ -26,12 +27,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from core.deformer import BLENDING_MODES, DEFAULT_LENGTH_WEIGHT, SAMPLING_MODES
 from core.errors import EdgeDeformError, SessionError
 from core.intake import file_sha256, read_mesh
 from core.output import write_text
 from core.skin import WEIGHT_MODES
 
 SESSION_VERSION = 1
+GRAPH_DEFAULTS = {
+    "sampling": "collapse",
+    "blending": "euclidean",
+    "length_weight": DEFAULT_LENGTH_WEIGHT,
+}
 SOLVER_DEFAULTS = {"w_reg": 10.0, "w_rot": 1.0, "epsilon": 1e-6, "max_iterations": 50}
 
 
@@ -47,6 +54,7 @@ class Session:
     moved: dict[int, tuple[float, float, float]] = field(default_factory=dict)
     solver: dict[str, float] = field(default_factory=lambda: dict(SOLVER_DEFAULTS))
     mesh_sha256: str | None = None
+    graph: dict[str, Any] = field(default_factory=lambda: dict(GRAPH_DEFAULTS))
 
     def to_json(self, base: Path | None = None) -> dict[str, Any]:
         """The JSON document; the mesh path is made relative to ``base`` when it can be."""
@@ -70,6 +78,7 @@ class Session:
             moved=[
                 {"vertex": int(v), "to": [float(c) for c in to]} for v, to in self.moved.items()
             ],
+            graph=dict(self.graph),
             solver=dict(self.solver),
         )
         return document
@@ -146,7 +155,24 @@ def session_from_json(document: Any, base: Path, source: str = "session") -> Ses
     sha = document.get("mesh_sha256")
     if sha is not None and not isinstance(sha, str):
         raise _fail(source, '"mesh_sha256" must be a hex string.')
-    return Session(mesh_path, nodes, k, weights, fixed, moved, solver, sha)
+    graph = _graph_settings(document.get("graph", {}), source)
+    return Session(mesh_path, nodes, k, weights, fixed, moved, solver, sha, graph)
+
+
+def _graph_settings(raw: Any, source: str) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        raise _fail(source, '"graph" must be an object.')
+    unknown = set(raw) - set(GRAPH_DEFAULTS)
+    if unknown:
+        raise _fail(source, f'unknown graph setting "{sorted(unknown)[0]}".')
+    graph = {**GRAPH_DEFAULTS, **raw}
+    for key, modes in (("sampling", SAMPLING_MODES), ("blending", BLENDING_MODES)):
+        if graph[key] not in modes:
+            raise _fail(source, f'"{key}" must be one of {", ".join(modes)}, not {graph[key]!r}.')
+    graph["length_weight"] = _finite(graph["length_weight"], '"length_weight"', source)
+    if graph["length_weight"] < 0:
+        raise _fail(source, '"length_weight" must not be negative.')
+    return graph
 
 
 def load_session(path: str | os.PathLike) -> Session:
@@ -193,6 +219,11 @@ def session_from_deformer(
             "max_iterations": deformer.max_iterations,
         },  # fmt: skip
         mesh_sha256=file_sha256(mesh_path) if with_hash and mesh_path.is_file() else None,
+        graph={
+            "sampling": deformer.sampling,
+            "blending": deformer.blending,
+            "length_weight": deformer.length_weight,
+        },
     )
 
 
@@ -217,7 +248,8 @@ def build_deformer(session: Session, progress: Callable[[float], bool | None] | 
         mesh, nodes=session.nodes, k=session.k, weights=session.weights,
         w_reg=session.solver["w_reg"], w_rot=session.solver["w_rot"],
         epsilon=session.solver["epsilon"], max_iterations=int(session.solver["max_iterations"]),
-        progress=progress,
+        sampling=session.graph["sampling"], blending=session.graph["blending"],
+        length_weight=session.graph["length_weight"], progress=progress,
     )  # fmt: skip
     try:
         if session.fixed:

@@ -117,42 +117,92 @@ def node_affine_maps(
     return np.ascontiguousarray(rotations), np.ascontiguousarray(offsets)
 
 
-@nb.njit(parallel=True, cache=True)
-def _blend_points(points, node_ids, weights, matrices, offsets):
+def _blend_points_kernel(points, node_ids, weights, matrices, offsets):
+    # Scalar accumulators (no per-vertex arrays): the same sums, in the same order, as
+    # Σ_s w_s A_i and Σ_s w_s b_i followed by one matrix-vector product.
     n, k = node_ids.shape
     out = np.empty((n, 3))
     for j in nb.prange(n):
-        m = np.zeros((3, 3))
-        c = np.zeros(3)
+        m00 = m01 = m02 = m10 = m11 = m12 = m20 = m21 = m22 = 0.0
+        c0 = c1 = c2 = 0.0
         for s in range(k):
             i = node_ids[j, s]
             w = weights[j, s]
-            m += w * matrices[i]
-            c += w * offsets[i]
-        p = points[j]
-        for a in range(3):
-            out[j, a] = m[a, 0] * p[0] + m[a, 1] * p[1] + m[a, 2] * p[2] + c[a]
+            m00 += w * matrices[i, 0, 0]
+            m01 += w * matrices[i, 0, 1]
+            m02 += w * matrices[i, 0, 2]
+            m10 += w * matrices[i, 1, 0]
+            m11 += w * matrices[i, 1, 1]
+            m12 += w * matrices[i, 1, 2]
+            m20 += w * matrices[i, 2, 0]
+            m21 += w * matrices[i, 2, 1]
+            m22 += w * matrices[i, 2, 2]
+            c0 += w * offsets[i, 0]
+            c1 += w * offsets[i, 1]
+            c2 += w * offsets[i, 2]
+        p0 = points[j, 0]
+        p1 = points[j, 1]
+        p2 = points[j, 2]
+        out[j, 0] = m00 * p0 + m01 * p1 + m02 * p2 + c0
+        out[j, 1] = m10 * p0 + m11 * p1 + m12 * p2 + c1
+        out[j, 2] = m20 * p0 + m21 * p1 + m22 * p2 + c2
     return out
 
 
-@nb.njit(parallel=True, cache=True)
-def _blend_normals(normals, node_ids, weights, cofactors):
+def _blend_normals_kernel(normals, node_ids, weights, cofactors):
     n, k = node_ids.shape
     out = np.empty((n, 3))
     for j in nb.prange(n):
-        m = np.zeros((3, 3))
+        m00 = m01 = m02 = m10 = m11 = m12 = m20 = m21 = m22 = 0.0
         for s in range(k):
-            m += weights[j, s] * cofactors[node_ids[j, s]]
-        q = normals[j]
-        norm = 0.0
-        for a in range(3):
-            out[j, a] = m[a, 0] * q[0] + m[a, 1] * q[1] + m[a, 2] * q[2]
-            norm += out[j, a] * out[j, a]
-        norm = np.sqrt(norm)
+            i = node_ids[j, s]
+            w = weights[j, s]
+            m00 += w * cofactors[i, 0, 0]
+            m01 += w * cofactors[i, 0, 1]
+            m02 += w * cofactors[i, 0, 2]
+            m10 += w * cofactors[i, 1, 0]
+            m11 += w * cofactors[i, 1, 1]
+            m12 += w * cofactors[i, 1, 2]
+            m20 += w * cofactors[i, 2, 0]
+            m21 += w * cofactors[i, 2, 1]
+            m22 += w * cofactors[i, 2, 2]
+        q0 = normals[j, 0]
+        q1 = normals[j, 1]
+        q2 = normals[j, 2]
+        o0 = m00 * q0 + m01 * q1 + m02 * q2
+        o1 = m10 * q0 + m11 * q1 + m12 * q2
+        o2 = m20 * q0 + m21 * q1 + m22 * q2
+        norm = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
         if norm > 0.0:
-            for a in range(3):
-                out[j, a] /= norm
+            o0 /= norm
+            o1 /= norm
+            o2 /= norm
+        out[j, 0] = o0
+        out[j, 1] = o1
+        out[j, 2] = o2
     return out
+
+
+# Compiled twice: threads pay off for large meshes only. On two cores a parallel region also
+# waits for a second thread that may not be scheduled (a GUI, another process), which cost a
+# median 8 ms on 48k points against 0.7 ms serial; the results are the same either way.
+PARALLEL_BLEND_POINTS = 200_000
+_blend_points_serial = nb.njit(cache=True)(_blend_points_kernel)
+_blend_points_parallel = nb.njit(parallel=True, cache=True)(_blend_points_kernel)
+_blend_normals_serial = nb.njit(cache=True)(_blend_normals_kernel)
+_blend_normals_parallel = nb.njit(parallel=True, cache=True)(_blend_normals_kernel)
+
+
+def _blend_points(points, node_ids, weights, matrices, offsets):
+    parallel = len(points) >= PARALLEL_BLEND_POINTS
+    kernel = _blend_points_parallel if parallel else _blend_points_serial
+    return kernel(points, node_ids, weights, matrices, offsets)
+
+
+def _blend_normals(normals, node_ids, weights, cofactors):
+    parallel = len(normals) >= PARALLEL_BLEND_POINTS
+    kernel = _blend_normals_parallel if parallel else _blend_normals_serial
+    return kernel(normals, node_ids, weights, cofactors)
 
 
 def blend_points(

@@ -22,7 +22,8 @@ The nodes of a graph component that holds no constraint keep R = I, T = 0 (they 
 Each iteration solves (JᵀJ + μ I) d = −Jᵀf. μ starts tiny (it only guards against the
 singular directions of an under-constrained graph). A step that does not lower F is halved a few
 times (backtracking); when that fails too, or the factorisation fails, μ grows tenfold
-(Levenberg–Marquardt fallback). So F never increases and nothing becomes NaN. Stopping tests (ε the tolerance)::
+(Levenberg–Marquardt fallback). So F never increases and nothing becomes NaN. Stopping tests
+(ε the tolerance)::
 
     |F_k − F_{k−1}| < ε (1 + F_k)
     ‖∇F‖_∞          < ε^{1/3} (1 + F_k)
@@ -31,7 +32,8 @@ times (backtracking); when that fails too, or the factorisation fails, μ grows 
 The paper stops when *any* test holds; by default we stop when *all* hold (the rule of Gill,
 Murray and Wright that these tests come from): with "any", the loose gradient test
 (ε^{1/3} = 0.01 at ε = 1e-6) ends solves with rotations still 1e-3 off. A gradient below
-ε (1 + F) ends the solve at once (a warm start that already is the solution). ``stop_when="any"`` gives the paper's.
+ε (1 + F) ends the solve at once (a warm start that already is the solution).
+``stop_when="any"`` gives the paper's.
 
 All geometry is expressed in units of a length scale (the mesh's bounding-box diagonal), so
 the weights and tolerances mean the same for a femur in millimetres and a horse in metres.
@@ -42,6 +44,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import qdldl
 import scipy.sparse as sp
@@ -52,6 +55,10 @@ _COLUMN_TO_ROW_MAJOR = np.array([3 * a + k for k in range(3) for a in range(3)])
 _MU_MIN = 1e-9
 _MU_MAX = 1e12
 _BACKTRACKS = 6
+# Try a step with the last factorisation before refactorising (see ``GraphSolver.solve``),
+# kept when it is at least this fraction of the previous step.
+_CHORD_STEPS = True
+_CHORD_MIN_RATIO = 0.25
 # Damping per unknown (R entries, then T): among equally good steps — the rotations about a
 # single handle that cost no energy — prefer the one that leaves R alone, so a mesh dragged by
 # one node with nothing fixed translates instead of also turning.
@@ -82,6 +89,69 @@ def split_transforms(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R (m, 3, 3), T (m, 3)) from the unknown vector (12m,)."""
     blocks = x.reshape(-1, 12)
     return blocks[:, :9].reshape(-1, 3, 3).copy(), blocks[:, 9:].copy()
+
+
+@nb.njit(cache=True)
+def _rotation_energy(x):
+    """E_rot(x) (unweighted), node by node: what ``_rotation_terms`` gives, summed."""
+    total = 0.0
+    for i in range(len(x) // 12):
+        b = 12 * i
+        # Column k of R_i is (x[b + k], x[b + 3 + k], x[b + 6 + k]) (x holds R row by row).
+        r12 = x[b] * x[b + 1] + x[b + 3] * x[b + 4] + x[b + 6] * x[b + 7]
+        r13 = x[b] * x[b + 2] + x[b + 3] * x[b + 5] + x[b + 6] * x[b + 8]
+        r23 = x[b + 1] * x[b + 2] + x[b + 4] * x[b + 5] + x[b + 7] * x[b + 8]
+        r11 = x[b] * x[b] + x[b + 3] * x[b + 3] + x[b + 6] * x[b + 6] - 1.0
+        r22 = x[b + 1] * x[b + 1] + x[b + 4] * x[b + 4] + x[b + 7] * x[b + 7] - 1.0
+        r33 = x[b + 2] * x[b + 2] + x[b + 5] * x[b + 5] + x[b + 8] * x[b + 8] - 1.0
+        total += r12 * r12 + r13 * r13 + r23 * r23 + r11 * r11 + r22 * r22 + r33 * r33
+    return total
+
+
+@nb.njit(cache=True)
+def _add_rotation_terms(x, w_rot, gradient, data, rot_positions, with_matrix):
+    """Add E_rot's part of Jᵀf to ``gradient`` and, with ``with_matrix``, of JᵀJ (upper 9×9
+    block per node, in the order of ``rot_positions``) to ``data``; the numbers of
+    ``_gradient_and_blocks``."""
+    jac = np.zeros((6, 9))
+    res = np.empty(6)
+    for i in range(len(x) // 12):
+        b = 12 * i
+        # jac[row, 3a + k] = d residual / d R[a, k]; column k of R is c_k[a] = x[b + 3a + k].
+        for a in range(3):
+            c1 = x[b + 3 * a]
+            c2 = x[b + 3 * a + 1]
+            c3 = x[b + 3 * a + 2]
+            jac[0, 3 * a] = c2
+            jac[0, 3 * a + 1] = c1
+            jac[1, 3 * a] = c3
+            jac[1, 3 * a + 2] = c1
+            jac[2, 3 * a + 1] = c3
+            jac[2, 3 * a + 2] = c2
+            jac[3, 3 * a] = 2.0 * c1
+            jac[4, 3 * a + 1] = 2.0 * c2
+            jac[5, 3 * a + 2] = 2.0 * c3
+        res[0] = x[b] * x[b + 1] + x[b + 3] * x[b + 4] + x[b + 6] * x[b + 7]
+        res[1] = x[b] * x[b + 2] + x[b + 3] * x[b + 5] + x[b + 6] * x[b + 8]
+        res[2] = x[b + 1] * x[b + 2] + x[b + 4] * x[b + 5] + x[b + 7] * x[b + 8]
+        res[3] = x[b] * x[b] + x[b + 3] * x[b + 3] + x[b + 6] * x[b + 6] - 1.0
+        res[4] = x[b + 1] * x[b + 1] + x[b + 4] * x[b + 4] + x[b + 7] * x[b + 7] - 1.0
+        res[5] = x[b + 2] * x[b + 2] + x[b + 5] * x[b + 5] + x[b + 8] * x[b + 8] - 1.0
+        for p in range(9):
+            s = 0.0
+            for r in range(6):
+                s += jac[r, p] * res[r]
+            gradient[b + p] += w_rot * s
+        if not with_matrix:
+            continue
+        k = 0
+        for p in range(9):
+            for q in range(p, 9):
+                s = 0.0
+                for r in range(6):
+                    s += jac[r, p] * jac[r, q]
+                data[rot_positions[i, k]] += w_rot * s
+                k += 1
 
 
 class GraphSolver:
@@ -146,7 +216,9 @@ class GraphSolver:
             [np.repeat(rows, 3, axis=1), rows, rows], axis=1
         )
         n = 12 * self.m
-        self.j_reg = sp.csr_matrix((vals.ravel(), (row_ids.ravel(), cols.ravel())), shape=(3 * d, n))
+        self.j_reg = sp.csr_matrix(
+            (vals.ravel(), (row_ids.ravel(), cols.ravel())), shape=(3 * d, n)
+        )
         self.g_reg = g.ravel()
         self.a_reg = (self.j_reg.T @ self.j_reg).tocsc() * self.w_reg
         self.b_reg = (self.j_reg.T @ self.g_reg) * self.w_reg
@@ -183,6 +255,8 @@ class GraphSolver:
         self.rot_positions = positions_of(rot_rows[:, upper], rot_cols[:, upper])  # (m, 45)
         self.diag_positions = positions_of(np.arange(n), np.arange(n))
         self.factor: qdldl.Solver | None = None
+        self._mask_key: bytes | None = None
+        self._mask_cache: tuple[np.ndarray, ...] = ()
 
     # -- per-iteration terms -------------------------------------------------------------------
 
@@ -217,8 +291,21 @@ class GraphSolver:
     def energy(self, x: np.ndarray) -> float:
         """F(x) = w_reg E_reg + w_rot E_rot, in the solver's normalised units."""
         f_reg = self.j_reg @ x - self.g_reg
-        residual, _, _ = self._rotation_terms(x)
-        return float(self.w_reg * (f_reg @ f_reg) + self.w_rot * np.sum(residual * residual))
+        return float(self.w_reg * (f_reg @ f_reg) + self.w_rot * _rotation_energy(x))
+
+    def _gradient(self, x: np.ndarray) -> np.ndarray:
+        """Jᵀf (12m,), as ``_gradient_and_blocks`` gives it."""
+        gradient = self.a_reg @ x - self.b_reg
+        _add_rotation_terms(x, self.w_rot, gradient, self.base_data, self.rot_positions, False)
+        return gradient
+
+    def _matrix(self, x: np.ndarray) -> np.ndarray:
+        """The data array of JᵀJ's upper triangle at x (the blocks of ``_gradient_and_blocks``
+        added to E_reg's constant part in place)."""
+        data = self.base_data.copy()
+        scratch = np.zeros(len(x))
+        _add_rotation_terms(x, self.w_rot, scratch, data, self.rot_positions, True)
+        return data
 
     def _gradient_and_blocks(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Jᵀf (12m,) and the E_rot JᵀJ blocks (m, 9, 9)."""
@@ -264,7 +351,8 @@ class GraphSolver:
         blocks[free_component] = identity_transforms(int(free_component.sum())).reshape(-1, 12)
         blocks[fixed, 9:] = 0.0
         if len(moved):
-            blocks[moved, 9:] = np.asarray(targets, dtype=np.float64) / self.scale - self.positions[moved]
+            targets = np.asarray(targets, dtype=np.float64)
+            blocks[moved, 9:] = targets / self.scale - self.positions[moved]
         return x, mask
 
     # -- the solve ---------------------------------------------------------------------------------
@@ -283,6 +371,20 @@ class GraphSolver:
             return None
         return step if np.all(np.isfinite(step)) else None
 
+    def _mask_data(self, eliminated: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Index arrays that depend on the eliminated set only (cached for the last one)."""
+        key = eliminated.tobytes()
+        if self._mask_key != key:
+            free = ~eliminated
+            self._mask_key = key
+            self._mask_cache = (
+                eliminated[self.entry_row] | eliminated[self.entry_col],  # held entries
+                self.diag_positions[eliminated],  # their diagonal
+                self.diag_positions[free],  # free diagonal
+                np.tile(_DAMPING_WEIGHT, self.m)[free],
+            )
+        return self._mask_cache
+
     def solve(
         self,
         x0: np.ndarray,
@@ -297,14 +399,20 @@ class GraphSolver:
         rule, where these tests come from); ``"any"`` is the paper's reading, which at
         ε = 1e-6 stops with rotations still off by about 1e-3.
 
+        The first iteration factorises JᵀJ + μD at x0. Later iterations first try the step
+        with the last factor kept (a chord step: a triangular solve instead of a
+        factorisation) and keep it when it lowers F and is at least ``_CHORD_MIN_RATIO`` of the
+        previous step — the linearly converging regime of large graphs, whose nearly flat,
+        damped directions make exact steps no better; otherwise JᵀJ is refactorised at the
+        current x and no chord step is tried again in this solve. The result depends on x0
+        and the constraints only, not on earlier solves.
+
         Returns the new unknown vector (12m,) and the statistics.
         """
         start = time.perf_counter()
         x = np.array(x0, dtype=np.float64)
         free = ~eliminated
-        entry_held = eliminated[self.entry_row] | eliminated[self.entry_col]
-        damping_weight = np.tile(_DAMPING_WEIGHT, self.m)
-        held_diagonal = self.diag_positions[eliminated]
+        entry_held, held_diagonal, free_diagonal, damping_weight = self._mask_data(eliminated)
         energy = self.energy(x)
         energies = [energy]
         initial = energy
@@ -313,13 +421,16 @@ class GraphSolver:
         reason = "max-iterations"
         iterations = 0
         energy_small = step_small = False
+        chord_ready = False  # self.factor holds this solve's last factorised matrix
+        chord_off = False  # a chord step was turned down: exact steps from now on
+        last_step_size = np.inf
         if stop_when not in ("all", "any"):
             raise ValueError("stop_when must be 'all' or 'any'")
         if not free.any():
             reason = "no-free-unknowns"
             max_iterations = 0
         for _ in range(max_iterations):
-            gradient, blocks = self._gradient_and_blocks(x)
+            gradient = self._gradient(x)
             gradient[eliminated] = 0.0
             gradient_norm = float(np.max(np.abs(2.0 * gradient)))
             gradient_small = gradient_norm < epsilon ** (1.0 / 3.0) * (1.0 + energy)
@@ -329,31 +440,47 @@ class GraphSolver:
             if gradient_norm < epsilon * (1.0 + energy):
                 reason = "stationary"  # e.g. a warm start that already is the solution
                 break
-            base = self.base_data.copy()
-            base[self.rot_positions] += blocks[:, self.rot_upper]
-            base[entry_held] = 0.0
-            base[held_diagonal] = 1.0
-            diagonal_scale = float(np.mean(base[self.diag_positions]))
             accepted = False
-            while mu <= _MU_MAX:
-                data = base.copy()
-                data[self.diag_positions[free]] += mu * diagonal_scale * damping_weight[free]
-                step = self._factor_and_solve(data, -gradient)
-                if step is not None:
-                    step[eliminated] = 0.0
-                    # Backtrack along the Gauss–Newton direction (cheap: no refactorisation)
-                    # before falling back to a more damped system.
-                    for _ in range(_BACKTRACKS):
-                        candidate = x + step
-                        candidate_energy = self.energy(candidate)
-                        if np.isfinite(candidate_energy) and candidate_energy <= energy:
-                            accepted = True
+            if chord_ready and _CHORD_STEPS:
+                step = self.factor.solve(-gradient)
+                step[eliminated] = 0.0
+                step_size = float(np.max(np.abs(step)))
+                # A chord step is as good as an exact one only while the iteration contracts
+                # slowly anyway (the damped, nearly flat directions of a large graph); when it
+                # comes out much shorter than the last step, GN is converging fast and the
+                # exact step is taken instead, for the same accuracy as without chord steps.
+                if np.isfinite(step_size) and step_size >= _CHORD_MIN_RATIO * last_step_size:
+                    candidate = x + step
+                    candidate_energy = self.energy(candidate)
+                    accepted = bool(np.isfinite(candidate_energy) and candidate_energy <= energy)
+                if not accepted:
+                    chord_ready = False
+                    chord_off = True
+            if not accepted:
+                base = self._matrix(x)
+                base[entry_held] = 0.0
+                base[held_diagonal] = 1.0
+                diagonal_scale = float(np.mean(base[self.diag_positions]))
+                while mu <= _MU_MAX:
+                    data = base.copy()
+                    data[free_diagonal] += mu * diagonal_scale * damping_weight
+                    step = self._factor_and_solve(data, -gradient)
+                    chord_ready = step is not None and not chord_off
+                    if step is not None:
+                        step[eliminated] = 0.0
+                        # Backtrack along the Gauss–Newton direction (cheap: no refactorisation)
+                        # before falling back to a more damped system.
+                        for _ in range(_BACKTRACKS):
+                            candidate = x + step
+                            candidate_energy = self.energy(candidate)
+                            if np.isfinite(candidate_energy) and candidate_energy <= energy:
+                                accepted = True
+                                break
+                            step *= 0.5
+                        if accepted:
                             break
-                        step *= 0.5
-                    if accepted:
-                        break
-                mu *= 10.0
-                damped += 1
+                    mu *= 10.0
+                    damped += 1
             if not accepted:
                 reason = "no-descent"
                 break
@@ -363,6 +490,7 @@ class GraphSolver:
             energies.append(energy)
             mu = max(mu / 10.0, _MU_MIN)
             step_size = float(np.max(np.abs(step)))
+            last_step_size = step_size
             energy_small = abs(previous - energy) < epsilon * (1.0 + energy)
             step_small = step_size < np.sqrt(epsilon) * (1.0 + step_size)
             if stop_when == "any" and (energy_small or step_small):

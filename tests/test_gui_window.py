@@ -172,21 +172,23 @@ def test_click_fixes_drag_moves_and_undo_restores(opened, qtbot, tmp_path):
 
     # One drag is one undo step; undo (Ctrl+Z) brings the previous state back exactly.
     assert model.undo_label() == "move"
-    w.activateWindow()
+    w.raise_()
+    w.activateWindow()  # shortcuts need the active window (Xvfb has no window manager)
+    qtbot.waitUntil(w.isActiveWindow, timeout=5000)
     QTest.keyClick(w.plotter, Qt.Key.Key_Z, Qt.KeyboardModifier.ControlModifier)
-    if model.constraint_of(vid_b) is not None:  # the X server gave the window no focus
-        w.act_undo.trigger()
     assert model.constraint_of(vid_b) is None
     assert model.constraints == {vid_a: FIXED}
     np.testing.assert_array_equal(surface_points(w), after_click)
     assert scene.node_states()[b] == 0
     assert compare_images(screenshot(w, tmp_path / "undone.png"), image_before) == 0.0
 
-    w.act_redo.trigger()
+    ctrl_shift = Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.ShiftModifier
+    QTest.keyClick(w.plotter, Qt.Key.Key_Z, ctrl_shift)  # redo
     np.testing.assert_array_equal(surface_points(w), after_drag)
     w.act_undo.trigger()
     w.act_undo.trigger()
     assert model.constraints == {}
+    np.testing.assert_array_equal(np.asarray(model.mesh.points), np.asarray(pv.read(SAMPLE).points))
 
 
 def test_drag_events_are_coalesced(opened, qtbot):
@@ -205,14 +207,14 @@ def test_drag_events_are_coalesced(opened, qtbot):
     assert not w.model.dragging and w.model.undo_label() == "move"
 
 
-def test_threaded_live_drag(opened, qtbot):
+def test_slow_frames_move_the_drag_to_the_worker_thread(opened, qtbot):
     w = opened
-    w.live.mode = "thread"
+    w.live.mode, w.live.budget_ms = "auto", 0.0  # every frame is "too slow"
     a, b = two_far_nodes(w)
     start = widget_point(w, node_display(w, b))
     drag(qtbot, w, start, start + QPoint(-50, 40), steps=10, pause_ms=30)
     assert w.live.threaded
-    assert w.editor.frame_log, "no live frame was drawn"
+    assert len(w.editor.frame_log) >= 2, "no live frame came from the worker"
     assert isinstance(w.model.constraint_of(w.model.node_vertex_id(b)), tuple)
     assert not w.model.dragging
 
@@ -276,23 +278,43 @@ def test_saving_onto_the_input_is_refused(opened, dialogs):
     assert w.model.mesh_path.read_bytes() == before
 
 
-def test_screenshot_matches_baseline(opened, qtbot, tmp_path):
-    w = opened
+def test_screenshot_matches_baseline(window, qtbot, tmp_path):
+    """The GUI's scene in the real window, from inputs fixed here (not from the core's graph or
+    solver, whose improvements must not move the baseline): the creature with its neck bent by a
+    formula, 60 nodes on its points, edges to their nearest nodes, all three node states."""
+    from scipy.spatial import cKDTree
+
+    from app.gui.model import Frame, vertex_normals
+    from core.deformer import DeformStats
+    from core.intake import prepare_mesh
+
+    w = window
     w.plotter.setFixedSize(480, 360)
     qtbot.waitUntil(lambda: tuple(w.plotter.window_size) == (480, 360))
     w.act_help_overlay.setChecked(False)
-    d = w.model.deformer
-    plain = tmp_path / "plain.png"
-    w.scene.reset_camera(d.mesh.bounds)
-    screenshot(w, plain)
-    # Feet fixed, the nose raised: the neck bends.
-    z = d.rest_positions[:, 2]
-    height = float(np.ptp(z))
-    for node in np.flatnonzero(z < z.min() + 0.12 * height):
-        w.model.fix(w.model.node_vertex_id(int(node)))
-    nose = int(np.argmax(d.rest_positions[:, 0]))
-    w.model.move(w.model.node_vertex_id(nose), d.rest_positions[nose] + [0.0, 0.0, 0.3 * height])
-    w.scene.reset_camera(d.mesh.bounds)
+    mesh = read_mesh(SAMPLE)
+    rest = np.asarray(mesh.points, dtype=np.float64)
+    bent = rest.copy()
+    bent[:, 2] += 0.25 * np.maximum(rest[:, 0] - 1.0, 0.0) ** 2  # the head rises
+    bent_mesh = mesh.copy()
+    bent_mesh.points = bent
+    stats = DeformStats(0, 0.0, "fixed scene", 0, 0.0, 0.0)
+    nodes = np.arange(0, mesh.n_points, mesh.n_points // 60)[:60]
+    neighbours = cKDTree(rest[nodes]).query(rest[nodes], k=4)[1][:, 1:]
+    edges = np.unique(np.sort(np.column_stack([np.repeat(np.arange(60), 3), neighbours.ravel()]),
+                              axis=1), axis=0)  # fmt: skip
+    states = np.zeros(60, dtype=np.int8)
+    states[rest[nodes, 2] < rest[:, 2].min() + 0.4] = 1  # feet fixed
+    states[rest[nodes, 0] > 1.8] = 2  # head moved
+    rest_frame = Frame(rest, vertex_normals(prepare_mesh(mesh)), rest[nodes], stats, 0.0, True)
+    frame = Frame(bent, vertex_normals(prepare_mesh(bent_mesh)), bent[nodes], stats, 0.0, True)
+
+    w.scene.set_mesh(mesh, rest_frame)
+    w.scene.set_graph(rest[nodes], edges, float(np.linalg.norm(np.ptp(rest, axis=0))))
+    w.scene.reset_camera(mesh.bounds)
+    plain = screenshot(w, tmp_path / "plain.png")
+    w.scene.update(frame)
+    w.scene.set_node_states(states)
     image = screenshot(w, tmp_path / "gui_scene.png")
     baseline = BASELINES / "gui_creature.png"
     if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1" or not baseline.exists():
@@ -306,6 +328,7 @@ def test_screenshot_matches_baseline(opened, qtbot, tmp_path):
     assert error <= BASELINE_TOLERANCE
     assert compare_images(plain, baseline) > 5 * BASELINE_TOLERANCE  # the comparison can fail
     assert pv.read(image).dimensions[:2] == (480, 360)
+    assert set(w.scene.node_states().tolist()) == {0, 1, 2}
 
 
 def test_cancelled_build_leaves_previous_state(opened, qtbot, dialogs):

@@ -131,7 +131,7 @@ def test_rigid_motions_are_reproduced(mesh, nodes, axis, angle_deg, shift):
     "of the constrained neighbours).",
 )
 def test_a_rigid_half_turn_is_reproduced():
-    rotation = Rotation.random(random_state=5).as_matrix()  # 168 degrees
+    rotation = Rotation.random(random_state=10).as_matrix()  # 180 degrees
     assert _rigid_error(closed_mesh(1, 0, 0.5), 4, rotation, np.zeros(3)) <= RIGID_TOLERANCE
 
 

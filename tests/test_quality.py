@@ -241,18 +241,19 @@ def small_session(tmp_path_factory):
 
 
 def test_compare_session_runs_every_variant(small_session, tmp_path):
-    from app.comparison import VARIANTS, compare_session, markdown_table, write_figure
+    from app.comparison import compare_session, make_variants, markdown_table, write_figure
 
     case = compare_session(small_session, arap_iterations=10, log=lambda _: None)
     rows = case.summary["variants"]
-    assert [r["variant"] for r in rows] == [v.name for v in VARIANTS]
+    assert [r["variant"] for r in rows] == [v.name for v in make_variants()]
     assert rows[0]["paper"] and sum(r["paper"] for r in rows) == 1
     assert all("error" not in r and r["moved_nodes"] > 0 for r in rows)
     # The paper's variant gets exactly the session's constraints.
     assert rows[0]["fixed_nodes"] == len(json.loads(small_session.read_text())["fixed"])
-    assert set(case.summary["references"]) == {"collapse", "farthest", "regions"}
+    assert set(case.summary["references"]) == {"collapse(α=0)", "collapse", "farthest", "regions"}
     assert case.summary["best"] in {r["variant"] for r in rows}
-    assert markdown_table(case.summary).count("\n") == 2 + len(rows) + 3 - 1
+    references = len(case.summary["references"])
+    assert markdown_table(case.summary).count("\n") == 2 + len(rows) + references - 1
     png = write_figure(case, tmp_path / "fig.png", size=(450, 150))
     assert pv.read(png).dimensions[:2] == (450, 150)
 
@@ -262,9 +263,9 @@ def test_compare_command(small_session, tmp_path):
     result = edgedeform("compare", small_session, "--quick", "--arap-iterations", "5",
                         "--json", out_json, "--figure", out_png)  # fmt: skip
     assert result.returncode == 0, result.stderr
-    assert "collapse/uniform/euclidean" in result.stdout
+    assert "collapse(α=0)/uniform/euclidean" in result.stdout
     summary = json.loads(out_json.read_text())
-    assert len(summary["variants"]) == 8 and out_png.stat().st_size > 0
+    assert len(summary["variants"]) == 9 and out_png.stat().st_size > 0
     bad = edgedeform("compare")
     assert bad.returncode == 2 and "either SESSION.json or --scenarios" in bad.stderr
 
@@ -285,7 +286,10 @@ def test_scenario_sessions_on_the_real_meshes(tmp_path):
     session = write_scenario_session(scenario_by_name("lion-head"), tmp_path, nodes=100)
     document = json.loads(session.read_text())
     assert document["scenario"]["name"] == "lion-head" and document["fixed"] and document["moved"]
-    variants = [Variant("collapse", "uniform", "euclidean"), Variant("farthest", "sumner", "graph")]
+    variants = [
+        Variant("collapse", "uniform", "euclidean", 0.0),
+        Variant("farthest", "sumner", "graph"),
+    ]
     case = compare_session(session, arap_iterations=5, drift=False, region_reference=False,
                            variants=variants, log=lambda _: None)  # fmt: skip
     assert all(r["moved_nodes"] > 0 for r in case.summary["variants"])

@@ -36,6 +36,7 @@ from app.gui.scene import Scene
 
 CLICK_TOLERANCE_PX = 4
 FPS_WINDOW_S = 1.0
+FRAME_LOG_LENGTH = 10_000
 
 
 class NodeInteractorStyle(InteractorStyleTrackballCamera):
@@ -138,7 +139,9 @@ class NodeEditor(QObject):
         self.live = live
         self.enabled = True
         self.last_node: int | None = None
-        self.frame_log: list[dict[str, float]] = []  # one entry per drawn live frame
+        self.frame_log: deque[dict[str, float]] = deque(
+            maxlen=FRAME_LOG_LENGTH
+        )  # drawn live frames
         self._frame_times: deque[float] = deque()
         self._drag: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._drag_states: np.ndarray | None = None

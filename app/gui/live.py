@@ -15,7 +15,13 @@ Two ways to compute a frame (``mode``):
     (``EditModel.live_frame``); the GUI thread waits for it before ending the drag.
 ``"auto"`` (default)
     Starts synchronously and switches to the worker for the rest of the drag as soon as a frame's
-    solve and blend take longer than ``budget_ms``.
+    solve and blend take longer than ``budget_ms`` (100 ms: several frames) twice in a row.
+
+Why the worker is not used for every slow frame: the numba kernels, numpy and VTK's render all
+hold the GIL, so a worker cannot overlap solving with drawing; it only keeps the event loop
+alive between GIL switches. Measured on the 2-core test machine (creature, 200 nodes), the
+worker made drags slower (7 drawn frames for 59 pointer moves against 58 on the GUI thread), so
+it is kept for solves long enough that an unresponsive window would be worse.
 """
 
 from __future__ import annotations
@@ -28,7 +34,8 @@ from PySide6.QtCore import QObject, QTimer, Signal, Slot
 from app.gui.model import Change, EditModel, Frame
 
 LIVE_MODES = ("auto", "sync", "thread")
-FRAME_BUDGET_MS = 25.0
+FRAME_BUDGET_MS = 100.0
+SLOW_FRAMES = 2  # consecutive frames over budget before switching (the first may load caches)
 
 
 class LiveDrag(QObject):
@@ -51,6 +58,7 @@ class LiveDrag(QObject):
         self.threaded = False
         self.frames_computed = 0
         self.targets_received = 0
+        self._slow_frames = 0
         self._generation = 0
         self._latest: np.ndarray | None = None
         self._busy = False
@@ -71,6 +79,7 @@ class LiveDrag(QObject):
         self.threaded = self.mode == "thread"
         self.frames_computed = 0
         self.targets_received = 0
+        self._slow_frames = 0
 
     def request(self, target: np.ndarray) -> None:
         """Ask for a frame with the dragged node at ``target``; replaces any pending target."""
@@ -157,7 +166,8 @@ class LiveDrag(QObject):
     def _after_frame(self, frame: Frame) -> None:
         self.frames_computed += 1
         cost = frame.stats.solve_ms + frame.stats.blend_ms + frame.normals_ms
-        if self.mode == "auto" and not self.threaded and cost > self.budget_ms:
+        self._slow_frames = self._slow_frames + 1 if cost > self.budget_ms else 0
+        if self.mode == "auto" and not self.threaded and self._slow_frames >= SLOW_FRAMES:
             self.threaded = True
         self.frame_ready.emit(frame)
         self._kick()

@@ -30,14 +30,21 @@ def _preload_before_qt() -> None:
     """Import the heavy non-Qt modules before PySide6.
 
     Once PySide6 is loaded, shiboken's import hook reads the source of every module imported
-    afterwards; open3d (which pulls in dash and plotly) and numba then take tens of seconds to
-    import on the first graph build instead of about one.
+    afterwards; open3d (which pulls in dash and plotly) and numba's lazily loaded typing
+    registries then made the first graph build take 15–50 s instead of about 3 s (measured on the
+    2-core test machine).
     """
     import core.deformer  # noqa: F401 - numba and the compiled kernels' modules
 
     try:
         import open3d  # noqa: F401 - imported lazily by core.skin otherwise
     except ImportError:  # reported by core.skin when the graph is built
+        pass
+    try:  # what numba imports on the first call of a compiled function
+        from numba.core.registry import cpu_target
+
+        cpu_target.target_context.refresh()
+    except Exception:  # noqa: BLE001 - only an optimisation; numba's internals may move
         pass
 
 

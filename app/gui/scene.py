@@ -32,7 +32,7 @@ LEGEND_BACKGROUND = (0.22, 0.22, 0.25)
 SEE_THROUGH_OPACITY = 0.45
 # Sphere radius: this fraction of the median graph-edge length, kept between the two fractions
 # of the bounding-box diagonal below.
-RADIUS_OF_EDGE = 0.28
+RADIUS_OF_EDGE = 0.22
 RADIUS_MIN_OF_DIAGONAL = 0.004
 RADIUS_MAX_OF_DIAGONAL = 0.02
 

@@ -552,17 +552,20 @@ class MainWindow(QMainWindow):
 
     @guarded
     def undo(self) -> None:
-        self._require_idle()
+        if self.editor.dragging:  # a key pressed mid-drag: the drag comes first
+            return
         self.model.undo()
 
     @guarded
     def redo(self) -> None:
-        self._require_idle()
+        if self.editor.dragging:  # a key pressed mid-drag: the drag comes first
+            return
         self.model.redo()
 
     @guarded
     def reset_all(self) -> None:
-        self._require_idle()
+        if self.editor.dragging:  # a key pressed mid-drag: the drag comes first
+            return
         self.model.reset_all()
 
     @guarded
@@ -615,8 +618,8 @@ class MainWindow(QMainWindow):
     def _on_frame(self, frame: Frame, render_ms: float) -> None:
         s = frame.stats
         self.solve_label.setText(
-            f"solve {s.solve_ms:.1f} ms ({s.iterations} it), blend "
-            f"{s.blend_ms + frame.normals_ms:.1f} ms, draw {render_ms:.0f} ms"
+            f"solve {s.solve_ms:.1f} ms, {s.iterations} it · blend "
+            f"{s.blend_ms + frame.normals_ms:.1f} ms · draw {render_ms:.0f} ms"
         )
         self.fps_label.setText(f"{self.editor.fps:.0f} fps" if self.editor.fps else "")
         self.fps_label.setToolTip("frames per second of the current or the last drag")
@@ -634,8 +637,8 @@ class MainWindow(QMainWindow):
         fixed, moved = m.counts()
         if has_graph:
             d = m.deformer
-            self.graph_label.setText(f"{d.n_nodes} nodes, {len(d.graph_edges)} edges, "
-                                     f"{fixed} fixed, {moved} moved")  # fmt: skip
+            self.graph_label.setText(f"{d.n_nodes} nodes, {len(d.graph_edges)} edges")
+            self.graph_label.setToolTip(f"{fixed} fixed, {moved} moved")
             self.panel.graph_info.setText(
                 f"{d.n_nodes} key points, {len(d.graph_edges)} edges, K={d.k}, {d.weights}"
             )

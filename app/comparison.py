@@ -16,8 +16,9 @@ session's node count, given the same constraints, solved from the identity and m
 
 The constraints come from the session's ``"scenario"`` object (``app.scenarios``), or, for a plain
 session, from its own key points (``regions_from_session``). Open3D's ARAP has no stopping test:
-it runs the given number of local/global iterations from the rest shape; the *drift* — the
-distance between the results after N/2 and N iterations — says how far from converged it is.
+it runs the given number of local/global iterations from the rest shape (by default 400 to 1600
+by mesh size, ``default_arap_iterations``); the *drift* — the distance between the results after
+N/2 and N iterations — says how far from converged it is.
 
 "Best" variant: the smallest mean distance to the whole-regions ARAP reference (the one target
 all variants share) at the tables' precision (0.01 % of the diagonal), ties broken by the
@@ -45,7 +46,12 @@ from app.scenarios import (
     regions_from_spec,
 )
 
-DEFAULT_ARAP_ITERATIONS = 400
+# Open3D's ARAP converges slowly (sub-linearly on twists and bends) and costs about n per
+# iteration: by default a mesh of n vertices gets the most of ARAP_ITERATION_STEPS with
+# n · N ≤ ARAP_WORK, at least the first (so 400 for the horse and the camel, 800 for the femur,
+# 1600 for the lion, the bar and the cactus).
+ARAP_ITERATION_STEPS = (400, 800, 1600)
+ARAP_WORK = 1.0e7
 QUICK_ARAP_ITERATIONS = 60
 
 
@@ -150,6 +156,12 @@ def _log_default(message: str) -> None:
     print(message, flush=True)
 
 
+def default_arap_iterations(n_vertices: int) -> int:
+    """Iterations of the Open3D reference for a mesh of ``n_vertices`` (see ARAP_WORK)."""
+    fitting = [n for n in ARAP_ITERATION_STEPS if n * n_vertices <= ARAP_WORK]
+    return max(fitting, default=ARAP_ITERATION_STEPS[0])
+
+
 def _arap(tri, ids, positions, iterations: int, drift: bool) -> tuple[np.ndarray, dict]:
     start = time.perf_counter()
     result = quality.arap_reference(tri.vertices, tri.faces, ids, positions, iterations)
@@ -176,7 +188,7 @@ def _rank(run: VariantRun) -> tuple[float, float]:
 def compare_session(
     session_path: str | os.PathLike,
     *,
-    arap_iterations: int = DEFAULT_ARAP_ITERATIONS,
+    arap_iterations: int | None = None,
     drift: bool = True,
     region_reference: bool = True,
     variants: Sequence[Variant] | None = None,
@@ -206,6 +218,8 @@ def compare_session(
     tri = base.tri
     diagonal = tri.bbox_diagonal
     rest = tri.vertices
+    if arap_iterations is None:
+        arap_iterations = default_arap_iterations(len(rest))
     log(
         f"{spec['name']}: {Path(session.mesh).name}, {len(rest)} vertices, {session.nodes} nodes; "
         f"fixed region {int(regions.fixed.sum())} points, handle {int(regions.handle.sum())}"

@@ -888,7 +888,7 @@ class _CollapseState:
         n = len(self.positions)
         corners = self.faces.ravel()
         # Corner lists in ascending corner order: deterministic traversal everywhere.
-        order = np.lexsort((np.arange(len(corners)), corners))
+        order = np.argsort(corners, kind="stable")  # ties keep corner order (= lexsort's)
         self.head = np.full(n, -1, dtype=np.int64)
         self.next_corner = np.full(len(corners), -1, dtype=np.int64)
         sorted_vertices = corners[order]

@@ -21,6 +21,7 @@ import pyvista as pv
 from core.collapse import KeyPoints, simplify
 from core.connectivity import compute_graph_skin
 from core.errors import ConstraintError, MeshValidationError
+from core.handles import soft_handles
 from core.intake import TriMesh, prepare_mesh
 from core.sampling import farthest_point_nodes, geodesic_owners, sumner_graph_edges
 from core.skin import WEIGHT_MODES, Skin, blend_normals, blend_points, compute_skin
@@ -81,6 +82,10 @@ class Deformer:
         α in the collapse cost ‖v − u‖ (λ_u + α); 0 is the paper's Eq. 2 exactly. The default
         1e-3 only matters where the paper's costs tie (flat regions, where λ_u = 0): there the
         shorter edge goes first, so key points spread instead of heaping by vertex id.
+    w_con : float
+        Weight of the soft handles (vertices that are not key points). Sumner uses 100; in our
+        units (bounding-box diagonals) a single handle then stops a quarter short of its
+        target, so the default is 1000 (3 % short on a sphere pulled by 30 % of its radius).
     blending : {"euclidean", "graph"}
         K nearest nodes in space (the paper) or among the graph neighbourhood of each vertex's
         owner node, so parts close in space but not along the surface do not drag each other
@@ -103,6 +108,7 @@ class Deformer:
         sampling: str = "collapse",
         blending: str = "euclidean",
         length_weight: float = DEFAULT_LENGTH_WEIGHT,
+        w_con: float = 1000.0,
         progress: Callable[[float], bool | None] | None = None,
     ) -> None:
         if weights not in WEIGHT_MODES:
@@ -130,6 +136,7 @@ class Deformer:
         self.max_iterations = int(max_iterations)
         self.sampling = sampling
         self.length_weight = float(length_weight)
+        self.w_con = float(w_con)
         self.blending = blending
         self.keypoints: KeyPoints | None = None
         if sampling == "collapse":
@@ -171,6 +178,8 @@ class Deformer:
         )
         self._fixed: dict[int, int] = {}  # node index -> the user vertex id it was named by
         self._moved: dict[int, tuple[int, np.ndarray]] = {}
+        self._soft: dict[int, tuple[np.ndarray, bool]] = {}  # vid -> (target, held at rest)
+        self._soft_key: tuple[int, ...] = ()
         self._x = identity_transforms(len(self.rest_positions))
         self._solved = True
         self.stats = DeformStats(0, 0.0, "not-solved", 0, 0.0, 0.0)
@@ -181,8 +190,7 @@ class Deformer:
     def n_nodes(self) -> int:
         return len(self.rest_positions)
 
-    def node_of(self, vertex_id: int) -> int:
-        """Node index of a user vertex id that is a key point (ConstraintError otherwise)."""
+    def _vertex(self, vertex_id: int) -> int:
         try:
             vid = int(vertex_id)
         except (TypeError, ValueError):
@@ -191,10 +199,25 @@ class Deformer:
             raise ConstraintError(
                 f"vertex {vid} does not exist (the mesh has {len(self._user_node)} points)."
             )
+        return vid
+
+    def node_of(self, vertex_id: int) -> int:
+        """Node index of a user vertex id that is a key point (ConstraintError otherwise)."""
+        vid = self._vertex(vertex_id)
         node = int(self._user_node[vid])
         if node < 0:
             raise ConstraintError(f"vertex {vid} is not a key point; pick one of the graph nodes.")
         return node
+
+    def is_key_point(self, vertex_id: int) -> bool:
+        """True when the user vertex is (welded onto) a key point."""
+        return int(self._user_node[self._vertex(vertex_id)]) >= 0
+
+    def _target(self, vid: int, target: Iterable[float]) -> np.ndarray:
+        point = np.asarray(target, dtype=np.float64).reshape(-1)
+        if point.shape != (3,) or not np.isfinite(point).all():
+            raise ConstraintError(f"the target of vertex {vid} must be three finite numbers.")
+        return point
 
     @property
     def fixed_vertex_ids(self) -> list[int]:
@@ -206,6 +229,16 @@ class Deformer:
         """{user vertex id: target (3,)} of the moved key points, in node order."""
         return {self._moved[i][0]: self._moved[i][1].copy() for i in sorted(self._moved)}
 
+    @property
+    def soft_fixed_vertex_ids(self) -> list[int]:
+        """User vertex ids held softly at rest (handles that are not key points), ascending."""
+        return sorted(v for v, (_, fixed) in self._soft.items() if fixed)
+
+    @property
+    def soft_moved_targets(self) -> dict[int, np.ndarray]:
+        """{user vertex id: target} of the soft handles that were moved, ascending ids."""
+        return {v: t.copy() for v, (t, fixed) in sorted(self._soft.items()) if not fixed}
+
     def node_state(self) -> np.ndarray:
         """(m,) int8: 0 free, 1 fixed, 2 moved."""
         state = np.zeros(self.n_nodes, dtype=np.int8)
@@ -215,57 +248,97 @@ class Deformer:
 
     # -- constraints ----------------------------------------------------------------------------
 
-    def fix(self, vertex_ids: int | Iterable[int]) -> None:
-        """Hold key points where they are (T = 0); a moved one stops moving."""
+    def _is_soft(self, vid: int, soft: bool | None) -> bool:
+        if soft is None:
+            return not self.is_key_point(vid)
+        if not soft:
+            self.node_of(vid)  # raises for a vertex that is not a key point
+        return bool(soft)
+
+    def fix(self, vertex_ids: int | Iterable[int], *, soft: bool | None = None) -> None:
+        """Hold vertices where they are; a moved one stops moving.
+
+        A key point is held exactly (T = 0); any other vertex softly (E_con, ``core.handles``).
+        ``soft=False`` insists on key points (ConstraintError otherwise), ``soft=True`` holds
+        even key points softly.
+        """
         ids = [vertex_ids] if np.isscalar(vertex_ids) else list(vertex_ids)
-        nodes = [self.node_of(v) for v in ids]
-        for node, vid in zip(nodes, ids, strict=True):
-            self._moved.pop(node, None)
-            self._fixed[node] = int(vid)
+        plan = [(self._vertex(v), self._is_soft(self._vertex(v), soft)) for v in ids]
+        for vid, is_soft in plan:
+            self._drop(vid)
+            if is_soft:
+                self._soft[vid] = (self.tri.points[vid].copy(), True)
+            else:
+                self._fixed[self.node_of(vid)] = vid
         self._solved = False
 
-    def move(self, targets: Mapping[int, Iterable[float]]) -> None:
-        """Send key points to world positions: {user vertex id: (x, y, z)}."""
-        checked = []
-        for vid, target in targets.items():
-            node = self.node_of(vid)
-            point = np.asarray(target, dtype=np.float64).reshape(-1)
-            if point.shape != (3,) or not np.isfinite(point).all():
-                raise ConstraintError(f"the target of vertex {vid} must be three finite numbers.")
-            checked.append((node, int(vid), point))
-        for node, vid, point in checked:
-            self._fixed.pop(node, None)
-            self._moved[node] = (vid, point)
+    def move(self, targets: Mapping[int, Iterable[float]], *, soft: bool | None = None) -> None:
+        """Send vertices to world positions {user vertex id: (x, y, z)} (see ``fix``)."""
+        plan = []
+        for vertex_id, target in targets.items():
+            vid = self._vertex(vertex_id)
+            plan.append((vid, self._target(vid, target), self._is_soft(vid, soft)))
+        for vid, point, is_soft in plan:
+            self._drop(vid)
+            if is_soft:
+                self._soft[vid] = (point, False)
+            else:
+                self._moved[self.node_of(vid)] = (vid, point)
         self._solved = False
+
+    def _drop(self, vid: int) -> None:
+        self._soft.pop(vid, None)
+        node = int(self._user_node[vid])
+        if node >= 0:
+            self._fixed.pop(node, None)
+            self._moved.pop(node, None)
 
     def release(self, vertex_id: int) -> None:
-        """Free a key point (neither fixed nor moved)."""
-        node = self.node_of(vertex_id)
-        self._fixed.pop(node, None)
-        self._moved.pop(node, None)
+        """Free a vertex (neither fixed nor moved)."""
+        self._drop(self._vertex(vertex_id))
         self._solved = False
 
     def clear(self) -> None:
-        """Free every key point; the next ``deform`` gives the input back."""
+        """Free every vertex; the next ``deform`` gives the input back."""
         self._fixed.clear()
         self._moved.clear()
+        self._soft.clear()
         self._x = identity_transforms(self.n_nodes)
         self._solved = False
 
     # -- solving --------------------------------------------------------------------------------
 
+    def _update_soft_handles(self) -> None:
+        ids = np.array(sorted(self._soft), dtype=np.int64)
+        if tuple(ids) != self._soft_key:
+            self._soft_key = tuple(ids)
+            model = None
+            if len(ids):
+                scale = self.solver.scale
+                model = soft_handles(
+                    self.tri.points[ids] / scale, self.skin.node_ids[ids],
+                    self.skin.weights[ids], self.rest_positions / scale, self.n_nodes,
+                )  # fmt: skip
+            self.solver.set_soft_handles(model, self.w_con)
+        if len(ids):
+            self.solver.set_handle_targets(np.array([self._soft[v][0] for v in ids]))
+
     def solve(self, max_iterations: int | None = None, *, cold: bool = False) -> DeformStats:
         """Gauss–Newton under the current constraints.
 
         Starts from the previous solution (warm start, for interaction) or, with ``cold``, from
-        the identity, so that the result depends on the constraints alone.
+        a start that depends on the constraints alone (``GraphSolver.initial_guess``: the
+        linear part of the problem snapped to rotations, or the identity if that is better).
         """
+        self._update_soft_handles()
         if cold:
             self._x = identity_transforms(self.n_nodes)
         fixed = np.array(sorted(self._fixed), dtype=np.int64)
         moved = np.array(sorted(self._moved), dtype=np.int64)
         targets = np.array([self._moved[i][1] for i in moved]).reshape(-1, 3)
         x0, eliminated = self.solver.apply_constraints(self._x, fixed, moved, targets)
+        if cold and not eliminated.all():
+            x0 = self.solver.initial_guess(x0, eliminated)
         self._x, solve_stats = self.solver.solve(
             x0, eliminated, epsilon=self.epsilon,
             max_iterations=self.max_iterations if max_iterations is None else max_iterations,

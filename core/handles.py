@@ -64,9 +64,7 @@ def soft_handles(
     r_rows = np.broadcast_to(rows[:, :, :, None], (h, k, 3, 3))
     r_cols = 12 * node_ids[:, :, None, None] + 3 * np.arange(3)[None, None, :, None]
     r_cols = r_cols + np.arange(3)[None, None, None, :]
-    r_vals = np.broadcast_to(
-        (weights[:, :, None] * local)[:, :, None, :], (h, k, 3, 3)
-    )
+    r_vals = np.broadcast_to((weights[:, :, None] * local)[:, :, None, :], (h, k, 3, 3))
     # T_k[a] entries: weight.
     t_rows = np.broadcast_to(rows, (h, k, 3))
     t_cols = 12 * node_ids[:, :, None] + 9 + np.arange(3)

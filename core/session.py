@@ -10,6 +10,7 @@
       "graph": {"sampling": "collapse", "blending": "euclidean", "length_weight": 0.001},
       "fixed": [vertex ids],
       "moved": [{"vertex": id, "to": [x, y, z]}],
+      "soft_fixed": [vertex ids], "soft_moved": [...]  # optional: any vertex, held softly
       "solver": {"w_reg": 10.0, "w_rot": 1.0, "epsilon": 1e-6, "max_iterations": 50}
     }
 
@@ -39,7 +40,13 @@ GRAPH_DEFAULTS = {
     "blending": "euclidean",
     "length_weight": DEFAULT_LENGTH_WEIGHT,
 }
-SOLVER_DEFAULTS = {"w_reg": 10.0, "w_rot": 1.0, "epsilon": 1e-6, "max_iterations": 50}
+SOLVER_DEFAULTS = {
+    "w_reg": 10.0,
+    "w_rot": 1.0,
+    "epsilon": 1e-6,
+    "max_iterations": 50,
+    "w_con": 1000.0,
+}
 
 
 @dataclass
@@ -55,6 +62,8 @@ class Session:
     solver: dict[str, float] = field(default_factory=lambda: dict(SOLVER_DEFAULTS))
     mesh_sha256: str | None = None
     graph: dict[str, Any] = field(default_factory=lambda: dict(GRAPH_DEFAULTS))
+    soft_fixed: list[int] = field(default_factory=list)
+    soft_moved: dict[int, tuple[float, float, float]] = field(default_factory=dict)
 
     def to_json(self, base: Path | None = None) -> dict[str, Any]:
         """The JSON document; the mesh path is made relative to ``base`` when it can be."""
@@ -81,6 +90,12 @@ class Session:
             graph=dict(self.graph),
             solver=dict(self.solver),
         )
+        if self.soft_fixed or self.soft_moved:
+            document["soft_fixed"] = [int(v) for v in self.soft_fixed]
+            document["soft_moved"] = [
+                {"vertex": int(v), "to": [float(c) for c in to]}
+                for v, to in self.soft_moved.items()
+            ]
         return document
 
 
@@ -121,23 +136,18 @@ def session_from_json(document: Any, base: Path, source: str = "session") -> Ses
     if not isinstance(fixed_raw, list):
         raise _fail(source, '"fixed" must be a list of vertex ids.')
     fixed = [_integer(v, "a fixed vertex id", source) for v in fixed_raw]
-    moved_raw = document.get("moved", [])
-    if not isinstance(moved_raw, list):
-        raise _fail(source, '"moved" must be a list of {"vertex": id, "to": [x, y, z]}.')
-    moved: dict[int, tuple[float, float, float]] = {}
-    for item in moved_raw:
-        if not isinstance(item, dict) or "vertex" not in item or "to" not in item:
-            raise _fail(source, 'each "moved" entry must be {"vertex": id, "to": [x, y, z]}.')
-        vertex = _integer(item["vertex"], "a moved vertex id", source)
-        if vertex in moved:
-            raise _fail(source, f"vertex {vertex} is moved twice.")
-        to = item["to"]
-        if not isinstance(to, list) or len(to) != 3:
-            raise _fail(source, f'the "to" of vertex {vertex} must be three numbers.')
-        moved[vertex] = tuple(_finite(c, f"the target of vertex {vertex}", source) for c in to)
+    moved = _moved_list(document.get("moved", []), '"moved"', source)
+    soft_raw = document.get("soft_fixed", [])
+    if not isinstance(soft_raw, list):
+        raise _fail(source, '"soft_fixed" must be a list of vertex ids.')
+    soft_fixed = [_integer(v, "a soft_fixed vertex id", source) for v in soft_raw]
+    soft_moved = _moved_list(document.get("soft_moved", []), '"soft_moved"', source)
     overlap = set(fixed) & set(moved)
     if overlap:
         raise _fail(source, f"vertex {min(overlap)} is both fixed and moved.")
+    named = fixed + list(moved) + soft_fixed + list(soft_moved)
+    if len(set(named)) != len(named):
+        raise _fail(source, "a vertex is named twice among the fixed and moved vertices.")
     solver_raw = document.get("solver", {})
     if not isinstance(solver_raw, dict):
         raise _fail(source, '"solver" must be an object.')
@@ -156,7 +166,26 @@ def session_from_json(document: Any, base: Path, source: str = "session") -> Ses
     if sha is not None and not isinstance(sha, str):
         raise _fail(source, '"mesh_sha256" must be a hex string.')
     graph = _graph_settings(document.get("graph", {}), source)
-    return Session(mesh_path, nodes, k, weights, fixed, moved, solver, sha, graph)
+    return Session(
+        mesh_path, nodes, k, weights, fixed, moved, solver, sha, graph, soft_fixed, soft_moved
+    )
+
+
+def _moved_list(raw: Any, what: str, source: str) -> dict[int, tuple[float, float, float]]:
+    if not isinstance(raw, list):
+        raise _fail(source, f'{what} must be a list of {{"vertex": id, "to": [x, y, z]}}.')
+    moved: dict[int, tuple[float, float, float]] = {}
+    for item in raw:
+        if not isinstance(item, dict) or "vertex" not in item or "to" not in item:
+            raise _fail(source, f'each {what} entry must be {{"vertex": id, "to": [x, y, z]}}.')
+        vertex = _integer(item["vertex"], "a moved vertex id", source)
+        if vertex in moved:
+            raise _fail(source, f"vertex {vertex} is moved twice.")
+        to = item["to"]
+        if not isinstance(to, list) or len(to) != 3:
+            raise _fail(source, f'the "to" of vertex {vertex} must be three numbers.')
+        moved[vertex] = tuple(_finite(c, f"the target of vertex {vertex}", source) for c in to)
+    return moved
 
 
 def _graph_settings(raw: Any, source: str) -> dict[str, Any]:
@@ -212,11 +241,14 @@ def session_from_deformer(
         weights=deformer.weights,
         fixed=deformer.fixed_vertex_ids,
         moved={v: tuple(float(c) for c in t) for v, t in deformer.moved_targets.items()},
+        soft_fixed=deformer.soft_fixed_vertex_ids,
+        soft_moved={v: tuple(float(c) for c in t) for v, t in deformer.soft_moved_targets.items()},
         solver={
             "w_reg": solver.w_reg,
             "w_rot": solver.w_rot,
             "epsilon": deformer.epsilon,
             "max_iterations": deformer.max_iterations,
+            "w_con": deformer.w_con,
         },  # fmt: skip
         mesh_sha256=file_sha256(mesh_path) if with_hash and mesh_path.is_file() else None,
         graph={
@@ -239,7 +271,7 @@ def build_deformer(session: Session, progress: Callable[[float], bool | None] | 
             "(hash mismatch)."
         )
     mesh = read_mesh(session.mesh)
-    named = session.fixed + list(session.moved)
+    named = session.fixed + list(session.moved) + session.soft_fixed + list(session.soft_moved)
     if named and max(named) >= mesh.n_points:
         raise SessionError(
             f"the session names vertex {max(named)}, but {session.mesh} has {mesh.n_points} points."
@@ -249,13 +281,19 @@ def build_deformer(session: Session, progress: Callable[[float], bool | None] | 
         w_reg=session.solver["w_reg"], w_rot=session.solver["w_rot"],
         epsilon=session.solver["epsilon"], max_iterations=int(session.solver["max_iterations"]),
         sampling=session.graph["sampling"], blending=session.graph["blending"],
-        length_weight=session.graph["length_weight"], progress=progress,
+        length_weight=session.graph["length_weight"], w_con=session.solver["w_con"],
+        progress=progress,
     )  # fmt: skip
     try:
+        # "fixed" / "moved" name key points (held exactly); "soft_*" any vertex (held softly).
         if session.fixed:
-            deformer.fix(session.fixed)
+            deformer.fix(session.fixed, soft=False)
         if session.moved:
-            deformer.move(session.moved)
+            deformer.move(session.moved, soft=False)
+        if session.soft_fixed:
+            deformer.fix(session.soft_fixed, soft=True)
+        if session.soft_moved:
+            deformer.move(session.soft_moved, soft=True)
     except EdgeDeformError as exc:
         raise SessionError(f"the session does not fit its mesh: {exc}") from None
     return deformer

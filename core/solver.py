@@ -50,15 +50,15 @@ import qdldl
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from core.handles import SoftHandles
+
 # Row-major index of R[a, k] for the column-major order (c1, c2, c3) used by E_rot's Jacobian.
 _COLUMN_TO_ROW_MAJOR = np.array([3 * a + k for k in range(3) for a in range(3)])
 _MU_MIN = 1e-9
 _MU_MAX = 1e12
 _BACKTRACKS = 6
-# Try a step with the last factorisation before refactorising (see ``GraphSolver.solve``),
-# kept when it is at least this fraction of the previous step.
+# Try a step with the last factorisation before refactorising (see ``GraphSolver.solve``).
 _CHORD_STEPS = True
-_CHORD_MIN_RATIO = 0.25
 # Damping per unknown (R entries, then T): among equally good steps — the rotations about a
 # single handle that cost no energy — prefer the one that leaves R alone, so a mesh dragged by
 # one node with nothing fixed translates instead of also turning.
@@ -76,6 +76,12 @@ class SolveStats:
     damped_steps: int
     solve_ms: float
     energies: tuple[float, ...]
+    factorisations: int = 0  # numeric LDLᵀ factorisations of JᵀJ + μD
+    chord_steps: int = 0  # accepted steps that reused the last factorisation
+    assembly_ms: float = 0.0  # gradient and JᵀJ
+    factor_ms: float = 0.0  # factorisations (with their triangular solve)
+    chord_ms: float = 0.0  # triangular solves of chord steps
+    energy_ms: float = 0.0  # energy evaluations (line search)
 
 
 def identity_transforms(m: int) -> np.ndarray:
@@ -89,6 +95,14 @@ def split_transforms(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(R (m, 3, 3), T (m, 3)) from the unknown vector (12m,)."""
     blocks = x.reshape(-1, 12)
     return blocks[:, :9].reshape(-1, 3, 3).copy(), blocks[:, 9:].copy()
+
+
+@nb.njit(cache=True)
+def _sum_of_squares(v):
+    total = 0.0
+    for value in v:
+        total += value * value
+    return total
 
 
 @nb.njit(cache=True)
@@ -222,6 +236,12 @@ class GraphSolver:
         self.g_reg = g.ravel()
         self.a_reg = (self.j_reg.T @ self.j_reg).tocsc() * self.w_reg
         self.b_reg = (self.j_reg.T @ self.g_reg) * self.w_reg
+        # The linear part of F: E_reg, plus E_con once soft handles are set.
+        self.handles: SoftHandles | None = None
+        self.w_con = 0.0
+        self.handle_targets = np.empty(0)
+        self.a_lin = self.a_reg
+        self.b_lin = self.b_reg
 
     def _build_pattern(self) -> None:
         """Upper-triangular CSC pattern of JᵀJ + μI and the index maps into its data array."""
@@ -230,7 +250,7 @@ class GraphSolver:
         node_base = 12 * np.arange(self.m)
         rot_rows = (node_base[:, None, None] + block[None, :, None]) + 0 * block[None, None, :]
         rot_cols = (node_base[:, None, None] + block[None, None, :]) + 0 * block[None, :, None]
-        a_reg = sp.triu(self.a_reg).tocoo()
+        a_reg = sp.triu(self.a_lin).tocsc().tocoo()
         rows = np.concatenate([a_reg.row, rot_rows.ravel(), np.arange(n)])
         cols = np.concatenate([a_reg.col, rot_cols.ravel(), np.arange(n)])
         keep = rows <= cols
@@ -291,11 +311,17 @@ class GraphSolver:
     def energy(self, x: np.ndarray) -> float:
         """F(x) = w_reg E_reg + w_rot E_rot, in the solver's normalised units."""
         f_reg = self.j_reg @ x - self.g_reg
-        return float(self.w_reg * (f_reg @ f_reg) + self.w_rot * _rotation_energy(x))
+        # Not f_reg @ f_reg: BLAS's threaded dot waits for a second thread, which on a busy
+        # two-core machine cost milliseconds per call (the line search calls this often).
+        energy = self.w_reg * _sum_of_squares(f_reg) + self.w_rot * _rotation_energy(x)
+        if self.handles is not None:
+            f_con = self.handles.jacobian @ x + self.handles.offset - self.handle_targets
+            energy += self.w_con * _sum_of_squares(f_con)
+        return float(energy)
 
     def _gradient(self, x: np.ndarray) -> np.ndarray:
         """Jᵀf (12m,), as ``_gradient_and_blocks`` gives it."""
-        gradient = self.a_reg @ x - self.b_reg
+        gradient = self.a_lin @ x - self.b_lin
         _add_rotation_terms(x, self.w_rot, gradient, self.base_data, self.rot_positions, False)
         return gradient
 
@@ -310,7 +336,7 @@ class GraphSolver:
     def _gradient_and_blocks(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Jᵀf (12m,) and the E_rot JᵀJ blocks (m, 9, 9)."""
         residual, jac, _ = self._rotation_terms(x)
-        gradient = self.a_reg @ x - self.b_reg
+        gradient = self.a_lin @ x - self.b_lin
         rot_gradient = self.w_rot * np.einsum("mrk,mr->mk", jac, residual)
         gradient.reshape(-1, 12)[:, :9] += rot_gradient
         blocks = self.w_rot * np.einsum("mrk,mrl->mkl", jac, jac)
@@ -318,12 +344,16 @@ class GraphSolver:
 
     # -- constraints -----------------------------------------------------------------------------
 
-    def eliminated_mask(self, constrained: np.ndarray) -> np.ndarray:
+    def eliminated_mask(
+        self, constrained: np.ndarray, anchored: np.ndarray | None = None
+    ) -> np.ndarray:
         """(12m,) True for unknowns held constant: constrained nodes' T, and every unknown of
-        the nodes of graph components without a constraint."""
+        the nodes of graph components without an anchor (a constrained node, or a node that
+        blends into a soft handle; default: the constrained nodes)."""
         constrained = np.asarray(constrained, dtype=bool)
+        anchored = constrained if anchored is None else np.asarray(anchored, dtype=bool)
         held_components = np.zeros(self.n_components, dtype=bool)
-        held_components[self.component[constrained]] = True
+        held_components[self.component[anchored]] = True
         free_component = ~held_components[self.component]
         mask = np.zeros((self.m, 12), dtype=bool)
         mask[constrained, 9:] = True
@@ -345,7 +375,7 @@ class GraphSolver:
         constrained = np.zeros(self.m, dtype=bool)
         constrained[fixed] = True
         constrained[moved] = True
-        mask = self.eliminated_mask(constrained)
+        mask = self.eliminated_mask(constrained, anchored=constrained | self.handle_nodes())
         blocks = x.reshape(-1, 12)
         free_component = mask.reshape(-1, 12)[:, 0]
         blocks[free_component] = identity_transforms(int(free_component.sum())).reshape(-1, 12)
@@ -354,6 +384,74 @@ class GraphSolver:
             targets = np.asarray(targets, dtype=np.float64)
             blocks[moved, 9:] = targets / self.scale - self.positions[moved]
         return x, mask
+
+    # -- soft handles (core.handles) ----------------------------------------------------------
+
+    def set_soft_handles(self, handles: SoftHandles | None, w_con: float = 100.0) -> None:
+        """Add (or, with None, remove) E_con for handle vertices; rebuilds the pattern.
+
+        Only a change of the handle *set* comes here; moving handles is ``set_handle_targets``.
+        """
+        self.handles = handles
+        self.w_con = float(w_con) if handles is not None else 0.0
+        if handles is None:
+            self.a_lin = self.a_reg
+            self.handle_targets = np.empty(0)
+        else:
+            self.a_lin = (self.a_reg + self.w_con * (handles.jacobian.T @ handles.jacobian)).tocsc()
+            self.handle_targets = handles.offset.copy()
+        self.b_lin = self.b_reg
+        self._build_pattern()
+        if handles is not None:
+            self.set_handle_targets(self.handle_targets * self.scale)
+
+    def set_handle_targets(self, targets: np.ndarray) -> None:
+        """World targets (3h,) or (h, 3) of the soft handles, in their order."""
+        if self.handles is None:
+            return
+        self.handle_targets = np.asarray(targets, dtype=np.float64).ravel() / self.scale
+        pull = self.handles.jacobian.T @ (self.handle_targets - self.handles.offset)
+        self.b_lin = self.b_reg + self.w_con * pull
+
+    def handle_nodes(self) -> np.ndarray:
+        """(m,) True for nodes that blend into a soft handle."""
+        nodes = np.zeros(self.m, dtype=bool)
+        if self.handles is not None:
+            nodes[self.handles.nodes.ravel()] = True
+        return nodes
+
+    def initial_guess(self, x: np.ndarray, eliminated: np.ndarray, tau: float = 1e-2) -> np.ndarray:
+        """A start for Gauss–Newton that copes with large rotations.
+
+        Gauss–Newton from the identity stalls in a false minimum when the constraints turn
+        parts by more than about 140°. The linear part of F alone (E_reg and E_con) with a weak
+        pull of every R towards I, τ Σ‖R_i − I‖², is a linear system on the same pattern; its
+        R_i, snapped to the nearest rotations (SVD), give the start. Whichever of it and ``x``
+        has the lower F is returned, so it never starts worse than the identity.
+        """
+        x = np.array(x, dtype=np.float64)
+        entry_held, held_diagonal, free_diagonal, _ = self._mask_data(eliminated)
+        data = self.base_data.copy()
+        r_diagonal = self.diag_positions.reshape(-1, 12)[:, :9].ravel()
+        pull = tau * float(np.mean(self.base_data[r_diagonal]))
+        data[r_diagonal] += pull
+        data[entry_held] = 0.0
+        data[held_diagonal] = 1.0
+        gradient = self.a_lin @ x - self.b_lin
+        gradient.reshape(-1, 12)[:, :9] += pull * (x.reshape(-1, 12)[:, :9] - np.eye(3).ravel())
+        gradient[eliminated] = 0.0
+        step = self._factor_and_solve(data, -gradient)
+        if step is None:
+            return x
+        step[eliminated] = 0.0
+        linear = x + step
+        blocks = linear.reshape(-1, 12)
+        u, _, vt = np.linalg.svd(blocks[:, :9].reshape(-1, 3, 3))
+        flip = np.linalg.det(u @ vt) < 0
+        u[flip, :, 2] *= -1.0
+        blocks[:, :9] = (u @ vt).reshape(-1, 9)
+        linear[eliminated] = x[eliminated]
+        return linear if self.energy(linear) < self.energy(x) else x
 
     # -- the solve ---------------------------------------------------------------------------------
 
@@ -401,15 +499,17 @@ class GraphSolver:
 
         The first iteration factorises JᵀJ + μD at x0. Later iterations first try the step
         with the last factor kept (a chord step: a triangular solve instead of a
-        factorisation) and keep it when it lowers F and is at least ``_CHORD_MIN_RATIO`` of the
-        previous step — the linearly converging regime of large graphs, whose nearly flat,
-        damped directions make exact steps no better; otherwise JᵀJ is refactorised at the
-        current x and no chord step is tried again in this solve. The result depends on x0
-        and the constraints only, not on earlier solves.
+        factorisation, the costly part on large graphs) and keep it when it lowers F;
+        otherwise JᵀJ is refactorised at the current x. When the stopping tests hold after a
+        chord step, one more exact step is taken before stopping, so the end point is as
+        accurate as with exact steps only. Factors are never carried over from an earlier
+        solve: the result depends on x0 and the constraints only.
 
         Returns the new unknown vector (12m,) and the statistics.
         """
         start = time.perf_counter()
+        clock = time.perf_counter
+        timers = {"assembly": 0.0, "factor": 0.0, "chord": 0.0, "energy": 0.0}
         x = np.array(x0, dtype=np.float64)
         free = ~eliminated
         entry_held, held_diagonal, free_diagonal, damping_weight = self._mask_data(eliminated)
@@ -417,21 +517,21 @@ class GraphSolver:
         energies = [energy]
         initial = energy
         mu = _MU_MIN
-        damped = 0
+        damped = factorisations = chord_steps = 0
         reason = "max-iterations"
         iterations = 0
         energy_small = step_small = False
-        chord_ready = False  # self.factor holds this solve's last factorised matrix
-        chord_off = False  # a chord step was turned down: exact steps from now on
-        last_step_size = np.inf
+        chord_ready = False  # self.factor holds a factorisation made in this solve
         if stop_when not in ("all", "any"):
             raise ValueError("stop_when must be 'all' or 'any'")
         if not free.any():
             reason = "no-free-unknowns"
             max_iterations = 0
         for _ in range(max_iterations):
+            t = clock()
             gradient = self._gradient(x)
             gradient[eliminated] = 0.0
+            timers["assembly"] += clock() - t
             gradient_norm = float(np.max(np.abs(2.0 * gradient)))
             gradient_small = gradient_norm < epsilon ** (1.0 / 3.0) * (1.0 + energy)
             if gradient_small and (stop_when == "any" or (energy_small and step_small)):
@@ -440,36 +540,40 @@ class GraphSolver:
             if gradient_norm < epsilon * (1.0 + energy):
                 reason = "stationary"  # e.g. a warm start that already is the solution
                 break
-            accepted = False
-            if chord_ready and _CHORD_STEPS:
+            accepted = chord = False
+            if chord_ready:
+                # A chord step: the last factor kept (a triangular solve instead of a
+                # factorisation), taken when it lowers F.
+                t = clock()
                 step = self.factor.solve(-gradient)
                 step[eliminated] = 0.0
-                step_size = float(np.max(np.abs(step)))
-                # A chord step is as good as an exact one only while the iteration contracts
-                # slowly anyway (the damped, nearly flat directions of a large graph); when it
-                # comes out much shorter than the last step, GN is converging fast and the
-                # exact step is taken instead, for the same accuracy as without chord steps.
-                if np.isfinite(step_size) and step_size >= _CHORD_MIN_RATIO * last_step_size:
-                    candidate = x + step
-                    candidate_energy = self.energy(candidate)
-                    accepted = bool(np.isfinite(candidate_energy) and candidate_energy <= energy)
-                if not accepted:
-                    chord_ready = False
-                    chord_off = True
+                timers["chord"] += clock() - t
+                t = clock()
+                candidate = x + step
+                candidate_energy = self.energy(candidate)
+                timers["energy"] += clock() - t
+                chord = bool(np.isfinite(candidate_energy) and candidate_energy <= energy)
+                accepted = chord
             if not accepted:
+                t = clock()
                 base = self._matrix(x)
                 base[entry_held] = 0.0
                 base[held_diagonal] = 1.0
                 diagonal_scale = float(np.mean(base[self.diag_positions]))
+                timers["assembly"] += clock() - t
                 while mu <= _MU_MAX:
+                    t = clock()
                     data = base.copy()
                     data[free_diagonal] += mu * diagonal_scale * damping_weight
                     step = self._factor_and_solve(data, -gradient)
-                    chord_ready = step is not None and not chord_off
+                    factorisations += 1
+                    timers["factor"] += clock() - t
+                    chord_ready = step is not None and _CHORD_STEPS
                     if step is not None:
                         step[eliminated] = 0.0
                         # Backtrack along the Gauss–Newton direction (cheap: no refactorisation)
                         # before falling back to a more damped system.
+                        t = clock()
                         for _ in range(_BACKTRACKS):
                             candidate = x + step
                             candidate_energy = self.energy(candidate)
@@ -477,6 +581,7 @@ class GraphSolver:
                                 accepted = True
                                 break
                             step *= 0.5
+                        timers["energy"] += clock() - t
                         if accepted:
                             break
                     mu *= 10.0
@@ -485,15 +590,25 @@ class GraphSolver:
                 reason = "no-descent"
                 break
             iterations += 1
+            chord_steps += chord
             previous = energy
             x, energy = candidate, candidate_energy
             energies.append(energy)
             mu = max(mu / 10.0, _MU_MIN)
             step_size = float(np.max(np.abs(step)))
-            last_step_size = step_size
             energy_small = abs(previous - energy) < epsilon * (1.0 + energy)
             step_small = step_size < np.sqrt(epsilon) * (1.0 + step_size)
-            if stop_when == "any" and (energy_small or step_small):
+            if stop_when == "any":
+                done = energy_small or step_small
+            else:
+                done = energy_small and step_small
+            if chord and done:
+                # Converged on chord steps: take one exact step before stopping, so that the
+                # end point is as accurate as with exact steps only (their last steps converge
+                # much faster).
+                chord_ready = energy_small = step_small = False
+                continue
+            if stop_when == "any" and done:
                 reason = "energy" if energy_small else "step"
                 break
         stats = SolveStats(
@@ -504,6 +619,12 @@ class GraphSolver:
             damped_steps=damped,
             solve_ms=(time.perf_counter() - start) * 1e3,
             energies=tuple(energies),
+            factorisations=factorisations,
+            chord_steps=chord_steps,
+            assembly_ms=timers["assembly"] * 1e3,
+            factor_ms=timers["factor"] * 1e3,
+            chord_ms=timers["chord"] * 1e3,
+            energy_ms=timers["energy"] * 1e3,
         )
         return x, stats
 

@@ -79,7 +79,7 @@ def test_bad_constraints_are_clear_errors(sphere):
     d = Deformer(sphere, nodes=30)
     not_a_node = int(np.setdiff1d(np.arange(sphere.n_points), d.node_vertex_ids)[0])
     with pytest.raises(ConstraintError, match="not a key point"):
-        d.fix([not_a_node])
+        d.fix([not_a_node], soft=False)
     with pytest.raises(ConstraintError, match="does not exist"):
         d.move({sphere.n_points + 5: (0, 0, 0)})
     with pytest.raises(ConstraintError, match="finite"):
@@ -111,3 +111,39 @@ def test_horse_leg_stretch():
     out = d.deform()
     assert np.all(np.isfinite(out.points))
     np.testing.assert_allclose(d.node_positions()[lowest], target, atol=1e-9)
+
+
+def test_large_rigid_turns_are_reproduced_from_a_cold_start(sphere):
+    # Gauss–Newton from the identity stalls beyond ~140°; the linear initial guess does not.
+    d = Deformer(sphere, nodes=40)
+    diagonal = np.linalg.norm(np.ptp(np.asarray(sphere.points), axis=0))
+    for angle in (150.0, 170.0, 179.0):
+        rotation = Rotation.from_rotvec(np.radians(angle) * np.array([0.3, 1.0, 0.2]) /
+                                        np.linalg.norm([0.3, 1.0, 0.2])).as_matrix()  # fmt: skip
+        d.move({int(v): rotation @ p for v, p in zip(d.node_vertex_ids, d.rest_positions,
+                                                     strict=True)})  # fmt: skip
+        out = np.asarray(d.deform().points)
+        expected = np.asarray(sphere.points) @ rotation.T
+        assert np.abs(out - expected).max() < 1e-6 * diagonal, angle
+
+
+def test_soft_handles_anywhere_pull_the_surface(sphere):
+    d = Deformer(sphere, nodes=40)
+    free_vertices = np.setdiff1d(np.arange(sphere.n_points), d.node_vertex_ids)
+    handle = int(free_vertices[0])
+    anchor = free_vertices[np.argsort(np.asarray(sphere.points)[free_vertices] @
+                                      np.asarray(sphere.points)[handle])[:20]]  # fmt: skip
+    d.fix(anchor)  # the far side, softly
+    goal = np.asarray(sphere.points)[handle] * 1.3
+    d.move({handle: goal})
+    out = np.asarray(d.deform().points)
+    assert d.soft_fixed_vertex_ids == sorted(int(a) for a in anchor)
+    assert list(d.soft_moved_targets) == [handle]
+    start = np.linalg.norm(np.asarray(sphere.points)[handle] - goal)
+    # A soft handle gets close (not exactly there), the softly fixed side stays near rest.
+    assert np.linalg.norm(out[handle] - goal) < 0.2 * start
+    assert np.abs(out[anchor] - np.asarray(sphere.points)[anchor]).max() < 0.1 * start
+    d.release(handle)
+    d.fix(anchor[:3].tolist() + [int(d.node_vertex_ids[0])])
+    d.clear()
+    np.testing.assert_allclose(d.deform().points, sphere.points, atol=1e-12)

@@ -293,3 +293,11 @@ def test_scenario_sessions_on_the_real_meshes(tmp_path):
     case = compare_session(session, arap_iterations=5, drift=False, region_reference=False,
                            variants=variants, log=lambda _: None)  # fmt: skip
     assert all(r["moved_nodes"] > 0 for r in case.summary["variants"])
+
+
+def test_default_arap_iterations_follow_the_mesh_size():
+    from app.comparison import default_arap_iterations
+
+    assert default_arap_iterations(48485) == default_arap_iterations(21887) == 400
+    assert default_arap_iterations(10156) == 800
+    assert default_arap_iterations(5261) == default_arap_iterations(100) == 1600

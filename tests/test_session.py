@@ -67,3 +67,24 @@ def test_non_finite_targets_are_refused(tmp_path):
                     '"moved": [{"vertex": 0, "to": [0, NaN, 0]}]}')  # fmt: skip
     with pytest.raises(SessionError, match="finite"):
         load_session(path)
+
+
+def test_soft_handles_round_trip(tmp_path):
+    mesh_path = write_mesh(bumpy_sphere(3), tmp_path / "s.ply")
+    d = Deformer(read_mesh(mesh_path), nodes=40)
+    others = np.setdiff1d(np.arange(d.tri.points.shape[0]), d.node_vertex_ids)
+    d.fix([int(others[0]), int(d.node_vertex_ids[0])])
+    d.move({int(others[5]): d.tri.points[others[5]] * 1.2})
+    expected = d.deform()
+    path = save_session(session_from_deformer(d, mesh_path), tmp_path / "a.json")
+    document = json.loads(path.read_text())
+    assert document["fixed"] == [int(d.node_vertex_ids[0])]
+    assert document["soft_fixed"] == [int(others[0])]
+    assert [m["vertex"] for m in document["soft_moved"]] == [int(others[5])]
+    again = build_deformer(load_session(path)).deform()
+    np.testing.assert_array_equal(again.points, expected.points)
+    # "fixed" still insists on key points: a session naming another vertex there is refused.
+    document["fixed"] = [int(others[1])]
+    path.write_text(json.dumps(document))
+    with pytest.raises(SessionError, match="not a key point"):
+        build_deformer(load_session(path))

@@ -36,7 +36,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="fewer ARAP iterations; with --scenarios the three small cases only",
     )
     parser.add_argument(
-        "--arap-iterations", type=int, help="Open3D ARAP iterations (400; 60 with --quick)"
+        "--arap-iterations",
+        type=int,
+        help="Open3D ARAP iterations (by mesh size: 400 to 1600; 60 with --quick)",
     )
     parser.add_argument(
         "--no-drift",
@@ -71,15 +73,16 @@ def _size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def _iterations(args) -> int:
-    from app.comparison import DEFAULT_ARAP_ITERATIONS, QUICK_ARAP_ITERATIONS
+def _iterations(args) -> int | None:
+    """The ARAP iterations asked for; None: by mesh size."""
+    from app.comparison import QUICK_ARAP_ITERATIONS
     from core.errors import EdgeDeformError
 
     if args.arap_iterations is not None:
         if args.arap_iterations < 1:
             raise EdgeDeformError("--arap-iterations must be at least 1.")
         return args.arap_iterations
-    return QUICK_ARAP_ITERATIONS if args.quick else DEFAULT_ARAP_ITERATIONS
+    return QUICK_ARAP_ITERATIONS if args.quick else None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -153,7 +156,7 @@ def _run_scenarios(args) -> int:
         summaries.append(case.summary)
     argv = ["edgedeform", "compare", *sys.argv[2:]] if sys.argv[1:2] == ["compare"] else None
     command = shlex.join(argv) if argv else "edgedeform compare --scenarios"
-    block = scenarios_markdown(summaries, figure_paths, markdown.parent, command, iterations)
+    block = scenarios_markdown(summaries, figure_paths, markdown.parent, command)
     written = _write_block(markdown, block)
     print(f"wrote {written}, {len(summaries)} JSON files in {out}, figures in {figures}")
     return 0
@@ -174,14 +177,14 @@ def _write_block(path, block: str):
     return write_text(path, text)
 
 
-def scenarios_markdown(summaries, figure_paths, base, command: str, iterations: int) -> str:
+def scenarios_markdown(summaries, figure_paths, base, command: str) -> str:
     """Markdown: an overview table, then per scenario its figure and full table."""
     import os
 
     from app.comparison import _pct, markdown_table
 
     lines = [
-        f"Made by `{command}` ({iterations} Open3D ARAP iterations per reference).",
+        f"Made by `{command}`.",
         "",
         "### Overview",
         "",
@@ -216,7 +219,8 @@ def scenarios_markdown(summaries, figure_paths, base, command: str, iterations: 
             "",
             f"{s['title']}. `{s['mesh']}`, {s['vertices']} vertices, {s['nodes']} nodes, "
             f"K = {s['k']}; fixed region {s['fixed_points']} points, handle region "
-            f"{s['handle_points']} points.",
+            f"{s['handle_points']} points; {s['arap_iterations']} Open3D ARAP iterations per "
+            "reference.",
             "",
         ]
         if figure is not None:

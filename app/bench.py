@@ -1,0 +1,646 @@
+"""The benchmark behind ``edgedeform bench`` (issue 4): speed and scale, side by side in one run.
+
+What is measured, all in one process run on the same meshes and the same constraints:
+
+1. **Per-drag update** — ``Deformer.move`` + warm-started ``solve`` + ``deformed_points`` (the
+   blend of every vertex), the work of one mouse move, over a scripted drag: the paper's horse
+   (48,485 vertices, or a generated bumpy torus of about that size when ``../shared/meshes`` is
+   absent), 200 nodes, K = 4, four fixed nodes (the lowest node of each quarter of the ground
+   plan: the hooves) and one dragged node (the highest and foremost: the head), moved in equal
+   steps by (0, 0.08, 0.06) of the bounding-box diagonal (forward and up).
+2. **Open3D's ``deform_as_rigid_as_possible``** (max_iter = 10) on the full mesh with the same
+   constraints (the constrained key points' vertices at the drag's final targets): the ratio of
+   its time to our median update.
+3. **Preprocessing** (intake, simplification to 200 nodes, K-nearest + weights, solver set-up)
+   for meshes of about 10k, 50k, 200k and 1M vertices, each in a fresh process for its peak
+   memory, and ``fast-simplification`` (Fast Quadric Mesh Simplification) reducing the same mesh
+   to the same vertex count in another fresh process. Meshes: a bumpy torus generated at exactly
+   10,000 and 1,000,000 vertices, the horse and the horse after one and two Loop subdivisions
+   (193,934 and 775,730 vertices; real scan structure, built once into ``.cache/bench``).
+4. **Graph size scaling**: the per-drag update for 100, 200, 500, 1000 and 2000 nodes on the
+   horse.
+5. **Solver internals**: iterations, factorisations and chord steps per update, and the share of
+   the update time in assembly (gradient and JᵀJ), factorisation, chord solves, energy
+   evaluations and blending.
+6. **First-call latency of the compiled (numba) code**: a fresh process's first deformation of a
+   small mesh with an empty on-disk cache (compilation) and with the cache filled (loading).
+
+Timings are wall-clock medians of one run on whatever else the machine is doing; ratios come from
+the same run. ``--quick`` runs fewer steps, the two small preprocessing meshes and no
+compilation-from-scratch measurement, in about a minute.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_MESHES = Path(os.environ.get("EDGEDEFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
+HORSE = "horse_gatech_cyberware_48485v.ply"
+CACHE = REPO / ".cache" / "bench"
+
+NODES = 200
+K = 4
+DRAG = np.array([0.0, 0.08, 0.06])  # of the bounding-box diagonal
+GRAPH_SIZES = (100, 200, 500, 1000, 2000)
+ARAP_ITERATIONS = 10
+
+# The issue's targets (medians, this machine).
+TARGETS = {
+    "update_ms": 10.0,  # per-drag update, 48k vertices, 200 nodes
+    "arap_ratio": 100.0,  # at least this many times faster than Open3D ARAP
+    "update_2000_ms": 60.0,  # per-drag update with 2000 nodes
+    "simplify_50k_s": 1.0,  # 48,485 -> 200
+    "simplify_1m_s": 20.0,  # 1M -> 200
+    "fqmr_ratio": 3.0,  # simplification within this factor of fast-simplification
+    "peak_1m_gib": 3.0,  # whole 1M preprocessing
+}
+
+Echo = Callable[[str], None]
+
+
+# -- machine ----------------------------------------------------------------------------------
+
+
+def machine() -> dict[str, Any]:
+    """CPU, cores, memory, load and library versions."""
+    info: dict[str, Any] = {"platform": platform.platform(), "python": platform.python_version()}
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+        names = [line.split(":", 1)[1].strip() for line in text.splitlines()
+                 if line.startswith("model name")]  # fmt: skip
+        info["cpu"] = names[0] if names else platform.processor()
+    except OSError:
+        info["cpu"] = platform.processor()
+    info["logical_cpus"] = os.cpu_count()
+    try:
+        info["usable_cpus"] = len(os.sched_getaffinity(0))
+    except AttributeError:
+        info["usable_cpus"] = os.cpu_count()
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                info["memory_gib"] = round(int(line.split()[1]) / 2**20, 1)
+    except OSError:
+        pass
+    try:
+        info["load_average_at_start"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
+    versions = {}
+    for name in ("numpy", "scipy", "numba", "qdldl", "open3d", "pyvista", "fast_simplification"):
+        try:
+            from importlib.metadata import version
+
+            versions[name] = version(name.replace("_", "-"))
+        except Exception:  # noqa: BLE001 - a missing package is reported, not fatal
+            versions[name] = None
+    info["versions"] = versions
+    return info
+
+
+# -- meshes -----------------------------------------------------------------------------------
+
+
+def bumpy_torus(n_vertices: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A closed torus grid of about ``n_vertices`` (exactly when it factors as b × 4b-ish) with
+    deterministic bumps, two triangles per quad: a stand-in for a scan of that size."""
+    n_minor = max(3, int(round(np.sqrt(n_vertices / 4.0))))
+    while n_vertices % n_minor and n_minor > 3:
+        n_minor -= 1
+    if n_vertices % n_minor:
+        n_minor = max(3, int(round(np.sqrt(n_vertices / 4.0))))
+    n_major = max(3, int(round(n_vertices / n_minor)))
+    rng = np.random.default_rng(seed)
+    u = np.linspace(0.0, 2.0 * np.pi, n_major, endpoint=False)
+    v = np.linspace(0.0, 2.0 * np.pi, n_minor, endpoint=False)
+    uu, vv = np.meshgrid(u, v, indexing="ij")
+    bump = (0.04 * np.sin(7 * uu) * np.cos(5 * vv) + 0.02 * np.sin(23 * uu + 3 * vv)
+            + 0.003 * rng.standard_normal(uu.shape))  # fmt: skip
+    radius = 0.35 * (1.0 + bump)
+    points = np.column_stack([
+        ((1.0 + radius * np.cos(vv)) * np.cos(uu)).ravel(),
+        ((1.0 + radius * np.cos(vv)) * np.sin(uu)).ravel(),
+        (radius * np.sin(vv)).ravel(),
+    ])  # fmt: skip
+    i = np.arange(n_major)[:, None]
+    j = np.arange(n_minor)[None, :]
+    a = i * n_minor + j
+    b = ((i + 1) % n_major) * n_minor + j
+    c = ((i + 1) % n_major) * n_minor + (j + 1) % n_minor
+    d = i * n_minor + (j + 1) % n_minor
+    faces = np.concatenate(
+        [np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)]
+    )
+    return points, faces.astype(np.int64)
+
+
+def _clean(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    import pyvista as pv
+
+    from core.intake import prepare_mesh
+
+    tri = prepare_mesh(pv.PolyData.from_regular_faces(points, faces))
+    return tri.vertices, tri.faces
+
+
+def horse() -> tuple[np.ndarray, np.ndarray, str]:
+    """The paper's horse (clean vertices, faces, label), or a torus of its size when absent."""
+    path = SHARED_MESHES / HORSE
+    if path.is_file():
+        from core.intake import prepare_mesh, read_mesh
+
+        tri = prepare_mesh(read_mesh(path))
+        return tri.vertices, tri.faces, "horse"
+    points, faces = bumpy_torus(48_485)
+    return points, faces, "torus (horse absent)"
+
+
+def subdivided_horse(levels: int) -> tuple[np.ndarray, np.ndarray, str] | None:
+    """The horse after ``levels`` Loop subdivisions (cached in .cache/bench), or None."""
+    if not (SHARED_MESHES / HORSE).is_file():
+        return None
+    cached = CACHE / f"horse_loop{levels}.npz"
+    if cached.is_file():
+        data = np.load(cached)
+        return data["vertices"], data["faces"], f"horse, {levels}x Loop"
+    import pyvista as pv
+
+    vertices, faces, _ = horse()
+    mesh = pv.PolyData.from_regular_faces(vertices, faces).subdivide(levels, "loop")
+    vertices, faces = _clean(np.asarray(mesh.points), np.asarray(mesh.regular_faces))
+    CACHE.mkdir(parents=True, exist_ok=True)
+    np.savez(cached, vertices=vertices, faces=faces)
+    return vertices, faces, f"horse, {levels}x Loop"
+
+
+def _polydata(vertices: np.ndarray, faces: np.ndarray):
+    import pyvista as pv
+
+    return pv.PolyData.from_regular_faces(np.asarray(vertices), np.asarray(faces))
+
+
+# -- the scripted drag ------------------------------------------------------------------------
+
+
+def drag_constraints(rest: np.ndarray) -> tuple[list[int], int]:
+    """Node indices: the lowest node of each quarter of the ground plan (fixed) and the node
+    highest and foremost (dragged)."""
+    low, high = rest.min(axis=0), rest.max(axis=0)
+    u = (rest - low) / np.where(high > low, high - low, 1.0)
+    fixed: list[int] = []
+    for qx in (False, True):
+        for qy in (False, True):
+            quarter = np.flatnonzero(((u[:, 0] > 0.5) == qx) & ((u[:, 1] > 0.5) == qy))
+            if len(quarter):
+                fixed.append(int(quarter[np.argmin(rest[quarter, 2])]))
+    fixed = sorted(set(fixed))
+    order = np.argsort(-(u[:, 1] + u[:, 2]), kind="stable")
+    dragged = int(next(i for i in order if i not in fixed))
+    return fixed, dragged
+
+
+def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
+    """Time ``steps`` warm-started updates of a scripted drag on ``deformer``."""
+    from core.solver import SolveStats
+
+    solver = deformer.solver
+    captured: list[SolveStats] = []
+    plain_solve = solver.solve
+
+    def recording_solve(*args, **kwargs):
+        x, stats = plain_solve(*args, **kwargs)
+        captured.append(stats)
+        return x, stats
+
+    rest = deformer.rest_positions
+    fixed, dragged = drag_constraints(rest)
+    diagonal = deformer.tri.bbox_diagonal
+    vid = int(deformer.node_vertex_ids[dragged])
+    deformer.clear()
+    deformer.fix([int(deformer.node_vertex_ids[i]) for i in fixed])
+    deformer.move({vid: rest[dragged]})
+    deformer.deformed_points()  # compiled code loaded, first factorisation's ordering done
+    solver.solve = recording_solve
+    update_ms, blend_ms = [], []
+    try:
+        for step in range(1, steps + 1):
+            target = rest[dragged] + DRAG * diagonal * step / steps
+            start = time.perf_counter()
+            deformer.move({vid: target})
+            deformer.solve()
+            deformer.deformed_points()
+            update_ms.append((time.perf_counter() - start) * 1e3)
+            blend_ms.append(deformer.stats.blend_ms)
+    finally:
+        solver.solve = plain_solve
+    update = np.array(update_ms)
+    solves = captured[-steps:]
+
+    def per_update(field: str) -> np.ndarray:
+        return np.array([getattr(s, field) for s in solves], dtype=np.float64)
+
+    total = update.sum()
+    shares = {
+        "assembly": per_update("assembly_ms").sum() / total,
+        "factorisation": per_update("factor_ms").sum() / total,
+        "chord_solves": per_update("chord_ms").sum() / total,
+        "energy": per_update("energy_ms").sum() / total,
+        "blend": float(np.sum(blend_ms)) / total,
+    }
+    shares["other"] = 1.0 - sum(shares.values())
+    iterations = per_update("iterations")
+    return {
+        "vertices": int(len(deformer.tri.vertices)),
+        "nodes": int(deformer.n_nodes),
+        "k": int(deformer.k),
+        "steps": steps,
+        "fixed_nodes": len(fixed),
+        "dragged_nodes": 1,
+        "update_ms_median": float(np.median(update)),
+        "update_ms_p95": float(np.percentile(update, 95)),
+        "solve_ms_median": float(np.median(per_update("solve_ms"))),
+        "blend_ms_median": float(np.median(blend_ms)),
+        "iterations_median": float(np.median(iterations)),
+        "iterations_max": int(iterations.max()),
+        "factorisations_mean": float(per_update("factorisations").mean()),
+        "chord_steps_mean": float(per_update("chord_steps").mean()),
+        "stop_reasons": sorted({s.stop_reason for s in solves}),
+        "time_shares": {key: round(float(value), 4) for key, value in shares.items()},
+    }
+
+
+def arap_benchmark(deformer, repeats: int) -> dict[str, Any]:
+    """Open3D's ARAP on the full mesh with the deformer's current key-point constraints."""
+    import open3d as o3d
+
+    from app.quality import keypoint_constraints
+
+    ids, positions = keypoint_constraints(deformer)
+    mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(np.ascontiguousarray(deformer.tri.vertices)),
+        o3d.utility.Vector3iVector(np.ascontiguousarray(deformer.tri.faces, dtype=np.int32)),
+    )
+    handles = o3d.utility.IntVector(ids.astype(np.int32).tolist())
+    targets = o3d.utility.Vector3dVector(np.ascontiguousarray(positions))
+    times = []
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        for _ in range(repeats):
+            start = time.perf_counter()
+            mesh.deform_as_rigid_as_possible(handles, targets, max_iter=ARAP_ITERATIONS)
+            times.append((time.perf_counter() - start) * 1e3)
+    return {
+        "max_iter": ARAP_ITERATIONS,
+        "constrained_vertices": int(len(ids)),
+        "repeats": repeats,
+        "ms_median": float(np.median(times)),
+    }
+
+
+# -- preprocessing and fast-simplification, each in a fresh process --------------------------
+
+
+def _peak_rss_mib() -> float:
+    """Peak resident memory of this process's address space (VmHWM). Not ``ru_maxrss``: Linux
+    carries that over from the parent through fork and exec, so a worker would report the
+    benchmark process's own peak."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # KiB on Linux
+
+
+def _current_rss_mib() -> float:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return _peak_rss_mib()
+
+
+def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
+    """What ``Deformer`` does before the first drag, stage by stage (intake, simplification,
+    K-nearest + weights, solver set-up), on the mesh saved at ``path``."""
+    import open3d.core  # noqa: F401 - slow imports, done before the clock and the baseline
+    import pyvista as pv  # noqa: F401
+
+    from core.collapse import simplify
+    from core.deformer import DEFAULT_LENGTH_WEIGHT
+    from core.intake import prepare_mesh
+    from core.skin import compute_skin
+    from core.solver import GraphSolver
+
+    data = np.load(path)
+    mesh = _polydata(data["vertices"], data["faces"])
+    baseline = _current_rss_mib()
+    times = {}
+    start = time.perf_counter()
+    tri = prepare_mesh(mesh)
+    times["intake_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    keypoints = simplify(tri.vertices, tri.faces, nodes, length_weight=DEFAULT_LENGTH_WEIGHT)
+    times["simplify_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    rest = tri.vertices[keypoints.node_vertices]
+    compute_skin(tri.points, rest, k)
+    times["skin_s"] = time.perf_counter() - start
+    start = time.perf_counter()
+    GraphSolver(rest, keypoints.graph_edges, scale=tri.bbox_diagonal)
+    times["solver_setup_s"] = time.perf_counter() - start
+    return {
+        "vertices": int(len(tri.vertices)),
+        "faces": int(len(tri.faces)),
+        "nodes": int(len(keypoints.node_vertices)),
+        **times,
+        "preprocess_s": times["simplify_s"] + times["skin_s"],
+        "total_s": sum(times.values()),
+        "baseline_rss_mib": baseline,
+        "peak_rss_mib": _peak_rss_mib(),
+    }
+
+
+def fqmr_worker(path: str, nodes: int) -> dict[str, Any]:
+    """fast-simplification reducing the mesh at ``path`` to about ``nodes`` vertices."""
+    import fast_simplification
+
+    data = np.load(path)
+    vertices, faces = data["vertices"], data["faces"]
+    baseline = _current_rss_mib()
+    target_faces = int(round(nodes * len(faces) / len(vertices)))
+    start = time.perf_counter()
+    points, _ = fast_simplification.simplify(vertices, faces, target_count=target_faces)
+    seconds = time.perf_counter() - start
+    return {
+        "seconds": seconds,
+        "vertices_out": int(len(points)),
+        "baseline_rss_mib": baseline,
+        "peak_rss_mib": _peak_rss_mib(),
+    }
+
+
+def first_call_worker() -> dict[str, Any]:
+    """A fresh process deforms a small mesh twice (new ``Deformer`` each time): the first time
+    numba compiles its functions or loads them from the on-disk cache, the second time they are
+    ready; the difference is the one-time latency."""
+    start = time.perf_counter()
+    import open3d.core  # noqa: F401 - a slow import, not compiled code: kept out of the latency
+
+    from core.deformer import Deformer
+
+    imported = time.perf_counter()
+    vertices, faces = bumpy_torus(2_000)
+
+    def deform_once() -> float:
+        begin = time.perf_counter()
+        d = Deformer(_polydata(vertices, faces), nodes=50, k=K)
+        fixed, dragged = drag_constraints(d.rest_positions)
+        d.fix([int(d.node_vertex_ids[i]) for i in fixed])
+        d.move({int(d.node_vertex_ids[dragged]): d.rest_positions[dragged] + 0.05})
+        d.solve()
+        d.deformed_points()
+        d.deform()
+        return time.perf_counter() - begin
+
+    first = deform_once()
+    second = deform_once()
+    return {
+        "import_s": imported - start,
+        "first_deformation_s": first,
+        "second_deformation_s": second,
+        "latency_s": first - second,
+    }
+
+
+WORKERS = {"preprocess": preprocess_worker, "fqmr": fqmr_worker, "first-call": first_call_worker}
+
+
+def _run_worker(name: str, *args: str, env: dict[str, str] | None = None) -> dict[str, Any]:
+    command = [sys.executable, "-m", "app.bench", "--worker", name, *args]
+    environment = dict(os.environ)
+    environment["PYTHONPATH"] = os.pathsep.join(
+        [str(REPO), *filter(None, [environment.get("PYTHONPATH")])]
+    )
+    environment.update(env or {})
+    done = subprocess.run(
+        command, cwd=REPO, env=environment, capture_output=True, text=True, check=False
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"bench worker {name} failed:\n{done.stderr.strip()[-2000:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def preprocessing_benchmark(meshes, folder: Path, echo: Echo) -> list[dict[str, Any]]:
+    """Ours and fast-simplification's, each mesh in fresh processes."""
+    rows = []
+    for label, vertices, faces in meshes:
+        path = folder / f"mesh_{len(rows)}.npz"
+        np.savez(path, vertices=vertices, faces=faces)
+        echo(f"  preprocessing {label} ({len(vertices):,} vertices) ...")
+        ours = _run_worker("preprocess", str(path), str(NODES), str(K))
+        fqmr = _run_worker("fqmr", str(path), str(NODES))
+        ours["mesh"] = label
+        ours["fqmr_s"] = fqmr["seconds"]
+        ours["fqmr_vertices_out"] = fqmr["vertices_out"]
+        ours["fqmr_peak_rss_mib"] = fqmr["peak_rss_mib"]
+        ours["simplify_over_fqmr"] = ours["simplify_s"] / fqmr["seconds"]
+        rows.append(ours)
+        path.unlink()
+    return rows
+
+
+def numba_latency(quick: bool) -> dict[str, Any]:
+    """First-call latency with the on-disk cache (and, unless quick, with an empty one)."""
+    out: dict[str, Any] = {"cache_dir": os.environ.get("NUMBA_CACHE_DIR", "next to the sources")}
+    if not quick:
+        with tempfile.TemporaryDirectory(prefix="edgedeform-numba-") as empty:
+            out["cold"] = _run_worker("first-call", env={"NUMBA_CACHE_DIR": empty})
+            out["cached_fresh_dir"] = _run_worker("first-call", env={"NUMBA_CACHE_DIR": empty})
+    out["cached"] = _run_worker("first-call")
+    return out
+
+
+# -- the whole benchmark ----------------------------------------------------------------------
+
+
+def run_benchmark(quick: bool = False, echo: Echo = print) -> dict[str, Any]:
+    """Every measurement of the module docstring; returns the results (JSON-ready)."""
+    from core.deformer import Deformer
+
+    steps = 50 if quick else 60
+    results: dict[str, Any] = {"quick": quick, "machine": machine(), "targets": TARGETS}
+    vertices, faces, label = horse()
+    mesh = _polydata(vertices, faces)
+    echo(f"per-drag update on the {label} ({len(vertices):,} vertices), {NODES} nodes ...")
+    deformer = Deformer(mesh, nodes=NODES, k=K)
+    drag = drag_benchmark(deformer, steps)
+    drag["mesh"] = label
+    results["drag"] = drag
+    echo("Open3D ARAP with the same constraints ...")
+    arap = arap_benchmark(deformer, repeats=1 if quick else 3)
+    arap["ratio"] = arap["ms_median"] / drag["update_ms_median"]
+    results["arap"] = arap
+
+    echo("graph sizes ...")
+    sizes = []
+    for nodes in GRAPH_SIZES:
+        row = drag_benchmark(Deformer(mesh, nodes=nodes, k=K), steps)
+        row["mesh"] = label
+        sizes.append(row)
+    results["graph_sizes"] = sizes
+
+    echo("preprocessing (fresh processes) ...")
+    meshes = [("torus 10k", *bumpy_torus(10_000)), (label, vertices, faces)]
+    if not quick:
+        for levels in (1, 2):
+            found = subdivided_horse(levels)
+            if found is not None:
+                meshes.append((found[2], found[0], found[1]))
+        meshes.append(("torus 1M", *bumpy_torus(1_000_000)))
+    with tempfile.TemporaryDirectory(prefix="edgedeform-bench-") as folder:
+        results["preprocessing"] = preprocessing_benchmark(meshes, Path(folder), echo)
+
+    echo("first-call latency of the compiled code (fresh processes) ...")
+    results["numba"] = numba_latency(quick)
+    results["verdicts"] = verdicts(results)
+    return results
+
+
+def verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each target with the measured value and met / missed / not measured."""
+    out = []
+
+    def add(name: str, value: float | None, target: float, at_most: bool = True) -> None:
+        if value is None:
+            status = "not measured"
+        else:
+            status = "met" if (value <= target if at_most else value >= target) else "missed"
+        out.append({"target": name, "value": value, "limit": target, "status": status})
+
+    drag = results["drag"]
+    add("per-drag update, horse, 200 nodes (ms)", drag["update_ms_median"], TARGETS["update_ms"])
+    add("faster than Open3D ARAP (x)", results["arap"]["ratio"], TARGETS["arap_ratio"], False)
+    big = [r for r in results["graph_sizes"] if r["nodes"] >= 2000]
+    add("per-drag update, 2000 nodes (ms)", big[0]["update_ms_median"] if big else None,
+        TARGETS["update_2000_ms"])  # fmt: skip
+    rows = results["preprocessing"]
+    horse_row = next((r for r in rows if 40_000 <= r["vertices"] <= 60_000), None)
+    add("simplification 48,485 -> 200 (s)", horse_row and horse_row["simplify_s"],
+        TARGETS["simplify_50k_s"])  # fmt: skip
+    million = next((r for r in rows if r["vertices"] >= 1_000_000), None)
+    add("simplification 1M -> 200 (s)", million and million["simplify_s"],
+        TARGETS["simplify_1m_s"])  # fmt: skip
+    add("1M simplification / fast-simplification (x)", million and million["simplify_over_fqmr"],
+        TARGETS["fqmr_ratio"])  # fmt: skip
+    add("peak memory, 1M preprocessing (GiB)", million and million["peak_rss_mib"] / 1024.0,
+        TARGETS["peak_1m_gib"])  # fmt: skip
+    return out
+
+
+def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+    """Right-aligned columns (the first left-aligned) under a header."""
+    widths = [max(len(str(cell)) for cell in column) for column in zip(header, *rows, strict=True)]
+    out = []
+    for row in [header, *rows]:
+        cells = [str(c).ljust(w) if i == 0 else str(c).rjust(w)
+                 for i, (c, w) in enumerate(zip(row, widths, strict=True))]  # fmt: skip
+        out.append("  " + "  ".join(cells).rstrip())
+    return out
+
+
+def format_report(results: dict[str, Any]) -> str:
+    """The results as plain-text tables."""
+    m = results["machine"]
+    d = results["drag"]
+    a = results["arap"]
+    lines = [
+        f"machine: {m.get('cpu')}, {m.get('usable_cpus')} usable CPUs, {m.get('memory_gib')} GiB,"
+        f" load average at start {m.get('load_average_at_start')}",
+        "",
+        f"per-drag update: {d['mesh']}, {d['vertices']:,} vertices, {d['nodes']} nodes, "
+        f"K = {d['k']}, {d['fixed_nodes']} fixed + 1 dragged node, {d['steps']} steps",
+        f"  median {d['update_ms_median']:.2f} ms, p95 {d['update_ms_p95']:.2f} ms "
+        f"(solve {d['solve_ms_median']:.2f} ms, blend {d['blend_ms_median']:.2f} ms)",
+        f"  Open3D deform_as_rigid_as_possible (max_iter {a['max_iter']}, the same "
+        f"{a['constrained_vertices']} constrained vertices): {a['ms_median']:.0f} ms, "
+        f"{a['ratio']:.0f}x our update",
+        "",
+        "per-drag update by graph size:",
+    ]
+    rows = []
+    for r in results["graph_sizes"]:
+        rows.append([
+            str(r["nodes"]), f"{r['update_ms_median']:.2f}", f"{r['update_ms_p95']:.2f}",
+            f"{r['solve_ms_median']:.2f}", f"{r['blend_ms_median']:.2f}",
+            f"{r['iterations_median']:.1f} / {r['iterations_max']}",
+            f"{r['factorisations_mean']:.2f}", f"{r['chord_steps_mean']:.2f}",
+        ])  # fmt: skip
+    lines += _table(["nodes", "median ms", "p95 ms", "solve ms", "blend ms", "iterations med/max",
+                     "factorisations", "chord steps"], rows)  # fmt: skip
+    lines += ["", "share of the update time:"]
+    keys = list(results["graph_sizes"][0]["time_shares"])
+    rows = [[str(r["nodes"])] + [f"{100 * r['time_shares'][k]:.0f}%" for k in keys]
+            for r in results["graph_sizes"]]  # fmt: skip
+    lines += _table(["nodes", *keys], rows)
+    lines += ["", "preprocessing to 200 nodes, fresh process per mesh (simplify + knn/weights is "
+              "'preprocess'):"]  # fmt: skip
+    rows = []
+    for r in results["preprocessing"]:
+        rows.append([
+            r["mesh"], f"{r['vertices']:,}", f"{r['intake_s']:.2f}", f"{r['simplify_s']:.2f}",
+            f"{r['skin_s']:.2f}", f"{r['preprocess_s']:.2f}", f"{r['total_s']:.2f}",
+            f"{r['peak_rss_mib']:.0f}", f"{r['fqmr_s']:.2f}", f"{r['simplify_over_fqmr']:.1f}x",
+        ])  # fmt: skip
+    lines += _table(["mesh", "vertices", "intake s", "simplify s", "knn+w s", "preprocess s",
+                     "total s", "peak MiB", "FQMR s", "simplify/FQMR"], rows)  # fmt: skip
+    n = results["numba"]
+    cached = n["cached"]
+    lines += ["", "compiled code (numba) in a fresh process, small mesh, new Deformer twice:"]
+    if "cold" in n:
+        cold = n["cold"]
+        lines.append(f"  empty on-disk cache (compiles): one-time latency {cold['latency_s']:.1f} s"
+                     f" (first deformation {cold['first_deformation_s']:.1f} s, next "
+                     f"{cold['second_deformation_s']:.2f} s)")  # fmt: skip
+    lines.append(f"  on-disk cache filled: one-time latency {cached['latency_s']:.2f} s (first "
+                 f"deformation {cached['first_deformation_s']:.2f} s, next "
+                 f"{cached['second_deformation_s']:.2f} s)")  # fmt: skip
+    lines.append(f"  (imports before that, not counted: {cached['import_s']:.2f} s)")
+    lines += ["", "targets:"]
+    rows = []
+    for v in results["verdicts"]:
+        value = "-" if v["value"] is None else f"{v['value']:.3g}"
+        bound = ">=" if v["target"].startswith("faster") else "<="
+        rows.append([v["target"], value, f"{bound} {v['limit']:g}", v["status"]])
+    lines += _table(["target", "measured", "limit", ""], rows)
+    return "\n".join(lines)
+
+
+def _worker_main(argv: list[str]) -> int:
+    name, args = argv[0], argv[1:]
+    worker = WORKERS[name]
+    converted = [int(a) if a.isdigit() else a for a in args]
+    print(json.dumps(worker(*converted)))
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) >= 3 and sys.argv[1] == "--worker":
+        sys.exit(_worker_main(sys.argv[2:]))
+    print("usage: edgedeform bench [--quick] [--json OUT.json]", file=sys.stderr)
+    sys.exit(2)

@@ -1,0 +1,52 @@
+"""``edgedeform bench [--quick] [--json OUT.json]``: speed and scale, measured side by side."""
+
+from __future__ import annotations
+
+import argparse
+
+DESCRIPTION = """\
+Measure, in one run on the same meshes and the same constraints: the per-drag update (warm-started
+solve + blend of every vertex) on the paper's horse with 200 nodes over a scripted drag, against
+Open3D's as-rigid-as-possible deformation; preprocessing (simplification to 200 nodes, K-nearest
+and weights) from 10k to 1M vertices with peak memory, against fast-simplification; the update for
+100 to 2000 nodes; solver internals; and the first-call latency of the compiled code. Prints
+tables and the targets of issue 4 as met or missed.
+"""
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    parser = subparsers.add_parser(
+        "bench",
+        help="measure speed and scale (drag updates, preprocessing, peers)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--quick", action="store_true",
+        help="fewer steps, small meshes only, no compile-from-scratch timing (about a minute)",
+    )  # fmt: skip
+    parser.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
+    return parser
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from app.bench import format_report, run_benchmark
+    from core.output import check_output_path
+
+    if args.json:
+        check_output_path(args.json, [], (".json",))
+
+    def echo(message: str) -> None:
+        print(message, file=sys.stderr, flush=True)
+
+    results = run_benchmark(quick=args.quick, echo=echo)
+    print(format_report(results))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as handle:
+            json.dump(results, handle, indent=2)
+            handle.write("\n")
+        print(f"wrote {args.json}")
+    return 0

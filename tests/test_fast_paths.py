@@ -1,0 +1,159 @@
+"""The fast paths compute what the plain ones do: collapse tables, chord steps, blend kernels.
+
+No timings here (speed lives in ``edgedeform bench``); these check that the optimisations of
+issue 4 leave the results alone.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import pyvista as pv
+from conftest import bumpy_grid, bumpy_sphere
+
+import core.solver as solver_module
+from core import collapse
+from core.intake import prepare_mesh
+from core.skin import (
+    _blend_normals_parallel,
+    _blend_normals_serial,
+    _blend_points_parallel,
+    _blend_points_serial,
+    compute_skin,
+)
+from core.solver import GraphSolver, identity_transforms
+
+
+def _clean(mesh: pv.PolyData):
+    tri = prepare_mesh(mesh)
+    return tri.vertices, tri.faces
+
+
+def star_disk(spokes: int = 40, rings: int = 3, seed: int = 2) -> pv.PolyData:
+    """An open, bumpy disk whose centre has ``spokes`` faces: the fast path's marker arrays
+    (rings larger than ``collapse._SMALL_RING``) are used from the first collapse on."""
+    rng = np.random.default_rng(seed)
+    points = [[0.0, 0.0, 0.0]]
+    for r in range(1, rings + 1):
+        for s in range(spokes):
+            angle = 2 * np.pi * (s + 0.5 * (r % 2)) / spokes
+            points.append([r * np.cos(angle), r * np.sin(angle), 0.1 * rng.standard_normal()])
+    faces = [[0, 1 + s, 1 + (s + 1) % spokes] for s in range(spokes)]
+    for r in range(1, rings):
+        inner, outer = 1 + (r - 1) * spokes, 1 + r * spokes
+        for s in range(spokes):
+            a, b = inner + s, inner + (s + 1) % spokes
+            c, d = outer + s, outer + (s + 1) % spokes
+            faces += [[a, c, b], [b, c, d]] if r % 2 else [[a, c, d], [a, d, b]]
+    return pv.PolyData.from_regular_faces(np.array(points), np.array(faces))
+
+
+MESHES = {
+    "sphere": lambda: bumpy_sphere(2),
+    "grid with holes": lambda: bumpy_grid(12, holes=True),
+    "flat plane": lambda: pv.Plane(i_resolution=8, j_resolution=8).triangulate(),
+    "star": star_disk,
+}
+
+
+@pytest.mark.parametrize("length_weight", [0.0, 1e-3])
+@pytest.mark.parametrize("name", list(MESHES))
+def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length_weight):
+    vertices, faces = _clean(MESHES[name]())
+    sequence = collapse.simplify(vertices, faces, 12, length_weight=length_weight).sequence
+    plain = collapse._CollapseState(vertices, faces)
+    fast = collapse._CollapseState(vertices, faces)
+    corners, normals, vtab = collapse._fast_tables(
+        fast.positions, fast.faces, fast.head, fast.next_corner
+    )
+    work = collapse._work_table(len(vertices), len(faces))
+    costs = np.empty(work.shape[1])
+    checkpoints = set(np.linspace(0, len(sequence), 5).astype(int).tolist())
+    for step, (u, v) in enumerate([*sequence.tolist(), (-1, -1)]):
+        if step in checkpoints:
+            for w in np.flatnonzero(plain.vertex_alive):
+                expected = plain.best_edge(int(w), length_weight)
+                got = collapse._best_edge_fast(
+                    int(w), fast.positions, normals, corners, vtab, work, costs, length_weight
+                )
+                assert got[1] == expected[1] and (got[0] == expected[0] or got[1] < 0), (step, w)
+        if u < 0:
+            break
+        plain.collapse(u, v)
+        collapse._collapse_fast(u, v, fast.positions, normals, corners, vtab, work,
+                                fast.face_alive)  # fmt: skip
+    np.testing.assert_array_equal(corners[fast.face_alive, :3], plain.faces[plain.face_alive])
+
+
+def test_star_vertex_simplifies_as_the_brute_force_does():
+    vertices, faces = _clean(star_disk())
+    fast = collapse.simplify(vertices, faces, 15)
+    slow = collapse.simplify_reference(vertices, faces, 15)
+    np.testing.assert_array_equal(fast.sequence, slow.sequence)
+
+
+def _drag_solves(solver, rest, steps=8):
+    """A short scripted drag (four fixed nodes, one moved), warm-started; the solve stats."""
+    low, high = rest.min(axis=0), rest.max(axis=0)
+    fixed = np.argsort(rest[:, 2])[:4]
+    dragged = int(np.argmax(rest[:, 2]))
+    x = identity_transforms(len(rest))
+    out = []
+    for step in range(1, steps + 1):
+        target = rest[dragged] + 0.2 * np.linalg.norm(high - low) * step / steps * np.array(
+            [0.6, 0.0, 0.8]
+        )
+        x0, mask = solver.apply_constraints(x, fixed, [dragged], target[None])
+        x, stats = solver.solve(x0, mask, max_iterations=50)
+        out.append((x, stats, fixed, dragged, target))
+    return out
+
+
+def test_chord_steps_keep_the_solution(monkeypatch):
+    tri = prepare_mesh(bumpy_sphere(3))
+    kp = collapse.simplify(tri.vertices, tri.faces, 300)
+    rest = tri.vertices[kp.node_vertices]
+    with_chord = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
+    monkeypatch.setattr(solver_module, "_CHORD_STEPS", False)
+    exact = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
+    assert sum(s.chord_steps for _, s, *_ in with_chord) > 0  # the path is exercised
+    assert all(s.chord_steps == 0 for _, s, *_ in exact)
+    for (x, stats, fixed, dragged, target), (x_exact, stats_exact, *_) in zip(
+        with_chord, exact, strict=True
+    ):
+        assert np.all(np.diff(stats.energies) <= 0)
+        assert stats.stop_reason in ("converged", "stationary")
+        blocks = x.reshape(-1, 12)
+        np.testing.assert_allclose(blocks[fixed, 9:], 0.0, atol=1e-15)
+        np.testing.assert_allclose(
+            rest[dragged] + blocks[dragged, 9:] * tri.bbox_diagonal, target, atol=1e-12
+        )
+        # Both stop within the stopping tests of the same minimum.
+        assert abs(stats.energy - stats_exact.energy) <= 1e-6 * (1 + stats_exact.energy)
+        np.testing.assert_allclose(x, x_exact, atol=1e-3)
+
+
+def test_solves_are_deterministic_and_independent_of_earlier_ones():
+    tri = prepare_mesh(bumpy_sphere(3))
+    kp = collapse.simplify(tri.vertices, tri.faces, 200)
+    rest = tri.vertices[kp.node_vertices]
+    solver = GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal)
+    first = _drag_solves(solver, rest)
+    again = _drag_solves(solver, rest)  # same solver object, after other solves
+    fresh = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
+    for (a, *_), (b, *_), (c, *_) in zip(first, again, fresh, strict=True):
+        assert a.tobytes() == b.tobytes() == c.tobytes()
+
+
+def test_serial_and_parallel_blends_agree_bit_for_bit():
+    rng = np.random.default_rng(3)
+    points = rng.standard_normal((5000, 3))
+    nodes = rng.standard_normal((60, 3))
+    skin = compute_skin(points, nodes, 4)
+    matrices = np.eye(3) + 0.2 * rng.standard_normal((60, 3, 3))
+    offsets = rng.standard_normal((60, 3))
+    args = (points, skin.node_ids, skin.weights, matrices, offsets)
+    assert np.array_equal(_blend_points_serial(*args), _blend_points_parallel(*args))
+    normals = rng.standard_normal((5000, 3))
+    args = (normals, skin.node_ids, skin.weights, matrices)
+    assert np.array_equal(_blend_normals_serial(*args), _blend_normals_parallel(*args))

@@ -668,7 +668,7 @@ def _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
 
 
 # ----------------------------------------------------------------------------------------------
-# Indexed binary min-heap: one row (cost, u, v) per vertex u that has a valid collapse, ordered by
+# Indexed 4-ary min-heap: one row (cost, u, v) per vertex u that has a valid collapse, ordered by
 # (cost, u) (u is unique), and vtab[u, _POS] its row (-1 when absent). Ids are exact in float64.
 # The heap holds exactly the current best edge of every vertex, so it pops the same edge as a heap
 # of stamped entries with lazy deletion would, without the stale entries.
@@ -676,46 +676,56 @@ def _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
 
 
 @nb.njit(cache=True, inline="always")
-def _less(heap, i, j):
-    if heap[i, 0] != heap[j, 0]:
-        return heap[i, 0] < heap[j, 0]
-    return heap[i, 1] < heap[j, 1]
-
-
-@nb.njit(cache=True, inline="always")
-def _swap(heap, vtab, i, j):
-    for k in range(3):
-        heap[i, k], heap[j, k] = heap[j, k], heap[i, k]
-    vtab[int(heap[i, 1]), _POS] = i
-    vtab[int(heap[j, 1]), _POS] = j
+def _key_less(c1, u1, c2, u2):
+    """(c1, u1) < (c2, u2), with the heap's tie-break on u."""
+    if c1 != c2:
+        return c1 < c2
+    return u1 < u2
 
 
 @nb.njit(cache=True)
 def _sift_down(heap, vtab, i, size):
+    """Move row i down to its place (4-ary heap: children of i are 4i + 1 … 4i + 4)."""
+    c = heap[i, 0]
+    u = heap[i, 1]
+    v = heap[i, 2]
     while True:
-        left = 2 * i + 1
-        if left >= size:
+        first = 4 * i + 1
+        if first >= size:
             break
-        smallest = left
-        right = left + 1
-        if right < size and _less(heap, right, left):
-            smallest = right
-        if _less(heap, smallest, i):
-            _swap(heap, vtab, i, smallest)
-            i = smallest
-        else:
+        best = first
+        for j in range(first + 1, min(first + 4, size)):
+            if _key_less(heap[j, 0], heap[j, 1], heap[best, 0], heap[best, 1]):
+                best = j
+        if not _key_less(heap[best, 0], heap[best, 1], c, u):
             break
+        for k in range(3):
+            heap[i, k] = heap[best, k]
+        vtab[int(heap[i, 1]), _POS] = i
+        i = best
+    heap[i, 0] = c
+    heap[i, 1] = u
+    heap[i, 2] = v
+    vtab[int(u), _POS] = i
 
 
 @nb.njit(cache=True)
 def _sift_up(heap, vtab, i):
+    c = heap[i, 0]
+    u = heap[i, 1]
+    v = heap[i, 2]
     while i > 0:
-        parent = (i - 1) // 2
-        if _less(heap, i, parent):
-            _swap(heap, vtab, i, parent)
-            i = parent
-        else:
+        parent = (i - 1) // 4
+        if not _key_less(c, u, heap[parent, 0], heap[parent, 1]):
             break
+        for k in range(3):
+            heap[i, k] = heap[parent, k]
+        vtab[int(heap[i, 1]), _POS] = i
+        i = parent
+    heap[i, 0] = c
+    heap[i, 1] = u
+    heap[i, 2] = v
+    vtab[int(u), _POS] = i
 
 
 @nb.njit(cache=True)
@@ -764,7 +774,7 @@ def _initial_heap(positions, normals, corners, vtab, work, costs, length_weight)
             heap[size, 2] = v
             vtab[u, _POS] = size
             size += 1
-    for i in range(size // 2 - 1, -1, -1):
+    for i in range((size - 2) // 4, -1, -1):
         _sift_down(heap, vtab, i, size)
     return heap, size
 

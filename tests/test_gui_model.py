@@ -138,13 +138,89 @@ def test_reset_all_is_undoable(model):
     assert sorted(model.constraints) == sorted(ids)
 
 
+def non_key_vertex(model, skip=0):
+    ids = set(model.deformer.node_vertex_ids.tolist())
+    return [v for v in range(model.mesh.n_points) if v not in ids][skip]
+
+
+def test_non_key_vertex_becomes_a_soft_handle(model):
+    v = non_key_vertex(model)
+    model.fix(v)
+    assert model.constraints == {v: FIXED} and model.is_soft(v)
+    assert model.deformer.soft_fixed_vertex_ids == [v]
+    assert model.deformer.fixed_vertex_ids == [] and model.soft_handles() == {v: FIXED}
+    model.undo()
+    assert model.constraints == {} and model.deformer.soft_fixed_vertex_ids == []
+
+
 def test_bad_vertex_is_refused_before_any_change(model):
-    not_a_node = next(
-        v for v in range(model.mesh.n_points) if v not in model.deformer.node_vertex_ids
-    )
     with pytest.raises(ConstraintError):
-        model.fix(not_a_node)
+        model.fix(model.mesh.n_points + 3)
+    with pytest.raises(ConstraintError):
+        model._change("fix", {vid(model, 0): FIXED, -1: FIXED})
     assert not model.can_undo and model.constraints == {}
+    assert model.deformer.fixed_vertex_ids == []
+
+
+def test_soft_handles_undo_redo_and_drag(model):
+    rest = model.exact_frame().points
+    a, b = non_key_vertex(model, 0), non_key_vertex(model, 40)
+    model.fix(vid(model, 0))
+    model.toggle_fixed(a)
+    target = tuple(model.mesh.points[b] + np.array([0.0, 0.0, 0.3]))
+    model.move(b, target)
+    moved = model.exact_frame().points
+    assert model.deformer.soft_moved_targets.keys() == {b}
+    assert not np.array_equal(moved, rest)
+    assert np.linalg.norm(moved[b] - target) < np.linalg.norm(rest[b] - target)
+    model.undo()
+    assert model.deformer.soft_moved_targets == {} and model.constraint_of(a) == FIXED
+    model.redo()
+    np.testing.assert_array_equal(model.exact_frame().points, moved)
+    # A drag of a soft handle is one undo step, too.
+    steps = len(model._history)
+    model.begin_drag(a)
+    start = np.asarray(model.mesh.points[a], dtype=np.float64)
+    for dz in np.linspace(0.01, 0.2, 5):
+        model.live_frame(start + [0.0, 0.0, dz])
+    change = model.end_drag()
+    assert len(model._history) == steps + 1 and change.items[0][:2] == (a, FIXED)
+    assert a in model.deformer.soft_moved_targets
+    model.undo()
+    assert model.deformer.soft_fixed_vertex_ids == [a]
+    model.toggle_fixed(a)  # fixed -> free
+    assert model.constraint_of(a) is None and model.deformer.soft_fixed_vertex_ids == []
+
+
+def test_fix_many_is_one_step(model):
+    ids = [non_key_vertex(model, i) for i in range(0, 60, 6)] + [vid(model, 3)]
+    model.move(ids[0], model.mesh.points[ids[0]] + 0.1)
+    change = model.fix_many(ids)
+    assert len(change.items) == len(ids) - 1  # the moved one stays moved
+    assert model.counts() == (len(ids) - 1, 1) and model.soft_count() == len(ids) - 1
+    model.undo()
+    assert list(model.constraints) == [ids[0]]
+
+
+def test_soft_handles_round_trip_through_session_and_recovery(model, tmp_path, built):
+    a, b = non_key_vertex(model, 5), non_key_vertex(model, 70)
+    target = tuple(float(c) for c in model.mesh.points[b] + np.array([0.125, -0.25, 0.5]))
+    model.fix(vid(model, 1))
+    model.fix(a)
+    model.move(b, target)
+    shown = model.deformed_mesh().points
+    session, _ = state.read_recovery(model.recovery_file)
+    assert session.soft_fixed == [a] and session.soft_moved == {b: target}
+    path = model.save_session(tmp_path / "soft.json")
+    document = json.loads(path.read_text())
+    assert document["soft_fixed"] == [a] and document["fixed"] == [vid(model, 1)]
+    loaded = load_session(path)
+    np.testing.assert_array_equal(np.asarray(build_deformer(loaded).deform().points), shown)
+    _, deformer = built
+    other = EditModel(None)
+    other.adopt_session(loaded, deformer, path=path)
+    assert other.constraints == model.constraints and not other.dirty
+    np.testing.assert_array_equal(np.asarray(other.deformed_mesh().points), shown)
 
 
 def test_history_is_capped(tmp_path, built, mesh_file):
@@ -207,8 +283,9 @@ def test_adopting_a_new_graph_keeps_fitting_constraints(model, built):
     model.fix(a)
     other = Deformer(mesh, nodes=NODES - 10)
     kept, dropped = model.adopt_deformer(other)
-    assert kept + dropped == 1
-    assert (a in model.constraints) == (a in set(other.node_vertex_ids.tolist()))
+    assert (kept, dropped) == (1, 0)  # kept: exactly on a key point, else as a soft handle
+    assert model.constraints == {a: FIXED}
+    assert model.is_soft(a) == (a not in set(other.node_vertex_ids.tolist()))
     assert not model.can_undo
 
 

@@ -449,3 +449,80 @@ def test_status_bar_and_panel(opened):
     w.act_see_through.setChecked(True)
     assert w.scene.surface_actor.prop.opacity < 1.0
     w.act_help.trigger()
+
+
+def free_surface_vertex(window, margin_px: int = 60, exclude=()) -> tuple[int, QPoint]:
+    """A surface vertex whose pixel picks that very vertex and no node, well inside the view."""
+    scene = window.scene
+    width, height = window.plotter.window_size
+    node_ids = set(window.model.deformer.node_vertex_ids.tolist())
+    for vertex in range(0, window.model.mesh.n_points, 37):
+        if vertex in node_ids or vertex in exclude:
+            continue
+        x, y, _ = scene.world_to_display(scene.surface.points[vertex])
+        point = widget_point(window, (x, y))
+        px, py = point.x(), window.plotter.height() - 1 - point.y()
+        if not (margin_px < px < width - margin_px and margin_px < py < height - margin_px):
+            continue
+        found = scene.surface_vertex_at(px, py)
+        if scene.node_at(px, py) is None and found is not None and found[0] == vertex:
+            return vertex, point
+    pytest.fail("no visible surface vertex away from the nodes")
+
+
+def test_click_on_the_surface_adds_a_soft_handle(opened, qtbot, tmp_path):
+    w = opened
+    model, scene = w.model, w.scene
+    vertex, point = free_surface_vertex(w)
+    camera = w.plotter.camera_position
+    click(w, point)
+    assert model.constraint_of(vertex) == FIXED and model.is_soft(vertex)
+    assert model.deformer.soft_fixed_vertex_ids == [vertex]
+    assert scene.handle_ids.tolist() == [vertex] and scene.handle_actor.GetVisibility()
+    np.testing.assert_allclose(scene.handle_points[0], scene.surface.points[vertex])
+    assert w.plotter.camera_position == camera  # a click, not a rotation
+    assert "1 vertex handles" in w.panel.constraint_info.text()
+    click(w, point)  # toggles it off again
+    assert model.constraint_of(vertex) is None and scene.handle_ids.tolist() == []
+    model.undo()
+    assert model.constraint_of(vertex) == FIXED
+
+    # Shift+drag from the surface moves a soft handle (one undo step).
+    other, start = free_surface_vertex(w, margin_px=120, exclude={vertex})
+    steps = model._position
+    shift = Qt.KeyboardModifier.ShiftModifier
+    QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, shift, start)
+    for t in np.linspace(0.0, 1.0, 7)[1:]:
+        QTest.mouseMove(w.plotter, QPoint(start.x() + round(40 * t), start.y() - round(30 * t)))
+        qtbot.wait(0)
+    end = QPoint(start.x() + 40, start.y() - 30)
+    QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, shift, end)
+    qtbot.wait(10)
+    assert w.plotter.camera_position == camera
+    assert model._position == steps + 1 and model.undo_label() == "move"
+    assert other in model.deformer.soft_moved_targets
+    assert set(scene.handle_ids.tolist()) == {vertex, other}
+
+    # Fix region: everything within the radius of the last picked point, one undo step.
+    click(w, point)  # picks the first vertex again (and frees it)
+    assert model.constraint_of(vertex) is None
+    steps = model._position
+    count = w.fix_region()
+    assert count and model._position == steps + 1
+    rest = model.deformer.tri.points
+    near = np.linalg.norm(rest - rest[vertex], axis=1) <= w.default_region_radius()
+    assert near.sum() > 1
+    assert set(np.flatnonzero(near).tolist()) <= set(model.constraints)
+    assert model.constraint_of(vertex) == FIXED
+    model.undo()
+    assert list(model.constraints) == [other]
+
+    # A .sel file: 0 fixed, 2 handles held at rest, one undo step.
+    status = np.ones(model.mesh.n_points, dtype=int)
+    status[:5], status[100:103] = 0, 2
+    sel = tmp_path / "part.sel"
+    sel.write_text("# survey selection\n" + "\n".join(map(str, status)) + "\n")
+    assert w.load_selection(sel) == 8
+    assert all(model.constraint_of(v) == FIXED for v in [0, 1, 2, 3, 4, 100, 101, 102])
+    model.undo()
+    assert list(model.constraints) == [other]

@@ -114,22 +114,15 @@ unit_axes = st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: np.linalg.norm(v
 
 
 @SETTINGS
-@given(meshes, st.integers(4, 30), unit_axes, st.floats(0, 120), st.floats(-10, 10))
+@given(meshes, st.integers(4, 30), unit_axes, st.floats(0, 180), st.floats(-10, 10))
 def test_rigid_motions_are_reproduced(mesh, nodes, axis, angle_deg, shift):
-    """Up to 120 degrees; see the xfail below for larger turns."""
+    """Any turn up to a half turn (the solver's initial guess copes with large rotations)."""
     axis = np.asarray(axis) / np.linalg.norm(axis)
     rotation = Rotation.from_rotvec(np.radians(angle_deg) * axis).as_matrix()
     translation = shift * np.array([1.0, -0.5, 0.25])
     assert _rigid_error(mesh, nodes, rotation, translation) <= RIGID_TOLERANCE
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Gauss-Newton from the identity (Deformer.deform solves cold) ends in a non-global "
-    "minimum for rotations beyond about 140 degrees: F = 0.73 instead of 0 here, points off by "
-    "25 % of the diagonal. Needs a better start in core/solver.py (e.g. R_i from a Procrustes fit "
-    "of the constrained neighbours).",
-)
 def test_a_rigid_half_turn_is_reproduced():
     rotation = Rotation.random(random_state=10).as_matrix()  # 180 degrees
     assert _rigid_error(closed_mesh(1, 0, 0.5), 4, rotation, np.zeros(3)) <= RIGID_TOLERANCE

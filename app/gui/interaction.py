@@ -10,6 +10,13 @@ under the pointer (``Scene.node_at``). On a node, the press is the editor's:
   the release records one undo step and shows the exact (cold-solved) result;
 * right press: release the node (free it).
 
+On the surface away from a node (``Scene.surface_vertex_at``: the picked triangle's corner
+nearest to the pick), the vertex there is a soft handle:
+
+* left press and release within ``CLICK_TOLERANCE_PX``: toggle its soft fixed handle (the press
+  still goes to the camera, so a plain left drag on the surface rotates as before);
+* Shift+left press, move, release: drag the vertex as a soft handle (same plane math).
+
 Anywhere else the event goes to the camera unchanged (left rotate, middle pan, right or wheel
 zoom). The plane math: at the press the plane through the node's drawn centre with the view
 direction as normal is fixed; every pointer position is cast as a ray (through the near and far
@@ -48,6 +55,8 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
         super().__init__(render_window_interactor)
         self.editor = editor
         self._node: int | None = None  # left press on this node
+        self._vertex: int | None = None  # Shift+left press on this surface vertex
+        self._surface_click: int | None = None  # plain left press on this surface vertex
         self._press_xy = (0, 0)
         self._dragging = False
         self._right_on_node = False
@@ -63,37 +72,56 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
     # pyvista's capture mixin routes the left button here.
     def _press(self, *_) -> None:
         x, y = self._xy()
+        self._press_xy, self._dragging, self._surface_click = (x, y), False, None
         node = self.editor.node_at(x, y)
-        if node is None:
-            self.OnLeftButtonDown()
+        if node is not None:
+            self._node = node
             return
-        self._node, self._press_xy, self._dragging = node, (x, y), False
+        vertex = self.editor.surface_vertex_at(x, y)
+        if vertex is not None and self.GetInteractor().GetShiftKey():
+            self._vertex = vertex
+            return
+        self._surface_click = vertex
+        self.OnLeftButtonDown()
+
+    def _moved_off(self, x: int, y: int) -> bool:
+        return max(abs(x - self._press_xy[0]), abs(y - self._press_xy[1])) > CLICK_TOLERANCE_PX
 
     def _on_move(self, *_) -> None:
-        if self._node is None:
+        if self._node is None and self._vertex is None:
+            if self._surface_click is not None and self._moved_off(*self._xy()):
+                self._surface_click = None  # a camera drag, not a click
             self.OnMouseMove()
             return
         x, y = self._xy()
         if not self._dragging:
-            if max(abs(x - self._press_xy[0]), abs(y - self._press_xy[1])) <= CLICK_TOLERANCE_PX:
+            if not self._moved_off(x, y):
                 return
-            self._dragging = self.editor.begin_drag(self._node, *self._press_xy)
+            if self._node is not None:
+                self._dragging = self.editor.begin_drag(self._node, *self._press_xy)
+            else:
+                self._dragging = self.editor.begin_vertex_drag(self._vertex, *self._press_xy)
             if not self._dragging:
-                self._node = None
+                self._node = self._vertex = None
                 return
         self.editor.drag(x, y)
 
     def _release(self, *_) -> None:
-        if self._node is None:
+        if self._node is None and self._vertex is None:
             self.OnLeftButtonUp()
+            vertex, self._surface_click = self._surface_click, None
+            if vertex is not None and not self._moved_off(*self._xy()):
+                self.editor.click_vertex(vertex)
             return
-        node, dragging = self._node, self._dragging
-        self._node, self._dragging = None, False
+        node, vertex, dragging = self._node, self._vertex, self._dragging
+        self._node, self._vertex, self._dragging = None, None, False
         if dragging:
             self.editor.drag(*self._xy())
             self.editor.end_drag()
-        else:
+        elif node is not None:
             self.editor.click_node(node)
+        else:
+            self.editor.click_vertex(vertex)
 
     def _on_right_press(self, *_) -> None:
         node = None if self._node is not None else self.editor.node_at(*self._xy())
@@ -113,7 +141,7 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
 
     def cancel(self) -> None:
         """Forget a press in progress (the editor cancels its drag itself)."""
-        self._node, self._dragging = None, False
+        self._node, self._vertex, self._surface_click, self._dragging = None, None, None, False
 
 
 class NodeEditor(QObject):
@@ -139,11 +167,13 @@ class NodeEditor(QObject):
         self.live = live
         self.enabled = True
         self.last_node: int | None = None
+        self.last_vertex: int | None = None  # surface vertex picked last
+        self.last_surface_point: np.ndarray | None = None  # world point picked on the surface
         self.frame_log: deque[dict[str, float]] = deque(
             maxlen=FRAME_LOG_LENGTH
         )  # drawn live frames
         self._frame_times: deque[float] = deque()
-        self._drag: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._drag: tuple[int | None, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._drag_states: np.ndarray | None = None
         self.fps = 0.0
         live.frame_ready.connect(self._show_live)
@@ -169,6 +199,7 @@ class NodeEditor(QObject):
         if self.model.deformer is None or self.model.dragging:
             return None
         frame = self.model.exact_frame()
+        self.scene.set_handles(self.model.soft_handles())
         self.scene.update(frame)
         self.scene.set_node_states(self.model.deformer.node_state())
         self.frame_shown.emit(frame, self.render())
@@ -187,6 +218,44 @@ class NodeEditor(QObject):
         if not self.enabled or self.model.deformer is None or self.model.dragging:
             return None
         return self.scene.node_at(x, y)
+
+    def surface_vertex_at(self, x: int, y: int) -> int | None:
+        """User vertex of the surface under display (x, y) when editing is possible, else None;
+        remembers the picked point (for Fix region)."""
+        if not self.enabled or self.model.deformer is None or self.model.dragging:
+            return None
+        found = self.scene.surface_vertex_at(x, y)
+        if found is None:
+            return None
+        self.last_vertex, self.last_surface_point = found
+        return found[0]
+
+    def click_vertex(self, vertex: int) -> None:
+        """Toggle a fixed handle on a surface vertex (soft unless it is a key point)."""
+        try:
+            self.model.toggle_fixed(vertex)
+        except Exception as exc:  # noqa: BLE001
+            self.error.emit(str(exc))
+
+    def begin_vertex_drag(self, vertex: int, x: int, y: int) -> bool:
+        """Start dragging a surface vertex as a handle grabbed at display (x, y)."""
+        anchor = np.array(self.scene.surface.points[vertex], dtype=float)
+        normal = self.scene.view_direction()
+        grab = self.scene.pointer_on_plane(x, y, anchor, normal)
+        if grab is None:
+            return False
+        try:
+            self.live.begin(vertex)
+        except Exception as exc:  # noqa: BLE001
+            self.error.emit(str(exc))
+            return False
+        self.last_vertex = vertex
+        self._drag = (None, anchor, normal, grab)
+        soft = set() if self.model.deformer.is_key_point(vertex) else {vertex}
+        self.scene.set_handles(set(self.model.soft_handles()) | soft)
+        self._frame_times.clear()
+        self.fps = 0.0
+        return True
 
     def click_node(self, node: int) -> None:
         self.last_node = node

@@ -4,7 +4,8 @@ The window observes an :class:`EditModel` (``subscribe``) and calls its verbs; t
 one ``core.Deformer``. Every constraint change is a :class:`Change` record (vertex id, old value,
 new value) on a capped undo history; a drag is one record however many frames it had.
 
-Constraint values, per user vertex id of a key point:
+Constraint values, per user vertex id (any vertex: a key point is held exactly, any other
+vertex softly — a "soft handle", ``Deformer.fix`` / ``move`` with ``soft=None``):
 
 ``None``
     free;
@@ -189,8 +190,9 @@ class EditModel:
     ) -> tuple[int, int]:
         """Use a newly built graph; re-apply ``constraints`` (default: the current ones).
 
-        Constraints on vertices that are not key points of the new graph are dropped. The undo
-        history starts over. Returns (kept, dropped).
+        A constraint on a vertex that is not a key point of the new graph becomes a soft handle;
+        only ones the deformer refuses (a vertex the mesh lacks) are dropped. The undo history
+        starts over. Returns (kept, dropped).
         """
         self._require_idle()
         wanted = dict(self._constraints if constraints is None else constraints)
@@ -239,6 +241,8 @@ class EditModel:
         self._emit("mesh")
         constraints: dict[int, Constraint] = {int(v): FIXED for v in session.fixed}
         constraints.update({int(v): tuple(to) for v, to in session.moved.items()})
+        constraints.update({int(v): FIXED for v in session.soft_fixed})
+        constraints.update({int(v): tuple(to) for v, to in session.soft_moved.items()})
         return self.adopt_deformer(deformer, constraints, saved=saved)
 
     def session(self) -> Session:
@@ -273,7 +277,7 @@ class EditModel:
 
     @property
     def constraints(self) -> dict[int, Constraint]:
-        """{vertex id: FIXED or (x, y, z)} of the constrained key points (a copy)."""
+        """{vertex id: FIXED or (x, y, z)} of the constrained vertices (a copy)."""
         return dict(self._constraints)
 
     def constraint_of(self, vertex_id: int) -> Constraint:
@@ -286,10 +290,25 @@ class EditModel:
             raise EdgeDeformError("there is no graph yet; build it first.")
         return int(self.deformer.node_vertex_ids[node])
 
+    def is_soft(self, vertex_id: int) -> bool:
+        """True when a constraint on the vertex is a soft handle (it is not a key point)."""
+        self._require_graph()
+        return not self.deformer.is_key_point(vertex_id)
+
+    def soft_handles(self) -> dict[int, Constraint]:
+        """{vertex id: FIXED or (x, y, z)} of the constrained vertices that are not key points."""
+        if self.deformer is None:
+            return {}
+        return {v: c for v, c in self._constraints.items() if not self.deformer.is_key_point(v)}
+
     def counts(self) -> tuple[int, int]:
-        """(fixed, moved) numbers of key points."""
+        """(fixed, moved) numbers of constrained vertices (key points and soft handles)."""
         fixed = sum(1 for v in self._constraints.values() if v == FIXED)
         return fixed, len(self._constraints) - fixed
+
+    def soft_count(self) -> int:
+        """Number of soft handles (constrained vertices that are not key points)."""
+        return len(self.soft_handles())
 
     @property
     def dirty(self) -> bool:
@@ -314,26 +333,34 @@ class EditModel:
     # -- edits ----------------------------------------------------------------------------------
 
     def toggle_fixed(self, vertex_id: int) -> Change | None:
-        """Fixed becomes free; free or moved becomes fixed (at its rest position)."""
+        """Fixed becomes free; free or moved becomes fixed (at its rest position).
+
+        Any vertex: a key point is held exactly, any other vertex as a soft handle.
+        """
         before = self.constraint_of(vertex_id)
         return self._change(
             "fix" if before != FIXED else "free", {vertex_id: None if before == FIXED else FIXED}
         )
 
     def fix(self, vertex_id: int) -> Change | None:
-        """Hold a key point at its rest position."""
+        """Hold a vertex at its rest position (a non-key vertex softly)."""
         return self._change("fix", {vertex_id: FIXED})
 
+    def fix_many(self, vertex_ids: Iterable[int], label: str = "fix region") -> Change | None:
+        """Hold many vertices at rest as one undo step; moved vertices among them stay moved."""
+        ids = [int(v) for v in vertex_ids]
+        return self._change(label, {v: FIXED for v in ids if self.constraint_of(v) is None})
+
     def release(self, vertex_id: int) -> Change | None:
-        """Free a key point."""
+        """Free a vertex."""
         return self._change("release", {vertex_id: None})
 
     def move(self, vertex_id: int, target: Iterable[float]) -> Change | None:
-        """Send a key point to a world position (one undo step)."""
+        """Send a vertex to a world position (one undo step; a non-key vertex softly)."""
         return self._change("move", {vertex_id: tuple(target)})
 
     def reset_all(self) -> Change | None:
-        """Free every key point (one undo step)."""
+        """Free every vertex (one undo step)."""
         return self._change("reset all", dict.fromkeys(self._constraints))
 
     def _change(self, label: str, values: dict[int, Constraint]) -> Change | None:
@@ -343,7 +370,7 @@ class EditModel:
         for vid, value in values.items():
             vid = int(vid)
             value = _frozen(value)
-            self.deformer.node_of(vid)  # ConstraintError before anything changes
+            self.deformer.is_key_point(vid)  # ConstraintError before anything changes
             before = self._constraints.get(vid)
             if before != value:
                 items.append((vid, before, value))
@@ -410,15 +437,16 @@ class EditModel:
         return self._drag is not None
 
     def begin_drag(self, vertex_id: int) -> None:
-        """Start moving a key point; nothing is recorded until ``end_drag``."""
+        """Start moving a vertex (key point or soft handle); nothing is recorded until
+        ``end_drag``."""
         self._require_graph()
         self._require_idle()
-        self.deformer.node_of(vertex_id)
+        self.deformer.is_key_point(vertex_id)  # ConstraintError for a vertex the mesh lacks
         self._drag = (int(vertex_id), self._constraints.get(int(vertex_id)))
         self._drag_target = None
 
     def drag_to(self, target: Iterable[float]) -> None:
-        """Move the dragged key point (deformer only; safe from the live worker thread)."""
+        """Move the dragged vertex (deformer only; safe from the live worker thread)."""
         if self._drag is None:
             raise EdgeDeformError("no drag is in progress.")
         point = _frozen(tuple(target))

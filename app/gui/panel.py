@@ -94,7 +94,8 @@ class SidePanel(QWidget):
         layout.addStretch(1)
         legend = QLabel(
             "<b>Mouse</b><br>left-click node: fix / free<br>left-drag node: move<br>"
-            "right-click node: release<br>elsewhere: camera"
+            "right-click node: release<br>click surface: vertex handle<br>"
+            "Shift+drag surface: move it<br>elsewhere: camera"
         )
         legend.setTextFormat(Qt.TextFormat.RichText)
         layout.addWidget(legend)

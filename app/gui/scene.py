@@ -15,7 +15,7 @@ import numpy as np
 import pyvista as pv
 from vtkmodules.vtkFiltersCore import vtkGlyph3D
 from vtkmodules.vtkFiltersSources import vtkSphereSource
-from vtkmodules.vtkRenderingCore import vtkActor, vtkPolyDataMapper, vtkPropPicker
+from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper, vtkPropPicker
 
 from app.gui.model import Frame
 from app.render import VIEW_ANGLE_DEG, camera_for_bounds
@@ -28,6 +28,11 @@ TEXT_COLOR = (0.15, 0.15, 0.15)
 # free, fixed, moved — also the legend.
 STATE_NAMES = ("free", "fixed", "moved")
 STATE_COLORS = np.array([[235, 235, 235], [50, 110, 245], [235, 60, 30]], dtype=np.uint8)
+# Soft handles (constrained vertices that are not key points): small markers, in the legend
+# only while there are some.
+HANDLE_NAME = "vertex handle"
+HANDLE_COLOR = (0.10, 0.72, 0.25)
+HANDLE_OF_NODE_RADIUS = 0.45
 LEGEND_BACKGROUND = (0.22, 0.22, 0.25)
 SEE_THROUGH_OPACITY = 0.45
 # Sphere radius: this fraction of the median graph-edge length, kept between the two fractions
@@ -40,6 +45,8 @@ HELP_TEXT = (
     "Left-click a node: fix / free it\n"
     "Left-drag a node: move it (plane facing you)\n"
     "Right-click a node: release it\n"
+    "Click the surface: fix / free a vertex handle\n"
+    "Shift+drag the surface: move a vertex handle\n"
     "Drag elsewhere: rotate; middle: pan; wheel: zoom\n"
     "Ctrl+Z / Ctrl+Shift+Z: undo / redo\n"
     "Home: reset camera   F1: hide this help"
@@ -86,6 +93,13 @@ class Scene:
         )  # fmt: skip
         self._picker = vtkPropPicker()
         self._picker.PickFromListOn()
+        self._cell_picker = vtkCellPicker()
+        self._cell_picker.PickFromListOn()
+        self._cell_picker.SetTolerance(0.0005)
+        self.handles: pv.PolyData | None = None
+        self.handle_actor = None
+        self.handle_ids = np.zeros(0, dtype=np.int64)
+        self._legend_handles = False
 
     # -- content --------------------------------------------------------------------------------
 
@@ -108,6 +122,7 @@ class Scene:
         self.surface_actor.prop.interpolation = "gouraud"
         self._apply_see_through()
         self._picker.AddPickList(self.surface_actor)
+        self._cell_picker.AddPickList(self.surface_actor)
         self.hint_actor.SetVisibility(False)
 
     def set_graph(self, rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> None:
@@ -153,15 +168,68 @@ class Scene:
         )  # fmt: skip
         self.lines_actor.SetPickable(False)
         self.lines_actor.SetVisibility(self.lines_visible)
-        self.legend = self.plotter.add_legend(
-            labels=[[name, tuple(STATE_COLORS[i] / 255.0)] for i, name in enumerate(STATE_NAMES)],
-            bcolor=LEGEND_BACKGROUND, border=True, size=(0.13, 0.11), loc="upper right",
-            face="circle", name="legend",
-        )  # fmt: skip
+        self._add_legend(with_handles=False)
         self._picker.AddPickList(actor)
 
+    def _add_legend(self, with_handles: bool) -> None:
+        if self.legend is not None:
+            self.plotter.remove_legend(render=False)
+        labels = [[name, tuple(STATE_COLORS[i] / 255.0)] for i, name in enumerate(STATE_NAMES)]
+        if with_handles:
+            labels.append([HANDLE_NAME, HANDLE_COLOR])
+        self.legend = self.plotter.add_legend(
+            labels=labels, bcolor=LEGEND_BACKGROUND, border=True,
+            size=(0.13, 0.11 * len(labels) / 3), loc="upper right", face="circle", name="legend",
+        )  # fmt: skip
+        self._legend_handles = with_handles
+
+    def set_handles(self, vertex_ids) -> None:
+        """Show markers on these user vertices (the soft handles); their positions follow
+        the surface in ``update``."""
+        ids = np.asarray(sorted(int(v) for v in vertex_ids), dtype=np.int64)
+        if self.handle_actor is not None:
+            self.plotter.remove_actor(self.handle_actor, render=False)
+            self.handles = self.handle_actor = None
+        self.handle_ids = ids
+        if self.surface is not None and len(ids):
+            self.handles = pv.PolyData(np.array(self.surface.points[ids], dtype=np.float64))
+            radius = HANDLE_OF_NODE_RADIUS * (self.radius or RADIUS_MIN_OF_DIAGONAL * 2.5)
+            glyphs = self.handles.glyph(
+                geom=pv.Sphere(radius=radius, theta_resolution=8, phi_resolution=6),
+                scale=False, orient=False,
+            )  # fmt: skip
+            self._handle_source = glyphs
+            self.handle_actor = self.plotter.add_mesh(
+                glyphs, color=HANDLE_COLOR, name="handles", reset_camera=False, render=False,
+                show_scalar_bar=False,
+            )  # fmt: skip
+            self.handle_actor.SetPickable(False)
+        if self.node_actor is not None and self._legend_handles != bool(len(ids)):
+            self._add_legend(with_handles=bool(len(ids)))
+
+    def _update_handles(self) -> None:
+        if self.handle_actor is None or self.surface is None:
+            return
+        radius = HANDLE_OF_NODE_RADIUS * (self.radius or RADIUS_MIN_OF_DIAGONAL * 2.5)
+        self.handles.points[:] = self.surface.points[self.handle_ids]
+        glyphs = self.handles.glyph(
+            geom=pv.Sphere(radius=radius, theta_resolution=8, phi_resolution=6),
+            scale=False, orient=False,
+        )  # fmt: skip
+        self._handle_source.copy_from(glyphs)
+
+    @property
+    def handle_points(self) -> np.ndarray:
+        """(h, 3) positions the handle markers are drawn at."""
+        return np.zeros((0, 3)) if self.handles is None else np.array(self.handles.points)
+
     def clear_graph(self) -> None:
-        """Remove spheres, lines and legend."""
+        """Remove spheres, lines, handle markers and legend."""
+        if self.handle_actor is not None:
+            self.plotter.remove_actor(self.handle_actor, render=False)
+        self.handles = self.handle_actor = None
+        self.handle_ids = np.zeros(0, dtype=np.int64)
+        self._legend_handles = False
         if self.node_actor is not None:
             self._picker.DeletePickList(self.node_actor)
             self.plotter.remove_actor(self.node_actor, render=False)
@@ -176,6 +244,7 @@ class Scene:
         self.clear_graph()
         if self.surface_actor is not None:
             self._picker.DeletePickList(self.surface_actor)
+            self._cell_picker.DeletePickList(self.surface_actor)
             self.plotter.remove_actor(self.surface_actor, render=False)
         self.surface = self.surface_actor = None
         self.hint_actor.SetVisibility(True)
@@ -189,6 +258,7 @@ class Scene:
             self.surface.point_data["Normals"][:] = frame.normals
             self.surface.GetPoints().Modified()
             self.surface.GetPointData().GetNormals().Modified()
+            self._update_handles()
         if self.nodes is not None and len(frame.nodes) == self.nodes.n_points:
             self.nodes.points[:] = frame.nodes
             self.nodes.GetPoints().Modified()
@@ -302,3 +372,27 @@ class Scene:
         squared = np.einsum("ij,ij->i", self.nodes.points - picked, self.nodes.points - picked)
         node = int(np.argmin(squared))
         return node if squared[node] <= (2.0 * self.radius) ** 2 else None
+
+    def surface_vertex_at(self, x: int, y: int) -> tuple[int, np.ndarray] | None:
+        """(user vertex id, picked world point) of the surface under display (x, y), or None.
+
+        A cell picker finds the triangle under the pixel; of its corners the one nearest to
+        the picked position is the vertex.
+        """
+        if self.surface_actor is None or self.surface is None:
+            return None
+        if not self._cell_picker.Pick(float(x), float(y), 0.0, self.renderer):
+            return None
+        cell = self._cell_picker.GetCellId()
+        if cell < 0:
+            return None
+        picked = np.array(self._cell_picker.GetPickPosition(), dtype=float)
+        ids = vtk_id_list(self.surface.GetCell(cell).GetPointIds())
+        corners = np.asarray(self.surface.points[ids], dtype=float)
+        nearest = ids[int(np.argmin(np.linalg.norm(corners - picked, axis=1)))]
+        return int(nearest), picked
+
+
+def vtk_id_list(ids) -> np.ndarray:
+    """A ``vtkIdList`` as an int64 array."""
+    return np.array([ids.GetId(i) for i in range(ids.GetNumberOfIds())], dtype=np.int64)

@@ -51,6 +51,7 @@ def write_recovery(session: Session, path: Path | None = None) -> Path:
         mesh=Path(session.mesh).resolve(), nodes=session.nodes, k=session.k,
         weights=session.weights, fixed=list(session.fixed), moved=dict(session.moved),
         solver=dict(session.solver), mesh_sha256=session.mesh_sha256,
+        soft_fixed=list(session.soft_fixed), soft_moved=dict(session.soft_moved),
     )  # fmt: skip
     document = absolute.to_json(base=None)
     document["recovery"] = {"written": time.strftime("%Y-%m-%d %H:%M:%S")}

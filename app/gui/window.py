@@ -15,12 +15,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from PySide6.QtCore import Qt, Slot
 from PySide6.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
 from PySide6.QtWidgets import (
     QApplication,
     QDockWidget,
     QFileDialog,
+    QInputDialog,
     QLabel,
     QMainWindow,
     QMessageBox,
@@ -38,6 +40,7 @@ from app.gui.workers import TaskThread
 from core.errors import EdgeDeformError, OutputError
 from core.intake import MESH_EXTENSIONS, read_mesh
 from core.output import MESH_OUTPUT_EXTENSIONS, write_atomically, write_mesh
+from core.selection import read_selection, vertices_within
 from core.session import build_deformer, load_session
 
 TITLE = "edgedeform"
@@ -46,6 +49,8 @@ MESH_FILTER = "Meshes (" + " ".join(f"*{e}" for e in MESH_EXTENSIONS) + ");;All 
 OUTPUT_FILTER = ";;".join(f"{e[1:].upper()} (*{e})" for e in MESH_OUTPUT_EXTENSIONS)
 SESSION_FILTER = "Sessions (*.json);;All files (*)"
 PNG_FILTER = "PNG images (*.png)"
+SELECTION_FILTER = "Selections (*.sel);;All files (*)"
+REGION_RADIUS_OF_DIAGONAL = 0.05
 
 
 def _sentence(exc: BaseException) -> str:
@@ -166,6 +171,12 @@ class MainWindow(QMainWindow):
                              "Free the node clicked or dragged last")  # fmt: skip
         self.act_reset_all = a("Reset &all constraints", self.reset_all, "Ctrl+Shift+R",
                                "Free every node (undoable)")  # fmt: skip
+        self.act_fix_region = a("Fix &region…", self.fix_region_dialog, "Ctrl+R",
+                                "Fix every vertex within a radius of the last picked surface "
+                                "point (soft handles)")  # fmt: skip
+        self.act_load_selection = a("Load selection (.&sel)…", self.load_selection_dialog, None,
+                                    "Fix the 0 vertices and add the 2 vertices as handles at "
+                                    "rest")  # fmt: skip
         self.act_build = a("&Build graph", self.build_graph, "Ctrl+B",
                            "Build key points and graph with the panel's settings")  # fmt: skip
         self.act_cancel = a("&Cancel", self.cancel, "Esc", "Cancel the build or the drag")
@@ -197,6 +208,7 @@ class MainWindow(QMainWindow):
         file.addAction(self.act_quit)
         edit = bar.addMenu("&Edit")
         for action in (self.act_undo, self.act_redo, self.act_release, self.act_reset_all,
+                       self.act_fix_region, self.act_load_selection,
                        self.act_cancel):  # fmt: skip
             edit.addAction(action)
         graph = bar.addMenu("&Graph")
@@ -577,6 +589,69 @@ class MainWindow(QMainWindow):
             raise EdgeDeformError("no node was picked yet; right-click a node to release it.")
         self.model.release(self.model.node_vertex_id(node))
 
+    def default_region_radius(self) -> float:
+        """5 % of the mesh's bounding-box diagonal."""
+        self._require_graph()
+        return REGION_RADIUS_OF_DIAGONAL * float(self.model.deformer.tri.bbox_diagonal)
+
+    @guarded
+    def fix_region_dialog(self) -> None:
+        self._require_graph()
+        self._require_idle()
+        if self.editor.last_vertex is None:
+            raise EdgeDeformError("no surface point was picked yet; click the surface first.")
+        diagonal = float(self.model.deformer.tri.bbox_diagonal)
+        radius, ok = QInputDialog.getDouble(
+            self, f"{TITLE}: fix region", "Radius (world units):", self.default_region_radius(),
+            0.0, diagonal, 4,
+        )  # fmt: skip
+        if ok:
+            self.fix_region(radius)
+
+    @guarded
+    def fix_region(self, radius: float | None = None) -> int:
+        """Fix (softly) every vertex within ``radius`` (default 5 % of the bbox diagonal) of the
+        last picked surface vertex, at rest, as one undo step; the number newly fixed."""
+        self._require_graph()
+        self._require_idle()
+        vertex = self.editor.last_vertex
+        if vertex is None:
+            raise EdgeDeformError("no surface point was picked yet; click the surface first.")
+        radius = self.default_region_radius() if radius is None else float(radius)
+        # Measured on the rest shape, around the picked vertex: the region does not depend on
+        # the deformation shown since the pick.
+        rest = np.asarray(self.model.deformer.tri.points, dtype=np.float64)
+        ids = vertices_within(rest, rest[vertex], radius)
+        change = self.model.fix_many(ids.tolist(), "fix region")
+        count = 0 if change is None else len(change.items)
+        self.statusBar().showMessage(f"fixed {count} vertices within {radius:.4g}", 8000)
+        return count
+
+    @guarded
+    def load_selection_dialog(self) -> None:
+        self._require_graph()
+        path, _ = QFileDialog.getOpenFileName(
+            self, "Load selection", self._start_folder(), SELECTION_FILTER
+        )
+        if path:
+            self.load_selection(path)
+
+    @guarded
+    def load_selection(self, path: str | Path) -> int:
+        """Fix the selection's 0 vertices and hold its 2 vertices (handles) at rest, one undo
+        step; the number of vertices newly constrained."""
+        self._require_graph()
+        self._require_idle()
+        selection = read_selection(path, self.model.mesh.n_points)
+        ids = selection["fixed"].tolist() + selection["handle"].tolist()
+        change = self.model.fix_many(ids, "load selection")
+        count = 0 if change is None else len(change.items)
+        self.statusBar().showMessage(
+            f"{Path(path).name}: {len(selection['fixed'])} fixed, "
+            f"{len(selection['handle'])} handles at rest", 8000,
+        )  # fmt: skip
+        return count
+
     # -- view -----------------------------------------------------------------------------------
 
     def set_lines_visible(self, visible: bool) -> None:
@@ -645,14 +720,18 @@ class MainWindow(QMainWindow):
         else:
             self.graph_label.setText("no graph")
             self.panel.graph_info.setText("no graph")
-        self.panel.constraint_info.setText(f"{fixed} fixed, {moved} moved")
+        soft = m.soft_count()
+        self.panel.constraint_info.setText(
+            f"{fixed} fixed, {moved} moved" + (f" ({soft} vertex handles)" if soft else "")
+        )
         self.act_undo.setEnabled(m.can_undo and not busy)
         self.act_undo.setToolTip(f"Undo {m.undo_label()} (Ctrl+Z)" if m.can_undo else "Undo")
         self.act_redo.setEnabled(m.can_redo and not busy)
         self.act_redo.setToolTip(f"Redo {m.redo_label()} (Ctrl+Shift+Z)" if m.can_redo else "Redo")
         self.panel.undo_button.setEnabled(self.act_undo.isEnabled())
         self.panel.redo_button.setEnabled(self.act_redo.isEnabled())
-        for action in (self.act_save_mesh, self.act_release, self.act_reset_all):
+        for action in (self.act_save_mesh, self.act_release, self.act_reset_all,
+                       self.act_fix_region, self.act_load_selection):  # fmt: skip
             action.setEnabled(has_graph and not busy)
         self.panel.reset_button.setEnabled(has_graph and not busy and bool(m.constraints))
         self.act_save_session.setEnabled(has_mesh)

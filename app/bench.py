@@ -235,6 +235,7 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
     deformer.deformed_points()  # compiled code loaded, first factorisation's ordering done
     solver.solve = recording_solve
     update_ms, blend_ms = [], []
+    wall, cpu = time.perf_counter(), time.process_time()
     try:
         for step in range(1, steps + 1):
             target = rest[dragged] + DRAG * diagonal * step / steps
@@ -246,6 +247,7 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
             blend_ms.append(deformer.stats.blend_ms)
     finally:
         solver.solve = plain_solve
+    cpu_share = (time.process_time() - cpu) / (time.perf_counter() - wall)
     update = np.array(update_ms)
     solves = captured[-steps:]
 
@@ -278,6 +280,7 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
         "factorisations_mean": float(per_update("factorisations").mean()),
         "chord_steps_mean": float(per_update("chord_steps").mean()),
         "stop_reasons": sorted({s.stop_reason for s in solves}),
+        "cpu_share": round(float(cpu_share), 3),  # process CPU time / wall time (1: not shared)
         "time_shares": {key: round(float(value), 4) for key, value in shares.items()},
     }
 
@@ -354,9 +357,10 @@ def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
     start = time.perf_counter()
     tri = prepare_mesh(mesh)
     times["intake_s"] = time.perf_counter() - start
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     keypoints = simplify(tri.vertices, tri.faces, nodes, length_weight=DEFAULT_LENGTH_WEIGHT)
     times["simplify_s"] = time.perf_counter() - start
+    simplify_cpu = time.process_time() - cpu
     start = time.perf_counter()
     rest = tri.vertices[keypoints.node_vertices]
     compute_skin(tri.points, rest, k)
@@ -371,6 +375,7 @@ def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
         **times,
         "preprocess_s": times["simplify_s"] + times["skin_s"],
         "total_s": sum(times.values()),
+        "simplify_cpu_s": simplify_cpu,  # single-threaded: below the wall time when descheduled
         "baseline_rss_mib": baseline,
         "peak_rss_mib": _peak_rss_mib(),
     }
@@ -384,11 +389,12 @@ def fqmr_worker(path: str, nodes: int) -> dict[str, Any]:
     vertices, faces = data["vertices"], data["faces"]
     baseline = _current_rss_mib()
     target_faces = int(round(nodes * len(faces) / len(vertices)))
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     points, _ = fast_simplification.simplify(vertices, faces, target_count=target_faces)
     seconds = time.perf_counter() - start
     return {
         "seconds": seconds,
+        "cpu_s": time.process_time() - cpu,
         "vertices_out": int(len(points)),
         "baseline_rss_mib": baseline,
         "peak_rss_mib": _peak_rss_mib(),
@@ -457,6 +463,7 @@ def preprocessing_benchmark(meshes, folder: Path, echo: Echo) -> list[dict[str, 
         fqmr = _run_worker("fqmr", str(path), str(NODES))
         ours["mesh"] = label
         ours["fqmr_s"] = fqmr["seconds"]
+        ours["fqmr_cpu_s"] = fqmr["cpu_s"]
         ours["fqmr_vertices_out"] = fqmr["vertices_out"]
         ours["fqmr_peak_rss_mib"] = fqmr["peak_rss_mib"]
         ours["simplify_over_fqmr"] = ours["simplify_s"] / fqmr["seconds"]
@@ -518,6 +525,10 @@ def run_benchmark(quick: bool = False, echo: Echo = print) -> dict[str, Any]:
 
     echo("first-call latency of the compiled code (fresh processes) ...")
     results["numba"] = numba_latency(quick)
+    try:
+        results["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        pass
     results["verdicts"] = verdicts(results)
     return results
 
@@ -571,12 +582,14 @@ def format_report(results: dict[str, Any]) -> str:
     a = results["arap"]
     lines = [
         f"machine: {m.get('cpu')}, {m.get('usable_cpus')} usable CPUs, {m.get('memory_gib')} GiB,"
-        f" load average at start {m.get('load_average_at_start')}",
+        f" load average {m.get('load_average_at_start')} at start,"
+        f" {m.get('load_average_at_end')} at the end",
         "",
         f"per-drag update: {d['mesh']}, {d['vertices']:,} vertices, {d['nodes']} nodes, "
         f"K = {d['k']}, {d['fixed_nodes']} fixed + 1 dragged node, {d['steps']} steps",
         f"  median {d['update_ms_median']:.2f} ms, p95 {d['update_ms_p95']:.2f} ms "
-        f"(solve {d['solve_ms_median']:.2f} ms, blend {d['blend_ms_median']:.2f} ms)",
+        f"(solve {d['solve_ms_median']:.2f} ms, blend {d['blend_ms_median']:.2f} ms; "
+        f"CPU time / wall time {d['cpu_share']:.2f})",
         f"  Open3D deform_as_rigid_as_possible (max_iter {a['max_iter']}, the same "
         f"{a['constrained_vertices']} constrained vertices): {a['ms_median']:.0f} ms, "
         f"{a['ratio']:.0f}x our update",
@@ -604,11 +617,13 @@ def format_report(results: dict[str, Any]) -> str:
     for r in results["preprocessing"]:
         rows.append([
             r["mesh"], f"{r['vertices']:,}", f"{r['intake_s']:.2f}", f"{r['simplify_s']:.2f}",
-            f"{r['skin_s']:.2f}", f"{r['preprocess_s']:.2f}", f"{r['total_s']:.2f}",
+            f"{r['simplify_cpu_s']:.2f}", f"{r['skin_s']:.2f}", f"{r['preprocess_s']:.2f}",
+            f"{r['total_s']:.2f}",
             f"{r['peak_rss_mib']:.0f}", f"{r['fqmr_s']:.2f}", f"{r['simplify_over_fqmr']:.1f}x",
         ])  # fmt: skip
-    lines += _table(["mesh", "vertices", "intake s", "simplify s", "knn+w s", "preprocess s",
-                     "total s", "peak MiB", "FQMR s", "simplify/FQMR"], rows)  # fmt: skip
+    lines += _table(["mesh", "vertices", "intake s", "simplify s", "(CPU s)", "knn+w s",
+                     "preprocess s", "total s", "peak MiB", "FQMR s", "simplify/FQMR"],
+                    rows)  # fmt: skip
     n = results["numba"]
     cached = n["cached"]
     lines += ["", "compiled code (numba) in a fresh process, small mesh, new Deformer twice:"]

@@ -84,6 +84,11 @@ class SolveStats:
     energy_ms: float = 0.0  # energy evaluations (line search)
 
 
+def _r_mask(m: int) -> np.ndarray:
+    """(12m,) 1 on the R entries of the unknown vector, 0 on the T entries."""
+    return np.tile(np.r_[np.ones(9), np.zeros(3)], m)
+
+
 def identity_transforms(m: int) -> np.ndarray:
     """Unknown vector (12m,) of identity transforms: R_i = I, T_i = 0."""
     x = np.zeros((m, 12))
@@ -226,9 +231,7 @@ class GraphSolver:
             [np.repeat(g[:, None, :], 3, axis=1).reshape(d, 9), np.ones((d, 3)), -np.ones((d, 3))],
             axis=1,
         )
-        row_ids = np.concatenate(
-            [np.repeat(rows, 3, axis=1), rows, rows], axis=1
-        )
+        row_ids = np.concatenate([np.repeat(rows, 3, axis=1), rows, rows], axis=1)
         n = 12 * self.m
         self.j_reg = sp.csr_matrix(
             (vals.ravel(), (row_ids.ravel(), cols.ravel())), shape=(3 * d, n)
@@ -254,9 +257,7 @@ class GraphSolver:
         rows = np.concatenate([a_reg.row, rot_rows.ravel(), np.arange(n)])
         cols = np.concatenate([a_reg.col, rot_cols.ravel(), np.arange(n)])
         keep = rows <= cols
-        pattern = sp.csc_matrix(
-            (np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(n, n)
-        )
+        pattern = sp.csc_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(n, n))
         pattern.sum_duplicates()
         pattern.sort_indices()
         self.indptr = pattern.indptr.copy()
@@ -420,31 +421,54 @@ class GraphSolver:
             nodes[self.handles.nodes.ravel()] = True
         return nodes
 
-    def initial_guess(self, x: np.ndarray, eliminated: np.ndarray, tau: float = 1e-2) -> np.ndarray:
+    def initial_guess(
+        self, x: np.ndarray, eliminated: np.ndarray, smoothness: float = 1e-2, pull: float = 1e-8
+    ) -> np.ndarray:
         """A start for Gauss–Newton that copes with large rotations.
 
         Gauss–Newton from the identity stalls in a false minimum when the constraints turn
-        parts by more than about 140°. The linear part of F alone (E_reg and E_con) with a weak
-        pull of every R towards I, τ Σ‖R_i − I‖², is a linear system on the same pattern; its
-        R_i, snapped to the nearest rotations (SVD), give the start. Whichever of it and ``x``
-        has the lower F is returned, so it never starts worse than the identity.
+        parts by more than about 140°. Instead, solve the linear part of F (E_reg and E_con)
+        plus a smoothness term that asks neighbouring nodes for equal matrices and a faint pull
+        towards the identity (which only keeps the system regular)::
+
+            w_reg E_reg + w_con E_con + s Σ_(i,l) ‖R_i − R_l‖² + p Σ_i ‖R_i − I‖²
+
+        and snap its R_i to the nearest rotations (SVD). A rigid motion is then found exactly,
+        also for nodes whose neighbours lie on a line (E_reg leaves their rotation about that
+        line open; the smoothness term copies it from their neighbours). Whichever of this start
+        and ``x`` has the lower F is returned, so it never starts worse than ``x``.
+        ``smoothness`` and ``pull`` are relative to the mean R-diagonal of E_reg's matrix.
         """
         x = np.array(x, dtype=np.float64)
-        entry_held, held_diagonal, free_diagonal, _ = self._mask_data(eliminated)
-        data = self.base_data.copy()
-        r_diagonal = self.diag_positions.reshape(-1, 12)[:, :9].ravel()
-        pull = tau * float(np.mean(self.base_data[r_diagonal]))
-        data[r_diagonal] += pull
-        data[entry_held] = 0.0
-        data[held_diagonal] = 1.0
-        gradient = self.a_lin @ x - self.b_lin
-        gradient.reshape(-1, 12)[:, :9] += pull * (x.reshape(-1, 12)[:, :9] - np.eye(3).ravel())
-        gradient[eliminated] = 0.0
-        step = self._factor_and_solve(data, -gradient)
-        if step is None:
+        free = np.flatnonzero(~eliminated)
+        if len(free) == 0:
             return x
-        step[eliminated] = 0.0
-        linear = x + step
+        n = 12 * self.m
+        r_index = (12 * np.arange(self.m)[:, None] + np.arange(9)).ravel()
+        unit = float(np.mean(self.a_reg.diagonal()[r_index]))
+        edges = self.edges
+        i = (12 * edges[:, 0][:, None] + np.arange(9)).ravel()
+        j = (12 * edges[:, 1][:, None] + np.arange(9)).ravel()
+        s, p = smoothness * unit, pull * unit
+        laplacian = sp.coo_matrix(
+            (np.r_[np.full(2 * len(i), s), np.full(2 * len(i), -s), np.full(len(r_index), p)],
+             (np.r_[i, j, i, j, r_index], np.r_[i, j, j, i, r_index])), shape=(n, n),
+        ).tocsc()  # fmt: skip
+        matrix = (self.a_lin + laplacian).tocsc()
+        identity = np.zeros((self.m, 12))
+        identity[:, [0, 4, 8]] = 1.0
+        gradient = (
+            self.a_lin @ x - self.b_lin + laplacian @ x - p * _r_mask(self.m) * identity.ravel()
+        )
+        reduced = sp.triu(matrix[free][:, free]).tocsc()
+        try:
+            step = qdldl.Solver(reduced, upper=True).solve(-gradient[free])
+        except (ValueError, RuntimeError):
+            return x
+        if not np.all(np.isfinite(step)):
+            return x
+        linear = x.copy()
+        linear[free] += step
         blocks = linear.reshape(-1, 12)
         u, _, vt = np.linalg.svd(blocks[:, :9].reshape(-1, 3, 3))
         flip = np.linalg.det(u @ vt) < 0

@@ -8,7 +8,6 @@ Kept quick: small meshes, few examples, no deadline (the first example pays numb
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import pyvista as pv
 from conftest import bumpy_grid
 from hypothesis import HealthCheck, given, settings

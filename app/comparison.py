@@ -20,9 +20,9 @@ it runs the given number of local/global iterations from the rest shape (by defa
 by mesh size, ``default_arap_iterations``); the *drift* — the distance between the results after
 N/2 and N iterations — says how far from converged it is.
 
-"Best" variant: the smallest mean distance to the whole-regions ARAP reference (the one target
-all variants share) at the tables' precision (0.01 % of the diagonal), ties broken by the
-smaller mean ARAP energy.
+"Best" variant (``pick_best``): the lowest d / d_min + a / a_min, d the mean distance to the
+whole-regions ARAP reference (the one target all variants share) and a the mean ARAP energy,
+each relative to the smallest in the case.
 """
 
 from __future__ import annotations
@@ -177,12 +177,33 @@ def _arap(tri, ids, positions, iterations: int, drift: bool) -> tuple[np.ndarray
     return result, info
 
 
-def _rank(run: VariantRun) -> tuple[float, float]:
-    """Sort key of "best": the mean distance to the whole-regions reference (to the variant's own
-    key-point reference without one) at the tables' precision, 0.01 % of the diagonal; ties go
-    to the smaller mean ARAP energy."""
-    distance = run.row.get("regions", run.row["reference"])["mean"]
-    return round(distance * 1e4), run.row["distortion"]["arap_mean"]
+def _distance(run: VariantRun) -> float:
+    """Mean distance to the whole-regions reference (to the variant's own one without it)."""
+    row = run.row
+    return (row["regions"] if "regions" in row else row["reference"])["mean"]
+
+
+def pick_best(runs: Sequence[VariantRun]) -> VariantRun | None:
+    """The variant that is both closest to the reference and least distorted.
+
+    score = d / d_min + a / a_min, d the mean distance to the whole-regions ARAP reference, a the
+    mean ARAP energy, each divided by the smallest value among the variants of the case (so
+    both count equally); the lowest score wins, ties go to the smaller d. Distance alone is not
+    enough: a kinked result can lie as close to the reference on average as a smooth one (the
+    twisted bar).
+    """
+    done = [r for r in runs if r.points is not None]
+    if not done:
+        return None
+    tiny = 1e-300
+    d_min = max(min(_distance(r) for r in done), tiny)
+    a_min = max(min(r.row["distortion"]["arap_mean"] for r in done), tiny)
+
+    def score(run: VariantRun) -> tuple[float, float]:
+        d, a = _distance(run), run.row["distortion"]["arap_mean"]
+        return round(d / d_min + a / a_min, 9), d
+
+    return min(done, key=score)
 
 
 def compare_session(
@@ -293,8 +314,7 @@ def compare_session(
         for run in runs:
             if run.points is not None:
                 run.row["regions"] = quality.reference_distance(run.points, ref, diagonal)
-    done = [r for r in runs if r.points is not None]
-    best = min(done, key=_rank) if done else None
+    best = pick_best(runs)
     summary = {
         "name": spec["name"],
         "title": spec.get("title", spec["name"]),
@@ -411,7 +431,8 @@ def text_table(summary: dict[str, Any]) -> str:
             f"{_pct(d['area_change'], signed=True):>7s} {1000 * info['seconds']:6.0f}{drift}"
         )
     lines.append(
-        "P = the paper's variant, * = best (closest to the whole-regions ARAP; ties: lower energy)"
+        "P = the paper's variant, * = best (lowest d/d_min + a/a_min: distance to the "
+        "whole-regions ARAP, ARAP energy)"
     )
     return "\n".join(lines)
 
@@ -473,10 +494,10 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
             label = "paper" if run.variant.is_paper else "best"
             if run is best and run is paper:
                 label = "paper = best"
-            mean = run.row.get("regions", run.row["reference"])["mean"]
+            mean = _distance(run)
             energy = run.row["distortion"]["arap_mean"]
             titles.append(
-                f"{label}: {run.variant.name}\n"
+                f"{label}: {run.variant.name.replace('α', 'alpha')}\n"
                 f"distance {100 * mean:.2f}%, energy {100 * energy:.1f}%"
             )
             meshes.append((pv.PolyData.from_regular_faces(run.points, rest.regular_faces),

@@ -328,9 +328,10 @@ _HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS, _CHANGED, _COMPUTED = range(8)
 _FU, _OTHER, _RING, _EDGE_FACES, _FV, _RING_V, _SHARED, _AFFECTED, _OPPOSITE, _TAGS = range(10)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _store_unit_normal(positions, corners, f, normals):
-    """normals[f] = _unit_normal(positions, faces, f), with the same operations."""
+    """normals[f] = _unit_normal(positions, faces, f), with the same operations (and, like
+    that array division, NaN or inf rather than an exception for a degenerate face)."""
     i0 = corners[f, 0]
     i1 = corners[f, 1]
     i2 = corners[f, 2]

@@ -301,3 +301,18 @@ def test_default_arap_iterations_follow_the_mesh_size():
     assert default_arap_iterations(48485) == default_arap_iterations(21887) == 400
     assert default_arap_iterations(10156) == 800
     assert default_arap_iterations(5261) == default_arap_iterations(100) == 1600
+
+
+def test_best_weighs_distance_and_distortion_equally():
+    from app.comparison import Variant, VariantRun, pick_best
+
+    def run(name, distance, energy):
+        row = {"regions": {"mean": distance}, "distortion": {"arap_mean": energy}}
+        return VariantRun(Variant(name, "uniform", "euclidean"), None, np.zeros(1), None, row)
+
+    closest_but_kinked = run("a", 0.0277, 0.297)
+    smooth = run("b", 0.0363, 0.0972)
+    failed = VariantRun(Variant("c", "uniform", "euclidean"), None, None, None, {})
+    assert pick_best([closest_but_kinked, smooth, failed]) is smooth
+    assert pick_best([run("a", 0.01, 0.02), run("b", 0.011, 0.02)]).variant.sampling == "a"
+    assert pick_best([failed]) is None

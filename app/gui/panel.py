@@ -80,6 +80,7 @@ class SidePanel(QWidget):
         edits = QGroupBox("Constraints")
         column = QVBoxLayout(edits)
         self.constraint_info = QLabel("0 fixed, 0 moved")
+        self.constraint_info.setWordWrap(True)
         column.addWidget(self.constraint_info)
         row = QHBoxLayout()
         self.undo_button = QPushButton("Undo")

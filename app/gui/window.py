@@ -115,6 +115,9 @@ class MainWindow(QMainWindow):
         self.style = NodeInteractorStyle(self.plotter.iren, self.editor)
         self.plotter.iren.style = self.style
         self.panel = SidePanel()
+        # A fixed width: longer status texts in the panel must not resize the 3-D view (image
+        # exports of one session would then change size between edits).
+        self.panel.setFixedWidth(max(240, self.panel.sizeHint().width()))
         dock = QDockWidget("Controls", self)
         dock.setObjectName("controls")
         dock.setWidget(self.panel)

@@ -19,9 +19,10 @@ blend. A variant whose key points miss H (or F) entirely cannot express the scen
 reported as such.
 
 A scenario is stored as a session file (``write_scenario_session``): the usual session fields hold
-the edge-collapse variant's key-point constraints (so ``edgedeform deform`` reproduces the paper's
-variant), and an extra ``"scenario"`` object, which ``core.session`` ignores, holds the regions and
-the transform for ``edgedeform compare``. A session without a ``"scenario"`` object is turned into
+the paper variant's settings (edge collapse with α = 0, uniform weights, Euclidean blending) and
+its key-point constraints, so ``edgedeform deform`` reproduces the paper's variant; an extra
+``"scenario"`` object, which ``core.session`` ignores, holds the regions and the transform for
+``edgedeform compare``. A session without a ``"scenario"`` object is turned into
 regions by ``regions_from_session``.
 """
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +16,17 @@ SHARED_MESHES = Path(os.environ.get("EDGEDEFORM_SHARED_MESHES", REPO.parent / "s
 SAMPLES = REPO / "sample_meshes"
 
 pv.OFF_SCREEN = True
+
+
+def edgedeform(
+    *args: object, cwd: Path | None = None, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """Run the CLI in a real process (``python -m app.cli ARGS``) and capture its output."""
+    environment = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
+    return subprocess.run(
+        [sys.executable, "-m", "app.cli", *map(str, args)],
+        capture_output=True, text=True, cwd=cwd, env=environment, timeout=600,
+    )  # fmt: skip
 
 
 def shared_mesh(name: str) -> Path:

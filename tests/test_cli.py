@@ -3,26 +3,15 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import REPO, SAMPLES, bumpy_sphere
+from conftest import SAMPLES, bumpy_sphere, edgedeform
 
 from core.intake import read_mesh
 from core.output import write_mesh
-
-
-def edgedeform(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(REPO))
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd, env=env, timeout=600,
-    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")

@@ -3,14 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import REPO, bumpy_sphere, shared_mesh
+from conftest import REPO, bumpy_sphere, edgedeform, shared_mesh
 from scipy.spatial.transform import Rotation
 
 from app import quality
@@ -214,14 +211,6 @@ def test_scenario_definitions_are_well_formed():
 
 
 # -- edgedeform compare -----------------------------------------------------------------------
-
-
-def edgedeform(*args, env=None) -> subprocess.CompletedProcess:
-    env = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
-    return subprocess.run(
-        [sys.executable, "-m", "app.cli", *map(str, args)],
-        capture_output=True, text=True, env=env, timeout=600,
-    )  # fmt: skip
 
 
 @pytest.fixture(scope="module")

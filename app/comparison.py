@@ -4,8 +4,8 @@ For one session (a mesh, a node count and constraints) every variant (``make_var
 paper's (edge collapse with its exact cost, equal 1/K weights, Euclidean blending), then every
 combination of edge-collapse key points with the tie-break α or farthest-point nodes (Sumner),
 equal or Sumner's weights, Euclidean or connectivity-aware ("graph") blending — is built at the
-session's node count, given the same constraints, solved cold (``Deformer.deform``) and measured with
-``app.quality``:
+session's node count, given the same constraints, solved cold (``Deformer.deform``) and
+measured with ``app.quality``:
 
 - against Open3D's ARAP on the full mesh with the same constraints: each variant's fixed key
   points' vertices held at rest and its moved ones at their targets (so one reference per set

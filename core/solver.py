@@ -84,11 +84,6 @@ class SolveStats:
     energy_ms: float = 0.0  # energy evaluations (line search)
 
 
-def _r_mask(m: int) -> np.ndarray:
-    """(12m,) 1 on the R entries of the unknown vector, 0 on the T entries."""
-    return np.tile(np.r_[np.ones(9), np.zeros(3)], m)
-
-
 def identity_transforms(m: int) -> np.ndarray:
     """Unknown vector (12m,) of identity transforms: R_i = I, T_i = 0."""
     x = np.zeros((m, 12))
@@ -421,6 +416,23 @@ class GraphSolver:
             nodes[self.handles.nodes.ravel()] = True
         return nodes
 
+    def _rotation_smoothing(self, smoothness: float, pull: float) -> tuple[sp.csc_matrix, float]:
+        """The initial guess's s Σ‖R_i − R_l‖² + p Σ‖R_i‖² matrix and p (fixed per graph)."""
+        key = (smoothness, pull)
+        if getattr(self, "_smoothing_key", None) != key:
+            n = 12 * self.m
+            r_index = (12 * np.arange(self.m)[:, None] + np.arange(9)).ravel()
+            unit = float(np.mean(self.a_reg.diagonal()[r_index]))
+            i = (12 * self.edges[:, 0][:, None] + np.arange(9)).ravel()
+            j = (12 * self.edges[:, 1][:, None] + np.arange(9)).ravel()
+            s, p = smoothness * unit, pull * unit
+            laplacian = sp.coo_matrix(
+                (np.r_[np.full(2 * len(i), s), np.full(2 * len(i), -s), np.full(len(r_index), p)],
+                 (np.r_[i, j, i, j, r_index], np.r_[i, j, j, i, r_index])), shape=(n, n),
+            ).tocsc()  # fmt: skip
+            self._smoothing_key, self._smoothing = key, (laplacian, p)
+        return self._smoothing
+
     def initial_guess(
         self, x: np.ndarray, eliminated: np.ndarray, smoothness: float = 1e-2, pull: float = 1e-8
     ) -> np.ndarray:
@@ -443,23 +455,9 @@ class GraphSolver:
         free = np.flatnonzero(~eliminated)
         if len(free) == 0:
             return x
-        n = 12 * self.m
-        r_index = (12 * np.arange(self.m)[:, None] + np.arange(9)).ravel()
-        unit = float(np.mean(self.a_reg.diagonal()[r_index]))
-        edges = self.edges
-        i = (12 * edges[:, 0][:, None] + np.arange(9)).ravel()
-        j = (12 * edges[:, 1][:, None] + np.arange(9)).ravel()
-        s, p = smoothness * unit, pull * unit
-        laplacian = sp.coo_matrix(
-            (np.r_[np.full(2 * len(i), s), np.full(2 * len(i), -s), np.full(len(r_index), p)],
-             (np.r_[i, j, i, j, r_index], np.r_[i, j, j, i, r_index])), shape=(n, n),
-        ).tocsc()  # fmt: skip
+        laplacian, p = self._rotation_smoothing(smoothness, pull)
         matrix = (self.a_lin + laplacian).tocsc()
-        identity = np.zeros((self.m, 12))
-        identity[:, [0, 4, 8]] = 1.0
-        gradient = (
-            self.a_lin @ x - self.b_lin + laplacian @ x - p * _r_mask(self.m) * identity.ravel()
-        )
+        gradient = self.a_lin @ x - self.b_lin + laplacian @ x - p * identity_transforms(self.m)
         reduced = sp.triu(matrix[free][:, free]).tocsc()
         try:
             step = qdldl.Solver(reduced, upper=True).solve(-gradient[free])

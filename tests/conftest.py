@@ -29,6 +29,27 @@ def edgedeform(
     )  # fmt: skip
 
 
+def sphere_session(
+    folder: Path, subdivisions: int, nodes: int, n_fixed: int, moved_node: int, factor: float
+):
+    """A bumpy sphere written to ``folder`` and a saved session on it: its first ``n_fixed``
+    key points fixed, key point ``moved_node`` moved to ``factor`` times its rest position.
+
+    Returns (mesh path, session path, the Deformer the session was made from).
+    """
+    from core import Deformer
+    from core.intake import read_mesh
+    from core.output import write_mesh
+    from core.session import save_session, session_from_deformer
+
+    mesh_path = write_mesh(bumpy_sphere(subdivisions), folder / "sphere.ply")
+    d = Deformer(read_mesh(mesh_path), nodes=nodes)
+    d.fix(d.node_vertex_ids[:n_fixed])
+    d.move({int(d.node_vertex_ids[moved_node]): d.rest_positions[moved_node] * factor})
+    session_path = save_session(session_from_deformer(d, mesh_path), folder / "session.json")
+    return mesh_path, session_path, d
+
+
 def shared_mesh(name: str) -> Path:
     """Path of a mesh in ../shared/meshes; skips the test cleanly when it is absent."""
     path = SHARED_MESHES / name

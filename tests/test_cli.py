@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import SAMPLES, bumpy_sphere, edgedeform
+from conftest import sphere_session as make_sphere_session
 
 from core.intake import read_mesh
 from core.output import write_mesh
@@ -17,15 +18,8 @@ from core.output import write_mesh
 @pytest.fixture(scope="module")
 def sphere_session(tmp_path_factory):
     """A small mesh and a session that fixes a few key points and moves one."""
-    from core import Deformer
-    from core.session import save_session, session_from_deformer
-
     folder = tmp_path_factory.mktemp("session")
-    mesh_path = write_mesh(bumpy_sphere(3), folder / "sphere.ply")
-    d = Deformer(read_mesh(mesh_path), nodes=40)
-    d.fix(d.node_vertex_ids[:4])
-    d.move({int(d.node_vertex_ids[30]): d.rest_positions[30] * 1.5})
-    session_path = save_session(session_from_deformer(d, mesh_path), folder / "edit.json")
+    mesh_path, session_path, d = make_sphere_session(folder, 3, 40, 4, 30, 1.5)
     return folder, mesh_path, session_path, d.deform()
 
 

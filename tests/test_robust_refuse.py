@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, bumpy_sphere
+from conftest import REPO, bumpy_sphere, sphere_session
 
 from app.cli import main
 from core.errors import MeshReadError, MeshValidationError
@@ -217,15 +217,8 @@ def test_valid_files_of_every_kind_still_read(tmp_path):
 
 @pytest.fixture(scope="module")
 def session_folder(tmp_path_factory):
-    from core import Deformer
-    from core.session import save_session, session_from_deformer
-
     folder = tmp_path_factory.mktemp("sessions")
-    mesh_path = write_mesh(bumpy_sphere(2), folder / "sphere.ply")
-    d = Deformer(read_mesh(mesh_path), nodes=20)
-    d.fix(d.node_vertex_ids[:3])
-    d.move({int(d.node_vertex_ids[10]): d.rest_positions[10] * 1.3})
-    session = save_session(session_from_deformer(d, mesh_path), folder / "good.json")
+    mesh_path, session, _ = sphere_session(folder, 2, 20, 3, 10, 1.3)
     baseline = folder / "good.png"
     assert main(["render", str(session), "-o", str(baseline), "--size", "64", "48"]) == 0
     return folder, mesh_path, session, baseline

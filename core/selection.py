@@ -23,25 +23,34 @@ def vertices_within(points: np.ndarray, centre: np.ndarray, radius: float) -> np
     return np.flatnonzero(distance <= radius)
 
 
-def read_selection(path: str | os.PathLike, n_points: int) -> dict[str, np.ndarray]:
-    """Read a ``.sel`` file: {"fixed": ids with 0, "handle": ids with 2} (1 is free)."""
+def read_sel(path: str | os.PathLike, n_points: int | None = None) -> np.ndarray:
+    """Per-vertex status (n,) int8 of a ``.sel`` file: 0 fixed, 1 free, 2 handle.
+
+    ``#`` starts a comment; the remaining words are one integer per vertex. With ``n_points``
+    the count must match the mesh.
+    """
     path = Path(path)
     try:
-        lines = path.read_text(encoding="utf-8").splitlines()
+        text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise ConstraintError(
             f"cannot read the selection {path} ({exc.__class__.__name__})."
         ) from None
-    values = [line.split("#", 1)[0].strip() for line in lines]
-    values = [v for v in values if v]
+    words = [w for line in text.splitlines() for w in line.split("#", 1)[0].split()]
     try:
-        status = np.array([int(v) for v in values], dtype=np.int64)
+        status = np.array([int(w) for w in words], dtype=np.int64)
     except ValueError:
-        raise ConstraintError(f"{path}: every line must be 0, 1 or 2.") from None
-    if len(status) != n_points:
+        raise ConstraintError(f"{path} is not a .sel file (one integer per vertex).") from None
+    if n_points is not None and len(status) != n_points:
         raise ConstraintError(
             f"{path} has {len(status)} entries but the mesh has {n_points} points."
         )
     if not np.isin(status, (0, 1, 2)).all():
-        raise ConstraintError(f"{path}: every line must be 0 (fixed), 1 (free) or 2 (handle).")
+        raise ConstraintError(f"{path}: every entry must be 0 (fixed), 1 (free) or 2 (handle).")
+    return status.astype(np.int8)
+
+
+def read_selection(path: str | os.PathLike, n_points: int) -> dict[str, np.ndarray]:
+    """Read a ``.sel`` file as {"fixed": ids with 0, "handle": ids with 2} (1 is free)."""
+    status = read_sel(path, n_points)
     return {"fixed": np.flatnonzero(status == 0), "handle": np.flatnonzero(status == 2)}

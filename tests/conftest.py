@@ -11,9 +11,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_MESHES = Path(os.environ.get("EDGEDEFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
-SAMPLES = REPO / "sample_meshes"
+from app.paths import REPO, SHARED_MESHES
 
 pv.OFF_SCREEN = True
 

@@ -1,4 +1,4 @@
-"""Quality measures (app.quality), scenarios (app.scenarios) and ``edgedeform compare``."""
+"""Quality measures (app.studies.quality), scenarios and ``edgedeform compare``."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pyvista as pv
 from conftest import REPO, bumpy_sphere, edgedeform, shared_mesh
 from scipy.spatial.transform import Rotation
 
-from app import quality
-from app.scenarios import (
+from app.studies import quality
+from app.studies.scenarios import (
     SCENARIOS,
     Regions,
     affine,
@@ -19,16 +19,16 @@ from app.scenarios import (
     apply_transform,
     box_mask,
     read_def,
-    read_sel,
     regions_from_session,
     regions_from_spec,
     rotation_matrix,
     write_scenario_session,
 )
 from core import Deformer
-from core.errors import SessionError
+from core.errors import ConstraintError
 from core.intake import read_mesh
 from core.output import write_mesh
+from core.selection import read_sel
 from core.session import save_session, session_from_deformer
 
 
@@ -155,7 +155,7 @@ def test_survey_files(tmp_path):
     sel = tmp_path / "a.sel"
     sel.write_text("# per vertex status\n# 4 vertices\n0\n1\n2\n2\n")
     np.testing.assert_array_equal(read_sel(sel, 4), [0, 1, 2, 2])
-    with pytest.raises(SessionError):
+    with pytest.raises(ConstraintError):
         read_sel(sel, 5)
     matrix = tmp_path / "a.def"
     matrix.write_text(
@@ -230,7 +230,7 @@ def small_session(tmp_path_factory):
 
 
 def test_compare_session_runs_every_variant(small_session, tmp_path):
-    from app.comparison import compare_session, make_variants, markdown_table, write_figure
+    from app.studies.comparison import compare_session, make_variants, markdown_table, write_figure
 
     case = compare_session(small_session, arap_iterations=10, log=lambda _: None)
     rows = case.summary["variants"]
@@ -269,8 +269,8 @@ def test_compare_scenarios_skip_without_the_meshes(tmp_path):
 @pytest.mark.realmesh
 def test_scenario_sessions_on_the_real_meshes(tmp_path):
     shared_mesh("lion_deftransfer_reference_5000v.obj")
-    from app.comparison import Variant, compare_session
-    from app.scenarios import scenario_by_name
+    from app.studies.comparison import Variant, compare_session
+    from app.studies.scenarios import scenario_by_name
 
     session = write_scenario_session(scenario_by_name("lion-head"), tmp_path, nodes=100)
     document = json.loads(session.read_text())
@@ -285,7 +285,7 @@ def test_scenario_sessions_on_the_real_meshes(tmp_path):
 
 
 def test_default_arap_iterations_follow_the_mesh_size():
-    from app.comparison import default_arap_iterations
+    from app.studies.comparison import default_arap_iterations
 
     assert default_arap_iterations(48485) == default_arap_iterations(21887) == 400
     assert default_arap_iterations(10156) == 800
@@ -293,7 +293,7 @@ def test_default_arap_iterations_follow_the_mesh_size():
 
 
 def test_best_weighs_distance_and_distortion_equally():
-    from app.comparison import Variant, VariantRun, pick_best
+    from app.studies.comparison import Variant, VariantRun, pick_best
 
     def run(name, distance, energy):
         row = {"regions": {"mean": distance}, "distortion": {"arap_mean": energy}}

@@ -19,9 +19,9 @@ import pytest
 import pyvista as pv
 from conftest import REPO, bumpy_sphere
 
-from app import regression
+from app.checks import regression
+from app.checks.regression import CheckResult, png_size
 from app.cli import main
-from app.regression import CheckResult, png_size
 from app.render import compare_images
 from core.intake import read_mesh
 from core.output import write_mesh

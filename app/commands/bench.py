@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     import sys
 
-    from app.bench import format_report, run_benchmark
+    from app.studies.bench import format_report, run_benchmark
     from core.output import check_output_path
 
     if args.json:

@@ -68,7 +68,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def _run_one(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from app.regression import RegressionError, check_session, find_reference
+    from app.checks.regression import RegressionError, check_session, find_reference
 
     session = Path(args.session)
     if args.jobs is not None or args.timeout is not None:
@@ -97,7 +97,7 @@ def _run_one(args: argparse.Namespace) -> int:
 def _run_batch(args: argparse.Namespace) -> int:
     import sys
 
-    from app.regression import RegressionError, batch_exit_status, run_batch, summary_table
+    from app.checks.regression import RegressionError, batch_exit_status, run_batch, summary_table
 
     for option, name in ((args.baseline, "--baseline"), (args.reference_mesh, "--reference-mesh"),
                          (args.output, "--output"), (args.size, "--size")):  # fmt: skip
@@ -131,7 +131,7 @@ def _run_batch(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.regression import RegressionError
+    from app.checks.regression import RegressionError
 
     if (args.session is None) == (args.batch is None):
         raise RegressionError("give either one SESSION or --batch DIR.")

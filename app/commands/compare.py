@@ -2,7 +2,7 @@
 
 ``edgedeform compare SESSION.json [--json OUT.json] [--figure OUT.png]`` measures one session;
 ``edgedeform compare --scenarios [--quick] --out-dir out/quality`` writes the scenarios of
-``app.scenarios`` as sessions, measures each and writes the markdown of ``docs/QUALITY.md``.
+``app.studies.scenarios`` as sessions, measures each and writes the markdown of ``docs/QUALITY.md``.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ def _size(text: str) -> tuple[int, int]:
 
 def _iterations(args) -> int | None:
     """The ARAP iterations asked for; None: by mesh size."""
-    from app.comparison import QUICK_ARAP_ITERATIONS
+    from app.studies.comparison import QUICK_ARAP_ITERATIONS
     from core.errors import EdgeDeformError
 
     if args.arap_iterations is not None:
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_session(args) -> int:
-    from app.comparison import compare_session, text_table, write_figure, write_json
+    from app.studies.comparison import compare_session, text_table, write_figure, write_json
     from core.output import check_output_path
 
     if args.json:
@@ -120,8 +120,13 @@ def _run_scenarios(args) -> int:
     import sys
     from pathlib import Path
 
-    from app.comparison import compare_session, text_table, write_figure, write_json
-    from app.scenarios import QUICK_SCENARIOS, SCENARIOS, SHARED_MESHES, write_scenario_session
+    from app.studies.comparison import compare_session, text_table, write_figure, write_json
+    from app.studies.scenarios import (
+        QUICK_SCENARIOS,
+        SCENARIOS,
+        SHARED_MESHES,
+        write_scenario_session,
+    )
     from core.errors import EdgeDeformError
 
     names = [s.name for s in SCENARIOS]
@@ -181,7 +186,7 @@ def scenarios_markdown(summaries, figure_paths, base, command: str) -> str:
     """Markdown: an overview table, then per scenario its figure and full table."""
     import os
 
-    from app.comparison import _pct, markdown_table
+    from app.studies.comparison import _pct, markdown_table
 
     lines = [
         f"Made by `{command}`.",

@@ -35,7 +35,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from app.regression import render_result
+    from app.checks.regression import render_result
     from core.errors import OutputError
     from core.output import check_output_path
 

@@ -46,8 +46,8 @@ from typing import Any
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_MESHES = Path(os.environ.get("EDGEDEFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
+from app.paths import REPO, SHARED_MESHES
+
 HORSE = "horse_gatech_cyberware_48485v.ply"
 CACHE = REPO / ".cache" / "bench"
 
@@ -289,7 +289,7 @@ def arap_benchmark(deformer, repeats: int) -> dict[str, Any]:
     """Open3D's ARAP on the full mesh with the deformer's current key-point constraints."""
     import open3d as o3d
 
-    from app.quality import keypoint_constraints
+    from app.studies.quality import keypoint_constraints
 
     ids, positions = keypoint_constraints(deformer)
     mesh = o3d.geometry.TriangleMesh(
@@ -438,7 +438,7 @@ WORKERS = {"preprocess": preprocess_worker, "fqmr": fqmr_worker, "first-call": f
 
 
 def _run_worker(name: str, *args: str, env: dict[str, str] | None = None) -> dict[str, Any]:
-    command = [sys.executable, "-m", "app.bench", "--worker", name, *args]
+    command = [sys.executable, "-m", "app.studies.bench", "--worker", name, *args]
     environment = dict(os.environ)
     environment["PYTHONPATH"] = os.pathsep.join(
         [str(REPO), *filter(None, [environment.get("PYTHONPATH")])]

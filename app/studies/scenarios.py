@@ -38,10 +38,10 @@ from typing import Any
 
 import numpy as np
 
+from app.paths import SHARED_MESHES
 from core.errors import SessionError
+from core.selection import read_sel
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_MESHES = Path(os.environ.get("EDGEDEFORM_SHARED_MESHES", REPO.parent / "shared" / "meshes"))
 CONSTRAINTS = "constraints"
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -85,20 +85,6 @@ def _numbers(path: Path) -> list[str]:
         for line in stream:
             tokens.extend(line.split("#", 1)[0].split())
     return tokens
-
-
-def read_sel(path: str | os.PathLike, n_points: int | None = None) -> np.ndarray:
-    """Per-vertex status (n,) int8 of a survey ``.sel`` file: 0 fixed, 1 free, 2 handle."""
-    path = Path(path)
-    try:
-        values = np.array([int(t) for t in _numbers(path)], dtype=np.int64)
-    except ValueError:
-        raise SessionError(f"{path} is not a .sel file (one integer per vertex).") from None
-    if n_points is not None and len(values) != n_points:
-        raise SessionError(f"{path} has {len(values)} entries for a mesh of {n_points} points.")
-    if len(values) and (values.min() < 0 or values.max() > 2):
-        raise SessionError(f"{path}: statuses must be 0 (fixed), 1 (free) or 2 (handle).")
-    return values.astype(np.int8)
 
 
 def read_def(path: str | os.PathLike) -> np.ndarray:

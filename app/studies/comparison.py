@@ -5,7 +5,7 @@ paper's (edge collapse with its exact cost, equal 1/K weights, Euclidean blendin
 combination of edge-collapse key points with the tie-break α or farthest-point nodes (Sumner),
 equal or Sumner's weights, Euclidean or connectivity-aware ("graph") blending — is built at the
 session's node count, given the same constraints, solved cold (``Deformer.deform``) and
-measured with ``app.quality``:
+measured with ``app.studies.quality``:
 
 - against Open3D's ARAP on the full mesh with the same constraints: each variant's fixed key
   points' vertices held at rest and its moved ones at their targets (so one reference per set
@@ -14,8 +14,9 @@ measured with ``app.quality``:
   vertex of H at M p): the deformation the scenario asks for, the same for all variants;
 - local distortion against the rest shape (edge length, ARAP energy, normal deviation, area).
 
-The constraints come from the session's ``"scenario"`` object (``app.scenarios``), or, for a plain
-session, from its own key points (``regions_from_session``). Open3D's ARAP has no stopping test:
+The constraints come from the session's ``"scenario"`` object (``app.studies.scenarios``), or,
+for a plain session, from its own key points (``regions_from_session``). Open3D's ARAP has no
+stopping test:
 it runs the given number of local/global iterations from the rest shape (by default 400 to 1600
 by mesh size, ``default_arap_iterations``); the *drift* — the distance between the results after
 N/2 and N iterations — says how far from converged it is.
@@ -37,8 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from app import quality
-from app.scenarios import (
+from app.studies import quality
+from app.studies.scenarios import (
     Regions,
     apply_to_deformer,
     read_scenario_spec,

@@ -1,0 +1,1 @@
+"""Regression checks: re-render sessions off screen and compare them with baselines."""

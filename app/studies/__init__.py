@@ -1,0 +1,1 @@
+"""Studies of the method: the speed benchmark, the quality comparison against ARAP, scenarios."""

@@ -17,7 +17,9 @@ from core.errors import (
     MeshValidationError,
     OutputError,
     SessionError,
+    SettingError,
 )
+from core.options import GraphOptions, SolverOptions
 
 __all__ = [
     "ConstraintError",
@@ -28,4 +30,7 @@ __all__ = [
     "MeshValidationError",
     "OutputError",
     "SessionError",
+    "SettingError",
+    "GraphOptions",
+    "SolverOptions",
 ]

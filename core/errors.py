@@ -29,3 +29,7 @@ class SessionError(EdgeDeformError):
 
 class OutputError(EdgeDeformError):
     """An output file could not be written (unsupported extension, would overwrite the input)."""
+
+
+class SettingError(EdgeDeformError):
+    """A setting (``core.options``) has a wrong type or a value outside its range."""

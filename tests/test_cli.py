@@ -8,9 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import SAMPLES, bumpy_sphere, edgedeform
+from conftest import bumpy_sphere, edgedeform
 from conftest import sphere_session as make_sphere_session
 
+from app.paths import SAMPLES
 from core.intake import read_mesh
 from core.output import write_mesh
 

@@ -9,10 +9,10 @@ import sys
 import time
 
 import pytest
-from conftest import REPO, SAMPLES
 from gui_support import install_dialogs
 
 from app.gui.state import STATE_DIR_ENV
+from app.paths import REPO, SAMPLES
 
 
 def edgedeform(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:

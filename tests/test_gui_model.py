@@ -8,10 +8,11 @@ import sys
 
 import numpy as np
 import pytest
-from conftest import REPO, bumpy_sphere
+from conftest import bumpy_sphere
 
 from app.gui import state
 from app.gui.model import FIXED, EditModel, vertex_normals
+from app.paths import REPO
 from core.deformer import Deformer
 from core.errors import ConstraintError, EdgeDeformError
 from core.intake import prepare_mesh

@@ -6,9 +6,8 @@ import pkgutil
 import subprocess
 import sys
 
-from conftest import REPO
-
 import core
+from app.paths import REPO
 
 
 def test_core_imports_no_gui_or_app_module():

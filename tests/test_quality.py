@@ -7,9 +7,10 @@ import json
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import REPO, bumpy_sphere, edgedeform, shared_mesh
+from conftest import bumpy_sphere, edgedeform, shared_mesh
 from scipy.spatial.transform import Rotation
 
+from app.paths import REPO
 from app.studies import quality
 from app.studies.scenarios import (
     SCENARIOS,

@@ -17,11 +17,12 @@ import sys
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import REPO, bumpy_sphere
+from conftest import bumpy_sphere
 
 from app.checks import regression
 from app.checks.regression import CheckResult, png_size
 from app.cli import main
+from app.paths import REPO
 from app.render import compare_images
 from core.intake import read_mesh
 from core.output import write_mesh

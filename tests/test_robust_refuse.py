@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import REPO, bumpy_sphere, sphere_session
+from conftest import bumpy_sphere, sphere_session
 
 from app.cli import main
+from app.paths import REPO
 from core.errors import MeshReadError, MeshValidationError
 from core.intake import prepare_mesh, read_mesh
 from core.output import write_mesh

@@ -1,0 +1,227 @@
+"""Every setting of edgedeform, defined once: name, default, range and meaning.
+
+Two frozen dataclasses hold them and check every value when they are made, so a bad value is
+refused with the setting's name before any work, in the library, the CLI, sessions and the GUI:
+
+- ``GraphOptions``: what the deformation graph is built with (key points, blending);
+- ``SolverOptions``: the energy weights and the Gauss–Newton stopping rule.
+
+The table ``SETTINGS`` is what the CLI flags, the session schema and the GUI's controls are made
+from; changing a default here changes it everywhere. Why each default is what it is:
+``README.md`` ("Settings") and ``docs/QUALITY.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from core.errors import SettingError
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One setting: its type, default, admissible range or choices, and meaning.
+
+    ``low`` / ``high`` bound numbers; ``low_open`` makes the lower bound exclusive (a weight
+    must be positive, not merely non-negative).
+    """
+
+    name: str
+    group: str  # "graph" or "solver"
+    kind: type  # int, float or str
+    default: Any
+    meaning: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    choices: tuple[str, ...] = ()
+
+    def describe_range(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
+        low = "" if self.low is None else ("> " if self.low_open else "≥ ") + f"{self.low:g}"
+        high = "" if self.high is None else f"≤ {self.high:g}"
+        what = "an integer" if self.kind is int else "a finite number"
+        return " ".join(x for x in (what, low, "and" if low and high else "", high) if x)
+
+    def check(self, value: Any, source: str = "") -> Any:
+        """The value as this setting's type, or SettingError naming the setting."""
+        where = f"{source}: " if source else ""
+        bad = SettingError(
+            f'{where}"{self.name}" must be {self.describe_range()}, not {value!r}.'
+        )
+        if self.kind is str:
+            if not isinstance(value, str) or value not in self.choices:
+                raise bad
+            return value
+        # Booleans are ints in Python but never a count or a weight here; 3.7 is not an int.
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise bad
+        if self.kind is int:
+            if isinstance(value, float) and not value.is_integer():
+                raise bad
+            if isinstance(value, float) and not math.isfinite(value):
+                raise bad
+            value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise bad
+        if self.low is not None and (value <= self.low if self.low_open else value < self.low):
+            raise bad
+        if self.high is not None and value > self.high:
+            raise bad
+        return value
+
+
+WEIGHT_MODES = ("sumner", "uniform")
+SAMPLING_MODES = ("collapse", "farthest")
+BLENDING_MODES = ("euclidean", "graph")
+
+SETTINGS: dict[str, Setting] = {
+    s.name: s
+    for s in (
+        Setting("nodes", "graph", int, 200, "number of key points (graph nodes)", 4, 100_000),
+        Setting("k", "graph", int, 4, "nearest nodes blended per vertex (Eq. 3)", 1, 32),
+        Setting(
+            "weights", "graph", str, "sumner",
+            "blend weights: Sumner's (1 − d/d_max)² or the paper's equal 1/K",
+            choices=WEIGHT_MODES,
+        ),
+        Setting(
+            "sampling", "graph", str, "collapse",
+            "where nodes go: the paper's edge-collapse key points or farthest-point sampling",
+            choices=SAMPLING_MODES,
+        ),
+        Setting(
+            "blending", "graph", str, "euclidean",
+            "which nodes a vertex blends: nearest in space, or nearest along the graph",
+            choices=BLENDING_MODES,
+        ),
+        Setting(
+            "length_weight", "graph", float, 1e-3,
+            "α in the collapse cost ‖v − u‖ (λ_u + α); 0 is the paper's Eq. 2 exactly",
+            0.0, 1e6,
+        ),
+        Setting("w_reg", "solver", float, 10.0, "weight of E_reg (smoothness)", 0.0, 1e12,
+                low_open=True),
+        Setting("w_rot", "solver", float, 1.0, "weight of E_rot (rigidity)", 0.0, 1e12,
+                low_open=True),
+        Setting(
+            "w_con", "solver", float, 1000.0,
+            "weight of the soft handles' E_con (vertices that are not key points)",
+            0.0, 1e12, low_open=True,
+        ),
+        Setting(
+            "epsilon", "solver", float, 1e-6, "Gauss–Newton tolerance ε (the stopping tests)",
+            1e-15, 0.1,
+        ),
+        Setting(
+            "max_iterations", "solver", int, 50, "Gauss–Newton iterations per solve at most",
+            1, 10_000,
+        ),
+    )  # fmt: skip
+}
+
+
+def _checked(instance: Any, source: str = "") -> None:
+    for f in fields(instance):
+        value = SETTINGS[f.name].check(getattr(instance, f.name), source)
+        object.__setattr__(instance, f.name, value)
+
+
+def _from_mapping(cls: type, raw: Any, source: str, what: str):
+    if not isinstance(raw, dict):
+        raise SettingError(f'{source}: "{what}" must be an object.' if source else
+                           f"{what} settings must be a mapping.")  # fmt: skip
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(raw) - names)
+    if unknown:
+        where = f"{source}: " if source else ""
+        raise SettingError(
+            f'{where}unknown {what} setting "{unknown[0]}" (known: {", ".join(sorted(names))}).'
+        )
+    values = {f.name: SETTINGS[f.name].check(raw[f.name], source) for f in fields(cls)
+              if f.name in raw}  # fmt: skip
+    return cls(**values)
+
+
+def _default(name: str) -> Any:
+    return SETTINGS[name].default
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """How the deformation graph is built from a mesh (``core.graph.build_graph``).
+
+    nodes : int
+        Number of key points; the paper uses 200.
+    k : int
+        Nearest nodes blended per vertex (Eq. 3–4).
+    weights : {"sumner", "uniform"}
+        Sumner's (1 − d/d_max)² weights or the paper's equal 1/K.
+    sampling : {"collapse", "farthest"}
+        Nodes from the paper's edge collapse, or Sumner's farthest-point sampling.
+    blending : {"euclidean", "graph"}
+        K nearest nodes in space (the paper), or among the graph neighbourhood of each vertex's
+        owner node, so parts near in space but not along the surface do not drag each other.
+    length_weight : float
+        α in the collapse cost ‖v − u‖ (λ_u + α); only matters where the paper's costs tie.
+    """
+
+    nodes: int = _default("nodes")
+    k: int = _default("k")
+    weights: str = _default("weights")
+    sampling: str = _default("sampling")
+    blending: str = _default("blending")
+    length_weight: float = _default("length_weight")
+
+    def __post_init__(self) -> None:
+        _checked(self)
+
+    @classmethod
+    def from_dict(cls, raw: Any, source: str = "") -> GraphOptions:
+        """From a mapping of some of the fields (others default); unknown keys are refused."""
+        return _from_mapping(cls, raw, source, "graph")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """The energy and the Gauss–Newton loop (``core.solver``).
+
+    w_reg, w_rot : float
+        Weights of E_reg and E_rot (Sumner's 10 and 1), in units of the bounding-box diagonal.
+    w_con : float
+        Weight of E_con, the soft handles on vertices that are not key points.
+    epsilon : float
+        The paper's ε of the three stopping tests.
+    max_iterations : int
+        Gauss–Newton iterations per solve at most.
+    """
+
+    w_reg: float = _default("w_reg")
+    w_rot: float = _default("w_rot")
+    w_con: float = _default("w_con")
+    epsilon: float = _default("epsilon")
+    max_iterations: int = _default("max_iterations")
+
+    def __post_init__(self) -> None:
+        _checked(self)
+
+    @classmethod
+    def from_dict(cls, raw: Any, source: str = "") -> SolverOptions:
+        """From a mapping of some of the fields (others default); unknown keys are refused."""
+        return _from_mapping(cls, raw, source, "solver")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def settings_of(group: str) -> list[Setting]:
+    """The settings of one group ("graph" or "solver"), in definition order."""
+    return [s for s in SETTINGS.values() if s.group == group]

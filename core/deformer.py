@@ -2,7 +2,7 @@
 
 Data flow (everything before ``solve`` is computed once per mesh and node count)::
 
-    PolyData ─prepare_mesh─▶ TriMesh ─simplify─▶ KeyPoints ─compute_skin─▶ Skin
+    PolyData ─prepare_mesh─▶ TriMesh ─build_graph(GraphOptions)─▶ DeformationGraph (nodes, skin)
              ─GraphSolver.solve(constraints, warm start)─▶ (R_i, T_i) ─blend─▶ deformed PolyData
 
 Constraints name key points by the user's vertex ids (the point order of the input mesh). A
@@ -14,23 +14,18 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import pyvista as pv
 
-from core.collapse import KeyPoints, simplify
-from core.connectivity import compute_graph_skin
-from core.errors import ConstraintError, MeshValidationError
+from core.errors import ConstraintError
+from core.graph import DeformationGraph, build_graph
 from core.handles import soft_handles
 from core.intake import TriMesh, prepare_mesh
-from core.sampling import farthest_point_nodes, geodesic_owners, sumner_graph_edges
-from core.skin import WEIGHT_MODES, Skin, blend_normals, blend_points, compute_skin
+from core.options import GraphOptions, SolverOptions, resolve_options
+from core.skin import Skin, blend_normals, blend_points
 from core.solver import GraphSolver, SolveStats, identity_transforms
-
-SAMPLING_MODES = ("collapse", "farthest")
-# α of ``core.collapse.simplify``: breaks the exact cost ties of flat regions by edge length.
-DEFAULT_LENGTH_WEIGHT = 1e-3
-BLENDING_MODES = ("euclidean", "graph")
 
 
 @dataclass(frozen=True)
@@ -57,122 +52,43 @@ class DeformStats:
 
 
 class Deformer:
-    """Embedded deformation of a triangle mesh on edge-collapse key points.
+    """Embedded deformation of a triangle mesh on a deformation graph.
 
     Parameters
     ----------
     mesh : pyvista.PolyData
         The user's surface; never modified.
-    nodes : int
-        Number of key points (graph nodes), default 200.
-    k : int
-        Nearest nodes blended per vertex, default 4.
-    weights : {"sumner", "uniform"}
-        Sumner's (1 − d/d_max)² weights (default) or the paper's equal 1/K.
-    w_reg, w_rot : float
-        Energy weights (Sumner's 10 and 1).
-    epsilon : float
-        Gauss–Newton tolerance (the paper's ε).
-    max_iterations : int
-        Gauss–Newton iterations per ``solve`` at most.
-    sampling : {"collapse", "farthest"}
-        Nodes from the paper's edge collapse (default) or Sumner's even sampling
-        (farthest-point nodes, graph edges from shared neighbourhoods); see ``core.sampling``.
-    length_weight : float
-        α in the collapse cost ‖v − u‖ (λ_u + α); 0 is the paper's Eq. 2 exactly. The default
-        1e-3 only matters where the paper's costs tie (flat regions, where λ_u = 0): there the
-        shorter edge goes first, so key points spread instead of heaping by vertex id.
-    w_con : float
-        Weight of the soft handles (vertices that are not key points). Sumner uses 100; in our
-        units (bounding-box diagonals) a single handle then stops a quarter short of its
-        target, so the default is 1000 (3 % short on a sphere pulled by 30 % of its radius).
-    blending : {"euclidean", "graph"}
-        K nearest nodes in space (the paper) or among the graph neighbourhood of each vertex's
-        owner node, so parts close in space but not along the surface do not drag each other
-        (``core.connectivity``).
+    graph : GraphOptions, optional
+        How the graph is built (nodes, K, weights, sampling, blending, length_weight);
+        ``core.options`` defines every default and range.
+    solver : SolverOptions, optional
+        Energy weights and stopping rule (w_reg, w_rot, w_con, epsilon, max_iterations).
     progress : callable, optional
         ``progress(fraction)`` during simplification; returning True cancels.
+    **settings
+        Any setting of either object by name, overriding it: ``Deformer(mesh, nodes=100)``.
     """
 
     def __init__(
         self,
         mesh: pv.PolyData,
-        nodes: int = 200,
-        k: int = 4,
-        weights: str = "sumner",
+        graph: GraphOptions | None = None,
+        solver: SolverOptions | None = None,
         *,
-        w_reg: float = 10.0,
-        w_rot: float = 1.0,
-        epsilon: float = 1e-6,
-        max_iterations: int = 50,
-        sampling: str = "collapse",
-        blending: str = "euclidean",
-        length_weight: float = DEFAULT_LENGTH_WEIGHT,
-        w_con: float = 1000.0,
         progress: Callable[[float], bool | None] | None = None,
+        **settings: Any,
     ) -> None:
-        if weights not in WEIGHT_MODES:
-            raise ValueError(f"weights must be one of {WEIGHT_MODES}, not {weights!r}")
-        if sampling not in SAMPLING_MODES:
-            raise ValueError(f"sampling must be one of {SAMPLING_MODES}, not {sampling!r}")
-        if blending not in BLENDING_MODES:
-            raise ValueError(f"blending must be one of {BLENDING_MODES}, not {blending!r}")
-        if int(nodes) < 4:
-            raise ValueError("nodes must be at least 4")
-        if int(k) < 1:
-            raise ValueError("k must be at least 1")
+        self.graph_options, self.solver_options = resolve_options(graph, solver, **settings)
         self.mesh = mesh
         self.tri: TriMesh = prepare_mesh(mesh)
-        n_vertices = len(self.tri.vertices)
-        if n_vertices < nodes:
-            raise MeshValidationError(
-                f"the mesh has {n_vertices} usable vertices, fewer than the {nodes} key points "
-                "requested; ask for fewer nodes."
-            )
-        self.n_nodes_requested = int(nodes)
-        self.k = int(k)
-        self.weights = weights
-        self.epsilon = float(epsilon)
-        self.max_iterations = int(max_iterations)
-        self.sampling = sampling
-        self.length_weight = float(length_weight)
-        self.w_con = float(w_con)
-        self.blending = blending
-        self.keypoints: KeyPoints | None = None
-        if sampling == "collapse":
-            self.keypoints = simplify(
-                self.tri.vertices, self.tri.faces, nodes, progress, length_weight
-            )
-            node_vertices = self.keypoints.node_vertices
-            self.graph_edges: np.ndarray = self.keypoints.graph_edges
-            owner = self.keypoints.owner
-        else:
-            node_vertices = farthest_point_nodes(self.tri.vertices, nodes)
-            self.graph_edges = sumner_graph_edges(
-                self.tri.vertices, self.tri.vertices[node_vertices], self.k
-            )
-            owner = geodesic_owners(self.tri.vertices, self.tri.faces, node_vertices)
-        self.node_vertices = node_vertices  # clean-mesh vertex ids of the nodes
-        self.rest_positions = self.tri.vertices[node_vertices]
-        self.node_vertex_ids: np.ndarray = self.tri.vertex_to_user[node_vertices]
-        # Owner node of every user point (-1 for points no face uses).
-        self.point_owner = np.where(
-            self.tri.user_to_vertex >= 0, owner[np.maximum(self.tri.user_to_vertex, 0)], -1
-        )
-        if blending == "graph":
-            self.skin: Skin = compute_graph_skin(
-                self.tri.points, self.point_owner, self.rest_positions, self.graph_edges,
-                self.k, weights,
-            )  # fmt: skip
-        else:
-            self.skin = compute_skin(self.tri.points, self.rest_positions, self.k, weights)
+        self.graph: DeformationGraph = build_graph(self.tri, self.graph_options, progress)
         self.solver = GraphSolver(
             self.rest_positions, self.graph_edges, scale=self.tri.bbox_diagonal,
-            w_reg=w_reg, w_rot=w_rot,
+            w_reg=self.solver_options.w_reg, w_rot=self.solver_options.w_rot,
         )  # fmt: skip
         # Node index of every user point that is (welded onto) a key point, else -1.
-        vertex_node = np.full(n_vertices, -1, dtype=np.int64)
-        vertex_node[node_vertices] = np.arange(len(self.rest_positions))
+        vertex_node = np.full(len(self.tri.vertices), -1, dtype=np.int64)
+        vertex_node[self.graph.node_vertices] = np.arange(self.n_nodes)
         self._user_node = np.where(
             self.tri.user_to_vertex >= 0, vertex_node[np.maximum(self.tri.user_to_vertex, 0)], -1
         )
@@ -180,15 +96,46 @@ class Deformer:
         self._moved: dict[int, tuple[int, np.ndarray]] = {}
         self._soft: dict[int, tuple[np.ndarray, bool]] = {}  # vid -> (target, held at rest)
         self._soft_key: tuple[int, ...] = ()
-        self._x = identity_transforms(len(self.rest_positions))
+        self._x = identity_transforms(self.n_nodes)
         self._solved = True
         self.stats = DeformStats(0, 0.0, "not-solved", 0, 0.0, 0.0)
 
-    # -- look-ups -------------------------------------------------------------------------------
+    # -- the graph ------------------------------------------------------------------------------
 
     @property
     def n_nodes(self) -> int:
-        return len(self.rest_positions)
+        return self.graph.n_nodes
+
+    @property
+    def rest_positions(self) -> np.ndarray:
+        """(m, 3) node positions P_i."""
+        return self.graph.rest_positions
+
+    @property
+    def graph_edges(self) -> np.ndarray:
+        """(e, 2) graph edges as node index pairs."""
+        return self.graph.edges
+
+    @property
+    def node_vertex_ids(self) -> np.ndarray:
+        """(m,) the nodes as the user's vertex ids."""
+        return self.graph.node_vertex_ids
+
+    @property
+    def node_vertices(self) -> np.ndarray:
+        """(m,) the nodes as clean-mesh vertex ids."""
+        return self.graph.node_vertices
+
+    @property
+    def point_owner(self) -> np.ndarray:
+        """(n_user,) owner node of every user point, -1 for points no face uses."""
+        return self.graph.point_owner
+
+    @property
+    def skin(self) -> Skin:
+        return self.graph.skin
+
+    # -- look-ups -------------------------------------------------------------------------------
 
     def _vertex(self, vertex_id: int) -> int:
         try:
@@ -319,7 +266,7 @@ class Deformer:
                     self.tri.points[ids] / scale, self.skin.node_ids[ids],
                     self.skin.weights[ids], self.rest_positions / scale, self.n_nodes,
                 )  # fmt: skip
-            self.solver.set_soft_handles(model, self.w_con)
+            self.solver.set_soft_handles(model, self.solver_options.w_con)
         if len(ids):
             self.solver.set_handle_targets(np.array([self._soft[v][0] for v in ids]))
 
@@ -340,8 +287,10 @@ class Deformer:
         if cold and not eliminated.all():
             x0 = self.solver.initial_guess(x0, eliminated)
         self._x, solve_stats = self.solver.solve(
-            x0, eliminated, epsilon=self.epsilon,
-            max_iterations=self.max_iterations if max_iterations is None else max_iterations,
+            x0, eliminated, epsilon=self.solver_options.epsilon,
+            max_iterations=(
+                self.solver_options.max_iterations if max_iterations is None else max_iterations
+            ),
         )  # fmt: skip
         self._solved = True
         self.stats = DeformStats.from_solve(solve_stats)
@@ -371,7 +320,8 @@ class Deformer:
     def deform(self) -> pv.PolyData:
         """A new PolyData: the input's faces, point order and point data; deformed points.
 
-        Solves from the identity (``solve(cold=True)``), so the result is a function of the mesh,
+        Solves cold (``solve(cold=True)``: from the linear initial guess, not the last drag's
+        solution), so the result is a function of the mesh,
         the settings and the constraints alone — the same in the GUI, the CLI and every run.
         A point-data array named ``Normals`` (3 components) is mapped as well.
         """

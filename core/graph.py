@@ -1,9 +1,153 @@
-"""The deformation graph as data: node positions and edges, as arrays or as a PolyData."""
+"""The deformation graph: nodes, edges, owners and skin of a mesh, built in one place.
+
+``build_graph`` is the one pipeline every caller uses (``Deformer``, ``edgedeform graph``, the
+benchmark, the batch cache)::
+
+    TriMesh ─simplify (Eq. 1–2) or farthest points─▶ nodes, edges, owners
+            ─compute_skin / compute_graph_skin (Eq. 3–4 weights)─▶ Skin
+
+so the key points that ``edgedeform graph`` lists are exactly the ones a ``Deformer`` with the same
+``GraphOptions`` uses. The helpers below (adjacency, components) are the graph's only home.
+"""
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
 import numpy as np
 import pyvista as pv
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from core.errors import MeshValidationError
+from core.options import GraphOptions
+from core.skin import Skin
+
+
+def adjacency_matrix(
+    n: int, edges: np.ndarray, weights: np.ndarray | None = None, symmetric: bool = True
+) -> sp.csr_matrix:
+    """(n, n) CSR adjacency of index pairs ``edges`` (e, 2).
+
+    Entries are ``weights`` (e,) or 1; with ``symmetric`` each pair enters in both directions.
+    Duplicate pairs are summed (as scipy does), so pass each pair once where that matters.
+    """
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    values = np.ones(len(edges)) if weights is None else np.asarray(weights, dtype=np.float64)
+    rows, cols = edges[:, 0], edges[:, 1]
+    if symmetric:
+        rows, cols, values = np.r_[rows, cols], np.r_[cols, rows], np.r_[values, values]
+    return sp.coo_matrix((values, (rows, cols)), shape=(n, n)).tocsr()
+
+
+def graph_components(n: int, edges: np.ndarray) -> tuple[int, np.ndarray]:
+    """(number of connected components, (n,) component label of every node)."""
+    count, labels = connected_components(adjacency_matrix(n, edges), directed=False)
+    return int(count), labels
+
+
+@dataclass(frozen=True)
+class DeformationGraph:
+    """Everything about a mesh that depends on ``GraphOptions`` and not on the constraints.
+
+    Attributes
+    ----------
+    options : GraphOptions
+    node_vertices : (m,) int64
+        Clean-mesh vertex ids (``TriMesh.vertices``) of the nodes, ascending.
+    node_vertex_ids : (m,) int64
+        The same nodes as the user's vertex ids (the point order of the input file).
+    rest_positions : (m, 3) float64
+        Node positions P_i.
+    edges : (e, 2) int64
+        Graph edges as node index pairs.
+    point_owner : (n_user,) int64
+        Owner node of every user point (the node its collapse chain or geodesic cell ended
+        in), -1 for points no face uses.
+    skin : core.skin.Skin
+        K node ids and weights of every user point.
+    stopped_early : bool
+        The collapse ran out of valid collapses before reaching ``options.nodes``.
+    seconds : dict
+        Wall and CPU time of the stages: ``nodes_s``, ``nodes_cpu_s`` (simplification or
+        sampling, edges, owners) and ``skin_s`` (K nearest and weights).
+    """
+
+    options: GraphOptions
+    node_vertices: np.ndarray
+    node_vertex_ids: np.ndarray
+    rest_positions: np.ndarray
+    edges: np.ndarray
+    point_owner: np.ndarray
+    skin: Skin
+    stopped_early: bool
+    seconds: dict[str, float] = field(default_factory=dict, compare=False)
+
+    @property
+    def n_nodes(self) -> int:
+        return len(self.rest_positions)
+
+
+def build_graph(
+    tri,
+    options: GraphOptions,
+    progress: Callable[[float], bool | None] | None = None,
+) -> DeformationGraph:
+    """Nodes, edges, owners and skin of a clean mesh (``core.intake.TriMesh``).
+
+    ``progress(fraction)`` is called during simplification; returning True cancels
+    (``InterruptedError``). A mesh with fewer usable vertices than ``options.nodes`` is refused.
+    """
+    from core.collapse import simplify
+    from core.connectivity import compute_graph_skin
+    from core.sampling import farthest_point_nodes, geodesic_owners, sumner_graph_edges
+    from core.skin import compute_skin
+
+    n_vertices = len(tri.vertices)
+    if n_vertices < options.nodes:
+        raise MeshValidationError(
+            f"the mesh has {n_vertices} usable vertices, fewer than the {options.nodes} key "
+            "points requested; ask for fewer nodes."
+        )
+    stopped_early = False
+    start, cpu = time.perf_counter(), time.process_time()
+    if options.sampling == "collapse":
+        keypoints = simplify(
+            tri.vertices, tri.faces, options.nodes, progress, options.length_weight
+        )
+        node_vertices, edges, owner = (
+            keypoints.node_vertices, keypoints.graph_edges, keypoints.owner
+        )  # fmt: skip
+        stopped_early = keypoints.stopped_early
+    else:
+        node_vertices = farthest_point_nodes(tri.vertices, options.nodes)
+        edges = sumner_graph_edges(tri.vertices, tri.vertices[node_vertices], options.k)
+        owner = geodesic_owners(tri.vertices, tri.faces, node_vertices)
+    seconds = {"nodes_s": time.perf_counter() - start, "nodes_cpu_s": time.process_time() - cpu}
+    start = time.perf_counter()
+    rest_positions = tri.vertices[node_vertices]
+    used = tri.user_to_vertex >= 0
+    point_owner = np.where(used, owner[np.maximum(tri.user_to_vertex, 0)], -1)
+    if options.blending == "graph":
+        skin = compute_graph_skin(
+            tri.points, point_owner, rest_positions, edges, options.k, options.weights
+        )
+    else:
+        skin = compute_skin(tri.points, rest_positions, options.k, options.weights)
+    seconds["skin_s"] = time.perf_counter() - start
+    return DeformationGraph(
+        options=options,
+        node_vertices=node_vertices,
+        node_vertex_ids=tri.vertex_to_user[node_vertices],
+        rest_positions=rest_positions,
+        edges=edges,
+        point_owner=point_owner,
+        skin=skin,
+        stopped_early=stopped_early,
+        seconds=seconds,
+    )
 
 
 def graph_polydata(

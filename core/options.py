@@ -14,7 +14,7 @@ from; changing a default here changes it everywhere. Why each default is what it
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 from core.errors import SettingError
@@ -41,9 +41,11 @@ class Setting:
     def describe_range(self) -> str:
         if self.choices:
             return "one of " + ", ".join(self.choices)
-        low = "" if self.low is None else ("> " if self.low_open else "≥ ") + f"{self.low:g}"
-        high = "" if self.high is None else f"≤ {self.high:g}"
         what = "an integer" if self.kind is int else "a finite number"
+        low = "" if self.low is None else ("> " if self.low_open else "≥ ") + f"{self.low:g}"
+        if self.low == 0 and self.low_open:
+            what, low = "a positive finite number", ""
+        high = "" if self.high is None else f"≤ {self.high:g}"
         return " ".join(x for x in (what, low, "and" if low and high else "", high) if x)
 
     def check(self, value: Any, source: str = "") -> Any:
@@ -220,6 +222,29 @@ class SolverOptions:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+
+def resolve_options(
+    graph: GraphOptions | None = None, solver: SolverOptions | None = None, **settings: Any
+) -> tuple[GraphOptions, SolverOptions]:
+    """The two option objects, with any setting overridden by name.
+
+    ``resolve_options(nodes=100, w_rot=2.0)`` is ``(GraphOptions(nodes=100),
+    SolverOptions(w_rot=2.0))``; an unknown name is refused (SettingError).
+    """
+    graph = GraphOptions() if graph is None else graph
+    solver = SolverOptions() if solver is None else solver
+    unknown = sorted(set(settings) - set(SETTINGS))
+    if unknown:
+        raise SettingError(f'unknown setting "{unknown[0]}" (known: {", ".join(SETTINGS)}).')
+    by_group = {"graph": {}, "solver": {}}
+    for name, value in settings.items():
+        by_group[SETTINGS[name].group][name] = value
+    if by_group["graph"]:
+        graph = replace(graph, **by_group["graph"])
+    if by_group["solver"]:
+        solver = replace(solver, **by_group["solver"])
+    return graph, solver
 
 
 def settings_of(group: str) -> list[Setting]:

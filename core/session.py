@@ -6,13 +6,22 @@
       "edgedeform_session": 1,
       "mesh": "relative/to/this/file.ply",      # or an absolute path
       "mesh_sha256": "…",                        # optional: refuse a different mesh
-      "nodes": 200, "k": 4, "weights": "sumner",
-      "graph": {"sampling": "collapse", "blending": "euclidean", "length_weight": 0.001},
+      "graph": {"nodes": 200, "k": 4, "weights": "sumner", "sampling": "collapse",
+                "blending": "euclidean", "length_weight": 0.001},
+      "solver": {"w_reg": 10.0, "w_rot": 1.0, "w_con": 1000.0, "epsilon": 1e-6,
+                 "max_iterations": 50},
       "fixed": [vertex ids],
       "moved": [{"vertex": id, "to": [x, y, z]}],
       "soft_fixed": [vertex ids], "soft_moved": [...]  # optional: any vertex, held softly
-      "solver": {"w_reg": 10.0, "w_rot": 1.0, "epsilon": 1e-6, "max_iterations": 50}
     }
+
+``graph`` and ``solver`` hold ``core.options.GraphOptions`` and ``SolverOptions``: any key may be
+left out (its default applies), none may be unknown, and every value is checked against its
+range. ``nodes``, ``k`` and ``weights`` may also stand at the top level (the first format, and a
+quick way to write a session by hand). Objects under ``"scenario"`` (``edgedeform compare``) and
+``"recovery"`` (the GUI's recovery file) belong to those tools and do not change the result; any
+other key is refused, so a misspelt ``"fixd"`` cannot silently drop constraints. A UTF-8 byte
+order mark is accepted.
 
 Vertex ids are the mesh file's own point indices. Floats are written with Python's shortest
 round-trip repr, so a saved session reproduces the GUI's result bit for bit.
@@ -28,42 +37,35 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.deformer import BLENDING_MODES, DEFAULT_LENGTH_WEIGHT, SAMPLING_MODES
 from core.errors import EdgeDeformError, SessionError
 from core.intake import file_sha256, read_mesh
+from core.options import GraphOptions, SolverOptions
 from core.output import write_text
-from core.skin import WEIGHT_MODES
 
 SESSION_VERSION = 1
-GRAPH_DEFAULTS = {
-    "sampling": "collapse",
-    "blending": "euclidean",
-    "length_weight": DEFAULT_LENGTH_WEIGHT,
-}
-SOLVER_DEFAULTS = {
-    "w_reg": 10.0,
-    "w_rot": 1.0,
-    "epsilon": 1e-6,
-    "max_iterations": 50,
-    "w_con": 1000.0,
-}
+# Graph settings that may also stand at the top level of a session (the first format).
+TOP_LEVEL_GRAPH_KEYS = ("nodes", "k", "weights")
+# Objects of other tools that a session may carry; the deformation ignores them.
+EXTENSION_KEYS = ("scenario", "recovery")
+SESSION_KEYS = (
+    "edgedeform_session", "mesh", "mesh_sha256", "graph", "solver",
+    "fixed", "moved", "soft_fixed", "soft_moved", *TOP_LEVEL_GRAPH_KEYS, *EXTENSION_KEYS,
+)  # fmt: skip
+Target = tuple[float, float, float]
 
 
 @dataclass
 class Session:
-    """A mesh, the graph settings and the constraints: everything a deformation depends on."""
+    """A mesh, the graph and solver options and the constraints: all a deformation depends on."""
 
     mesh: Path
-    nodes: int = 200
-    k: int = 4
-    weights: str = "sumner"
+    graph: GraphOptions = field(default_factory=GraphOptions)
+    solver: SolverOptions = field(default_factory=SolverOptions)
     fixed: list[int] = field(default_factory=list)
-    moved: dict[int, tuple[float, float, float]] = field(default_factory=dict)
-    solver: dict[str, float] = field(default_factory=lambda: dict(SOLVER_DEFAULTS))
-    mesh_sha256: str | None = None
-    graph: dict[str, Any] = field(default_factory=lambda: dict(GRAPH_DEFAULTS))
+    moved: dict[int, Target] = field(default_factory=dict)
     soft_fixed: list[int] = field(default_factory=list)
-    soft_moved: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    soft_moved: dict[int, Target] = field(default_factory=dict)
+    mesh_sha256: str | None = None
 
     def to_json(self, base: Path | None = None) -> dict[str, Any]:
         """The JSON document; the mesh path is made relative to ``base`` when it can be."""
@@ -80,32 +82,29 @@ class Session:
         if self.mesh_sha256:
             document["mesh_sha256"] = self.mesh_sha256
         document.update(
-            nodes=self.nodes,
-            k=self.k,
-            weights=self.weights,
+            graph=self.graph.to_dict(),
+            solver=self.solver.to_dict(),
             fixed=[int(v) for v in self.fixed],
-            moved=[
-                {"vertex": int(v), "to": [float(c) for c in to]} for v, to in self.moved.items()
-            ],
-            graph=dict(self.graph),
-            solver=dict(self.solver),
+            moved=_moved_json(self.moved),
         )
         if self.soft_fixed or self.soft_moved:
             document["soft_fixed"] = [int(v) for v in self.soft_fixed]
-            document["soft_moved"] = [
-                {"vertex": int(v), "to": [float(c) for c in to]}
-                for v, to in self.soft_moved.items()
-            ]
+            document["soft_moved"] = _moved_json(self.soft_moved)
         return document
+
+
+def _moved_json(moved: dict[int, Target]) -> list[dict[str, Any]]:
+    return [{"vertex": int(v), "to": [float(c) for c in to]} for v, to in moved.items()]
 
 
 def _fail(source: str, message: str) -> SessionError:
     return SessionError(f"{source}: {message}")
 
 
-def _integer(value: Any, what: str, source: str, minimum: int = 0) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise _fail(source, f"{what} must be an integer of at least {minimum}, not {value!r}.")
+def _vertex_id(value: Any, what: str, source: str) -> int:
+    # JSON booleans are Python ints, and 3.7 must not become vertex 3.
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise _fail(source, f"{what} must be a non-negative integer, not {value!r}.")
     return value
 
 
@@ -115,70 +114,73 @@ def _finite(value: Any, what: str, source: str) -> float:
     return float(value)
 
 
+def _options(document: dict, source: str) -> tuple[GraphOptions, SolverOptions]:
+    graph_raw = document.get("graph", {})
+    if not isinstance(graph_raw, dict):
+        raise _fail(source, '"graph" must be an object.')
+    graph_raw = dict(graph_raw)
+    for key in TOP_LEVEL_GRAPH_KEYS:
+        if key in document:
+            if key in graph_raw:
+                raise _fail(source, f'"{key}" is given both at the top level and in "graph".')
+            graph_raw[key] = document[key]
+    try:
+        graph = GraphOptions.from_dict(graph_raw, source)
+        solver = SolverOptions.from_dict(document.get("solver", {}), source)
+    except EdgeDeformError as exc:
+        raise SessionError(str(exc)) from None
+    return graph, solver
+
+
 def session_from_json(document: Any, base: Path, source: str = "session") -> Session:
     """Validate a parsed JSON document; relative mesh paths are resolved against ``base``."""
     if not isinstance(document, dict):
         raise _fail(source, "the top level must be a JSON object.")
-    if document.get("edgedeform_session") != SESSION_VERSION:
+    version = document.get("edgedeform_session")
+    if isinstance(version, bool) or version != SESSION_VERSION:
         raise _fail(
             source, f'not an edgedeform session (needs "edgedeform_session": {SESSION_VERSION}).'
         )
+    unknown = sorted(set(document) - set(SESSION_KEYS))
+    if unknown:
+        raise _fail(source, f'unknown key "{unknown[0]}" (known: {", ".join(SESSION_KEYS)}).')
     mesh = document.get("mesh")
-    if not isinstance(mesh, str) or not mesh:
+    if not isinstance(mesh, str) or not mesh or "\0" in mesh:
         raise _fail(source, '"mesh" must be a path to the mesh file.')
     mesh_path = Path(mesh) if Path(mesh).is_absolute() else base / mesh
-    nodes = _integer(document.get("nodes", 200), '"nodes"', source, 4)
-    k = _integer(document.get("k", 4), '"k"', source, 1)
-    weights = document.get("weights", "sumner")
-    if weights not in WEIGHT_MODES:
-        raise _fail(source, f'"weights" must be one of {", ".join(WEIGHT_MODES)}, not {weights!r}.')
-    fixed_raw = document.get("fixed", [])
-    if not isinstance(fixed_raw, list):
-        raise _fail(source, '"fixed" must be a list of vertex ids.')
-    fixed = [_integer(v, "a fixed vertex id", source) for v in fixed_raw]
+    graph, solver = _options(document, source)
+    fixed = _id_list(document.get("fixed", []), '"fixed"', source)
     moved = _moved_list(document.get("moved", []), '"moved"', source)
-    soft_raw = document.get("soft_fixed", [])
-    if not isinstance(soft_raw, list):
-        raise _fail(source, '"soft_fixed" must be a list of vertex ids.')
-    soft_fixed = [_integer(v, "a soft_fixed vertex id", source) for v in soft_raw]
+    soft_fixed = _id_list(document.get("soft_fixed", []), '"soft_fixed"', source)
     soft_moved = _moved_list(document.get("soft_moved", []), '"soft_moved"', source)
-    overlap = set(fixed) & set(moved)
-    if overlap:
-        raise _fail(source, f"vertex {min(overlap)} is both fixed and moved.")
     named = fixed + list(moved) + soft_fixed + list(soft_moved)
     if len(set(named)) != len(named):
-        raise _fail(source, "a vertex is named twice among the fixed and moved vertices.")
-    solver_raw = document.get("solver", {})
-    if not isinstance(solver_raw, dict):
-        raise _fail(source, '"solver" must be an object.')
-    unknown = set(solver_raw) - set(SOLVER_DEFAULTS)
-    if unknown:
-        raise _fail(source, f'unknown solver setting "{sorted(unknown)[0]}".')
-    solver = dict(SOLVER_DEFAULTS)
-    for key, value in solver_raw.items():
-        if key == "max_iterations":
-            solver[key] = _integer(value, '"max_iterations"', source, 1)
-        else:
-            solver[key] = _finite(value, f'"{key}"', source)
-            if solver[key] <= 0:
-                raise _fail(source, f'"{key}" must be positive.')
+        seen: set[int] = set()
+        twice = next(v for v in named if v in seen or seen.add(v))
+        raise _fail(source, f"vertex {twice} is named twice among the fixed and moved vertices.")
     sha = document.get("mesh_sha256")
     if sha is not None and not isinstance(sha, str):
         raise _fail(source, '"mesh_sha256" must be a hex string.')
-    graph = _graph_settings(document.get("graph", {}), source)
-    return Session(
-        mesh_path, nodes, k, weights, fixed, moved, solver, sha, graph, soft_fixed, soft_moved
-    )
+    for key in EXTENSION_KEYS:
+        if key in document and not isinstance(document[key], dict):
+            raise _fail(source, f'"{key}" must be an object.')
+    return Session(mesh_path, graph, solver, fixed, moved, soft_fixed, soft_moved, sha)
 
 
-def _moved_list(raw: Any, what: str, source: str) -> dict[int, tuple[float, float, float]]:
+def _id_list(raw: Any, what: str, source: str) -> list[int]:
+    if not isinstance(raw, list):
+        raise _fail(source, f"{what} must be a list of vertex ids.")
+    return [_vertex_id(v, f"each vertex id in {what}", source) for v in raw]
+
+
+def _moved_list(raw: Any, what: str, source: str) -> dict[int, Target]:
     if not isinstance(raw, list):
         raise _fail(source, f'{what} must be a list of {{"vertex": id, "to": [x, y, z]}}.')
-    moved: dict[int, tuple[float, float, float]] = {}
+    moved: dict[int, Target] = {}
     for item in raw:
-        if not isinstance(item, dict) or "vertex" not in item or "to" not in item:
+        if not isinstance(item, dict) or set(item) != {"vertex", "to"}:
             raise _fail(source, f'each {what} entry must be {{"vertex": id, "to": [x, y, z]}}.')
-        vertex = _integer(item["vertex"], "a moved vertex id", source)
+        vertex = _vertex_id(item["vertex"], f"each vertex id in {what}", source)
         if vertex in moved:
             raise _fail(source, f"vertex {vertex} is moved twice.")
         to = item["to"]
@@ -188,28 +190,12 @@ def _moved_list(raw: Any, what: str, source: str) -> dict[int, tuple[float, floa
     return moved
 
 
-def _graph_settings(raw: Any, source: str) -> dict[str, Any]:
-    if not isinstance(raw, dict):
-        raise _fail(source, '"graph" must be an object.')
-    unknown = set(raw) - set(GRAPH_DEFAULTS)
-    if unknown:
-        raise _fail(source, f'unknown graph setting "{sorted(unknown)[0]}".')
-    graph = {**GRAPH_DEFAULTS, **raw}
-    for key, modes in (("sampling", SAMPLING_MODES), ("blending", BLENDING_MODES)):
-        if graph[key] not in modes:
-            raise _fail(source, f'"{key}" must be one of {", ".join(modes)}, not {graph[key]!r}.')
-    graph["length_weight"] = _finite(graph["length_weight"], '"length_weight"', source)
-    if graph["length_weight"] < 0:
-        raise _fail(source, '"length_weight" must not be negative.')
-    return graph
-
-
 def load_session(path: str | os.PathLike) -> Session:
     """Read and validate a session file (SessionError with one sentence on any problem)."""
     path = Path(path)
     source = str(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")  # a BOM is not an error
     except (OSError, UnicodeDecodeError) as exc:
         raise SessionError(f"cannot read the session {path} ({exc.__class__.__name__}).") from None
     try:
@@ -231,31 +217,17 @@ def save_session(session: Session, path: str | os.PathLike) -> Path:
 def session_from_deformer(
     deformer, mesh_path: str | os.PathLike, with_hash: bool = True
 ) -> Session:
-    """A session describing a ``Deformer``'s mesh file, settings and current constraints."""
+    """A session describing a ``Deformer``'s mesh file, options and current constraints."""
     mesh_path = Path(mesh_path)
-    solver = deformer.solver
     return Session(
         mesh=mesh_path,
-        nodes=deformer.n_nodes_requested,
-        k=deformer.k,
-        weights=deformer.weights,
+        graph=deformer.graph_options,
+        solver=deformer.solver_options,
         fixed=deformer.fixed_vertex_ids,
         moved={v: tuple(float(c) for c in t) for v, t in deformer.moved_targets.items()},
         soft_fixed=deformer.soft_fixed_vertex_ids,
         soft_moved={v: tuple(float(c) for c in t) for v, t in deformer.soft_moved_targets.items()},
-        solver={
-            "w_reg": solver.w_reg,
-            "w_rot": solver.w_rot,
-            "epsilon": deformer.epsilon,
-            "max_iterations": deformer.max_iterations,
-            "w_con": deformer.w_con,
-        },  # fmt: skip
         mesh_sha256=file_sha256(mesh_path) if with_hash and mesh_path.is_file() else None,
-        graph={
-            "sampling": deformer.sampling,
-            "blending": deformer.blending,
-            "length_weight": deformer.length_weight,
-        },
     )
 
 
@@ -276,14 +248,7 @@ def build_deformer(session: Session, progress: Callable[[float], bool | None] | 
         raise SessionError(
             f"the session names vertex {max(named)}, but {session.mesh} has {mesh.n_points} points."
         )
-    deformer = Deformer(
-        mesh, nodes=session.nodes, k=session.k, weights=session.weights,
-        w_reg=session.solver["w_reg"], w_rot=session.solver["w_rot"],
-        epsilon=session.solver["epsilon"], max_iterations=int(session.solver["max_iterations"]),
-        sampling=session.graph["sampling"], blending=session.graph["blending"],
-        length_weight=session.graph["length_weight"], w_con=session.solver["w_con"],
-        progress=progress,
-    )  # fmt: skip
+    deformer = Deformer(mesh, session.graph, session.solver, progress=progress)
     try:
         # "fixed" / "moved" name key points (held exactly); "soft_*" any vertex (held softly).
         if session.fixed:

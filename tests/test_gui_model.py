@@ -75,9 +75,10 @@ def test_toggle_fix_undo_redo_restores_exactly(model):
     rest = model.exact_frame().points
     a, b = vid(model, 0), vid(model, 7)
     model.toggle_fixed(a)
-    model.move(b, model.deformer.rest_positions[7] + [0.0, 0.0, 0.3])
+    target = model.deformer.rest_positions[7] + [0.0, 0.0, 0.3]
+    model.move(b, target)
     moved = model.exact_frame().points
-    assert model.constraints == {a: FIXED, b: pytest.approx(model.constraints[b])}
+    assert model.constraints == {a: FIXED, b: tuple(float(c) for c in target)}
     assert not np.array_equal(moved, rest)
     assert model.undo().label == "move"
     assert model.constraints == {a: FIXED}
@@ -269,7 +270,7 @@ def test_saved_session_reproduces_the_model(model, tmp_path):
     shown = model.exact_frame().points
     path = model.save_session(tmp_path / "s.json")
     document = json.loads(path.read_text())
-    assert document["nodes"] == NODES and document["mesh_sha256"] == model.mesh_sha256
+    assert document["graph"]["nodes"] == NODES and document["mesh_sha256"] == model.mesh_sha256
     replay = build_deformer(load_session(path)).deform()
     np.testing.assert_array_equal(
         np.asarray(replay.points), np.asarray(model.deformed_mesh().points)

@@ -7,8 +7,6 @@ no face uses included). All tolerances are relative to the bounding-box diagonal
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 import pytest
 import pyvista as pv
@@ -389,8 +387,6 @@ def test_unconstrained_component_does_not_follow_a_close_one():
 
 
 def test_unconstrained_component_with_graph_blending():
-    if "blending" not in inspect.signature(Deformer).parameters:
-        pytest.skip("this Deformer has no connectivity-aware blending")
     component, motion, _ = _component_motion(two_close_plates(), blending="graph")
     assert motion[component == 1].max() <= 1e-9
     np.testing.assert_allclose(motion[component == 0], 1.0, atol=1e-6)

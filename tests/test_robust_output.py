@@ -14,6 +14,7 @@ from conftest import bumpy_sphere
 from app.cli import main
 from core import output
 from core.errors import OutputError
+from core.options import GraphOptions
 from core.output import write_atomically, write_mesh, write_text
 from core.session import load_session, save_session
 
@@ -79,7 +80,7 @@ def test_an_interrupted_session_save_keeps_the_old_session(tmp_path, monkeypatch
     path.write_text(json.dumps({"edgedeform_session": 1, "mesh": "m.ply", "nodes": 10}))
     before = path.read_bytes()
     session = load_session(path)
-    session.nodes = 12
+    session.graph = GraphOptions(nodes=12)
 
     def broken_write_text(self, text, *args, **kwargs):
         with open(self, "w") as stream:

@@ -241,8 +241,9 @@ BAD_SESSIONS = [
         json.dumps(doc["moved"][0]["to"][0]), "1e400", 1), "finite"),  # fmt: skip
     ("nan_setting", lambda doc: _edit(doc, "solver", {"w_reg": float("nan")}), "finite"),
     ("moved_twice", lambda doc: _edit(doc, "moved", doc["moved"] * 2), "moved twice"),
-    ("too_many_nodes", lambda doc: _edit(doc, "nodes", 5000), "fewer than"),
-    ("float_vertex", lambda doc: _edit(doc, "fixed", [1.5]), "fixed vertex id"),
+    ("too_many_nodes", lambda doc: _edit(doc, "graph", {**doc["graph"], "nodes": 5000}),
+     "fewer than"),  # fmt: skip
+    ("float_vertex", lambda doc: _edit(doc, "fixed", [1.5]), 'vertex id in "fixed"'),
     ("mesh_is_a_folder", lambda doc: _edit(doc, "mesh", "."), "does not exist"),
     ("bad_mesh", lambda doc: _edit(doc, "mesh", "cut.stl"), "announces 320 triangles"),
 ]

@@ -26,7 +26,7 @@ def test_round_trip_reproduces_the_deformation_exactly(tmp_path):
     document = json.loads(path.read_text())
     assert document["mesh"] == "../meshes/s.ply"  # relative to the session file
     assert document["mesh_sha256"] == file_sha256(mesh_path)
-    assert document["k"] == 5 and document["weights"] == "uniform"
+    assert document["graph"]["k"] == 5 and document["graph"]["weights"] == "uniform"
     session = load_session(path)
     again = build_deformer(session).deform()
     np.testing.assert_array_equal(again.points, expected.points)
@@ -40,7 +40,7 @@ def test_round_trip_reproduces_the_deformation_exactly(tmp_path):
         ({"edgedeform_session": 1}, '"mesh"'),
         ({"edgedeform_session": 1, "mesh": "a.ply", "k": 0}, '"k"'),
         ({"edgedeform_session": 1, "mesh": "a.ply", "weights": "cubic"}, '"weights"'),
-        ({"edgedeform_session": 1, "mesh": "a.ply", "fixed": [-1]}, "fixed vertex id"),
+        ({"edgedeform_session": 1, "mesh": "a.ply", "fixed": [-1]}, 'vertex id in "fixed"'),
         (
             {
                 "edgedeform_session": 1,
@@ -48,8 +48,8 @@ def test_round_trip_reproduces_the_deformation_exactly(tmp_path):
                 "fixed": [1],
                 "moved": [{"vertex": 1, "to": [0, 0, 0]}],
             },
-            "both",
-        ),  # noqa: E501
+            "named twice",
+        ),
         ({"edgedeform_session": 1, "mesh": "a.ply", "solver": {"w_reg": -1}}, "positive"),
         ({"edgedeform_session": 1, "mesh": "a.ply", "solver": {"speed": 1}}, "unknown"),
     ],

@@ -87,9 +87,11 @@ def _iterations(args) -> int | None:
 
 def run(args: argparse.Namespace) -> int:
     from core.errors import EdgeDeformError
+    from core.options import SETTINGS
 
     if args.scenarios == bool(args.session):
         raise EdgeDeformError("give either SESSION.json or --scenarios.")
+    SETTINGS["nodes"].check(args.nodes, "--nodes")
     if args.scenarios:
         return _run_scenarios(args)
     return _run_session(args)

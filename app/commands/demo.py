@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
+import math
 
-SAMPLES = Path(__file__).resolve().parents[2] / "sample_meshes"
+from app.commands.options import add_option_arguments, options_from_args
+from app.paths import SAMPLES
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -16,13 +17,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "and write the session, the deformed mesh and an off-screen render.",
     )
     parser.add_argument("--mesh", default=str(SAMPLES / "bar.ply"), help="mesh to bend")
-    parser.add_argument("--nodes", type=int, default=200, help="number of key points (200)")
     parser.add_argument("--angle", type=float, default=45.0, help="bend angle in degrees (45)")
     parser.add_argument("--output-dir", default="out/demo", help="folder for the results")
+    add_option_arguments(parser, "graph", "solver")
     return parser
 
 
-def bend_session(mesh_path: Path, nodes: int, angle_deg: float):
+def bend_session(mesh_path, angle_deg: float, graph=None, solver=None):
     """A session that fixes the key points of the first tenth of the mesh along its longest axis
     and turns those of the last tenth about the middle by ``angle_deg`` (a cantilever bend)."""
     import numpy as np
@@ -31,7 +32,7 @@ def bend_session(mesh_path: Path, nodes: int, angle_deg: float):
     from core.intake import read_mesh
     from core.session import session_from_deformer
 
-    deformer = Deformer(read_mesh(mesh_path), nodes=nodes)
+    deformer = Deformer(read_mesh(mesh_path), graph, solver)
     p = deformer.rest_positions
     extent = np.ptp(p, axis=0)
     axis = int(np.argmax(extent))  # the long axis
@@ -51,14 +52,20 @@ def bend_session(mesh_path: Path, nodes: int, angle_deg: float):
 
 
 def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from app.render import render_mesh
+    from core.errors import SettingError
     from core.output import write_mesh
     from core.session import save_session
 
+    graph, solver = options_from_args(args)  # checked before any work
+    if not math.isfinite(args.angle):
+        raise SettingError(f"--angle must be a finite number of degrees, not {args.angle!r}.")
     mesh_path = Path(args.mesh)
     out = Path(args.output_dir)
+    deformer, session = bend_session(mesh_path, args.angle, graph, solver)
     out.mkdir(parents=True, exist_ok=True)
-    deformer, session = bend_session(mesh_path, args.nodes, args.angle)
     stem = mesh_path.stem
     session_path = save_session(session, out / f"{stem}_session.json")
     result = deformer.deform()

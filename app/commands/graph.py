@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from app.commands.options import add_option_arguments, options_from_args
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
@@ -13,35 +15,26 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "data 'vertex_id': their index in MESH) and the graph edges (lines) as a VTP file.",
     )
     parser.add_argument("mesh", help="input mesh (STL, PLY, OBJ, VTK, VTP, OFF)")
-    parser.add_argument("--nodes", type=int, default=200, help="number of key points (200)")
     parser.add_argument("-o", "--output", required=True, help="graph file to write (.vtp)")
+    add_option_arguments(parser, "graph")
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     from app.progress import terminal_progress
-    from core.collapse import simplify
-    from core.errors import MeshValidationError
-    from core.graph import graph_polydata
+    from core.graph import build_graph, graph_polydata
     from core.intake import prepare_mesh, read_mesh
     from core.output import check_output_path, write_mesh
 
+    options, _ = options_from_args(args)  # checked before any work
     check_output_path(args.output, [args.mesh], (".vtp", ".vtk"))
     tri = prepare_mesh(read_mesh(args.mesh), source=args.mesh)
-    if len(tri.vertices) < args.nodes:
-        raise MeshValidationError(
-            f"{args.mesh} has {len(tri.vertices)} usable vertices, fewer than --nodes {args.nodes}."
-        )
-    keypoints = simplify(tri.vertices, tri.faces, args.nodes, terminal_progress("simplifying"))
-    graph = graph_polydata(
-        tri.vertices[keypoints.node_vertices],
-        keypoints.graph_edges,
-        tri.vertex_to_user[keypoints.node_vertices],
-    )
-    write_mesh(graph, args.output, protected=[args.mesh])
-    note = " (no valid collapse left)" if keypoints.stopped_early else ""
+    # The same pipeline as Deformer: these are exactly the key points a session may name.
+    graph = build_graph(tri, options, terminal_progress("building the graph"))
+    polydata = graph_polydata(graph.rest_positions, graph.edges, graph.node_vertex_ids)
+    write_mesh(polydata, args.output, protected=[args.mesh])
+    note = " (no valid collapse left)" if graph.stopped_early else ""
     print(
-        f"wrote {args.output}: {graph.n_points} key points{note}, "
-        f"{len(keypoints.graph_edges)} graph edges"
+        f"wrote {args.output}: {graph.n_nodes} key points{note}, {len(graph.edges)} graph edges"
     )
     return 0

@@ -34,7 +34,8 @@ import pyvista as pv
 from core.deformer import Deformer, DeformStats
 from core.errors import ConstraintError, EdgeDeformError
 from core.intake import TriMesh, file_sha256, prepare_mesh
-from core.session import SOLVER_DEFAULTS, Session, save_session, session_from_deformer
+from core.options import GraphOptions, SolverOptions
+from core.session import Session, save_session, session_from_deformer
 from core.skin import blend_normals
 
 FIXED = "fixed"
@@ -49,15 +50,6 @@ class Change:
 
     label: str
     items: tuple[tuple[int, Constraint, Constraint], ...]
-
-
-@dataclass(frozen=True)
-class GraphSettings:
-    """What the graph is built with."""
-
-    nodes: int = 200
-    k: int = 4
-    weights: str = "sumner"
 
 
 @dataclass(frozen=True)
@@ -141,8 +133,8 @@ class EditModel:
         self.mesh_sha256: str | None = None
         self.rest_normals: np.ndarray | None = None
         self.deformer: Deformer | None = None
-        self.settings = GraphSettings()
-        self.solver_settings: dict[str, float] = dict(SOLVER_DEFAULTS)
+        self.graph_options = GraphOptions()
+        self.solver_options = SolverOptions()
         self.session_path: Path | None = None
         self.autosave_error: str | None = None
         self._constraints: dict[int, Constraint] = {}
@@ -181,6 +173,24 @@ class EditModel:
         self._autosave()
         self._emit("mesh")
 
+    def new_deformer(
+        self,
+        graph: GraphOptions,
+        solver: SolverOptions,
+        progress: Callable[[float], bool | None] | None = None,
+    ) -> Deformer:
+        """A Deformer of the current mesh with these options; the model does not change.
+
+        Pure, so the window may run it in its worker thread and adopt the result on success.
+        """
+        if self.mesh is None:
+            raise EdgeDeformError("there is no mesh; open one first.")
+        return Deformer(self.mesh, graph, solver, progress=progress)
+
+    def options_differ(self, graph: GraphOptions, solver: SolverOptions) -> bool:
+        """True when a graph built with these options would differ from the current one."""
+        return (graph, solver) != (self.graph_options, self.solver_options)
+
     def adopt_deformer(
         self,
         deformer: Deformer,
@@ -210,11 +220,8 @@ class EditModel:
             self.rest_normals = vertex_normals(deformer.tri)
         self.deformer = deformer
         self.mesh = deformer.mesh
-        self.settings = GraphSettings(deformer.n_nodes_requested, deformer.k, deformer.weights)
-        self.solver_settings = {
-            "w_reg": deformer.solver.w_reg, "w_rot": deformer.solver.w_rot,
-            "epsilon": deformer.epsilon, "max_iterations": deformer.max_iterations,
-        }  # fmt: skip
+        self.graph_options = deformer.graph_options
+        self.solver_options = deformer.solver_options
         self._constraints = kept
         self._reset_history()
         if saved:
@@ -250,10 +257,7 @@ class EditModel:
         if self.mesh_path is None:
             raise EdgeDeformError("there is no mesh to describe; open one first.")
         if self.deformer is None:
-            s = self.settings
-            session = Session(
-                self.mesh_path, s.nodes, s.k, s.weights, solver=dict(self.solver_settings)
-            )
+            session = Session(self.mesh_path, self.graph_options, self.solver_options)
         else:
             session = session_from_deformer(self.deformer, self.mesh_path, with_hash=False)
         session.mesh_sha256 = self.mesh_sha256
@@ -325,8 +329,8 @@ class EditModel:
     def _snapshot(self) -> tuple:
         return (
             str(self.mesh_path),
-            self.settings,
-            tuple(sorted(self.solver_settings.items())),
+            self.graph_options,
+            self.solver_options,
             tuple(sorted(self._constraints.items(), key=lambda item: item[0])),
         )
 

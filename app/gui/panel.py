@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (
     QCheckBox,
@@ -10,6 +12,7 @@ from PySide6.QtWidgets import (
     QGroupBox,
     QHBoxLayout,
     QLabel,
+    QLineEdit,
     QProgressBar,
     QPushButton,
     QSpinBox,
@@ -17,11 +20,54 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.gui.model import GraphSettings
-from core.skin import WEIGHT_MODES
+from core.options import GraphOptions, Setting, SolverOptions, settings_of
 
-MAX_NODES = 100_000
-MAX_K = 32
+
+class SettingField:
+    """The widget of one ``core.options.Setting``: a spin box, a choice or an exact number.
+
+    Floats are edited as text holding Python's shortest round-trip repr, so what a session
+    stores is what the field shows, bit for bit; the value is checked by the setting itself.
+    """
+
+    def __init__(self, setting: Setting) -> None:
+        self.setting = setting
+        if setting.choices:
+            self.widget: QWidget = QComboBox()
+            self.widget.addItems(list(setting.choices))
+        elif setting.kind is int:
+            self.widget = QSpinBox()
+            self.widget.setRange(int(setting.low), int(setting.high))
+        else:
+            self.widget = QLineEdit()
+        self.widget.setToolTip(f"{setting.meaning} ({setting.describe_range()})")
+        self.set(setting.default)
+
+    def set(self, value: Any) -> None:
+        if isinstance(self.widget, QComboBox):
+            self.widget.setCurrentText(value)
+        elif isinstance(self.widget, QSpinBox):
+            self.widget.setValue(int(value))
+        else:
+            self.widget.setText(repr(float(value)))
+
+    def value(self) -> Any:
+        """The shown value, checked (SettingError names the setting when it is bad)."""
+        if isinstance(self.widget, QComboBox):
+            return self.setting.check(self.widget.currentText())
+        if isinstance(self.widget, QSpinBox):
+            return self.setting.check(self.widget.value())
+        text = self.widget.text().strip()
+        try:
+            number: Any = float(text)
+        except ValueError:
+            number = text
+        return self.setting.check(number)
+
+
+LABELS = {"nodes": "Nodes", "k": "K", "weights": "Weights", "sampling": "Sampling",
+          "blending": "Blending", "length_weight": "Length weight α", "w_reg": "w_reg",
+          "w_rot": "w_rot", "w_con": "w_con", "epsilon": "ε", "max_iterations": "Iterations"}
 
 
 class SidePanel(QWidget):
@@ -37,21 +83,28 @@ class SidePanel(QWidget):
 
         graph = QGroupBox("Deformation graph")
         form = QFormLayout(graph)
-        self.nodes = QSpinBox()
-        self.nodes.setRange(4, MAX_NODES)
-        self.nodes.setValue(GraphSettings.nodes)
-        self.nodes.setToolTip("Number of key points (graph nodes)")
-        self.k = QSpinBox()
-        self.k.setRange(1, MAX_K)
-        self.k.setValue(GraphSettings.k)
-        self.k.setToolTip("Nearest nodes blended per vertex")
-        self.weights = QComboBox()
-        self.weights.addItems(list(WEIGHT_MODES))
-        self.weights.setCurrentText(GraphSettings.weights)
-        self.weights.setToolTip("sumner: (1 - d/dmax)^2 weights; uniform: 1/K")
-        form.addRow("Nodes", self.nodes)
-        form.addRow("K", self.k)
-        form.addRow("Weights", self.weights)
+        # One field per setting of core.options, in its order: nothing listed twice.
+        every = settings_of("graph") + settings_of("solver")
+        self.fields = {s.name: SettingField(s) for s in every}
+        for setting in settings_of("graph"):
+            form.addRow(LABELS.get(setting.name, setting.name), self.fields[setting.name].widget)
+        solver_box = QGroupBox("Solver")
+        solver_box.setCheckable(True)
+        solver_box.setChecked(False)  # folded away: the defaults serve most meshes
+        solver_form = QFormLayout(solver_box)
+        solver_rows = QWidget()
+        solver_rows_form = QFormLayout(solver_rows)
+        solver_rows_form.setContentsMargins(0, 0, 0, 0)
+        for setting in settings_of("solver"):
+            solver_rows_form.addRow(LABELS.get(setting.name, setting.name),
+                                    self.fields[setting.name].widget)  # fmt: skip
+        solver_form.addRow(solver_rows)
+        solver_rows.setVisible(False)
+        solver_box.toggled.connect(solver_rows.setVisible)
+        form.addRow(solver_box)
+        self.nodes = self.fields["nodes"].widget
+        self.k = self.fields["k"].widget
+        self.weights = self.fields["weights"].widget
         self.build_button = QPushButton("Build graph")
         form.addRow(self.build_button)
         self.progress = QProgressBar()
@@ -102,15 +155,17 @@ class SidePanel(QWidget):
         layout.addWidget(legend)
         self.set_building(False)
 
-    def settings(self) -> GraphSettings:
-        """The graph settings the widgets show."""
-        return GraphSettings(self.nodes.value(), self.k.value(), self.weights.currentText())
+    def options(self) -> tuple[GraphOptions, SolverOptions]:
+        """The options the widgets show (SettingError for a bad value, naming it)."""
+        values = {name: f.value() for name, f in self.fields.items()}
+        graph = GraphOptions(**{s.name: values[s.name] for s in settings_of("graph")})
+        solver = SolverOptions(**{s.name: values[s.name] for s in settings_of("solver")})
+        return graph, solver
 
-    def show_settings(self, settings: GraphSettings) -> None:
-        """Show ``settings`` (after a session was loaded)."""
-        self.nodes.setValue(settings.nodes)
-        self.k.setValue(settings.k)
-        self.weights.setCurrentText(settings.weights)
+    def show_options(self, graph: GraphOptions, solver: SolverOptions) -> None:
+        """Show the options of a loaded session or built graph."""
+        for name, value in {**graph.to_dict(), **solver.to_dict()}.items():
+            self.fields[name].set(value)
 
     def set_building(self, building: bool) -> None:
         """Switch between the Build button and the progress bar with Cancel."""

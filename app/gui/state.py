@@ -17,6 +17,7 @@ import contextlib
 import json
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from core.errors import EdgeDeformError, SessionError
@@ -47,13 +48,7 @@ def write_recovery(session: Session, path: Path | None = None) -> Path:
     """Write ``session`` atomically as the recovery file; the mesh path is stored absolute."""
     path = recovery_path() if path is None else path
     path.parent.mkdir(parents=True, exist_ok=True)
-    absolute = Session(
-        mesh=Path(session.mesh).resolve(), nodes=session.nodes, k=session.k,
-        weights=session.weights, fixed=list(session.fixed), moved=dict(session.moved),
-        solver=dict(session.solver), mesh_sha256=session.mesh_sha256,
-        soft_fixed=list(session.soft_fixed), soft_moved=dict(session.soft_moved),
-    )  # fmt: skip
-    document = absolute.to_json(base=None)
+    document = replace(session, mesh=Path(session.mesh).resolve()).to_json(base=None)
     document["recovery"] = {"written": time.strftime("%Y-%m-%d %H:%M:%S")}
     return write_text(path, json.dumps(document, indent=2) + "\n")
 
@@ -67,7 +62,7 @@ def read_recovery(path: Path | None = None) -> tuple[Session, str] | None:
     if not path.is_file():
         return None
     try:
-        document = json.loads(path.read_text(encoding="utf-8"))
+        document = json.loads(path.read_text(encoding="utf-8-sig"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         raise SessionError(f"the recovery file {path} is unreadable.") from None
     session = session_from_json(document, path.parent, str(path))

@@ -32,13 +32,14 @@ from pyvistaqt import QtInteractor
 
 from app.gui.interaction import NodeEditor, NodeInteractorStyle
 from app.gui.live import LiveDrag
-from app.gui.model import EditModel, Frame, GraphSettings
+from app.gui.model import EditModel, Frame
 from app.gui.panel import SidePanel
 from app.gui.scene import HELP_TEXT, Scene
 from app.gui.state import add_recent, clear_recovery, load_recent, read_recovery, recovery_path
 from app.gui.workers import TaskThread
 from core.errors import EdgeDeformError, OutputError
 from core.intake import MESH_EXTENSIONS, read_mesh
+from core.options import GraphOptions, SolverOptions
 from core.output import MESH_OUTPUT_EXTENSIONS, write_atomically, write_mesh
 from core.selection import read_selection, vertices_within
 from core.session import build_deformer, load_session
@@ -408,7 +409,7 @@ class MainWindow(QMainWindow):
     def _start_session(self, session, path: Path | None, saved: bool, label: str) -> None:
         def done(deformer) -> None:
             self.model.adopt_session(session, deformer, path=path, saved=saved)
-            self.panel.show_settings(self.model.settings)
+            self.panel.show_options(self.model.graph_options, self.model.solver_options)
             self.scene.reset_camera()
             self.editor.render()
             self.statusBar().showMessage(f"{label}: done", 5000)
@@ -438,39 +439,35 @@ class MainWindow(QMainWindow):
     # -- graph building -------------------------------------------------------------------------
 
     @guarded
-    def build_graph(self, settings: GraphSettings | None = None) -> None:
-        """Build key points and graph in the worker thread (the model changes only on success)."""
+    def build_graph(
+        self, options: tuple[GraphOptions, SolverOptions] | None = None
+    ) -> None:
+        """Build key points and graph in the worker thread (the model changes only on success).
+
+        ``options`` defaults to what the panel shows.
+        """
         if self.model.mesh is None:
             raise EdgeDeformError("there is no mesh; open one first.")
         self._require_idle()
         if self.task is not None:
             raise EdgeDeformError("a build is already running; wait for it or cancel it.")
-        settings = self.panel.settings() if settings is None else settings
+        graph, solver = self.panel.options() if options is None else options
         if (
             self.model.constraints
             and self.model.deformer is not None
-            and settings != self.model.settings
+            and self.model.options_differ(graph, solver)
         ):
             answer = QMessageBox.question(
                 self, TITLE,
-                "A new graph keeps only the constraints on vertices that are key points of it "
-                "too, and starts a new undo history. Build it?",
+                "Constraints on vertices that are not key points of the new graph become "
+                "vertex handles (held softly), and the undo history starts over. Build it?",
                 QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
                 QMessageBox.StandardButton.No,
             )  # fmt: skip
             if answer != QMessageBox.StandardButton.Yes:
                 return
-        mesh = self.model.mesh
-        solver = dict(self.model.solver_settings)
-
         def task(progress):
-            from core.deformer import Deformer
-
-            return Deformer(
-                mesh, nodes=settings.nodes, k=settings.k, weights=settings.weights,
-                w_reg=solver["w_reg"], w_rot=solver["w_rot"], epsilon=solver["epsilon"],
-                max_iterations=int(solver["max_iterations"]), progress=progress,
-            )  # fmt: skip
+            return self.model.new_deformer(graph, solver, progress)
 
         def done(deformer) -> None:
             first = self.model.deformer is None
@@ -718,7 +715,8 @@ class MainWindow(QMainWindow):
             self.graph_label.setText(f"{d.n_nodes} nodes, {len(d.graph_edges)} edges")
             self.graph_label.setToolTip(f"{fixed} fixed, {moved} moved")
             self.panel.graph_info.setText(
-                f"{d.n_nodes} key points, {len(d.graph_edges)} edges, K={d.k}, {d.weights}"
+                f"{d.n_nodes} key points, {len(d.graph_edges)} edges, "
+                f"K={d.graph_options.k}, {d.graph_options.weights}"
             )
         else:
             self.graph_label.setText("no graph")

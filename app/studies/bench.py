@@ -47,12 +47,14 @@ from typing import Any
 import numpy as np
 
 from app.paths import REPO, SHARED_MESHES
+from core.options import GraphOptions
 
 HORSE = "horse_gatech_cyberware_48485v.ply"
 CACHE = REPO / ".cache" / "bench"
 
+# The issue's measurement: the paper's 200 nodes, the default K.
 NODES = 200
-K = 4
+K = GraphOptions().k
 DRAG = np.array([0.0, 0.08, 0.06])  # of the bounding-box diagonal
 GRAPH_SIZES = (100, 200, 500, 1000, 2000)
 ARAP_ITERATIONS = 10
@@ -339,15 +341,15 @@ def _current_rss_mib() -> float:
 
 
 def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
-    """What ``Deformer`` does before the first drag, stage by stage (intake, simplification,
-    K-nearest + weights, solver set-up), on the mesh saved at ``path``."""
+    """What ``Deformer`` does before the first drag, stage by stage (intake, the graph pipeline
+    ``core.graph.build_graph``: simplification, K-nearest + weights; solver set-up), on the mesh
+    saved at ``path``."""
     import open3d.core  # noqa: F401 - slow imports, done before the clock and the baseline
     import pyvista as pv  # noqa: F401
 
-    from core.collapse import simplify
-    from core.deformer import DEFAULT_LENGTH_WEIGHT
+    from core.graph import build_graph
     from core.intake import prepare_mesh
-    from core.skin import compute_skin
+    from core.options import GraphOptions, SolverOptions
     from core.solver import GraphSolver
 
     data = np.load(path)
@@ -357,25 +359,23 @@ def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
     start = time.perf_counter()
     tri = prepare_mesh(mesh)
     times["intake_s"] = time.perf_counter() - start
-    start, cpu = time.perf_counter(), time.process_time()
-    keypoints = simplify(tri.vertices, tri.faces, nodes, length_weight=DEFAULT_LENGTH_WEIGHT)
-    times["simplify_s"] = time.perf_counter() - start
-    simplify_cpu = time.process_time() - cpu
+    graph = build_graph(tri, GraphOptions(nodes=nodes, k=k))
+    times["simplify_s"] = graph.seconds["nodes_s"]
+    times["skin_s"] = graph.seconds["skin_s"]
+    solver = SolverOptions()
     start = time.perf_counter()
-    rest = tri.vertices[keypoints.node_vertices]
-    compute_skin(tri.points, rest, k)
-    times["skin_s"] = time.perf_counter() - start
-    start = time.perf_counter()
-    GraphSolver(rest, keypoints.graph_edges, scale=tri.bbox_diagonal)
+    GraphSolver(graph.rest_positions, graph.edges, scale=tri.bbox_diagonal,
+                w_reg=solver.w_reg, w_rot=solver.w_rot)  # fmt: skip
     times["solver_setup_s"] = time.perf_counter() - start
     return {
         "vertices": int(len(tri.vertices)),
         "faces": int(len(tri.faces)),
-        "nodes": int(len(keypoints.node_vertices)),
+        "nodes": int(graph.n_nodes),
         **times,
         "preprocess_s": times["simplify_s"] + times["skin_s"],
         "total_s": sum(times.values()),
-        "simplify_cpu_s": simplify_cpu,  # single-threaded: below the wall time when descheduled
+        # single-threaded: below the wall time when descheduled
+        "simplify_cpu_s": graph.seconds["nodes_cpu_s"],
         "baseline_rss_mib": baseline,
         "peak_rss_mib": _peak_rss_mib(),
     }

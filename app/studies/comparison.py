@@ -32,7 +32,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +46,7 @@ from app.studies.scenarios import (
     regions_from_session,
     regions_from_spec,
 )
+from core.options import GraphOptions
 
 # Open3D's ARAP converges slowly (sub-linearly on twists and bends) and costs about n per
 # iteration: by default a mesh of n vertices gets the most of ARAP_ITERATION_STEPS with
@@ -94,18 +95,17 @@ class Variant:
 
     def matches(self, deformer) -> bool:
         """Whether ``deformer`` was built this way (so it can be reused)."""
-        same = (deformer.sampling, deformer.weights, deformer.blending) == (
+        options = deformer.graph_options
+        same = (options.sampling, options.weights, options.blending) == (
             self.sampling, self.weights, self.blending,
         )  # fmt: skip
         if self.sampling == "collapse":
-            same = same and getattr(deformer, "length_weight", None) == self.length_weight
+            same = same and options.length_weight == self.length_weight
         return same
 
 
 def _default_length_weight() -> float:
-    from core.deformer import DEFAULT_LENGTH_WEIGHT
-
-    return float(DEFAULT_LENGTH_WEIGHT)
+    return GraphOptions().length_weight
 
 
 def make_variants() -> tuple[Variant, ...]:
@@ -243,23 +243,20 @@ def compare_session(
     if arap_iterations is None:
         arap_iterations = default_arap_iterations(len(rest))
     log(
-        f"{spec['name']}: {Path(session.mesh).name}, {len(rest)} vertices, {session.nodes} nodes; "
+        f"{spec['name']}: {Path(session.mesh).name}, {len(rest)} vertices, "
+        f"{session.graph.nodes} nodes; "
         f"fixed region {int(regions.fixed.sum())} points, handle {int(regions.handle.sum())}"
     )
     references: dict[str, dict[str, Any]] = {}
     reference_points: dict[str, np.ndarray] = {}
     runs: list[VariantRun] = []
-    settings = dict(
-        nodes=session.nodes, k=session.k, w_reg=session.solver["w_reg"],
-        w_rot=session.solver["w_rot"], epsilon=session.solver["epsilon"],
-        max_iterations=int(session.solver["max_iterations"]),
-    )  # fmt: skip
     for variant in variants:
         start = time.perf_counter()
         if variant.matches(base):
             deformer = base
         else:
-            deformer = Deformer(mesh, **variant.deformer_options(), **settings)
+            graph = replace(session.graph, **variant.deformer_options())
+            deformer = Deformer(mesh, graph, session.solver)
         build_s = time.perf_counter() - start
         n_fixed, n_moved = apply_to_deformer(deformer, regions)
         row: dict[str, Any] = {
@@ -323,8 +320,8 @@ def compare_session(
         "mesh": Path(session.mesh).name,
         "vertices": int(len(rest)),
         "faces": int(len(tri.faces)),
-        "nodes": int(session.nodes),
-        "k": int(session.k),
+        "nodes": int(session.graph.nodes),
+        "k": int(session.graph.k),
         "fixed_points": int(regions.fixed.sum()),
         "handle_points": int(regions.handle.sum()),
         "bbox_diagonal": diagonal,

@@ -65,15 +65,6 @@ def build_parser(modules: Sequence[ModuleType] | None = None) -> argparse.Argume
     return parser
 
 
-def _project_error_types() -> tuple[type[BaseException], ...]:
-    """``(core.errors.EdgeDeformError,)`` once core exists, else ``()``."""
-    try:
-        from core.errors import EdgeDeformError
-    except ImportError:
-        return ()
-    return (EdgeDeformError,)
-
-
 def _one_line(message: object) -> str:
     return " ".join(str(message).split())
 
@@ -94,6 +85,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a usage error already printed
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    # Imported here: ``core`` loads numba and VTK, which ``--help`` does not need.
+    from core.errors import EdgeDeformError
+
     try:
         status = args._run(args)
     except KeyboardInterrupt:
@@ -105,11 +99,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             _error(exc)
         return EXIT_USAGE
-    except Exception as exc:
-        if isinstance(exc, _project_error_types()):
-            _error(exc)
-            return EXIT_USAGE
-        raise
+    except EdgeDeformError as exc:
+        _error(exc)
+        return EXIT_USAGE
     return 0 if status is None else int(status)
 
 

@@ -48,7 +48,6 @@ VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] 
 
 BACKGROUND = "white"
 SURFACE_COLOR = (0.85, 0.70, 0.50)  # a light tan
-EDGE_COLOR = (0.25, 0.25, 0.25)
 GRAPH_LINE_COLOR = (0.10, 0.20, 0.60)
 NODE_COLOR = (0.85, 0.10, 0.10)
 VIEW_ANGLE_DEG = 30.0

@@ -120,7 +120,7 @@ def test_arap_reference_reproduces_a_rigid_motion(sphere):
     target = rest @ ROTATION.T + SHIFT
     held = np.arange(0, len(rest), 3)  # a third of the vertices constrained
     result = quality.arap_reference(rest, faces, held, target[held], iterations=100)
-    diagonal = quality.bbox_diagonal(rest)
+    diagonal = float(np.linalg.norm(np.ptp(rest, axis=0)))
     assert quality.reference_distance(result, target, diagonal)["max"] < 1e-3
     np.testing.assert_allclose(result[held], target[held], atol=1e-9)
 

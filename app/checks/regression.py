@@ -47,7 +47,6 @@ MESH_TOLERANCE = 1e-5
 DIFF_THRESHOLD = 1  # grey levels per channel, as in app.render.compare_images
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 REPO = Path(__file__).resolve().parents[1]
-STATUSES = ("pass", "fail", "error")
 
 
 class RegressionError(EdgeDeformError):

@@ -103,10 +103,6 @@ def _run_batch(args: argparse.Namespace) -> int:
                          (args.output, "--output"), (args.size, "--size")):  # fmt: skip
         if option is not None:
             raise RegressionError(f"{name} goes with a single SESSION, not with --batch.")
-    if args.jobs is not None and args.jobs < 1:
-        raise RegressionError("--jobs must be at least 1.")
-    if args.timeout is not None and not args.timeout > 0:
-        raise RegressionError("--timeout must be a positive number of seconds.")
     interactive = sys.stderr.isatty()
 
     def progress(done: int, total: int, result) -> None:
@@ -132,7 +128,14 @@ def _run_batch(args: argparse.Namespace) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from app.checks.regression import RegressionError
+    from app.commands.options import check_number
 
+    check_number(args.tolerance, "--tolerance", low=0.0)
+    check_number(args.mesh_tolerance, "--mesh-tolerance", low=0.0)
+    check_number(args.jobs, "--jobs", low=1, high=1024, integer=True)
+    check_number(args.timeout, "--timeout", low=0.0, low_open=True)
+    for side in args.size or ():
+        check_number(side, "--size", low=1, high=10_000, integer=True)
     if (args.session is None) == (args.batch is None):
         raise RegressionError("give either one SESSION or --batch DIR.")
     return _run_batch(args) if args.batch else _run_one(args)

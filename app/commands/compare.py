@@ -68,19 +68,18 @@ def _size(text: str) -> tuple[int, int]:
         width, height = (int(v) for v in text.lower().split("x"))
     except ValueError:
         raise EdgeDeformError(f"--size must look like 900x300, not {text!r}.") from None
-    if width <= 0 or height <= 0:
-        raise EdgeDeformError("--size must be positive.")
+    if not (0 < width <= 10_000 and 0 < height <= 10_000):
+        raise EdgeDeformError(f"--size {text} is not a usable figure size.")
     return width, height
 
 
 def _iterations(args) -> int | None:
     """The ARAP iterations asked for; None: by mesh size."""
+    from app.commands.options import check_number
     from app.studies.comparison import QUICK_ARAP_ITERATIONS
-    from core.errors import EdgeDeformError
 
     if args.arap_iterations is not None:
-        if args.arap_iterations < 1:
-            raise EdgeDeformError("--arap-iterations must be at least 1.")
+        check_number(args.arap_iterations, "--arap-iterations", low=1, high=100_000, integer=True)
         return args.arap_iterations
     return QUICK_ARAP_ITERATIONS if args.quick else None
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 
 from app.commands.options import add_option_arguments, options_from_args
 from app.paths import SAMPLES
@@ -54,14 +53,13 @@ def bend_session(mesh_path, angle_deg: float, graph=None, solver=None):
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from app.commands.options import check_number
     from app.render import render_mesh
-    from core.errors import SettingError
     from core.output import write_mesh
     from core.session import save_session
 
     graph, solver = options_from_args(args)  # checked before any work
-    if not math.isfinite(args.angle):
-        raise SettingError(f"--angle must be a finite number of degrees, not {args.angle!r}.")
+    check_number(args.angle, "--angle", low=-360.0, high=360.0)
     mesh_path = Path(args.mesh)
     out = Path(args.output_dir)
     deformer, session = bend_session(mesh_path, args.angle, graph, solver)

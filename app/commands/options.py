@@ -11,7 +11,14 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from core.options import SETTINGS, GraphOptions, SolverOptions, resolve_options, settings_of
+from core.options import (
+    SETTINGS,
+    GraphOptions,
+    Setting,
+    SolverOptions,
+    resolve_options,
+    settings_of,
+)
 
 
 def _flag(name: str) -> str:
@@ -54,3 +61,23 @@ def options_from_args(
     """The options given on the command line over ``graph`` / ``solver`` (default: defaults)."""
     given = {n: getattr(args, n) for n in SETTINGS if getattr(args, n, None) is not None}
     return resolve_options(graph, solver, **given)
+
+
+def check_number(
+    value: float | int | None,
+    flag: str,
+    *,
+    low: float | None = None,
+    low_open: bool = False,
+    high: float | None = None,
+    integer: bool = False,
+) -> None:
+    """Refuse a command-line number outside its range (SettingError naming the flag).
+
+    For the few flags that are not settings of ``core.options`` (image sizes, tolerances, job
+    counts); ``None`` (flag not given) passes.
+    """
+    if value is None:
+        return
+    kind = int if integer else float
+    Setting(flag, "cli", kind, None, "", low, high, low_open).check(value)

@@ -36,12 +36,12 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from app.checks.regression import render_result
-    from core.errors import OutputError
+    from app.commands.options import check_number
     from core.output import check_output_path
 
     width, height = args.size
-    if width <= 0 or height <= 0 or width * height > 100_000_000:
-        raise OutputError(f"--size {width} {height} is not a usable image size.")
+    for side in args.size:
+        check_number(side, "--size", low=1, high=10_000, integer=True)
     source = Path(args.input)
     if source.suffix.lower() == ".json":
         from core.session import build_deformer, load_session

@@ -188,12 +188,6 @@ def distortion(
     return summary, energy
 
 
-def bbox_diagonal(points: np.ndarray) -> float:
-    """Length of the diagonal of the axis-aligned bounding box of ``points``."""
-    points = np.asarray(points, dtype=np.float64)
-    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
-
-
 def reference_distance(
     deformed: np.ndarray, reference: np.ndarray, diagonal: float
 ) -> dict[str, float]:

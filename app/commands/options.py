@@ -81,3 +81,14 @@ def check_number(
         return
     kind = int if integer else float
     Setting(flag, "cli", kind, None, "", low, high, low_open).check(value)
+
+
+def settings_markdown() -> str:
+    """The README's settings table, made from ``SETTINGS`` (a test keeps the README in step)."""
+    rows = ["| setting | group | default | range | meaning |", "|---|---|---|---|---|"]
+    for setting in SETTINGS.values():
+        rows.append(
+            f"| `{setting.name}` | {setting.group} | `{setting.default}` | "
+            f"{setting.describe_range()} | {setting.meaning} |"
+        )
+    return "\n".join(rows)

@@ -36,6 +36,7 @@ if not os.environ.get("DISPLAY"):
 
 import pyvista as pv  # noqa: E402
 
+from core.graph import edges_polydata  # noqa: E402
 from core.output import write_atomically  # noqa: E402
 
 VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
@@ -91,13 +92,6 @@ def camera_for_bounds(
     return tuple(position.tolist()), tuple(center.tolist()), tuple(up.tolist())
 
 
-def _graph_lines_polydata(points: np.ndarray, lines: np.ndarray) -> pv.PolyData:
-    """PolyData with one line cell per graph edge; ``lines`` is (E, 2) indices into points."""
-    lines = np.asarray(lines, dtype=np.int64).reshape(-1, 2)
-    cells = np.column_stack([np.full(len(lines), 2, dtype=np.int64), lines]).ravel()
-    return pv.PolyData(points, lines=cells)
-
-
 def build_plotter(
     mesh: pv.PolyData,
     *,
@@ -124,7 +118,7 @@ def build_plotter(
     if graph_points is not None and len(graph_points) > 0:
         points = np.asarray(graph_points, dtype=float).reshape(-1, 3)
         if graph_lines is not None and len(graph_lines):
-            lines = _graph_lines_polydata(points, graph_lines)
+            lines = edges_polydata(points, graph_lines)
         if node_colors is not None:
             colors = np.asarray(node_colors)
             if colors.shape != (len(points), 3):

@@ -150,6 +150,15 @@ def build_graph(
     )
 
 
+def edges_polydata(points: np.ndarray, edges: np.ndarray) -> pv.PolyData:
+    """Points (m, 3) and one line cell per index pair of ``edges`` (e, 2)."""
+    polydata = pv.PolyData(np.asarray(points, dtype=np.float64))
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    if len(edges):
+        polydata.lines = np.column_stack([np.full(len(edges), 2), edges]).ravel()
+    return polydata
+
+
 def graph_polydata(
     node_positions: np.ndarray, edges: np.ndarray, vertex_ids: np.ndarray
 ) -> pv.PolyData:
@@ -161,9 +170,6 @@ def graph_polydata(
     edges : (e, 2) int, node index pairs
     vertex_ids : (m,) int, each node's vertex id in the user's mesh
     """
-    graph = pv.PolyData(np.asarray(node_positions, dtype=np.float64))
-    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    if len(edges):
-        graph.lines = np.column_stack([np.full(len(edges), 2), edges]).ravel()
+    graph = edges_polydata(node_positions, edges)
     graph.point_data["vertex_id"] = np.asarray(vertex_ids, dtype=np.int64)
     return graph

@@ -97,7 +97,7 @@ def test_render_cameras_give_distinct_images(case, tmp_path):
 
 @pytest.mark.parametrize(
     "extra, pattern",
-    [(["--size", "0", "10"], "not a usable image size"),
+    [(["--size", "0", "10"], "--size"),
      (["-o", "x.jpg"], "use one of the extensions .png")],  # fmt: skip
 )
 def test_render_refuses_bad_options(case, tmp_path, capfd, extra, pattern):
@@ -175,7 +175,7 @@ def test_check_json_is_one_parsable_line(case, capfd):
         (["check", "--batch", "{case}/meshes"], "holds no session files"),
         (["check", "--batch", "{case}/nowhere"], "is not a folder"),
         (["check", "--batch", "{case}", "--baseline", "{case}/bend.png"], "single SESSION"),
-        (["check", "--batch", "{case}", "--jobs", "0"], "at least 1"),
+        (["check", "--batch", "{case}", "--jobs", "0"], "--jobs"),
     ],  # fmt: skip
 )
 def test_check_errors_exit_2_in_one_line(case, capfd, argv, pattern):

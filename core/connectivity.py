@@ -18,6 +18,7 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
+from core.graph import adjacency_matrix
 from core.skin import Skin, WeightMode, compute_skin, weights_from_distances
 
 
@@ -27,14 +28,7 @@ def node_candidates(n_nodes: int, edges: np.ndarray, minimum: int, max_hops: int
     Each node's hop count grows from 1 until it has at least ``minimum`` candidates (or
     ``max_hops`` is reached), so sparse parts of the graph still offer enough nodes.
     """
-    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    adjacency = sp.coo_matrix(
-        (
-            np.ones(2 * len(edges)),
-            (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]]),
-        ),
-        shape=(n_nodes, n_nodes),
-    ).tocsr()
+    adjacency = adjacency_matrix(n_nodes, edges)
     adjacency.data[:] = 1.0
     reach = sp.identity(n_nodes, format="csr")
     chosen = sp.identity(n_nodes, format="csr")

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-import scipy.sparse as sp
 from scipy.sparse.csgraph import dijkstra
 
+from core.graph import adjacency_matrix
 from core.skin import nearest_nodes
 
 
@@ -66,7 +66,7 @@ def geodesic_owners(
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
     lengths = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
     n = len(vertices)
-    graph = sp.coo_matrix((lengths, (edges[:, 0], edges[:, 1])), shape=(n, n)).tocsr()
+    graph = adjacency_matrix(n, edges, lengths, symmetric=False)
     _, _, sources = dijkstra(
         graph, directed=False, indices=node_vertices, min_only=True, return_predecessors=True
     )

@@ -138,10 +138,12 @@ class Deformer:
     # -- look-ups -------------------------------------------------------------------------------
 
     def _vertex(self, vertex_id: int) -> int:
-        try:
-            vid = int(vertex_id)
-        except (TypeError, ValueError):
-            raise ConstraintError(f"vertex id {vertex_id!r} is not an integer.") from None
+        # numpy integers are ids; booleans and 3.7 are not (no silent cast to vertex 3).
+        if isinstance(vertex_id, (bool, np.bool_)) or not isinstance(
+            vertex_id, (int, np.integer)
+        ):
+            raise ConstraintError(f"vertex id {vertex_id!r} is not an integer.")
+        vid = int(vertex_id)
         if not 0 <= vid < len(self._user_node):
             raise ConstraintError(
                 f"vertex {vid} does not exist (the mesh has {len(self._user_node)} points)."
@@ -209,7 +211,8 @@ class Deformer:
         ``soft=False`` insists on key points (ConstraintError otherwise), ``soft=True`` holds
         even key points softly.
         """
-        ids = [vertex_ids] if np.isscalar(vertex_ids) else list(vertex_ids)
+        many = isinstance(vertex_ids, Iterable) and not isinstance(vertex_ids, (str, bytes))
+        ids = list(vertex_ids) if many else [vertex_ids]
         plan = [(self._vertex(v), self._is_soft(self._vertex(v), soft)) for v in ids]
         for vid, is_soft in plan:
             self._drop(vid)

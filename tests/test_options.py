@@ -250,3 +250,16 @@ def test_bad_numbers_are_one_line_errors(tmp_path, monkeypatch, capsys, argv):
     assert err and err[-1].startswith(("edgedeform: error:", "usage:", "edgedeform ")), err
     assert "Traceback" not in "\n".join(err)
     assert not (tmp_path / "out").exists()  # nothing was started
+
+
+@pytest.mark.parametrize("bad", [3.7, 3.0, True, "3", None])
+def test_library_refuses_non_integer_vertex_ids(bad):
+    from core import ConstraintError
+
+    d = Deformer(bumpy_sphere(2), nodes=20)
+    with pytest.raises(ConstraintError, match="not an integer"):
+        d.fix(bad)
+    with pytest.raises(ConstraintError, match="not an integer"):
+        d.move({bad: (0.0, 0.0, 0.0)})
+    d.fix(np.int64(d.node_vertex_ids[0]))  # numpy integers are ids
+    assert d.fixed_vertex_ids == [int(d.node_vertex_ids[0])]

@@ -21,8 +21,8 @@ import pyvista as pv
 from core.collapse import KeyPoints, simplify
 from core.connectivity import compute_graph_skin
 from core.errors import ConstraintError, MeshValidationError
-from core.handles import soft_handles
 from core.intake import TriMesh, prepare_mesh
+from core.options import SolverOptions
 from core.sampling import farthest_point_nodes, geodesic_owners, sumner_graph_edges
 from core.skin import WEIGHT_MODES, Skin, blend_normals, blend_points, compute_skin
 from core.solver import GraphSolver, SolveStats, identity_transforms
@@ -167,8 +167,8 @@ class Deformer:
         else:
             self.skin = compute_skin(self.tri.points, self.rest_positions, self.k, weights)
         self.solver = GraphSolver(
-            self.rest_positions, self.graph_edges, scale=self.tri.bbox_diagonal,
-            w_reg=w_reg, w_rot=w_rot,
+            self.rest_positions, self.graph_edges, self.tri.bbox_diagonal,
+            SolverOptions(w_reg, w_rot, self.w_con, self.epsilon, self.max_iterations),
         )  # fmt: skip
         # Node index of every user point that is (welded onto) a key point, else -1.
         vertex_node = np.full(n_vertices, -1, dtype=np.int64)
@@ -312,14 +312,9 @@ class Deformer:
         ids = np.array(sorted(self._soft), dtype=np.int64)
         if tuple(ids) != self._soft_key:
             self._soft_key = tuple(ids)
-            model = None
-            if len(ids):
-                scale = self.solver.scale
-                model = soft_handles(
-                    self.tri.points[ids] / scale, self.skin.node_ids[ids],
-                    self.skin.weights[ids], self.rest_positions / scale, self.n_nodes,
-                )  # fmt: skip
-            self.solver.set_soft_handles(model, self.w_con)
+            self.solver.set_soft_handles(
+                self.tri.points[ids], self.skin.node_ids[ids], self.skin.weights[ids]
+            )
         if len(ids):
             self.solver.set_handle_targets(np.array([self._soft[v][0] for v in ids]))
 
@@ -339,10 +334,7 @@ class Deformer:
         x0, eliminated = self.solver.apply_constraints(self._x, fixed, moved, targets)
         if cold and not eliminated.all():
             x0 = self.solver.initial_guess(x0, eliminated)
-        self._x, solve_stats = self.solver.solve(
-            x0, eliminated, epsilon=self.epsilon,
-            max_iterations=self.max_iterations if max_iterations is None else max_iterations,
-        )  # fmt: skip
+        self._x, solve_stats = self.solver.solve(x0, eliminated, max_iterations)
         self._solved = True
         self.stats = DeformStats.from_solve(solve_stats)
         return self.stats

@@ -11,7 +11,7 @@ import pytest
 import pyvista as pv
 from conftest import bumpy_grid, bumpy_sphere
 
-import core.solver as solver_module
+import core.solver.gauss_newton as gauss_newton_module
 from core import collapse
 from core.intake import prepare_mesh
 from core.skin import (
@@ -114,7 +114,7 @@ def test_chord_steps_keep_the_solution(monkeypatch):
     kp = collapse.simplify(tri.vertices, tri.faces, 300)
     rest = tri.vertices[kp.node_vertices]
     with_chord = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
-    monkeypatch.setattr(solver_module, "_CHORD_STEPS", False)
+    monkeypatch.setattr(gauss_newton_module, "_CHORD_STEPS", False)
     exact = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
     assert sum(s.chord_steps for _, s, *_ in with_chord) > 0  # the path is exercised
     assert all(s.chord_steps == 0 for _, s, *_ in exact)

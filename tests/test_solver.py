@@ -1,13 +1,16 @@
-"""Gauss–Newton: Jacobian against finite differences, monotone energy, exact constraints."""
+"""Gauss–Newton: energy, gradient and JᵀJ against independent references (the paper's sums,
+finite differences, a dense Jacobian), monotone energy, exact constraints, units."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from conftest import bumpy_sphere, two_spheres
 
 from core.collapse import simplify
 from core.intake import prepare_mesh
+from core.options import SolverOptions
 from core.solver import GraphSolver, identity_transforms
 
 
@@ -17,36 +20,110 @@ def _graph(mesh, nodes):
     return tri.vertices[kp.node_vertices], kp.graph_edges, tri.bbox_diagonal
 
 
-def _reference_energy(positions, edges, x, w_reg, w_rot):
-    """F straight from the paper's sums (Eq. in section 3), node by node."""
+def _tiny_problem(scale=3.0):
+    """Six nodes on two triangles joined by an edge, world units; two soft handles."""
+    rng = np.random.default_rng(4)
+    positions = scale * rng.standard_normal((6, 3))
+    edges = np.array([[0, 1], [1, 2], [2, 0], [2, 3], [3, 4], [4, 5], [5, 3]])
+    handle_points = scale * rng.standard_normal((2, 3))
+    handle_nodes = np.array([[0, 2], [3, 5]])
+    handle_weights = np.array([[0.7, 0.3], [0.25, 0.75]])
+    handle_targets = handle_points + scale * 0.2 * rng.standard_normal((2, 3))
+    options = SolverOptions(w_reg=10.0, w_rot=2.0, w_con=50.0)
+    solver = GraphSolver(positions, edges, scale, options)
+    solver.set_soft_handles(handle_points, handle_nodes, handle_weights)
+    solver.set_handle_targets(handle_targets)
+    x = identity_transforms(6) + 0.2 * rng.standard_normal(72)
+    reference = (positions / scale, edges, handle_points / scale, handle_nodes, handle_weights,
+                 handle_targets / scale, options)  # fmt: skip
+    return solver, x, reference
+
+
+def _reference_residuals(x, positions, edges, points, nodes, weights, targets, options):
+    """f(x) straight from the paper's sums (section 3) and Sumner's E_con, written out term by
+    term with the weights as square roots, so that F = f·f."""
     blocks = x.reshape(-1, 12)
-    total = 0.0
+    out = []
     for i, j in np.concatenate([edges, edges[:, ::-1]]):
         r_i, t_i, t_j = blocks[i, :9].reshape(3, 3), blocks[i, 9:], blocks[j, 9:]
         residual = r_i @ (positions[j] - positions[i]) + positions[i] + t_i - (positions[j] + t_j)
-        total += w_reg * residual @ residual
+        out.extend(np.sqrt(options.w_reg) * residual)
     for b in blocks:
         c1, c2, c3 = b[:9].reshape(3, 3).T
-        orthogonality = (c1 @ c2) ** 2 + (c1 @ c3) ** 2 + (c2 @ c3) ** 2
-        unit_length = (c1 @ c1 - 1) ** 2 + (c2 @ c2 - 1) ** 2 + (c3 @ c3 - 1) ** 2
-        total += w_rot * (orthogonality + unit_length)
-    return total
+        rot = [c1 @ c2, c1 @ c3, c2 @ c3, c1 @ c1 - 1, c2 @ c2 - 1, c3 @ c3 - 1]
+        out.extend(np.sqrt(options.w_rot) * np.array(rot))
+    for v, ks, ws, q in zip(points, nodes, weights, targets, strict=True):
+        blended = sum(
+            w * (blocks[k, :9].reshape(3, 3) @ (v - positions[k]) + positions[k] + blocks[k, 9:])
+            for k, w in zip(ks, ws, strict=True)
+        )
+        out.extend(np.sqrt(options.w_con) * (blended - q))
+    return np.array(out)
 
 
-def test_energy_and_gradient_match_the_definition():
-    positions, edges, _ = _graph(bumpy_sphere(2), 15)
-    solver = GraphSolver(positions, edges, scale=1.0, w_reg=10.0, w_rot=1.0)
-    x = identity_transforms(15) + 0.1 * np.random.default_rng(0).standard_normal(180)
-    assert solver.energy(x) == pytest.approx(
-        _reference_energy(positions, edges, x, 10, 1), rel=1e-12
-    )
-    gradient, blocks = solver._gradient_and_blocks(x)
+def _dense_upper(solver, data):
+    n = 12 * solver.m
+    upper = sp.csc_matrix((data, solver.pattern.indices, solver.pattern.indptr), shape=(n, n))
+    upper = upper.toarray()
+    return upper + upper.T - np.diag(np.diag(upper))
+
+
+def test_energy_matches_the_papers_sums():
+    solver, x, reference = _tiny_problem()
+    f = _reference_residuals(x, *reference)
+    assert solver.energy(x) == pytest.approx(f @ f, rel=1e-12)
+
+
+def test_gradient_matches_finite_differences_of_the_energy():
+    solver, x, _ = _tiny_problem()
     h = 1e-6
     numeric = np.array([
         (solver.energy(x + h * e) - solver.energy(x - h * e)) / (4 * h) for e in np.eye(len(x))
-    ])  # fmt: skip
-    np.testing.assert_allclose(gradient, numeric, atol=1e-6 * np.abs(numeric).max())
-    assert blocks.shape == (15, 9, 9)
+    ])  # fmt: skip  # Jᵀf = ∇F / 2
+    np.testing.assert_allclose(solver.gradient(x), numeric, atol=1e-6 * np.abs(numeric).max())
+
+
+def test_gradient_and_normal_matrix_match_a_dense_jacobian():
+    solver, x, reference = _tiny_problem()
+    # f is quadratic in x, so central differences give its Jacobian up to rounding.
+    h = 1e-4
+    jacobian = np.stack([
+        (_reference_residuals(x + h * e, *reference) - _reference_residuals(x - h * e, *reference))
+        / (2 * h) for e in np.eye(len(x))
+    ], axis=1)  # fmt: skip
+    f = _reference_residuals(x, *reference)
+    np.testing.assert_allclose(solver.gradient(x), jacobian.T @ f, rtol=1e-8, atol=1e-8)
+    jtj = jacobian.T @ jacobian
+    np.testing.assert_allclose(_dense_upper(solver, solver.matrix(x)), jtj, rtol=1e-8, atol=1e-8)
+    # The eliminated rows and columns of the solve are the only ones the pattern may lack: every
+    # entry of JᵀJ is inside it.
+    assert np.abs(jtj)[_dense_upper(solver, np.ones(len(solver.matrix(x)))) == 0].max() == 0
+
+
+def test_world_units_enter_and_leave_at_the_boundary():
+    """The same problem in millimetres and in metres: the same unknowns, world results scaled."""
+    solver, _, _ = _tiny_problem(scale=1.0)
+    positions = solver.positions * solver.scale
+    handles = solver.handles
+    target = np.array([[0.3, -0.2, 0.5]])
+    results = []
+    for unit in (1.0, 1000.0):
+        s = GraphSolver(positions * unit, solver.edges, 2.0 * unit, solver.options)
+        s.set_soft_handles(
+            np.array([[0.1, 0.2, 0.3], [-0.4, 0.0, 0.2]]) * unit, handles.nodes,
+            np.array([[0.7, 0.3], [0.25, 0.75]]),
+        )  # fmt: skip
+        s.set_handle_targets(np.array([[0.2, 0.2, 0.3], [-0.4, 0.1, 0.2]]) * unit)
+        x0, mask = s.apply_constraints(identity_transforms(6), [0], [4], target * unit)
+        x, _ = s.solve(x0, mask)
+        rotations, translations = s.world_transforms(x)
+        np.testing.assert_allclose(positions[4] * unit + translations[4], target[0] * unit,
+                                   rtol=1e-12)  # fmt: skip
+        np.testing.assert_array_equal(translations[0], 0.0)
+        results.append((x, rotations, translations / unit))
+    (x_a, r_a, t_a), (x_b, r_b, t_b) = results
+    np.testing.assert_allclose(x_a, x_b, atol=1e-9)
+    np.testing.assert_allclose(t_a, t_b, atol=1e-9)
 
 
 def test_energy_never_increases_and_constraints_are_exact():

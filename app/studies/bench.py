@@ -347,6 +347,7 @@ def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
     from core.collapse import simplify
     from core.deformer import DEFAULT_LENGTH_WEIGHT
     from core.intake import prepare_mesh
+    from core.options import SolverOptions
     from core.skin import compute_skin
     from core.solver import GraphSolver
 
@@ -366,7 +367,7 @@ def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
     compute_skin(tri.points, rest, k)
     times["skin_s"] = time.perf_counter() - start
     start = time.perf_counter()
-    GraphSolver(rest, keypoints.graph_edges, scale=tri.bbox_diagonal)
+    GraphSolver(rest, keypoints.graph_edges, tri.bbox_diagonal, SolverOptions())
     times["solver_setup_s"] = time.perf_counter() - start
     return {
         "vertices": int(len(tri.vertices)),

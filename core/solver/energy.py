@@ -1,0 +1,213 @@
+"""The energy F = w_reg E_reg + w_rot E_rot (+ w_con E_con) and its Gauss–Newton terms (paper §3).
+
+Unknowns: the 12 numbers of every node, x[12i : 12i + 9] = R_i row by row, x[12i + 9 : 12i + 12]
+= T_i. Over directed graph edges i → l with g_il = P_l − P_i, columns c1, c2, c3 of R_i::
+
+    E_reg = Σ_i Σ_{l ∈ N(i)} ‖R_i g_il + P_i + T_i − (P_l + T_l)‖²                  (regularisation)
+    E_rot = Σ_i (c1·c2)² + (c1·c3)² + (c2·c3)² + (c1·c1 − 1)² + (c2·c2 − 1)² + (c3·c3 − 1)²
+    E_con = Σ_c ‖ṽ_c − q_c‖²        (soft handles, ṽ_c the blended vertex: ``core.handles``)
+
+E_reg and E_con are *linear* least squares in x (f = J x − g): their parts of JᵀJ and Jᵀf are
+built once per graph / handle set. E_rot is the only non-linear term: one kernel,
+``_rotation_kernel``, gives its energy, its part of Jᵀf and its 9×9 JᵀJ block per node.
+
+Everything here is in the solver's units (lengths divided by the bounding-box diagonal; the
+conversion is ``core.solver.graph_solver.GraphSolver``'s alone).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+
+from core.handles import SoftHandles
+
+
+def identity_transforms(m: int) -> np.ndarray:
+    """Unknown vector (12m,) of identity transforms: R_i = I, T_i = 0."""
+    x = np.zeros((m, 12))
+    x[:, [0, 4, 8]] = 1.0
+    return x.ravel()
+
+
+def split_transforms(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R (m, 3, 3), T (m, 3)) from the unknown vector (12m,)."""
+    blocks = x.reshape(-1, 12)
+    return blocks[:, :9].reshape(-1, 3, 3).copy(), blocks[:, 9:].copy()
+
+
+# Modes of ``_rotation_kernel``.
+ENERGY, GRADIENT, GRADIENT_AND_MATRIX = 0, 1, 2
+
+
+def regularisation_jacobian(
+    positions: np.ndarray, edges: np.ndarray
+) -> tuple[sp.csr_matrix, np.ndarray]:
+    """E_reg as a linear least-squares problem: J_reg (3d, 12m) and g (3d,), E_reg = ‖J_reg x − g‖².
+
+    ``positions`` (m, 3) are the rest node positions P, ``edges`` (e, 2) the undirected graph
+    edges; both directions i → l enter (d = 2e). Row 3k + a of edge k = (i → l) is the a-th
+    component of R_i g_il + P_i + T_i − (P_l + T_l) with the constant part moved to g:
+    J x = R_i g_il + T_i − T_l and g = P_l − P_i = g_il.
+    """
+    m = len(positions)
+    source = np.concatenate([edges[:, 0], edges[:, 1]])
+    target = np.concatenate([edges[:, 1], edges[:, 0]])
+    g = positions[target] - positions[source]  # (d, 3)
+    d = len(source)
+    rows = np.arange(3 * d).reshape(d, 3)
+    # Row 3e + a: R_i[a, b] · g_b (b = 0..2), + T_i[a], − T_l[a].
+    r_cols = 12 * source[:, None, None] + 3 * np.arange(3)[None, :, None] + np.arange(3)
+    cols = np.concatenate(
+        [r_cols.reshape(d, 9), 12 * source[:, None] + 9 + np.arange(3),
+         12 * target[:, None] + 9 + np.arange(3)], axis=1,
+    )  # fmt: skip
+    vals = np.concatenate(
+        [np.repeat(g[:, None, :], 3, axis=1).reshape(d, 9), np.ones((d, 3)), -np.ones((d, 3))],
+        axis=1,
+    )
+    row_ids = np.concatenate([np.repeat(rows, 3, axis=1), rows, rows], axis=1)
+    jacobian = sp.csr_matrix((vals.ravel(), (row_ids.ravel(), cols.ravel())), shape=(3 * d, 12 * m))
+    return jacobian, g.ravel()
+
+
+def constraint_normal_equations(handles: SoftHandles, w_con: float) -> sp.csr_matrix:
+    """E_con's constant part of JᵀJ: w_con J_conᵀ J_con (12m, 12m) for a handle set."""
+    return w_con * (handles.jacobian.T @ handles.jacobian)
+
+
+def constraint_pull(handles: SoftHandles, targets: np.ndarray, w_con: float) -> np.ndarray:
+    """E_con's target-dependent part of −Jᵀf at x = 0: w_con J_conᵀ (q − offset) (12m,).
+
+    ``targets`` (3h,) are the handle targets q in solver units.
+    """
+    return w_con * (handles.jacobian.T @ (targets - handles.offset))
+
+
+@nb.njit(cache=True)
+def sum_of_squares(v):
+    """Σ v_k² of a 1-D array, serially (see ``energy``: no threaded BLAS dot)."""
+    total = 0.0
+    for value in v:
+        total += value * value
+    return total
+
+
+@nb.njit(cache=True, inline="always")
+def _rotation_residuals(x, b, res):
+    """The six E_rot residuals of the node whose R starts at x[b] (R row by row), into res:
+    c1·c2, c1·c3, c2·c3, c1·c1 − 1, c2·c2 − 1, c3·c3 − 1."""
+    # Column k of R_i is (x[b + k], x[b + 3 + k], x[b + 6 + k]).
+    res[0] = x[b] * x[b + 1] + x[b + 3] * x[b + 4] + x[b + 6] * x[b + 7]
+    res[1] = x[b] * x[b + 2] + x[b + 3] * x[b + 5] + x[b + 6] * x[b + 8]
+    res[2] = x[b + 1] * x[b + 2] + x[b + 4] * x[b + 5] + x[b + 7] * x[b + 8]
+    res[3] = x[b] * x[b] + x[b + 3] * x[b + 3] + x[b + 6] * x[b + 6] - 1.0
+    res[4] = x[b + 1] * x[b + 1] + x[b + 4] * x[b + 4] + x[b + 7] * x[b + 7] - 1.0
+    res[5] = x[b + 2] * x[b + 2] + x[b + 5] * x[b + 5] + x[b + 8] * x[b + 8] - 1.0
+
+
+@nb.njit(cache=True, inline="always")
+def _rotation_jacobian(x, b, jac):
+    """jac (6, 9)[row, 3a + k] = d residual_row / d R[a, k] of the node at x[b]; the entries
+    that are always zero are left as they are (zero)."""
+    for a in range(3):
+        c1 = x[b + 3 * a]
+        c2 = x[b + 3 * a + 1]
+        c3 = x[b + 3 * a + 2]
+        jac[0, 3 * a] = c2
+        jac[0, 3 * a + 1] = c1
+        jac[1, 3 * a] = c3
+        jac[1, 3 * a + 2] = c1
+        jac[2, 3 * a + 1] = c3
+        jac[2, 3 * a + 2] = c2
+        jac[3, 3 * a] = 2.0 * c1
+        jac[4, 3 * a + 1] = 2.0 * c2
+        jac[5, 3 * a + 2] = 2.0 * c3
+
+
+@nb.njit(cache=True)
+def _rotation_kernel(x, w_rot, gradient, data, rot_positions, mode):
+    """The one E_rot kernel, node by node (x (12m,) the unknowns).
+
+    - ``mode == ENERGY``: returns E_rot(x), unweighted; ``gradient`` and ``data`` are untouched.
+    - ``mode >= GRADIENT``: adds w_rot J_rotᵀ f_rot to ``gradient`` (12m,) and returns 0;
+    - ``mode == GRADIENT_AND_MATRIX``: also adds w_rot J_rotᵀ J_rot, the upper triangle of each
+      node's 9×9 R block, to ``data`` at ``rot_positions`` (m, 45) (``pattern.JtJPattern``).
+    """
+    res = np.empty(6)
+    jac = np.zeros((6, 9))
+    total = 0.0
+    for i in range(len(x) // 12):
+        b = 12 * i
+        _rotation_residuals(x, b, res)
+        if mode == ENERGY:
+            total += (
+                res[0] * res[0]
+                + res[1] * res[1]
+                + res[2] * res[2]
+                + res[3] * res[3]
+                + res[4] * res[4]
+                + res[5] * res[5]
+            )
+            continue
+        _rotation_jacobian(x, b, jac)
+        for p in range(9):
+            s = 0.0
+            for r in range(6):
+                s += jac[r, p] * res[r]
+            gradient[b + p] += w_rot * s
+        if mode != GRADIENT_AND_MATRIX:
+            continue
+        k = 0
+        for p in range(9):
+            for q in range(p, 9):
+                s = 0.0
+                for r in range(6):
+                    s += jac[r, p] * jac[r, q]
+                data[rot_positions[i, k]] += w_rot * s
+                k += 1
+    return total
+
+
+_NO_DATA = np.zeros(0)
+_NO_POSITIONS = np.zeros((0, 45), dtype=np.int64)
+
+
+def rotation_energy(x: np.ndarray) -> float:
+    """E_rot(x), unweighted (x (12m,) the unknowns)."""
+    return _rotation_kernel(x, 1.0, _NO_DATA, _NO_DATA, _NO_POSITIONS, ENERGY)
+
+
+def add_rotation_gradient(x: np.ndarray, w_rot: float, gradient: np.ndarray) -> None:
+    """gradient (12m,) += w_rot J_rotᵀ f_rot at x."""
+    _rotation_kernel(x, w_rot, gradient, _NO_DATA, _NO_POSITIONS, GRADIENT)
+
+
+def add_rotation_matrix(
+    x: np.ndarray, w_rot: float, data: np.ndarray, rot_positions: np.ndarray
+) -> None:
+    """data (nnz,) += w_rot J_rotᵀ J_rot at x, the upper 9×9 block per node at rot_positions."""
+    scratch = np.zeros(len(x))
+    _rotation_kernel(x, w_rot, scratch, data, rot_positions, GRADIENT_AND_MATRIX)
+
+
+def energy(
+    x: np.ndarray,
+    j_reg: sp.csr_matrix,
+    g_reg: np.ndarray,
+    w_reg: float,
+    w_rot: float,
+    handles: SoftHandles | None = None,
+    targets: np.ndarray | None = None,
+    w_con: float = 0.0,
+) -> float:
+    """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con ‖J_con x + offset − q‖²]."""
+    f_reg = j_reg @ x - g_reg
+    # Not f_reg @ f_reg: BLAS's threaded dot waits for a second thread, which on a busy
+    # two-core machine cost milliseconds per call (the line search calls this often).
+    total = w_reg * sum_of_squares(f_reg) + w_rot * rotation_energy(x)
+    if handles is not None:
+        f_con = handles.jacobian @ x + handles.offset - targets
+        total += w_con * sum_of_squares(f_con)
+    return float(total)

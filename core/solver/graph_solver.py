@@ -1,0 +1,255 @@
+"""``GraphSolver``: one deformation graph's Gauss–Newton state, in world units at its boundary.
+
+Everything inside the solver is expressed in units of a length scale (the mesh's bounding-box
+diagonal), so the weights and tolerances mean the same for a femur in millimetres and a horse in
+metres. The conversion happens here and only here: rest positions (constructor), hard targets
+(``apply_constraints``), soft handles and their targets (``set_soft_handles``,
+``set_handle_targets``) come in world units; ``world_transforms`` gives world units back. The
+unknown vector x itself is in solver units (T_i divided by the scale).
+
+Constraints: a fixed node has T_i = 0, a moved node P_i + T_i = target; R_i stays free for both.
+The nodes of a graph component that holds no constraint (and no soft handle) keep R = I, T = 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from core.errors import MeshValidationError
+from core.handles import SoftHandles, soft_handles
+from core.options import SolverOptions
+from core.solver import energy as terms
+from core.solver.energy import identity_transforms, split_transforms
+from core.solver.gauss_newton import SolveStats, gauss_newton
+from core.solver.initial_guess import linear_start, rotation_smoothing
+from core.solver.pattern import Factorisation, JtJPattern
+
+
+class GraphSolver:
+    """Precomputed Gauss–Newton state for one deformation graph.
+
+    Parameters
+    ----------
+    rest_positions : (m, 3) float
+        Node positions P_i, world units.
+    edges : (e, 2) int
+        Undirected graph edges (node index pairs); both directions enter E_reg.
+    scale : float
+        Length unit of the problem (world lengths are divided by it at this class's boundary).
+    options : core.options.SolverOptions, optional
+        Weights w_reg, w_rot, w_con, tolerance ε and iteration limit (default: the defaults).
+    """
+
+    def __init__(
+        self,
+        rest_positions: np.ndarray,
+        edges: np.ndarray,
+        scale: float,
+        options: SolverOptions | None = None,
+    ) -> None:
+        if not scale > 0:
+            raise MeshValidationError("the mesh has no extent (its bounding box is a point).")
+        self.options = SolverOptions() if options is None else options
+        self.m = m = len(rest_positions)
+        self.scale = float(scale)
+        self.positions = self.to_units(np.asarray(rest_positions, dtype=np.float64))
+        edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+        self.edges = edges
+        self.n_components, self.component = connected_components(
+            sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(m, m)),
+            directed=False,
+        )
+        self.j_reg, self.g_reg = terms.regularisation_jacobian(self.positions, edges)
+        self.a_reg = (self.j_reg.T @ self.j_reg).tocsc() * self.w_reg
+        self.b_reg = (self.j_reg.T @ self.g_reg) * self.w_reg
+        # The linear part of F: E_reg, plus E_con once soft handles are set.
+        self.handles: SoftHandles | None = None
+        self.handle_targets = np.empty(0)
+        self.a_lin = self.a_reg
+        self.b_lin = self.b_reg
+        self._smoothing_key: tuple[float, float] | None = None
+        self._build_pattern()
+
+    @property
+    def w_reg(self) -> float:
+        return self.options.w_reg
+
+    @property
+    def w_rot(self) -> float:
+        return self.options.w_rot
+
+    @property
+    def w_con(self) -> float:
+        return self.options.w_con
+
+    # -- units: the one adapter -------------------------------------------------------------------
+
+    def to_units(self, world: np.ndarray) -> np.ndarray:
+        """World lengths (any shape) in the solver's units."""
+        return world / self.scale
+
+    def to_world(self, units: np.ndarray) -> np.ndarray:
+        """Solver lengths (any shape) in world units."""
+        return units * self.scale
+
+    # -- the terms of F --------------------------------------------------------------------------
+
+    def _build_pattern(self) -> None:
+        self.pattern = JtJPattern(self.a_lin, self.m)
+        self.factorisation = Factorisation(self.pattern)
+
+    def energy(self, x: np.ndarray) -> float:
+        """F(x) = w_reg E_reg + w_rot E_rot (+ w_con E_con), in the solver's units."""
+        return terms.energy(
+            x, self.j_reg, self.g_reg, self.w_reg, self.w_rot,
+            self.handles, self.handle_targets, self.w_con,
+        )  # fmt: skip
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """Jᵀf (12m,) at x (half the gradient of F)."""
+        gradient = self.a_lin @ x - self.b_lin
+        terms.add_rotation_gradient(x, self.w_rot, gradient)
+        return gradient
+
+    def matrix(self, x: np.ndarray) -> np.ndarray:
+        """The data array (in ``self.pattern``) of JᵀJ's upper triangle at x."""
+        data = self.pattern.base_data.copy()
+        terms.add_rotation_matrix(x, self.w_rot, data, self.pattern.rot_positions)
+        return data
+
+    # -- constraints -----------------------------------------------------------------------------
+
+    def eliminated_mask(
+        self, constrained: np.ndarray, anchored: np.ndarray | None = None
+    ) -> np.ndarray:
+        """(12m,) True for unknowns held constant: constrained nodes' T, and every unknown of
+        the nodes of graph components without an anchor (a constrained node, or a node that
+        blends into a soft handle; default: the constrained nodes)."""
+        constrained = np.asarray(constrained, dtype=bool)
+        anchored = constrained if anchored is None else np.asarray(anchored, dtype=bool)
+        held_components = np.zeros(self.n_components, dtype=bool)
+        held_components[self.component[anchored]] = True
+        free_component = ~held_components[self.component]
+        mask = np.zeros((self.m, 12), dtype=bool)
+        mask[constrained, 9:] = True
+        mask[free_component, :] = True
+        return mask.ravel()
+
+    def apply_constraints(
+        self,
+        x: np.ndarray,
+        fixed: np.ndarray,
+        moved: np.ndarray,
+        targets: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Copy of x with constrained translations set, and the eliminated mask.
+
+        ``fixed`` and ``moved`` are node indices; ``targets`` (len(moved), 3) world positions.
+        """
+        x = np.array(x, dtype=np.float64)
+        constrained = np.zeros(self.m, dtype=bool)
+        constrained[fixed] = True
+        constrained[moved] = True
+        mask = self.eliminated_mask(constrained, anchored=constrained | self.handle_nodes())
+        blocks = x.reshape(-1, 12)
+        free_component = mask.reshape(-1, 12)[:, 0]
+        blocks[free_component] = identity_transforms(int(free_component.sum())).reshape(-1, 12)
+        blocks[fixed, 9:] = 0.0
+        if len(moved):
+            targets = np.asarray(targets, dtype=np.float64)
+            blocks[moved, 9:] = self.to_units(targets) - self.positions[moved]
+        return x, mask
+
+    # -- soft handles (core.handles) ----------------------------------------------------------
+
+    def set_soft_handles(
+        self,
+        points: np.ndarray | None,
+        node_ids: np.ndarray | None = None,
+        weights: np.ndarray | None = None,
+    ) -> None:
+        """Add E_con (weight ``options.w_con``) for handle vertices, or remove it (None or no
+        points); rebuilds the pattern. The handles are held at rest until
+        ``set_handle_targets``.
+
+        ``points`` (h, 3) the handle vertices' rest positions in world units; ``node_ids``,
+        ``weights`` (h, K) their skin (``core.skin.Skin`` rows). Only a change of the handle
+        *set* comes here; moving handles is ``set_handle_targets``.
+        """
+        if points is None or len(points) == 0:
+            self.handles = None
+            self.a_lin = self.a_reg
+            self.handle_targets = np.empty(0)
+        else:
+            self.handles = soft_handles(
+                self.to_units(points), node_ids, weights, self.positions, self.m
+            )
+            self.a_lin = (
+                self.a_reg + terms.constraint_normal_equations(self.handles, self.w_con)
+            ).tocsc()
+            self.handle_targets = self.handles.offset.copy()
+        self.b_lin = self.b_reg
+        self._build_pattern()
+
+    def set_handle_targets(self, targets: np.ndarray) -> None:
+        """World targets (3h,) or (h, 3) of the soft handles, in their order."""
+        if self.handles is None:
+            return
+        self.handle_targets = self.to_units(np.asarray(targets, dtype=np.float64).ravel())
+        self.b_lin = self.b_reg + terms.constraint_pull(
+            self.handles, self.handle_targets, self.w_con
+        )
+
+    def handle_nodes(self) -> np.ndarray:
+        """(m,) True for nodes that blend into a soft handle."""
+        nodes = np.zeros(self.m, dtype=bool)
+        if self.handles is not None:
+            nodes[self.handles.nodes.ravel()] = True
+        return nodes
+
+    # -- the solve ---------------------------------------------------------------------------------
+
+    def initial_guess(
+        self, x: np.ndarray, eliminated: np.ndarray, smoothness: float = 1e-2, pull: float = 1e-8
+    ) -> np.ndarray:
+        """A start for Gauss–Newton that copes with large rotations (``initial_guess``): the
+        linear part of F plus rotation smoothness, snapped to rotations; whichever of it and
+        ``x`` has the lower F, so it never starts worse than ``x``."""
+        x = np.array(x, dtype=np.float64)
+        if not np.any(~eliminated):
+            return x
+        key = (smoothness, pull)
+        if self._smoothing_key != key:
+            self._smoothing_key = key
+            self._smoothing = rotation_smoothing(self.a_reg, self.edges, self.m, smoothness, pull)
+        linear = linear_start(x, eliminated, self.a_lin, self.b_lin, self._smoothing)
+        if linear is None:
+            return x
+        return linear if self.energy(linear) < self.energy(x) else x
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        eliminated: np.ndarray,
+        max_iterations: int | None = None,
+        stop_when: str = "all",
+    ) -> tuple[np.ndarray, SolveStats]:
+        """Minimise F from x0 (already carrying the constraint values, ``apply_constraints``)
+        over the free unknowns (``core.solver.gauss_newton``), with ε = ``options.epsilon`` and
+        at most ``max_iterations`` (default ``options.max_iterations``) iterations.
+
+        ``stop_when="all"`` stops when the three tests hold together; ``"any"`` is the paper's
+        reading (``stopping_test``). Returns the new unknown vector (12m,) and the statistics.
+        """
+        if max_iterations is None:
+            max_iterations = self.options.max_iterations
+        return gauss_newton(
+            self, x0, eliminated, self.options.epsilon, int(max_iterations), stop_when
+        )
+
+    def world_transforms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(R (m, 3, 3), T (m, 3)) in world units from the unknown vector."""
+        rotations, translations = split_transforms(x)
+        return rotations, self.to_world(translations)

@@ -7,7 +7,8 @@ import pytest
 import pyvista as pv
 from conftest import bumpy_grid, bumpy_sphere, icosphere, shared_mesh, two_spheres
 
-from core.collapse import edge_cost, simplify, simplify_reference
+from core.collapse import edge_cost, importance, simplify, simplify_reference
+from core.errors import MeshValidationError, SettingError
 from core.intake import prepare_mesh, read_mesh
 
 
@@ -43,6 +44,29 @@ def _reference_cost(positions, faces, u, v):
 
     lam = sum(min(1.0 - normal(t) @ normal(f) for f in shared) for t in rest)
     return np.linalg.norm(positions[v] - positions[u]) * lam
+
+
+def test_importance_is_eq_1_and_cost_eq_2():
+    # λ_u of the fan of ``test_cost_by_hand``: two faces off the edge, each 1 − 1/√2 from the
+    # nearest edge face; the cost is ‖v − u‖ (λ_u + α).
+    u, v, a, b, c = [0, 0, 0], [2, 0, 0], [0, 1, 0], [0, -1, 0], [-1, 0, 1]
+    positions = np.array([u, v, a, b, c], dtype=float)
+    faces = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [0, 4, 3]])
+    lam = importance(0, 1, positions, faces, np.arange(4))
+    assert lam == pytest.approx(2.0 - np.sqrt(2.0), abs=1e-15)
+    assert edge_cost(0, 1, positions, faces, np.arange(4), 0.5) == 2.0 * (lam + 0.5)
+
+
+def test_bad_arguments_are_typed_errors():
+    vertices, faces = _clean(bumpy_sphere(1))
+    with pytest.raises(SettingError, match="at least 1"):
+        simplify(vertices, faces, 0)
+    with pytest.raises(SettingError, match="length_weight"):
+        simplify(vertices, faces, 10, length_weight=-1.0)
+    with pytest.raises(MeshValidationError, match="triangles"):
+        simplify(vertices, faces[:, :2], 10)
+    with pytest.raises(SettingError):
+        simplify_reference(vertices, faces, 0)
 
 
 def test_cost_matches_numpy_definition_on_every_directed_edge():

@@ -13,6 +13,8 @@ from conftest import bumpy_grid, bumpy_sphere
 
 import core.solver.gauss_newton as gauss_newton_module
 from core import collapse
+from core.collapse import fast as twin
+from core.collapse import rules
 from core.intake import prepare_mesh
 from core.skin import (
     _blend_normals_parallel,
@@ -31,7 +33,7 @@ def _clean(mesh: pv.PolyData):
 
 def star_disk(spokes: int = 40, rings: int = 3, seed: int = 2) -> pv.PolyData:
     """An open, bumpy disk whose centre has ``spokes`` faces: the fast path's marker arrays
-    (rings larger than ``collapse._SMALL_RING``) are used from the first collapse on."""
+    (rings larger than ``twin._SMALL_RING``) are used from the first collapse on."""
     rng = np.random.default_rng(seed)
     points = [[0.0, 0.0, 0.0]]
     for r in range(1, rings + 1):
@@ -61,27 +63,26 @@ MESHES = {
 def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length_weight):
     vertices, faces = _clean(MESHES[name]())
     sequence = collapse.simplify(vertices, faces, 12, length_weight=length_weight).sequence
-    plain = collapse._CollapseState(vertices, faces)
-    fast = collapse._CollapseState(vertices, faces)
-    corners, normals, vtab = collapse._fast_tables(
+    plain = rules._CollapseState(vertices, faces)
+    fast = rules._CollapseState(vertices, faces)
+    corners, normals, vtab = twin._fast_tables(
         fast.positions, fast.faces, fast.head, fast.next_corner
     )
-    work = collapse._work_table(len(vertices), len(faces))
+    work = twin._work_table(len(vertices), len(faces))
     costs = np.empty(work.shape[1])
     checkpoints = set(np.linspace(0, len(sequence), 5).astype(int).tolist())
     for step, (u, v) in enumerate([*sequence.tolist(), (-1, -1)]):
         if step in checkpoints:
             for w in np.flatnonzero(plain.vertex_alive):
                 expected = plain.best_edge(int(w), length_weight)
-                got = collapse._best_edge_fast(
+                got = twin._best_edge_fast(
                     int(w), fast.positions, normals, corners, vtab, work, costs, length_weight
                 )
                 assert got[1] == expected[1] and (got[0] == expected[0] or got[1] < 0), (step, w)
         if u < 0:
             break
         plain.collapse(u, v)
-        collapse._collapse_fast(u, v, fast.positions, normals, corners, vtab, work,
-                                fast.face_alive)  # fmt: skip
+        twin._collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive)
     np.testing.assert_array_equal(corners[fast.face_alive, :3], plain.faces[plain.face_alive])
 
 

@@ -1,0 +1,387 @@
+"""The fast twin of ``core.collapse.rules``: the same rules on flat tables (what ``simplify`` runs).
+
+Kept as a twin on purpose: ``rules`` states the paper's rules plainly and ``simplify_reference``
+drives them; this module computes exactly the same thing — the same floating-point operations in
+the same order — much faster. The tests (``tests/test_collapse.py``, ``tests/test_fast_paths.py``)
+compare the two implementations, so neither may be folded into the other.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from core.collapse.rules import INVALID, MIN_NORMAL_COS2
+
+# ----------------------------------------------------------------------------------------------
+# The same rules, fast (what ``simplify`` runs). ``rules.best_edge`` states the rules plainly and
+# ``simplify_reference`` drives it; the code below computes exactly the same thing — the same
+# floating-point operations in the same order, so the same costs bit for bit and the same
+# validity answers — but
+#
+# - every face's unit normal is kept in ``normals`` (recomputed only when a face is
+#   re-attached) and every vertex's face count in ``vtab[:, _N_FACES]``;
+# - nothing is allocated per call, and few arrays are passed: each array argument of a numba
+#   function costs two atomic reference-count updates per call, which dominated the first
+#   version. So the state lives in a handful of tables — ``corners`` (a face's three vertices and
+#   the next corner of each of its corners' vertex lists), ``vtab`` (per-vertex rows), ``work``
+#   (scratch rows) and one heap array — and the hot loops are written out in place;
+# - small rings are searched linearly in scratch, large ones (a star vertex on a flat region can
+#   gather hundreds of faces) with per-vertex marker rows, so a ring costs O(valence);
+# - all candidate costs are computed first and validity is tested cheapest first, stopping at the
+#   first valid one (the plain loop's result is the cheapest valid (cost, v) with a finite cost
+#   too; when a cost is NaN, where the plain loop's order matters, the plain order is used);
+# - the cheap validity rules (face counts, orientation) go before the link condition (the rules
+#   are a conjunction without side effects, so their order does not change the answer).
+#
+# Every vertex's corner list only ever holds corners of alive faces (a collapse deletes the faces
+# of the edge and relinks all three of their vertices' lists), so the fast path does not test
+# ``face_alive`` while walking a list.
+# ----------------------------------------------------------------------------------------------
+
+# Rings gathered from at most this many face corners are searched linearly, larger ones marked.
+_SMALL_RING = 24
+# Columns of ``vtab`` (one row per vertex) and rows of ``work`` (scratch).
+_HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS, _CHANGED, _COMPUTED = range(8)
+_FU, _OTHER, _RING, _EDGE_FACES, _FV, _RING_V, _SHARED, _AFFECTED, _OPPOSITE, _TAGS = range(10)
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _store_unit_normal(positions, corners, f, normals):
+    """normals[f] = _unit_normal(positions, faces, f), with the same operations (and, like
+    that array division, NaN or inf rather than an exception for a degenerate face)."""
+    i0 = corners[f, 0]
+    i1 = corners[f, 1]
+    i2 = corners[f, 2]
+    a0 = positions[i1, 0] - positions[i0, 0]
+    a1 = positions[i1, 1] - positions[i0, 1]
+    a2 = positions[i1, 2] - positions[i0, 2]
+    b0 = positions[i2, 0] - positions[i0, 0]
+    b1 = positions[i2, 1] - positions[i0, 1]
+    b2 = positions[i2, 2] - positions[i0, 2]
+    n0 = a1 * b2 - a2 * b1
+    n1 = a2 * b0 - a0 * b2
+    n2 = a0 * b1 - a1 * b0
+    length = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    normals[f, 0] = n0 / length
+    normals[f, 1] = n1 / length
+    normals[f, 2] = n2 / length
+
+
+@nb.njit(cache=True)
+def _fast_tables(positions, faces, head, next_corner):
+    """(corners, normals, vtab) for the fast path from the plain state."""
+    n = len(positions)
+    n_faces = len(faces)
+    corners = np.empty((n_faces, 6), np.int64)
+    normals = np.empty((n_faces, 3))
+    vtab = np.zeros((n, 8), np.int64)
+    for f in range(n_faces):
+        for k in range(3):
+            corners[f, k] = faces[f, k]
+            corners[f, 3 + k] = next_corner[3 * f + k]
+            vtab[faces[f, k], _N_FACES] += 1
+        _store_unit_normal(positions, corners, f, normals)
+    for v in range(n):
+        vtab[v, _HEAD] = head[v]
+    return corners, normals, vtab
+
+
+def _work_table(n_vertices: int, n_faces: int) -> np.ndarray:
+    """Scratch rows; only their first few entries are touched (except for star vertices)."""
+    work = np.empty((10, 2 * max(n_vertices, n_faces) + 2), np.int64)
+    work[_TAGS, :2] = 0
+    return work
+
+
+@nb.njit(cache=True)
+def _next(corners, c):
+    return corners[c // 3, 3 + c % 3]
+
+
+@nb.njit(cache=True)
+def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
+    """``rules.is_valid(u, v, ...)`` for v = ring slot j of the ring that ``_best_edge_fast``
+    gathered."""
+    v = work[_RING, j]
+    n_shared = 0
+    for i in range(nu):
+        if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+            n_shared += 1
+            # The vertex opposite the edge must keep a face once this one is gone.
+            f = work[_FU, i]
+            w = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
+            if vtab[w, _N_FACES] <= 1:
+                return False
+    if n_shared == nu and vtab[v, _N_FACES] == n_shared:
+        return False
+    # Orientation of every re-attached face (the arithmetic of ``_area_vector``).
+    for i in range(nu):
+        if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+            continue
+        f = work[_FU, i]
+        f0 = corners[f, 0]
+        f1 = corners[f, 1]
+        f2 = corners[f, 2]
+        g0 = v if f0 == u else f0
+        g1 = v if f1 == u else f1
+        g2 = v if f2 == u else f2
+        a0 = positions[f1, 0] - positions[f0, 0]
+        a1 = positions[f1, 1] - positions[f0, 1]
+        a2 = positions[f1, 2] - positions[f0, 2]
+        b0 = positions[f2, 0] - positions[f0, 0]
+        b1 = positions[f2, 1] - positions[f0, 1]
+        b2 = positions[f2, 2] - positions[f0, 2]
+        o0 = a1 * b2 - a2 * b1
+        o1 = a2 * b0 - a0 * b2
+        o2 = a0 * b1 - a1 * b0
+        a0 = positions[g1, 0] - positions[g0, 0]
+        a1 = positions[g1, 1] - positions[g0, 1]
+        a2 = positions[g1, 2] - positions[g0, 2]
+        b0 = positions[g2, 0] - positions[g0, 0]
+        b1 = positions[g2, 1] - positions[g0, 1]
+        b2 = positions[g2, 2] - positions[g0, 2]
+        n0 = a1 * b2 - a2 * b1
+        n1 = a2 * b0 - a0 * b2
+        n2 = a0 * b1 - a1 * b0
+        dot = o0 * n0 + o1 * n1 + o2 * n2
+        old_len2 = o0 * o0 + o1 * o1 + o2 * o2
+        new_len2 = n0 * n0 + n1 * n1 + n2 * n2
+        if dot <= 0.0 or dot * dot < MIN_NORMAL_COS2 * old_len2 * new_len2:
+            return False
+    # Faces and ring of v (marked when large).
+    nv = 0
+    c = vtab[v, _HEAD]
+    while c >= 0:
+        work[_FV, nv] = c // 3
+        nv += 1
+        c = _next(corners, c)
+    large = 2 * nv > _SMALL_RING
+    if large:
+        work[_TAGS, 1] += 1
+    tag = work[_TAGS, 1]
+    m_v = 0
+    for i in range(nv):
+        g = work[_FV, i]
+        for k in range(3):
+            w = corners[g, k]
+            if w == v:
+                continue
+            if large:
+                if vtab[w, _MARK_V] != tag:
+                    vtab[w, _MARK_V] = tag
+                    work[_RING_V, m_v] = w
+                    m_v += 1
+            else:
+                s = 0
+                while s < m_v and work[_RING_V, s] != w:
+                    s += 1
+                if s == m_v:
+                    work[_RING_V, m_v] = w
+                    m_v += 1
+    # Link condition: common neighbours == opposite vertices (one per shared face).
+    common = 0
+    for k in range(m):
+        if k != j and _in_ring_v(work[_RING, k], vtab, work, m_v, large, tag):
+            common += 1
+    if common != n_shared:
+        return False
+    # The re-attached face (v, a, b) must not exist already.
+    for i in range(nu):
+        a = work[_OTHER, 2 * i]
+        b = work[_OTHER, 2 * i + 1]
+        if a == j or b == j or b < 0:
+            continue
+        a = work[_RING, a]
+        b = work[_RING, b]
+        if _in_ring_v(a, vtab, work, m_v, large, tag) and _in_ring_v(
+            b, vtab, work, m_v, large, tag
+        ):
+            for k in range(nv):
+                g = work[_FV, k]
+                has_a = corners[g, 0] == a or corners[g, 1] == a or corners[g, 2] == a
+                has_b = corners[g, 0] == b or corners[g, 1] == b or corners[g, 2] == b
+                if has_a and has_b:
+                    return False
+    return True
+
+
+@nb.njit(cache=True, inline="always")
+def _in_ring_v(w, vtab, work, m_v, large, tag):
+    if large:
+        return vtab[w, _MARK_V] == tag
+    for s in range(m_v):
+        if work[_RING_V, s] == w:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
+    """``best_edge(u, ...)``: the same (cost, v), from the tables."""
+    # Faces of u, in list order.
+    nu = 0
+    c = vtab[u, _HEAD]
+    while c >= 0:
+        work[_FU, nu] = c // 3
+        nu += 1
+        c = _next(corners, c)
+    if nu == 0:
+        return INVALID, -1
+    # Ring of u in first-seen order (as ``_ring``), edge-face counts, and for face i the ring
+    # slots of its two other corners in work[_OTHER, 2i], work[_OTHER, 2i + 1].
+    m = 0
+    large = 2 * nu > _SMALL_RING
+    if large:
+        work[_TAGS, 0] += 1
+    tag = work[_TAGS, 0]
+    for i in range(nu):
+        f = work[_FU, i]
+        work[_OTHER, 2 * i + 1] = -1
+        o = 0
+        for k in range(3):
+            w = corners[f, k]
+            if w == u:
+                continue
+            if large:
+                if vtab[w, _MARK] == tag:
+                    s = vtab[w, _SLOT]
+                else:
+                    vtab[w, _MARK] = tag
+                    vtab[w, _SLOT] = m
+                    s = m
+            else:
+                s = 0
+                while s < m and work[_RING, s] != w:
+                    s += 1
+            if s == m:
+                work[_RING, m] = w
+                work[_EDGE_FACES, m] = 1
+                m += 1
+            else:
+                work[_EDGE_FACES, s] += 1
+            if o < 2:
+                work[_OTHER, 2 * i + o] = s
+            o += 1
+    on_boundary = False
+    for j in range(m):
+        if work[_EDGE_FACES, j] == 1:
+            on_boundary = True
+    # Every candidate's cost (``edge_cost``'s operations, normals from the cache).
+    has_nan = False
+    for j in range(m):
+        if on_boundary and work[_EDGE_FACES, j] != 1:
+            costs[j] = INVALID  # skipped, as in ``best_edge``
+            continue
+        v = work[_RING, j]
+        n_shared = 0
+        for i in range(nu):
+            if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+                work[_SHARED, n_shared] = work[_FU, i]
+                n_shared += 1
+        importance = 0.0
+        for i in range(nu):
+            if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+                continue
+            t = work[_FU, i]
+            t0 = normals[t, 0]
+            t1 = normals[t, 1]
+            t2 = normals[t, 2]
+            smallest = np.inf
+            for k in range(n_shared):
+                s = work[_SHARED, k]
+                d = 1.0 - (t0 * normals[s, 0] + t1 * normals[s, 1] + t2 * normals[s, 2])
+                if d < smallest:
+                    smallest = d
+            importance += smallest
+        d0 = positions[v, 0] - positions[u, 0]
+        d1 = positions[v, 1] - positions[u, 1]
+        d2 = positions[v, 2] - positions[u, 2]
+        costs[j] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * (importance + length_weight)
+        if np.isnan(costs[j]):
+            has_nan = True
+    if not has_nan:
+        # Cheapest (cost, v) first; the first valid one is ``best_edge``'s answer.
+        while True:
+            best_j = -1
+            for j in range(m):
+                if costs[j] < INVALID and (
+                    best_j < 0
+                    or costs[j] < costs[best_j]
+                    or (costs[j] == costs[best_j] and work[_RING, j] < work[_RING, best_j])
+                ):
+                    best_j = j
+            if best_j < 0:
+                return INVALID, -1
+            if _is_valid_fast(u, best_j, positions, corners, vtab, work, nu, m):
+                return costs[best_j], work[_RING, best_j]
+            costs[best_j] = INVALID
+    # A NaN cost: ``best_edge``'s own loop, in ring order.
+    best_cost = INVALID
+    best_v = -1
+    for j in range(m):
+        v = work[_RING, j]
+        if on_boundary and work[_EDGE_FACES, j] != 1:
+            continue
+        cost = costs[j]
+        if cost > best_cost or (cost == best_cost and v > best_v):
+            continue
+        if _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
+            best_cost = cost
+            best_v = v
+    return best_cost, best_v
+
+
+@nb.njit(cache=True)
+def _relink_fast(v, extra_head, corners, vtab, face_alive):
+    """``_relink`` on the fast tables."""
+    new_head = -1
+    tail = -1
+    for start in (vtab[v, _HEAD], extra_head):
+        c = start
+        while c >= 0:
+            following = _next(corners, c)
+            if face_alive[c // 3]:
+                if tail < 0:
+                    new_head = c
+                else:
+                    corners[tail // 3, 3 + tail % 3] = c
+                tail = c
+            c = following
+    if tail >= 0:
+        corners[tail // 3, 3 + tail % 3] = -1
+    vtab[v, _HEAD] = new_head
+
+
+@nb.njit(cache=True)
+def _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
+    """``collapse_edge(u, v, ...)`` on the fast tables, keeping normals and face counts."""
+    nu = 0
+    c = vtab[u, _HEAD]
+    while c >= 0:
+        work[_FU, nu] = c // 3
+        nu += 1
+        c = _next(corners, c)
+    for i in range(nu):
+        f = work[_FU, i]
+        if corners[f, 0] == v or corners[f, 1] == v or corners[f, 2] == v:
+            face_alive[f] = False
+            for k in range(3):
+                vtab[corners[f, k], _N_FACES] -= 1
+    n_opposite = 0
+    for i in range(nu):
+        f = work[_FU, i]
+        if face_alive[f]:
+            for k in range(3):
+                if corners[f, k] == u:
+                    corners[f, k] = v
+            _store_unit_normal(positions, corners, f, normals)
+            vtab[v, _N_FACES] += 1
+        else:
+            work[_OPPOSITE, n_opposite] = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
+            n_opposite += 1
+    vtab[u, _N_FACES] = 0
+    _relink_fast(v, vtab[u, _HEAD], corners, vtab, face_alive)
+    vtab[u, _HEAD] = -1
+    for i in range(n_opposite):
+        _relink_fast(work[_OPPOSITE, i], -1, corners, vtab, face_alive)

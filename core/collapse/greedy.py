@@ -1,0 +1,184 @@
+"""The greedy loop of the paper, in O(n log n): ``simplify``.
+
+Every vertex's best edge sits in an indexed heap (``heap``); after a collapse only v and its ring
+are re-evaluated (``fast``), which gives the same sequence as the brute force
+``rules.simplify_reference``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numba as nb
+import numpy as np
+
+from core.collapse.fast import (
+    _AFFECTED,
+    _CHANGED,
+    _COMPUTED,
+    _HEAD,
+    _MARK,
+    _N_FACES,
+    _POS,
+    _SMALL_RING,
+    _TAGS,
+    _best_edge_fast,
+    _collapse_fast,
+    _fast_tables,
+    _next,
+    _work_table,
+)
+from core.collapse.heap import _heap_set, _sift_down
+from core.collapse.rules import INVALID, KeyPoints, _CollapseState, check_arguments
+from core.errors import SettingError
+
+
+@nb.njit(cache=True)
+def _initial_heap(positions, normals, corners, vtab, work, costs, length_weight):
+    n = len(positions)
+    heap = np.empty((max(n, 1), 3))
+    size = 0
+    for u in range(n):
+        c, v = _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
+        vtab[u, _POS] = -1
+        if v >= 0:
+            heap[size, 0] = c
+            heap[size, 1] = u
+            heap[size, 2] = v
+            vtab[u, _POS] = size
+            size += 1
+    for i in range((size - 2) // 4, -1, -1):
+        _sift_down(heap, vtab, i, size)
+    return heap, size
+
+
+@nb.njit(cache=True)
+def _run_collapses(
+    positions, normals, corners, vtab, work, costs, face_alive, vertex_alive,
+    heap, heap_size, n_alive, target, max_steps, sequence, n_done, length_weight,
+):  # fmt: skip
+    """Up to ``max_steps`` greedy collapses; returns the heap size and counters."""
+    steps = 0
+    while n_alive > target and heap_size > 0 and steps < max_steps:
+        u = int(heap[0, 1])
+        v = int(heap[0, 2])
+        # A collapse next door (an opposite vertex losing a face, a neighbour's new link) can
+        # make an entry invalid without touching u; re-check, and re-queue u's true best edge
+        # when it changed. best_edge(u) reads only the faces of u and of its neighbours, so
+        # when none of them changed since u's entry was computed, the re-check would give the
+        # entry back and is skipped.
+        computed = vtab[u, _COMPUTED]
+        stale = vtab[u, _CHANGED] > computed
+        c = vtab[u, _HEAD]
+        while c >= 0 and not stale:
+            f = c // 3
+            for k in range(3):
+                if vtab[corners[f, k], _CHANGED] > computed:
+                    stale = True
+            c = _next(corners, c)
+        if stale:
+            c, b = _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
+            vtab[u, _COMPUTED] = n_done
+            if b != v or c != heap[0, 0]:
+                heap_size = _heap_set(heap, vtab, heap_size, u, c, b)
+                continue
+        heap_size = _heap_set(heap, vtab, heap_size, u, INVALID, -1)
+        _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
+        vertex_alive[u] = False
+        sequence[n_done, 0] = u
+        sequence[n_done, 1] = v
+        n_done += 1
+        n_alive -= 1
+        steps += 1
+        # v and its ring, in the order of ``_ring``: every vertex whose best edge may change.
+        n_affected = 1
+        work[_AFFECTED, 0] = v
+        large = 2 * vtab[v, _N_FACES] > _SMALL_RING
+        if large:
+            work[_TAGS, 0] += 1
+        tag = work[_TAGS, 0]
+        c = vtab[v, _HEAD]
+        while c >= 0:
+            f = c // 3
+            for k in range(3):
+                w = corners[f, k]
+                if w == v:
+                    continue
+                if large:
+                    seen = vtab[w, _MARK] == tag
+                    vtab[w, _MARK] = tag
+                else:
+                    seen = False
+                    for i in range(1, n_affected):
+                        if work[_AFFECTED, i] == w:
+                            seen = True
+                            break
+                if not seen:
+                    work[_AFFECTED, n_affected] = w
+                    n_affected += 1
+            c = _next(corners, c)
+        # Their faces changed (v, u's old neighbours, the opposite vertices are all here).
+        for i in range(n_affected):
+            vtab[work[_AFFECTED, i], _CHANGED] = n_done
+        for i in range(n_affected):
+            a = work[_AFFECTED, i]
+            c, b = _best_edge_fast(a, positions, normals, corners, vtab, work, costs, length_weight)
+            vtab[a, _COMPUTED] = n_done
+            heap_size = _heap_set(heap, vtab, heap_size, a, c, b)
+    return heap_size, n_alive, n_done
+
+
+def simplify(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    target: int = 200,
+    progress: Callable[[float], bool | None] | None = None,
+    length_weight: float = 0.0,
+) -> KeyPoints:
+    """Collapse directed edges, cheapest first (Eq. 1–2), until ``target`` vertices remain.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+        Vertex positions of a clean triangle mesh (``core.intake.TriMesh.vertices``).
+    faces : (f, 3) int
+        Triangles; every vertex should be used by one.
+    target : int
+        Number of key points to keep (the paper uses 200).
+    progress : callable, optional
+        Called with the fraction done (0..1) every few thousand collapses; returning True
+        cancels (``InterruptedError`` is raised).
+    length_weight : float
+        α in C(u → v) = ‖v − u‖ (λ_u + α). 0 (default) is the paper's cost exactly. On flat,
+        CAD-like parts λ_u is exactly 0 for most edges, every cost ties, and the paper's order
+        degenerates to vertex-id order, which heaps the key points in one corner; a small α
+        (``core.deformer.DEFAULT_LENGTH_WEIGHT``) makes such ties go to the shortest edge, so
+        collapses spread evenly, while barely changing the order elsewhere.
+
+    Returns
+    -------
+    KeyPoints
+    """
+    check_arguments(vertices, faces, target)
+    length_weight = float(length_weight)
+    if not length_weight >= 0.0:
+        raise SettingError(f"length_weight must be a non-negative number, not {length_weight}.")
+    state = _CollapseState(vertices, faces)
+    n_alive = int(state.vertex_alive.sum())
+    corners, normals, vtab = _fast_tables(state.positions, state.faces, state.head,
+                                          state.next_corner)  # fmt: skip
+    work = _work_table(len(state.positions), len(state.faces))
+    costs = np.empty(work.shape[1])
+    tables = (state.positions, normals, corners, vtab, work, costs)
+    heap, heap_size = _initial_heap(*tables, length_weight)
+    total = max(n_alive - target, 1)
+    chunk = 20000 if progress is not None else np.iinfo(np.int64).max
+    while n_alive > target and heap_size > 0:
+        heap_size, n_alive, state.n_done = _run_collapses(
+            *tables, state.face_alive, state.vertex_alive, heap, heap_size, n_alive, target,
+            chunk, state.sequence, state.n_done, length_weight,
+        )  # fmt: skip
+        if progress is not None and progress(min(state.n_done / total, 1.0)):
+            raise InterruptedError("simplification cancelled")
+    state.faces[:] = corners[:, :3]
+    return state.result(target)

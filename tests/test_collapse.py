@@ -25,6 +25,10 @@ def test_cost_by_hand():
     faces = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [0, 4, 3]])
     cost = edge_cost(0, 1, positions, faces, np.arange(4))
     assert cost == pytest.approx(2.0 - np.sqrt(2.0), abs=1e-15)
+    # Eq. 1 alone, and Eq. 2 with α: ‖v − u‖ (λ_u + α).
+    lam = importance(0, 1, positions, faces, np.arange(4))
+    assert lam == pytest.approx(2.0 - np.sqrt(2.0), abs=1e-15)
+    assert edge_cost(0, 1, positions, faces, np.arange(4), 0.5) == lam + 0.5
     # Doubling the edge length doubles the cost; a flat fan costs nothing.
     positions[1] = [2, 0, 0]
     assert edge_cost(0, 1, positions, faces, np.arange(4)) == pytest.approx(2 * (2 - np.sqrt(2)))
@@ -44,17 +48,6 @@ def _reference_cost(positions, faces, u, v):
 
     lam = sum(min(1.0 - normal(t) @ normal(f) for f in shared) for t in rest)
     return np.linalg.norm(positions[v] - positions[u]) * lam
-
-
-def test_importance_is_eq_1_and_cost_eq_2():
-    # λ_u of the fan of ``test_cost_by_hand``: two faces off the edge, each 1 − 1/√2 from the
-    # nearest edge face; the cost is ‖v − u‖ (λ_u + α).
-    u, v, a, b, c = [0, 0, 0], [2, 0, 0], [0, 1, 0], [0, -1, 0], [-1, 0, 1]
-    positions = np.array([u, v, a, b, c], dtype=float)
-    faces = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [0, 4, 3]])
-    lam = importance(0, 1, positions, faces, np.arange(4))
-    assert lam == pytest.approx(2.0 - np.sqrt(2.0), abs=1e-15)
-    assert edge_cost(0, 1, positions, faces, np.arange(4), 0.5) == 2.0 * (lam + 0.5)
 
 
 def test_bad_arguments_are_typed_errors():

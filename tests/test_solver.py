@@ -143,12 +143,18 @@ def test_energy_never_increases_and_constraints_are_exact():
     assert np.all(np.isfinite(x))
 
 
-def test_paper_stopping_rule_is_available():
+def _sphere_problem(fixed, moved, offset):
+    """A 30-node graph of a bumpy sphere, ``fixed`` nodes held, node ``moved`` sent by offset."""
     positions, edges, scale = _graph(bumpy_sphere(2), 30)
     solver = GraphSolver(positions, edges, scale=scale)
     x0, mask = solver.apply_constraints(
-        identity_transforms(30), [0, 1], [10], positions[[10]] + 0.3
+        identity_transforms(30), fixed, [moved], positions[[moved]] + offset
     )
+    return solver, x0, mask
+
+
+def test_paper_stopping_rule_is_available():
+    solver, x0, mask = _sphere_problem([0, 1], 10, 0.3)
     _, any_stats = solver.solve(x0, mask, stop_when="any")
     _, all_stats = solver.solve(x0, mask, stop_when="all")
     assert any_stats.stop_reason in ("energy", "step", "gradient")
@@ -176,11 +182,7 @@ def test_unconstrained_component_stays_put_and_nothing_is_nan():
 
 
 def test_warm_start_at_the_solution_stops_at_once():
-    positions, edges, scale = _graph(bumpy_sphere(2), 30)
-    solver = GraphSolver(positions, edges, scale=scale)
-    x0, mask = solver.apply_constraints(
-        identity_transforms(30), [0, 5], [12], positions[[12]] + 0.2
-    )
+    solver, x0, mask = _sphere_problem([0, 5], 12, 0.2)
     x, _ = solver.solve(x0, mask, max_iterations=200)
     again, stats = solver.solve(x, mask)
     assert stats.iterations <= 1

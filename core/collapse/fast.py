@@ -46,22 +46,39 @@ _HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS, _CHANGED, _COMPUTED = range(8)
 _FU, _OTHER, _RING, _EDGE_FACES, _FV, _RING_V, _SHARED, _AFFECTED, _OPPOSITE, _TAGS = range(10)
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _store_unit_normal(positions, corners, f, normals):
-    """normals[f] = _unit_normal(positions, faces, f), with the same operations (and, like
-    that array division, NaN or inf rather than an exception for a degenerate face)."""
-    i0 = corners[f, 0]
-    i1 = corners[f, 1]
-    i2 = corners[f, 2]
+@nb.njit(cache=True, inline="always")
+def _find(work, row, count, w):
+    """The slot of w in work[row, :count] (a small ring), or count when it is not there."""
+    s = 0
+    while s < count and work[row, s] != w:
+        s += 1
+    return s
+
+
+@nb.njit(cache=True, inline="always")
+def _on_edge(work, i, j):
+    """Whether face i of u (``work[_FU, i]``) holds the edge from u to ring slot j."""
+    return work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j
+
+
+@nb.njit(cache=True, inline="always")
+def _area(positions, i0, i1, i2):
+    """Twice the area vector of the triangle (i0, i1, i2): ``rules._area_vector``'s arithmetic,
+    as three numbers (no array is allocated)."""
     a0 = positions[i1, 0] - positions[i0, 0]
     a1 = positions[i1, 1] - positions[i0, 1]
     a2 = positions[i1, 2] - positions[i0, 2]
     b0 = positions[i2, 0] - positions[i0, 0]
     b1 = positions[i2, 1] - positions[i0, 1]
     b2 = positions[i2, 2] - positions[i0, 2]
-    n0 = a1 * b2 - a2 * b1
-    n1 = a2 * b0 - a0 * b2
-    n2 = a0 * b1 - a1 * b0
+    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _store_unit_normal(positions, corners, f, normals):
+    """normals[f] = _unit_normal(positions, faces, f), with the same operations (and, like
+    that array division, NaN or inf rather than an exception for a degenerate face)."""
+    n0, n1, n2 = _area(positions, corners[f, 0], corners[f, 1], corners[f, 2])
     length = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     normals[f, 0] = n0 / length
     normals[f, 1] = n1 / length
@@ -99,6 +116,18 @@ def _next(corners, c):
     return corners[c // 3, 3 + c % 3]
 
 
+@nb.njit(cache=True, inline="always")
+def _gather_faces(u, corners, vtab, work, row):
+    """The faces of u, in list order, into work[row, :count]; returns the count."""
+    count = 0
+    c = vtab[u, _HEAD]
+    while c >= 0:
+        work[row, count] = c // 3
+        count += 1
+        c = _next(corners, c)
+    return count
+
+
 @nb.njit(cache=True)
 def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
     """``rules.is_valid(u, v, ...)`` for v = ring slot j of the ring that ``_best_edge_fast``
@@ -106,7 +135,7 @@ def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
     v = work[_RING, j]
     n_shared = 0
     for i in range(nu):
-        if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+        if _on_edge(work, i, j):
             n_shared += 1
             # The vertex opposite the edge must keep a face once this one is gone.
             f = work[_FU, i]
@@ -117,45 +146,22 @@ def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
         return False
     # Orientation of every re-attached face (the arithmetic of ``_area_vector``).
     for i in range(nu):
-        if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+        if _on_edge(work, i, j):
             continue
         f = work[_FU, i]
-        f0 = corners[f, 0]
-        f1 = corners[f, 1]
-        f2 = corners[f, 2]
+        f0, f1, f2 = corners[f, 0], corners[f, 1], corners[f, 2]
         g0 = v if f0 == u else f0
         g1 = v if f1 == u else f1
         g2 = v if f2 == u else f2
-        a0 = positions[f1, 0] - positions[f0, 0]
-        a1 = positions[f1, 1] - positions[f0, 1]
-        a2 = positions[f1, 2] - positions[f0, 2]
-        b0 = positions[f2, 0] - positions[f0, 0]
-        b1 = positions[f2, 1] - positions[f0, 1]
-        b2 = positions[f2, 2] - positions[f0, 2]
-        o0 = a1 * b2 - a2 * b1
-        o1 = a2 * b0 - a0 * b2
-        o2 = a0 * b1 - a1 * b0
-        a0 = positions[g1, 0] - positions[g0, 0]
-        a1 = positions[g1, 1] - positions[g0, 1]
-        a2 = positions[g1, 2] - positions[g0, 2]
-        b0 = positions[g2, 0] - positions[g0, 0]
-        b1 = positions[g2, 1] - positions[g0, 1]
-        b2 = positions[g2, 2] - positions[g0, 2]
-        n0 = a1 * b2 - a2 * b1
-        n1 = a2 * b0 - a0 * b2
-        n2 = a0 * b1 - a1 * b0
+        o0, o1, o2 = _area(positions, f0, f1, f2)
+        n0, n1, n2 = _area(positions, g0, g1, g2)
         dot = o0 * n0 + o1 * n1 + o2 * n2
         old_len2 = o0 * o0 + o1 * o1 + o2 * o2
         new_len2 = n0 * n0 + n1 * n1 + n2 * n2
         if dot <= 0.0 or dot * dot < MIN_NORMAL_COS2 * old_len2 * new_len2:
             return False
     # Faces and ring of v (marked when large).
-    nv = 0
-    c = vtab[v, _HEAD]
-    while c >= 0:
-        work[_FV, nv] = c // 3
-        nv += 1
-        c = _next(corners, c)
+    nv = _gather_faces(v, corners, vtab, work, _FV)
     large = 2 * nv > _SMALL_RING
     if large:
         work[_TAGS, 1] += 1
@@ -173,10 +179,7 @@ def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
                     work[_RING_V, m_v] = w
                     m_v += 1
             else:
-                s = 0
-                while s < m_v and work[_RING_V, s] != w:
-                    s += 1
-                if s == m_v:
+                if _find(work, _RING_V, m_v, w) == m_v:
                     work[_RING_V, m_v] = w
                     m_v += 1
     # Link condition: common neighbours == opposite vertices (one per shared face).
@@ -220,12 +223,7 @@ def _in_ring_v(w, vtab, work, m_v, large, tag):
 def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
     """``best_edge(u, ...)``: the same (cost, v), from the tables."""
     # Faces of u, in list order.
-    nu = 0
-    c = vtab[u, _HEAD]
-    while c >= 0:
-        work[_FU, nu] = c // 3
-        nu += 1
-        c = _next(corners, c)
+    nu = _gather_faces(u, corners, vtab, work, _FU)
     if nu == 0:
         return INVALID, -1
     # Ring of u in first-seen order (as ``_ring``), edge-face counts, and for face i the ring
@@ -251,9 +249,7 @@ def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_we
                     vtab[w, _SLOT] = m
                     s = m
             else:
-                s = 0
-                while s < m and work[_RING, s] != w:
-                    s += 1
+                s = _find(work, _RING, m, w)
             if s == m:
                 work[_RING, m] = w
                 work[_EDGE_FACES, m] = 1
@@ -276,12 +272,12 @@ def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_we
         v = work[_RING, j]
         n_shared = 0
         for i in range(nu):
-            if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+            if _on_edge(work, i, j):
                 work[_SHARED, n_shared] = work[_FU, i]
                 n_shared += 1
         importance = 0.0
         for i in range(nu):
-            if work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j:
+            if _on_edge(work, i, j):
                 continue
             t = work[_FU, i]
             t0 = normals[t, 0]
@@ -316,7 +312,8 @@ def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_we
             if _is_valid_fast(u, best_j, positions, corners, vtab, work, nu, m):
                 return costs[best_j], work[_RING, best_j]
             costs[best_j] = INVALID
-    # A NaN cost: ``best_edge``'s own loop, in ring order.
+    # A NaN cost: ``best_edge``'s own loop, in ring order (a twin of ``rules.best_edge``'s loop on
+    # purpose: this module is the fast twin of ``rules``, see the module docstring).
     best_cost = INVALID
     best_v = -1
     for j in range(m):
@@ -334,7 +331,7 @@ def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_we
 
 @nb.njit(cache=True)
 def _relink_fast(v, extra_head, corners, vtab, face_alive):
-    """``_relink`` on the fast tables."""
+    """``rules._relink`` on the fast tables (a twin on purpose, see the module docstring)."""
     new_head = -1
     tail = -1
     for start in (vtab[v, _HEAD], extra_head):
@@ -356,12 +353,7 @@ def _relink_fast(v, extra_head, corners, vtab, face_alive):
 @nb.njit(cache=True)
 def _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
     """``collapse_edge(u, v, ...)`` on the fast tables, keeping normals and face counts."""
-    nu = 0
-    c = vtab[u, _HEAD]
-    while c >= 0:
-        work[_FU, nu] = c // 3
-        nu += 1
-        c = _next(corners, c)
+    nu = _gather_faces(u, corners, vtab, work, _FU)
     for i in range(nu):
         f = work[_FU, i]
         if corners[f, 0] == v or corners[f, 1] == v or corners[f, 2] == v:

@@ -21,6 +21,15 @@ def _key_less(c1, u1, c2, u2):
     return u1 < u2
 
 
+@nb.njit(cache=True, inline="always")
+def _put(heap, vtab, i, c, u, v):
+    """Row i := (c, u, v), and u's position i."""
+    heap[i, 0] = c
+    heap[i, 1] = u
+    heap[i, 2] = v
+    vtab[int(u), _POS] = i
+
+
 @nb.njit(cache=True)
 def _sift_down(heap, vtab, i, size):
     """Move row i down to its place (4-ary heap: children of i are 4i + 1 … 4i + 4)."""
@@ -37,14 +46,9 @@ def _sift_down(heap, vtab, i, size):
                 best = j
         if not _key_less(heap[best, 0], heap[best, 1], c, u):
             break
-        for k in range(3):
-            heap[i, k] = heap[best, k]
-        vtab[int(heap[i, 1]), _POS] = i
+        _put(heap, vtab, i, heap[best, 0], heap[best, 1], heap[best, 2])
         i = best
-    heap[i, 0] = c
-    heap[i, 1] = u
-    heap[i, 2] = v
-    vtab[int(u), _POS] = i
+    _put(heap, vtab, i, c, u, v)
 
 
 @nb.njit(cache=True)
@@ -56,14 +60,9 @@ def _sift_up(heap, vtab, i):
         parent = (i - 1) // 4
         if not _key_less(c, u, heap[parent, 0], heap[parent, 1]):
             break
-        for k in range(3):
-            heap[i, k] = heap[parent, k]
-        vtab[int(heap[i, 1]), _POS] = i
+        _put(heap, vtab, i, heap[parent, 0], heap[parent, 1], heap[parent, 2])
         i = parent
-    heap[i, 0] = c
-    heap[i, 1] = u
-    heap[i, 2] = v
-    vtab[int(u), _POS] = i
+    _put(heap, vtab, i, c, u, v)
 
 
 @nb.njit(cache=True)

@@ -168,7 +168,8 @@ class Deformer:
             self.skin = compute_skin(self.tri.points, self.rest_positions, self.k, weights)
         self.solver = GraphSolver(
             self.rest_positions, self.graph_edges, self.tri.bbox_diagonal,
-            SolverOptions(w_reg, w_rot, self.w_con, self.epsilon, self.max_iterations),
+            SolverOptions(w_reg=w_reg, w_rot=w_rot, w_con=self.w_con, epsilon=self.epsilon,
+                          max_iterations=self.max_iterations),
         )  # fmt: skip
         # Node index of every user point that is (welded onto) a key point, else -1.
         vertex_node = np.full(n_vertices, -1, dtype=np.int64)

@@ -21,7 +21,6 @@ import pyvista as pv
 
 from core.errors import ConstraintError
 from core.graph import DeformationGraph, build_graph
-from core.handles import soft_handles
 from core.intake import TriMesh, prepare_mesh
 from core.options import GraphOptions, SolverOptions, resolve_options
 from core.skin import Skin, blend_normals, blend_points
@@ -83,8 +82,7 @@ class Deformer:
         self.tri: TriMesh = prepare_mesh(mesh)
         self.graph: DeformationGraph = build_graph(self.tri, self.graph_options, progress)
         self.solver = GraphSolver(
-            self.rest_positions, self.graph_edges, scale=self.tri.bbox_diagonal,
-            w_reg=self.solver_options.w_reg, w_rot=self.solver_options.w_rot,
+            self.rest_positions, self.graph_edges, self.tri.bbox_diagonal, self.solver_options,
         )  # fmt: skip
         # Node index of every user point that is (welded onto) a key point, else -1.
         vertex_node = np.full(len(self.tri.vertices), -1, dtype=np.int64)
@@ -262,14 +260,9 @@ class Deformer:
         ids = np.array(sorted(self._soft), dtype=np.int64)
         if tuple(ids) != self._soft_key:
             self._soft_key = tuple(ids)
-            model = None
-            if len(ids):
-                scale = self.solver.scale
-                model = soft_handles(
-                    self.tri.points[ids] / scale, self.skin.node_ids[ids],
-                    self.skin.weights[ids], self.rest_positions / scale, self.n_nodes,
-                )  # fmt: skip
-            self.solver.set_soft_handles(model, self.solver_options.w_con)
+            self.solver.set_soft_handles(
+                self.tri.points[ids], self.skin.node_ids[ids], self.skin.weights[ids]
+            )
         if len(ids):
             self.solver.set_handle_targets(np.array([self._soft[v][0] for v in ids]))
 
@@ -289,12 +282,7 @@ class Deformer:
         x0, eliminated = self.solver.apply_constraints(self._x, fixed, moved, targets)
         if cold and not eliminated.all():
             x0 = self.solver.initial_guess(x0, eliminated)
-        self._x, solve_stats = self.solver.solve(
-            x0, eliminated, epsilon=self.solver_options.epsilon,
-            max_iterations=(
-                self.solver_options.max_iterations if max_iterations is None else max_iterations
-            ),
-        )  # fmt: skip
+        self._x, solve_stats = self.solver.solve(x0, eliminated, max_iterations)
         self._solved = True
         self.stats = DeformStats.from_solve(solve_stats)
         return self.stats

@@ -7,7 +7,8 @@ import pytest
 import pyvista as pv
 from conftest import bumpy_grid, bumpy_sphere, icosphere, shared_mesh, two_spheres
 
-from core.collapse import edge_cost, simplify, simplify_reference
+from core.collapse import edge_cost, importance, simplify, simplify_reference
+from core.errors import MeshValidationError, SettingError
 from core.intake import prepare_mesh, read_mesh
 
 
@@ -24,6 +25,10 @@ def test_cost_by_hand():
     faces = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [0, 4, 3]])
     cost = edge_cost(0, 1, positions, faces, np.arange(4))
     assert cost == pytest.approx(2.0 - np.sqrt(2.0), abs=1e-15)
+    # Eq. 1 alone, and Eq. 2 with α: ‖v − u‖ (λ_u + α).
+    lam = importance(0, 1, positions, faces, np.arange(4))
+    assert lam == pytest.approx(2.0 - np.sqrt(2.0), abs=1e-15)
+    assert edge_cost(0, 1, positions, faces, np.arange(4), 0.5) == lam + 0.5
     # Doubling the edge length doubles the cost; a flat fan costs nothing.
     positions[1] = [2, 0, 0]
     assert edge_cost(0, 1, positions, faces, np.arange(4)) == pytest.approx(2 * (2 - np.sqrt(2)))
@@ -43,6 +48,18 @@ def _reference_cost(positions, faces, u, v):
 
     lam = sum(min(1.0 - normal(t) @ normal(f) for f in shared) for t in rest)
     return np.linalg.norm(positions[v] - positions[u]) * lam
+
+
+def test_bad_arguments_are_typed_errors():
+    vertices, faces = _clean(bumpy_sphere(1))
+    with pytest.raises(SettingError, match="at least 1"):
+        simplify(vertices, faces, 0)
+    with pytest.raises(SettingError, match="length_weight"):
+        simplify(vertices, faces, 10, length_weight=-1.0)
+    with pytest.raises(MeshValidationError, match="triangles"):
+        simplify(vertices, faces[:, :2], 10)
+    with pytest.raises(SettingError):
+        simplify_reference(vertices, faces, 0)
 
 
 def test_cost_matches_numpy_definition_on_every_directed_edge():

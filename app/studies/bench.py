@@ -364,8 +364,7 @@ def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
     times["skin_s"] = graph.seconds["skin_s"]
     solver = SolverOptions()
     start = time.perf_counter()
-    GraphSolver(graph.rest_positions, graph.edges, scale=tri.bbox_diagonal,
-                w_reg=solver.w_reg, w_rot=solver.w_rot)  # fmt: skip
+    GraphSolver(graph.rest_positions, graph.edges, tri.bbox_diagonal, solver)
     times["solver_setup_s"] = time.perf_counter() - start
     return {
         "vertices": int(len(tri.vertices)),

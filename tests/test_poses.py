@@ -1,0 +1,107 @@
+"""Pose reconstruction (``app.studies.poses``, ``edgedeform compare --poses``)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import pyvista as pv
+from conftest import edgedeform
+
+from app.paths import shared_mesh
+
+
+def bent(points: np.ndarray, radius: float) -> np.ndarray:
+    """Bend a bar lying along +x about the z axis: the centre line y = 0 goes onto a circle of
+    the given radius, isometrically (arc length = x), every cross-section stays rigid."""
+    x, y, z = points.T
+    angle = x / radius
+    return np.column_stack(
+        [(radius - y) * np.sin(angle), radius - (radius - y) * np.cos(angle), z]
+    )
+
+
+@pytest.fixture(scope="module")
+def bar_poses(tmp_path_factory):
+    """A 4 × 0.5 × 0.5 bar (rest), a rigid motion of it and the bar bent by 90°, as PLY files."""
+    folder = tmp_path_factory.mktemp("poses")
+    bar = pv.Box(bounds=(0, 4, -0.25, 0.25, -0.25, 0.25), level=(24, 3, 3), quads=False)
+    bar = bar.clean().triangulate()
+    points = np.asarray(bar.points, dtype=float)
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    paths = [folder / "rest.ply", folder / "rigid.ply", folder / "bent.ply"]
+    for path, p in zip(paths, [points, points @ turn.T + [1.0, 2.0, 3.0],
+                               bent(points, 4.0 / (np.pi / 2))], strict=True):  # fmt: skip
+        pv.PolyData.from_regular_faces(p, bar.regular_faces).save(path)
+    return paths
+
+
+def test_pose_handles_are_a_farthest_point_sample():
+    from app.studies.poses import pose_handles
+
+    points = np.random.default_rng(3).random((300, 3))
+    chosen = pose_handles(points, 12, seed=5)
+    assert chosen[0] == np.random.default_rng(5).integers(300)
+    assert len(set(chosen.tolist())) == 12
+    for s in range(1, 12):  # brute force: each next one is farthest from those before
+        distance = np.linalg.norm(points[:, None] - points[chosen[:s]][None], axis=2).min(axis=1)
+        assert chosen[s] == int(np.argmax(distance))
+    assert not np.array_equal(pose_handles(points, 12, seed=6), chosen)
+
+
+def test_compare_poses_on_a_bent_bar(bar_poses):
+    from app.studies.poses import PoseVariant, compare_poses, markdown_table, text_table
+
+    summary = compare_poses(
+        bar_poses[0], bar_poses[1:], variants=[PoseVariant("defaults", {"nodes": 60})],
+        handles=12, arap_iterations=(100,), open3d=False, log=lambda _: None,
+    )  # fmt: skip
+    ours, rest, arap = summary["methods"]  # ours, the rest shape, libigl after 100 iterations
+    rigid, bend = 0, 1
+    # A rigid motion of the rest shape is reproduced exactly by both methods.
+    assert ours["poses"][rigid]["max"] < 1e-3
+    assert arap["poses"][rigid]["max"] < 1e-3
+    # Far from the rest shape, both get close to the analytic bend from 12 handles.
+    assert rest["poses"][bend]["mean"] > 0.15
+    assert ours["poses"][bend]["mean"] < 0.1 * rest["poses"][bend]["mean"]
+    assert arap["poses"][bend]["mean"] < 0.1 * rest["poses"][bend]["mean"]
+    for row in ours["poses"]:
+        assert row["stop_reason"] != "max-iterations"
+        assert row["p95"] <= row["max"]
+    assert "libigl ARAP, 100 iterations" in markdown_table(summary)
+    assert "ours: defaults" in text_table(summary)
+
+
+def test_compare_poses_command(bar_poses, tmp_path):
+    out = tmp_path / "poses.json"
+    result = edgedeform(
+        "compare", "--poses", *bar_poses[:2], "--handles", "8", "--variant", "nodes=40",
+        "--pose-arap-iterations", "10", "--no-open3d", "--json", out,
+        "--figures-dir", tmp_path / "fig", "--markdown", tmp_path / "Q.md",
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(out.read_text())
+    assert summary["handles"] == 8 and len(summary["handle_vertices"]) == 8
+    assert (tmp_path / "fig" / "pose-01.png").stat().st_size > 1000
+    assert "poses:begin" in (tmp_path / "Q.md").read_text()
+    other = tmp_path / "other.ply"
+    pv.Sphere().save(other)
+    refused = edgedeform("compare", "--poses", bar_poses[0], other)
+    assert refused.returncode == 2 and "does not have the rest mesh's points" in refused.stderr
+    bad = edgedeform("compare", "--poses", bar_poses[0], bar_poses[1], "--variant", "nodes=x")
+    assert bad.returncode == 2 and "edgedeform: error:" in bad.stderr
+
+
+@pytest.mark.realmesh
+def test_shared_horse_pose_against_libigl():
+    rest = shared_mesh("horse_deftransfer_reference_8431v.obj")
+    pose = shared_mesh("poses/horse_deftransfer_pose_01.obj")
+    if rest is None or pose is None:
+        pytest.skip("the shared horse poses are not there")
+    from app.studies.poses import compare_poses
+
+    summary = compare_poses(rest, [pose], arap_iterations=(10,), open3d=False, log=lambda _: None)
+    ours, rest_row, arap = summary["methods"]
+    assert ours["mean"] < 0.2 * rest_row["mean"]
+    assert ours["mean"] < 1.2 * arap["mean"]  # libigl ARAP after 10 iterations

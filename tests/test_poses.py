@@ -103,5 +103,7 @@ def test_shared_horse_pose_against_libigl():
 
     summary = compare_poses(rest, [pose], arap_iterations=(10,), open3d=False, log=lambda _: None)
     ours, rest_row, arap = summary["methods"]
+    # 32 soft handles far from rest: the solve stops on its tests, not at the limit (issue 12).
+    assert ours["poses"][0]["stop_reason"] == "converged"
     assert ours["mean"] < 0.2 * rest_row["mean"]
     assert ours["mean"] < 1.2 * arap["mean"]  # libigl ARAP after 10 iterations

@@ -72,6 +72,23 @@ def regularisation_jacobian(
     return jacobian, g.ravel()
 
 
+def step_scale(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Per unknown (12m,), what a unit step moves a point by, in the problem's length unit.
+
+    A step of T_i moves node i by itself (1); a step δ of an entry of R_i moves the points that
+    node i carries, at distance up to r_i = max_l ‖g_il‖ (its longest graph edge), by up to
+    |δ| r_i. So ``max |d ∘ step_scale|`` is a step's largest displacement — the step test in
+    length units, the same for a node with short edges (detail) and long ones.
+    """
+    m = len(positions)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    length = np.linalg.norm(positions[edges[:, 1]] - positions[edges[:, 0]], axis=1)
+    radius = np.zeros(m)
+    np.maximum.at(radius, edges[:, 0], length)
+    np.maximum.at(radius, edges[:, 1], length)
+    return np.column_stack([np.repeat(radius[:, None], 9, axis=1), np.ones((m, 3))]).ravel()
+
+
 def constraint_normal_equations(handles: SoftHandles, w_con: float) -> sp.csr_matrix:
     """E_con's constant part of JᵀJ: w_con J_conᵀ J_con (12m, 12m) for a handle set."""
     return w_con * (handles.jacobian.T @ handles.jacobian)

@@ -60,6 +60,7 @@ class Problem(Protocol):
 
     pattern: JtJPattern
     factorisation: Factorisation
+    step_scale: np.ndarray  # (n,) displacement per unit step of each unknown (the step test)
 
     def energy(self, x: np.ndarray) -> float: ...
     def gradient(self, x: np.ndarray) -> np.ndarray: ...
@@ -78,6 +79,13 @@ def stopping_test(
 
         |F_k − F_{k−1}| < ε (1 + F_k)               "energy"    (needs ``previous`` = F_{k−1})
         ‖d_k‖_∞          < ε^{1/2} (1 + ‖d_k‖_∞)     "step"      (needs ``step_size`` = ‖d_k‖_∞)
+
+    ``gauss_newton`` measures ‖d_k‖_∞ in displacement (``Problem.step_scale``: an R entry's step
+    times the node's longest edge), so a step that turns nodes without moving anything by more
+    than ε^{1/2} of the length unit counts as small. Measured on R entries themselves, cold
+    solves with many soft handles (issue 12: 32 handles on the horse poses) crept along a flat
+    valley of Gauss–Newton's linear convergence — energy settled to 1e-9, translations to 1e-6,
+    R entries still moving 1e-3 per step — until the iteration limit.
         ‖∇F‖_∞           < ε^{1/3} (1 + F_k)         "gradient"  (needs ``gradient_norm``)
 
     Returns why to stop, or None. ``stop_when="any"`` is the paper's rule: the first test that
@@ -217,7 +225,7 @@ def gauss_newton(
         x, energy = candidate, candidate_energy
         energies.append(energy)
         mu = max(mu / 10.0, _MU_MIN)
-        last_step = (previous, float(np.max(np.abs(step))))
+        last_step = (previous, float(np.max(np.abs(step) * problem.step_scale)))
         # The tests known right after the step (the gradient at the new x comes next).
         stop = stopping_test(stop_when, epsilon, energy, *last_step)
         if chord and stop is not None:

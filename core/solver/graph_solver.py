@@ -62,6 +62,7 @@ class GraphSolver:
             directed=False,
         )
         self.j_reg, self.g_reg = terms.regularisation_jacobian(self.positions, edges)
+        self.step_scale = terms.step_scale(self.positions, edges)
         self.a_reg = (self.j_reg.T @ self.j_reg).tocsc() * self.w_reg
         self.b_reg = (self.j_reg.T @ self.g_reg) * self.w_reg
         # The linear part of F: E_reg, plus E_con once soft handles are set.

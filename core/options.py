@@ -96,7 +96,7 @@ SETTINGS: dict[str, Setting] = {
             choices=SAMPLING_MODES,
         ),
         Setting(
-            "blending", "graph", str, "euclidean",
+            "blending", "graph", str, "graph",
             "which nodes a vertex blends: nearest in space, or nearest along the graph",
             choices=BLENDING_MODES,
         ),

@@ -66,3 +66,30 @@ def test_lifting_one_arm_leaves_the_other(u_shape, blending, moves):
         assert drift > 0.1  # Euclidean K-nearest drags the other arm across the 0.1 gap
     else:
         assert drift < 0.01
+
+
+@pytest.mark.parametrize("blending", ["graph", "euclidean"])
+def test_u_tube_with_touching_arms_keeps_the_pinned_arm(blending):
+    """Issue 12 item 5: arms 1 % of the diagonal apart; one arm pinned, the other's tip dragged.
+    With graph blending (the default in core.options) the pinned arm moves less than 0.3 % of
+    the drag; Euclidean blending, the paper's, drags it along (so the test can fail)."""
+    probe = u_bend(gap=0.05, level=10)
+    diagonal = float(np.linalg.norm(np.ptp(np.asarray(probe.points), axis=0)))
+    shape = u_bend(gap=0.01 * diagonal, level=10)
+    d = Deformer(shape, blending=blending)
+    p = d.rest_positions
+    pinned = (p[:, 1] < 0) & (p[:, 0] > 0.5)  # arm 2, beyond the bend
+    arm1 = (p[:, 1] > 0) & (p[:, 0] > 0.5)
+    tip = np.flatnonzero(arm1)[np.argmax(p[arm1, 0])]
+    drag = 0.3
+    d.fix(d.node_vertex_ids[pinned])
+    d.move({int(d.node_vertex_ids[tip]): p[tip] + [0, 0, drag]})
+    out = np.asarray(d.deform().points)
+    rest = np.asarray(shape.points)
+    moved = np.linalg.norm(out - rest, axis=1)
+    assert moved[(rest[:, 1] > 0) & (rest[:, 0] > 3.0)].max() > 0.5 * drag
+    pinned_arm = moved[(rest[:, 1] < 0) & (rest[:, 0] > 1.0)].max()
+    if blending == "euclidean":
+        assert pinned_arm > 0.03 * drag
+    else:
+        assert pinned_arm < 0.003 * drag

@@ -114,7 +114,8 @@ def test_chord_steps_keep_the_solution(monkeypatch):
     tri = prepare_mesh(bumpy_sphere(3))
     kp = collapse.simplify(tri.vertices, tri.faces, 300)
     rest = tri.vertices[kp.node_vertices]
-    with_chord = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
+    solver = GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal)
+    with_chord = _drag_solves(solver, rest)
     monkeypatch.setattr(gauss_newton_module, "_CHORD_STEPS", False)
     exact = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
     assert sum(s.chord_steps for _, s, *_ in with_chord) > 0  # the path is exercised
@@ -131,7 +132,8 @@ def test_chord_steps_keep_the_solution(monkeypatch):
         )
         # Both stop within the stopping tests of the same minimum.
         assert abs(stats.energy - stats_exact.energy) <= 1e-6 * (1 + stats_exact.energy)
-        np.testing.assert_allclose(x, x_exact, atol=1e-3)
+        # The step test is in displacement units (R steps times the node's longest edge).
+        np.testing.assert_allclose((x - x_exact) * solver.step_scale, 0.0, atol=1e-3)
 
 
 def test_solves_are_deterministic_and_independent_of_earlier_ones():

@@ -376,20 +376,17 @@ def two_close_plates(gap: float = 0.05) -> pv.PolyData:
     return regular(np.vstack([pa, pb]), np.vstack([fa, fb + len(pa)]))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="Euclidean K-nearest blending (core.skin.compute_skin, the default) takes nodes of a "
-    "close component: points of the unconstrained plate follow the moved one (up to 100 %).",
-)
 def test_unconstrained_component_does_not_follow_a_close_one():
+    # The default blending is along the graph, so the other plate keeps its place.
     component, motion, _ = _component_motion(two_close_plates())
     assert motion[component == 1].max() <= 1e-9
-
-
-def test_unconstrained_component_with_graph_blending():
-    component, motion, _ = _component_motion(two_close_plates(), blending="graph")
-    assert motion[component == 1].max() <= 1e-9
     np.testing.assert_allclose(motion[component == 0], 1.0, atol=1e-6)
+
+
+def test_euclidean_blending_lets_a_close_component_follow():
+    # The paper's Euclidean K-nearest takes nodes of the close plate (why it is not the default).
+    component, motion, _ = _component_motion(two_close_plates(), blending="euclidean")
+    assert motion[component == 1].max() > 0.1
 
 
 # -- units ----------------------------------------------------------------------------------------

@@ -232,3 +232,25 @@ def blend_normals(normals: np.ndarray, skin: Skin, rotations: np.ndarray) -> np.
         np.ascontiguousarray(normals, dtype=np.float64), skin.node_ids, skin.weights,
         np.ascontiguousarray(cofactor_matrices(rotations)),
     )  # fmt: skip
+
+
+def vertex_normals(tri) -> np.ndarray:
+    """(n_user, 3) unit area-weighted vertex normals of a ``core.intake.TriMesh``, user order.
+
+    n_v = Σ_{f ∋ v} (b − a) × (c − a) over the faces f = (a, b, c) of the welded mesh, normalised;
+    points that no face uses get a zero normal. These are the rest normals that
+    ``blend_normals`` maps along with a deformation.
+    """
+    v, f = tri.vertices, tri.faces
+    face_normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    corners = f.ravel()
+    weights = np.repeat(face_normals, 3, axis=0)
+    acc = np.column_stack(
+        [np.bincount(corners, weights=weights[:, a], minlength=len(v)) for a in range(3)]
+    )
+    length = np.linalg.norm(acc, axis=1, keepdims=True)
+    acc = np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
+    out = np.zeros((len(tri.points), 3))
+    used = tri.user_to_vertex >= 0
+    out[used] = acc[tri.user_to_vertex[used]]
+    return out

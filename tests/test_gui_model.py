@@ -11,12 +11,13 @@ import pytest
 from conftest import bumpy_sphere
 
 from app.gui import state
-from app.gui.model import FIXED, EditModel, vertex_normals
+from app.gui.model import FIXED, EditModel
 from app.paths import REPO
 from core.deformer import Deformer
 from core.errors import ConstraintError, EdgeDeformError
 from core.intake import prepare_mesh
 from core.session import build_deformer, load_session
+from core.skin import vertex_normals
 
 NODES = 40
 

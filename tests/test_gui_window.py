@@ -30,6 +30,7 @@ from PySide6.QtWidgets import QFileDialog, QMessageBox
 from app.gui.model import FIXED
 from app.gui.state import STATE_DIR_ENV, read_recovery
 from app.render import compare_images
+from app.studies.quality import local_rotations, normal_deviation, unique_edges
 from core.intake import read_mesh
 from core.session import build_deformer, load_session
 
@@ -284,9 +285,10 @@ def test_screenshot_matches_baseline(window, qtbot, tmp_path):
     formula, 60 nodes on its points, edges to their nearest nodes, all three node states."""
     from scipy.spatial import cKDTree
 
-    from app.gui.model import Frame, vertex_normals
+    from app.gui.model import Frame
     from core.deformer import DeformStats
     from core.intake import prepare_mesh
+    from core.skin import vertex_normals
 
     w = window
     w.plotter.setFixedSize(480, 360)
@@ -475,49 +477,72 @@ def test_click_on_the_surface_adds_a_soft_handle(opened, qtbot, tmp_path):
     model, scene = w.model, w.scene
     vertex, point = free_surface_vertex(w)
     camera = w.plotter.camera_position
+    # Hovering says what a click will do, before it does it.
+    QTest.mouseMove(w.plotter, point)
+    qtbot.waitUntil(lambda: "click holds" in w.statusBar().currentMessage(), timeout=3000)
+    assert scene.hover_actor.GetVisibility()
+    assert model.constraints == {}
+    patch = model.handle_patch(vertex)
     click(w, point)
     assert model.constraint_of(vertex) == FIXED and model.is_soft(vertex)
-    assert model.deformer.soft_fixed_vertex_ids == [vertex]
-    assert scene.handle_ids.tolist() == [vertex] and scene.handle_actor.GetVisibility()
-    np.testing.assert_allclose(scene.handle_points[0], scene.surface.points[vertex])
+    assert set(model.deformer.soft_fixed_vertex_ids) == set(patch.tolist())
+    assert 1 < len(patch) <= 16
+    rest = model.deformer.tri.points
+    assert np.linalg.norm(rest[patch] - rest[vertex], axis=1).max() <= (
+        model.current_handle_radius() * (1 + 1e-12)
+    )
+    assert set(scene.handle_ids.tolist()) == set(patch.tolist())
+    assert scene.handle_actor.GetVisibility()
     assert w.plotter.camera_position == camera  # a click, not a rotation
-    assert "1 vertex handles" in w.panel.constraint_info.text()
+    assert f"({len(patch)} surface-handle vertices)" in w.panel.constraint_info.text()
     click(w, point)  # toggles it off again
-    assert model.constraint_of(vertex) is None and scene.handle_ids.tolist() == []
+    assert model.constraints == {} and scene.handle_ids.tolist() == []
     model.undo()
     assert model.constraint_of(vertex) == FIXED
+    # A right-click on the handle releases it (soft handles too), and is not a zoom.
+    click(w, point, Qt.MouseButton.RightButton)
+    assert model.constraints == {} and w.plotter.camera_position == camera
+    model.undo()
 
-    # Shift+drag from the surface moves a soft handle (one undo step).
-    other, start = free_surface_vertex(w, margin_px=120, exclude={vertex})
+    # Shift+drag from the surface moves a patch (one undo step) without a crease.
+    other, start = free_surface_vertex(w, margin_px=120, exclude=set(patch.tolist()))
     steps = model._position
     shift = Qt.KeyboardModifier.ShiftModifier
     QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, shift, start)
     for t in np.linspace(0.0, 1.0, 7)[1:]:
-        QTest.mouseMove(w.plotter, QPoint(start.x() + round(40 * t), start.y() - round(30 * t)))
+        QTest.mouseMove(w.plotter, QPoint(start.x() + round(20 * t), start.y() - round(15 * t)))
         qtbot.wait(0)
-    end = QPoint(start.x() + 40, start.y() - 30)
+    end = QPoint(start.x() + 20, start.y() - 15)
     QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, shift, end)
     qtbot.wait(10)
     assert w.plotter.camera_position == camera
     assert model._position == steps + 1 and model.undo_label() == "move"
     assert other in model.deformer.soft_moved_targets
-    assert set(scene.handle_ids.tolist()) == {vertex, other}
+    assert len(model.deformer.soft_moved_targets) > 1  # the patch moved, not one vertex
+    tri = model.deformer.tri
+    deformed = surface_points(w)[tri.vertex_to_user]
+    moved = np.linalg.norm(deformed - tri.vertices, axis=1).max() / tri.bbox_diagonal
+    assert moved > 0.01
 
-    # Fix region: everything within the radius of the last picked point, one undo step.
-    click(w, point)  # picks the first vertex again (and frees it)
-    assert model.constraint_of(vertex) is None
+    # Fix region: every free vertex within the radius of the last picked point, held where it
+    # is, one undo step; the mesh does not move.
+    before = model.constraints
+    click(w, point)  # picks the first vertex again (and frees the patch held there)
+    assert model.undo_label() == "release handle"
+    shown = surface_points(w)
     steps = model._position
     count = w.fix_region()
     assert count and model._position == steps + 1
-    rest = model.deformer.tri.points
+    np.testing.assert_array_equal(surface_points(w), shown)
     near = np.linalg.norm(rest - rest[vertex], axis=1) <= w.default_region_radius()
     assert near.sum() > 1
     assert set(np.flatnonzero(near).tolist()) <= set(model.constraints)
-    assert model.constraint_of(vertex) == FIXED
     model.undo()
-    assert list(model.constraints) == [other]
+    model.undo()
+    assert model.constraints == before
 
     # A .sel file: 0 fixed, 2 handles held at rest, one undo step.
+    before = model.constraints
     status = np.ones(model.mesh.n_points, dtype=int)
     status[:5], status[100:103] = 0, 2
     sel = tmp_path / "part.sel"
@@ -525,4 +550,59 @@ def test_click_on_the_surface_adds_a_soft_handle(opened, qtbot, tmp_path):
     assert w.load_selection(sel) == 8
     assert all(model.constraint_of(v) == FIXED for v in [0, 1, 2, 3, 4, 100, 101, 102])
     model.undo()
-    assert list(model.constraints) == [other]
+    assert model.constraints == before
+
+
+def test_fixing_after_a_drag_holds_the_current_shape(opened, qtbot):
+    """Fix = hold where it is now: after a drag, fixing another node (or the dragged one, or a
+    surface patch) leaves every vertex where it was, to 1e-9 of the diagonal."""
+    w = opened
+    model, scene = w.model, w.scene
+    a, b = two_far_nodes(w)
+    start = widget_point(w, node_display(w, b))
+    drag(qtbot, w, start, start + QPoint(60, -40), steps=8)
+    assert isinstance(model.constraint_of(model.node_vertex_id(b)), tuple)
+    shown = surface_points(w)
+    diagonal = model.deformer.tri.bbox_diagonal
+    assert np.abs(shown - np.asarray(model.mesh.points)).max() > 0.02 * diagonal
+    click(w, widget_point(w, node_display(w, a)))
+    assert model.node_states()[a] == 1 and scene.node_states()[a] == 1
+    assert np.abs(surface_points(w) - shown).max() <= 1e-9 * diagonal
+    click(w, widget_point(w, node_display(w, b)))  # the moved node: held where it is
+    assert scene.node_states()[b] == 1
+    vertex, point = free_surface_vertex(w)
+    click(w, point)
+    assert model.soft_count() > 1
+    assert np.abs(surface_points(w) - shown).max() <= 1e-9 * diagonal
+    model.undo()
+    model.undo()
+    assert np.abs(surface_points(w) - shown).max() <= 1e-9 * diagonal
+    assert w.model.dirty
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 11: a surface-handle drag next to a held patch still "
+    "turns a few faces by 45-50 degrees on the 60-node creature (not solved yet)",
+)
+def test_surface_handle_drag_makes_no_crease(opened, qtbot):
+    """No face normal turns more than 30 degrees against its rest neighbours' best rotation."""
+    w = opened
+    model = w.model
+    vertex, point = free_surface_vertex(w)
+    click(w, point)  # a held patch
+    patch = set(model.handle_patch(vertex).tolist())
+    _, start = free_surface_vertex(w, margin_px=120, exclude=patch)
+    shift = Qt.KeyboardModifier.ShiftModifier
+    QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, shift, start)
+    for t in np.linspace(0.0, 1.0, 7)[1:]:
+        QTest.mouseMove(w.plotter, QPoint(start.x() + round(20 * t), start.y() - round(15 * t)))
+        qtbot.wait(0)
+    QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, shift, start + QPoint(20, -15))
+    qtbot.wait(10)
+    assert model.undo_label() == "move"
+    tri = model.deformer.tri
+    deformed = surface_points(w)[tri.vertex_to_user]
+    _, covariances = local_rotations(tri.vertices, deformed, unique_edges(tri.faces))
+    turn = normal_deviation(tri.vertices, deformed, tri.faces, covariances)
+    assert turn.max() <= 30.0, f"a face turned {turn.max():.1f} degrees"

@@ -4,18 +4,27 @@
 a left or right press is first offered to the :class:`NodeEditor`, which picks the node sphere
 under the pointer (``Scene.node_at``). On a node, the press is the editor's:
 
-* left press and release within ``CLICK_TOLERANCE_PX``: toggle fixed;
+* left press and release within ``CLICK_TOLERANCE_PX``: hold it where it is now, or free a held
+  one (``EditModel.toggle_fixed``);
 * left press, move, release: drag the node in the plane through it that faces the camera —
   every move maps the pointer to that plane and asks :class:`LiveDrag` for a frame (coalesced),
   the release records one undo step and shows the exact (cold-solved) result;
 * right press: release the node (free it).
 
 On the surface away from a node (``Scene.surface_vertex_at``: the picked triangle's corner
-nearest to the pick), the vertex there is a soft handle:
+nearest to the pick), a click or drag works on a surface handle, a patch of vertices around the
+vertex there (``EditModel.handle_patch``, the handle radius):
 
-* left press and release within ``CLICK_TOLERANCE_PX``: toggle its soft fixed handle (the press
-  still goes to the camera, so a plain left drag on the surface rotates as before);
-* Shift+left press, move, release: drag the vertex as a soft handle (same plane math).
+* left press and release within ``CLICK_TOLERANCE_PX``: hold a patch there where it is now, or
+  free the handle there (the press still goes to the camera, so a plain left drag on the surface
+  rotates as before);
+* Shift+left press, move, release: drag the patch (same plane math; it moves rigidly with the
+  pointer, the graph spreads the motion smoothly around it);
+* right press on a handle: release it.
+
+Hovering (no button) asks the model what a click there would do (``EditModel.hover_hint``),
+after the pointer rested ``HOVER_DELAY_MS``; the window shows it in the status bar and the scene
+marks the handle radius around the pointer.
 
 Anywhere else the event goes to the camera unchanged (left rotate, middle pan, right or wheel
 zoom). The plane math: at the press the plane through the node's drawn centre with the view
@@ -31,7 +40,7 @@ import time
 from collections import deque
 
 import numpy as np
-from PySide6.QtCore import QObject, Signal
+from PySide6.QtCore import QObject, QTimer, Signal
 from pyvista.plotting.render_window_interactor import (
     InteractorStyleTrackballCamera,
     RenderWindowInteractor,
@@ -42,6 +51,7 @@ from app.gui.model import EditModel, Frame
 from app.gui.scene import Scene
 
 CLICK_TOLERANCE_PX = 4
+HOVER_DELAY_MS = 80
 FPS_WINDOW_S = 1.0
 FRAME_LOG_LENGTH = 10_000
 
@@ -91,6 +101,8 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
         if self._node is None and self._vertex is None:
             if self._surface_click is not None and self._moved_off(*self._xy()):
                 self._surface_click = None  # a camera drag, not a click
+            if self.GetState() == 0:  # VTKIS_NONE: no button held, the pointer hovers
+                self.editor.hover(*self._xy())
             self.OnMouseMove()
             return
         x, y = self._xy()
@@ -127,6 +139,11 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
         node = None if self._node is not None else self.editor.node_at(*self._xy())
         if node is None:
             self._right_on_node = self._node is not None
+            if not self._right_on_node and self._vertex is None:
+                vertex = self.editor.surface_vertex_at(*self._xy())
+                if vertex is not None and self.editor.release_handle(vertex):
+                    self._right_on_node = True  # consumed: not a zoom
+                    return
             if not self._right_on_node:
                 self.OnRightButtonDown()
             return
@@ -157,6 +174,7 @@ class NodeEditor(QObject):
 
     frame_shown = Signal(object, float)
     error = Signal(str)
+    hint = Signal(str)  # what a click under the pointer would do ("" for nothing)
 
     def __init__(
         self, model: EditModel, scene: Scene, live: LiveDrag, parent: QObject | None = None
@@ -176,6 +194,11 @@ class NodeEditor(QObject):
         self._drag: tuple[int | None, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._drag_states: np.ndarray | None = None
         self.fps = 0.0
+        self._hover_xy: tuple[int, int] | None = None
+        self._hover_timer = QTimer(self)
+        self._hover_timer.setSingleShot(True)
+        self._hover_timer.setInterval(HOVER_DELAY_MS)
+        self._hover_timer.timeout.connect(self._show_hover)
         live.frame_ready.connect(self._show_live)
         live.failed.connect(self.error)
         model.subscribe(self._on_model)
@@ -201,7 +224,7 @@ class NodeEditor(QObject):
         frame = self.model.exact_frame()
         self.scene.set_handles(self.model.soft_handles())
         self.scene.update(frame)
-        self.scene.set_node_states(self.model.deformer.node_state())
+        self.scene.set_node_states(self.model.node_states())
         self.frame_shown.emit(frame, self.render())
         return frame
 
@@ -231,28 +254,64 @@ class NodeEditor(QObject):
         return found[0]
 
     def click_vertex(self, vertex: int) -> None:
-        """Toggle a fixed handle on a surface vertex (soft unless it is a key point)."""
+        """A click on the surface: hold a handle patch there, or free the handle there."""
         try:
-            self.model.toggle_fixed(vertex)
+            self.model.toggle_handle(vertex)
         except Exception as exc:  # noqa: BLE001
             self.error.emit(str(exc))
+        self._hover_xy = None
+
+    def release_handle(self, vertex: int) -> bool:
+        """A right-click on the surface: free the handle there; False when there is none."""
+        try:
+            return self.model.release_at(vertex) is not None
+        except Exception as exc:  # noqa: BLE001
+            self.error.emit(str(exc))
+            return True
+
+    def hover(self, x: int, y: int) -> None:
+        """The pointer moved with no button held: describe the click there once it rests."""
+        if not self.enabled or self.model.deformer is None or self.model.dragging:
+            return
+        self._hover_xy = (x, y)
+        self._hover_timer.start()
+
+    def _show_hover(self) -> None:
+        if self._hover_xy is None or not self.enabled or self.model.deformer is None:
+            return
+        if self.model.dragging:
+            return
+        x, y = self._hover_xy
+        node = self.scene.node_at(x, y)
+        found = None if node is not None else self.scene.surface_vertex_at(x, y)
+        vertex = None if found is None else found[0]
+        try:
+            text = self.model.hover_hint(vertex, node)
+        except Exception:  # noqa: BLE001 - a hint must never interrupt the user
+            text = ""
+        point = None if found is None else found[1]
+        if self.scene.set_hover(point, self.model.current_handle_radius()):
+            self.render()
+        self.hint.emit(text)
 
     def begin_vertex_drag(self, vertex: int, x: int, y: int) -> bool:
-        """Start dragging a surface vertex as a handle grabbed at display (x, y)."""
+        """Start dragging the surface handle patch around a vertex, grabbed at display (x, y)."""
         anchor = np.array(self.scene.surface.points[vertex], dtype=float)
         normal = self.scene.view_direction()
         grab = self.scene.pointer_on_plane(x, y, anchor, normal)
         if grab is None:
             return False
         try:
-            self.live.begin(vertex)
+            patch = self.model.handle_patch(vertex)
+            self.live.begin(vertex, patch)
         except Exception as exc:  # noqa: BLE001
             self.error.emit(str(exc))
             return False
         self.last_vertex = vertex
         self._drag = (None, anchor, normal, grab)
-        soft = set() if self.model.deformer.is_key_point(vertex) else {vertex}
+        soft = {int(v) for v in patch if not self.model.deformer.is_key_point(int(v))}
         self.scene.set_handles(set(self.model.soft_handles()) | soft)
+        self.scene.set_hover(None, 0.0)
         self._frame_times.clear()
         self.fps = 0.0
         return True
@@ -285,7 +344,8 @@ class NodeEditor(QObject):
             return False
         self.last_node = node
         self._drag = (node, anchor, normal, grab)
-        self._drag_states = self.model.deformer.node_state()
+        self.scene.set_hover(None, 0.0)
+        self._drag_states = self.model.node_states()
         self._drag_states[node] = 2
         self.scene.set_node_states(self._drag_states)
         self._frame_times.clear()

@@ -70,9 +70,9 @@ class LiveDrag(QObject):
     def active(self) -> bool:
         return self.model.dragging
 
-    def begin(self, vertex_id: int) -> None:
-        """Start a drag of a key point."""
-        self.model.begin_drag(vertex_id)
+    def begin(self, vertex_id: int, patch=None) -> None:
+        """Start a drag of a vertex (and of a surface patch around it, ``EditModel.begin_drag``)."""
+        self.model.begin_drag(vertex_id, patch)
         self._generation += 1
         self._latest = None
         self._busy = False

@@ -12,11 +12,19 @@ vertex softly — a "soft handle", ``Deformer.fix`` / ``move`` with ``soft=None`
 ``FIXED`` (the string ``"fixed"``)
     held at its rest position;
 ``(x, y, z)``
-    moved to that world position.
+    moved to that world position;
+``Held((x, y, z))``
+    held where it was when the user fixed it (a tuple, saved as a move): "fix" holds a point at
+    its *current* deformed position, so the mesh does not move.
 
 Frames: :meth:`EditModel.exact_frame` solves from the identity (``Deformer.solve(cold=True)``),
 so what the window shows after every discrete change, undo included, is a function of the
 constraints alone and equals what ``Deformer.deform`` — and so ``edgedeform deform`` — produces.
+The one exception is a *hold* (fix, Fix region, a click on the surface) and its undo/redo: it adds
+or removes constraints that the current solution already satisfies, so the model keeps that
+solution instead of solving again (a fresh solve would agree only to the solver's tolerance,
+about 1e-6 of the diagonal, and the mesh would visibly twitch); Save deformed mesh and
+``edgedeform deform`` still solve from scratch.
 :meth:`EditModel.live_frame` warm-starts a few Gauss–Newton iterations per drag frame; it touches
 only the deformer, so it may run in a worker thread while the GUI thread leaves the model alone.
 """
@@ -25,7 +33,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,14 +41,32 @@ import pyvista as pv
 
 from core.deformer import Deformer, DeformStats
 from core.errors import ConstraintError, EdgeDeformError
-from core.intake import TriMesh, file_sha256, prepare_mesh
+from core.intake import file_sha256, prepare_mesh
+from core.selection import vertices_within
 from core.session import SOLVER_DEFAULTS, Session, save_session, session_from_deformer
-from core.skin import blend_normals
+from core.skin import Skin, blend_normals, blend_points, vertex_normals
 
 FIXED = "fixed"
+
+
+class Held(tuple):
+    """A position constraint made by "fix" (held where the point was): drawn as fixed, saved
+    as a move."""
+
+    __slots__ = ()
+
+
 Constraint = None | str | tuple[float, float, float]
 HISTORY_LIMIT = 1000
 LIVE_ITERATIONS = 3
+REGION_RADIUS_OF_DIAGONAL = 0.05  # Fix region's default radius
+# Surface handles: a patch of at most HANDLE_SAMPLES vertices (farthest-point samples, the
+# picked vertex first) within the handle radius, held or moved together. The default radius is
+# HANDLE_RADIUS_OF_EDGE × the median graph-edge length, clipped to the diagonal fractions below.
+HANDLE_SAMPLES = 16
+HANDLE_RADIUS_OF_EDGE = 0.6
+HANDLE_RADIUS_MIN_OF_DIAGONAL = 0.005
+HANDLE_RADIUS_MAX_OF_DIAGONAL = 0.15
 
 
 @dataclass(frozen=True)
@@ -49,6 +75,7 @@ class Change:
 
     label: str
     items: tuple[tuple[int, Constraint, Constraint], ...]
+    keeps_shape: bool = False  # a hold: the current solution satisfies it both ways
 
 
 @dataclass(frozen=True)
@@ -86,30 +113,28 @@ class Frame:
     exact: bool
 
 
-def vertex_normals(tri: TriMesh) -> np.ndarray:
-    """(n_user, 3) unit area-weighted normals of the welded mesh, in the user's point order.
-
-    Points that no face uses get a zero normal.
-    """
-    v, f = tri.vertices, tri.faces
-    face_normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
-    corners = f.ravel()
-    weights = np.repeat(face_normals, 3, axis=0)
-    acc = np.column_stack(
-        [np.bincount(corners, weights=weights[:, a], minlength=len(v)) for a in range(3)]
-    )
-    length = np.linalg.norm(acc, axis=1, keepdims=True)
-    acc = np.divide(acc, length, out=np.zeros_like(acc), where=length > 0)
-    out = np.zeros((len(tri.points), 3))
-    used = tri.user_to_vertex >= 0
-    out[used] = acc[tri.user_to_vertex[used]]
-    return out
-
-
 def _frozen(value: Constraint) -> Constraint:
-    if value is None or value == FIXED:
+    if value is None or (isinstance(value, str) and value == FIXED):
         return value
-    return tuple(float(c) for c in np.asarray(value, dtype=np.float64).reshape(3))
+    kind = Held if isinstance(value, Held) else tuple
+    return kind(float(c) for c in np.asarray(value, dtype=np.float64).reshape(3))
+
+
+def farthest_samples(points: np.ndarray, first: int, count: int) -> np.ndarray:
+    """Indices of ``count`` farthest-point samples of ``points`` (p, 3), starting at ``first``.
+
+    Deterministic (ties go to the lowest index); O(count · p) with numpy.
+    """
+    count = min(int(count), len(points))
+    chosen = [int(first)]
+    distance = np.linalg.norm(points - points[first], axis=1)
+    for _ in range(count - 1):
+        nxt = int(np.argmax(distance))
+        if distance[nxt] <= 0.0:
+            break
+        chosen.append(nxt)
+        distance = np.minimum(distance, np.linalg.norm(points - points[nxt], axis=1))
+    return np.array(chosen, dtype=np.int64)
 
 
 class EditModel:
@@ -149,8 +174,14 @@ class EditModel:
         self._history: list[Change] = []
         self._position = 0  # number of history records applied
         self._saved: tuple = self._snapshot()
-        self._drag: tuple[int, Constraint] | None = None
-        self._drag_target: tuple[float, float, float] | None = None
+        self.handle_radius: float | None = None  # None: the default for the graph
+        # True while the deformer's solution is the one for the current constraints (a hold
+        # keeps it so; every other change makes it stale until the next exact frame).
+        self._solution_current = False
+        self._drag: dict[int, Constraint] | None = None  # vertex -> constraint before the drag
+        self._drag_base: dict[int, np.ndarray] = {}  # vertex -> position when the drag began
+        self._drag_anchor: int | None = None  # the vertex the pointer holds
+        self._drag_target: dict[int, tuple[float, float, float]] | None = None
         self._listeners: list[Callable[[str], None]] = []
 
     # -- observation ----------------------------------------------------------------------------
@@ -216,6 +247,7 @@ class EditModel:
             "epsilon": deformer.epsilon, "max_iterations": deformer.max_iterations,
         }  # fmt: skip
         self._constraints = kept
+        self._solution_current = False
         self._reset_history()
         if saved:
             self._saved = self._snapshot()
@@ -333,14 +365,49 @@ class EditModel:
     # -- edits ----------------------------------------------------------------------------------
 
     def toggle_fixed(self, vertex_id: int) -> Change | None:
-        """Fixed becomes free; free or moved becomes fixed (at its rest position).
+        """A click: a free or moved vertex is held where it is now (the mesh does not move); a
+        held or fixed one becomes free.
 
         Any vertex: a key point is held exactly, any other vertex as a soft handle.
         """
         before = self.constraint_of(vertex_id)
-        return self._change(
-            "fix" if before != FIXED else "free", {vertex_id: None if before == FIXED else FIXED}
-        )
+        if before is not None and (isinstance(before, Held) or before == FIXED):
+            return self.release(vertex_id)
+        return self.hold([vertex_id], "fix")
+
+    def current_positions(self, vertex_ids: Iterable[int]) -> np.ndarray:
+        """(h, 3) world positions of user vertices in the exact solution (solved if stale)."""
+        self._require_graph()
+        self._ensure_solved()
+        d = self.deformer
+        ids = np.asarray(list(vertex_ids), dtype=np.int64)
+        rotations, translations = d.transforms()
+        skin = Skin(d.skin.node_ids[ids], d.skin.weights[ids])
+        return blend_points(d.tri.points[ids], skin, d.rest_positions, rotations, translations)
+
+    def hold(self, vertex_ids: Iterable[int], label: str = "fix") -> Change | None:
+        """Hold vertices where they are *now* (one undo step); the mesh does not move.
+
+        A vertex at its rest position (within 1e-12 of the diagonal: blending the identity is
+        exact only to rounding) is held as FIXED, any other one as ``Held(position)``; the
+        current solution satisfies the new constraints, so it is kept (see the module).
+        """
+        self._require_graph()
+        self._require_idle()
+        ids = [int(v) for v in vertex_ids]
+        for v in ids:
+            self.deformer.is_key_point(v)  # ConstraintError before anything changes
+        if not ids:
+            return None
+        positions = self.current_positions(ids)
+        rest = self.deformer.tri.points[np.asarray(ids, dtype=np.int64)]
+        tolerance = 1e-12 * self.deformer.tri.bbox_diagonal
+        at_rest = np.linalg.norm(positions - rest, axis=1) <= tolerance
+        values: dict[int, Constraint] = {
+            v: FIXED if still else Held(position.tolist())
+            for v, position, still in zip(ids, positions, at_rest, strict=True)
+        }
+        return self._change(label, values, keeps_shape=True)
 
     def fix(self, vertex_id: int) -> Change | None:
         """Hold a vertex at its rest position (a non-key vertex softly)."""
@@ -350,6 +417,110 @@ class EditModel:
         """Hold many vertices at rest as one undo step; moved vertices among them stay moved."""
         ids = [int(v) for v in vertex_ids]
         return self._change(label, {v: FIXED for v in ids if self.constraint_of(v) is None})
+
+    def release_many(self, vertex_ids: Iterable[int], label: str = "release") -> Change | None:
+        """Free many vertices as one undo step."""
+        return self._change(label, dict.fromkeys(int(v) for v in vertex_ids))
+
+    # -- regions and surface handles --------------------------------------------------------
+
+    def default_region_radius(self) -> float:
+        """Fix region's default radius: 5 % of the bounding-box diagonal."""
+        self._require_graph()
+        return REGION_RADIUS_OF_DIAGONAL * float(self.deformer.tri.bbox_diagonal)
+
+    def vertices_near(self, vertex_id: int, radius: float) -> np.ndarray:
+        """User vertex ids within ``radius`` of a vertex, measured on the rest shape (so a region
+        does not depend on the deformation shown)."""
+        self._require_graph()
+        rest = np.asarray(self.deformer.tri.points, dtype=np.float64)
+        return vertices_within(rest, rest[int(vertex_id)], float(radius))
+
+    def hold_region(self, vertex_id: int, radius: float | None = None) -> Change | None:
+        """Fix region: hold every free vertex within ``radius`` (default 5 % of the diagonal)
+        where it is now, one undo step."""
+        radius = self.default_region_radius() if radius is None else float(radius)
+        ids = [int(v) for v in self.vertices_near(vertex_id, radius) if v not in self._constraints]
+        return self.hold(ids, "fix region")
+
+    def default_handle_radius(self) -> float:
+        """Surface-handle radius for the graph: HANDLE_RADIUS_OF_EDGE × the median graph-edge
+        length, between HANDLE_RADIUS_MIN/MAX_OF_DIAGONAL of the diagonal."""
+        self._require_graph()
+        d = self.deformer
+        diagonal = float(d.tri.bbox_diagonal)
+        e = d.graph_edges
+        if len(e):
+            lengths = np.linalg.norm(d.rest_positions[e[:, 0]] - d.rest_positions[e[:, 1]], axis=1)
+            radius = HANDLE_RADIUS_OF_EDGE * float(np.median(lengths))
+        else:
+            radius = HANDLE_RADIUS_MIN_OF_DIAGONAL * diagonal
+        return float(np.clip(radius, HANDLE_RADIUS_MIN_OF_DIAGONAL * diagonal,
+                             HANDLE_RADIUS_MAX_OF_DIAGONAL * diagonal))  # fmt: skip
+
+    def current_handle_radius(self) -> float:
+        """The handle radius in use (the user's, else the default)."""
+        return self.default_handle_radius() if self.handle_radius is None else self.handle_radius
+
+    def handle_patch(self, vertex_id: int) -> np.ndarray:
+        """The vertices a surface handle at ``vertex_id`` constrains: the vertex itself and up to
+        HANDLE_SAMPLES − 1 farthest-point samples within the handle radius (rest shape)."""
+        near = self.vertices_near(vertex_id, self.current_handle_radius())
+        near = np.union1d(near, [int(vertex_id)])
+        first = int(np.flatnonzero(near == int(vertex_id))[0])
+        rest = np.asarray(self.deformer.tri.points, dtype=np.float64)[near]
+        return near[farthest_samples(rest, first, HANDLE_SAMPLES)]
+
+    def handles_near(self, vertex_id: int) -> list[int]:
+        """Constrained vertices that are not key points within the handle radius (a handle
+        there), ascending."""
+        near = set(self.vertices_near(vertex_id, self.current_handle_radius()).tolist())
+        near.add(int(vertex_id))
+        return sorted(v for v in self.soft_handles() if v in near)
+
+    def toggle_handle(self, vertex_id: int) -> Change | None:
+        """A click on the surface: free the handle there, else hold a new patch where it is."""
+        found = self.handles_near(vertex_id)
+        if found:
+            return self.release_many(found, "release handle")
+        ids = [int(v) for v in self.handle_patch(vertex_id) if int(v) not in self._constraints]
+        return self.hold(ids, "hold handle")
+
+    def release_at(self, vertex_id: int) -> Change | None:
+        """A right-click on the surface: free the handle there (None when there is none)."""
+        found = self.handles_near(vertex_id)
+        if int(vertex_id) in self._constraints and int(vertex_id) not in found:
+            found.append(int(vertex_id))
+        return self.release_many(found, "release handle") if found else None
+
+    def hover_hint(self, vertex_id: int | None, node: int | None) -> str:
+        """What a click at the pointer would do, in words (the status bar's hover text)."""
+        if self.deformer is None:
+            return ""
+        if node is not None:
+            c = self.constraint_of(self.node_vertex_id(node))
+            if c is None:
+                return f"node {node}: click holds it here, drag moves it"
+            if isinstance(c, Held) or c == FIXED:
+                return f"node {node} (held): click or right-click frees it, drag moves it"
+            return f"node {node} (moved): click holds it here, right-click frees it, drag moves it"
+        if vertex_id is None:
+            return ""
+        found = self.handles_near(vertex_id)
+        if found:
+            return (f"handle of {len(found)} vertices: click or right-click frees it, "
+                    "Shift+drag moves it")  # fmt: skip
+        return (f"surface: click holds {len(self.handle_patch(vertex_id))} vertices here "
+                "(a handle), Shift+drag moves them")  # fmt: skip
+
+    def node_states(self) -> np.ndarray:
+        """(m,) int8 for drawing: 0 free, 1 fixed or held, 2 moved."""
+        self._require_graph()
+        state = self.deformer.node_state()
+        for vid, value in self._constraints.items():
+            if isinstance(value, Held) and self.deformer.is_key_point(vid):
+                state[self.deformer.node_of(vid)] = 1
+        return state
 
     def release(self, vertex_id: int) -> Change | None:
         """Free a vertex."""
@@ -363,7 +534,9 @@ class EditModel:
         """Free every vertex (one undo step)."""
         return self._change("reset all", dict.fromkeys(self._constraints))
 
-    def _change(self, label: str, values: dict[int, Constraint]) -> Change | None:
+    def _change(
+        self, label: str, values: dict[int, Constraint], *, keeps_shape: bool = False
+    ) -> Change | None:
         self._require_graph()
         self._require_idle()
         items = []
@@ -376,7 +549,7 @@ class EditModel:
                 items.append((vid, before, value))
         if not items:
             return None
-        change = Change(label, tuple(items))
+        change = Change(label, tuple(items), keeps_shape)
         self._apply(change, forward=True)
         del self._history[self._position :]
         self._history.append(change)
@@ -436,61 +609,81 @@ class EditModel:
     def dragging(self) -> bool:
         return self._drag is not None
 
-    def begin_drag(self, vertex_id: int) -> None:
-        """Start moving a vertex (key point or soft handle); nothing is recorded until
-        ``end_drag``."""
+    def begin_drag(self, vertex_id: int, patch: Iterable[int] | None = None) -> None:
+        """Start moving a vertex (key point or soft handle), or a surface patch around it
+        (``patch``: the vertices that move rigidly with it, see ``handle_patch``); nothing is
+        recorded until ``end_drag``."""
         self._require_graph()
         self._require_idle()
-        self.deformer.is_key_point(vertex_id)  # ConstraintError for a vertex the mesh lacks
-        self._drag = (int(vertex_id), self._constraints.get(int(vertex_id)))
+        anchor = int(vertex_id)
+        ids = [anchor] + [int(v) for v in (() if patch is None else patch) if int(v) != anchor]
+        for v in ids:
+            self.deformer.is_key_point(v)  # ConstraintError for a vertex the mesh lacks
+        bases = self.current_positions(ids)
+        self._drag = {v: self._constraints.get(v) for v in ids}
+        self._drag_base = dict(zip(ids, bases, strict=True))
+        self._drag_anchor = anchor
         self._drag_target = None
 
     def drag_to(self, target: Iterable[float]) -> None:
-        """Move the dragged vertex (deformer only; safe from the live worker thread)."""
+        """Move the dragged vertex to ``target``, a patch by the same offset (deformer only; safe
+        from the live worker thread)."""
         if self._drag is None:
             raise EdgeDeformError("no drag is in progress.")
-        point = _frozen(tuple(target))
-        self.deformer.move({self._drag[0]: point})
-        self._drag_target = point
+        point = np.asarray(_frozen(tuple(target)), dtype=np.float64)
+        offset = point - self._drag_base[self._drag_anchor]
+        targets = {
+            v: point if v == self._drag_anchor else base + offset
+            for v, base in self._drag_base.items()
+        }
+        self.deformer.move(targets)
+        self._drag_target = {v: _frozen(t) for v, t in targets.items()}
 
     def end_drag(self) -> Change | None:
-        """Finish the drag as one undo step (None when the node did not move)."""
+        """Finish the drag as one undo step (None when nothing moved)."""
         if self._drag is None:
             return None
-        vid, before = self._drag
-        target = self._drag_target
-        self._drag = None
-        self._drag_target = None
-        if target is None:
+        before, targets = self._drag, self._drag_target
+        self._drag = self._drag_target = self._drag_anchor = None
+        self._drag_base = {}
+        if targets is None:
             return None
-        # The constraint dict still holds ``before``; the deformer already holds the target.
-        change = self._change("move", {vid: target})
+        # The constraint dict still holds ``before``; the deformer already holds the targets.
+        change = self._change("move", targets)
         if change is None:
-            self._apply_to(self.deformer, vid, before)
+            for v, value in before.items():
+                self._apply_to(self.deformer, v, value)
         return change
 
     def cancel_drag(self) -> None:
-        """Abandon the drag and put the node back as it was."""
+        """Abandon the drag and put the vertices back as they were."""
         if self._drag is None:
             return
-        vid, before = self._drag
-        self._drag = None
-        self._drag_target = None
-        self._apply_to(self.deformer, vid, before)
+        before = self._drag
+        self._drag = self._drag_target = self._drag_anchor = None
+        self._drag_base = {}
+        for v, value in before.items():
+            self._apply_to(self.deformer, v, value)
 
     # -- solving --------------------------------------------------------------------------------
 
     def exact_frame(self) -> Frame:
         """Solve cold under the current constraints (the reproducible result)."""
         self._require_graph()
-        self.deformer.solve(cold=True)
+        self._ensure_solved()
         return self._frame(exact=True)
+
+    def _ensure_solved(self) -> None:
+        if not self._solution_current:
+            self.deformer.solve(cold=True)
+            self._solution_current = True
 
     def live_frame(self, target: Iterable[float] | None = None) -> Frame:
         """One drag frame: move the dragged node to ``target`` and warm-start a few iterations."""
         self._require_graph()
         if target is not None:
             self.drag_to(target)
+        self._solution_current = False  # a live frame is not the exact solution
         self.deformer.solve(max_iterations=self.live_iterations)
         return self._frame(exact=False)
 
@@ -504,12 +697,18 @@ class EditModel:
 
     def _frame(self, exact: bool) -> Frame:
         deformer = self.deformer
-        points = deformer.deformed_points()
         start = time.perf_counter()
-        rotations, _ = deformer.transforms()
+        rotations, translations = deformer.transforms()
+        # Blended here, not by ``deformed_points``: that would solve again after a hold.
+        points = blend_points(deformer.tri.points, deformer.skin, deformer.rest_positions,
+                              rotations, translations)  # fmt: skip
+        blend_ms = (time.perf_counter() - start) * 1e3
+        start = time.perf_counter()
         normals = blend_normals(self.rest_normals, deformer.skin, rotations)
         normals_ms = (time.perf_counter() - start) * 1e3
-        return Frame(points, normals, deformer.node_positions(), deformer.stats, normals_ms, exact)
+        stats = replace(deformer.stats, blend_ms=blend_ms)
+        nodes = deformer.rest_positions + translations
+        return Frame(points, normals, nodes, stats, normals_ms, exact)
 
     # -- internals ------------------------------------------------------------------------------
 
@@ -525,12 +724,13 @@ class EditModel:
     def _apply_to(deformer: Deformer, vid: int, value: Constraint) -> None:
         if value is None:
             deformer.release(vid)
-        elif value == FIXED:
+        elif isinstance(value, str) and value == FIXED:
             deformer.fix([vid])
         else:
             deformer.move({vid: value})
 
     def _apply(self, change: Change, forward: bool) -> None:
+        self._solution_current = self._solution_current and change.keeps_shape
         items = change.items if forward else reversed(change.items)
         for vid, before, after in items:
             value = after if forward else before

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -92,14 +91,7 @@ class SidePanel(QWidget):
         column.addWidget(self.reset_button)
         layout.addWidget(edits)
 
-        layout.addStretch(1)
-        legend = QLabel(
-            "<b>Mouse</b><br>left-click node: fix / free<br>left-drag node: move<br>"
-            "right-click node: release<br>click surface: vertex handle<br>"
-            "Shift+drag surface: move it<br>elsewhere: camera"
-        )
-        legend.setTextFormat(Qt.TextFormat.RichText)
-        layout.addWidget(legend)
+        layout.addStretch(1)  # the gestures are in the help overlay and Help ▸ Interaction
         self.set_building(False)
 
     def settings(self) -> GraphSettings:

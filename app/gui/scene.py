@@ -17,22 +17,26 @@ from vtkmodules.vtkFiltersCore import vtkGlyph3D
 from vtkmodules.vtkFiltersSources import vtkSphereSource
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper, vtkPropPicker
 
+from app.gui.gestures import overlay_text
 from app.gui.model import Frame
 from app.render import VIEW_ANGLE_DEG, camera_for_bounds
 
 SURFACE_COLOR = (0.85, 0.70, 0.50)
 BACKGROUND = (1.0, 1.0, 1.0)
 BACKGROUND_TOP = (0.82, 0.86, 0.93)
-LINE_COLOR = (0.10, 0.20, 0.60)
+# Colours from Okabe & Ito's colour-blind-safe palette: graph lines dark grey (not the fixed
+# blue), free nodes white, fixed/held blue, moved vermillion, surface handles yellow.
+LINE_COLOR = (0.33, 0.33, 0.33)
 TEXT_COLOR = (0.15, 0.15, 0.15)
 # free, fixed, moved — also the legend.
 STATE_NAMES = ("free", "fixed", "moved")
-STATE_COLORS = np.array([[235, 235, 235], [50, 110, 245], [235, 60, 30]], dtype=np.uint8)
-# Soft handles (constrained vertices that are not key points): small markers, in the legend
-# only while there are some.
-HANDLE_NAME = "vertex handle"
-HANDLE_COLOR = (0.10, 0.72, 0.25)
-HANDLE_OF_NODE_RADIUS = 0.45
+STATE_COLORS = np.array([[240, 240, 240], [0, 114, 178], [213, 94, 0]], dtype=np.uint8)
+# Soft handles (constrained vertices that are not key points): markers, in the legend only
+# while there are some.
+HANDLE_NAME = "surface handle"
+HANDLE_COLOR = (0.94, 0.89, 0.26)
+HANDLE_OF_NODE_RADIUS = 0.6
+HOVER_COLOR = (0.34, 0.71, 0.91)  # sky blue: the handle radius around the pointer
 LEGEND_BACKGROUND = (0.22, 0.22, 0.25)
 SEE_THROUGH_OPACITY = 0.45
 # Sphere radius: this fraction of the median graph-edge length, kept between the two fractions
@@ -41,17 +45,8 @@ RADIUS_OF_EDGE = 0.22
 RADIUS_MIN_OF_DIAGONAL = 0.004
 RADIUS_MAX_OF_DIAGONAL = 0.02
 
-HELP_TEXT = (
-    "Left-click a node: fix / free it\n"
-    "Left-drag a node: move it (plane facing you)\n"
-    "Right-click a node: release it\n"
-    "Click the surface: fix / free a vertex handle\n"
-    "Shift+drag the surface: move a vertex handle\n"
-    "Drag elsewhere: rotate; middle: pan; wheel: zoom\n"
-    "Ctrl+Z / Ctrl+Shift+Z: undo / redo\n"
-    "Home: reset camera   F1: hide this help"
-)
-EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Sample meshes."
+HELP_TEXT = overlay_text()
+EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
 
 
 def node_radius(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> float:
@@ -100,6 +95,34 @@ class Scene:
         self.handle_actor = None
         self.handle_ids = np.zeros(0, dtype=np.int64)
         self._legend_handles = False
+        self._hover_source = vtkSphereSource()
+        self._hover_source.SetThetaResolution(24)
+        self._hover_source.SetPhiResolution(12)
+        hover_mapper = vtkPolyDataMapper()
+        hover_mapper.SetInputConnection(self._hover_source.GetOutputPort())
+        self.hover_actor = vtkActor()
+        self.hover_actor.SetMapper(hover_mapper)
+        self.hover_actor.GetProperty().SetRepresentationToWireframe()
+        self.hover_actor.GetProperty().SetColor(*HOVER_COLOR)
+        self.hover_actor.GetProperty().SetLighting(False)
+        self.hover_actor.SetPickable(False)
+        self.hover_actor.SetVisibility(False)
+        plotter.add_actor(self.hover_actor, name="hover", reset_camera=False, render=False)
+        self._hover_state: tuple | None = None
+
+    def set_hover(self, point: np.ndarray | None, radius: float) -> bool:
+        """Mark the handle radius around ``point`` (None hides it); True when that changed."""
+        state = None if point is None else (tuple(np.round(point, 12)), float(radius))
+        if state == self._hover_state:
+            return False
+        self._hover_state = state
+        if point is None:
+            self.hover_actor.SetVisibility(False)
+            return True
+        self._hover_source.SetCenter(*(float(c) for c in point))
+        self._hover_source.SetRadius(float(radius))
+        self.hover_actor.SetVisibility(True)
+        return True
 
     # -- content --------------------------------------------------------------------------------
 
@@ -307,15 +330,16 @@ class Scene:
 
     # -- camera and coordinates -----------------------------------------------------------------
 
-    def reset_camera(self, bounds=None) -> None:
-        """Frame ``bounds`` (default: the surface) from the iso view of ``app.render``."""
+    def reset_camera(self, bounds=None, view: str = "iso") -> None:
+        """Frame ``bounds`` (default: the surface) from a view of ``app.render`` (iso, front,
+        side, top)."""
         if bounds is None:
             if self.surface is None:
                 return
             bounds = self.surface.bounds
         width, height = self.plotter.window_size
         self.plotter.camera_position = camera_for_bounds(
-            bounds, "iso", aspect=width / max(height, 1)
+            bounds, view, aspect=width / max(height, 1)
         )
         self.plotter.camera.view_angle = VIEW_ANGLE_DEG
         self.renderer.ResetCameraClippingRange()

@@ -15,12 +15,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from PySide6.QtCore import Qt, Slot
 from PySide6.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
 from PySide6.QtWidgets import (
     QApplication,
     QDockWidget,
+    QDoubleSpinBox,
     QFileDialog,
     QInputDialog,
     QLabel,
@@ -30,17 +30,18 @@ from PySide6.QtWidgets import (
 )
 from pyvistaqt import QtInteractor
 
+from app.gui.gestures import help_html
 from app.gui.interaction import NodeEditor, NodeInteractorStyle
 from app.gui.live import LiveDrag
 from app.gui.model import EditModel, Frame, GraphSettings
 from app.gui.panel import SidePanel
-from app.gui.scene import HELP_TEXT, Scene
+from app.gui.scene import Scene
 from app.gui.state import add_recent, clear_recovery, load_recent, read_recovery, recovery_path
 from app.gui.workers import TaskThread
 from core.errors import EdgeDeformError, OutputError
 from core.intake import MESH_EXTENSIONS, read_mesh
 from core.output import MESH_OUTPUT_EXTENSIONS, write_atomically, write_mesh
-from core.selection import read_selection, vertices_within
+from core.selection import read_selection
 from core.session import build_deformer, load_session
 
 TITLE = "edgedeform"
@@ -50,7 +51,8 @@ OUTPUT_FILTER = ";;".join(f"{e[1:].upper()} (*{e})" for e in MESH_OUTPUT_EXTENSI
 SESSION_FILTER = "Sessions (*.json);;All files (*)"
 PNG_FILTER = "PNG images (*.png)"
 SELECTION_FILTER = "Selections (*.sel);;All files (*)"
-REGION_RADIUS_OF_DIAGONAL = 0.05
+HANDLE_RADIUS_STEP = 1.25  # [ and ] divide or multiply the handle radius by this
+VIEW_KEYS = (("front", "1"), ("side", "3"), ("top", "7"), ("iso", "0"))
 
 
 def _sentence(exc: BaseException) -> str:
@@ -74,6 +76,11 @@ def guarded(method: Callable[..., Any]) -> Callable[..., Any]:
         return None
 
     return wrapper
+
+
+def _count(n: int, one: str, many: str | None = None) -> str:
+    """ "1 vertex", "2 vertices": a number with its noun in the right form."""
+    return f"{n} {one if n == 1 else (many or one + 's')}"
 
 
 def sample_meshes() -> list[Path]:
@@ -134,6 +141,9 @@ class MainWindow(QMainWindow):
         self.model.subscribe(self._on_model)
         self.editor.frame_shown.connect(self._on_frame)
         self.editor.error.connect(self.show_error)
+        self.editor.hint.connect(self._show_hint)
+        self._abandoned: list[TaskThread] = []  # cancelled builds still finishing their step
+        self._save_folder: Path | None = None
         self.resize(1200, 800)
         self._update_ui()
 
@@ -189,6 +199,15 @@ class MainWindow(QMainWindow):
         self.act_help_overlay = a("&Help overlay", self.set_help_visible, "F1", checkable=True)
         self.act_help_overlay.setChecked(True)
         self.act_reset_camera = a("Reset &camera", self.reset_camera, "Home")
+        self.act_views = {
+            name: a(f"&{name.capitalize()} view", lambda n=name: self.set_view(n), key,
+                    f"Look at the mesh from the {name} ({key})")
+            for name, key in VIEW_KEYS
+        }  # fmt: skip
+        self.act_smaller_handle = a("S&maller handle", lambda: self.scale_handle_radius(
+            1.0 / HANDLE_RADIUS_STEP), "[", "Shrink the surface-handle radius")  # fmt: skip
+        self.act_larger_handle = a("L&arger handle", lambda: self.scale_handle_radius(
+            HANDLE_RADIUS_STEP), "]", "Grow the surface-handle radius")  # fmt: skip
         self.act_help = a("&Interaction…", self.show_help)
         self.act_about = a("&About", self.show_about)
 
@@ -198,7 +217,7 @@ class MainWindow(QMainWindow):
         file.addAction(self.act_open)
         self.recent_menu = file.addMenu("Open &recent")
         self.recent_menu.aboutToShow.connect(self._fill_recent_menu)
-        self.samples_menu = file.addMenu("Sample &meshes")
+        self.samples_menu = file.addMenu("&Samples")
         for path in sample_meshes():
             action = self.samples_menu.addAction(path.name)
             action.triggered.connect(lambda _checked=False, p=path: self.open_mesh(p))
@@ -211,15 +230,15 @@ class MainWindow(QMainWindow):
         file.addAction(self.act_quit)
         edit = bar.addMenu("&Edit")
         for action in (self.act_undo, self.act_redo, self.act_release, self.act_reset_all,
-                       self.act_fix_region, self.act_load_selection,
-                       self.act_cancel):  # fmt: skip
+                       self.act_fix_region, self.act_load_selection, self.act_smaller_handle,
+                       self.act_larger_handle, self.act_cancel):  # fmt: skip
             edit.addAction(action)
         graph = bar.addMenu("&Graph")
         graph.addAction(self.act_build)
         graph.addAction(self.act_cancel)
         view = bar.addMenu("&View")
         for action in (self.act_lines, self.act_see_through, self.act_help_overlay,
-                       self.act_reset_camera):  # fmt: skip
+                       self.act_reset_camera, *self.act_views.values()):  # fmt: skip
             view.addAction(action)
         help_menu = bar.addMenu("&Help")
         help_menu.addAction(self.act_help)
@@ -235,6 +254,19 @@ class MainWindow(QMainWindow):
                 tools.addSeparator()
             else:
                 tools.addAction(action)
+        for action in self.act_views.values():
+            tools.addAction(action)
+        tools.addSeparator()
+        tools.addWidget(QLabel(" Handle radius "))
+        self.handle_radius = QDoubleSpinBox()
+        self.handle_radius.setDecimals(4)
+        self.handle_radius.setRange(0.0, 1e9)
+        self.handle_radius.setToolTip(
+            "Radius of a surface handle in world units ([ and ] change it); the circle around the "
+            "pointer shows it"
+        )
+        self.handle_radius.valueChanged.connect(self._handle_radius_changed)
+        tools.addWidget(self.handle_radius)
 
     def _build_status_bar(self) -> None:
         status = self.statusBar()
@@ -283,10 +315,14 @@ class MainWindow(QMainWindow):
         if found is None:
             return False
         session, written = found
-        n = len(session.fixed) + len(session.moved)
+        nodes = len(session.fixed) + len(session.moved)
+        soft = len(session.soft_fixed) + len(session.soft_moved)
+        what = _count(nodes, "constrained node")
+        if soft:
+            what += " and " + _count(soft, "surface-handle vertex", "surface-handle vertices")
         answer = QMessageBox.question(
             self, TITLE,
-            f"The last session ({Path(session.mesh).name}, {n} constrained nodes, saved "
+            f"The last session ({Path(session.mesh).name}, {what}, saved "
             f"{written or 'earlier'}) was not saved. Restore it?",
             QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
             QMessageBox.StandardButton.Yes,
@@ -339,14 +375,41 @@ class MainWindow(QMainWindow):
         if not recent:
             self.recent_menu.addAction("(none)").setEnabled(False)
 
+    def _ask_save_path(self, title: str, suggestion: Path, filters: str) -> Path | None:
+        """A save dialog: the folder saved to last (else the input's), the filter that matches the
+        suggestion, and our own overwrite rules: the input is refused before any "Replace?"."""
+        folder = self._save_folder or suggestion.parent
+        selected = next((f for f in filters.split(";;") if f"*{suggestion.suffix}" in f), "")
+        path, _ = QFileDialog.getSaveFileName(
+            self, title, str(folder / suggestion.name), filters, selected,
+            QFileDialog.Option.DontConfirmOverwrite,
+        )  # fmt: skip
+        if not path:
+            return None
+        path = Path(path)
+        if self.model.mesh_path is not None and path.resolve() == self.model.mesh_path.resolve():
+            raise OutputError(f"refusing to overwrite the input {path}; choose another name.")
+        if path.exists():
+            answer = QMessageBox.question(
+                self, TITLE, f"{path.name} exists. Replace it?",
+                QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+                QMessageBox.StandardButton.No,
+            )  # fmt: skip
+            if answer != QMessageBox.StandardButton.Yes:
+                return None
+        self._save_folder = path.parent
+        return path
+
     @guarded
     def save_mesh_dialog(self) -> None:
         self._require_graph()
         source = self.model.mesh_path
-        suggestion = source.with_name(f"{source.stem}_deformed{source.suffix.lower() or '.ply'}")
-        path, _ = QFileDialog.getSaveFileName(
-            self, "Save deformed mesh", str(suggestion), OUTPUT_FILTER
-        )
+        extension = source.suffix.lower()
+        extension = extension if extension in MESH_OUTPUT_EXTENSIONS else ".ply"
+        path = self._ask_save_path(
+            "Save deformed mesh", source.with_name(f"{source.stem}_deformed{extension}"),
+            OUTPUT_FILTER,
+        )  # fmt: skip
         if path:
             self.save_mesh(path)
 
@@ -368,7 +431,7 @@ class MainWindow(QMainWindow):
         if self.model.mesh_path is None:
             raise EdgeDeformError("there is nothing to save; open a mesh first.")
         default = self.model.session_path or self.model.mesh_path.with_suffix(".json")
-        path, _ = QFileDialog.getSaveFileName(self, "Save session", str(default), SESSION_FILTER)
+        path = self._ask_save_path("Save session", default, SESSION_FILTER)
         if not path:
             return False
         return self.save_session(path) is not None
@@ -593,9 +656,8 @@ class MainWindow(QMainWindow):
         self.model.release(self.model.node_vertex_id(node))
 
     def default_region_radius(self) -> float:
-        """5 % of the mesh's bounding-box diagonal."""
-        self._require_graph()
-        return REGION_RADIUS_OF_DIAGONAL * float(self.model.deformer.tri.bbox_diagonal)
+        """5 % of the mesh's bounding-box diagonal (``EditModel.default_region_radius``)."""
+        return self.model.default_region_radius()
 
     @guarded
     def fix_region_dialog(self) -> None:
@@ -613,21 +675,18 @@ class MainWindow(QMainWindow):
 
     @guarded
     def fix_region(self, radius: float | None = None) -> int:
-        """Fix (softly) every vertex within ``radius`` (default 5 % of the bbox diagonal) of the
-        last picked surface vertex, at rest, as one undo step; the number newly fixed."""
+        """Hold every free vertex within ``radius`` (default 5 % of the bbox diagonal) of the
+        last picked surface vertex where it is now, as one undo step; the number newly held."""
         self._require_graph()
         self._require_idle()
         vertex = self.editor.last_vertex
         if vertex is None:
             raise EdgeDeformError("no surface point was picked yet; click the surface first.")
         radius = self.default_region_radius() if radius is None else float(radius)
-        # Measured on the rest shape, around the picked vertex: the region does not depend on
-        # the deformation shown since the pick.
-        rest = np.asarray(self.model.deformer.tri.points, dtype=np.float64)
-        ids = vertices_within(rest, rest[vertex], radius)
-        change = self.model.fix_many(ids.tolist(), "fix region")
+        change = self.model.hold_region(vertex, radius)
         count = 0 if change is None else len(change.items)
-        self.statusBar().showMessage(f"fixed {count} vertices within {radius:.4g}", 8000)
+        self.statusBar().showMessage(f"held {_count(count, 'vertex', 'vertices')} within "
+                                     f"{radius:.4g}", 8000)  # fmt: skip
         return count
 
     @guarded
@@ -673,8 +732,27 @@ class MainWindow(QMainWindow):
         self.scene.reset_camera()
         self.editor.render()
 
+    def set_view(self, view: str) -> None:
+        """Look from the front, side, top or iso direction (``app.render.VIEWS``)."""
+        self.scene.reset_camera(view=view)
+        self.editor.render()
+
+    def scale_handle_radius(self, factor: float) -> None:
+        if self.model.deformer is not None:
+            self.handle_radius.setValue(self.model.current_handle_radius() * float(factor))
+
+    def _handle_radius_changed(self, value: float) -> None:
+        if self.model.deformer is not None and value > 0.0:
+            self.model.handle_radius = float(value)
+
+    def _show_hint(self, text: str) -> None:
+        if text:
+            self.statusBar().showMessage(text)
+        else:
+            self.statusBar().clearMessage()
+
     def show_help(self) -> None:
-        QMessageBox.information(self, f"{TITLE}: interaction", HELP_TEXT.replace("\n", "<br>"))
+        QMessageBox.information(self, f"{TITLE}: interaction", help_html())
 
     def show_about(self) -> None:
         QMessageBox.about(
@@ -724,8 +802,9 @@ class MainWindow(QMainWindow):
             self.graph_label.setText("no graph")
             self.panel.graph_info.setText("no graph")
         soft = m.soft_count()
+        handles = _count(soft, "surface-handle vertex", "surface-handle vertices")
         self.panel.constraint_info.setText(
-            f"{fixed} fixed, {moved} moved" + (f" ({soft} vertex handles)" if soft else "")
+            f"{fixed} fixed, {moved} moved" + (f" ({handles})" if soft else "")
         )
         self.act_undo.setEnabled(m.can_undo and not busy)
         self.act_undo.setToolTip(f"Undo {m.undo_label()} (Ctrl+Z)" if m.can_undo else "Undo")

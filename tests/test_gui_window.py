@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 from gui_support import (
+    BUILD_TIMEOUT_MS,
     click,
     drag,
     install_dialogs,
@@ -606,3 +607,45 @@ def test_surface_handle_drag_makes_no_crease(opened, qtbot):
     _, covariances = local_rotations(tri.vertices, deformed, unique_edges(tri.faces))
     turn = normal_deviation(tri.vertices, deformed, tri.faces, covariances)
     assert turn.max() <= 30.0, f"a face turned {turn.max():.1f} degrees"
+
+
+@pytest.mark.parametrize("moment", ["at-start", "mid-collapse", "after-collapse", "computed"])
+def test_cancel_works_at_any_moment_of_a_build(opened, qtbot, dialogs, moment):
+    """Cancel at the start, during the collapse, after the collapse's share of the bar (the
+    skin is being computed), and after the worker finished but before its result was shown:
+    every time the old graph stays, the status is clean and editing works again at once."""
+    w = opened
+    w.model.fix(w.model.node_vertex_id(3))
+    deformer, constraints, points = w.model.deformer, w.model.constraints, surface_points(w)
+    w.panel.nodes.setValue(NODES + 40)
+    dialogs.answers.append(QMessageBox.StandardButton.Yes)  # "a new graph keeps only …?"
+    seen: list[float] = []
+    w.build_graph()
+    thread = w.task
+    thresholds = {"mid-collapse": 0.3, "after-collapse": 0.9}
+
+    def on_progress(fraction: float) -> None:
+        seen.append(fraction)
+        if moment in thresholds and w.task is thread and fraction >= thresholds[moment]:
+            qtbot.mouseClick(w.panel.cancel_button, Qt.MouseButton.LeftButton)
+
+    thread.progress.connect(on_progress)
+    if moment == "at-start":
+        qtbot.mouseClick(w.panel.cancel_button, Qt.MouseButton.LeftButton)
+    elif moment == "computed":
+        thread.wait()  # the result is queued, not yet delivered
+        assert thread.outcome == "succeeded"
+        qtbot.mouseClick(w.panel.cancel_button, Qt.MouseButton.LeftButton)
+    else:
+        qtbot.waitUntil(lambda: w.task is not thread, timeout=BUILD_TIMEOUT_MS)
+    assert w.task is None and w.editor.enabled and not w.panel.progress.isVisible()
+    assert w.statusBar().currentMessage() == "cancelled; nothing changed"
+    qtbot.waitUntil(lambda: not w._abandoned, timeout=BUILD_TIMEOUT_MS)
+    qtbot.wait(20)
+    assert w.model.deformer is deformer and w.model.constraints == constraints
+    np.testing.assert_array_equal(surface_points(w), points)
+    assert "cancelling" not in w.statusBar().currentMessage()
+    assert dialogs.errors == []
+    # The bar reaches 100 % only when the worker is done, and never goes back.
+    assert all(f <= 0.9 + 1e-12 for f in seen[:-1])
+    assert all(b >= a for a, b in zip(seen, seen[1:], strict=False))

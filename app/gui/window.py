@@ -78,6 +78,15 @@ def guarded(method: Callable[..., Any]) -> Callable[..., Any]:
     return wrapper
 
 
+COLLAPSE_SHARE = 0.9  # of a build's progress bar; skin and solver set-up take the rest
+
+
+def _collapse_share(progress: Callable[[float], bool]) -> Callable[[float], bool]:
+    """The core reports the edge collapse's progress 0..1; the bar shows it as 0..90 %, and the
+    task's end as 100 %, so it does not sit at 100 % while the skin is computed."""
+    return lambda fraction: progress(COLLAPSE_SHARE * float(fraction))
+
+
 def _count(n: int, one: str, many: str | None = None) -> str:
     """ "1 vertex", "2 vertices": a number with its noun in the right form."""
     return f"{n} {one if n == 1 else (many or one + 's')}"
@@ -477,7 +486,9 @@ class MainWindow(QMainWindow):
             self.statusBar().showMessage(f"{label}: done", 5000)
 
         self._stop_task()
-        self._start_task(lambda progress: build_deformer(session, progress), label, done)
+        self._start_task(
+            lambda progress: build_deformer(session, _collapse_share(progress)), label, done
+        )
 
     @guarded
     def screenshot_dialog(self) -> None:
@@ -532,7 +543,7 @@ class MainWindow(QMainWindow):
             return Deformer(
                 mesh, nodes=settings.nodes, k=settings.k, weights=settings.weights,
                 w_reg=solver["w_reg"], w_rot=solver["w_rot"], epsilon=solver["epsilon"],
-                max_iterations=int(solver["max_iterations"]), progress=progress,
+                max_iterations=int(solver["max_iterations"]), progress=_collapse_share(progress),
             )  # fmt: skip
 
         def done(deformer) -> None:
@@ -557,17 +568,22 @@ class MainWindow(QMainWindow):
         self._task_success = on_success
         self.editor.enabled = False
         self.panel.set_building(True)
+        self.solve_label.setText("")  # the last graph's numbers are not this one's
+        self.fps_label.setText("")
         self.statusBar().showMessage(f"{label}…")
         self._update_ui()
         thread.start()
 
     def _stop_task(self) -> None:
-        """Cancel a running task and wait for it (its late signals are ignored)."""
+        """Cancel a running task and wait for it and for abandoned ones (late signals are
+        ignored)."""
         if self.task is not None:
             task, self.task = self.task, None
             task.cancel()
             task.wait()
             self._task_done_ui()
+        for task in list(self._abandoned):
+            task.wait()
 
     def _is_current(self) -> bool:
         return self.sender() is not None and self.sender() is self.task
@@ -598,6 +614,8 @@ class MainWindow(QMainWindow):
         if sender is self.task:
             self.task = None
             self._task_done_ui()
+        if sender in self._abandoned:
+            self._abandoned.remove(sender)
         if isinstance(sender, TaskThread):
             sender.deleteLater()
 
@@ -614,9 +632,14 @@ class MainWindow(QMainWindow):
             self.style.cancel()
             self.editor.cancel_drag()
         elif self.task is not None:
-            self.task.cancel()
-            self.panel.cancel_button.setEnabled(False)
-            self.statusBar().showMessage("cancelling…")
+            # Abandon the task at once, whatever it is doing (the core checks Cancel only between
+            # steps): its thread stops at its next check or finishes unseen, and every signal it
+            # still sends, a finished graph included, is ignored.
+            task, self.task = self.task, None
+            task.cancel()
+            self._abandoned.append(task)
+            self._task_done_ui()
+            self.statusBar().showMessage("cancelled; nothing changed", 5000)
 
     # -- edits ----------------------------------------------------------------------------------
 
@@ -777,8 +800,15 @@ class MainWindow(QMainWindow):
             f"solve {s.solve_ms:.1f} ms, {s.iterations} it · blend "
             f"{s.blend_ms + frame.normals_ms:.1f} ms · draw {render_ms:.0f} ms"
         )
-        self.fps_label.setText(f"{self.editor.fps:.0f} fps" if self.editor.fps else "")
-        self.fps_label.setToolTip("frames per second of the current or the last drag")
+        if frame.exact and s.stop_reason == "max-iterations":
+            self.solve_label.setText(
+                self.solve_label.text() + " · stopped at the iteration limit (raise it or add "
+                "nodes)"
+            )
+        # Frames per second only while a drag runs; an exact frame ends it.
+        live = not frame.exact and self.editor.fps
+        self.fps_label.setText(f"{self.editor.fps:.0f} fps" if live else "")
+        self.fps_label.setToolTip("frames per second of the current drag")
 
     def _update_ui(self) -> None:
         m = self.model

@@ -68,6 +68,8 @@ class TaskThread(QThread):
             if self._cancel.is_set():
                 raise InterruptedError
             result = self.task(self._progress)
+            if not self._cancel.is_set():
+                self._progress(1.0)
         except InterruptedError:
             self.outcome = "cancelled"
             self.cancelled.emit()

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -65,9 +64,19 @@ class SettingField:
         return self.setting.check(number)
 
 
-LABELS = {"nodes": "Nodes", "k": "K", "weights": "Weights", "sampling": "Sampling",
-          "blending": "Blending", "length_weight": "Length weight α", "w_reg": "w_reg",
-          "w_rot": "w_rot", "w_con": "w_con", "epsilon": "ε", "max_iterations": "Iterations"}
+LABELS = {
+    "nodes": "Nodes",
+    "k": "K",
+    "weights": "Weights",
+    "sampling": "Sampling",
+    "blending": "Blending",
+    "length_weight": "Length weight α",
+    "w_reg": "w_reg",
+    "w_rot": "w_rot",
+    "w_con": "w_con",
+    "epsilon": "ε",
+    "max_iterations": "Iterations",
+}
 
 
 class SidePanel(QWidget):
@@ -145,14 +154,7 @@ class SidePanel(QWidget):
         column.addWidget(self.reset_button)
         layout.addWidget(edits)
 
-        layout.addStretch(1)
-        legend = QLabel(
-            "<b>Mouse</b><br>left-click node: fix / free<br>left-drag node: move<br>"
-            "right-click node: release<br>click surface: vertex handle<br>"
-            "Shift+drag surface: move it<br>elsewhere: camera"
-        )
-        legend.setTextFormat(Qt.TextFormat.RichText)
-        layout.addWidget(legend)
+        layout.addStretch(1)  # the gestures are in the help overlay and Help ▸ Interaction
         self.set_building(False)
 
     def options(self) -> tuple[GraphOptions, SolverOptions]:

@@ -259,8 +259,18 @@ def session_from_deformer(
     )
 
 
-def build_deformer(session: Session, progress: Callable[[float], bool | None] | None = None):
-    """Read the session's mesh, check its hash, build a ``Deformer`` and apply the constraints."""
+def build_deformer(
+    session: Session,
+    progress: Callable[[float], bool | None] | None = None,
+    *,
+    make_deformer: Callable[[Path, dict[str, Any]], Any] | None = None,
+):
+    """Read the session's mesh, check its hash, build a ``Deformer`` and apply the constraints.
+
+    ``make_deformer(mesh_path, settings)``, when given, returns a fresh, unconstrained Deformer
+    of that mesh built with ``Deformer(mesh, **settings)`` or an equivalent (the batch workers'
+    cache, ``app.checks.runner``); the vertex ids are then checked against its mesh.
+    """
     from core.deformer import Deformer  # local: deformer is the heavier import
 
     if not Path(session.mesh).is_file():
@@ -270,20 +280,29 @@ def build_deformer(session: Session, progress: Callable[[float], bool | None] | 
             f"the mesh {session.mesh} differs from the one this session was made on "
             "(hash mismatch)."
         )
-    mesh = read_mesh(session.mesh)
-    named = session.fixed + list(session.moved) + session.soft_fixed + list(session.soft_moved)
-    if named and max(named) >= mesh.n_points:
-        raise SessionError(
-            f"the session names vertex {max(named)}, but {session.mesh} has {mesh.n_points} points."
-        )
-    deformer = Deformer(
-        mesh, nodes=session.nodes, k=session.k, weights=session.weights,
+    settings = dict(
+        nodes=session.nodes, k=session.k, weights=session.weights,
         w_reg=session.solver["w_reg"], w_rot=session.solver["w_rot"],
         epsilon=session.solver["epsilon"], max_iterations=int(session.solver["max_iterations"]),
         sampling=session.graph["sampling"], blending=session.graph["blending"],
         length_weight=session.graph["length_weight"], w_con=session.solver["w_con"],
-        progress=progress,
     )  # fmt: skip
+    named = session.fixed + list(session.moved) + session.soft_fixed + list(session.soft_moved)
+
+    def check_vertex_ids(n_points: int) -> None:
+        if named and max(named) >= n_points:
+            raise SessionError(
+                f"the session names vertex {max(named)}, but {session.mesh} has {n_points} "
+                "points."
+            )
+
+    if make_deformer is None:
+        mesh = read_mesh(session.mesh)
+        check_vertex_ids(mesh.n_points)
+        deformer = Deformer(mesh, **settings, progress=progress)
+    else:
+        deformer = make_deformer(Path(session.mesh), settings)
+        check_vertex_ids(deformer.mesh.n_points)
     try:
         # "fixed" / "moved" name key points (held exactly); "soft_*" any vertex (held softly).
         if session.fixed:

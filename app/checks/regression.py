@@ -254,12 +254,14 @@ def check_session(
     size: Sequence[int] | None = None,
     output: str | os.PathLike | None = None,
     diff_dir: str | os.PathLike | None = None,
+    make_deformer=None,
 ) -> CheckResult:
     """Re-run a session, render it and compare with ``baseline`` (and ``reference``).
 
     The image is rendered at the baseline's size unless ``size`` is given (then they must
     agree). ``output`` keeps the rendering; on a failure ``NAME.actual.png`` and
     ``NAME.diff.png`` go to ``diff_dir``, else next to ``output``, else next to the baseline.
+    ``make_deformer`` is passed to ``core.session.build_deformer`` (the batch workers' cache).
 
     Raises
     ------
@@ -295,7 +297,7 @@ def check_session(
     if folder.is_dir():
         for path in (kept, diff):
             check_output_path(path, protected, (".png",))
-    deformer = build_deformer(session)
+    deformer = build_deformer(session, make_deformer=make_deformer)
     result = deformer.deform()
     outcome = CheckResult(name, "pass", tolerance=tolerance, mesh_tolerance=mesh_tolerance)
     if reference is not None:

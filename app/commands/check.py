@@ -11,7 +11,8 @@ Re-run the deformation of SESSION.json, render it off screen as `edgedeform rend
 compare it with a baseline image and, optionally, a reference mesh. Prints the image error
 (VTK's image difference: 0 for identical images, growing with the image size) and the max and
 mean vertex distance divided by the bounding-box diagonal. With --batch DIR, checks every
-session of a folder in separate processes and prints a summary table.
+session of a folder as Dask tasks (an embedded local cluster, one worker process per core, on
+127.0.0.1; or an existing cluster with --scheduler) and prints a summary table.
 """
 
 EPILOG = """\
@@ -26,7 +27,31 @@ batch folder convention (--batch DIR, not recursive):
 Without --baseline, a single SESSION uses the same convention. A failed check writes
 NAME.actual.png (its rendering) and NAME.diff.png (differing pixels in red) into --diff-dir,
 else next to --output, else next to the baseline (with --batch: into DIR).
+
+batch engines: --engine dask (default) runs each case as a Dask task; a worker keeps each mesh's
+built graph, so many sessions on one scan pay simplification once per worker. A case that
+crashes, raises or passes --timeout is its own error row; a lost worker's cases run again
+elsewhere. Inputs go by path (a shared file system) unless --ship-inputs sends them as bytes.
+--engine threads is the single-machine runner of before: one process per case.
 """
+
+
+def add_batch_engine_options(parser: argparse.ArgumentParser) -> None:
+    """--engine, --scheduler and --ship-inputs (shared by ``check`` and ``deform``)."""
+    parser.add_argument(
+        "--engine", choices=["dask", "threads"], default="dask",
+        help="with --batch: Dask tasks (default) or the old one-process-per-case thread pool",
+    )  # fmt: skip
+    parser.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT",
+        help="with --batch: run on this Dask cluster (default: $DASK_SCHEDULER_ADDRESS, else "
+        "an embedded local cluster)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--ship-inputs", action="store_true",
+        help="with --batch: send sessions and meshes to the workers as bytes and write the "
+        "results here (default: by path, for a shared file system)",
+    )  # fmt: skip
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -61,6 +86,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--diff-dir", help="folder for NAME.actual.png / NAME.diff.png on failure")
     parser.add_argument("--jobs", type=int, help="with --batch: parallel processes (all cores)")
     parser.add_argument("--timeout", type=float, help="with --batch: seconds per case (none)")
+    add_batch_engine_options(parser)
     parser.add_argument("--json", action="store_true", help="print the result as one JSON line")
     return parser
 
@@ -73,6 +99,8 @@ def _run_one(args: argparse.Namespace) -> int:
     session = Path(args.session)
     if args.jobs is not None or args.timeout is not None:
         raise RegressionError("--jobs and --timeout go with --batch.")
+    if args.scheduler or args.ship_inputs or args.engine != "dask":
+        raise RegressionError("--engine, --scheduler and --ship-inputs go with --batch.")
     baseline = Path(args.baseline) if args.baseline else session.with_suffix(".png")
     reference = args.reference_mesh
     if reference is None and not args.baseline:
@@ -94,33 +122,41 @@ def _run_one(args: argparse.Namespace) -> int:
     return result.exit_status
 
 
+def check_engine_options(args: argparse.Namespace):
+    """The scheduler address of a batch's engine options, after checking them together."""
+    from app.checks.batch import BatchError, scheduler_address
+
+    if args.jobs is not None and args.jobs < 1:
+        raise BatchError("--jobs must be at least 1.")
+    if args.timeout is not None and not args.timeout > 0:
+        raise BatchError("--timeout must be a positive number of seconds.")
+    if args.engine == "threads":
+        if args.scheduler or args.ship_inputs:
+            raise BatchError("--scheduler and --ship-inputs go with --engine dask.")
+        return None
+    scheduler = scheduler_address(args.scheduler)
+    if scheduler is not None and args.jobs is not None:
+        raise BatchError("--jobs sizes the embedded cluster; a --scheduler's cluster has its own.")
+    return scheduler
+
+
 def _run_batch(args: argparse.Namespace) -> int:
     import sys
 
-    from app.checks.regression import RegressionError, batch_exit_status, run_batch, summary_table
+    from app.checks.batch import Progress, run_check_batch
+    from app.checks.regression import RegressionError, batch_cases, batch_exit_status, summary_table
 
     for option, name in ((args.baseline, "--baseline"), (args.reference_mesh, "--reference-mesh"),
                          (args.output, "--output"), (args.size, "--size")):  # fmt: skip
         if option is not None:
             raise RegressionError(f"{name} goes with a single SESSION, not with --batch.")
-    if args.jobs is not None and args.jobs < 1:
-        raise RegressionError("--jobs must be at least 1.")
-    if args.timeout is not None and not args.timeout > 0:
-        raise RegressionError("--timeout must be a positive number of seconds.")
-    interactive = sys.stderr.isatty()
-
-    def progress(done: int, total: int, result) -> None:
-        width = 20
-        bar = "#" * round(width * done / total) + "." * (width - round(width * done / total))
-        end = "\r" if interactive and done < total else "\n"
-        note = f" ({result.message})" if result.message else ""
-        print(f"check [{bar}] {done}/{total} {result.name}: {result.status}{note}",
-              end=end, file=sys.stderr, flush=True)  # fmt: skip
-
-    results = run_batch(
-        args.batch, jobs=args.jobs, tolerance=args.tolerance,
-        mesh_tolerance=args.mesh_tolerance, camera=args.camera, diff_dir=args.diff_dir,
-        timeout=args.timeout, progress=progress,
+    scheduler = check_engine_options(args)
+    progress = Progress("check", len(batch_cases(args.batch)), sys.stderr)
+    results = run_check_batch(
+        args.batch, tolerance=args.tolerance, mesh_tolerance=args.mesh_tolerance,
+        camera=args.camera, diff_dir=args.diff_dir, engine=args.engine, scheduler=scheduler,
+        jobs=args.jobs, timeout=args.timeout, ship_inputs=args.ship_inputs,
+        progress=lambda name, status, message, running: progress(name, status, message, running),
     )  # fmt: skip
     if args.json:
         for result in results:

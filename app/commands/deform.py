@@ -6,28 +6,98 @@ import argparse
 
 from app.commands import MESH_SUFFIXES
 
+BATCH_HELP = """\
+batch (--batch DIR -o OUTDIR): every DIR/NAME.json (not recursive) is deformed into
+OUTDIR/NAME.<ext>, where <ext> is the extension of that session's own mesh (NAME.ply for a
+session on a .ply scan; --format EXT for another), and with --screenshot also OUTDIR/NAME.png.
+The cases run as Dask tasks: an embedded local cluster (one worker process per core, on
+127.0.0.1), or an existing cluster with --scheduler tcp://HOST:PORT or $DASK_SCHEDULER_ADDRESS.
+Each worker keeps each mesh's built graph, so sessions on one scan pay simplification once per
+worker. A case that fails, crashes or passes --timeout is its own error row, the others finish;
+Ctrl-C leaves no partial files. The files are byte for byte those of one `edgedeform deform`.
+Exit status 2 when any case could not be deformed.
+"""
+
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    from app.commands.check import add_batch_engine_options
+
     parser = subparsers.add_parser(
         "deform",
-        help="deform the mesh of a session file and write the result",
+        help="deform the mesh of a session file (or a folder of them) and write the result",
         description="Load SESSION.json (mesh, graph settings, fixed and moved key points), solve, "
         "and write the deformed mesh atomically. The input mesh is never overwritten.",
+        epilog=BATCH_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("session", help="session file (.json)")
-    parser.add_argument("-o", "--output", required=True, help=f"deformed mesh ({MESH_SUFFIXES})")
-    parser.add_argument("--screenshot", help="also render the result to this PNG")
+    parser.add_argument("session", nargs="?", help="session file (.json)")
+    parser.add_argument("--batch", metavar="DIR", help="deform every NAME.json of DIR instead")
+    parser.add_argument(
+        "-o", "--output", required=True,
+        help=f"deformed mesh ({MESH_SUFFIXES}); with --batch: the output folder",
+    )  # fmt: skip
+    parser.add_argument(
+        "--screenshot", nargs="?", const=True, default=None,
+        help="also render the result to this PNG (with --batch: a flag, NAME.png each)",
+    )  # fmt: skip
     parser.add_argument("--graph-out", help="also write the deformed graph (.vtp)")
     parser.add_argument("--camera", default="iso", choices=["iso", "front", "side", "top"])
+    parser.add_argument("--format", metavar="EXT",
+                        help="with --batch: mesh extension of the outputs (the input's)")
+    parser.add_argument("--jobs", type=int, help="with --batch: local worker processes (cores)")
+    parser.add_argument("--timeout", type=float, help="with --batch: seconds per case (none)")
+    parser.add_argument("--json", action="store_true",
+                        help="with --batch: one JSON line per case on stdout")  # fmt: skip
+    add_batch_engine_options(parser)
     return parser
+
+
+def _run_batch(args: argparse.Namespace) -> int:
+    import sys
+
+    from app.checks.batch import BatchError, Progress, run_deform_batch, session_files
+    from app.commands.check import check_engine_options
+
+    if args.graph_out:
+        raise BatchError("--graph-out goes with a single SESSION, not with --batch.")
+    scheduler = check_engine_options(args)
+    progress = Progress("deform", len(session_files(args.batch)), sys.stderr)
+    results = run_deform_batch(
+        args.batch, args.output, screenshot=bool(args.screenshot), camera=args.camera,
+        fmt=args.format, engine=args.engine, scheduler=scheduler, jobs=args.jobs,
+        timeout=args.timeout, ship_inputs=args.ship_inputs, progress=progress,
+    )  # fmt: skip
+    for result in results:
+        if args.json:
+            print(result.to_json())
+        elif result.status == "ok":
+            print(f"{result.name}: wrote {result.mesh}"
+                  + (f" and {result.screenshot}" if result.screenshot else ""))  # fmt: skip
+        else:
+            print(f"{result.name}: ERROR {result.message}")
+    if not args.json:
+        failed = sum(r.status != "ok" for r in results)
+        print(f"{len(results) - failed} deformed, {failed} errors")
+    return max((r.exit_status for r in results), default=0)
 
 
 def run(args: argparse.Namespace) -> int:
     from app.progress import terminal_progress
+    from core.errors import SessionError
     from core.graph import graph_polydata
     from core.output import MESH_OUTPUT_EXTENSIONS, check_output_path, write_mesh
     from core.session import build_deformer, load_session
 
+    if (args.session is None) == (args.batch is None):
+        raise SessionError("give either one SESSION or --batch DIR.")
+    if args.batch:
+        return _run_batch(args)
+    for value, name in ((args.format, "--format"), (args.jobs, "--jobs"),
+                        (args.timeout, "--timeout"), (args.scheduler, "--scheduler")):
+        if value is not None:
+            raise SessionError(f"{name} goes with --batch.")
+    if args.screenshot is True:
+        raise SessionError("--screenshot needs a PNG path for a single SESSION.")
     session = load_session(args.session)
     protected = [session.mesh, args.session]
     # Every output path is checked before any work, so a bad one leaves nothing behind.

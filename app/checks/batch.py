@@ -191,6 +191,8 @@ def dask_client(scheduler: str | None, jobs: int | None):
         cluster = LocalCluster(
             n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
             dashboard_address=None, silence_logs=logging.ERROR,
+            # No dashboard; the scheduler's bare HTTP routes (health) on a free loopback port.
+            scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         )  # fmt: skip
         client = Client(cluster)
     try:
@@ -362,14 +364,13 @@ def run_deform_batch(
     sessions = session_files(folder)
     output = Path(output)
     if not output.is_dir():
-        raise BatchError(f"the output folder {output} does not exist.")
+        if not output.parent.is_dir():
+            raise BatchError(f"the output folder {output} cannot be made: no {output.parent}.")
+        output.mkdir(exist_ok=True)
     if fmt and output_extension(sessions[0], fmt) not in MESH_OUTPUT_EXTENSIONS:
         raise BatchError(f"--format must be one of {', '.join(MESH_OUTPUT_EXTENSIONS)}.")
     if engine not in ENGINES:
         raise BatchError(f"the engine must be one of {', '.join(ENGINES)}, not {engine!r}.")
-    folder_resolved, output_resolved = Path(folder).resolve(), output.resolve()
-    if folder_resolved == output_resolved:
-        pass  # allowed: outputs NAME.<ext> never collide with NAME.json
     destinations, protected, tasks = [], [], []
     for session in sessions:
         ext = output_extension(session, fmt)

@@ -21,9 +21,10 @@ and on a copy of its stdout (the child's own fd 1 goes to stderr, so a stray pri
 a frame). The child ignores SIGINT (the batch client cancels it) and exits as soon as its parent
 is gone.
 
-Test hook (tests only, never set in production): ``EDGEDEFORM_DEBUG_CRASH_CASE=NAME`` makes
-the child call ``os._exit(1)`` when it starts the case named NAME, so the crash path can be
-tested with real processes.
+Test hook (tests only, never set in production): ``EDGEDEFORM_DEBUG_CASE_FAULT=NAME=ACTION,…``
+makes the case process, when it starts the case named NAME, call ``os._exit(1)`` (ACTION
+``exit``), kill itself with SIGSEGV (``segfault``) or sleep for an hour (``hang``), so the fault
+paths are tested with real processes. It is read from the case process's environment only.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-CRASH_HOOK = "EDGEDEFORM_DEBUG_CRASH_CASE"
+FAULT_HOOK = "EDGEDEFORM_DEBUG_CASE_FAULT"
 CACHE_SIZE = 8  # Deformer templates kept per worker (least recently used dropped first)
 START_TIMEOUT = 120.0  # seconds for a new case process to import everything and say ready
 POLL = 0.2  # seconds between looks at the case process, the timeout and the cancel event
@@ -180,6 +181,19 @@ def _check_case(task: dict, session_path: Path, inputs: dict, out: Path, cache) 
     return {"status": result.status, "files": files, "check": result}
 
 
+def _debug_fault(name: str) -> None:
+    """The test hook (module docstring): crash or hang when the environment asks for it."""
+    hooks = dict(item.split("=", 1) for item in os.environ.get(FAULT_HOOK, "").split(",")
+                 if "=" in item)  # fmt: skip
+    action = hooks.get(name)
+    if action == "exit":
+        os._exit(1)
+    elif action == "segfault":
+        os.kill(os.getpid(), signal.SIGSEGV)
+    elif action == "hang":
+        time.sleep(3600)
+
+
 def execute(task: dict, cache: DeformerCache) -> dict:
     """Run one case; never raises for the case's own problems (they become its error row).
 
@@ -189,8 +203,7 @@ def execute(task: dict, cache: DeformerCache) -> dict:
     """
     from core.errors import EdgeDeformError
 
-    if os.environ.get(CRASH_HOOK) == task["name"]:
-        os._exit(1)  # the test hook: a case that crashes its process
+    _debug_fault(task["name"])
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="edgedeform-case-") as temp:
         temp = Path(temp)

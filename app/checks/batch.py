@@ -55,7 +55,8 @@ from core.errors import EdgeDeformError
 ENGINES = ("dask", "threads")
 SCHEDULER_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 LOCAL_ALLOWED_FAILURES = 1  # the embedded cluster: a case whose worker dies twice is an error
-CANCEL_WAIT = 15.0  # seconds to let running cases stop after Ctrl-C
+CANCEL_WAIT = 15.0  # seconds to let running cases stop after Ctrl-C (an external cluster)
+LOCAL_CANCEL_WAIT = 3.0  # the embedded cluster: a terminal's Ctrl-C may have hit its workers too
 
 
 class BatchError(EdgeDeformError):
@@ -224,6 +225,10 @@ def _commit(files: dict[str, Any], destinations: dict[str, Path], protected) -> 
     return done
 
 
+def rows_missing(rows: list) -> list[bool]:
+    return [row is None for row in rows]
+
+
 def run_dask(
     tasks: list[dict],
     destinations: list[dict[str, Path]],
@@ -243,7 +248,7 @@ def run_dask(
     from distributed import Event, wait
     from distributed.scheduler import KilledWorker
 
-    from app.checks.runner import run_case
+    from app.checks.runner import POLL, run_case
 
     token = uuid.uuid4().hex[:12]
     cancel_name = f"edgedeform-cancel-{token}"
@@ -301,13 +306,18 @@ def run_dask(
             except BaseException:  # Ctrl-C: stop the running cases before anything is removed
                 with contextlib.suppress(BaseException):
                     Event(cancel_name, client=client).set()
-                    wait(pending, timeout=CANCEL_WAIT)
+                    wait(pending, timeout=CANCEL_WAIT if scheduler else LOCAL_CANCEL_WAIT)
                 with contextlib.suppress(BaseException):
                     client.cancel(list(pending))
                 raise
     finally:
-        for folder in scratch.values():
-            shutil.rmtree(folder, ignore_errors=True)
+        # The cluster is closed here: a case process whose worker is gone exits within
+        # runner.POLL seconds, so a second sweep after that catches a file it was writing.
+        for attempt in range(2):
+            for folder in scratch.values():
+                shutil.rmtree(folder, ignore_errors=True)
+            if attempt == 0 and any(rows_missing(rows)):
+                time.sleep(2 * POLL)
     return rows, stats  # type: ignore[return-value]
 
 

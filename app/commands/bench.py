@@ -25,6 +25,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--quick", action="store_true",
         help="fewer steps, small meshes only, no compile-from-scratch timing (about a minute)",
     )  # fmt: skip
+    parser.add_argument(
+        "--batch", action="store_true",
+        help="instead: a 48-case deform batch on the thread pool, the embedded Dask cluster and "
+        "an external two-worker Dask cluster (app/studies/batch_bench.py)",
+    )  # fmt: skip
     parser.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
     return parser
 
@@ -42,8 +47,14 @@ def run(args: argparse.Namespace) -> int:
     def echo(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
 
-    results = run_benchmark(quick=args.quick, echo=echo)
-    print(format_report(results))
+    if args.batch:
+        from app.studies.batch_bench import format_batch_report, run_batch_benchmark
+
+        results = run_batch_benchmark(quick=args.quick, echo=echo)
+        print(format_batch_report(results))
+    else:
+        results = run_benchmark(quick=args.quick, echo=echo)
+        print(format_report(results))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:
             json.dump(results, handle, indent=2)

@@ -40,13 +40,13 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from app.paths import REPO
 from core.errors import EdgeDeformError
 
 IMAGE_TOLERANCE = 200.0
 MESH_TOLERANCE = 1e-5
 DIFF_THRESHOLD = 1  # grey levels per channel, as in app.render.compare_images
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-REPO = Path(__file__).resolve().parents[1]
 
 
 class RegressionError(EdgeDeformError):

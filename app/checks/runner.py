@@ -265,11 +265,10 @@ class CaseProcess:
         self.process: subprocess.Popen | None = None
 
     def start(self) -> None:
-        import app
+        from app.paths import REPO
 
         env = dict(os.environ)
-        root = str(Path(app.__file__).resolve().parents[1])
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")  # one case per worker thread
         self.process = subprocess.Popen(

@@ -38,6 +38,7 @@ from app.gui.panel import SidePanel
 from app.gui.scene import Scene
 from app.gui.state import add_recent, clear_recovery, load_recent, read_recovery, recovery_path
 from app.gui.workers import TaskThread
+from app.paths import SAMPLES
 from core.errors import EdgeDeformError, OutputError
 from core.intake import MESH_EXTENSIONS, read_mesh
 from core.options import GraphOptions, SolverOptions
@@ -46,7 +47,6 @@ from core.selection import read_selection
 from core.session import build_deformer, load_session
 
 TITLE = "edgedeform"
-SAMPLE_DIR = Path(__file__).resolve().parents[2] / "sample_meshes"
 MESH_FILTER = "Meshes (" + " ".join(f"*{e}" for e in MESH_EXTENSIONS) + ");;All files (*)"
 OUTPUT_FILTER = ";;".join(f"{e[1:].upper()} (*{e})" for e in MESH_OUTPUT_EXTENSIONS)
 SESSION_FILTER = "Sessions (*.json);;All files (*)"
@@ -95,9 +95,9 @@ def _count(n: int, one: str, many: str | None = None) -> str:
 
 def sample_meshes() -> list[Path]:
     """Mesh files in the repository's ``sample_meshes`` folder."""
-    if not SAMPLE_DIR.is_dir():
+    if not SAMPLES.is_dir():
         return []
-    return sorted(p for p in SAMPLE_DIR.iterdir() if p.suffix.lower() in MESH_EXTENSIONS)
+    return sorted(p for p in SAMPLES.iterdir() if p.suffix.lower() in MESH_EXTENSIONS)
 
 
 class MainWindow(QMainWindow):

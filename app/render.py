@@ -15,6 +15,11 @@ view          camera sits on the side of      up      shows
 ``"top"``     +z                              +y      the x-y plane (x right, y up)
 ============  ==============================  ======  =============================
 
+The table is for a Z-up mesh (``up="+z"``, the default). For another up axis (``UP_AXES``) the
+same views turn with the mesh (:func:`view_frame`): "front" looks at the mesh from the side of the
+axis ``up × right`` points away from, "top" looks down the up axis, and the screen's up is the
+mesh's up. :func:`detect_up_axis` guesses the up axis of a scan (the GUI opens meshes upright).
+
 The camera is fitted to ``reference_bounds``: its distance makes the bounding sphere of those
 bounds (times a margin) fill the view. Pass the *undeformed* mesh's bounds when rendering a
 deformed mesh so that the motion is visible and frames of one session line up.
@@ -56,8 +61,96 @@ FIT_MARGIN = 1.0  # the reference bounding sphere just fills the view (ample roo
 SURFACE_OPACITY_WITH_GRAPH = 0.45
 
 
+UP_AXES = ("+z", "+y", "+x", "-z", "-y", "-x")
+AUTO_UP_CANDIDATES = ("+z", "+y", "-z", "-y")  # x is "right" in both Y-up and Z-up conventions
+UP_FOOTPRINT_BAND = 0.03  # of the bbox diagonal: points this close to the floor touch it
+UP_OUTSIDE_FALLOFF = 0.05  # of the diagonal: a centroid this far outside the footprint scores 0
+UP_PREFER_Z = 0.9  # +z wins unless another candidate scores better than +z / 0.9
+
+
+def _axis_vector(up: str) -> np.ndarray:
+    if up not in UP_AXES:
+        raise ValueError(f"unknown up axis {up!r}; choose one of {', '.join(UP_AXES)}")
+    vector = np.zeros(3)
+    vector["xyz".index(up[1])] = 1.0 if up[0] == "+" else -1.0
+    return vector
+
+
+def view_frame(up: str = "+z") -> np.ndarray:
+    """(3, 3) rotation whose columns are where the Z-up table's x, y and z axes go for ``up``.
+
+    z goes to the up axis u; x (the screen's right in the front view) to +x, or to +y when u is
+    ±x; y to u × right, so the frame stays right-handed. ``"+z"`` gives the identity and
+    ``"+y"`` the usual Y-up convention (x right, y up, the front camera on +z).
+    """
+    u = _axis_vector(up)
+    right = np.array([0.0, 1.0, 0.0]) if up[1] == "x" else np.array([1.0, 0.0, 0.0])
+    return np.column_stack([right, np.cross(u, right), u])
+
+
+def up_axis_scores(points: np.ndarray) -> dict[str, float]:
+    """How well the mesh stands on a floor with each of ``AUTO_UP_CANDIDATES`` as up.
+
+    For a candidate up u the floor is the lowest point along u; the footprint is the 2-D
+    convex hull, in the plane normal to u, of the convex-hull points within
+    ``UP_FOOTPRINT_BAND`` × D of the floor (D the bbox diagonal). The score is the footprint's
+    area over the bbox's cross-section, times 1 when the vertex centroid lies over the footprint
+    (the mesh stands) and falling linearly to 0 at ``UP_OUTSIDE_FALLOFF`` × D outside it.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        Mesh points (n ≥ 4, not all in one plane; otherwise every score is 0).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    scores = dict.fromkeys(AUTO_UP_CANDIDATES, 0.0)
+    extent = np.ptp(p, axis=0) if len(p) else np.zeros(3)
+    diagonal = float(np.linalg.norm(extent))
+    if len(p) < 4 or not np.isfinite(diagonal) or diagonal <= 0.0:
+        return scores
+    try:
+        hull = p[ConvexHull(p).vertices]
+    except QhullError:  # flat: no side stands better than another
+        return scores
+    centre = p.mean(axis=0)
+    for up in AUTO_UP_CANDIDATES:
+        axis = "xyz".index(up[1])
+        others = [a for a in range(3) if a != axis]
+        cross = float(np.prod(extent[others]))
+        height = hull[:, axis] * (1.0 if up[0] == "+" else -1.0)
+        foot = hull[height <= height.min() + UP_FOOTPRINT_BAND * diagonal][:, others]
+        if len(foot) < 3 or cross <= 0.0:
+            continue
+        try:
+            footprint = ConvexHull(foot)
+        except QhullError:  # the floor touches a line or a point
+            continue
+        outside = float((footprint.equations[:, :2] @ centre[others]
+                         + footprint.equations[:, 2]).max())  # fmt: skip
+        stands = 1.0 - max(outside, 0.0) / (UP_OUTSIDE_FALLOFF * diagonal)
+        scores[up] = float(footprint.volume / cross * max(stands, 0.0))  # 2-D hull volume: area
+    return scores
+
+
+def detect_up_axis(points: np.ndarray) -> str:
+    """The up axis a scan most likely has: ``"+z"``, ``"+y"``, ``"-z"`` or ``"-y"``.
+
+    The rule (``up_axis_scores``): the candidate the mesh stands on best — largest footprint
+    with its centroid over it — so a creature on its paws or a bust on its base opens upright,
+    whichever of the Y-up (Stanford scans, OBJ) and Z-up (CAD, STL) conventions it follows.
+    ``"+z"`` is kept unless another candidate scores more than 1 / ``UP_PREFER_Z`` times better,
+    so symmetric shapes (a box, a sphere) keep the Z-up default. x is never guessed; pick it by
+    hand (the GUI's View > Up axis).
+    """
+    scores = up_axis_scores(points)
+    best = max(AUTO_UP_CANDIDATES, key=lambda up: scores[up])  # ties: the first, +z
+    return "+z" if scores["+z"] >= UP_PREFER_Z * scores[best] else best
+
+
 def camera_for_bounds(
-    bounds: Sequence[float], view: str = "iso", aspect: float = 4 / 3
+    bounds: Sequence[float], view: str = "iso", aspect: float = 4 / 3, up: str = "+z"
 ) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
     """Camera (position, focal point, view-up) that frames ``bounds`` from ``view``.
 
@@ -69,6 +162,8 @@ def camera_for_bounds(
     aspect : float
         Width / height of the image; a portrait image moves the camera back so the sphere fits
         the narrower horizontal angle.
+    up : one of ``UP_AXES``
+        The mesh's up axis; the views turn with it (:func:`view_frame`).
 
     Returns
     -------
@@ -86,10 +181,11 @@ def camera_for_bounds(
     if aspect < 1.0:  # vertical view angle is fixed; the horizontal one is narrower
         half_angle = math.atan(math.tan(half_angle) * aspect)
     distance = FIT_MARGIN * radius / math.sin(half_angle)
-    direction, up = (np.asarray(v, dtype=float) for v in VIEWS[view])
+    frame = view_frame(up)
+    direction, view_up = (frame @ np.asarray(v, dtype=float) for v in VIEWS[view])
     direction /= np.linalg.norm(direction)
     position = center + distance * direction
-    return tuple(position.tolist()), tuple(center.tolist()), tuple(up.tolist())
+    return tuple(position.tolist()), tuple(center.tolist()), tuple(view_up.tolist())
 
 
 def build_plotter(

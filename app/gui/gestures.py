@@ -21,7 +21,9 @@ GESTURES: tuple[tuple[str, str], ...] = (
     ("[ and ]", "shrink or grow the handle radius (shown around the pointer)"),
     ("hover", "the status bar says what a click there will do"),
     ("drag elsewhere, middle-drag, wheel", "rotate, pan, zoom the camera"),
-    ("1, 3, 7, 0 (or View menu)", "front, side, top, iso view; Home resets the camera"),
+    ("1, 3, 7, 0 (or View menu)",
+     "front, side, top, iso view about the up axis (detected, or View > Up axis); Home resets "
+     "the camera"),
     ("Ctrl+Z, Ctrl+Shift+Z", "undo, redo (a whole drag is one step)"),
     ("Esc", "cancel the drag or the graph build"),
     ("F1", "show or hide this overlay"),

@@ -19,7 +19,7 @@ from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapp
 
 from app.gui.gestures import overlay_text
 from app.gui.model import Frame
-from app.render import VIEW_ANGLE_DEG, camera_for_bounds
+from app.render import UP_AXES, VIEW_ANGLE_DEG, camera_for_bounds, detect_up_axis
 
 SURFACE_COLOR = (0.85, 0.70, 0.50)
 BACKGROUND = (1.0, 1.0, 1.0)
@@ -78,6 +78,10 @@ class Scene:
         self.radius = 0.0
         self.lines_visible = True
         self.see_through = False
+        # "auto": each mesh's up axis is guessed when it opens (app.render.detect_up_axis);
+        # or one of app.render.UP_AXES, kept for every mesh until the user picks another.
+        self.up_choice = "auto"
+        self.detected_up = "+z"
         self.help_actor = plotter.add_text(
             HELP_TEXT, position="lower_left", font_size=9, color=TEXT_COLOR, name="help",
             render=False,
@@ -137,6 +141,7 @@ class Scene:
         surface.point_data["Normals"] = np.array(frame.normals, dtype=np.float64)
         surface.point_data.active_normals_name = "Normals"
         self.surface = surface
+        self.detected_up = detect_up_axis(surface.points)
         self.surface_actor = self.plotter.add_mesh(
             surface, color=SURFACE_COLOR, smooth_shading=False, show_scalar_bar=False,
             ambient=0.15, diffuse=0.8, specular=0.2, specular_power=20.0, name="surface",
@@ -330,16 +335,27 @@ class Scene:
 
     # -- camera and coordinates -----------------------------------------------------------------
 
+    @property
+    def up(self) -> str:
+        """The up axis the views use: the user's choice, or the one detected for this mesh."""
+        return self.detected_up if self.up_choice == "auto" else self.up_choice
+
+    def set_up_choice(self, choice: str) -> None:
+        """"auto" or one of ``app.render.UP_AXES`` (the camera is not moved here)."""
+        if choice != "auto" and choice not in UP_AXES:
+            raise ValueError(f"unknown up axis {choice!r}")
+        self.up_choice = choice
+
     def reset_camera(self, bounds=None, view: str = "iso") -> None:
         """Frame ``bounds`` (default: the surface) from a view of ``app.render`` (iso, front,
-        side, top)."""
+        side, top), turned to the up axis (``up``)."""
         if bounds is None:
             if self.surface is None:
                 return
             bounds = self.surface.bounds
         width, height = self.plotter.window_size
         self.plotter.camera_position = camera_for_bounds(
-            bounds, view, aspect=width / max(height, 1)
+            bounds, view, aspect=width / max(height, 1), up=self.up
         )
         self.plotter.camera.view_angle = VIEW_ANGLE_DEG
         self.renderer.ResetCameraClippingRange()

@@ -16,7 +16,14 @@ from pathlib import Path
 from typing import Any
 
 from PySide6.QtCore import Qt, Slot
-from PySide6.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
+from PySide6.QtGui import (
+    QAction,
+    QActionGroup,
+    QCloseEvent,
+    QDragEnterEvent,
+    QDropEvent,
+    QKeySequence,
+)
 from PySide6.QtWidgets import (
     QApplication,
     QDockWidget,
@@ -38,6 +45,7 @@ from app.gui.panel import SidePanel
 from app.gui.scene import Scene
 from app.gui.state import add_recent, clear_recovery, load_recent, read_recovery, recovery_path
 from app.gui.workers import TaskThread
+from app.render import UP_AXES
 from core.errors import EdgeDeformError, OutputError
 from core.intake import MESH_EXTENSIONS, read_mesh
 from core.options import GraphOptions, SolverOptions
@@ -214,6 +222,15 @@ class MainWindow(QMainWindow):
                     f"Look at the mesh from the {name} ({key})")
             for name, key in VIEW_KEYS
         }  # fmt: skip
+        self.up_group = QActionGroup(self)
+        self.act_up = {}
+        for choice in ("auto", *UP_AXES):
+            text = "&Auto (detected)" if choice == "auto" else f"{choice.upper()} up"
+            action = a(text, lambda checked, c=choice: checked and self.set_up_axis(c),
+                       tip="Which axis of the mesh points up in the views", checkable=True)
+            self.up_group.addAction(action)
+            self.act_up[choice] = action
+        self.act_up["auto"].setChecked(True)
         self.act_smaller_handle = a("S&maller handle", lambda: self.scale_handle_radius(
             1.0 / HANDLE_RADIUS_STEP), "[", "Shrink the surface-handle radius")  # fmt: skip
         self.act_larger_handle = a("L&arger handle", lambda: self.scale_handle_radius(
@@ -250,6 +267,10 @@ class MainWindow(QMainWindow):
         for action in (self.act_lines, self.act_see_through, self.act_help_overlay,
                        self.act_reset_camera, *self.act_views.values()):  # fmt: skip
             view.addAction(action)
+        self.up_menu = view.addMenu("&Up axis")
+        for action in self.act_up.values():
+            self.up_menu.addAction(action)
+        self.up_menu.aboutToShow.connect(self._label_detected_up)
         help_menu = bar.addMenu("&Help")
         help_menu.addAction(self.act_help)
         help_menu.addAction(self.act_about)
@@ -755,6 +776,21 @@ class MainWindow(QMainWindow):
         """Look from the front, side, top or iso direction (``app.render.VIEWS``)."""
         self.scene.reset_camera(view=view)
         self.editor.render()
+
+    def set_up_axis(self, choice: str) -> None:
+        """Which axis is up ("auto": detected per mesh, or one of ``app.render.UP_AXES``); the
+        view turns to the iso view of that up axis."""
+        self.scene.set_up_choice(choice)
+        if not self.act_up[choice].isChecked():
+            self.act_up[choice].setChecked(True)
+        self.scene.reset_camera()
+        self.editor.render()
+        self.statusBar().showMessage(f"up axis {self.scene.up.upper()}"
+                                     + (" (detected)" if choice == "auto" else ""), 5000)
+
+    def _label_detected_up(self) -> None:
+        detected = self.scene.detected_up.upper() if self.scene.surface is not None else "–"
+        self.act_up["auto"].setText(f"&Auto (detected: {detected})")
 
     def scale_handle_radius(self, factor: float) -> None:
         if self.model.deformer is not None:

@@ -112,3 +112,67 @@ def test_rebuilding_the_graph_keeps_the_camera(window, qtbot):
     assert w.model.deformer.n_nodes == 50
     after = np.array(w.plotter.camera_position.to_list())
     assert np.allclose(before, after)
+
+
+def bent_creature():
+    """The creature with its neck bent by a formula (as test_gui_window's baseline scene), and the
+    frames of its rest and bent shapes."""
+    from app.gui.model import Frame
+    from core.deformer import DeformStats
+    from core.intake import prepare_mesh
+    from core.skin import vertex_normals
+
+    mesh = read_mesh(SAMPLE)
+    rest = np.asarray(mesh.points, dtype=np.float64)
+    bent = rest.copy()
+    bent[:, 2] += 0.25 * np.maximum(rest[:, 0] - 1.0, 0.0) ** 2  # the head rises
+    bent_mesh = mesh.copy()
+    bent_mesh.points = bent
+    stats = DeformStats(0, 0.0, "fixed scene", 0, 0.0, 0.0)
+    rest_frame = Frame(rest, vertex_normals(prepare_mesh(mesh)), np.zeros((0, 3)), stats, 0.0, True)
+    frame = Frame(bent, vertex_normals(prepare_mesh(bent_mesh)), np.zeros((0, 3)), stats, 0.0,
+                  True)  # fmt: skip
+    return mesh, rest_frame, frame
+
+
+def test_distortion_colouring_matches_baseline_and_the_ghost_shows_the_rest(window, tmp_path):
+    """The surface coloured by a_i of a fixed bend (inputs fixed here, not from the solver), then
+    the rest shape's ghost on top of it."""
+    from core.distortion import VertexDistortion
+    from core.intake import prepare_mesh
+
+    w = window
+    mesh, rest_frame, frame = bent_creature()
+    tri = prepare_mesh(mesh)
+    values = VertexDistortion(tri.vertices, tri.faces, tri.user_to_vertex)(frame.points)
+    assert values.max() > 0.05 and np.median(values) < 1e-9  # bent neck, rigid body
+    w.scene.set_mesh(mesh, rest_frame)
+    w.scene.reset_camera(mesh.bounds)
+    w.scene.update(frame)
+    plain = w.export_screenshot(tmp_path / "plain.png")
+    w.scene.set_distortion(values)
+    image = w.export_screenshot(tmp_path / "distortion.png")
+    assert matches_baseline(image, "gui_distortion.png") <= BASELINE_TOLERANCE
+    assert compare_images(plain, image) > 5 * BASELINE_TOLERANCE  # the comparison can fail
+    assert np.array_equal(w.scene.surface.point_data["distortion"], values)
+    w.scene.set_ghost(True)
+    ghosted = w.export_screenshot(tmp_path / "ghost.png")
+    assert compare_images(ghosted, image) > 2 * BASELINE_TOLERANCE  # a small region changes
+    assert np.array_equal(w.scene.ghost_actor.GetMapper().GetInput().points, rest_frame.points)
+    w.scene.set_ghost(False)
+    w.scene.set_distortion(None)
+    assert compare_images(w.export_screenshot(tmp_path / "off.png"), plain) == 0.0
+
+
+def test_node_spheres_follow_the_local_spacing():
+    """0.25 × the median length of each node's edges, clipped to the diagonal's fractions."""
+    from app.gui.scene import RADIUS_MAX_OF_DIAGONAL, RADIUS_MIN_OF_DIAGONAL, node_radii
+
+    # A chain 0-1-2-3 with spacings 1, 1, 4 and a lone node 4; diagonal 100.
+    points = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [6, 0, 0], [50, 50, 50]], float)
+    edges = np.array([[0, 1], [1, 2], [2, 3]])
+    radii = node_radii(points, edges, 100.0)
+    expected = 0.25 * np.array([1.0, 1.0, 2.5, 4.0, 1.0])  # lone node: median of all edges
+    assert np.allclose(radii, np.clip(expected, 100 * RADIUS_MIN_OF_DIAGONAL,
+                                      100 * RADIUS_MAX_OF_DIAGONAL))  # fmt: skip
+    assert np.allclose(node_radii(points, edges, 10.0), np.clip(expected, 0.03, 0.2))

@@ -24,6 +24,7 @@ GESTURES: tuple[tuple[str, str], ...] = (
     ("1, 3, 7, 0 (or View menu)",
      "front, side, top, iso view about the up axis (detected, or View > Up axis); Home resets "
      "the camera"),
+    ("D, R", "colour by distortion (local ARAP energy), show the rest shape as a ghost"),
     ("Ctrl+Z, Ctrl+Shift+Z", "undo, redo (a whole drag is one step)"),
     ("Esc", "cancel the drag or the graph build"),
     ("F1", "show or hide this overlay"),

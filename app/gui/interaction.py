@@ -54,6 +54,10 @@ CLICK_TOLERANCE_PX = 4
 HOVER_DELAY_MS = 80
 FPS_WINDOW_S = 1.0
 FRAME_LOG_LENGTH = 10_000
+# Colour live drag frames by distortion up to this many points: a_i costs ~4.6 µs a point on the
+# 2-core test machine (the batched 3 × 3 SVD dominates), ~23 ms for the 5k lion, 335 ms for the
+# 48k horse; bigger meshes are coloured on release only.
+DISTORTION_LIVE_MAX_POINTS = 5_000
 
 
 class NodeInteractorStyle(InteractorStyleTrackballCamera):
@@ -225,8 +229,17 @@ class NodeEditor(QObject):
         self.scene.set_handles(self.model.soft_handles())
         self.scene.update(frame)
         self.scene.set_node_states(self.model.node_states())
+        self._paint_distortion(frame)
         self.frame_shown.emit(frame, self.render())
         return frame
+
+    def _paint_distortion(self, frame: Frame) -> None:
+        """Colour by a_i when the toggle is on: every exact frame, and live frames of meshes up
+        to ``DISTORTION_LIVE_MAX_POINTS`` points (where it costs a few ms)."""
+        if not self.scene.distortion_on:
+            return
+        if frame.exact or len(frame.points) <= DISTORTION_LIVE_MAX_POINTS:
+            self.scene.set_distortion(self.model.distortion(frame.points))
 
     def render(self) -> float:
         """Render now; the time it took in ms."""
@@ -393,6 +406,7 @@ class NodeEditor(QObject):
         if self._drag is None:
             return
         self.scene.update(frame)
+        self._paint_distortion(frame)
         render_ms = self.render()
         now = time.perf_counter()
         self._frame_times.append(now)

@@ -40,6 +40,7 @@ import numpy as np
 import pyvista as pv
 
 from core.deformer import Deformer, DeformStats
+from core.distortion import VertexDistortion
 from core.errors import ConstraintError, EdgeDeformError
 from core.intake import file_sha256, prepare_mesh
 from core.options import GraphOptions, SolverOptions
@@ -690,6 +691,17 @@ class EditModel:
         self._solution_current = False  # a live frame is not the exact solution
         self.deformer.solve(max_iterations=self.live_iterations)
         return self._frame(exact=False)
+
+    def distortion(self, points: np.ndarray) -> np.ndarray:
+        """(n_user,) per-point ARAP energy a_i (``core.distortion``) of user points (n_user, 3)
+        against the rest shape; zeros before a graph exists."""
+        if self.deformer is None:
+            return np.zeros(len(points))
+        tri = self.deformer.tri
+        if getattr(self, "_distortion_of", None) is not tri:
+            self._distortion = VertexDistortion(tri.vertices, tri.faces, tri.user_to_vertex)
+            self._distortion_of = tri
+        return self._distortion(points)
 
     def rest_frame(self) -> Frame:
         """The undeformed mesh (before a graph exists)."""

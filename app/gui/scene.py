@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 import pyvista as pv
+from vtkmodules.vtkCommonDataModel import vtkDataObject
 from vtkmodules.vtkFiltersCore import vtkGlyph3D
 from vtkmodules.vtkFiltersSources import vtkSphereSource
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper, vtkPropPicker
@@ -39,26 +40,54 @@ HANDLE_OF_NODE_RADIUS = 0.6
 HOVER_COLOR = (0.34, 0.71, 0.91)  # sky blue: the handle radius around the pointer
 LEGEND_BACKGROUND = (0.22, 0.22, 0.25)
 SEE_THROUGH_OPACITY = 0.45
-# Sphere radius: this fraction of the median graph-edge length, kept between the two fractions
-# of the bounding-box diagonal below.
-RADIUS_OF_EDGE = 0.22
-RADIUS_MIN_OF_DIAGONAL = 0.004
+# Sphere radius of each node: this fraction of the median length of its graph edges (so nodes
+# crowded in detail, paws and faces, get small spheres), kept between the two fractions of the
+# bounding-box diagonal below.
+RADIUS_OF_EDGE = 0.25
+RADIUS_MIN_OF_DIAGONAL = 0.003
 RADIUS_MAX_OF_DIAGONAL = 0.02
+# Distortion colouring: the per-vertex ARAP energy a_i (core.distortion) on viridis (colour-blind
+# safe, light = more), 0 … DISTORTION_TOP (10 % relative edge error), saturating above.
+DISTORTION_NAME = "distortion"
+DISTORTION_TOP = 0.10
+DISTORTION_CMAP = "viridis"
+# The rest shape's ghost: a light grey, translucent copy drawn behind coincident surface.
+GHOST_COLOR = (0.55, 0.60, 0.68)
+GHOST_OPACITY = 0.25
 
 HELP_TEXT = overlay_text()
 EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
 
 
+def node_radii(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> np.ndarray:
+    """(m,) world radius of each node's sphere: ``RADIUS_OF_EDGE`` × the median length of the
+    node's graph edges (nodes without edges: of all edges), clipped to
+    [``RADIUS_MIN_OF_DIAGONAL``, ``RADIUS_MAX_OF_DIAGONAL``] × ``diagonal``."""
+    rest_positions = np.asarray(rest_positions, dtype=np.float64).reshape(-1, 3)
+    m = len(rest_positions)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    low, high = RADIUS_MIN_OF_DIAGONAL * diagonal, RADIUS_MAX_OF_DIAGONAL * diagonal
+    if not len(edges):
+        return np.full(m, low)
+    lengths = np.linalg.norm(rest_positions[edges[:, 0]] - rest_positions[edges[:, 1]], axis=1)
+    ends = edges.ravel()  # each edge at both of its nodes
+    both = np.repeat(lengths, 2)
+    order = np.lexsort((both, ends))
+    sorted_lengths = both[order]
+    count = np.bincount(ends, minlength=m)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    median = np.full(m, float(np.median(lengths)))
+    has = count > 0
+    lower = sorted_lengths[start[has] + (count[has] - 1) // 2]
+    upper = sorted_lengths[start[has] + count[has] // 2]
+    median[has] = 0.5 * (lower + upper)
+    return np.clip(RADIUS_OF_EDGE * median, low, high)
+
+
 def node_radius(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> float:
-    """World radius of the node spheres for a graph (see the constants above)."""
-    if len(edges):
-        lengths = np.linalg.norm(rest_positions[edges[:, 0]] - rest_positions[edges[:, 1]], axis=1)
-        radius = RADIUS_OF_EDGE * float(np.median(lengths))
-    else:
-        radius = RADIUS_MIN_OF_DIAGONAL * diagonal
-    return float(
-        np.clip(radius, RADIUS_MIN_OF_DIAGONAL * diagonal, RADIUS_MAX_OF_DIAGONAL * diagonal)
-    )
+    """One typical radius (the median of ``node_radii``), for markers sized like the nodes."""
+    radii = node_radii(rest_positions, edges, diagonal)
+    return float(np.median(radii)) if len(radii) else RADIUS_MIN_OF_DIAGONAL * diagonal
 
 
 class Scene:
@@ -82,6 +111,12 @@ class Scene:
         # or one of app.render.UP_AXES, kept for every mesh until the user picks another.
         self.up_choice = "auto"
         self.detected_up = "+z"
+        self.radii = np.zeros(0)
+        self.distortion_on = False
+        self.distortion_bar = None
+        self.ghost_on = False
+        self.ghost_actor = None
+        self._rest_points: np.ndarray | None = None
         self.help_actor = plotter.add_text(
             HELP_TEXT, position="lower_left", font_size=9, color=TEXT_COLOR, name="help",
             render=False,
@@ -148,7 +183,17 @@ class Scene:
             reset_camera=False, render=False,
         )  # fmt: skip
         self.surface_actor.prop.interpolation = "gouraud"
+        self._rest_points = np.array(frame.points, dtype=np.float64)
+        mapper = self.surface_actor.GetMapper()
+        mapper.SetLookupTable(pv.LookupTable(cmap=DISTORTION_CMAP))
+        mapper.SetScalarRange(0.0, DISTORTION_TOP)
+        mapper.SetScalarModeToUsePointFieldData()
+        mapper.SelectColorArray(DISTORTION_NAME)
+        mapper.SetScalarVisibility(False)
         self._apply_see_through()
+        self._apply_ghost()
+        if self.distortion_on:
+            self.set_distortion(np.zeros(surface.n_points))
         self._picker.AddPickList(self.surface_actor)
         self._cell_picker.AddPickList(self.surface_actor)
         self.hint_actor.SetVisibility(False)
@@ -157,18 +202,25 @@ class Scene:
         """Show the key points as spheres and the graph edges as lines."""
         self.clear_graph()
         m = len(rest_positions)
-        self.radius = node_radius(rest_positions, edges, diagonal)
+        self.radii = node_radii(rest_positions, edges, diagonal)
+        self.radius = float(np.median(self.radii)) if m else 0.0
         nodes = pv.PolyData(np.array(rest_positions, dtype=np.float64))
         nodes.point_data["colors"] = np.repeat(STATE_COLORS[:1], m, axis=0)
+        nodes.point_data["radius"] = self.radii
         nodes.point_data.active_scalars_name = "colors"
         sphere = vtkSphereSource()
-        sphere.SetRadius(self.radius)
+        sphere.SetRadius(1.0)  # scaled per node by its "radius"
         sphere.SetThetaResolution(12)
         sphere.SetPhiResolution(8)
         glyph = vtkGlyph3D()
         glyph.SetInputData(nodes)
         glyph.SetSourceConnection(sphere.GetOutputPort())
-        glyph.ScalingOff()
+        points = vtkDataObject.FIELD_ASSOCIATION_POINTS
+        glyph.SetInputArrayToProcess(0, 0, 0, points, "radius")  # scale
+        glyph.SetInputArrayToProcess(3, 0, 0, points, "colors")  # colour
+        glyph.SetScaleModeToScaleByScalar()
+        glyph.SetScaleFactor(1.0)
+        glyph.ClampingOff()
         glyph.OrientOff()
         glyph.SetColorModeToColorByScalar()
         mapper = vtkPolyDataMapper()
@@ -275,6 +327,9 @@ class Scene:
             self._cell_picker.DeletePickList(self.surface_actor)
             self.plotter.remove_actor(self.surface_actor, render=False)
         self.surface = self.surface_actor = None
+        self._rest_points = None
+        self._apply_ghost()
+        self._remove_distortion_bar()
         self.hint_actor.SetVisibility(True)
 
     # -- per frame ------------------------------------------------------------------------------
@@ -329,6 +384,63 @@ class Scene:
     def _apply_see_through(self) -> None:
         if self.surface_actor is not None:
             self.surface_actor.prop.opacity = SEE_THROUGH_OPACITY if self.see_through else 1.0
+
+    def set_distortion(self, values: np.ndarray | None) -> None:
+        """Colour the surface by (n_user,) a_i values (``core.distortion``); None: plain colour.
+
+        The values are written into the drawn data in place after the first call; the colour
+        scale is fixed (0 … ``DISTORTION_TOP``) so colours compare across edits and meshes.
+        """
+        self.distortion_on = values is not None
+        if self.surface is None or self.surface_actor is None:
+            return
+        mapper = self.surface_actor.GetMapper()
+        if values is None:
+            mapper.SetScalarVisibility(False)
+            self._remove_distortion_bar()
+            return
+        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        data = self.surface.point_data
+        if DISTORTION_NAME in data and len(data[DISTORTION_NAME]) == len(values):
+            data[DISTORTION_NAME][:] = values
+            self.surface.GetPointData().GetArray(DISTORTION_NAME).Modified()
+        else:
+            data[DISTORTION_NAME] = values
+            data.active_normals_name = "Normals"
+        mapper.SetScalarVisibility(True)
+        if self.distortion_bar is None:
+            self.distortion_bar = self.plotter.add_scalar_bar(
+                title=DISTORTION_NAME, mapper=mapper, n_labels=3, fmt="%.2f", color=TEXT_COLOR,
+                vertical=True, position_x=0.86, position_y=0.08, width=0.06, height=0.35,
+                title_font_size=12, label_font_size=11, render=False,
+            )  # fmt: skip
+
+    def _remove_distortion_bar(self) -> None:
+        if self.distortion_bar is not None:
+            self.plotter.remove_scalar_bar(DISTORTION_NAME, render=False)
+            self.distortion_bar = None
+
+    def set_ghost(self, on: bool) -> None:
+        """Show the rest shape as a translucent ghost behind the deformed surface."""
+        self.ghost_on = bool(on)
+        self._apply_ghost()
+
+    def _apply_ghost(self) -> None:
+        if self.ghost_actor is not None:
+            self.plotter.remove_actor(self.ghost_actor, render=False)
+            self.ghost_actor = None
+        if not self.ghost_on or self.surface is None or self._rest_points is None:
+            return
+        ghost = pv.PolyData(self._rest_points.copy(), faces=self.surface.faces)
+        self.ghost_actor = self.plotter.add_mesh(
+            ghost, color=GHOST_COLOR, opacity=GHOST_OPACITY, smooth_shading=False,
+            show_scalar_bar=False, name="ghost", reset_camera=False, render=False, lighting=True,
+        )  # fmt: skip
+        self.ghost_actor.SetPickable(False)
+        # Where the surface has not moved, the ghost lies on it: push the ghost back in depth.
+        mapper = self.ghost_actor.GetMapper()
+        mapper.SetResolveCoincidentTopologyToPolygonOffset()
+        mapper.SetRelativeCoincidentTopologyPolygonOffsetParameters(4.0, 4.0)
 
     def set_help_visible(self, visible: bool) -> None:
         self.help_actor.SetVisibility(bool(visible))
@@ -411,7 +523,7 @@ class Scene:
         picked = np.array(self._picker.GetPickPosition())
         squared = np.einsum("ij,ij->i", self.nodes.points - picked, self.nodes.points - picked)
         node = int(np.argmin(squared))
-        return node if squared[node] <= (2.0 * self.radius) ** 2 else None
+        return node if squared[node] <= (2.0 * self.radii[node]) ** 2 else None
 
     def surface_vertex_at(self, x: int, y: int) -> tuple[int, np.ndarray] | None:
         """(user vertex id, picked world point) of the surface under display (x, y), or None.

@@ -214,6 +214,11 @@ class MainWindow(QMainWindow):
         self.act_lines = a("Graph &lines", self.set_lines_visible, "G", checkable=True)
         self.act_lines.setChecked(True)
         self.act_see_through = a("&See-through surface", self.set_see_through, "T", checkable=True)
+        self.act_distortion = a("Colour by &distortion", self.set_distortion_visible, "D",
+                                "Colour the surface by the local ARAP energy a_i (0 = rigid)",
+                                checkable=True)  # fmt: skip
+        self.act_ghost = a("&Rest ghost", self.set_ghost_visible, "R",
+                           "Show the undeformed shape as a translucent ghost", checkable=True)
         self.act_help_overlay = a("&Help overlay", self.set_help_visible, "F1", checkable=True)
         self.act_help_overlay.setChecked(True)
         self.act_reset_camera = a("Reset &camera", self.reset_camera, "Home")
@@ -264,7 +269,8 @@ class MainWindow(QMainWindow):
         graph.addAction(self.act_build)
         graph.addAction(self.act_cancel)
         view = bar.addMenu("&View")
-        for action in (self.act_lines, self.act_see_through, self.act_help_overlay,
+        for action in (self.act_lines, self.act_see_through, self.act_distortion, self.act_ghost,
+                       self.act_help_overlay,
                        self.act_reset_camera, *self.act_views.values()):  # fmt: skip
             view.addAction(action)
         self.up_menu = view.addMenu("&Up axis")
@@ -280,7 +286,8 @@ class MainWindow(QMainWindow):
         tools.setObjectName("main-toolbar")
         for action in (self.act_open, self.act_save_mesh, self.act_save_session, None,
                        self.act_undo, self.act_redo, self.act_reset_all, None,
-                       self.act_build, self.act_lines, self.act_reset_camera):  # fmt: skip
+                       self.act_build, self.act_lines, self.act_distortion, self.act_ghost,
+                       self.act_reset_camera):  # fmt: skip
             if action is None:
                 tools.addSeparator()
             else:
@@ -762,6 +769,21 @@ class MainWindow(QMainWindow):
 
     def set_see_through(self, on: bool) -> None:
         self.scene.set_see_through(on)
+        self.editor.render()
+
+    def set_distortion_visible(self, on: bool) -> None:
+        """Colour the surface by the per-vertex ARAP energy of what is drawn (``D``)."""
+        if on:
+            self.scene.set_distortion(self.model.distortion(self.scene.surface.points)
+                                      if self.scene.surface is not None else None)  # fmt: skip
+            self.scene.distortion_on = True
+        else:
+            self.scene.set_distortion(None)
+        self.editor.render()
+
+    def set_ghost_visible(self, on: bool) -> None:
+        """Show the rest shape as a translucent ghost (``R``)."""
+        self.scene.set_ghost(on)
         self.editor.render()
 
     def set_help_visible(self, visible: bool) -> None:

@@ -22,7 +22,8 @@ Local distortion against the rest shape (``distortion``):
 
   reported as mean and 95th percentile. A uniform scale by s gives ε = |s − 1| everywhere.
 
-- ARAP energy per vertex after the best local rotation, N(i) the 1-ring, e_ij = p_j − p_i and
+- ARAP energy per vertex after the best local rotation (``core.distortion``, shared with the GUI's
+  colouring), N(i) the 1-ring, e_ij = p_j − p_i and
   e'_ij = p'_j − p'_i::
 
       R_i = argmin_{R ∈ SO(3)} Σ_{j ∈ N(i)} ‖e'_ij − R e_ij‖²   (Kabsch: SVD of Σ e_ij e'_ijᵀ)
@@ -48,17 +49,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from core.distortion import arap_energy, kabsch_rotations, local_rotations, unique_edges
+
 DISTORTION_KEYS = (
     "edge_mean", "edge_p95", "arap_mean", "arap_p95", "normal_mean_deg", "normal_p95_deg",
     "area_change", "face_area_change",
 )  # fmt: skip
-
-
-def unique_edges(faces: np.ndarray) -> np.ndarray:
-    """(e, 2) unique undirected edges of triangles (f, 3), smaller index first, sorted."""
-    faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    return np.unique(np.sort(edges, axis=1), axis=0)
 
 
 def face_normals_and_areas(
@@ -78,56 +74,6 @@ def edge_length_change(rest: np.ndarray, deformed: np.ndarray, edges: np.ndarray
     new_len = np.linalg.norm(deformed[edges[:, 1]] - deformed[edges[:, 0]], axis=1)
     ratio = np.divide(new_len, rest_len, out=np.ones_like(rest_len), where=rest_len > 0)
     return np.abs(ratio - 1.0)
-
-
-def kabsch_rotations(covariances: np.ndarray) -> np.ndarray:
-    """Batched best rotations (n, 3, 3) R maximising tr(R S) for S = Σ e e'ᵀ (n, 3, 3).
-
-    With S = U Σ Vᵀ: R = V diag(1, 1, det(V Uᵀ)) Uᵀ, a proper rotation even for reflections.
-    """
-    u, _, vt = np.linalg.svd(covariances)
-    v = np.swapaxes(vt, 1, 2)
-    ut = np.swapaxes(u, 1, 2)
-    sign = np.sign(np.linalg.det(v @ ut))
-    sign[sign == 0] = 1.0
-    v = v.copy()
-    v[:, :, 2] *= sign[:, None]
-    return v @ ut
-
-
-def local_rotations(
-    rest: np.ndarray, deformed: np.ndarray, edges: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Best 1-ring rotations R_i (n, 3, 3) and the covariances S_i = Σ_j e_ij e'_ijᵀ (n, 3, 3)."""
-    n = len(rest)
-    e = rest[edges[:, 1]] - rest[edges[:, 0]]
-    e_new = deformed[edges[:, 1]] - deformed[edges[:, 0]]
-    outer = np.einsum("ea,eb->eab", e, e_new)
-    # Each undirected edge is in the 1-ring of both ends; e_ji e'_jiᵀ = e_ij e'_ijᵀ.
-    covariances = np.zeros((n, 3, 3))
-    np.add.at(covariances, edges[:, 0], outer)
-    np.add.at(covariances, edges[:, 1], outer)
-    return kabsch_rotations(covariances), covariances
-
-
-def arap_energy(
-    rest: np.ndarray, deformed: np.ndarray, edges: np.ndarray, rotations: np.ndarray | None = None
-) -> np.ndarray:
-    """Per-vertex normalised ARAP energy a_i (n,) after the best local rotation (see module)."""
-    if rotations is None:
-        rotations, _ = local_rotations(rest, deformed, edges)
-    n = len(rest)
-    e = rest[edges[:, 1]] - rest[edges[:, 0]]
-    e_new = deformed[edges[:, 1]] - deformed[edges[:, 0]]
-    residual = np.zeros(n)
-    for end in (0, 1):
-        r = e_new - np.einsum("eab,eb->ea", rotations[edges[:, end]], e)
-        np.add.at(residual, edges[:, end], np.einsum("ea,ea->e", r, r))
-    length2 = np.zeros(n)
-    squared = np.einsum("ea,ea->e", e, e)
-    np.add.at(length2, edges[:, 0], squared)
-    np.add.at(length2, edges[:, 1], squared)
-    return np.sqrt(np.divide(residual, length2, out=np.zeros(n), where=length2 > 0))
 
 
 def normal_deviation(

@@ -22,6 +22,40 @@ from core.errors import OutputError
 MESH_OUTPUT_EXTENSIONS = (".ply", ".stl", ".obj", ".vtp", ".vtk", ".off")
 
 
+POINT_DATA_EXTENSIONS = (".vtp", ".vtk")  # outputs whose point data arrays ParaView reads
+
+
+def check_point_data_output(path: str | os.PathLike, what: str = "--displacement") -> None:
+    """Refuse an output format that would drop point data arrays (PLY, STL, OBJ, OFF)."""
+    if Path(path).suffix.lower() not in POINT_DATA_EXTENSIONS:
+        raise OutputError(
+            f"{what} needs a .vtp or .vtk output: {Path(path).suffix or 'no extension'} cannot "
+            "hold point data arrays that ParaView reads."
+        )
+
+
+def with_displacement(mesh: pv.PolyData, rest_points: np.ndarray) -> pv.PolyData:
+    """``mesh`` (deformed, not modified) plus point data "displacement" u_j = p'_j − p_j (n, 3)
+    and "displacement_magnitude" ‖u_j‖ (n,), float64; the mesh's other point data are kept.
+
+    Parameters
+    ----------
+    mesh : pyvista.PolyData
+        The deformed mesh, points p' (n, 3) in the input's order.
+    rest_points : (n, 3) float
+        The undeformed points p of the same mesh.
+    """
+    rest = np.asarray(rest_points, dtype=np.float64).reshape(-1, 3)
+    deformed = np.asarray(mesh.points, dtype=np.float64)
+    if rest.shape != deformed.shape:
+        raise OutputError(f"displacement needs {len(deformed)} rest points, got {len(rest)}.")
+    out = mesh.copy(deep=True)
+    displacement = deformed - rest
+    out.point_data["displacement"] = displacement
+    out.point_data["displacement_magnitude"] = np.linalg.norm(displacement, axis=1)
+    return out
+
+
 def _same_file(a: Path, b: Path) -> bool:
     try:
         return a.exists() and b.exists() and os.path.samefile(a, b)

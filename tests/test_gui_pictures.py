@@ -98,7 +98,9 @@ def test_a_y_up_mesh_opens_upright(window, tmp_path):
     assert pv.read(image).dimensions[:2] == SIZE
 
 
-def test_rebuilding_the_graph_keeps_the_camera(window, qtbot):
+def test_rebuild_keeps_the_camera_distortion_shows_and_displacement_saves(
+    window, qtbot, tmp_path, dialogs
+):
     w = window
     w.panel.nodes.setValue(40)
     w.open_mesh(SAMPLE)
@@ -112,6 +114,28 @@ def test_rebuilding_the_graph_keeps_the_camera(window, qtbot):
     assert w.model.deformer.n_nodes == 50
     after = np.array(w.plotter.camera_position.to_list())
     assert np.allclose(before, after)
+
+    d = w.model.deformer
+    w.model.fix(int(d.node_vertex_ids[0]))
+    w.model.move(int(d.node_vertex_ids[30]), d.rest_positions[30] + [0.0, 0.0, 0.5])
+    w.act_distortion.setChecked(True)
+    shown = np.array(w.scene.surface.point_data["distortion"])  # a copy: drawn data change
+    np.testing.assert_array_equal(shown, w.model.distortion(w.scene.surface.points))
+    assert shown.max() > 0.01
+    w.model.move(int(d.node_vertex_ids[30]), d.rest_positions[30] + [0.0, 0.0, 1.0])
+    assert np.asarray(w.scene.surface.point_data["distortion"]).mean() > shown.mean()  # follows
+    w.act_distortion.setChecked(False)
+    assert not w.scene.surface_actor.GetMapper().GetScalarVisibility()
+
+    w.act_save_displacement.setChecked(True)
+    saved = pv.read(w.save_mesh(tmp_path / "bent.vtp"))
+    rest = read_mesh(SAMPLE)
+    np.testing.assert_allclose(saved.point_data["displacement"],
+                               np.asarray(saved.points, float) - np.asarray(rest.points, float),
+                               atol=1e-6)  # fmt: skip
+    assert saved.point_data["displacement_magnitude"].max() > 0.1
+    assert w.save_mesh(tmp_path / "bent.ply") is None and not (tmp_path / "bent.ply").exists()
+    assert "needs a .vtp or .vtk output" in dialogs.errors[-1]
 
 
 def bent_creature():

@@ -41,6 +41,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="also render the result to this PNG (with --batch: a flag, NAME.png each)",
     )  # fmt: skip
     parser.add_argument("--graph-out", help="also write the deformed graph (.vtp)")
+    parser.add_argument(
+        "--displacement", action="store_true",
+        help="add point data 'displacement' (n, 3) and 'displacement_magnitude' (n,) to the "
+        "output (.vtp or .vtk), to colour and measure it in ParaView; the input's point data "
+        "are kept",
+    )  # fmt: skip
     parser.add_argument("--camera", default="iso", choices=["iso", "front", "side", "top"])
     parser.add_argument("--format", metavar="EXT",
                         help="with --batch: mesh extension of the outputs (the input's)")
@@ -85,12 +91,20 @@ def run(args: argparse.Namespace) -> int:
     from app.progress import terminal_progress
     from core.errors import SessionError
     from core.graph import graph_polydata
-    from core.output import MESH_OUTPUT_EXTENSIONS, check_output_path, write_mesh
+    from core.output import (
+        MESH_OUTPUT_EXTENSIONS,
+        check_output_path,
+        check_point_data_output,
+        with_displacement,
+        write_mesh,
+    )
     from core.session import build_deformer, load_session
 
     if (args.session is None) == (args.batch is None):
         raise SessionError("give either one SESSION or --batch DIR.")
     if args.batch:
+        if args.displacement:
+            raise SessionError("--displacement goes with a single SESSION, not with --batch.")
         return _run_batch(args)
     for value, name in ((args.format, "--format"), (args.jobs, "--jobs"),
                         (args.timeout, "--timeout"), (args.scheduler, "--scheduler")):
@@ -102,13 +116,16 @@ def run(args: argparse.Namespace) -> int:
     protected = [session.mesh, args.session]
     # Every output path is checked before any work, so a bad one leaves nothing behind.
     check_output_path(args.output, protected, MESH_OUTPUT_EXTENSIONS)
+    if args.displacement:
+        check_point_data_output(args.output)
     if args.screenshot:
         check_output_path(args.screenshot, protected, (".png",))
     if args.graph_out:
         check_output_path(args.graph_out, protected, (".vtp", ".vtk"))
     deformer = build_deformer(session, terminal_progress("simplifying"))
     result = deformer.deform()
-    written = [write_mesh(result, args.output, protected)]
+    saved = with_displacement(result, deformer.mesh.points) if args.displacement else result
+    written = [write_mesh(saved, args.output, protected)]
     if args.graph_out:
         graph = graph_polydata(deformer.node_positions(), deformer.graph_edges,
                                deformer.node_vertex_ids)  # fmt: skip

@@ -49,7 +49,14 @@ from app.render import UP_AXES
 from core.errors import EdgeDeformError, OutputError
 from core.intake import MESH_EXTENSIONS, read_mesh
 from core.options import GraphOptions, SolverOptions
-from core.output import MESH_OUTPUT_EXTENSIONS, write_atomically, write_mesh
+from core.output import (
+    MESH_OUTPUT_EXTENSIONS,
+    POINT_DATA_EXTENSIONS,
+    check_point_data_output,
+    with_displacement,
+    write_atomically,
+    write_mesh,
+)
 from core.selection import read_selection
 from core.session import build_deformer, load_session
 
@@ -189,6 +196,11 @@ class MainWindow(QMainWindow):
                           "Open an STL, PLY, OBJ, VTK, VTP or OFF file")  # fmt: skip
         self.act_save_mesh = a("&Save deformed mesh as…", self.save_mesh_dialog, "Ctrl+S",
                                "Write the deformed mesh (never onto the input)")  # fmt: skip
+        self.act_save_displacement = a(
+            "Save &displacement with the mesh", lambda _on: None, None,
+            "Add point data 'displacement' and 'displacement_magnitude' (VTP or VTK) when saving "
+            "the deformed mesh, for ParaView", checkable=True,
+        )  # fmt: skip
         self.act_save_session = a("Save s&ession as…", self.save_session_dialog, "Ctrl+Shift+S",
                                   "Write mesh, settings and constraints as a session")  # fmt: skip
         self.act_load_session = a("&Load session…", self.load_session_dialog, "Ctrl+Shift+O",
@@ -255,7 +267,8 @@ class MainWindow(QMainWindow):
             action.triggered.connect(lambda _checked=False, p=path: self.open_mesh(p))
         self.samples_menu.setEnabled(bool(sample_meshes()))
         file.addSeparator()
-        for action in (self.act_save_mesh, self.act_save_session, self.act_load_session,
+        for action in (self.act_save_mesh, self.act_save_displacement, self.act_save_session,
+                       self.act_load_session,
                        self.act_screenshot):  # fmt: skip
             file.addAction(action)
         file.addSeparator()
@@ -444,6 +457,8 @@ class MainWindow(QMainWindow):
         source = self.model.mesh_path
         extension = source.suffix.lower()
         extension = extension if extension in MESH_OUTPUT_EXTENSIONS else ".ply"
+        if self.act_save_displacement.isChecked() and extension not in POINT_DATA_EXTENSIONS:
+            extension = ".vtp"  # the formats that hold the displacement arrays
         path = self._ask_save_path(
             "Save deformed mesh", source.with_name(f"{source.stem}_deformed{extension}"),
             OUTPUT_FILTER,
@@ -452,13 +467,21 @@ class MainWindow(QMainWindow):
             self.save_mesh(path)
 
     @guarded
-    def save_mesh(self, path: str | Path) -> Path:
-        """Write the deformed mesh atomically (refuses to overwrite the input)."""
+    def save_mesh(self, path: str | Path, displacement: bool | None = None) -> Path:
+        """Write the deformed mesh atomically (refuses to overwrite the input); with
+        ``displacement`` (default: File > Save displacement with the mesh) also the point data
+        of ``edgedeform deform --displacement`` (VTP or VTK only)."""
         self._require_graph()
         path = Path(path)
+        if displacement is None:
+            displacement = self.act_save_displacement.isChecked()
         if not path.suffix:
-            path = path.with_suffix(".ply")
+            path = path.with_suffix(".vtp" if displacement else ".ply")
+        if displacement:
+            check_point_data_output(path, "saving the displacement")
         mesh = self.model.deformed_mesh()
+        if displacement:
+            mesh = with_displacement(mesh, self.model.mesh.points)
         written = write_mesh(mesh, path, protected=[self.model.mesh_path])
         self.editor.show_exact()
         self.statusBar().showMessage(f"saved {written}", 5000)

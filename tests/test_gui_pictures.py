@@ -200,3 +200,35 @@ def test_node_spheres_follow_the_local_spacing():
     assert np.allclose(radii, np.clip(expected, 100 * RADIUS_MIN_OF_DIAGONAL,
                                       100 * RADIUS_MAX_OF_DIAGONAL))  # fmt: skip
     assert np.allclose(node_radii(points, edges, 10.0), np.clip(expected, 0.03, 0.2))
+
+
+def test_status_fields_never_overlap_nor_cut_a_number(window, qtbot):
+    """In a narrow window each status field shows a head of its text cut between fields or
+    words (marked " …", the whole text in the tooltip) and the fields do not overlap."""
+    from app.gui.window import fit_fields
+
+    w = window
+    w.plotter.setMinimumSize(1, 1)
+    w.plotter.setMaximumSize(16777215, 16777215)
+    text = "solve 12.3 ms, 7 it · blend 4.56 ms · draw 135 ms · stopped at the iteration limit"
+    w.mesh_label.setText("lion_deftransfer_reference_5000v.obj: 5,000 points, 9,996 faces")
+    w.graph_label.setText("200 nodes, 1,234 edges")
+    w.solve_label.setText(text)
+    w.fps_label.setText("16 fps")
+    for width in (1400, 700):
+        w.resize(width, 500)
+        qtbot.waitUntil(lambda width=width: abs(w.width() - width) < 50)
+        qtbot.wait(30)
+        labels = (w.mesh_label, w.graph_label, w.solve_label, w.fps_label)
+        for label in labels:
+            shown, full = label.text(), label.full_text()
+            assert label.fontMetrics().horizontalAdvance(shown) <= label.contentsRect().width()
+            assert label.toolTip() == full
+            assert shown in (full, "…") or (shown.endswith(" …") and full.startswith(shown[:-2])
+                                     and full[len(shown) - 2] in " ·,")  # fmt: skip
+        boxes = sorted((label.geometry().left(), label.geometry().right()) for label in labels)
+        assert all(a[1] < b[0] for a, b in zip(boxes, boxes[1:], strict=False))
+    assert w.solve_label.text() != text  # 700 px is too narrow for all of it: it was cut
+    # Cutting itself: between fields, then words; a number is never split.
+    assert fit_fields(text, lambda t: len(t) <= 40) == "solve 12.3 ms, 7 it · blend 4.56 ms …"
+    assert fit_fields(text, lambda t: len(t) <= 14) == "solve 12.3 …"

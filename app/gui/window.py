@@ -33,6 +33,7 @@ from PySide6.QtWidgets import (
     QLabel,
     QMainWindow,
     QMessageBox,
+    QSizePolicy,
     QWidget,
 )
 from pyvistaqt import QtInteractor
@@ -106,6 +107,61 @@ def _collapse_share(progress: Callable[[float], bool]) -> Callable[[float], bool
 def _count(n: int, one: str, many: str | None = None) -> str:
     """ "1 vertex", "2 vertices": a number with its noun in the right form."""
     return f"{n} {one if n == 1 else (many or one + 's')}"
+
+
+ELLIPSIS = " …"
+
+
+def fit_fields(text: str, fits: Callable[[str], bool]) -> str:
+    """The longest head of ``text`` that ``fits``, cut only between fields (" · ") or words,
+    never inside a number or a word, and marked with " …" when cut."""
+    if fits(text):
+        return text
+    fields = text.split(" · ")
+    for n in range(len(fields) - 1, 0, -1):
+        head = " · ".join(fields[:n]) + ELLIPSIS
+        if fits(head):
+            return head
+    words = fields[0].split(" ")
+    for n in range(len(words) - 1, 0, -1):
+        head = " ".join(words[:n]).rstrip(",:;") + ELLIPSIS
+        if fits(head):
+            return head
+    return ELLIPSIS.strip()
+
+
+class FieldLabel(QLabel):
+    """A status-bar field that never overlaps its neighbours nor shows half a number: it may
+    shrink to ``min_chars`` characters; a text that does not fit is cut between fields or words
+    (``fit_fields``) and shown whole in the tooltip."""
+
+    def __init__(self, text: str = "", min_chars: int = 8, parent: QWidget | None = None):
+        super().__init__(parent)
+        self._full = ""
+        self.setMinimumWidth(self.fontMetrics().horizontalAdvance("0" * min_chars))
+        self.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
+        self.setText(text)
+
+    def full_text(self) -> str:
+        return self._full
+
+    def setText(self, text: str) -> None:  # noqa: N802 - Qt override
+        self._full = str(text)
+        self.setToolTip(self._full)
+        self._fit()
+
+    def sizeHint(self):  # noqa: N802 - Qt override
+        hint = super().sizeHint()
+        hint.setWidth(self.fontMetrics().horizontalAdvance(self._full) + 8)
+        return hint
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt override
+        super().resizeEvent(event)
+        self._fit()
+
+    def _fit(self) -> None:
+        metrics, width = self.fontMetrics(), max(self.contentsRect().width(), 1)
+        super().setText(fit_fields(self._full, lambda t: metrics.horizontalAdvance(t) <= width))
 
 
 def sample_meshes() -> list[Path]:
@@ -321,12 +377,13 @@ class MainWindow(QMainWindow):
 
     def _build_status_bar(self) -> None:
         status = self.statusBar()
-        self.mesh_label = QLabel("no mesh")
-        self.graph_label = QLabel("")
-        self.solve_label = QLabel("")
-        self.fps_label = QLabel("")
-        for label in (self.mesh_label, self.graph_label, self.solve_label, self.fps_label):
-            status.addPermanentWidget(label)
+        self.mesh_label = FieldLabel("no mesh", 10)
+        self.graph_label = FieldLabel("", 10)
+        self.solve_label = FieldLabel("", 12)
+        self.fps_label = FieldLabel("", 6)
+        for label, stretch in ((self.mesh_label, 3), (self.graph_label, 2),
+                               (self.solve_label, 4), (self.fps_label, 0)):  # fmt: skip
+            status.addPermanentWidget(label, stretch)
 
     def _connect_panel(self) -> None:
         p = self.panel
@@ -879,7 +936,7 @@ class MainWindow(QMainWindow):
         )
         if frame.exact and s.stop_reason == "max-iterations":
             self.solve_label.setText(
-                self.solve_label.text() + " · stopped at the iteration limit (raise it or add "
+                self.solve_label.full_text() + " · stopped at the iteration limit (raise it or add "
                 "nodes)"
             )
         # Frames per second only while a drag runs; an exact frame ends it.

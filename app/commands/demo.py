@@ -53,8 +53,8 @@ def bend_session(mesh_path, angle_deg: float, graph=None, solver=None):
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from app.annotate import annotate_deformer
     from app.commands.options import check_number
-    from app.render import render_mesh
     from core.output import write_mesh
     from core.session import save_session
 
@@ -68,8 +68,9 @@ def run(args: argparse.Namespace) -> int:
     session_path = save_session(session, out / f"{stem}_session.json")
     result = deformer.deform()
     mesh_out = write_mesh(result, out / f"{stem}_deformed.ply", protected=[mesh_path])
-    png = render_mesh(result, out / f"{stem}_deformed.png", camera="front",
-                      reference_bounds=deformer.mesh.bounds)  # fmt: skip
+    title = (f"{mesh_path.name} bent by {args.angle:g} degrees: one end fixed, the other "
+             "moved")  # fmt: skip
+    png = annotate_deformer(deformer, result, out / f"{stem}_deformed.png", title=title)
     stats = deformer.stats
     print(
         f"bent {mesh_path.name} by {args.angle:g} degrees: {deformer.n_nodes} key points, "

@@ -29,6 +29,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--size", nargs=2, type=int, default=[800, 600], metavar=("W", "H"),
         help="image size in pixels (800 600)",
     )  # fmt: skip
+    parser.add_argument(
+        "--annotate", action="store_true",
+        help="for a session: draw the rest shape as a ghost, fixed and moved handles with a "
+        "legend, seen obliquely (not for baselines; the plain render is)",
+    )  # fmt: skip
     return parser
 
 
@@ -43,6 +48,10 @@ def run(args: argparse.Namespace) -> int:
     for side in args.size:
         check_number(side, "--size", low=1, high=10_000, integer=True)
     source = Path(args.input)
+    if args.annotate and source.suffix.lower() != ".json":
+        from core.errors import SessionError
+
+        raise SessionError("--annotate needs a SESSION (it shows the handles and the rest shape).")
     if source.suffix.lower() == ".json":
         from core.session import build_deformer, load_session
 
@@ -61,6 +70,13 @@ def run(args: argparse.Namespace) -> int:
         bounds = result.bounds
         what = source.name
 
+    if args.annotate:
+        from app.annotate import annotate_deformer
+
+        written = annotate_deformer(deformer, result, args.output, size=(width, height),
+                                    title=source.name)  # fmt: skip
+        print(f"rendered {what}: wrote {written}")
+        return 0
     written = render_result(result, args.output, reference_bounds=bounds, camera=args.camera,
                             size=(width, height))  # fmt: skip
     print(f"rendered {what}: wrote {written}")

@@ -16,7 +16,14 @@ from pathlib import Path
 from typing import Any
 
 from PySide6.QtCore import Qt, Slot
-from PySide6.QtGui import QAction, QCloseEvent, QDragEnterEvent, QDropEvent, QKeySequence
+from PySide6.QtGui import (
+    QAction,
+    QActionGroup,
+    QCloseEvent,
+    QDragEnterEvent,
+    QDropEvent,
+    QKeySequence,
+)
 from PySide6.QtWidgets import (
     QApplication,
     QDockWidget,
@@ -26,6 +33,7 @@ from PySide6.QtWidgets import (
     QLabel,
     QMainWindow,
     QMessageBox,
+    QSizePolicy,
     QWidget,
 )
 from pyvistaqt import QtInteractor
@@ -39,10 +47,18 @@ from app.gui.scene import Scene
 from app.gui.state import add_recent, clear_recovery, load_recent, read_recovery, recovery_path
 from app.gui.workers import TaskThread
 from app.paths import SAMPLES
+from app.render import UP_AXES
 from core.errors import EdgeDeformError, OutputError
 from core.intake import MESH_EXTENSIONS, read_mesh
 from core.options import GraphOptions, SolverOptions
-from core.output import MESH_OUTPUT_EXTENSIONS, write_atomically, write_mesh
+from core.output import (
+    MESH_OUTPUT_EXTENSIONS,
+    POINT_DATA_EXTENSIONS,
+    check_point_data_output,
+    with_displacement,
+    write_atomically,
+    write_mesh,
+)
 from core.selection import read_selection
 from core.session import build_deformer, load_session
 
@@ -91,6 +107,61 @@ def _collapse_share(progress: Callable[[float], bool]) -> Callable[[float], bool
 def _count(n: int, one: str, many: str | None = None) -> str:
     """ "1 vertex", "2 vertices": a number with its noun in the right form."""
     return f"{n} {one if n == 1 else (many or one + 's')}"
+
+
+ELLIPSIS = " …"
+
+
+def fit_fields(text: str, fits: Callable[[str], bool]) -> str:
+    """The longest head of ``text`` that ``fits``, cut only between fields (" · ") or words,
+    never inside a number or a word, and marked with " …" when cut."""
+    if fits(text):
+        return text
+    fields = text.split(" · ")
+    for n in range(len(fields) - 1, 0, -1):
+        head = " · ".join(fields[:n]) + ELLIPSIS
+        if fits(head):
+            return head
+    words = fields[0].split(" ")
+    for n in range(len(words) - 1, 0, -1):
+        head = " ".join(words[:n]).rstrip(",:;") + ELLIPSIS
+        if fits(head):
+            return head
+    return ELLIPSIS.strip()
+
+
+class FieldLabel(QLabel):
+    """A status-bar field that never overlaps its neighbours nor shows half a number: it may
+    shrink to ``min_chars`` characters; a text that does not fit is cut between fields or words
+    (``fit_fields``) and shown whole in the tooltip."""
+
+    def __init__(self, text: str = "", min_chars: int = 8, parent: QWidget | None = None):
+        super().__init__(parent)
+        self._full = ""
+        self.setMinimumWidth(self.fontMetrics().horizontalAdvance("0" * min_chars))
+        self.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
+        self.setText(text)
+
+    def full_text(self) -> str:
+        return self._full
+
+    def setText(self, text: str) -> None:  # noqa: N802 - Qt override
+        self._full = str(text)
+        self.setToolTip(self._full)
+        self._fit()
+
+    def sizeHint(self):  # noqa: N802 - Qt override
+        hint = super().sizeHint()
+        hint.setWidth(self.fontMetrics().horizontalAdvance(self._full) + 8)
+        return hint
+
+    def resizeEvent(self, event) -> None:  # noqa: N802 - Qt override
+        super().resizeEvent(event)
+        self._fit()
+
+    def _fit(self) -> None:
+        metrics, width = self.fontMetrics(), max(self.contentsRect().width(), 1)
+        super().setText(fit_fields(self._full, lambda t: metrics.horizontalAdvance(t) <= width))
 
 
 def sample_meshes() -> list[Path]:
@@ -181,6 +252,11 @@ class MainWindow(QMainWindow):
                           "Open an STL, PLY, OBJ, VTK, VTP or OFF file")  # fmt: skip
         self.act_save_mesh = a("&Save deformed mesh as…", self.save_mesh_dialog, "Ctrl+S",
                                "Write the deformed mesh (never onto the input)")  # fmt: skip
+        self.act_save_displacement = a(
+            "Save &displacement with the mesh", lambda _on: None, None,
+            "Add point data 'displacement' and 'displacement_magnitude' (VTP or VTK) when saving "
+            "the deformed mesh, for ParaView", checkable=True,
+        )  # fmt: skip
         self.act_save_session = a("Save s&ession as…", self.save_session_dialog, "Ctrl+Shift+S",
                                   "Write mesh, settings and constraints as a session")  # fmt: skip
         self.act_load_session = a("&Load session…", self.load_session_dialog, "Ctrl+Shift+O",
@@ -206,6 +282,11 @@ class MainWindow(QMainWindow):
         self.act_lines = a("Graph &lines", self.set_lines_visible, "G", checkable=True)
         self.act_lines.setChecked(True)
         self.act_see_through = a("&See-through surface", self.set_see_through, "T", checkable=True)
+        self.act_distortion = a("Colour by &distortion", self.set_distortion_visible, "D",
+                                "Colour the surface by the local ARAP energy a_i (0 = rigid)",
+                                checkable=True)  # fmt: skip
+        self.act_ghost = a("&Rest ghost", self.set_ghost_visible, "R",
+                           "Show the undeformed shape as a translucent ghost", checkable=True)
         self.act_help_overlay = a("&Help overlay", self.set_help_visible, "F1", checkable=True)
         self.act_help_overlay.setChecked(True)
         self.act_reset_camera = a("Reset &camera", self.reset_camera, "Home")
@@ -214,6 +295,15 @@ class MainWindow(QMainWindow):
                     f"Look at the mesh from the {name} ({key})")
             for name, key in VIEW_KEYS
         }  # fmt: skip
+        self.up_group = QActionGroup(self)
+        self.act_up = {}
+        for choice in ("auto", *UP_AXES):
+            text = "&Auto (detected)" if choice == "auto" else f"{choice.upper()} up"
+            action = a(text, lambda checked, c=choice: checked and self.set_up_axis(c),
+                       tip="Which axis of the mesh points up in the views", checkable=True)
+            self.up_group.addAction(action)
+            self.act_up[choice] = action
+        self.act_up["auto"].setChecked(True)
         self.act_smaller_handle = a("S&maller handle", lambda: self.scale_handle_radius(
             1.0 / HANDLE_RADIUS_STEP), "[", "Shrink the surface-handle radius")  # fmt: skip
         self.act_larger_handle = a("L&arger handle", lambda: self.scale_handle_radius(
@@ -233,7 +323,8 @@ class MainWindow(QMainWindow):
             action.triggered.connect(lambda _checked=False, p=path: self.open_mesh(p))
         self.samples_menu.setEnabled(bool(sample_meshes()))
         file.addSeparator()
-        for action in (self.act_save_mesh, self.act_save_session, self.act_load_session,
+        for action in (self.act_save_mesh, self.act_save_displacement, self.act_save_session,
+                       self.act_load_session,
                        self.act_screenshot):  # fmt: skip
             file.addAction(action)
         file.addSeparator()
@@ -247,9 +338,14 @@ class MainWindow(QMainWindow):
         graph.addAction(self.act_build)
         graph.addAction(self.act_cancel)
         view = bar.addMenu("&View")
-        for action in (self.act_lines, self.act_see_through, self.act_help_overlay,
+        for action in (self.act_lines, self.act_see_through, self.act_distortion, self.act_ghost,
+                       self.act_help_overlay,
                        self.act_reset_camera, *self.act_views.values()):  # fmt: skip
             view.addAction(action)
+        self.up_menu = view.addMenu("&Up axis")
+        for action in self.act_up.values():
+            self.up_menu.addAction(action)
+        self.up_menu.aboutToShow.connect(self._label_detected_up)
         help_menu = bar.addMenu("&Help")
         help_menu.addAction(self.act_help)
         help_menu.addAction(self.act_about)
@@ -259,7 +355,8 @@ class MainWindow(QMainWindow):
         tools.setObjectName("main-toolbar")
         for action in (self.act_open, self.act_save_mesh, self.act_save_session, None,
                        self.act_undo, self.act_redo, self.act_reset_all, None,
-                       self.act_build, self.act_lines, self.act_reset_camera):  # fmt: skip
+                       self.act_build, self.act_lines, self.act_distortion, self.act_ghost,
+                       self.act_reset_camera):  # fmt: skip
             if action is None:
                 tools.addSeparator()
             else:
@@ -280,12 +377,13 @@ class MainWindow(QMainWindow):
 
     def _build_status_bar(self) -> None:
         status = self.statusBar()
-        self.mesh_label = QLabel("no mesh")
-        self.graph_label = QLabel("")
-        self.solve_label = QLabel("")
-        self.fps_label = QLabel("")
-        for label in (self.mesh_label, self.graph_label, self.solve_label, self.fps_label):
-            status.addPermanentWidget(label)
+        self.mesh_label = FieldLabel("no mesh", 10)
+        self.graph_label = FieldLabel("", 10)
+        self.solve_label = FieldLabel("", 12)
+        self.fps_label = FieldLabel("", 6)
+        for label, stretch in ((self.mesh_label, 3), (self.graph_label, 2),
+                               (self.solve_label, 4), (self.fps_label, 0)):  # fmt: skip
+            status.addPermanentWidget(label, stretch)
 
     def _connect_panel(self) -> None:
         p = self.panel
@@ -416,6 +514,8 @@ class MainWindow(QMainWindow):
         source = self.model.mesh_path
         extension = source.suffix.lower()
         extension = extension if extension in MESH_OUTPUT_EXTENSIONS else ".ply"
+        if self.act_save_displacement.isChecked() and extension not in POINT_DATA_EXTENSIONS:
+            extension = ".vtp"  # the formats that hold the displacement arrays
         path = self._ask_save_path(
             "Save deformed mesh", source.with_name(f"{source.stem}_deformed{extension}"),
             OUTPUT_FILTER,
@@ -424,13 +524,21 @@ class MainWindow(QMainWindow):
             self.save_mesh(path)
 
     @guarded
-    def save_mesh(self, path: str | Path) -> Path:
-        """Write the deformed mesh atomically (refuses to overwrite the input)."""
+    def save_mesh(self, path: str | Path, displacement: bool | None = None) -> Path:
+        """Write the deformed mesh atomically (refuses to overwrite the input); with
+        ``displacement`` (default: File > Save displacement with the mesh) also the point data
+        of ``edgedeform deform --displacement`` (VTP or VTK only)."""
         self._require_graph()
         path = Path(path)
+        if displacement is None:
+            displacement = self.act_save_displacement.isChecked()
         if not path.suffix:
-            path = path.with_suffix(".ply")
+            path = path.with_suffix(".vtp" if displacement else ".ply")
+        if displacement:
+            check_point_data_output(path, "saving the displacement")
         mesh = self.model.deformed_mesh()
+        if displacement:
+            mesh = with_displacement(mesh, self.model.mesh.points)
         written = write_mesh(mesh, path, protected=[self.model.mesh_path])
         self.editor.show_exact()
         self.statusBar().showMessage(f"saved {written}", 5000)
@@ -743,6 +851,21 @@ class MainWindow(QMainWindow):
         self.scene.set_see_through(on)
         self.editor.render()
 
+    def set_distortion_visible(self, on: bool) -> None:
+        """Colour the surface by the per-vertex ARAP energy of what is drawn (``D``)."""
+        if on:
+            self.scene.set_distortion(self.model.distortion(self.scene.surface.points)
+                                      if self.scene.surface is not None else None)  # fmt: skip
+            self.scene.distortion_on = True
+        else:
+            self.scene.set_distortion(None)
+        self.editor.render()
+
+    def set_ghost_visible(self, on: bool) -> None:
+        """Show the rest shape as a translucent ghost (``R``)."""
+        self.scene.set_ghost(on)
+        self.editor.render()
+
     def set_help_visible(self, visible: bool) -> None:
         self.scene.set_help_visible(visible)
         self.editor.render()
@@ -755,6 +878,21 @@ class MainWindow(QMainWindow):
         """Look from the front, side, top or iso direction (``app.render.VIEWS``)."""
         self.scene.reset_camera(view=view)
         self.editor.render()
+
+    def set_up_axis(self, choice: str) -> None:
+        """Which axis is up ("auto": detected per mesh, or one of ``app.render.UP_AXES``); the
+        view turns to the iso view of that up axis."""
+        self.scene.set_up_choice(choice)
+        if not self.act_up[choice].isChecked():
+            self.act_up[choice].setChecked(True)
+        self.scene.reset_camera()
+        self.editor.render()
+        self.statusBar().showMessage(f"up axis {self.scene.up.upper()}"
+                                     + (" (detected)" if choice == "auto" else ""), 5000)
+
+    def _label_detected_up(self) -> None:
+        detected = self.scene.detected_up.upper() if self.scene.surface is not None else "–"
+        self.act_up["auto"].setText(f"&Auto (detected: {detected})")
 
     def scale_handle_radius(self, factor: float) -> None:
         if self.model.deformer is not None:
@@ -798,7 +936,7 @@ class MainWindow(QMainWindow):
         )
         if frame.exact and s.stop_reason == "max-iterations":
             self.solve_label.setText(
-                self.solve_label.text() + " · stopped at the iteration limit (raise it or add "
+                self.solve_label.full_text() + " · stopped at the iteration limit (raise it or add "
                 "nodes)"
             )
         # Frames per second only while a drag runs; an exact frame ends it.

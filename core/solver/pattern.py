@@ -1,4 +1,4 @@
-"""The sparsity pattern of JᵀJ and its LDLᵀ factorisation (qdldl), symbolic once, numeric often.
+"""The sparsity pattern of JᵀJ and its factorisation, symbolic once, numeric often.
 
 The pattern of JᵀJ is fixed for a graph (and a soft-handle set), whatever the constraints:
 constrained unknowns are eliminated by replacing their rows and columns with the identity
@@ -6,6 +6,14 @@ constrained unknowns are eliminated by replacing their rows and columns with the
 once, and only the numeric factorisation is redone, every iteration and every drag. The pattern
 is the union of the linear terms' entries (E_reg, E_con), each node's 9×9 R block (E_rot) and the
 diagonal (the damping), upper triangle only, CSC.
+
+Two factorisation backends, the same system solved to round-off (``Factorisation``):
+``"cholmod"``, CHOLMOD's supernodal Cholesky LLᵀ (BLAS-3 on dense column blocks) through cvxopt,
+when cvxopt is installed; otherwise ``"qdldl"``, a plain (column by column) LDLᵀ. Both use the AMD
+ordering and keep the symbolic analysis for the pattern's life. The matrix is positive definite
+(JᵀJ plus a positive damping, the identity on eliminated unknowns), so Cholesky applies; when
+round-off makes a pivot non-positive, both report a failed factorisation and the solver damps
+more.
 """
 
 from __future__ import annotations
@@ -13,6 +21,20 @@ from __future__ import annotations
 import numpy as np
 import qdldl
 import scipy.sparse as sp
+
+try:  # CHOLMOD through cvxopt: optional (pyproject's dependencies); qdldl when absent
+    from cvxopt import cholmod as _cholmod
+    from cvxopt import matrix as _cvx_matrix
+    from cvxopt import spmatrix as _cvx_spmatrix
+except ImportError:  # pragma: no cover - exercised where cvxopt is not installed
+    _cholmod = None
+
+BACKENDS = ("cholmod", "qdldl")
+
+
+def available_backends() -> tuple[str, ...]:
+    """The factorisation backends usable here, fastest first."""
+    return BACKENDS if _cholmod is not None else ("qdldl",)
 
 
 class JtJPattern:
@@ -88,18 +110,31 @@ class JtJPattern:
 
 
 class Factorisation:
-    """LDLᵀ of matrices with one ``JtJPattern``: the ordering and symbolic factorisation are
-    made on the first ``factor_and_solve``, later calls only refactorise numerically."""
+    """A factorisation of matrices with one ``JtJPattern``: the ordering and symbolic
+    factorisation are made on the first ``factor_and_solve``, later calls only refactorise
+    numerically.
 
-    def __init__(self, pattern: JtJPattern) -> None:
+    ``backend``: ``"cholmod"`` (supernodal LLᵀ; the default when cvxopt is installed) or
+    ``"qdldl"`` (LDLᵀ; the default otherwise). Each is deterministic: the same matrix and
+    right-hand side give the same bytes; the two agree to round-off (about 1e-13 relative).
+    """
+
+    def __init__(self, pattern: JtJPattern, backend: str | None = None) -> None:
         self.pattern = pattern
+        self.backend = available_backends()[0] if backend is None else backend
+        if self.backend not in available_backends():
+            raise ValueError(f"factorisation backend {self.backend!r} is not available")
         self.solver: qdldl.Solver | None = None
+        self._matrix = None  # CHOLMOD: the cvxopt matrix (fixed structure, values replaced)
+        self._symbolic = None  # CHOLMOD: the factor (symbolic analysis kept, numeric redone)
 
     def factor_and_solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
         """Factorise the matrix with values ``data`` (nnz,) and solve for ``rhs`` (n,).
 
         None when the factorisation fails or the solution is not finite (then the next call
         starts symbolically again)."""
+        if self.backend == "cholmod":
+            return self._cholmod_factor_and_solve(data, rhs)
         n = self.pattern.n
         matrix = sp.csc_matrix((data, self.pattern.indices, self.pattern.indptr), shape=(n, n))
         try:
@@ -113,6 +148,38 @@ class Factorisation:
             return None
         return step if np.all(np.isfinite(step)) else None
 
+    def _cholmod_factor_and_solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+        values = _cvx_matrix(np.ascontiguousarray(data, dtype=np.float64))
+        try:
+            if self._symbolic is None:
+                pattern = self.pattern
+                self._matrix = _cvx_spmatrix(
+                    values,
+                    _cvx_matrix(pattern.entry_row.astype(np.int64)),
+                    _cvx_matrix(pattern.entry_col.astype(np.int64)),
+                    (pattern.n, pattern.n),
+                )
+                saved = dict(_cholmod.options)
+                _cholmod.options.clear()
+                _cholmod.options.update({"supernodal": 2, "postorder": True})
+                try:
+                    self._symbolic = _cholmod.symbolic(self._matrix, uplo="U")
+                finally:
+                    _cholmod.options.clear()
+                    _cholmod.options.update(saved)
+            else:
+                self._matrix.V = values
+            _cholmod.numeric(self._matrix, self._symbolic)
+        except (ArithmeticError, ValueError):
+            self._symbolic = None
+            return None
+        step = self.solve(rhs)
+        return step if np.all(np.isfinite(step)) else None
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """A triangular solve with the last factorisation (a chord step)."""
+        if self.backend == "cholmod":
+            solution = _cvx_matrix(np.ascontiguousarray(rhs, dtype=np.float64))
+            _cholmod.solve(self._symbolic, solution)
+            return np.array(solution).ravel()
         return self.solver.solve(rhs)

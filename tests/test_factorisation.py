@@ -1,0 +1,111 @@
+"""The factorisation backends (core.solver.pattern): CHOLMOD's supernodal Cholesky and qdldl's
+LDLᵀ solve the solver's own systems alike (against a dense solve and each other), each is
+deterministic, and qdldl takes over when cvxopt is missing."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from conftest import bumpy_sphere
+from test_solver import _graph, _tiny_problem
+
+from core.solver import GraphSolver, identity_transforms
+from core.solver import gauss_newton as gn
+from core.solver import pattern as pattern_module
+from core.solver.pattern import Factorisation
+
+pytest.importorskip("cvxopt")
+
+
+def _system(solver, x, eliminated, mu=1e-6):
+    """The damped Gauss–Newton system as ``gauss_newton`` builds it: (data (nnz,), rhs (n,))."""
+    held, held_diagonal, free_diagonal, weight = solver.pattern.mask_data(
+        eliminated, gn._DAMPING_WEIGHT
+    )
+    data = solver.matrix(x)
+    data[held] = 0.0
+    data[held_diagonal] = 1.0
+    data[free_diagonal] += mu * np.mean(data[solver.pattern.diag_positions]) * weight
+    gradient = solver.gradient(x)
+    gradient[eliminated] = 0.0
+    return data, -gradient
+
+
+def _dense(solver, data):
+    n = solver.pattern.n
+    upper = sp.csc_matrix((data, solver.pattern.indices, solver.pattern.indptr), shape=(n, n))
+    upper = upper.toarray()
+    return upper + upper.T - np.diag(np.diag(upper))
+
+
+def _sphere(nodes=40):
+    positions, edges, scale = _graph(bumpy_sphere(2), nodes)
+    solver = GraphSolver(positions, edges, scale=scale)
+    moved = np.array([3, 20])
+    x0, mask = solver.apply_constraints(
+        identity_transforms(nodes), np.arange(0, nodes, 7), moved,
+        positions[moved] + [[0.5, 0.2, 0.0], [-0.3, 0.4, 0.6]],
+    )  # fmt: skip
+    rng = np.random.default_rng(1)
+    return solver, x0 + 0.05 * rng.standard_normal(x0.shape) * ~mask, mask
+
+
+@pytest.mark.parametrize("problem", ["sphere", "soft handles"])
+def test_backends_solve_the_solver_system_alike(problem):
+    if problem == "sphere":
+        solver, x, mask = _sphere()
+    else:
+        solver, x, _ = _tiny_problem()
+        mask = np.zeros(x.shape, dtype=bool)
+    data, rhs = _system(solver, x, mask)
+    reference = np.linalg.solve(_dense(solver, data), rhs)
+    steps = {}
+    for backend in ("cholmod", "qdldl"):
+        factorisation = Factorisation(solver.pattern, backend)
+        steps[backend] = factorisation.factor_and_solve(data, rhs)
+        scale = np.max(np.abs(reference))
+        assert np.max(np.abs(steps[backend] - reference)) <= 1e-10 * scale
+        # A chord solve with the kept factor is the same solve.
+        np.testing.assert_array_equal(factorisation.solve(rhs), steps[backend])
+    difference = np.max(np.abs(steps["cholmod"] - steps["qdldl"]))
+    assert difference <= 1e-12 * np.max(np.abs(steps["qdldl"]))
+
+
+def test_cholmod_is_deterministic_and_refactorises_with_the_kept_analysis():
+    solver, x, mask = _sphere()
+    data, rhs = _system(solver, x, mask)
+    other, _ = _system(solver, 1.1 * x, mask, mu=1e-3)
+    first = Factorisation(solver.pattern, "cholmod").factor_and_solve(data, rhs)
+    factorisation = Factorisation(solver.pattern, "cholmod")
+    factorisation.factor_and_solve(other, rhs)
+    again = factorisation.factor_and_solve(data, rhs)  # numeric only, on the kept analysis
+    assert first.tobytes() == again.tobytes()
+    # A matrix that is not positive definite fails (None); the next one succeeds again.
+    assert factorisation.factor_and_solve(-data, rhs) is None
+    assert factorisation.factor_and_solve(data, rhs).tobytes() == first.tobytes()
+
+
+def test_whole_solves_agree_and_repeat_bit_for_bit():
+    results = {}
+    for backend in ("cholmod", "qdldl", "cholmod"):
+        solver, x0, mask = _sphere()
+        solver.factorisation = Factorisation(solver.pattern, backend)
+        x, stats = solver.solve(x0, mask)
+        assert stats.stop_reason in ("converged", "stationary")
+        if backend in results:
+            assert x.tobytes() == results[backend].tobytes()
+        results[backend] = x
+    np.testing.assert_allclose(results["cholmod"], results["qdldl"], rtol=0, atol=1e-9)
+
+
+def test_qdldl_takes_over_without_cvxopt(monkeypatch):
+    assert pattern_module.available_backends()[0] == "cholmod"
+    monkeypatch.setattr(pattern_module, "_cholmod", None)
+    assert pattern_module.available_backends() == ("qdldl",)
+    solver, x0, mask = _sphere()
+    assert solver.factorisation.backend == "qdldl"
+    with pytest.raises(ValueError):
+        Factorisation(solver.pattern, "cholmod")
+    x, stats = solver.solve(x0, mask)
+    assert stats.factorisations >= 1 and np.all(np.isfinite(x))

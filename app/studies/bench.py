@@ -57,6 +57,13 @@ NODES = 200
 K = GraphOptions().k
 DRAG = np.array([0.0, 0.08, 0.06])  # of the bounding-box diagonal
 GRAPH_SIZES = (100, 200, 500, 1000, 2000)
+# The stretching drag (issue 12): the nodes in the lowest fifth of the height range fixed, the
+# head dragged up and forward in steps of 0.36 % of the diagonal.
+STRETCH_FIXED = 0.2
+STRETCH_STEPS = 60
+STRETCH_DRAG = STRETCH_STEPS * 0.0036 * DRAG / np.linalg.norm(DRAG)
+# The backends side by side at these graph sizes (core.solver.pattern).
+BACKEND_SIZES = (200, 1000, 2000)
 ARAP_ITERATIONS = 10
 
 # The issue's targets (medians, this machine).
@@ -214,9 +221,28 @@ def drag_constraints(rest: np.ndarray) -> tuple[list[int], int]:
     return fixed, dragged
 
 
-def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
-    """Time ``steps`` warm-started updates of a scripted drag on ``deformer``."""
+def stretch_constraints(rest: np.ndarray) -> tuple[list[int], int]:
+    """The stretching drag's node indices: every node in the lowest ``STRETCH_FIXED`` of the
+    height range (fixed: legs and belly line) and the head (dragged, as ``drag_constraints``)."""
+    low, high = rest[:, 2].min(), rest[:, 2].max()
+    fixed = np.flatnonzero(rest[:, 2] <= low + STRETCH_FIXED * (high - low))
+    _, head = drag_constraints(rest)
+    return [int(i) for i in fixed if i != head], head
+
+
+def drag_benchmark(
+    deformer,
+    steps: int,
+    constraints: Callable[[np.ndarray], tuple[list[int], int]] = drag_constraints,
+    drag: np.ndarray = DRAG,
+    backend: str | None = None,
+) -> dict[str, Any]:
+    """Time ``steps`` warm-started updates of a scripted drag on ``deformer``: the nodes of
+    ``constraints(rest)`` fixed and dragged, the dragged one moved to ``drag`` (3,) times the
+    bounding-box diagonal in equal steps; ``backend`` the factorisation (default: the
+    solver's)."""
     from core.solver import SolveStats
+    from core.solver.pattern import Factorisation
 
     solver = deformer.solver
     captured: list[SolveStats] = []
@@ -228,19 +254,20 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
         return x, stats
 
     rest = deformer.rest_positions
-    fixed, dragged = drag_constraints(rest)
+    fixed, dragged = constraints(rest)
     diagonal = deformer.tri.bbox_diagonal
     vid = int(deformer.node_vertex_ids[dragged])
     deformer.clear()
     deformer.fix([int(deformer.node_vertex_ids[i]) for i in fixed])
     deformer.move({vid: rest[dragged]})
+    solver.factorisation = Factorisation(solver.pattern, backend)
     deformer.deformed_points()  # compiled code loaded, first factorisation's ordering done
     solver.solve = recording_solve
     update_ms, blend_ms = [], []
     wall, cpu = time.perf_counter(), time.process_time()
     try:
         for step in range(1, steps + 1):
-            target = rest[dragged] + DRAG * diagonal * step / steps
+            target = rest[dragged] + drag * diagonal * step / steps
             start = time.perf_counter()
             deformer.move({vid: target})
             deformer.solve()
@@ -273,6 +300,7 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
         "steps": steps,
         "fixed_nodes": len(fixed),
         "dragged_nodes": 1,
+        "backend": solver.factorisation.backend,
         "update_ms_median": float(np.median(update)),
         "update_ms_p95": float(np.percentile(update, 95)),
         "solve_ms_median": float(np.median(per_update("solve_ms"))),
@@ -282,9 +310,80 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
         "factorisations_mean": float(per_update("factorisations").mean()),
         "chord_steps_mean": float(per_update("chord_steps").mean()),
         "stop_reasons": sorted({s.stop_reason for s in solves}),
+        "at_iteration_limit": sum(s.stop_reason == "max-iterations" for s in solves),
         "cpu_share": round(float(cpu_share), 3),  # process CPU time / wall time (1: not shared)
         "time_shares": {key: round(float(value), 4) for key, value in shares.items()},
     }
+
+
+def libigl_drag_benchmark(
+    deformer,
+    steps: int,
+    constraints: Callable[[np.ndarray], tuple[list[int], int]] = drag_constraints,
+    drag: np.ndarray = DRAG,
+) -> dict[str, Any]:
+    """libigl's ARAP as a warm drag (``igl.arap_precomputation`` once, then per step one
+    local/global iteration, ``arap_solve`` with max_iter = 1, from the last step's result) on the
+    full mesh, the constrained nodes' vertices held as ``drag_benchmark`` holds them."""
+    import igl
+
+    rest = deformer.rest_positions
+    fixed, dragged = constraints(rest)
+    vertices = np.ascontiguousarray(deformer.tri.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(deformer.tri.faces, dtype=np.int64)
+    ids = deformer.node_vertices[[*fixed, dragged]].astype(np.int32)
+    data = igl.ARAPData()
+    data.max_iter = 1
+    start = time.perf_counter()
+    igl.arap_precomputation(vertices, faces, 3, ids, data)
+    precompute_ms = (time.perf_counter() - start) * 1e3
+    handles = vertices[ids].copy()
+    current = vertices.copy()
+    times = []
+    for step in range(1, steps + 1):
+        handles[-1] = rest[dragged] + drag * deformer.tri.bbox_diagonal * step / steps
+        start = time.perf_counter()
+        current = igl.arap_solve(handles, data, current)
+        times.append((time.perf_counter() - start) * 1e3)
+    return {
+        "vertices": int(len(vertices)),
+        "constrained_vertices": int(len(ids)),
+        "steps": steps,
+        "precompute_ms": precompute_ms,
+        "step_ms_median": float(np.median(times)),
+        "step_ms_p95": float(np.percentile(times, 95)),
+    }
+
+
+def solver_benchmark(mesh, label: str, steps: int, echo: Echo) -> dict[str, Any]:
+    """The drags of issue 12: the stretching drag at 200 nodes, the scripted drag at
+    ``BACKEND_SIZES`` with every factorisation backend side by side, and libigl's warm ARAP drag
+    step with the same constraints."""
+    from core.deformer import Deformer
+    from core.solver.pattern import available_backends
+
+    out: dict[str, Any] = {"backends": list(available_backends())}
+    echo(f"stretching drag, {NODES} nodes ...")
+    deformer = Deformer(mesh, nodes=NODES, k=K)
+    out["stretch"] = [
+        {**drag_benchmark(deformer, STRETCH_STEPS, stretch_constraints, STRETCH_DRAG, b),
+         "mesh": label}
+        for b in available_backends()
+    ]  # fmt: skip
+    out["stretch_libigl"] = libigl_drag_benchmark(
+        deformer, STRETCH_STEPS, stretch_constraints, STRETCH_DRAG
+    )
+    out["backend_sizes"] = []
+    for nodes in BACKEND_SIZES:
+        echo(f"factorisation backends side by side, {nodes} nodes ...")
+        deformer = Deformer(mesh, nodes=nodes, k=K)
+        for backend in available_backends():
+            row = drag_benchmark(deformer, steps, backend=backend)
+            row["mesh"] = label
+            out["backend_sizes"].append(row)
+    echo("libigl ARAP warm drag step ...")
+    out["libigl"] = libigl_drag_benchmark(deformer, steps)
+    return out
 
 
 def arap_benchmark(deformer, repeats: int) -> dict[str, Any]:

@@ -77,10 +77,32 @@ class Deformer:
         progress: Callable[[float], bool | None] | None = None,
         **settings: Any,
     ) -> None:
-        self.graph_options, self.solver_options = resolve_options(graph, solver, **settings)
+        graph_options, solver_options = resolve_options(graph, solver, **settings)
+        tri = prepare_mesh(mesh)
+        self._setup(mesh, tri, build_graph(tri, graph_options, progress), solver_options)
+
+    @classmethod
+    def from_graph(
+        cls, mesh: pv.PolyData, tri: TriMesh, graph: DeformationGraph, solver: SolverOptions
+    ) -> Deformer:
+        """A Deformer on a graph built before (``core.graph.build_graph`` of ``tri``).
+
+        The graph, mesh and clean mesh are only read, so one built graph may serve many
+        Deformers (the batch workers' cache); the result equals ``Deformer(mesh, graph.options,
+        solver)`` bit for bit.
+        """
+        deformer = cls.__new__(cls)
+        deformer._setup(mesh, tri, graph, solver)
+        return deformer
+
+    def _setup(
+        self, mesh: pv.PolyData, tri: TriMesh, graph: DeformationGraph, solver: SolverOptions
+    ) -> None:
         self.mesh = mesh
-        self.tri: TriMesh = prepare_mesh(mesh)
-        self.graph: DeformationGraph = build_graph(self.tri, self.graph_options, progress)
+        self.tri = tri
+        self.graph = graph
+        self.graph_options = graph.options
+        self.solver_options = solver
         self.solver = GraphSolver(
             self.rest_positions, self.graph_edges, self.tri.bbox_diagonal, self.solver_options,
         )  # fmt: skip

@@ -296,7 +296,7 @@ def drag_benchmark(
     return {
         "vertices": int(len(deformer.tri.vertices)),
         "nodes": int(deformer.n_nodes),
-        "k": int(deformer.k),
+        "k": int(deformer.graph_options.k),
         "steps": steps,
         "fixed_nodes": len(fixed),
         "dragged_nodes": 1,

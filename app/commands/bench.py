@@ -1,4 +1,4 @@
-"""``edgedeform bench [--quick] [--json OUT.json]``: speed and scale, measured side by side."""
+"""``edgedeform bench [--quick] [--drags] [--json OUT.json]``: speed and scale, side by side."""
 
 from __future__ import annotations
 
@@ -30,6 +30,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="instead: a 48-case deform batch on the thread pool, the embedded Dask cluster and "
         "an external two-worker Dask cluster (app/studies/batch_bench.py)",
     )  # fmt: skip
+    parser.add_argument(
+        "--drags", action="store_true",
+        help="only the drags: factorisation backends side by side at 200/1000/2000 nodes, the "
+        "stretching drag, libigl's warm ARAP step (a few minutes)",
+    )  # fmt: skip
     parser.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
     return parser
 
@@ -53,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         results = run_batch_benchmark(quick=args.quick, echo=echo)
         print(format_batch_report(results))
     else:
-        results = run_benchmark(quick=args.quick, echo=echo)
+        results = run_benchmark(quick=args.quick, echo=echo, drags=args.drags)
         print(format_report(results))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:

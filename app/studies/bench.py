@@ -25,6 +25,14 @@ What is measured, all in one process run on the same meshes and the same constra
 6. **First-call latency of the compiled (numba) code**: a fresh process's first deformation of a
    small mesh with an empty on-disk cache (compilation) and with the cache filled (loading).
 
+7. **The drags of issue 12** (first, ``--drags`` runs only these): the scripted drag at 200,
+   1,000 and 2,000 nodes with every factorisation backend (``core.solver.pattern``: CHOLMOD's
+   supernodal Cholesky, qdldl's LDLᵀ) side by side on the same deformer; the stretching drag
+   (200 nodes, the nodes in the lowest fifth of the y range fixed, the head dragged up and
+   forward in 60 steps of 0.36 % of the diagonal), with the solves stopped by the iteration
+   limit counted; and libigl's ARAP as a warm drag (``arap_precomputation`` once, one
+   local/global iteration per step from the last result) with the same vertices held.
+
 Timings are wall-clock medians of one run on whatever else the machine is doing; ratios come from
 the same run. ``--quick`` runs fewer steps, the two small preprocessing meshes and no
 compilation-from-scratch measurement, in about a minute.
@@ -70,7 +78,10 @@ ARAP_ITERATIONS = 10
 TARGETS = {
     "update_ms": 10.0,  # per-drag update, 48k vertices, 200 nodes
     "arap_ratio": 100.0,  # at least this many times faster than Open3D ARAP
-    "update_2000_ms": 60.0,  # per-drag update with 2000 nodes
+    "update_1000_ms": 15.0,  # per-drag update with 1000 nodes (issue 12)
+    "update_2000_ms": 40.0,  # per-drag update with 2000 nodes (issue 12; issue 4 had 60)
+    "stretch_p95_ms": 10.0,  # stretching drag, 200 nodes, p95 (issue 12)
+    "stretch_at_limit": 0,  # stretching drag: solves stopped by the iteration limit
     "simplify_50k_s": 1.0,  # 48,485 -> 200
     "simplify_1m_s": 20.0,  # 1M -> 200
     "fqmr_ratio": 3.0,  # simplification within this factor of fast-simplification
@@ -223,9 +234,10 @@ def drag_constraints(rest: np.ndarray) -> tuple[list[int], int]:
 
 def stretch_constraints(rest: np.ndarray) -> tuple[list[int], int]:
     """The stretching drag's node indices: every node in the lowest ``STRETCH_FIXED`` of the
-    height range (fixed: legs and belly line) and the head (dragged, as ``drag_constraints``)."""
-    low, high = rest[:, 2].min(), rest[:, 2].max()
-    fixed = np.flatnonzero(rest[:, 2] <= low + STRETCH_FIXED * (high - low))
+    range of y (the drag's forward axis; on the horse the hind quarters and hind legs, 65 of 200
+    nodes, issue 12's set) fixed, and the head (dragged, as ``drag_constraints``)."""
+    low, high = rest[:, 1].min(), rest[:, 1].max()
+    fixed = np.flatnonzero(rest[:, 1] <= low + STRETCH_FIXED * (high - low))
     _, head = drag_constraints(rest)
     return [int(i) for i in fixed if i != head], head
 
@@ -584,14 +596,19 @@ def numba_latency(quick: bool) -> dict[str, Any]:
 # -- the whole benchmark ----------------------------------------------------------------------
 
 
-def run_benchmark(quick: bool = False, echo: Echo = print) -> dict[str, Any]:
-    """Every measurement of the module docstring; returns the results (JSON-ready)."""
+def run_benchmark(quick: bool = False, echo: Echo = print, drags: bool = False) -> dict[str, Any]:
+    """Every measurement of the module docstring; returns the results (JSON-ready).
+    ``drags``: only the drags of issue 12 (``solver_benchmark``)."""
     from core.deformer import Deformer
 
     steps = 50 if quick else 60
     results: dict[str, Any] = {"quick": quick, "machine": machine(), "targets": TARGETS}
     vertices, faces, label = horse()
     mesh = _polydata(vertices, faces)
+    results["solver"] = solver_benchmark(mesh, label, steps, echo)
+    if drags:
+        results["verdicts"] = verdicts(results)
+        return results
     echo(f"per-drag update on the {label} ({len(vertices):,} vertices), {NODES} nodes ...")
     deformer = Deformer(mesh, nodes=NODES, k=K)
     drag = drag_benchmark(deformer, steps)
@@ -642,12 +659,22 @@ def verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
             status = "met" if (value <= target if at_most else value >= target) else "missed"
         out.append({"target": name, "value": value, "limit": target, "status": status})
 
+    solver = results["solver"]
+    best = solver["backends"][0]
+    sizes = {r["nodes"]: r for r in solver["backend_sizes"] if r["backend"] == best}
+    for nodes in (1000, 2000):
+        row = sizes.get(nodes)
+        add(f"per-drag update, {nodes} nodes, {best} (ms)", row and row["update_ms_median"],
+            TARGETS[f"update_{nodes}_ms"])  # fmt: skip
+    stretch = next(r for r in solver["stretch"] if r["backend"] == best)
+    add("stretching drag, 200 nodes, p95 (ms)", stretch["update_ms_p95"], TARGETS["stretch_p95_ms"])
+    add("stretching drag, solves at the iteration limit", stretch["at_iteration_limit"],
+        TARGETS["stretch_at_limit"])  # fmt: skip
+    if "drag" not in results:
+        return out
     drag = results["drag"]
     add("per-drag update, horse, 200 nodes (ms)", drag["update_ms_median"], TARGETS["update_ms"])
     add("faster than Open3D ARAP (x)", results["arap"]["ratio"], TARGETS["arap_ratio"], False)
-    big = [r for r in results["graph_sizes"] if r["nodes"] >= 2000]
-    add("per-drag update, 2000 nodes (ms)", big[0]["update_ms_median"] if big else None,
-        TARGETS["update_2000_ms"])  # fmt: skip
     rows = results["preprocessing"]
     horse_row = next((r for r in rows if 40_000 <= r["vertices"] <= 60_000), None)
     add("simplification 48,485 -> 200 (s)", horse_row and horse_row["simplify_s"],
@@ -673,16 +700,55 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return out
 
 
+def _solver_report(solver: dict[str, Any]) -> list[str]:
+    """The drags of issue 12 as tables: backends side by side, the stretching drag, libigl."""
+    header = ["nodes", "backend", "median ms", "p95 ms", "factor share", "iterations med/max",
+              "factorisations", "chord steps", "at limit"]  # fmt: skip
+
+    def row(r: dict[str, Any]) -> list[str]:
+        return [
+            str(r["nodes"]), r["backend"], f"{r['update_ms_median']:.2f}",
+            f"{r['update_ms_p95']:.2f}", f"{100 * r['time_shares']['factorisation']:.0f}%",
+            f"{r['iterations_median']:.1f} / {r['iterations_max']}",
+            f"{r['factorisations_mean']:.2f}", f"{r['chord_steps_mean']:.2f}",
+            str(r["at_iteration_limit"]),
+        ]  # fmt: skip
+
+    lib, stretch_lib = solver["libigl"], solver["stretch_libigl"]
+    first = solver["backend_sizes"][0]
+    lines = [f"scripted drag ({first['fixed_nodes']} fixed + 1 dragged node, {first['steps']} "
+             "steps), factorisation backends side by side:"]  # fmt: skip
+    lines += _table(header, [row(r) for r in solver["backend_sizes"]])
+    lines.append(f"  libigl ARAP warm drag step (arap_solve, max_iter 1, same "
+                 f"{lib['constrained_vertices']} vertices held, full mesh): median "
+                 f"{lib['step_ms_median']:.1f} ms, p95 {lib['step_ms_p95']:.1f} ms "
+                 f"(precomputation {lib['precompute_ms']:.0f} ms)")  # fmt: skip
+    s = solver["stretch"][0]
+    lines += ["", f"stretching drag ({s['fixed_nodes']} fixed + 1 dragged node, {s['steps']} steps "
+              "of 0.36 % of the diagonal):"]  # fmt: skip
+    lines += _table(header, [row(r) for r in solver["stretch"]])
+    lines.append(f"  libigl ARAP warm drag step, same {stretch_lib['constrained_vertices']} "
+                 f"vertices held: median {stretch_lib['step_ms_median']:.1f} ms, p95 "
+                 f"{stretch_lib['step_ms_p95']:.1f} ms")  # fmt: skip
+    return lines
+
+
 def format_report(results: dict[str, Any]) -> str:
     """The results as plain-text tables."""
     m = results["machine"]
-    d = results["drag"]
-    a = results["arap"]
     lines = [
         f"machine: {m.get('cpu')}, {m.get('usable_cpus')} usable CPUs, {m.get('memory_gib')} GiB,"
         f" load average {m.get('load_average_at_start')} at start,"
         f" {m.get('load_average_at_end')} at the end",
         "",
+        *_solver_report(results["solver"]),
+        "",
+    ]
+    if "drag" not in results:
+        return "\n".join(lines + ["targets:", *_verdict_table(results)])
+    d = results["drag"]
+    a = results["arap"]
+    lines += [
         f"per-drag update: {d['mesh']}, {d['vertices']:,} vertices, {d['nodes']} nodes, "
         f"K = {d['k']}, {d['fixed_nodes']} fixed + 1 dragged node, {d['steps']} steps",
         f"  median {d['update_ms_median']:.2f} ms, p95 {d['update_ms_p95']:.2f} ms "
@@ -734,14 +800,17 @@ def format_report(results: dict[str, Any]) -> str:
                  f"deformation {cached['first_deformation_s']:.2f} s, next "
                  f"{cached['second_deformation_s']:.2f} s)")  # fmt: skip
     lines.append(f"  (imports before that, not counted: {cached['import_s']:.2f} s)")
-    lines += ["", "targets:"]
+    lines += ["", "targets:", *_verdict_table(results)]
+    return "\n".join(lines)
+
+
+def _verdict_table(results: dict[str, Any]) -> list[str]:
     rows = []
     for v in results["verdicts"]:
         value = "-" if v["value"] is None else f"{v['value']:.3g}"
         bound = ">=" if v["target"].startswith("faster") else "<="
         rows.append([v["target"], value, f"{bound} {v['limit']:g}", v["status"]])
-    lines += _table(["target", "measured", "limit", ""], rows)
-    return "\n".join(lines)
+    return _table(["target", "measured", "limit", ""], rows)
 
 
 def _worker_main(argv: list[str]) -> int:

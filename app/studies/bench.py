@@ -607,6 +607,7 @@ def run_benchmark(quick: bool = False, echo: Echo = print, drags: bool = False) 
     mesh = _polydata(vertices, faces)
     results["solver"] = solver_benchmark(mesh, label, steps, echo)
     if drags:
+        results["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
         results["verdicts"] = verdicts(results)
         return results
     echo(f"per-drag update on the {label} ({len(vertices):,} vertices), {NODES} nodes ...")

@@ -25,6 +25,14 @@ What is measured, all in one process run on the same meshes and the same constra
 6. **First-call latency of the compiled (numba) code**: a fresh process's first deformation of a
    small mesh with an empty on-disk cache (compilation) and with the cache filled (loading).
 
+7. **The drags of issue 12** (first, ``--drags`` runs only these): the scripted drag at 200,
+   1,000 and 2,000 nodes with every factorisation backend (``core.solver.pattern``: CHOLMOD's
+   supernodal Cholesky, qdldl's LDLᵀ) side by side on the same deformer; the stretching drag
+   (200 nodes, the nodes in the lowest fifth of the y range fixed, the head dragged up and
+   forward in 60 steps of 0.36 % of the diagonal), with the solves stopped by the iteration
+   limit counted; and libigl's ARAP as a warm drag (``arap_precomputation`` once, one
+   local/global iteration per step from the last result) with the same vertices held.
+
 Timings are wall-clock medians of one run on whatever else the machine is doing; ratios come from
 the same run. ``--quick`` runs fewer steps, the two small preprocessing meshes and no
 compilation-from-scratch measurement, in about a minute.
@@ -57,13 +65,23 @@ NODES = 200
 K = GraphOptions().k
 DRAG = np.array([0.0, 0.08, 0.06])  # of the bounding-box diagonal
 GRAPH_SIZES = (100, 200, 500, 1000, 2000)
+# The stretching drag (issue 12): the nodes in the lowest fifth of the height range fixed, the
+# head dragged up and forward in steps of 0.36 % of the diagonal.
+STRETCH_FIXED = 0.2
+STRETCH_STEPS = 60
+STRETCH_DRAG = STRETCH_STEPS * 0.0036 * DRAG / np.linalg.norm(DRAG)
+# The backends side by side at these graph sizes (core.solver.pattern).
+BACKEND_SIZES = (200, 1000, 2000)
 ARAP_ITERATIONS = 10
 
 # The issue's targets (medians, this machine).
 TARGETS = {
     "update_ms": 10.0,  # per-drag update, 48k vertices, 200 nodes
     "arap_ratio": 100.0,  # at least this many times faster than Open3D ARAP
-    "update_2000_ms": 60.0,  # per-drag update with 2000 nodes
+    "update_1000_ms": 15.0,  # per-drag update with 1000 nodes (issue 12)
+    "update_2000_ms": 40.0,  # per-drag update with 2000 nodes (issue 12; issue 4 had 60)
+    "stretch_p95_ms": 10.0,  # stretching drag, 200 nodes, p95 (issue 12)
+    "stretch_at_limit": 0,  # stretching drag: solves stopped by the iteration limit
     "simplify_50k_s": 1.0,  # 48,485 -> 200
     "simplify_1m_s": 20.0,  # 1M -> 200
     "fqmr_ratio": 3.0,  # simplification within this factor of fast-simplification
@@ -214,9 +232,29 @@ def drag_constraints(rest: np.ndarray) -> tuple[list[int], int]:
     return fixed, dragged
 
 
-def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
-    """Time ``steps`` warm-started updates of a scripted drag on ``deformer``."""
+def stretch_constraints(rest: np.ndarray) -> tuple[list[int], int]:
+    """The stretching drag's node indices: every node in the lowest ``STRETCH_FIXED`` of the
+    range of y (the drag's forward axis; on the horse the hind quarters and hind legs, 65 of 200
+    nodes, issue 12's set) fixed, and the head (dragged, as ``drag_constraints``)."""
+    low, high = rest[:, 1].min(), rest[:, 1].max()
+    fixed = np.flatnonzero(rest[:, 1] <= low + STRETCH_FIXED * (high - low))
+    _, head = drag_constraints(rest)
+    return [int(i) for i in fixed if i != head], head
+
+
+def drag_benchmark(
+    deformer,
+    steps: int,
+    constraints: Callable[[np.ndarray], tuple[list[int], int]] = drag_constraints,
+    drag: np.ndarray = DRAG,
+    backend: str | None = None,
+) -> dict[str, Any]:
+    """Time ``steps`` warm-started updates of a scripted drag on ``deformer``: the nodes of
+    ``constraints(rest)`` fixed and dragged, the dragged one moved to ``drag`` (3,) times the
+    bounding-box diagonal in equal steps; ``backend`` the factorisation (default: the
+    solver's)."""
     from core.solver import SolveStats
+    from core.solver.pattern import Factorisation
 
     solver = deformer.solver
     captured: list[SolveStats] = []
@@ -228,19 +266,20 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
         return x, stats
 
     rest = deformer.rest_positions
-    fixed, dragged = drag_constraints(rest)
+    fixed, dragged = constraints(rest)
     diagonal = deformer.tri.bbox_diagonal
     vid = int(deformer.node_vertex_ids[dragged])
     deformer.clear()
     deformer.fix([int(deformer.node_vertex_ids[i]) for i in fixed])
     deformer.move({vid: rest[dragged]})
+    solver.factorisation = Factorisation(solver.pattern, backend)
     deformer.deformed_points()  # compiled code loaded, first factorisation's ordering done
     solver.solve = recording_solve
     update_ms, blend_ms = [], []
     wall, cpu = time.perf_counter(), time.process_time()
     try:
         for step in range(1, steps + 1):
-            target = rest[dragged] + DRAG * diagonal * step / steps
+            target = rest[dragged] + drag * diagonal * step / steps
             start = time.perf_counter()
             deformer.move({vid: target})
             deformer.solve()
@@ -273,6 +312,7 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
         "steps": steps,
         "fixed_nodes": len(fixed),
         "dragged_nodes": 1,
+        "backend": solver.factorisation.backend,
         "update_ms_median": float(np.median(update)),
         "update_ms_p95": float(np.percentile(update, 95)),
         "solve_ms_median": float(np.median(per_update("solve_ms"))),
@@ -282,9 +322,80 @@ def drag_benchmark(deformer, steps: int) -> dict[str, Any]:
         "factorisations_mean": float(per_update("factorisations").mean()),
         "chord_steps_mean": float(per_update("chord_steps").mean()),
         "stop_reasons": sorted({s.stop_reason for s in solves}),
+        "at_iteration_limit": sum(s.stop_reason == "max-iterations" for s in solves),
         "cpu_share": round(float(cpu_share), 3),  # process CPU time / wall time (1: not shared)
         "time_shares": {key: round(float(value), 4) for key, value in shares.items()},
     }
+
+
+def libigl_drag_benchmark(
+    deformer,
+    steps: int,
+    constraints: Callable[[np.ndarray], tuple[list[int], int]] = drag_constraints,
+    drag: np.ndarray = DRAG,
+) -> dict[str, Any]:
+    """libigl's ARAP as a warm drag (``igl.arap_precomputation`` once, then per step one
+    local/global iteration, ``arap_solve`` with max_iter = 1, from the last step's result) on the
+    full mesh, the constrained nodes' vertices held as ``drag_benchmark`` holds them."""
+    import igl
+
+    rest = deformer.rest_positions
+    fixed, dragged = constraints(rest)
+    vertices = np.ascontiguousarray(deformer.tri.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(deformer.tri.faces, dtype=np.int64)
+    ids = deformer.node_vertices[[*fixed, dragged]].astype(np.int32)
+    data = igl.ARAPData()
+    data.max_iter = 1
+    start = time.perf_counter()
+    igl.arap_precomputation(vertices, faces, 3, ids, data)
+    precompute_ms = (time.perf_counter() - start) * 1e3
+    handles = vertices[ids].copy()
+    current = vertices.copy()
+    times = []
+    for step in range(1, steps + 1):
+        handles[-1] = rest[dragged] + drag * deformer.tri.bbox_diagonal * step / steps
+        start = time.perf_counter()
+        current = igl.arap_solve(handles, data, current)
+        times.append((time.perf_counter() - start) * 1e3)
+    return {
+        "vertices": int(len(vertices)),
+        "constrained_vertices": int(len(ids)),
+        "steps": steps,
+        "precompute_ms": precompute_ms,
+        "step_ms_median": float(np.median(times)),
+        "step_ms_p95": float(np.percentile(times, 95)),
+    }
+
+
+def solver_benchmark(mesh, label: str, steps: int, echo: Echo) -> dict[str, Any]:
+    """The drags of issue 12: the stretching drag at 200 nodes, the scripted drag at
+    ``BACKEND_SIZES`` with every factorisation backend side by side, and libigl's warm ARAP drag
+    step with the same constraints."""
+    from core.deformer import Deformer
+    from core.solver.pattern import available_backends
+
+    out: dict[str, Any] = {"backends": list(available_backends())}
+    echo(f"stretching drag, {NODES} nodes ...")
+    deformer = Deformer(mesh, nodes=NODES, k=K)
+    out["stretch"] = [
+        {**drag_benchmark(deformer, STRETCH_STEPS, stretch_constraints, STRETCH_DRAG, b),
+         "mesh": label}
+        for b in available_backends()
+    ]  # fmt: skip
+    out["stretch_libigl"] = libigl_drag_benchmark(
+        deformer, STRETCH_STEPS, stretch_constraints, STRETCH_DRAG
+    )
+    out["backend_sizes"] = []
+    for nodes in BACKEND_SIZES:
+        echo(f"factorisation backends side by side, {nodes} nodes ...")
+        deformer = Deformer(mesh, nodes=nodes, k=K)
+        for backend in available_backends():
+            row = drag_benchmark(deformer, steps, backend=backend)
+            row["mesh"] = label
+            out["backend_sizes"].append(row)
+    echo("libigl ARAP warm drag step ...")
+    out["libigl"] = libigl_drag_benchmark(deformer, steps)
+    return out
 
 
 def arap_benchmark(deformer, repeats: int) -> dict[str, Any]:
@@ -485,14 +596,20 @@ def numba_latency(quick: bool) -> dict[str, Any]:
 # -- the whole benchmark ----------------------------------------------------------------------
 
 
-def run_benchmark(quick: bool = False, echo: Echo = print) -> dict[str, Any]:
-    """Every measurement of the module docstring; returns the results (JSON-ready)."""
+def run_benchmark(quick: bool = False, echo: Echo = print, drags: bool = False) -> dict[str, Any]:
+    """Every measurement of the module docstring; returns the results (JSON-ready).
+    ``drags``: only the drags of issue 12 (``solver_benchmark``)."""
     from core.deformer import Deformer
 
     steps = 50 if quick else 60
     results: dict[str, Any] = {"quick": quick, "machine": machine(), "targets": TARGETS}
     vertices, faces, label = horse()
     mesh = _polydata(vertices, faces)
+    results["solver"] = solver_benchmark(mesh, label, steps, echo)
+    if drags:
+        results["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+        results["verdicts"] = verdicts(results)
+        return results
     echo(f"per-drag update on the {label} ({len(vertices):,} vertices), {NODES} nodes ...")
     deformer = Deformer(mesh, nodes=NODES, k=K)
     drag = drag_benchmark(deformer, steps)
@@ -543,12 +660,22 @@ def verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
             status = "met" if (value <= target if at_most else value >= target) else "missed"
         out.append({"target": name, "value": value, "limit": target, "status": status})
 
+    solver = results["solver"]
+    best = solver["backends"][0]
+    sizes = {r["nodes"]: r for r in solver["backend_sizes"] if r["backend"] == best}
+    for nodes in (1000, 2000):
+        row = sizes.get(nodes)
+        add(f"per-drag update, {nodes} nodes, {best} (ms)", row and row["update_ms_median"],
+            TARGETS[f"update_{nodes}_ms"])  # fmt: skip
+    stretch = next(r for r in solver["stretch"] if r["backend"] == best)
+    add("stretching drag, 200 nodes, p95 (ms)", stretch["update_ms_p95"], TARGETS["stretch_p95_ms"])
+    add("stretching drag, solves at the iteration limit", stretch["at_iteration_limit"],
+        TARGETS["stretch_at_limit"])  # fmt: skip
+    if "drag" not in results:
+        return out
     drag = results["drag"]
     add("per-drag update, horse, 200 nodes (ms)", drag["update_ms_median"], TARGETS["update_ms"])
     add("faster than Open3D ARAP (x)", results["arap"]["ratio"], TARGETS["arap_ratio"], False)
-    big = [r for r in results["graph_sizes"] if r["nodes"] >= 2000]
-    add("per-drag update, 2000 nodes (ms)", big[0]["update_ms_median"] if big else None,
-        TARGETS["update_2000_ms"])  # fmt: skip
     rows = results["preprocessing"]
     horse_row = next((r for r in rows if 40_000 <= r["vertices"] <= 60_000), None)
     add("simplification 48,485 -> 200 (s)", horse_row and horse_row["simplify_s"],
@@ -574,16 +701,55 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
     return out
 
 
+def _solver_report(solver: dict[str, Any]) -> list[str]:
+    """The drags of issue 12 as tables: backends side by side, the stretching drag, libigl."""
+    header = ["nodes", "backend", "median ms", "p95 ms", "factor share", "iterations med/max",
+              "factorisations", "chord steps", "at limit"]  # fmt: skip
+
+    def row(r: dict[str, Any]) -> list[str]:
+        return [
+            str(r["nodes"]), r["backend"], f"{r['update_ms_median']:.2f}",
+            f"{r['update_ms_p95']:.2f}", f"{100 * r['time_shares']['factorisation']:.0f}%",
+            f"{r['iterations_median']:.1f} / {r['iterations_max']}",
+            f"{r['factorisations_mean']:.2f}", f"{r['chord_steps_mean']:.2f}",
+            str(r["at_iteration_limit"]),
+        ]  # fmt: skip
+
+    lib, stretch_lib = solver["libigl"], solver["stretch_libigl"]
+    first = solver["backend_sizes"][0]
+    lines = [f"scripted drag ({first['fixed_nodes']} fixed + 1 dragged node, {first['steps']} "
+             "steps), factorisation backends side by side:"]  # fmt: skip
+    lines += _table(header, [row(r) for r in solver["backend_sizes"]])
+    lines.append(f"  libigl ARAP warm drag step (arap_solve, max_iter 1, same "
+                 f"{lib['constrained_vertices']} vertices held, full mesh): median "
+                 f"{lib['step_ms_median']:.1f} ms, p95 {lib['step_ms_p95']:.1f} ms "
+                 f"(precomputation {lib['precompute_ms']:.0f} ms)")  # fmt: skip
+    s = solver["stretch"][0]
+    lines += ["", f"stretching drag ({s['fixed_nodes']} fixed + 1 dragged node, {s['steps']} steps "
+              "of 0.36 % of the diagonal):"]  # fmt: skip
+    lines += _table(header, [row(r) for r in solver["stretch"]])
+    lines.append(f"  libigl ARAP warm drag step, same {stretch_lib['constrained_vertices']} "
+                 f"vertices held: median {stretch_lib['step_ms_median']:.1f} ms, p95 "
+                 f"{stretch_lib['step_ms_p95']:.1f} ms")  # fmt: skip
+    return lines
+
+
 def format_report(results: dict[str, Any]) -> str:
     """The results as plain-text tables."""
     m = results["machine"]
-    d = results["drag"]
-    a = results["arap"]
     lines = [
         f"machine: {m.get('cpu')}, {m.get('usable_cpus')} usable CPUs, {m.get('memory_gib')} GiB,"
         f" load average {m.get('load_average_at_start')} at start,"
         f" {m.get('load_average_at_end')} at the end",
         "",
+        *_solver_report(results["solver"]),
+        "",
+    ]
+    if "drag" not in results:
+        return "\n".join(lines + ["targets:", *_verdict_table(results)])
+    d = results["drag"]
+    a = results["arap"]
+    lines += [
         f"per-drag update: {d['mesh']}, {d['vertices']:,} vertices, {d['nodes']} nodes, "
         f"K = {d['k']}, {d['fixed_nodes']} fixed + 1 dragged node, {d['steps']} steps",
         f"  median {d['update_ms_median']:.2f} ms, p95 {d['update_ms_p95']:.2f} ms "
@@ -635,14 +801,17 @@ def format_report(results: dict[str, Any]) -> str:
                  f"deformation {cached['first_deformation_s']:.2f} s, next "
                  f"{cached['second_deformation_s']:.2f} s)")  # fmt: skip
     lines.append(f"  (imports before that, not counted: {cached['import_s']:.2f} s)")
-    lines += ["", "targets:"]
+    lines += ["", "targets:", *_verdict_table(results)]
+    return "\n".join(lines)
+
+
+def _verdict_table(results: dict[str, Any]) -> list[str]:
     rows = []
     for v in results["verdicts"]:
         value = "-" if v["value"] is None else f"{v['value']:.3g}"
         bound = ">=" if v["target"].startswith("faster") else "<="
         rows.append([v["target"], value, f"{bound} {v['limit']:g}", v["status"]])
-    lines += _table(["target", "measured", "limit", ""], rows)
-    return "\n".join(lines)
+    return _table(["target", "measured", "limit", ""], rows)
 
 
 def _worker_main(argv: list[str]) -> int:

@@ -30,12 +30,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="instead: a 48-case deform batch on the thread pool, the embedded Dask cluster and "
         "an external two-worker Dask cluster (app/studies/batch_bench.py)",
     )  # fmt: skip
+    parser.add_argument(
+        "--gui", action="store_true",
+        help="instead: the editor's frame time while dragging, per mesh size, through real Qt "
+        "events (app/studies/gui_bench.py; runs itself under xvfb-run when there is no display)",
+    )  # fmt: skip
     parser.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
     return parser
 
 
 def run(args: argparse.Namespace) -> int:
     import json
+    import os
     import sys
 
     from app.studies.bench import format_report, run_benchmark
@@ -47,7 +53,14 @@ def run(args: argparse.Namespace) -> int:
     def echo(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
 
-    if args.batch:
+    if args.gui:
+        from app.studies import gui_bench
+
+        if gui_bench.needs_display() and not os.environ.get(gui_bench.GUI_BENCH_ENV):
+            return gui_bench.rerun_under_xvfb(sys.argv[1:])
+        results = {"gui": gui_bench.run_gui_benchmark(quick=args.quick, echo=echo)}
+        print(gui_bench.format_gui_report(results["gui"]))
+    elif args.batch:
         from app.studies.batch_bench import format_batch_report, run_batch_benchmark
 
         results = run_batch_benchmark(quick=args.quick, echo=echo)

@@ -26,6 +26,14 @@ Hovering (no button) asks the model what a click there would do (``EditModel.hov
 after the pointer rested ``HOVER_DELAY_MS``; the window shows it in the status bar and the scene
 marks the handle radius around the pointer.
 
+What a drag draws (``NodeEditor._begin_display``): when the last full-resolution frames took
+longer than ``DRAG_RENDER_BUDGET_MS`` to render (software OpenGL on a big scan) and the graph
+has a drag proxy (``EditModel.proxy``), drag frames show the proxy deformed by the same node
+transforms; when drag frames still render slower than the budget twice in a row, the rest of
+the drag, and later drags of the graph, render at 1/``REDUCED_SCALE`` of the pixels
+(``Scene.set_render_scale``). The release always shows the full mesh at full resolution. On a
+GPU the full mesh renders in a few ms, so neither is used: nothing is drawn coarser than needed.
+
 Anywhere else the event goes to the camera unchanged (left rotate, middle pan, right or wheel
 zoom). The plane math: at the press the plane through the node's drawn centre with the view
 direction as normal is fixed; every pointer position is cast as a ray (through the near and far
@@ -54,6 +62,10 @@ CLICK_TOLERANCE_PX = 4
 HOVER_DELAY_MS = 80
 FPS_WINDOW_S = 1.0
 FRAME_LOG_LENGTH = 10_000
+DRAG_RENDER_BUDGET_MS = 40.0  # render time of a drag frame above which coarser drawing is used
+REDUCED_SCALE = 2  # render 1/REDUCED_SCALE of the pixels per axis while a drag is too slow
+SLOW_RENDERS = 2  # consecutive slow drag renders before the resolution drops
+EXACT_RENDERS_KEPT = 3  # full-resolution render times the proxy decision looks at (their min)
 
 
 class NodeInteractorStyle(InteractorStyleTrackballCamera):
@@ -194,6 +206,10 @@ class NodeEditor(QObject):
         self._drag: tuple[int | None, np.ndarray, np.ndarray, np.ndarray] | None = None
         self._drag_states: np.ndarray | None = None
         self.fps = 0.0
+        self.exact_render_ms: deque[float] = deque(maxlen=EXACT_RENDERS_KEPT)
+        self.drag_scale = 1  # resolution divisor for drags of this graph (grows when slow)
+        self._slow_renders = 0
+        self._scene_proxy = None  # the model's Proxy the scene holds
         self._hover_xy: tuple[int, int] | None = None
         self._hover_timer = QTimer(self)
         self._hover_timer.setSingleShot(True)
@@ -211,6 +227,8 @@ class NodeEditor(QObject):
             self.scene.reset_camera()
             self.render()
         elif event == "graph":
+            self.drag_scale = 1
+            self.exact_render_ms.clear()
             d = self.model.deformer
             self.scene.set_graph(d.rest_positions, d.graph_edges, d.tri.bbox_diagonal)
             self.show_exact()
@@ -225,8 +243,34 @@ class NodeEditor(QObject):
         self.scene.set_handles(self.model.soft_handles())
         self.scene.update(frame)
         self.scene.set_node_states(self.model.node_states())
-        self.frame_shown.emit(frame, self.render())
+        render_ms = self.render()
+        self.exact_render_ms.append(render_ms)
+        self.frame_shown.emit(frame, render_ms)
         return frame
+
+    # -- what a drag draws ----------------------------------------------------------------------
+
+    def _begin_display(self) -> None:
+        """Choose proxy and resolution for the drag that starts (module docstring)."""
+        slow = bool(self.exact_render_ms) and min(self.exact_render_ms) > DRAG_RENDER_BUDGET_MS
+        proxy = self.model.proxy if slow else None
+        if proxy is not None and proxy is not self._scene_proxy:
+            self.scene.set_proxy(proxy.points, proxy.faces, proxy.normals)
+            self._scene_proxy = proxy
+        self.live.proxy = proxy is not None
+        self.live.track = np.asarray(self.scene.handle_ids, dtype=np.int64)
+        self._slow_renders = 0
+        self.scene.set_render_scale(self.drag_scale)
+
+    def _end_display(self) -> None:
+        """Back to full resolution (the exact frame that follows shows the full surface)."""
+        self.scene.set_render_scale(1)
+
+    def _after_drag_render(self, render_ms: float) -> None:
+        self._slow_renders = self._slow_renders + 1 if render_ms > DRAG_RENDER_BUDGET_MS else 0
+        if self._slow_renders >= SLOW_RENDERS and self.drag_scale < REDUCED_SCALE:
+            self.drag_scale = REDUCED_SCALE
+            self.scene.set_render_scale(self.drag_scale)
 
     def render(self) -> float:
         """Render now; the time it took in ms."""
@@ -312,6 +356,7 @@ class NodeEditor(QObject):
         soft = {int(v) for v in patch if not self.model.deformer.is_key_point(int(v))}
         self.scene.set_handles(set(self.model.soft_handles()) | soft)
         self.scene.set_hover(None, 0.0)
+        self._begin_display()
         self._frame_times.clear()
         self.fps = 0.0
         return True
@@ -348,6 +393,7 @@ class NodeEditor(QObject):
         self._drag_states = self.model.node_states()
         self._drag_states[node] = 2
         self.scene.set_node_states(self._drag_states)
+        self._begin_display()
         self._frame_times.clear()
         self.fps = 0.0
         return True
@@ -368,6 +414,7 @@ class NodeEditor(QObject):
         if self._drag is None:
             return
         self._drag = None
+        self._end_display()
         try:
             change = self.live.finish()
         except Exception as exc:  # noqa: BLE001
@@ -382,6 +429,7 @@ class NodeEditor(QObject):
         if self._drag is None:
             return
         self._drag = None
+        self._end_display()
         self.live.cancel()
         self.show_exact()
 
@@ -392,8 +440,11 @@ class NodeEditor(QObject):
     def _show_live(self, frame: Frame) -> None:
         if self._drag is None:
             return
+        start = time.perf_counter()
         self.scene.update(frame)
+        upload_ms = (time.perf_counter() - start) * 1e3
         render_ms = self.render()
+        self._after_drag_render(render_ms)
         now = time.perf_counter()
         self._frame_times.append(now)
         while self._frame_times and now - self._frame_times[0] > FPS_WINDOW_S:
@@ -403,7 +454,9 @@ class NodeEditor(QObject):
         s = frame.stats
         self.frame_log.append({
             "solve_ms": s.solve_ms, "blend_ms": s.blend_ms, "normals_ms": frame.normals_ms,
-            "render_ms": render_ms, "iterations": s.iterations,
-            "frame_ms": s.solve_ms + s.blend_ms + frame.normals_ms + render_ms,
+            "upload_ms": upload_ms, "render_ms": render_ms, "iterations": s.iterations,
+            "frame_ms": s.solve_ms + s.blend_ms + frame.normals_ms + upload_ms + render_ms,
+            "proxy": bool(frame.proxy), "scale": self.scene.render_scale, "time": now,
+            "vertices": len(frame.points),
         })  # fmt: skip
         self.frame_shown.emit(frame, render_ms)

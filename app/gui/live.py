@@ -56,6 +56,8 @@ class LiveDrag(QObject):
         self.mode = mode
         self.budget_ms = float(budget_ms)
         self.threaded = False
+        self.proxy = False  # ask the model for proxy frames (``EditModel.live_frame``)
+        self.track: np.ndarray | None = None  # user vertices whose positions a frame carries
         self.frames_computed = 0
         self.targets_received = 0
         self._slow_frames = 0
@@ -132,11 +134,14 @@ class LiveDrag(QObject):
             if self._executor is None:
                 self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live-drag")
             generation = self._generation
-            future = self._executor.submit(self.model.live_frame, target)
+            future = self._executor.submit(self._compute, target)
             self._future = future
             future.add_done_callback(lambda done: self._worker_done.emit(generation, done))
         else:
             QTimer.singleShot(0, self._run_sync)
+
+    def _compute(self, target: np.ndarray) -> Frame:
+        return self.model.live_frame(target, proxy=self.proxy, track=self.track)
 
     @Slot()
     def _run_sync(self) -> None:
@@ -145,7 +150,7 @@ class LiveDrag(QObject):
             return
         target, self._latest = self._latest, None
         try:
-            frame = self.model.live_frame(target)
+            frame = self._compute(target)
         except Exception as exc:  # noqa: BLE001 - reported, the drag goes on
             self.failed.emit(str(exc))
             return

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 
+from app.gui.proxy import PROXY_MIN_FACES, Proxy, build_proxy, deform_proxy
 from core.deformer import Deformer, DeformStats
 from core.errors import ConstraintError, EdgeDeformError
 from core.intake import file_sha256, prepare_mesh
@@ -95,6 +96,12 @@ class Frame:
         Time spent blending normals.
     exact : bool
         True for a cold solve (the reproducible result), False for a live drag frame.
+    proxy : bool
+        ``points`` and ``normals`` are those of the model's drag proxy (p, 3), deformed by the
+        same node transforms, instead of the mesh's.
+    tracked : (t, 3) float64 or None
+        Deformed positions of the user vertices ``live_frame`` was asked to track (the surface
+        handles drawn as markers), when ``points`` does not hold them.
     """
 
     points: np.ndarray
@@ -103,6 +110,8 @@ class Frame:
     stats: DeformStats
     normals_ms: float
     exact: bool
+    proxy: bool = False  # points/normals are the drag proxy's (``app.gui.proxy``), not the mesh's
+    tracked: np.ndarray | None = None  # (t, 3) positions of the user vertices asked for
 
 
 def _frozen(value: Constraint) -> Constraint:
@@ -158,6 +167,7 @@ class EditModel:
         self.mesh_sha256: str | None = None
         self.rest_normals: np.ndarray | None = None
         self.deformer: Deformer | None = None
+        self._proxy: tuple[Deformer, Proxy | None] | None = None  # (for this deformer, proxy)
         self.graph_options = GraphOptions()
         self.solver_options = SolverOptions()
         self.session_path: Path | None = None
@@ -218,6 +228,23 @@ class EditModel:
             raise EdgeDeformError("there is no mesh; open one first.")
         return Deformer(self.mesh, graph, solver, progress=progress)
 
+    @staticmethod
+    def make_proxy(deformer: Deformer) -> Proxy | None:
+        """The drag proxy of a deformer's mesh (``app.gui.proxy``), None for meshes with fewer
+        than PROXY_MIN_FACES triangles (drawn as they are). Pure: the build worker calls it."""
+        if len(deformer.tri.faces) < PROXY_MIN_FACES:
+            return None
+        return build_proxy(deformer.tri, deformer.skin)
+
+    @property
+    def proxy(self) -> Proxy | None:
+        """The current graph's drag proxy (built on first use when ``adopt_deformer`` got none)."""
+        if self.deformer is None:
+            return None
+        if self._proxy is None or self._proxy[0] is not self.deformer:
+            self._proxy = (self.deformer, self.make_proxy(self.deformer))
+        return self._proxy[1]
+
     def options_differ(self, graph: GraphOptions, solver: SolverOptions) -> bool:
         """True when a graph built with these options would differ from the current one."""
         return (graph, solver) != (self.graph_options, self.solver_options)
@@ -228,8 +255,12 @@ class EditModel:
         constraints: dict[int, Constraint] | None = None,
         *,
         saved: bool = False,
+        proxy: Proxy | None | bool = False,
     ) -> tuple[int, int]:
         """Use a newly built graph; re-apply ``constraints`` (default: the current ones).
+
+        ``proxy``: the graph's drag proxy if the caller built it (``make_proxy``, None for none);
+        left out (False), it is built on first use.
 
         A constraint on a vertex that is not a key point of the new graph becomes a soft handle;
         only ones the deformer refuses (a vertex the mesh lacks) are dropped. The undo history
@@ -250,6 +281,7 @@ class EditModel:
         if self.rest_normals is None or deformer.mesh is not self.mesh:
             self.rest_normals = vertex_normals(deformer.tri)
         self.deformer = deformer
+        self._proxy = None if proxy is False else (deformer, proxy)
         self.mesh = deformer.mesh
         self.graph_options = deformer.graph_options
         self.solver_options = deformer.solver_options
@@ -263,8 +295,9 @@ class EditModel:
         return len(kept), len(wanted) - len(kept)
 
     def adopt_session(
-        self, session: Session, deformer: Deformer, *, path: Path | None = None, saved: bool = True
-    ) -> tuple[int, int]:
+        self, session: Session, deformer: Deformer, *, path: Path | None = None,
+        saved: bool = True, proxy: Proxy | None | bool = False,
+    ) -> tuple[int, int]:  # fmt: skip
         """Take a session's mesh, settings and constraints with its built deformer."""
         self._require_idle()
         self.mesh_path = Path(session.mesh)
@@ -282,7 +315,7 @@ class EditModel:
         constraints.update({int(v): tuple(to) for v, to in session.moved.items()})
         constraints.update({int(v): FIXED for v in session.soft_fixed})
         constraints.update({int(v): tuple(to) for v, to in session.soft_moved.items()})
-        return self.adopt_deformer(deformer, constraints, saved=saved)
+        return self.adopt_deformer(deformer, constraints, saved=saved, proxy=proxy)
 
     def session(self) -> Session:
         """The current state as a ``core.session.Session`` (what Save session writes)."""
@@ -682,14 +715,41 @@ class EditModel:
             self.deformer.solve(cold=True)
             self._solution_current = True
 
-    def live_frame(self, target: Iterable[float] | None = None) -> Frame:
-        """One drag frame: move the dragged node to ``target`` and warm-start a few iterations."""
+    def live_frame(
+        self, target: Iterable[float] | None = None, *, proxy: bool = False,
+        track: np.ndarray | None = None,
+    ) -> Frame:  # fmt: skip
+        """One drag frame: move the dragged node to ``target`` and warm-start a few iterations.
+
+        With ``proxy`` (and a proxy for the graph) only the drag proxy is blended, and the user
+        vertices ``track`` (t,) are blended on their own into ``Frame.tracked``.
+        """
         self._require_graph()
         if target is not None:
             self.drag_to(target)
         self._solution_current = False  # a live frame is not the exact solution
         self.deformer.solve(max_iterations=self.live_iterations)
-        return self._frame(exact=False)
+        chosen = self.proxy if proxy else None
+        if chosen is None:
+            return self._frame(exact=False)
+        return self._proxy_frame(chosen, track)
+
+    def _proxy_frame(self, proxy: Proxy, track: np.ndarray | None) -> Frame:
+        deformer = self.deformer
+        start = time.perf_counter()
+        rotations, translations = deformer.transforms()
+        points, normals = deform_proxy(proxy, deformer.rest_positions, rotations, translations)
+        tracked = None
+        if track is not None and len(track):
+            ids = np.asarray(track, dtype=np.int64)
+            skin = deformer.skin
+            tracked = blend_points(deformer.tri.points[ids], Skin(skin.node_ids[ids],
+                                   skin.weights[ids]), deformer.rest_positions, rotations,
+                                   translations)  # fmt: skip
+        blend_ms = (time.perf_counter() - start) * 1e3
+        stats = replace(deformer.stats, blend_ms=blend_ms)
+        nodes = deformer.rest_positions + translations
+        return Frame(points, normals, nodes, stats, 0.0, False, proxy=True, tracked=tracked)
 
     def rest_frame(self) -> Frame:
         """The undeformed mesh (before a graph exists)."""

@@ -5,6 +5,12 @@ draw (surface points and normals, node positions), so a drag frame costs one cop
 The node spheres are a ``vtkGlyph3D`` of one small sphere over the node positions, coloured per
 node (free / fixed / moved); the graph lines share the nodes' ``vtkPoints``.
 
+While the mouse drags on a slow renderer the scene can draw a level-of-detail copy instead of
+the surface (``set_proxy`` / ``Frame.proxy``: ``app.gui.proxy``) and render at a fraction of the
+widget's pixels (``set_render_scale``: the VTK render window gets smaller and the widget's blit
+scales the picture up, so fragments cost 1/scale² while the overlays keep their size through
+the DPI); the window picks both from measured render times (``NodeEditor``).
+
 Coordinates: "display" means VTK's render-window pixels, origin at the bottom left, as in
 ``vtkRenderWindowInteractor.GetEventPosition``.
 """
@@ -70,6 +76,12 @@ class Scene:
         plotter.set_background(BACKGROUND, top=BACKGROUND_TOP)
         self.surface: pv.PolyData | None = None
         self.surface_actor = None
+        self.proxy_surface: pv.PolyData | None = None
+        self.proxy_actor = None
+        self.showing_proxy = False
+        self.render_scale = 1
+        self._full_size: tuple[int, int] | None = None  # render window size before scaling
+        self._full_dpi = 72
         self.nodes: pv.PolyData | None = None
         self.node_actor: vtkActor | None = None
         self.lines: pv.PolyData | None = None
@@ -147,6 +159,60 @@ class Scene:
         self._picker.AddPickList(self.surface_actor)
         self._cell_picker.AddPickList(self.surface_actor)
         self.hint_actor.SetVisibility(False)
+
+    def set_proxy(self, points: np.ndarray | None, faces=None, normals=None) -> None:
+        """The drag proxy's rest surface (points (p, 3), faces (f, 3), normals (p, 3)), drawn in
+        place of the surface for ``Frame.proxy`` frames; None removes it."""
+        self.show_proxy(False)
+        if self.proxy_actor is not None:
+            self.plotter.remove_actor(self.proxy_actor, render=False)
+        self.proxy_surface = self.proxy_actor = None
+        if points is None or self.surface_actor is None:
+            return
+        proxy = pv.PolyData.from_regular_faces(np.array(points, dtype=np.float64),
+                                               np.asarray(faces, dtype=np.int64))  # fmt: skip
+        proxy.point_data["Normals"] = np.array(normals, dtype=np.float64)
+        proxy.point_data.active_normals_name = "Normals"
+        self.proxy_surface = proxy
+        self.proxy_actor = self.plotter.add_mesh(
+            proxy, color=SURFACE_COLOR, smooth_shading=False, show_scalar_bar=False,
+            name="proxy", reset_camera=False, render=False,
+        )  # fmt: skip
+        self.proxy_actor.SetProperty(self.surface_actor.GetProperty())  # same look, one place
+        self.proxy_actor.SetPickable(False)
+        self.proxy_actor.SetVisibility(False)
+
+    def show_proxy(self, on: bool) -> None:
+        """Draw the proxy (True) or the full surface (False)."""
+        on = bool(on) and self.proxy_actor is not None
+        self.showing_proxy = on
+        if self.proxy_actor is not None:
+            self.proxy_actor.SetVisibility(on)
+        if self.surface_actor is not None:
+            self.surface_actor.SetVisibility(not on)
+
+    def set_render_scale(self, scale: int) -> None:
+        """Render at 1/scale of the widget's pixels per axis (1: full resolution).
+
+        The render window shrinks and ``pyvistaqt``'s paint blits it over the whole widget with
+        linear filtering; the DPI shrinks with it so text keeps its size on screen. Display
+        coordinates stay the widget's (``world_to_display`` / ``display_to_world`` convert).
+        """
+        scale = max(1, int(scale))
+        if scale == self.render_scale:
+            return
+        window = self.plotter.ren_win
+        if self.render_scale == 1:
+            self._full_size = tuple(window.GetSize())
+            self._full_dpi = window.GetDPI()
+        width, height = self._full_size
+        self.render_scale = scale
+        if scale == 1:
+            window.SetSize(width, height)
+            window.SetDPI(self._full_dpi)
+        else:
+            window.SetSize(-(-width // scale), -(-height // scale))
+            window.SetDPI(max(1, round(self._full_dpi / scale)))
 
     def set_graph(self, rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> None:
         """Show the key points as spheres and the graph edges as lines."""
@@ -230,11 +296,17 @@ class Scene:
         if self.node_actor is not None and self._legend_handles != bool(len(ids)):
             self._add_legend(with_handles=bool(len(ids)))
 
-    def _update_handles(self) -> None:
+    def _update_handles(self, tracked: np.ndarray | None = None) -> None:
+        """Move the handle markers to the surface (or to ``tracked`` (h, 3) positions of
+        ``handle_ids``, during a proxy drag)."""
         if self.handle_actor is None or self.surface is None:
             return
+        if tracked is not None and len(tracked) != len(self.handle_ids):
+            return  # not this set of handles: keep the markers where they are
         radius = HANDLE_OF_NODE_RADIUS * (self.radius or RADIUS_MIN_OF_DIAGONAL * 2.5)
-        self.handles.points[:] = self.surface.points[self.handle_ids]
+        if tracked is None:
+            tracked = self.surface.points[self.handle_ids]
+        self.handles.points[:] = tracked
         glyphs = self.handles.glyph(
             geom=pv.Sphere(radius=radius, theta_resolution=8, phi_resolution=6),
             scale=False, orient=False,
@@ -269,24 +341,36 @@ class Scene:
             self._picker.DeletePickList(self.surface_actor)
             self._cell_picker.DeletePickList(self.surface_actor)
             self.plotter.remove_actor(self.surface_actor, render=False)
+        self.set_proxy(None)
         self.surface = self.surface_actor = None
         self.hint_actor.SetVisibility(True)
 
     # -- per frame ------------------------------------------------------------------------------
 
     def update(self, frame: Frame) -> None:
-        """Write a frame's points, normals and node positions into the drawn data."""
-        if self.surface is not None:
-            self.surface.points[:] = frame.points
-            self.surface.point_data["Normals"][:] = frame.normals
-            self.surface.GetPoints().Modified()
-            self.surface.GetPointData().GetNormals().Modified()
+        """Write a frame's points, normals and node positions into the drawn data (the proxy's
+        for a ``Frame.proxy`` frame, which also shows the proxy; a full frame shows the
+        surface)."""
+        if frame.proxy and self.proxy_surface is not None:
+            self.show_proxy(True)
+            self._write(self.proxy_surface, frame)
+            self._update_handles(frame.tracked)
+        elif self.surface is not None:
+            self.show_proxy(False)
+            self._write(self.surface, frame)
             self._update_handles()
         if self.nodes is not None and len(frame.nodes) == self.nodes.n_points:
             self.nodes.points[:] = frame.nodes
             self.nodes.GetPoints().Modified()
             self.lines.Modified()
         self.renderer.ResetCameraClippingRange()
+
+    @staticmethod
+    def _write(surface: pv.PolyData, frame: Frame) -> None:
+        surface.points[:] = frame.points
+        surface.point_data["Normals"][:] = frame.normals
+        surface.GetPoints().Modified()
+        surface.GetPointData().GetNormals().Modified()
 
     def set_node_states(self, states: np.ndarray) -> None:
         """Colour the spheres by state: (m,) 0 free, 1 fixed, 2 moved."""
@@ -322,7 +406,7 @@ class Scene:
         self._apply_see_through()
 
     def _apply_see_through(self) -> None:
-        if self.surface_actor is not None:
+        if self.surface_actor is not None:  # the proxy shares the surface's property
             self.surface_actor.prop.opacity = SEE_THROUGH_OPACITY if self.see_through else 1.0
 
     def set_help_visible(self, visible: bool) -> None:
@@ -348,11 +432,14 @@ class Scene:
         """(3,) display x, y (pixels) and depth of a world point."""
         self.renderer.SetWorldPoint(*(float(c) for c in point), 1.0)
         self.renderer.WorldToDisplay()
-        return np.array(self.renderer.GetDisplayPoint(), dtype=float)
+        display = np.array(self.renderer.GetDisplayPoint(), dtype=float)
+        display[:2] *= self.render_scale
+        return display
 
     def display_to_world(self, x: float, y: float, depth: float) -> np.ndarray:
         """(3,) world point at display (x, y) and depth."""
-        self.renderer.SetDisplayPoint(float(x), float(y), float(depth))
+        scale = float(self.render_scale)
+        self.renderer.SetDisplayPoint(float(x) / scale, float(y) / scale, float(depth))
         self.renderer.DisplayToWorld()
         world = np.array(self.renderer.GetWorldPoint(), dtype=float)
         return world[:3] / world[3]

@@ -88,6 +88,14 @@ def _collapse_share(progress: Callable[[float], bool]) -> Callable[[float], bool
     return lambda fraction: progress(COLLAPSE_SHARE * float(fraction))
 
 
+def _with_proxy(deformer, progress: Callable[[float], bool]) -> tuple[Any, Any]:
+    """(deformer, its drag proxy or None): the proxy is built in the worker too (about a second
+    at 1M vertices), after a last chance to cancel."""
+    if progress(COLLAPSE_SHARE):
+        raise InterruptedError
+    return deformer, EditModel.make_proxy(deformer)
+
+
 def _count(n: int, one: str, many: str | None = None) -> str:
     """ "1 vertex", "2 vertices": a number with its noun in the right form."""
     return f"{n} {one if n == 1 else (many or one + 's')}"
@@ -479,8 +487,9 @@ class MainWindow(QMainWindow):
         return True
 
     def _start_session(self, session, path: Path | None, saved: bool, label: str) -> None:
-        def done(deformer) -> None:
-            self.model.adopt_session(session, deformer, path=path, saved=saved)
+        def done(result) -> None:
+            deformer, proxy = result
+            self.model.adopt_session(session, deformer, path=path, saved=saved, proxy=proxy)
             self.panel.show_options(self.model.graph_options, self.model.solver_options)
             self.scene.reset_camera()
             self.editor.render()
@@ -488,7 +497,11 @@ class MainWindow(QMainWindow):
 
         self._stop_task()
         self._start_task(
-            lambda progress: build_deformer(session, _collapse_share(progress)), label, done
+            lambda progress: _with_proxy(
+                build_deformer(session, _collapse_share(progress)), progress
+            ),
+            label,
+            done,
         )
 
     @guarded
@@ -540,11 +553,13 @@ class MainWindow(QMainWindow):
                 return
 
         def task(progress):
-            return self.model.new_deformer(graph, solver, _collapse_share(progress))
+            return _with_proxy(self.model.new_deformer(graph, solver, _collapse_share(progress)),
+                               progress)  # fmt: skip
 
-        def done(deformer) -> None:
+        def done(result) -> None:
+            deformer, proxy = result
             first = self.model.deformer is None
-            kept, dropped = self.model.adopt_deformer(deformer)
+            kept, dropped = self.model.adopt_deformer(deformer, proxy=proxy)
             note = f"; {dropped} constraints did not fit the new graph" if dropped else ""
             self.statusBar().showMessage(f"graph built: {deformer.n_nodes} nodes{note}", 8000)
             if first:

@@ -261,16 +261,19 @@ class NodeEditor(QObject):
         self.live.track = np.asarray(self.scene.handle_ids, dtype=np.int64)
         self._slow_renders = 0
         self.scene.set_render_scale(self.drag_scale)
+        self.scene.set_coarse_nodes(slow or self.drag_scale > 1)
 
     def _end_display(self) -> None:
         """Back to full resolution (the exact frame that follows shows the full surface)."""
         self.scene.set_render_scale(1)
+        self.scene.set_coarse_nodes(False)
 
     def _after_drag_render(self, render_ms: float) -> None:
         self._slow_renders = self._slow_renders + 1 if render_ms > DRAG_RENDER_BUDGET_MS else 0
         if self._slow_renders >= SLOW_RENDERS and self.drag_scale < REDUCED_SCALE:
             self.drag_scale = REDUCED_SCALE
             self.scene.set_render_scale(self.drag_scale)
+            self.scene.set_coarse_nodes(True)
 
     def render(self) -> float:
         """Render now; the time it took in ms."""

@@ -50,6 +50,8 @@ SEE_THROUGH_OPACITY = 0.45
 RADIUS_OF_EDGE = 0.22
 RADIUS_MIN_OF_DIAGONAL = 0.004
 RADIUS_MAX_OF_DIAGONAL = 0.02
+FULL_SPHERE = (12, 8)  # theta, phi resolution of a node sphere
+COARSE_SPHERE = (6, 4)  # the same during a drag on a slow renderer (``set_coarse_nodes``)
 
 HELP_TEXT = overlay_text()
 EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
@@ -214,6 +216,15 @@ class Scene:
             window.SetSize(-(-width // scale), -(-height // scale))
             window.SetDPI(max(1, round(self._full_dpi / scale)))
 
+    def set_coarse_nodes(self, on: bool) -> None:
+        """Draw the node spheres with fewer triangles (drags on a slow renderer: 200 spheres of
+        the full resolution are about 30k triangles, more than the drag proxy)."""
+        sphere = getattr(self, "_sphere", None)
+        if sphere is not None:
+            theta, phi = COARSE_SPHERE if on else FULL_SPHERE
+            sphere.SetThetaResolution(theta)
+            sphere.SetPhiResolution(phi)
+
     def set_graph(self, rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> None:
         """Show the key points as spheres and the graph edges as lines."""
         self.clear_graph()
@@ -224,8 +235,8 @@ class Scene:
         nodes.point_data.active_scalars_name = "colors"
         sphere = vtkSphereSource()
         sphere.SetRadius(self.radius)
-        sphere.SetThetaResolution(12)
-        sphere.SetPhiResolution(8)
+        sphere.SetThetaResolution(FULL_SPHERE[0])
+        sphere.SetPhiResolution(FULL_SPHERE[1])
         glyph = vtkGlyph3D()
         glyph.SetInputData(nodes)
         glyph.SetSourceConnection(sphere.GetOutputPort())

@@ -123,8 +123,7 @@ def _wait(app, condition: Callable[[], bool], timeout_s: float) -> bool:
     while not condition():
         if time.perf_counter() > end:
             return False
-        app.processEvents()
-        time.sleep(0.001)
+        app.processEvents()  # no sleep: a real event loop wakes up at once
     return True
 
 

@@ -10,6 +10,7 @@ wrapped by :func:`guarded`: a typed error becomes a one-sentence dialog, never a
 from __future__ import annotations
 
 import functools
+import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -53,6 +54,9 @@ SESSION_FILTER = "Sessions (*.json);;All files (*)"
 PNG_FILTER = "PNG images (*.png)"
 SELECTION_FILTER = "Selections (*.sel);;All files (*)"
 HANDLE_RADIUS_STEP = 1.25  # [ and ] divide or multiply the handle radius by this
+# A drag updates the status bar's numbers at most this often: each update repaints the status
+# bar, which Qt composes into the window again (measured: several ms a frame under llvmpipe).
+LIVE_STATUS_INTERVAL_S = 0.25
 VIEW_KEYS = (("front", "1"), ("side", "3"), ("top", "7"), ("iso", "0"))
 
 
@@ -162,6 +166,7 @@ class MainWindow(QMainWindow):
         self.editor.hint.connect(self._show_hint)
         self._abandoned: list[TaskThread] = []  # cancelled builds still finishing their step
         self._save_folder: Path | None = None
+        self._status_time = -1e9  # when the status bar last showed a live frame's numbers
         self.resize(1200, 800)
         self._update_ui()
 
@@ -806,6 +811,11 @@ class MainWindow(QMainWindow):
         self._update_ui()
 
     def _on_frame(self, frame: Frame, render_ms: float) -> None:
+        now = time.perf_counter()
+        recent = now - self._status_time < LIVE_STATUS_INTERVAL_S
+        if not frame.exact and recent and (self.fps_label.text() or not self.editor.fps):
+            return  # a drag: the numbers change too fast to read, and repainting them costs
+        self._status_time = now
         s = frame.stats
         self.solve_label.setText(
             f"solve {s.solve_ms:.1f} ms, {s.iterations} it · blend "

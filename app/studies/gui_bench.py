@@ -6,7 +6,8 @@ file, builds its graph with the default settings, fixes the four lowest nodes (t
 Qt mouse events (``QTest`` press, ``DRAG_STEPS`` moves, release) upwards by ``DRAG_FRACTION``
 of the view height. After every move the event loop runs until the frame for it is drawn and
 painted, so a frame's wall time is everything a user waits for: solve, blend, upload, render
-and Qt's paint.
+and Qt's paint. The first ``WARM_UP_FRAMES`` frames (shader compilation, the choice of proxy and
+resolution) are not timed.
 
 Reported per mesh (medians over the drag frames):
 
@@ -48,6 +49,7 @@ import numpy as np
 from app.paths import SAMPLES
 
 DRAG_STEPS = 40
+WARM_UP_FRAMES = 5  # drag frames before the timing starts
 DRAG_FRACTION = 0.25  # of the view height, upwards
 RENDER_ONLY_REPEATS = 10
 FRAME_TIMEOUT_S = 30.0
@@ -180,7 +182,6 @@ def measure_mesh(app, window, name: str, path: Path, echo: Echo) -> dict[str, An
     press = widget(x, y)
     QTest.mousePress(plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, press)
     _pump(app)
-    drag_start = None
     for step in range(1, DRAG_STEPS + 1):
         point = widget(x, y + rise * step / DRAG_STEPS)
         drawn = len(editor.frame_log)
@@ -188,8 +189,8 @@ def measure_mesh(app, window, name: str, path: Path, echo: Echo) -> dict[str, An
         if not _wait(app, lambda d=drawn: len(editor.frame_log) > d, FRAME_TIMEOUT_S):
             raise RuntimeError(f"{name}: no frame drawn for a drag move")
         app.processEvents()  # the paint of the frame just rendered
-        if drag_start is None:
-            drag_start = time.perf_counter()  # from the first drawn frame: shader compile off
+        if step == WARM_UP_FRAMES:  # steady state: shaders compiled, proxy and scale chosen
+            drag_start = time.perf_counter()
             first_frames = len(editor.frame_log)
     drag_s = time.perf_counter() - drag_start
     frames = list(editor.frame_log)[first_frames:]

@@ -1,0 +1,128 @@
+"""The drag proxy and the reduced resolution (``app.gui.proxy``, ``NodeEditor._begin_display``),
+end to end: a real window under Xvfb, real mouse events, the proxy forced on by thresholds of 0
+(the sample creature is small enough to draw fast, so the window would not choose it)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gui_support import install_dialogs, node_display, pickable_nodes, wait_idle, widget_point
+from PySide6.QtCore import QPoint, Qt
+from PySide6.QtTest import QTest
+
+import app.gui.interaction as interaction
+import app.gui.model as gui_model
+from app.gui.proxy import build_proxy, decimate, deform_proxy
+from app.studies.bench import bumpy_torus
+
+pytestmark = pytest.mark.gui
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_meshes" / "creature.ply"
+NODES = 60
+
+
+def test_decimate_hits_the_face_budget_and_is_deterministic():
+    points, faces = bumpy_torus(20_000)
+    a = decimate(points, faces, 2_000)
+    b = decimate(points, faces, 2_000)
+    assert 1_000 <= len(a[1]) <= 4_000
+    assert a[0].tobytes() == b[0].tobytes() and a[1].tobytes() == b[1].tobytes()
+    assert a[1].min() >= 0 and a[1].max() < len(a[0])
+
+
+@pytest.fixture
+def window(qtbot, monkeypatch, tmp_path):
+    from app.gui.state import STATE_DIR_ENV
+    from app.gui.window import MainWindow
+
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    dialogs = install_dialogs(monkeypatch)
+    monkeypatch.setattr(gui_model, "PROXY_MIN_FACES", 0)  # every mesh gets a proxy
+    monkeypatch.setattr(interaction, "DRAG_RENDER_BUDGET_MS", 0.0)  # every render is "slow"
+    w = MainWindow(live_mode="sync")
+    qtbot.addWidget(w)
+    w.resize(1000, 700)
+    w.show()
+    qtbot.waitExposed(w)
+    w.panel.nodes.setValue(NODES)
+    assert w.open_mesh(SAMPLE)
+    wait_idle(qtbot, w)
+    assert w.model.deformer is not None and dialogs.errors == []
+    yield w
+    w.model.mark_saved()
+    w.close()
+
+
+def brute_force_blend(points, skin_ids, skin_weights, rest, rotations, translations):
+    """Eq. 4 vertex by vertex: v' = Σ_i w_i [R_i (v − P_i) + P_i + T_i]."""
+    out = np.zeros_like(points)
+    for v in range(len(points)):
+        for i, w in zip(skin_ids[v], skin_weights[v], strict=True):
+            out[v] += w * (rotations[i] @ (points[v] - rest[i]) + rest[i] + translations[i])
+    return out
+
+
+def test_proxy_drag_shows_the_proxy_deformed_and_release_the_exact_mesh(window, qtbot):
+    w = window
+    model, scene, deformer = w.model, w.scene, w.model.deformer
+    proxy = model.proxy
+    assert proxy is not None and proxy.n_faces < len(deformer.tri.faces)
+    full_size = tuple(w.plotter.ren_win.GetSize())
+    node = pickable_nodes(w)[0]
+    start = widget_point(w, node_display(w, node))
+    QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, start)
+    for i in range(1, 13):
+        QTest.mouseMove(w.plotter, start + QPoint(round(60 * i / 12), round(-40 * i / 12)))
+        qtbot.wait(15)
+    assert model.dragging and len(w.editor.frame_log) >= 3
+    # Drawn: the proxy instead of the surface, at half the pixels after two slow renders.
+    assert scene.showing_proxy and scene.proxy_actor.GetVisibility()
+    assert not scene.surface_actor.GetVisibility()
+    assert scene.render_scale == interaction.REDUCED_SCALE
+    assert tuple(w.plotter.ren_win.GetSize()) == tuple(-(-s // 2) for s in full_size)
+    # ... deformed by the node transforms the solver holds now (the last live frame's).
+    rotations, translations = deformer.transforms()
+    points, normals = deform_proxy(proxy, deformer.rest_positions, rotations, translations)
+    drawn = np.array(scene.proxy_surface.points)
+    assert drawn.tobytes() == points.tobytes()
+    assert np.array(scene.proxy_surface.point_data["Normals"]).tobytes() == normals.tobytes()
+    assert np.abs(drawn - proxy.points).max() > 1e-3 * deformer.tri.bbox_diagonal  # it moved
+    np.testing.assert_array_equal(scene.node_points, deformer.rest_positions + translations)
+    # Independent reference: Eq. 4 vertex by vertex on some proxy vertices, with the skin rows
+    # of the nearest mesh vertex.
+    some = np.linspace(0, len(proxy.points) - 1, 25).astype(int)
+    full_ids = deformer.skin.node_ids[proxy.source[some]]
+    full_weights = deformer.skin.weights[proxy.source[some]]
+    expected = brute_force_blend(proxy.points[some], full_ids, full_weights,
+                                 deformer.rest_positions, rotations, translations)  # fmt: skip
+    np.testing.assert_allclose(
+        drawn[some], expected, rtol=0, atol=1e-12 * deformer.tri.bbox_diagonal
+    )
+    # The drag target maps pointer positions with the widget's pixels, not the smaller window's.
+    drag_point = start + QPoint(60, -40)
+    QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                       drag_point)  # fmt: skip
+    qtbot.wait(20)
+    assert not model.dragging and model.undo_label() == "move"
+    # Release: the full mesh at full resolution, equal to Deformer.deform() (a cold solve).
+    assert not scene.showing_proxy and scene.surface_actor.GetVisibility()
+    assert not scene.proxy_actor.GetVisibility()
+    assert scene.render_scale == 1 and tuple(w.plotter.ren_win.GetSize()) == full_size
+    shown = np.array(scene.surface.points)
+    deformed = deformer.deform()
+    assert shown.astype(deformed.points.dtype).tobytes() == np.asarray(deformed.points).tobytes()
+    np.testing.assert_allclose(shown, deformer.deformed_points(), rtol=0, atol=1e-12)
+
+
+def test_proxy_skin_rows_are_the_nearest_vertex_rows(window):
+    d = window.model.deformer
+    proxy = build_proxy(d.tri, d.skin, 3_000)
+    # Brute-force nearest welded vertex of a few proxy vertices.
+    some = np.linspace(0, len(proxy.points) - 1, 20).astype(int)
+    for p in some:
+        nearest = int(np.argmin(np.linalg.norm(d.tri.vertices - proxy.points[p], axis=1)))
+        source = int(d.tri.vertex_to_user[nearest])
+        assert np.array_equal(proxy.skin.node_ids[p], d.skin.node_ids[source])
+        assert np.array_equal(proxy.skin.weights[p], d.skin.weights[source])

@@ -4,6 +4,7 @@ end to end: a real window under Xvfb, real mouse events, the proxy forced on by 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +17,7 @@ import app.gui.interaction as interaction
 import app.gui.model as gui_model
 from app.gui.proxy import build_proxy, decimate, deform_proxy
 from app.studies.bench import bumpy_torus
+from core.options import GraphOptions
 
 pytestmark = pytest.mark.gui
 
@@ -126,3 +128,27 @@ def test_proxy_skin_rows_are_the_nearest_vertex_rows(window):
         source = int(d.tri.vertex_to_user[nearest])
         assert np.array_equal(proxy.skin.node_ids[p], d.skin.node_ids[source])
         assert np.array_equal(proxy.skin.weights[p], d.skin.weights[source])
+
+
+def test_a_graph_that_would_drag_slowly_is_built_only_when_confirmed(window, monkeypatch):
+    from PySide6.QtWidgets import QMessageBox
+
+    from app.gui.window import SLOW_DRAG_MS, drag_estimate_ms
+
+    w = window
+    graph, solver = w.panel.options()
+    nodes = next(
+        n for n in (500, 1_000, 2_000, 5_000, 20_000) if drag_estimate_ms(n) > SLOW_DRAG_MS
+    )
+    assert drag_estimate_ms(GraphOptions().nodes) <= SLOW_DRAG_MS  # the default: no warning
+    asked: list[str] = []
+
+    def answer_no(parent, title, text, *args, **kwargs):
+        asked.append(text)
+        return QMessageBox.StandardButton.No
+
+    monkeypatch.setattr(QMessageBox, "question", answer_no)
+    before = w.model.deformer
+    w.build_graph((replace(graph, nodes=nodes), solver))
+    assert w.task is None and w.model.deformer is before
+    assert len(asked) == 1 and f"{nodes:,} nodes" in asked[0] and "frames per second" in asked[0]

@@ -54,6 +54,12 @@ SESSION_FILTER = "Sessions (*.json);;All files (*)"
 PNG_FILTER = "PNG images (*.png)"
 SELECTION_FILTER = "Selections (*.sel);;All files (*)"
 HANDLE_RADIUS_STEP = 1.25  # [ and ] divide or multiply the handle radius by this
+# Guard rail: a drag frame costs about this much per graph node on the 2-core test machine
+# (software OpenGL): 20,000 nodes gave 1.5 s a frame (issue 11), 200 nodes 7 ms of solve plus
+# about 8 ms of node spheres (``edgedeform bench --gui``). Building a graph whose estimate is
+# above SLOW_DRAG_MS (under 10 frames per second) asks first.
+DRAG_MS_PER_NODE = 0.075
+SLOW_DRAG_MS = 100.0
 # A drag updates the status bar's numbers at most this often: each update repaints the status
 # bar, which Qt composes into the window again (measured: several ms a frame under llvmpipe).
 LIVE_STATUS_INTERVAL_S = 0.25
@@ -90,6 +96,13 @@ def _collapse_share(progress: Callable[[float], bool]) -> Callable[[float], bool
     """The core reports the edge collapse's progress 0..1; the bar shows it as 0..90 %, and the
     task's end as 100 %, so it does not sit at 100 % while the skin is computed."""
     return lambda fraction: progress(COLLAPSE_SHARE * float(fraction))
+
+
+def drag_estimate_ms(nodes: int) -> float:
+    """Expected time of one drag frame for a graph of ``nodes`` nodes, in ms:
+    ``DRAG_MS_PER_NODE × nodes`` (the solve, blend and node spheres grow with the nodes; the drawn
+    surface does not, a proxy stands in for big meshes)."""
+    return DRAG_MS_PER_NODE * float(nodes)
 
 
 def _with_proxy(deformer, progress: Callable[[float], bool]) -> tuple[Any, Any]:
@@ -557,6 +570,9 @@ class MainWindow(QMainWindow):
             if answer != QMessageBox.StandardButton.Yes:
                 return
 
+        if not self._accept_drag_speed(graph.nodes):
+            return
+
         def task(progress):
             return _with_proxy(self.model.new_deformer(graph, solver, _collapse_share(progress)),
                                progress)  # fmt: skip
@@ -572,6 +588,21 @@ class MainWindow(QMainWindow):
                 self.editor.render()
 
         self._start_task(task, "building the graph", done)
+
+    def _accept_drag_speed(self, nodes: int) -> bool:
+        """Warn before a graph whose drag frames would be slow (``drag_estimate_ms``); True to
+        build."""
+        estimate = drag_estimate_ms(nodes)
+        if estimate <= SLOW_DRAG_MS:
+            return True
+        answer = QMessageBox.question(
+            self, TITLE,
+            f"A graph of {nodes:,} nodes would drag at about {1e3 / estimate:.0f} frames per "
+            f"second ({estimate:.0f} ms a frame); fewer nodes drag faster. Build it?",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.No,
+        )  # fmt: skip
+        return answer == QMessageBox.StandardButton.Yes
 
     def _start_task(self, task, label: str, on_success: Callable[[Any], None]) -> None:
         thread = TaskThread(task, label, self)

@@ -128,6 +128,9 @@ def _run_collapses(
     return heap_size, n_alive, n_done
 
 
+PROGRESS_CHUNK = 5_000
+
+
 def simplify(
     vertices: np.ndarray,
     faces: np.ndarray,
@@ -164,6 +167,8 @@ def simplify(
     if not length_weight >= 0.0:
         raise SettingError(f"length_weight must be a non-negative number, not {length_weight}.")
     state = _CollapseState(vertices, faces)
+    if progress is not None and progress(0.0):
+        raise InterruptedError("simplification cancelled")
     n_alive = int(state.vertex_alive.sum())
     corners, normals, vtab = _fast_tables(state.positions, state.faces, state.head,
                                           state.next_corner)  # fmt: skip
@@ -172,7 +177,10 @@ def simplify(
     tables = (state.positions, normals, corners, vtab, work, costs)
     heap, heap_size = _initial_heap(*tables, length_weight)
     total = max(n_alive - target, 1)
-    chunk = 20000 if progress is not None else np.iinfo(np.int64).max
+    # Collapses between progress reports (Cancel checks): about 0.1 s at 1M vertices on the
+    # 2-core machine. The kernel resumes where it stopped, so the sequence does not depend
+    # on it.
+    chunk = PROGRESS_CHUNK if progress is not None else np.iinfo(np.int64).max
     while n_alive > target and heap_size > 0:
         heap_size, n_alive, state.n_done = _run_collapses(
             *tables, state.face_alive, state.vertex_alive, heap, heap_size, n_alive, target,

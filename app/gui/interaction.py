@@ -140,8 +140,7 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
         node, vertex, dragging = self._node, self._vertex, self._dragging
         self._node, self._vertex, self._dragging = None, None, False
         if dragging:
-            self.editor.drag(*self._xy())
-            self.editor.end_drag()
+            self.editor.end_drag(*self._xy())
         elif node is not None:
             self.editor.click_node(node)
         else:
@@ -413,11 +412,19 @@ class NodeEditor(QObject):
             if target is not None:
                 self.live.request(target)
 
-    def end_drag(self) -> None:
+    def end_drag(self, x: int | None = None, y: int | None = None) -> None:
+        """Finish the drag, with the pointer last at display (x, y) when given.
+
+        The full resolution comes back first, so the final target is mapped with the widget's
+        own projection (at a reduced resolution the window's rounded size changes the aspect
+        ratio slightly, and a drag frame's target may be off by under half a pixel).
+        """
         if self._drag is None:
             return
-        self._drag = None
         self._end_display()
+        if x is not None and y is not None:
+            self.drag(x, y)
+        self._drag = None
         try:
             change = self.live.finish()
         except Exception as exc:  # noqa: BLE001

@@ -439,18 +439,27 @@ class Scene:
         self.plotter.camera.view_angle = VIEW_ANGLE_DEG
         self.renderer.ResetCameraClippingRange()
 
+    def _display_ratio(self) -> np.ndarray:
+        """(2,) render-window pixels per widget pixel: 1 at full resolution; W'/W, H'/H (not
+        1/scale: a rounded-up odd size) while ``set_render_scale`` has shrunk the window."""
+        if self.render_scale == 1 or self._full_size is None:
+            return np.ones(2)
+        return np.asarray(self.plotter.ren_win.GetSize(), dtype=float) / np.asarray(
+            self._full_size, dtype=float
+        )
+
     def world_to_display(self, point: np.ndarray) -> np.ndarray:
         """(3,) display x, y (pixels) and depth of a world point."""
         self.renderer.SetWorldPoint(*(float(c) for c in point), 1.0)
         self.renderer.WorldToDisplay()
         display = np.array(self.renderer.GetDisplayPoint(), dtype=float)
-        display[:2] *= self.render_scale
+        display[:2] /= self._display_ratio()
         return display
 
     def display_to_world(self, x: float, y: float, depth: float) -> np.ndarray:
         """(3,) world point at display (x, y) and depth."""
-        scale = float(self.render_scale)
-        self.renderer.SetDisplayPoint(float(x) / scale, float(y) / scale, float(depth))
+        ratio = self._display_ratio()
+        self.renderer.SetDisplayPoint(float(x) * ratio[0], float(y) * ratio[1], float(depth))
         self.renderer.DisplayToWorld()
         world = np.array(self.renderer.GetWorldPoint(), dtype=float)
         return world[:3] / world[3]

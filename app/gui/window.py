@@ -10,6 +10,7 @@ wrapped by :func:`guarded`: a typed error becomes a one-sentence dialog, never a
 from __future__ import annotations
 
 import functools
+import time
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -69,6 +70,15 @@ SESSION_FILTER = "Sessions (*.json);;All files (*)"
 PNG_FILTER = "PNG images (*.png)"
 SELECTION_FILTER = "Selections (*.sel);;All files (*)"
 HANDLE_RADIUS_STEP = 1.25  # [ and ] divide or multiply the handle radius by this
+# Guard rail: a drag frame costs about this much per graph node on the 2-core test machine
+# (software OpenGL): 20,000 nodes gave 1.5 s a frame (issue 11), 200 nodes 7 ms of solve plus
+# about 8 ms of node spheres (``edgedeform bench --gui``). Building a graph whose estimate is
+# above SLOW_DRAG_MS (under 10 frames per second) asks first.
+DRAG_MS_PER_NODE = 0.075
+SLOW_DRAG_MS = 100.0
+# A drag updates the status bar's numbers at most this often: each update repaints the status
+# bar, which Qt composes into the window again (measured: several ms a frame under llvmpipe).
+LIVE_STATUS_INTERVAL_S = 0.25
 VIEW_KEYS = (("front", "1"), ("side", "3"), ("top", "7"), ("iso", "0"))
 
 
@@ -102,6 +112,21 @@ def _collapse_share(progress: Callable[[float], bool]) -> Callable[[float], bool
     """The core reports the edge collapse's progress 0..1; the bar shows it as 0..90 %, and the
     task's end as 100 %, so it does not sit at 100 % while the skin is computed."""
     return lambda fraction: progress(COLLAPSE_SHARE * float(fraction))
+
+
+def drag_estimate_ms(nodes: int) -> float:
+    """Expected time of one drag frame for a graph of ``nodes`` nodes, in ms:
+    ``DRAG_MS_PER_NODE × nodes`` (the solve, blend and node spheres grow with the nodes; the drawn
+    surface does not, a proxy stands in for big meshes)."""
+    return DRAG_MS_PER_NODE * float(nodes)
+
+
+def _with_proxy(deformer, progress: Callable[[float], bool]) -> tuple[Any, Any]:
+    """(deformer, its drag proxy or None): the proxy is built in the worker too (about a second
+    at 1M vertices), after a last chance to cancel."""
+    if progress(COLLAPSE_SHARE):
+        raise InterruptedError
+    return deformer, EditModel.make_proxy(deformer)
 
 
 def _count(n: int, one: str, many: str | None = None) -> str:
@@ -225,6 +250,7 @@ class MainWindow(QMainWindow):
         self.editor.hint.connect(self._show_hint)
         self._abandoned: list[TaskThread] = []  # cancelled builds still finishing their step
         self._save_folder: Path | None = None
+        self._status_time = -1e9  # when the status bar last showed a live frame's numbers
         self.resize(1200, 800)
         self._update_ui()
 
@@ -587,8 +613,9 @@ class MainWindow(QMainWindow):
         return True
 
     def _start_session(self, session, path: Path | None, saved: bool, label: str) -> None:
-        def done(deformer) -> None:
-            self.model.adopt_session(session, deformer, path=path, saved=saved)
+        def done(result) -> None:
+            deformer, proxy = result
+            self.model.adopt_session(session, deformer, path=path, saved=saved, proxy=proxy)
             self.panel.show_options(self.model.graph_options, self.model.solver_options)
             self.scene.reset_camera()
             self.editor.render()
@@ -596,7 +623,11 @@ class MainWindow(QMainWindow):
 
         self._stop_task()
         self._start_task(
-            lambda progress: build_deformer(session, _collapse_share(progress)), label, done
+            lambda progress: _with_proxy(
+                build_deformer(session, _collapse_share(progress)), progress
+            ),
+            label,
+            done,
         )
 
     @guarded
@@ -647,12 +678,17 @@ class MainWindow(QMainWindow):
             if answer != QMessageBox.StandardButton.Yes:
                 return
 
-        def task(progress):
-            return self.model.new_deformer(graph, solver, _collapse_share(progress))
+        if not self._accept_drag_speed(graph.nodes):
+            return
 
-        def done(deformer) -> None:
+        def task(progress):
+            return _with_proxy(self.model.new_deformer(graph, solver, _collapse_share(progress)),
+                               progress)  # fmt: skip
+
+        def done(result) -> None:
+            deformer, proxy = result
             first = self.model.deformer is None
-            kept, dropped = self.model.adopt_deformer(deformer)
+            kept, dropped = self.model.adopt_deformer(deformer, proxy=proxy)
             note = f"; {dropped} constraints did not fit the new graph" if dropped else ""
             self.statusBar().showMessage(f"graph built: {deformer.n_nodes} nodes{note}", 8000)
             if first:
@@ -660,6 +696,21 @@ class MainWindow(QMainWindow):
                 self.editor.render()
 
         self._start_task(task, "building the graph", done)
+
+    def _accept_drag_speed(self, nodes: int) -> bool:
+        """Warn before a graph whose drag frames would be slow (``drag_estimate_ms``); True to
+        build."""
+        estimate = drag_estimate_ms(nodes)
+        if estimate <= SLOW_DRAG_MS:
+            return True
+        answer = QMessageBox.question(
+            self, TITLE,
+            f"A graph of {nodes:,} nodes would drag at about {1e3 / estimate:.0f} frames per "
+            f"second ({estimate:.0f} ms a frame); fewer nodes drag faster. Build it?",
+            QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
+            QMessageBox.StandardButton.No,
+        )  # fmt: skip
+        return answer == QMessageBox.StandardButton.Yes
 
     def _start_task(self, task, label: str, on_success: Callable[[Any], None]) -> None:
         thread = TaskThread(task, label, self)
@@ -929,6 +980,11 @@ class MainWindow(QMainWindow):
         self._update_ui()
 
     def _on_frame(self, frame: Frame, render_ms: float) -> None:
+        now = time.perf_counter()
+        recent = now - self._status_time < LIVE_STATUS_INTERVAL_S
+        if not frame.exact and recent and (self.fps_label.text() or not self.editor.fps):
+            return  # a drag: the numbers change too fast to read, and repainting them costs
+        self._status_time = now
         s = frame.stats
         self.solve_label.setText(
             f"solve {s.solve_ms:.1f} ms, {s.iterations} it · blend "

@@ -202,7 +202,7 @@ class EditModel:
     def open_mesh(self, mesh: pv.PolyData, path: str | Path) -> None:
         """Start over on a mesh (checked first: MeshValidationError leaves the model as it was)."""
         tri = prepare_mesh(mesh, str(path))
-        self._require_idle()
+        self.require_idle()
         self.mesh = mesh
         self.mesh_path = Path(path)
         self.mesh_sha256 = file_sha256(path) if Path(path).is_file() else None
@@ -267,7 +267,7 @@ class EditModel:
         only ones the deformer refuses (a vertex the mesh lacks) are dropped. The undo history
         starts over. Returns (kept, dropped).
         """
-        self._require_idle()
+        self.require_idle()
         wanted = dict(self._constraints if constraints is None else constraints)
         deformer.clear()
         kept: dict[int, Constraint] = {}
@@ -300,7 +300,7 @@ class EditModel:
         saved: bool = True, proxy: Proxy | None | bool = False,
     ) -> tuple[int, int]:  # fmt: skip
         """Take a session's mesh, settings and constraints with its built deformer."""
-        self._require_idle()
+        self.require_idle()
         self.mesh_path = Path(session.mesh)
         self.mesh_sha256 = session.mesh_sha256 or (
             file_sha256(session.mesh) if Path(session.mesh).is_file() else None
@@ -340,7 +340,7 @@ class EditModel:
         """A new PolyData of the deformation, solved cold (what ``edgedeform deform`` writes)."""
         if self.deformer is None:
             raise EdgeDeformError("there is no graph yet; build it first.")
-        self._require_idle()
+        self.require_idle()
         return self.deformer.deform()
 
     # -- state ----------------------------------------------------------------------------------
@@ -362,7 +362,7 @@ class EditModel:
 
     def is_soft(self, vertex_id: int) -> bool:
         """True when a constraint on the vertex is a soft handle (it is not a key point)."""
-        self._require_graph()
+        self.require_graph()
         return not self.deformer.is_key_point(vertex_id)
 
     def soft_handles(self) -> dict[int, Constraint]:
@@ -415,7 +415,7 @@ class EditModel:
 
     def current_positions(self, vertex_ids: Iterable[int]) -> np.ndarray:
         """(h, 3) world positions of user vertices in the exact solution (solved if stale)."""
-        self._require_graph()
+        self.require_graph()
         self._ensure_solved()
         d = self.deformer
         ids = np.asarray(list(vertex_ids), dtype=np.int64)
@@ -430,8 +430,8 @@ class EditModel:
         exact only to rounding) is held as FIXED, any other one as ``Held(position)``; the
         current solution satisfies the new constraints, so it is kept (see the module).
         """
-        self._require_graph()
-        self._require_idle()
+        self.require_graph()
+        self.require_idle()
         ids = [int(v) for v in vertex_ids]
         for v in ids:
             self.deformer.is_key_point(v)  # ConstraintError before anything changes
@@ -464,13 +464,13 @@ class EditModel:
 
     def default_region_radius(self) -> float:
         """Fix region's default radius: 5 % of the bounding-box diagonal."""
-        self._require_graph()
+        self.require_graph()
         return REGION_RADIUS_OF_DIAGONAL * float(self.deformer.tri.bbox_diagonal)
 
     def vertices_near(self, vertex_id: int, radius: float) -> np.ndarray:
         """User vertex ids within ``radius`` of a vertex, measured on the rest shape (so a region
         does not depend on the deformation shown)."""
-        self._require_graph()
+        self.require_graph()
         rest = np.asarray(self.deformer.tri.points, dtype=np.float64)
         return vertices_within(rest, rest[int(vertex_id)], float(radius))
 
@@ -484,7 +484,7 @@ class EditModel:
     def default_handle_radius(self) -> float:
         """Surface-handle radius for the graph: HANDLE_RADIUS_OF_EDGE × the median graph-edge
         length, between HANDLE_RADIUS_MIN/MAX_OF_DIAGONAL of the diagonal."""
-        self._require_graph()
+        self.require_graph()
         d = self.deformer
         diagonal = float(d.tri.bbox_diagonal)
         e = d.graph_edges
@@ -553,7 +553,7 @@ class EditModel:
 
     def node_states(self) -> np.ndarray:
         """(m,) int8 for drawing: 0 free, 1 fixed or held, 2 moved."""
-        self._require_graph()
+        self.require_graph()
         state = self.deformer.node_state()
         for vid, value in self._constraints.items():
             if isinstance(value, Held) and self.deformer.is_key_point(vid):
@@ -575,8 +575,8 @@ class EditModel:
     def _change(
         self, label: str, values: dict[int, Constraint], *, keeps_shape: bool = False
     ) -> Change | None:
-        self._require_graph()
-        self._require_idle()
+        self.require_graph()
+        self.require_idle()
         items = []
         for vid, value in values.items():
             vid = int(vid)
@@ -617,7 +617,7 @@ class EditModel:
 
     def undo(self) -> Change | None:
         """Revert the last change; None when there is nothing to undo."""
-        self._require_idle()
+        self.require_idle()
         if not self.can_undo:
             return None
         self._position -= 1
@@ -628,7 +628,7 @@ class EditModel:
 
     def redo(self) -> Change | None:
         """Repeat the last undone change; None when there is nothing to redo."""
-        self._require_idle()
+        self.require_idle()
         if not self.can_redo:
             return None
         change = self._history[self._position]
@@ -651,8 +651,8 @@ class EditModel:
         """Start moving a vertex (key point or soft handle), or a surface patch around it
         (``patch``: the vertices that move rigidly with it, see ``handle_patch``); nothing is
         recorded until ``end_drag``."""
-        self._require_graph()
-        self._require_idle()
+        self.require_graph()
+        self.require_idle()
         anchor = int(vertex_id)
         ids = [anchor] + [int(v) for v in (() if patch is None else patch) if int(v) != anchor]
         for v in ids:
@@ -707,7 +707,7 @@ class EditModel:
 
     def exact_frame(self) -> Frame:
         """Solve cold under the current constraints (the reproducible result)."""
-        self._require_graph()
+        self.require_graph()
         self._ensure_solved()
         return self._frame(exact=True)
 
@@ -725,7 +725,7 @@ class EditModel:
         With ``proxy`` (and a proxy for the graph) only the drag proxy is blended, and the user
         vertices ``track`` (t,) are blended on their own into ``Frame.tracked``.
         """
-        self._require_graph()
+        self.require_graph()
         if target is not None:
             self.drag_to(target)
         self._solution_current = False  # a live frame is not the exact solution
@@ -788,11 +788,13 @@ class EditModel:
 
     # -- internals ------------------------------------------------------------------------------
 
-    def _require_graph(self) -> None:
+    def require_graph(self) -> None:
+        """The rule for edits: there must be a graph (EdgeDeformError, one sentence)."""
         if self.deformer is None:
             raise EdgeDeformError("there is no graph yet; build it first.")
 
-    def _require_idle(self) -> None:
+    def require_idle(self) -> None:
+        """The rule for changes of document: no drag in progress."""
         if self._drag is not None:
             raise EdgeDeformError("finish the drag first.")
 

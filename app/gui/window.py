@@ -536,7 +536,7 @@ class MainWindow(QMainWindow):
 
     @guarded
     def save_mesh_dialog(self) -> None:
-        self._require_graph()
+        self.model.require_graph()
         source = self.model.mesh_path
         extension = source.suffix.lower()
         extension = extension if extension in MESH_OUTPUT_EXTENSIONS else ".ply"
@@ -554,7 +554,7 @@ class MainWindow(QMainWindow):
         """Write the deformed mesh atomically (refuses to overwrite the input); with
         ``displacement`` (default: File > Save displacement with the mesh) also the point data
         of ``edgedeform deform --displacement`` (VTP or VTK only)."""
-        self._require_graph()
+        self.model.require_graph()
         path = Path(path)
         if displacement is None:
             displacement = self.act_save_displacement.isChecked()
@@ -583,7 +583,7 @@ class MainWindow(QMainWindow):
     @guarded
     def save_session(self, path: str | Path) -> Path:
         """Write the session (mesh, settings, constraints) atomically."""
-        self._require_idle()
+        self.model.require_idle()
         path = Path(path)
         if not path.suffix:
             path = path.with_suffix(".json")
@@ -659,7 +659,7 @@ class MainWindow(QMainWindow):
         """
         if self.model.mesh is None:
             raise EdgeDeformError("there is no mesh; open one first.")
-        self._require_idle()
+        self.model.require_idle()
         if self.task is not None:
             raise EdgeDeformError("a build is already running; wait for it or cancel it.")
         graph, solver = self.panel.options() if options is None else options
@@ -798,14 +798,6 @@ class MainWindow(QMainWindow):
 
     # -- edits ----------------------------------------------------------------------------------
 
-    def _require_graph(self) -> None:
-        if self.model.deformer is None:
-            raise EdgeDeformError("there is no graph yet; build it first.")
-
-    def _require_idle(self) -> None:
-        if self.editor.dragging:
-            raise EdgeDeformError("finish the drag first.")
-
     @guarded
     def undo(self) -> None:
         if self.editor.dragging:  # a key pressed mid-drag: the drag comes first
@@ -826,8 +818,8 @@ class MainWindow(QMainWindow):
 
     @guarded
     def release_last(self) -> None:
-        self._require_graph()
-        self._require_idle()
+        self.model.require_graph()
+        self.model.require_idle()
         node = self.editor.last_node
         if node is None:
             raise EdgeDeformError("no node was picked yet; right-click a node to release it.")
@@ -839,8 +831,8 @@ class MainWindow(QMainWindow):
 
     @guarded
     def fix_region_dialog(self) -> None:
-        self._require_graph()
-        self._require_idle()
+        self.model.require_graph()
+        self.model.require_idle()
         if self.editor.last_vertex is None:
             raise EdgeDeformError("no surface point was picked yet; click the surface first.")
         diagonal = float(self.model.deformer.tri.bbox_diagonal)
@@ -855,8 +847,8 @@ class MainWindow(QMainWindow):
     def fix_region(self, radius: float | None = None) -> int:
         """Hold every free vertex within ``radius`` (default 5 % of the bbox diagonal) of the
         last picked surface vertex where it is now, as one undo step; the number newly held."""
-        self._require_graph()
-        self._require_idle()
+        self.model.require_graph()
+        self.model.require_idle()
         vertex = self.editor.last_vertex
         if vertex is None:
             raise EdgeDeformError("no surface point was picked yet; click the surface first.")
@@ -869,7 +861,7 @@ class MainWindow(QMainWindow):
 
     @guarded
     def load_selection_dialog(self) -> None:
-        self._require_graph()
+        self.model.require_graph()
         path, _ = QFileDialog.getOpenFileName(
             self, "Load selection", self._start_folder(), SELECTION_FILTER
         )
@@ -880,8 +872,8 @@ class MainWindow(QMainWindow):
     def load_selection(self, path: str | Path) -> int:
         """Fix the selection's 0 vertices and hold its 2 vertices (handles) at rest, one undo
         step; the number of vertices newly constrained."""
-        self._require_graph()
-        self._require_idle()
+        self.model.require_graph()
+        self.model.require_idle()
         selection = read_selection(path, self.model.mesh.n_points)
         ids = selection["fixed"].tolist() + selection["handle"].tolist()
         change = self.model.fix_many(ids, "load selection")

@@ -17,11 +17,11 @@ Cleaning steps, all reported in ``CleanReport``:
 
 from __future__ import annotations
 
-import contextlib
+import errno
 import hashlib
 import os
 import re
-import warnings
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,8 +89,66 @@ class TriMesh:
         return float(np.linalg.norm(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
 
 
+MAX_MESSAGE = 240  # characters of file content or reader text quoted in one error sentence
+
+
+def _quote(text: object) -> str:
+    """``text`` on one line, cut to MAX_MESSAGE characters (an error sentence stays readable)."""
+    text = " ".join(str(text).split())
+    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 1] + "…"
+
+
+def check_input_file(path: str | os.PathLike) -> os.stat_result:
+    """``stat`` an input path and refuse what is not a readable, non-empty regular file.
+
+    Devices (``/dev/zero``), FIFOs, sockets and folders are refused before they are opened (a
+    read from them never ends or blocks); a NUL character, a symbolic-link loop or a missing file
+    is one ``MeshReadError`` sentence, never an OSError or ValueError.
+    """
+    name = _quote(os.fspath(path)) if not isinstance(path, bytes) else _quote(path)
+    if "\0" in os.fspath(path) if not isinstance(path, bytes) else b"\0" in path:
+        raise MeshReadError(f"the path {name!r} contains a NUL character.")
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        raise MeshReadError(f"{name} does not exist or is not a file.") from None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise MeshReadError(f"{name} is a loop of symbolic links.") from None
+        raise MeshReadError(f"{name} cannot be opened ({exc.strerror}).") from None
+    except ValueError:
+        raise MeshReadError(f"the path {name!r} cannot be used ({os.fspath(path)!r}).") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise MeshReadError(f"{name} does not exist or is not a file (it is a folder).")
+    if not stat.S_ISREG(info.st_mode):
+        raise MeshReadError(
+            f"{name} is not a regular file (a device, FIFO or socket); give a mesh file."
+        )
+    return info
+
+
+def read_input_bytes(path: str | os.PathLike) -> bytes:
+    """The bytes of a regular file, read with a budget of its size at ``stat`` time.
+
+    A file that grows while it is read (or is swapped for a device) is refused rather than read
+    without end.
+    """
+    info = check_input_file(path)
+    try:
+        with open(path, "rb") as stream:
+            if not stat.S_ISREG(os.fstat(stream.fileno()).st_mode):
+                raise MeshReadError(f"{_quote(path)} is not a regular file.")
+            data = stream.read(info.st_size + 1)
+    except OSError as exc:
+        raise MeshReadError(f"{_quote(path)} cannot be read ({exc.strerror}).") from None
+    if len(data) > info.st_size:
+        raise MeshReadError(f"{_quote(path)} changed while it was read.")
+    return data
+
+
 def file_sha256(path: str | os.PathLike) -> str:
     """Hex SHA-256 of a file's bytes (sessions store it to recognise their mesh)."""
+    check_input_file(path)
     digest = hashlib.sha256()
     with open(path, "rb") as stream:
         for block in iter(lambda: stream.read(1 << 20), b""):
@@ -104,147 +162,301 @@ def _polydata_from_triangles(points: np.ndarray, faces: np.ndarray) -> pv.PolyDa
     return pv.PolyData.from_regular_faces(points, faces)
 
 
+def _fan(flat: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Fan-triangulate polygons given as their concatenated indices and lengths.
+
+    Polygon p (indices ``flat[o_p : o_p + L_p]``) gives the triangles (o, o+j, o+j+1) for
+    j = 1 … L_p - 2; polygons of fewer than three indices give none. Returns (t, 3) int64.
+    """
+    flat = np.asarray(flat, dtype=np.int64).reshape(-1)
+    lengths = np.asarray(lengths, dtype=np.int64).reshape(-1)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(lengths) else lengths
+    n_tri = np.maximum(lengths - 2, 0)
+    total = int(n_tri.sum())
+    if total == 0:
+        return np.empty((0, 3), dtype=np.int64)
+    owner = np.repeat(np.arange(len(lengths)), n_tri)
+    first_tri = np.concatenate([[0], np.cumsum(n_tri)[:-1]])
+    j = np.arange(total) - first_tri[owner] + 1
+    base = starts[owner]
+    return np.column_stack([flat[base], flat[base + j], flat[base + j + 1]])
+
+
 def _fan_triangulate(polygons: list[list[int]]) -> np.ndarray:
-    triangles = [
-        (poly[0], poly[j], poly[j + 1]) for poly in polygons for j in range(1, len(poly) - 1)
-    ]
-    return np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    lengths = np.array([len(p) for p in polygons], dtype=np.int64)
+    flat = np.array([i for p in polygons for i in p], dtype=np.int64)
+    return _fan(flat, lengths)
+
+
+_INDEX_LIMIT = 2**62  # larger indices (up to and past 2**63) cannot name a vertex of any file
+
+
+def _check_indices(path, indices, n_points: int) -> np.ndarray:
+    """Indices as int64 after checking every one names one of ``n_points`` vertices."""
+    flat = np.asarray(indices)
+    if flat.size == 0:
+        return flat.astype(np.int64)
+    if flat.dtype.kind not in "iu" or flat.min() < 0 or flat.max() >= n_points:
+        raise MeshReadError(f"{_quote(path)} has faces that refer to vertices that do not exist.")
+    return flat.astype(np.int64)
+
+
+def _int_words(words: list[str]) -> list[int]:
+    values = [int(w) for w in words]
+    if any(abs(v) >= _INDEX_LIMIT for v in values):
+        raise OverflowError
+    return values
+
+
+def _lines(data: bytes) -> list[str]:
+    return data.decode("utf-8", errors="replace").splitlines()
 
 
 def read_off(path: str | os.PathLike) -> pv.PolyData:
-    """Read an ASCII OFF file (``OFF`` header, counts, points, polygons; comments with #)."""
-    with open(path, encoding="utf-8", errors="replace") as stream:
-        tokens = [line.split("#", 1)[0].split() for line in stream]
+    """Read an ASCII OFF file (``OFF`` header, counts, points, polygons; comments with #).
+
+    As trimesh and Geomview read it: whitespace before the header word, the counts on the
+    header line (even glued to it: ``OFF8 6 12``), colours after a face's indices. More rows
+    than the header announces, or fewer, are refused.
+    """
+    name = _quote(path)
+    tokens = [line.split("#", 1)[0].split() for line in _lines(read_input_bytes(path))]
     lines = [t for t in tokens if t]
     if not lines:
-        raise MeshReadError(f"{path} is empty.")
+        raise MeshReadError(f"{name} is empty.")
     header = lines[0]
-    if not header[0].upper().endswith("OFF"):
-        raise MeshReadError(f"{path} is not an OFF file (its first word is not OFF).")
-    rest = header[1:] if len(header) > 1 else []
+    word = re.match(r"^(ST)?(C)?(N)?(4)?(n)?OFF", header[0], re.IGNORECASE)
+    if word is None:
+        raise MeshReadError(f"{name} is not an OFF file (its first word is not OFF).")
+    glued = header[0][word.end():]
+    rest = ([glued] if glued else []) + header[1:]
     body = lines[1:]
     if not rest:
         if not body:
-            raise MeshReadError(f"{path} has no vertex and face counts.")
+            raise MeshReadError(f"{name} has no vertex and face counts.")
         rest, body = body[0], body[1:]
     try:
-        n_points, n_faces = int(rest[0]), int(rest[1])
-        if len(body) < n_points + n_faces:
+        n_points, n_faces = _int_words(rest[:2])
+    except (ValueError, OverflowError):
+        raise MeshReadError(f"{name} has malformed vertex and face counts.") from None
+    if n_points < 0 or n_faces < 0:
+        raise MeshReadError(f"{name} has a negative vertex or face count ({n_points} {n_faces}).")
+    if len(body) < n_points + n_faces:
+        raise MeshReadError(
+            f"{name} is a truncated or malformed OFF file: its header announces {n_points} "
+            f"vertices and {n_faces} faces, the file has {len(body)} rows."
+        )
+    if len(body) > n_points + n_faces:
+        raise MeshReadError(
+            f"{name} has {len(body) - n_points - n_faces} rows more than its header announces "
+            f"({n_points} vertices, {n_faces} faces): a malformed OFF file."
+        )
+    try:
+        rows = body[:n_points]
+        if any(len(row) < 3 for row in rows):
             raise ValueError
-        points = np.array([[float(v) for v in row[:3]] for row in body[:n_points]])
-        polygons = []
-        for row in body[n_points : n_points + n_faces]:
-            polygon = [int(v) for v in row[1 : 1 + int(row[0])]]
-            if len(polygon) != int(row[0]):
+        points = np.array([row[:3] for row in rows], dtype=np.float64).reshape(-1, 3)
+        lengths, flat = [], []
+        for row in body[n_points:]:
+            count = _int_words(row[:1])[0]
+            if count < 0 or len(row) < 1 + count:
                 raise ValueError  # a face row with fewer indices than it announces
-            polygons.append(polygon)
+            lengths.append(count)
+            flat.extend(_int_words(row[1 : 1 + count]))
+    except OverflowError:
+        raise MeshReadError(f"{name} has faces that refer to vertices that do not exist.") from None
     except (ValueError, IndexError):
-        raise MeshReadError(f"{path} is a truncated or malformed OFF file.") from None
-    points = points.reshape(-1, 3)
-    faces = _fan_triangulate(polygons)
-    if faces.size and (faces.min() < 0 or faces.max() >= n_points):
-        raise MeshReadError(f"{path} has faces that refer to vertices that do not exist.")
-    return _polydata_from_triangles(points, faces)
+        raise MeshReadError(f"{name} is a truncated or malformed OFF file.") from None
+    flat = _check_indices(path, np.array(flat, dtype=np.int64), n_points)
+    return _polydata_from_triangles(points, _fan(flat, lengths))
+
+
+def _per_point(refs: np.ndarray, values: list, n_points: int, vertex_refs: np.ndarray):
+    """Per-point values from per-corner references, or None unless every point gets exactly
+    one value (an OBJ's ``vn``/``vt`` map onto points only where no point has two)."""
+    if not values or len(refs) != len(vertex_refs) or (refs < 0).any():
+        return None
+    table = np.asarray(values, dtype=np.float64)
+    if refs.max() >= len(table):
+        return None
+    chosen = np.full(n_points, -1, dtype=np.int64)
+    chosen[vertex_refs] = refs
+    if (chosen < 0).any() or (chosen[vertex_refs] != refs).any():
+        return None  # a point without one, or a seam: VTK would split the point
+    return table[chosen]
 
 
 def read_obj(path: str | os.PathLike) -> pv.PolyData:
     """Read an OBJ's positions and faces, keeping its ``v`` lines as the points, in order.
 
     VTK's reader splits a vertex wherever texture or normal indices differ (texture seams);
-    this reader keeps the user's ``v`` layout so output files line up with the input.
+    this reader keeps the user's ``v`` layout so output files line up with the input. Lines
+    ending in a backslash continue on the next line. Normals (``vn``) and texture coordinates
+    (``vt``) become the point data ``Normals`` and ``TCoords`` when each point has one.
     """
     positions: list[list[float]] = []
-    polygons: list[list[int]] = []
+    normals: list[list[float]] = []
+    textures: list[list[float]] = []
+    lengths: list[int] = []
+    flat: list[int] = []
+    normal_refs: list[int] = []
+    texture_refs: list[int] = []
     number = 0
+    text = read_input_bytes(path).decode("utf-8", errors="replace")
+    text = re.sub(r"\\[ \t]*\r?\n", " ", text)  # a trailing backslash continues the line
+    name = _quote(path)
     try:
-        with open(path, encoding="utf-8", errors="replace") as stream:
-            for number, line in enumerate(stream, start=1):  # noqa: B007 (used in the error)
-                words = line.split()
-                if not words:
-                    continue
-                if words[0] == "v":
-                    coordinates = [float(v) for v in words[1:4]]
-                    if len(coordinates) < 3:
-                        raise ValueError
-                    positions.append(coordinates)
-                elif words[0] == "f":
-                    refs = [int(item.split("/", 1)[0]) for item in words[1:]]
-                    count = len(positions)
+        for number, line in enumerate(text.splitlines(), start=1):  # noqa: B007 (the error)
+            words = line.split("#", 1)[0].split()
+            if not words:
+                continue
+            if words[0] == "v":
+                if len(words) < 4:
+                    raise ValueError
+                positions.append([float(v) for v in words[1:4]])
+            elif words[0] == "vn" and len(words) >= 4:
+                normals.append([float(v) for v in words[1:4]])
+            elif words[0] == "vt" and len(words) >= 3:
+                textures.append([float(v) for v in words[1:3]])
+            elif words[0] == "f":
+                count = len(positions)
+                for item in words[1:]:
+                    parts = item.split("/")
+                    ref = _int_words(parts[:1])[0]
                     # OBJ indices are 1-based; negative ones count back from the last vertex.
-                    polygons.append([r - 1 if r > 0 else count + r for r in refs])
+                    flat.append(ref - 1 if ref > 0 else count + ref)
+                    for k, table, refs in ((1, textures, texture_refs), (2, normals, normal_refs)):
+                        if len(parts) > k and parts[k]:
+                            r = _int_words(parts[k : k + 1])[0]
+                            refs.append(r - 1 if r > 0 else len(table) + r)
+                lengths.append(len(words) - 1)
+    except OverflowError:
+        raise MeshReadError(f"{name} has faces that refer to vertices that do not exist.") from None
     except ValueError:
-        raise MeshReadError(f"{path} is a malformed OBJ file (line {number}).") from None
+        raise MeshReadError(f"{name} is a malformed OBJ file (line {number}).") from None
     points = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    faces = _fan_triangulate(polygons)
-    if faces.size and (faces.min() < 0 or faces.max() >= len(points)):
-        raise MeshReadError(f"{path} has faces that refer to vertices that do not exist.")
+    indices = _check_indices(path, np.array(flat, dtype=np.int64), len(points))
+    mesh = _polydata_from_triangles(points, _fan(indices, lengths))
+    for key, values, refs in (("Normals", normals, normal_refs), ("TCoords", textures,
+                                                                  texture_refs)):  # fmt: skip
+        per_point = _per_point(np.array(refs, dtype=np.int64), values, len(points), indices)
+        if per_point is not None and len(points):
+            mesh.point_data[key] = per_point
+    if "TCoords" in mesh.point_data:
+        mesh.point_data.active_texture_coordinates_name = "TCoords"
+    return mesh
+
+
+# -- STL, read here (VTK's reader reads part of a truncated file, and re-reads an ASCII file with
+#    one bad line as binary: hundreds of thousands of garbage points).
+
+_STL_FLOAT = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?|[-+]?(?:nan|inf(?:inity)?)"
+
+
+def _weld_soup(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge identical corners of a triangle soup, points in order of first appearance (as
+    VTK's STL reader does). corners: (3t, 3) -> (points (n, 3), faces (t, 3))."""
+    unique, first, inverse = np.unique(corners, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return unique[order], rank[inverse.reshape(-1)].reshape(-1, 3)
+
+
+def read_stl(path: str | os.PathLike) -> pv.PolyData:
+    """Read a binary or ASCII STL (several ``solid`` blocks allowed) with numpy.
+
+    Binary: 80-byte header, uint32 count, 50 bytes a triangle; a file shorter than its count
+    needs is refused. ASCII: every line must be one of the STL keywords, ``endloop`` and
+    ``endsolid`` included; the first line that is not names its number.
+    """
+    data = read_input_bytes(path)
+    name = _quote(path)
+    size = len(data)
+    count = int.from_bytes(data[80:84], "little") if size >= 84 else -1
+    looks_ascii = data.lstrip()[:5].lower() == b"solid" and b"\0" not in data[:1024]
+    if count >= 0 and size == 84 + 50 * count or (count > 0 and size > 84 + 50 * count
+                                                  and not looks_ascii):  # fmt: skip
+        if count == 0:
+            raise MeshReadError(f"{name} is a binary STL with no triangles.")
+        rows = np.frombuffer(data, np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)),
+                                             ("a", "<u2")]), count, 84)  # fmt: skip
+        points, faces = _weld_soup(rows["v"].reshape(-1, 3))
+        return _polydata_from_triangles(points, faces)
+    if not looks_ascii:
+        if count > 0:
+            raise MeshReadError(
+                f"{name} is truncated or not an STL file: its header announces {count} "
+                f"triangles ({84 + 50 * count} bytes) but the file has {size} bytes."
+            )
+        raise MeshReadError(f"{name} is not an STL file.")
+    return _read_ascii_stl(name, data)
+
+
+def _read_ascii_stl(name: str, data: bytes) -> pv.PolyData:
+    lines = data.decode("ascii", errors="replace").splitlines()
+    state = "solid"  # what may come next
+    corners: list[list[str]] = []
+    loop: list[list[str]] = []
+    lengths: list[int] = []
+    number = 0
+    number_re = re.compile(rf"^(?:{_STL_FLOAT})$", re.IGNORECASE)
+
+    last = max((i for i, line in enumerate(lines, start=1) if line.strip()), default=0)
+
+    def bad(expected: str) -> MeshReadError:
+        if number == last:
+            return MeshReadError(f"{name} is a truncated ASCII STL file (it ends inside a facet, "
+                                 f"line {number}, with no endsolid line).")
+        return MeshReadError(
+            f"{name} is a malformed ASCII STL file (line {number}: expected {expected})."
+        )
+
+    for number, line in enumerate(lines, start=1):  # noqa: B007 (the error)
+        words = line.split()
+        if not words:
+            continue
+        key = words[0].lower()
+        if state == "solid":
+            if key != "solid":
+                raise bad("solid")
+            state = "facet"
+        elif state == "facet":
+            if key == "endsolid":
+                state = "solid"
+            elif key == "facet" and len(words) >= 2 and words[1].lower() == "normal":
+                state = "outer"
+            else:
+                raise bad("facet normal or endsolid")
+        elif state == "outer":
+            if key != "outer" or len(words) < 2 or words[1].lower() != "loop":
+                raise bad("outer loop")
+            state, loop = "vertex", []
+        elif state == "vertex":
+            if key == "vertex" and len(words) == 4 and all(number_re.match(w) for w in words[1:]):
+                loop.append(words[1:])
+            elif key == "endloop" and len(loop) >= 3:
+                corners.extend(loop)
+                lengths.append(len(loop))
+                state = "endfacet"
+            else:
+                raise bad("a vertex line with three numbers, or endloop after three vertices")
+        elif state == "endfacet":
+            if key != "endfacet":
+                raise bad("endfacet")
+            state = "facet"
+    if state != "solid":
+        raise MeshReadError(f"{name} is a truncated ASCII STL file (it has no endsolid line).")
+    if not corners:
+        raise MeshReadError(f"{name} is an ASCII STL with no triangles.")
+    flat_points = np.array(corners, dtype=np.float64)
+    triangles = _fan(np.arange(len(flat_points)), lengths)
+    points, faces = _weld_soup(flat_points[triangles].reshape(-1, 3))
     return _polydata_from_triangles(points, faces)
 
 
-class _VtkMessages:
-    """Text VTK printed while a file was read (its errors and warnings), for the one sentence."""
-
-    def __init__(self) -> None:
-        self.window = None
-
-    @property
-    def text(self) -> str:
-        return self.window.GetOutput() if self.window is not None else ""
-
-    def first_error(self) -> str | None:
-        """The first message line that reports an error ("Error reading binary data!"), if any.
-
-        VTK writes "ERROR: In file.cxx, line N" or "Generic Warning: In ..." before each message;
-        those location lines and the "vtkReader (0x...): " prefix are left out.
-        """
-        for line in self.text.splitlines():
-            line = line.strip()
-            if not line or line.startswith(("ERROR: In ", "Warning: In ", "Generic Warning: In ")):
-                continue
-            if "error" in line.lower():
-                return re.sub(r"^vtk\w+ \(0x[0-9a-fA-F]+\): ", "", line)
-        return None
-
-
-@contextlib.contextmanager
-def _vtk_quiet():
-    """Silence VTK while reading and collect what it says instead.
-
-    A bad file becomes one MeshReadError, not a dump: VTK's output window is replaced by a string
-    window (whose text the caller inspects), VTK's logger is muted, and the warnings and root
-    ``logging`` records that pyvista's readers emit are dropped. (These settings are process-wide;
-    while a file is read, other threads' VTK messages are collected here too.)
-    """
-    import logging
-
-    from vtkmodules.vtkCommonCore import vtkLogger, vtkOutputWindow, vtkStringOutputWindow
-
-    pyvista_folder = os.path.dirname(pv.__file__)
-
-    def not_from_pyvista(record: logging.LogRecord) -> bool:
-        return not record.pathname.startswith(pyvista_folder)
-
-    messages = _VtkMessages()
-    window = vtkStringOutputWindow()
-    previous_window = vtkOutputWindow.GetInstance()
-    previous_verbosity = vtkLogger.GetCurrentVerbosityCutoff()
-    vtkOutputWindow.SetInstance(window)
-    messages.window = window
-    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
-    logging.root.addFilter(not_from_pyvista)
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            yield messages
-    finally:
-        logging.root.removeFilter(not_from_pyvista)
-        vtkLogger.SetStderrVerbosity(vtkLogger.ConvertToVerbosity(previous_verbosity))
-        vtkOutputWindow.SetInstance(previous_window)
-
-
-# -- checks before VTK sees a file: its STL reader silently reads part of a truncated file and
-#    its PLY reader crashes the process (segmentation fault) on a truncated binary file or on
-#    face indices out of range.
+# -- PLY, read here (VTK's PLY reader crashes the process on a truncated binary file, on face
+#    indices out of range and on a negative list length).
 
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -255,37 +467,13 @@ _PLY_TYPES = {
 _PLY_INDEX_NAMES = ("vertex_indices", "vertex_index")
 
 
-def check_stl(path: Path) -> None:
-    """Refuse a truncated binary STL (fewer bytes than its header's triangle count needs) or a
-    truncated ASCII STL (no ``endsolid``) before VTK, which reads the part that is there."""
-    size = path.stat().st_size
-    with open(path, "rb") as stream:
-        head = stream.read(1024)
-        stream.seek(max(size - 1024, 0))
-        tail = stream.read()
-    count = int.from_bytes(head[80:84], "little") if size >= 84 else -1
-    if count >= 0 and size >= 84 + 50 * count:
-        if count == 0:
-            raise MeshReadError(f"{path} is a binary STL with no triangles.")
-        return  # binary; trailing bytes beyond the triangles are VTK's to judge
-    if head.lstrip().lower().startswith(b"solid") and b"\0" not in head:
-        if b"endsolid" not in tail.lower():
-            raise MeshReadError(f"{path} is a truncated ASCII STL file (it has no endsolid line).")
-        return
-    if count > 0:
-        raise MeshReadError(
-            f"{path} is truncated or not an STL file: its header announces {count} triangles "
-            f"({84 + 50 * count} bytes) but the file has {size} bytes."
-        )
-    raise MeshReadError(f"{path} is not an STL file.")
-
-
-def _ply_header(path: Path, data: bytes) -> tuple[str, list, int]:
+def _ply_header(path, data: bytes) -> tuple[str, list, int]:
     """(format, elements, body offset) of a PLY file; elements are (name, count, properties)
     with properties ("name", dtype) or ("name", count dtype, item dtype) for lists."""
+    name = _quote(path)
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
-        raise MeshReadError(f"{path} is not a PLY file (no ply ... end_header header).")
+        raise MeshReadError(f"{name} is not a PLY file (no ply ... end_header header).")
     newline = data.find(b"\n", end)
     body = newline + 1 if newline >= 0 else len(data)
     fmt = ""
@@ -300,21 +488,38 @@ def _ply_header(path: Path, data: bytes) -> tuple[str, list, int]:
             elif words[0] == "element":
                 elements.append((words[1], int(words[2]), []))
             elif words[0] == "property" and words[1] == "list":
-                elements[-1][2].append((words[4], _PLY_TYPES[words[2]], _PLY_TYPES[words[3]]))
+                count_type = _PLY_TYPES[words[2]]
+                if count_type[0] == "f":
+                    raise ValueError  # a list length must be an integer
+                elements[-1][2].append((words[4], count_type, _PLY_TYPES[words[3]]))
             elif words[0] == "property":
                 elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
     except (IndexError, KeyError, ValueError):
-        raise MeshReadError(f"{path} has a malformed PLY header.") from None
+        raise MeshReadError(f"{name} has a malformed PLY header.") from None
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise MeshReadError(f"{path} has an unknown PLY format {fmt!r}.")
+        raise MeshReadError(f"{name} has an unknown PLY format {_quote(fmt)!r}.")
     if any(count < 0 for _, count, _ in elements):
-        raise MeshReadError(f"{path} has a malformed PLY header (a negative element count).")
+        raise MeshReadError(f"{name} has a malformed PLY header (a negative element count).")
     return fmt, elements, body
 
 
-def _ply_binary_faces(path, data, offset, count, properties, order) -> tuple[int, list]:
-    """Walk one binary element with list properties; returns (end offset, [index arrays])."""
-    truncated = MeshReadError(f"{path} is a truncated binary PLY file.")
+def _ply_binary_element(path, data, offset, count, properties, order) -> tuple[int, dict, dict]:
+    """Walk one binary element; returns (end offset, {scalar name: (count,) array},
+    {list name: (concatenated items, (count,) lengths)}). Every length and offset is checked
+    against the file's size before it is used."""
+    truncated = MeshReadError(f"{_quote(path)} is a truncated binary PLY file.")
+    size = len(data)
+    if count == 0:
+        return offset, {p[0]: np.empty(0, p[1]) for p in properties if len(p) == 2}, {
+            p[0]: (np.empty(0, p[2]), np.empty(0, np.int64)) for p in properties if len(p) == 3}
+    if all(len(prop) == 2 for prop in properties):
+        row = np.dtype([(f"f{i}", np.dtype(p[1]).newbyteorder(order))
+                        for i, p in enumerate(properties)])  # fmt: skip
+        if row.itemsize * count > size - offset:
+            raise truncated
+        table = np.frombuffer(data, row, count, offset)
+        return offset + row.itemsize * count, {
+            p[0]: table[f"f{i}"] for i, p in enumerate(properties)}, {}  # fmt: skip
     # Fast path: every list as long as the first row's (all triangles, say): one strided view.
     lengths = []
     probe = offset
@@ -323,9 +528,12 @@ def _ply_binary_faces(path, data, offset, count, properties, order) -> tuple[int
             probe += np.dtype(prop[1]).itemsize
             continue
         length_type = np.dtype(prop[1]).newbyteorder(order)
-        if probe + length_type.itemsize > len(data):
+        if probe + length_type.itemsize > size:
             raise truncated
         length = int(np.frombuffer(data, length_type, 1, probe)[0])
+        if length < 0 or probe + length_type.itemsize + length * np.dtype(prop[2]).itemsize > size:
+            raise MeshReadError(f"{_quote(path)} has a face list of length {length} that the "
+                                "file cannot hold (a truncated or corrupt binary PLY file).")
         lengths.append(length)
         probe += length_type.itemsize + length * np.dtype(prop[2]).itemsize
     fields = []
@@ -336,142 +544,216 @@ def _ply_binary_faces(path, data, offset, count, properties, order) -> tuple[int
             fields.append((f"n{index}", np.dtype(prop[1]).newbyteorder(order)))
             fields.append((f"l{index}", np.dtype(prop[2]).newbyteorder(order), (lengths.pop(0),)))
     row = np.dtype(fields)
-    list_ids = [i for i, prop in enumerate(properties) if len(prop) == 3]
-    if offset + row.itemsize * count <= len(data):
+    if row.itemsize * count <= size - offset:
         table = np.frombuffer(data, row, count, offset)
-        if all(np.all(table[f"n{i}"] == table.dtype[f"l{i}"].shape[0]) for i in list_ids):
-            lists = [table[f"l{i}"].reshape(-1) for i in list_ids]
-            return offset + row.itemsize * count, lists
-    # Mixed polygon sizes: walk row by row.
-    lists: list = [[] for p in properties if len(p) == 3]
+        if all(np.all(table[f"n{i}"] == table.dtype[f"l{i}"].shape[0])
+               for i, p in enumerate(properties) if len(p) == 3):  # fmt: skip
+            scalars = {p[0]: table[f"f{i}"] for i, p in enumerate(properties) if len(p) == 2}
+            lists = {p[0]: (table[f"l{i}"].reshape(-1), table[f"n{i}"].astype(np.int64))
+                     for i, p in enumerate(properties) if len(p) == 3}  # fmt: skip
+            return offset + row.itemsize * count, scalars, lists
+    # Mixed polygon sizes: walk row by row (each row is at least one byte, so ``count`` rows
+    # cannot outnumber the bytes left).
+    if count > size - offset:
+        raise truncated
+    scalar_values: dict = {p[0]: [] for p in properties if len(p) == 2}
+    list_values: dict = {p[0]: ([], []) for p in properties if len(p) == 3}
     for _ in range(count):
-        slot = 0
         for prop in properties:
             if len(prop) == 2:
-                offset += np.dtype(prop[1]).itemsize
+                item_type = np.dtype(prop[1]).newbyteorder(order)
+                if offset + item_type.itemsize > size:
+                    raise truncated
+                scalar_values[prop[0]].append(np.frombuffer(data, item_type, 1, offset)[0])
+                offset += item_type.itemsize
                 continue
             length_type = np.dtype(prop[1]).newbyteorder(order)
             item_type = np.dtype(prop[2]).newbyteorder(order)
-            if offset + length_type.itemsize > len(data):
+            if offset + length_type.itemsize > size:
                 raise truncated
             length = int(np.frombuffer(data, length_type, 1, offset)[0])
             offset += length_type.itemsize
-            if length < 0 or offset + length * item_type.itemsize > len(data):
+            if length < 0 or offset + length * item_type.itemsize > size:
                 raise truncated
-            lists[slot].append(np.frombuffer(data, item_type, length, offset))
+            items, counts = list_values[prop[0]]
+            items.append(np.frombuffer(data, item_type, length, offset))
+            counts.append(length)
             offset += length * item_type.itemsize
-            slot += 1
-    return offset, [np.concatenate(items) if items else np.empty(0, np.int64) for items in lists]
+    scalars = {k: np.array(v, dtype=np.dtype(dict((p[0], p[1]) for p in properties
+                                                  if len(p) == 2)[k])) for k, v in
+               scalar_values.items()}  # fmt: skip
+    lists = {k: (np.concatenate(items) if items else np.empty(0, np.int64),
+                 np.array(counts, dtype=np.int64)) for k, (items, counts) in list_values.items()}
+    return offset, scalars, lists
 
 
-def check_ply(path: Path) -> None:
-    """Refuse a truncated PLY or one whose faces name vertices that do not exist, before VTK
-    (whose reader crashes on the first and reads zeros for the missing part of the second)."""
-    data = path.read_bytes()
+def _ply_ascii_element(path, rows: list[list[bytes]], properties) -> tuple[dict, dict]:
+    """Parse an element's ASCII rows (each a list of words) into scalars and lists."""
+    name = _quote(path)
+    if all(len(prop) == 2 for prop in properties):
+        if any(len(row) != len(properties) for row in rows):
+            raise MeshReadError(f"{name} has a PLY row with the wrong number of values.")
+        try:
+            table = np.array(rows, dtype=np.float64).reshape(len(rows), len(properties))
+        except ValueError:
+            raise MeshReadError(f"{name} has a malformed PLY row.") from None
+        return {p[0]: table[:, i] for i, p in enumerate(properties)}, {}
+    scalar_values: dict = {p[0]: [] for p in properties if len(p) == 2}
+    list_values: dict = {p[0]: ([], []) for p in properties if len(p) == 3}
+    item_types = {p[0]: np.float64 if p[2][0] == "f" else np.int64 for p in properties
+                  if len(p) == 3}  # fmt: skip
+    try:
+        for row in rows:
+            at = 0
+            for prop in properties:
+                if len(prop) == 2:
+                    scalar_values[prop[0]].append(float(row[at]))
+                    at += 1
+                    continue
+                length = _int_words([row[at]])[0]
+                if length < 0 or len(row) < at + 1 + length:
+                    raise ValueError
+                items, counts = list_values[prop[0]]
+                words = row[at + 1 : at + 1 + length]
+                items.extend(float(w) if prop[2][0] == "f" else _int_words([w])[0] for w in words)
+                counts.append(length)
+                at += 1 + length
+            if at != len(row):
+                raise ValueError
+    except (ValueError, IndexError, OverflowError):
+        raise MeshReadError(f"{name} has a malformed face row.") from None
+    scalars = {k: np.array(v, dtype=np.float64) for k, v in scalar_values.items()}
+    lists = {k: (np.array(items, dtype=item_types[k]), np.array(counts, dtype=np.int64))
+             for k, (items, counts) in list_values.items()}  # fmt: skip
+    return scalars, lists
+
+
+def _ply_point_data(vertex: dict, dtypes: dict) -> dict:
+    """Point-data arrays of a PLY's vertex properties, named as VTK's PLY reader names them:
+    nx ny nz -> Normals, red green blue [alpha] -> RGB / RGBA (uint8), u v or s t -> TCoords,
+    others by their own name."""
+    out = {}
+    used = {"x", "y", "z"}
+    if {"nx", "ny", "nz"} <= vertex.keys():
+        out["Normals"] = np.column_stack([vertex[k] for k in ("nx", "ny", "nz")]).astype(np.float32)
+        used |= {"nx", "ny", "nz"}
+    colours = [k for k in ("red", "green", "blue", "alpha") if k in vertex]
+    if colours[:3] == ["red", "green", "blue"]:
+        name = "RGBA" if len(colours) == 4 else "RGB"
+        stacked = np.column_stack([vertex[k] for k in colours])
+        out[name] = np.clip(stacked, 0, 255).astype(np.uint8)
+        used |= set(colours)
+    for pair in (("u", "v"), ("s", "t"), ("texture_u", "texture_v")):
+        if set(pair) <= vertex.keys():
+            out["TCoords"] = np.column_stack([vertex[k] for k in pair]).astype(np.float32)
+            used |= set(pair)
+            break
+    for key, values in vertex.items():
+        if key not in used and key not in out:
+            out[key] = np.asarray(values).astype(dtypes.get(key, np.float64))
+    return out
+
+
+def read_ply(path: str | os.PathLike) -> pv.PolyData:
+    """Read an ASCII or binary PLY with numpy: its ``vertex`` (x, y, z and other properties as
+    point data) and ``face`` (the index list, fan-triangulated) elements; others are skipped.
+
+    Every element count, list length and offset is checked against the file before it is used:
+    a truncated file, a negative or oversized list length or an index out of range is one
+    ``MeshReadError``; a file whose ``face`` element is empty is read as a point cloud.
+    """
+    data = read_input_bytes(path)
+    name = _quote(path)
     fmt, elements, offset = _ply_header(path, data)
-    n_vertices = next((count for name, count, _ in elements if name == "vertex"), 0)
-    indices: list = []
+    parsed: dict = {}
     if fmt == "ascii":
-        lines = [line for line in data[offset:].split(b"\n") if line.strip()]
+        lines = [line.split() for line in data[offset:].split(b"\n")]
+        rows = [words for words in lines if words]
         needed = sum(count for _, count, _ in elements)
-        if len(lines) < needed:
+        if len(rows) < needed:
             raise MeshReadError(
-                f"{path} is a truncated ASCII PLY file: its header announces {needed} rows, "
-                f"the file has {len(lines)}."
+                f"{name} is a truncated ASCII PLY file: its header announces {needed} rows, "
+                f"the file has {len(rows)}."
             )
-        row = 0
-        for name, count, properties in elements:
-            if name == "face" and len(properties) == 1 and len(properties[0]) == 3:
+        at = 0
+        for element, count, properties in elements:
+            if element in ("vertex", "face"):
                 try:
-                    for line in lines[row : row + count]:
-                        words = line.split()
-                        length = int(words[0])
-                        if len(words) < 1 + length:
-                            raise ValueError
-                        indices.append(np.array(words[1 : 1 + length], dtype=np.int64))
-                except ValueError:
-                    raise MeshReadError(f"{path} has a malformed face row.") from None
-            row += count
+                    decoded = [[w.decode("ascii") for w in row] for row in rows[at : at + count]]
+                except UnicodeDecodeError:
+                    raise MeshReadError(f"{name} has a malformed PLY row.") from None
+                parsed[element] = _ply_ascii_element(path, decoded, properties)
+            at += count
     else:
         order = "<" if fmt == "binary_little_endian" else ">"
-        for name, count, properties in elements:
-            if all(len(prop) == 2 for prop in properties):
-                offset += count * sum(np.dtype(prop[1]).itemsize for prop in properties)
-                if offset > len(data):
-                    raise MeshReadError(f"{path} is a truncated binary PLY file.")
-                continue
-            offset, lists = _ply_binary_faces(path, data, offset, count, properties, order)
-            if name == "face":
-                names = [prop[0] for prop in properties if len(prop) == 3]
-                which = next((names.index(n) for n in _PLY_INDEX_NAMES if n in names), 0)
-                indices.append(lists[which].astype(np.int64))
-    if indices:
-        flat = np.concatenate(indices)
-        if flat.size and (flat.min() < 0 or flat.max() >= n_vertices):
-            raise MeshReadError(f"{path} has faces that refer to vertices that do not exist.")
-
-
-def _check_cells(data, path: Path) -> None:
-    """Refuse cells that name points that do not exist (VTK filters would crash on them)."""
-    n_points = data.n_points
-    arrays = []
-    if isinstance(data, pv.PolyData):
-        for cells in (data.GetPolys(), data.GetStrips(), data.GetLines(), data.GetVerts()):
-            if cells is not None and cells.GetNumberOfCells():
-                arrays.append(pv.convert_array(cells.GetConnectivityArray()))
-    elif hasattr(data, "cell_connectivity"):
-        arrays.append(np.asarray(data.cell_connectivity))
-    for connectivity in arrays:
-        if connectivity.size and (connectivity.min() < 0 or connectivity.max() >= n_points):
-            raise MeshReadError(f"{path} has cells that refer to points that do not exist.")
+        for element, count, properties in elements:
+            offset, scalars, lists = _ply_binary_element(path, data, offset, count, properties,
+                                                         order)  # fmt: skip
+            parsed[element] = (scalars, lists)
+    vertex, _ = parsed.get("vertex", ({}, {}))
+    if not {"x", "y", "z"} <= vertex.keys():
+        if not vertex or not next(iter(vertex.values())).size:
+            raise MeshReadError(f"{name} holds no points (its PLY vertex element is empty).")
+        raise MeshReadError(f"{name} has PLY vertices without x, y and z properties.")
+    kinds = {vertex[k].dtype for k in "xyz"}
+    points = np.column_stack([vertex[k] for k in "xyz"]).astype(
+        np.float32 if kinds == {np.dtype("float32")} else np.float64
+    )
+    triangles = np.empty((0, 3), dtype=np.int64)
+    _, lists = parsed.get("face", ({}, {}))
+    if lists:
+        key = next((k for k in _PLY_INDEX_NAMES if k in lists), next(iter(lists)))
+        items, lengths = lists[key]
+        if items.dtype.kind == "f":
+            raise MeshReadError(f"{name} has face indices that are not integers.")
+        triangles = _fan(_check_indices(path, items, len(points)), lengths)
+    mesh = _polydata_from_triangles(points, triangles)
+    dtypes = {}
+    for element, _, properties in elements:
+        if element == "vertex":
+            dtypes = {p[0]: np.dtype(p[1]) for p in properties if len(p) == 2}
+    for key, values in _ply_point_data(vertex, dtypes).items():
+        mesh.point_data[key] = values
+    if "TCoords" in mesh.point_data:
+        mesh.point_data.active_texture_coordinates_name = "TCoords"
+    return mesh
 
 
 def read_mesh(path: str | os.PathLike) -> pv.PolyData:
     """Read STL, PLY, OBJ, VTK, VTP or OFF into a PolyData (points keep the file's order).
 
+    STL, PLY, OBJ and OFF are parsed here with numpy, every count checked against the file's
+    size; VTK and VTP go to VTK's readers in a child process (``core.native_read``) with a
+    memory limit proportional to the file's size and a time limit, after their header counts
+    are checked, so a crash or runaway allocation there is one sentence, not the end of the
+    process.
+
     Raises
     ------
     MeshReadError
-        Missing, empty, unknown-format or unreadable file.
+        Missing, special (device, FIFO), empty, unknown-format or unreadable file.
     """
+    info = check_input_file(path)
     path = Path(path)
-    if not path.is_file():
-        raise MeshReadError(f"{path} does not exist or is not a file.")
+    name = _quote(path)
     suffix = path.suffix.lower()
     if suffix not in MESH_EXTENSIONS:
         raise MeshReadError(
-            f"{path} has an unsupported extension; use one of {', '.join(MESH_EXTENSIONS)}."
+            f"{name} has an unsupported extension; use one of {', '.join(MESH_EXTENSIONS)}."
         )
-    if path.stat().st_size == 0:
-        raise MeshReadError(f"{path} is an empty (zero-byte) file.")
-    if suffix in (".off", ".obj"):
-        data = read_off(path) if suffix == ".off" else read_obj(path)
+    if info.st_size == 0:
+        raise MeshReadError(f"{name} is an empty (zero-byte) file.")
+    readers = {".off": read_off, ".obj": read_obj, ".stl": read_stl, ".ply": read_ply}
+    if suffix in readers:
+        data = readers[suffix](path)
         if data.n_points == 0:
-            raise MeshReadError(f"{path} holds no vertices (it is empty or not a mesh file).")
+            raise MeshReadError(f"{name} holds no vertices (it is empty or not a mesh file).")
         return data
-    if suffix == ".stl":
-        check_stl(path)
-    elif suffix == ".ply":
-        check_ply(path)
-    try:
-        with _vtk_quiet() as messages:
-            data = pv.read(path)
-            if isinstance(data, pv.MultiBlock):
-                data = data.combine()
-            if data is None:
-                raise ValueError("no data")
-            _check_cells(data, path)
-            if not isinstance(data, pv.PolyData):
-                data = data.extract_surface()
-    except MeshReadError:
-        raise
-    except Exception as exc:  # VTK readers raise many kinds; the user needs one sentence.
-        raise MeshReadError(f"{path} could not be read as a mesh ({exc}).") from None
-    error = messages.first_error()
-    if error:
-        raise MeshReadError(f"{path} is corrupt or truncated (VTK: {error}).")
+    from core.native_read import read_vtk_isolated
+
+    data = read_vtk_isolated(path)
     if data.n_points == 0:
-        raise MeshReadError(f"{path} holds no points (it is empty, truncated or not a mesh file).")
+        raise MeshReadError(f"{name} holds no points (it is empty, truncated or not a mesh file).")
     return data
 
 

@@ -1,0 +1,329 @@
+"""VTK and VTP files: header counts checked here, then VTK's readers run in a child process.
+
+VTK's readers trust the counts in a file: a VTP header that claims 10^12 points aborts the
+process (``std::bad_alloc``), a truncated ASCII legacy file is zero-filled without a word. So,
+before any reader sees a file:
+
+* every count of a legacy ASCII file is checked against the values that follow it (a section
+  with fewer values than its count needs is refused: "truncated ASCII VTK file");
+* the counts of a binary legacy file and of a VTP file are checked against the file's size
+  (a VTP's data may be zlib-compressed, at most ``ZLIB_RATIO`` to one);
+
+and then the reader runs in a child process (this file run as a script, importing only VTK and
+numpy) under an address-space limit proportional to the file's size and a time limit. Whatever
+happens there — a crash, an abort, memory exhausted, a hang — the parent turns it into one
+``MeshReadError`` sentence. The child hands back points, polygons (offsets and connectivity,
+checked again here) and point-data arrays in an ``.npz`` file (no pickles).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ZLIB_RATIO = 1100  # zlib cannot compress better than about 1032:1
+BASE_MEMORY = 1536 << 20  # address space of a Python with VTK's IO modules loaded, with room
+MEMORY_PER_BYTE = 64  # plus this many bytes of address space per byte of file
+BASE_SECONDS = 30.0
+SECONDS_PER_MB = 2.0
+
+_LEGACY_TYPES = {"bit": 1, "unsigned_char": 1, "char": 1, "unsigned_short": 2, "short": 2,
+                 "unsigned_int": 4, "int": 4, "unsigned_long": 8, "long": 8, "float": 4,
+                 "double": 8, "vtkidtype": 8, "vtktypeint64": 8, "vtktypeuint64": 8,
+                 "vtktypeint32": 4, "vtktypeuint32": 4, "string": 1, "utf8_string": 1}  # fmt: skip
+_CELL_KEYS = {"POLYGONS", "LINES", "VERTICES", "TRIANGLE_STRIPS", "CELLS"}
+
+
+def _fail(path, reason: str):
+    from core.errors import MeshReadError
+    from core.intake import _quote
+
+    return MeshReadError(f"{_quote(path)} {reason}")
+
+
+def _int(word: bytes) -> int:
+    value = int(word)
+    if value < 0:
+        raise ValueError
+    return value
+
+
+def check_legacy_ascii(path, data: bytes) -> None:
+    """Walk an ASCII legacy VTK file's sections and refuse one with fewer values than its
+    counts need (VTK fills the rest with zeros) or a malformed count."""
+    lines = data.split(b"\n")
+    words: list[bytes] = []
+    for line in lines[4:]:  # version, title, ASCII, DATASET: the header
+        words.extend(line.split())
+    at = 0
+    n_points = 0
+    count = 0  # tuples of the current POINT_DATA / CELL_DATA block
+
+    def need(values: int, what: str) -> None:
+        nonlocal at
+        if values > len(words) - at:
+            raise _fail(path, f"is a truncated ASCII VTK file: its {what} needs {values} values, "
+                              f"the file has {len(words) - at} left.")  # fmt: skip
+        at += values
+
+    try:
+        while at < len(words):
+            key = words[at].decode("ascii", errors="replace").upper()
+            if key == "POINTS":
+                n_points = _int(words[at + 1])
+                at += 3
+                need(3 * n_points, "POINTS section")
+            elif key in _CELL_KEYS:
+                n_cells, size = _int(words[at + 1]), _int(words[at + 2])
+                at += 3
+                if at < len(words) and words[at].upper() == b"OFFSETS":
+                    at += 2
+                    need(n_cells, f"{key} OFFSETS")
+                    if at < len(words) and words[at].upper() == b"CONNECTIVITY":
+                        at += 2
+                        need(size, f"{key} CONNECTIVITY")
+                else:
+                    need(size, f"{key} section")
+            elif key == "CELL_TYPES":
+                at += 2
+                need(_int(words[at - 1]), "CELL_TYPES")
+            elif key in ("POINT_DATA", "CELL_DATA"):
+                count = _int(words[at + 1])
+                at += 2
+            elif key == "SCALARS":
+                components = 1
+                at += 3
+                if at < len(words) and words[at].isdigit():
+                    components = _int(words[at])
+                    at += 1
+                if at < len(words) and words[at].upper() == b"LOOKUP_TABLE":
+                    at += 2
+                need(components * count, "SCALARS section")
+            elif key in ("NORMALS", "VECTORS"):
+                at += 3
+                need(3 * count, f"{key} section")
+            elif key == "TENSORS":
+                at += 3
+                need(9 * count, "TENSORS section")
+            elif key == "TEXTURE_COORDINATES":
+                dimension = _int(words[at + 2])
+                at += 4
+                need(dimension * count, "TEXTURE_COORDINATES section")
+            elif key == "COLOR_SCALARS":
+                components = _int(words[at + 2])
+                at += 3
+                need(components * count, "COLOR_SCALARS section")
+            elif key == "LOOKUP_TABLE":
+                entries = _int(words[at + 2])
+                at += 3
+                need(4 * entries, "LOOKUP_TABLE section")
+            elif key == "FIELD":
+                arrays = _int(words[at + 2])
+                at += 3
+                for _ in range(arrays):
+                    if at + 4 > len(words):
+                        raise _fail(path, "is a truncated ASCII VTK file (a FIELD array is cut).")
+                    components, tuples = _int(words[at + 1]), _int(words[at + 2])
+                    at += 4
+                    if at < len(words) and words[at].upper() == b"METADATA":
+                        break
+                    need(components * tuples, "FIELD array")
+            elif key == "METADATA":
+                at += 1
+                while at < len(words) and words[at].upper() in (b"INFORMATION", b"COMPONENT_NAMES",
+                                                                b"NAME", b"DATA"):  # fmt: skip
+                    at += 1
+                    while at < len(words) and not words[at].isupper():
+                        at += 1
+            else:
+                at += 1  # a value VTK will judge, or a keyword it reads without counts
+    except (ValueError, IndexError):
+        raise _fail(path, "has a malformed count in its VTK sections.") from None
+
+
+def check_header_counts(path: Path, data: bytes) -> None:
+    """Refuse counts that the file's size cannot hold, before a reader allocates for them."""
+    size = len(data)
+    if path.suffix.lower() == ".vtp":
+        compressed = b"compressor=" in data[:4096]
+        for key, values in ((b"NumberOfPoints", 3), (b"NumberOfPolys", 1), (b"NumberOfStrips", 1),
+                            (b"NumberOfLines", 1), (b"NumberOfVerts", 1),
+                            (b"NumberOfTuples", 1), (b"NumberOfComponents", 0)):  # fmt: skip
+            for match in re.finditer(rb'\b' + key + rb'\s*=\s*"\s*([^"]*)"', data):
+                try:
+                    count = int(match.group(1))
+                except ValueError:
+                    raise _fail(path, f"has a malformed {key.decode()} attribute.") from None
+                if count < 0:
+                    raise _fail(path, f"has a negative {key.decode()} attribute.")
+                limit = size * (ZLIB_RATIO if compressed else 1)
+                if key == b"NumberOfComponents":
+                    if count > 1 << 16:
+                        raise _fail(path, f"claims {count} components per value.")
+                elif count * values > limit:
+                    raise _fail(path, f"claims {count} in {key.decode()}, more than a file of "
+                                      f"{size} bytes can hold (a corrupt VTP file).")  # fmt: skip
+        return
+    head = data[:256].split(b"\n")
+    if len(head) < 4:
+        raise _fail(path, "is not a VTK legacy file (its header is incomplete).")
+    if head[2].strip().upper() == b"ASCII":
+        check_legacy_ascii(path, data)
+        return
+    for match in re.finditer(rb"\n\s*POINTS\s+(\d+)\s+(\w+)", data):
+        count, kind = int(match.group(1)), match.group(2).decode("ascii", "replace").lower()
+        if count * 3 * _LEGACY_TYPES.get(kind, 1) > size:
+            raise _fail(path, f"claims {count} points, more than a file of {size} bytes holds.")
+    for match in re.finditer(rb"\n\s*(?:POLYGONS|TRIANGLE_STRIPS|LINES|VERTICES|CELLS)\s+(\d+)"
+                             rb"\s+(\d+)", data):  # fmt: skip
+        if int(match.group(1)) + int(match.group(2)) > size:
+            raise _fail(path, "claims more cells than the file holds (a corrupt VTK file).")
+
+
+def _limits(size: int):
+    def apply() -> None:  # runs in the child before exec
+        import resource
+
+        memory = BASE_MEMORY + MEMORY_PER_BYTE * size
+        resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+        resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+
+    return apply
+
+
+def read_vtk_isolated(path: str | os.PathLike):
+    """Read a .vtk or .vtp file with VTK in a child process; a ``pyvista.PolyData`` of its
+    points, its polygons (fan-triangulated) and its point data. Raises ``MeshReadError``."""
+    import numpy as np
+    import pyvista as pv
+
+    from core.intake import _check_indices, _fan, read_input_bytes
+
+    path = Path(path)
+    data = read_input_bytes(path)
+    check_header_counts(path, data)
+    timeout = BASE_SECONDS + SECONDS_PER_MB * len(data) / 1e6
+    with tempfile.TemporaryDirectory(prefix="edgedeform-read-") as scratch:
+        out = Path(scratch) / "mesh.npz"
+        try:
+            done = subprocess.run(
+                [sys.executable, "-P", __file__, os.fspath(path), os.fspath(out)],
+                capture_output=True, timeout=timeout, preexec_fn=_limits(len(data)),
+                env=dict(os.environ, PYTHONWARNINGS="ignore"), stdin=subprocess.DEVNULL,
+            )  # fmt: skip
+        except subprocess.TimeoutExpired:
+            raise _fail(path, f"took VTK's reader more than {timeout:.0f} s (a corrupt file?).") from None
+        message = done.stdout.decode("utf-8", "replace").strip()
+        if done.returncode < 0:
+            name = signal.Signals(-done.returncode).name
+            raise _fail(path, f"crashed VTK's reader ({name}): a corrupt or truncated file.")
+        if done.returncode == 3:
+            raise _fail(path, message)
+        if done.returncode != 0 or not out.is_file():
+            if b"MemoryError" in done.stderr or b"bad_alloc" in done.stderr:
+                raise _fail(path, "needs more memory than a file of its size can justify "
+                                  "(a corrupt file).")  # fmt: skip
+            raise _fail(path, f"could not be read by VTK's reader (exit status "
+                              f"{done.returncode}).")  # fmt: skip
+        with np.load(out, allow_pickle=False) as arrays:
+            points = np.asarray(arrays["points"]).reshape(-1, 3)
+            offsets = np.asarray(arrays["offsets"], dtype=np.int64)
+            connectivity = np.asarray(arrays["connectivity"])
+            names = json.loads(str(arrays["names"]))
+            point_data = {name: np.asarray(arrays[f"pd{i}"]) for i, name in enumerate(names)}
+    lengths = np.diff(offsets) if len(offsets) else offsets
+    if len(offsets) and (offsets[0] != 0 or (lengths < 0).any() or
+                         offsets[-1] != len(connectivity)):  # fmt: skip
+        raise _fail(path, "has malformed polygons.")
+    indices = _check_indices(path, connectivity, len(points))
+    triangles = _fan(indices, lengths)
+    mesh = pv.PolyData(points) if len(triangles) == 0 else pv.PolyData.from_regular_faces(
+        points, triangles)  # fmt: skip
+    for name, values in point_data.items():
+        if len(values) == len(points):
+            mesh.point_data[name] = values
+    return mesh
+
+
+def _child(path: str, out: str) -> int:
+    """Read ``path`` with VTK and save its arrays to ``out`` (.npz). Exit 3 with one line on
+    stdout when VTK reports an error."""
+    import numpy as np
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonCore import vtkLogger, vtkOutputWindow, vtkStringOutputWindow
+    from vtkmodules.vtkCommonDataModel import vtkPolyData
+
+    window = vtkStringOutputWindow()
+    vtkOutputWindow.SetInstance(window)
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+    if path.lower().endswith(".vtp"):
+        from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
+
+        reader = vtkXMLPolyDataReader()
+    else:
+        from vtkmodules.vtkIOLegacy import vtkDataSetReader
+
+        reader = vtkDataSetReader()
+        for flag in ("Scalars", "Vectors", "Normals", "Tensors", "ColorScalars", "TCoords",
+                     "Fields"):  # fmt: skip
+            getattr(reader, f"ReadAll{flag}On")()
+    reader.SetFileName(path)
+    reader.Update()
+
+    def first_error() -> str | None:
+        for line in window.GetOutput().splitlines():
+            line = line.strip()
+            if not line or line.startswith(("ERROR: In ", "Warning: In ", "Generic Warning: In ")):
+                continue
+            if "error" in line.lower():
+                return re.sub(r"^vtk\w+ \(0x[0-9a-fA-F]+\): ", "", line)
+        return None
+
+    data = reader.GetOutput()
+    error = first_error()
+    if error or data is None:
+        print(f"is corrupt or truncated (VTK: {error or 'no data'}).")
+        return 3
+    points = data.GetPoints() if hasattr(data, "GetPoints") else None
+    n_points = data.GetNumberOfPoints()
+    coordinates = (vtk_to_numpy(points.GetData()) if points is not None and n_points
+                   else np.empty((0, 3)))  # fmt: skip
+    offsets = np.zeros(1, dtype=np.int64)
+    connectivity = np.empty(0, dtype=np.int64)
+    if isinstance(data, vtkPolyData):
+        polys = data.GetPolys()
+        if polys is not None and polys.GetNumberOfCells():
+            offsets = vtk_to_numpy(polys.GetOffsetsArray()).astype(np.int64)
+            connectivity = vtk_to_numpy(polys.GetConnectivityArray()).astype(np.int64)
+    elif hasattr(data, "GetCells") and data.GetNumberOfCells():
+        # An unstructured grid: its 2-D cells (triangles, quads, polygons) as polygons.
+        cells = data.GetCells()
+        all_offsets = vtk_to_numpy(cells.GetOffsetsArray()).astype(np.int64)
+        all_ids = vtk_to_numpy(cells.GetConnectivityArray()).astype(np.int64)
+        types = vtk_to_numpy(data.GetCellTypesArray())
+        keep = np.isin(types, (5, 7, 9))  # VTK_TRIANGLE, VTK_POLYGON, VTK_QUAD
+        starts, ends = all_offsets[:-1][keep], all_offsets[1:][keep]
+        connectivity = (np.concatenate([all_ids[s:e] for s, e in zip(starts, ends, strict=True)])
+                        if keep.any() else connectivity)  # fmt: skip
+        offsets = np.concatenate([[0], np.cumsum(ends - starts)])
+    names, arrays = [], {}
+    attributes = data.GetPointData()
+    for index in range(attributes.GetNumberOfArrays()):
+        array = attributes.GetArray(index)
+        if array is None or array.GetName() is None:
+            continue
+        arrays[f"pd{len(names)}"] = vtk_to_numpy(array)
+        names.append(array.GetName())
+    np.savez(out, points=coordinates, offsets=offsets, connectivity=connectivity,
+             names=np.array(json.dumps(names)), **arrays)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_child(sys.argv[1], sys.argv[2]))

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -18,6 +19,7 @@ from app.commands import COMMAND_MODULES
 PROG = "edgedeform"
 EXIT_USAGE = 2  # argparse's status for a bad command line; also used for EdgeDeformError
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process that SIGTERM ended
 
 
 def _version() -> str:
@@ -74,8 +76,12 @@ def _project_error_types() -> tuple[type[BaseException], ...]:
     return (EdgeDeformError,)
 
 
+MAX_ERROR_LINE = 400  # characters; a longer message (a path or file content quoted) is cut
+
+
 def _one_line(message: object) -> str:
-    return " ".join(str(message).split())
+    text = " ".join(str(message).split())
+    return text if len(text) <= MAX_ERROR_LINE else text[: MAX_ERROR_LINE - 1] + "…"
 
 
 def _error(message: str) -> None:
@@ -95,10 +101,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version, or a usage error already printed
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
+        from core.output import Terminated, install_signal_handlers
+    except ImportError:  # pragma: no cover (core is part of the package)
+        Terminated, install_signal_handlers = KeyboardInterrupt, lambda: {}
+    previous = install_signal_handlers()  # SIGTERM unwinds like Ctrl-C: temporaries removed
+    try:
         status = args._run(args)
+    except Terminated as exc:
+        _error(f"terminated ({exc})")
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         _error("interrupted")
         return EXIT_INTERRUPTED
+
     except OSError as exc:
         if exc.filename is not None and exc.strerror:
             _error(f"{exc.strerror}: {exc.filename}")
@@ -110,6 +125,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             _error(exc)
             return EXIT_USAGE
         raise
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
     return 0 if status is None else int(status)
 
 

@@ -99,6 +99,23 @@ def _graph_lines_polydata(points: np.ndarray, lines: np.ndarray) -> pv.PolyData:
     return pv.PolyData(points, lines=cells)
 
 
+def _unit_scene(mesh: pv.PolyData, bounds, graph_points):
+    """The scene moved and scaled so that ``bounds`` have a unit diagonal, when their size is
+    far from 1 (below 1e-6 or above 1e12): VTK's camera and depth buffer lose a 1e-25-scale mesh
+    (a blank image). The picture is the same, since the camera frames the bounds."""
+    lows, highs = np.asarray(bounds, dtype=np.float64)[0::2], np.asarray(bounds, float)[1::2]
+    diagonal = float(np.linalg.norm(highs - lows))
+    if not np.isfinite(diagonal) or 1e-6 <= diagonal <= 1e12 or diagonal == 0.0:
+        return mesh, bounds, graph_points
+    centre = (lows + highs) / 2
+    moved = mesh.copy()
+    moved.points = (np.asarray(mesh.points, dtype=np.float64) - centre) / diagonal
+    unit = np.column_stack([(lows - centre) / diagonal, (highs - centre) / diagonal]).ravel()
+    if graph_points is not None and len(graph_points):
+        graph_points = (np.asarray(graph_points, dtype=np.float64) - centre) / diagonal
+    return moved, tuple(unit), graph_points
+
+
 def build_plotter(
     mesh: pv.PolyData,
     *,
@@ -118,6 +135,7 @@ def build_plotter(
     if width <= 0 or height <= 0:
         raise ValueError(f"image size must be positive, got {size!r}")
     bounds = mesh.bounds if reference_bounds is None else reference_bounds
+    mesh, bounds, graph_points = _unit_scene(mesh, bounds, graph_points)
     camera_position = camera_for_bounds(bounds, camera, aspect=width / height)
     points = None
     lines = None

@@ -31,6 +31,7 @@ import pyvista as pv
 from core.errors import MeshReadError, MeshValidationError
 
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".vtk", ".vtp", ".off")
+TINY_DIAGONAL = 1e-100  # smaller meshes: squared lengths underflow in the solver's energies
 
 
 @dataclass(frozen=True)
@@ -788,6 +789,12 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
         raise MeshValidationError(
             f"{source} has coordinates too large to compute with (its bounding box overflows)."
         )
+    diagonal = float(np.linalg.norm(np.ptp(points, axis=0)))
+    if 0.0 < diagonal < TINY_DIAGONAL:
+        raise MeshValidationError(
+            f"{source} is too small to compute with (its bounding box diagonal is "
+            f"{diagonal:.3g}); scale it up (to millimetres or metres, say)."
+        )
     triangles = polydata_triangles(mesh)
     if len(triangles) == 0:
         raise MeshValidationError(f"{source} has no faces (a point cloud cannot be deformed).")
@@ -798,7 +805,10 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
     welded_points = len(points) - len(unique_positions)
     tri = weld[triangles]
 
-    a, b, c = (unique_positions[tri[:, k]] for k in range(3))
+    # Areas in coordinates scaled to a unit box, so a millimetre mesh in kilometres (or a
+    # 1e-100-scale one) does not underflow to "degenerate".
+    scaled = (unique_positions - unique_positions.min(axis=0)) / (diagonal or 1.0)
+    a, b, c = (scaled[tri[:, k]] for k in range(3))
     area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     repeated = (tri[:, 0] == tri[:, 1]) | (tri[:, 1] == tri[:, 2]) | (tri[:, 0] == tri[:, 2])
     degenerate = repeated | (area2 == 0.0)

@@ -218,7 +218,8 @@ def read_vtk_isolated(path: str | os.PathLike):
                 env=dict(os.environ, PYTHONWARNINGS="ignore"), stdin=subprocess.DEVNULL,
             )  # fmt: skip
         except subprocess.TimeoutExpired:
-            raise _fail(path, f"took VTK's reader more than {timeout:.0f} s (a corrupt file?).") from None
+            reason = f"took VTK's reader more than {timeout:.0f} s (a corrupt file?)."
+            raise _fail(path, reason) from None
         message = done.stdout.decode("utf-8", "replace").strip()
         if done.returncode < 0:
             name = signal.Signals(-done.returncode).name

@@ -1,16 +1,26 @@
-"""Writing results without losing anything: atomic replacement, the input never overwritten.
+"""Writing results without losing anything: all outputs or none, the input never overwritten.
 
 Every file is written to a temporary file in the target folder and renamed into place
 (``os.replace`` is atomic on one file system), so an interrupted write leaves the old file
-intact and never a partial one.
+intact and never a partial one. A command with several outputs uses :class:`Outputs`: every
+path is checked (and its temporary file created, which proves the folder writable) before any
+work, all files are written to their temporary files, and they are renamed only once all of
+them were written; on any error, Ctrl-C or SIGTERM the temporary files are removed.
+
+Temporary files are named ``.edgedeform-tmp-<pid>-<random>-<name>``; one whose process is gone
+(after a SIGKILL or a power cut) is removed the next time a file is written into its folder.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import re
+import signal
 import stat
 import tempfile
+import threading
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -20,34 +30,78 @@ import pyvista as pv
 from core.errors import OutputError
 
 MESH_OUTPUT_EXTENSIONS = (".ply", ".stl", ".obj", ".vtp", ".vtk", ".off")
+TEMP_PREFIX = ".edgedeform-tmp-"
+_TEMP_PATTERN = re.compile(r"^\.edgedeform-tmp-(\d+)-")
+_LIVE_TEMPS: set[Path] = set()  # temporary files of this process, removed on SIGINT/SIGTERM
+_BLOCKED = {signal.SIGINT, signal.SIGTERM}
+
+
+def _writer_modules() -> None:
+    """Import VTK's writer modules now: pyvista imports them lazily, and a Ctrl-C during that
+    import reported "Failed to load vtkIOLegacy" (or crashed) instead of stopping cleanly."""
+    import vtkmodules.vtkIOGeometry  # noqa: F401  (STL, OBJ)
+    import vtkmodules.vtkIOImage  # noqa: F401  (PNG)
+    import vtkmodules.vtkIOLegacy  # noqa: F401
+    import vtkmodules.vtkIOPLY  # noqa: F401
+    import vtkmodules.vtkIOXML  # noqa: F401
+
+
+_writer_modules()
+
+
+def _name(path: object) -> str:
+    text = " ".join(str(path).split())
+    return text if len(text) <= 240 else text[:239] + "…"
+
+
+def _real(path: Path) -> str:
+    """The path with symbolic links resolved as far as they go (never raises on a loop)."""
+    return os.path.realpath(os.path.abspath(path))
 
 
 def _same_file(a: Path, b: Path) -> bool:
     try:
         return a.exists() and b.exists() and os.path.samefile(a, b)
-    except OSError:
+    except (OSError, ValueError):
         return False
 
 
 def check_output_path(
     path: str | os.PathLike, protected: Iterable[str | os.PathLike] = (), extensions=None
 ) -> Path:
-    """Validate an output path: known extension, writable folder, not one of ``protected``."""
-    path = Path(path)
+    """Validate an output path: known extension (any case), no NUL, not a loop of symbolic
+    links, not a folder or device, an existing folder, not one of ``protected``."""
+    text = os.fspath(path)
+    if "\0" in text:
+        raise OutputError(f"cannot write {_name(repr(text))}: the path contains a NUL character.")
+    path = Path(text)
     if extensions is not None and path.suffix.lower() not in extensions:
         raise OutputError(
-            f"cannot write {path}: use one of the extensions {', '.join(extensions)}."
+            f"cannot write {_name(path)}: use one of the extensions {', '.join(extensions)}."
         )
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        info = None
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            reason = "it is a loop of symbolic links"
+            raise OutputError(f"cannot write {_name(path)}: {reason}.") from None
+        raise OutputError(f"cannot write {_name(path)} ({exc.strerror}).") from None
+    if info is not None and not stat.S_ISREG(info.st_mode):
+        raise OutputError(f"cannot write {_name(path)}: it is a folder or a special file.")
     for other in protected:
-        if other is not None and (
-            _same_file(path, Path(other)) or path.resolve() == Path(other).resolve()
-        ):
+        if other is None or "\0" in os.fspath(other):
+            continue
+        if _same_file(path, Path(other)) or _real(path) == _real(Path(other)):
             raise OutputError(
-                f"refusing to overwrite the input {other}; choose another output path."
+                f"refusing to overwrite the input {_name(other)}; choose another output path."
             )
     folder = path.parent if str(path.parent) else Path(".")
     if not folder.is_dir():
-        raise OutputError(f"cannot write {path}: the folder {folder} does not exist.")
+        raise OutputError(
+            f"cannot write {_name(path)}: the folder {_name(folder)} does not exist."
+        )
     return path
 
 
@@ -62,27 +116,228 @@ def _new_file_mode(path: Path) -> int:
         return 0o666 & ~umask
 
 
+def sweep_stale_temps(folder: str | os.PathLike) -> list[Path]:
+    """Remove temporary files of ours in ``folder`` whose process no longer runs; returns them."""
+    removed = []
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(folder):
+            match = _TEMP_PATTERN.match(entry.name)
+            if match is None or not entry.is_file(follow_symlinks=False):
+                continue
+            pid = int(match.group(1))
+            if pid == os.getpid() and Path(entry.path) in _LIVE_TEMPS:
+                continue
+            if pid != os.getpid():
+                try:
+                    os.kill(pid, 0)
+                    continue  # its process still runs
+                except ProcessLookupError:
+                    pass
+                except (PermissionError, OverflowError):
+                    continue
+            with contextlib.suppress(OSError):
+                os.unlink(entry.path)
+                removed.append(Path(entry.path))
+    return removed
+
+
+def _reserve_temp(path: Path) -> Path:
+    """Create the temporary file for ``path`` in its folder (proving the folder writable)."""
+    folder = path.parent if str(path.parent) else Path(".")
+    sweep_stale_temps(folder)
+    stem = re.sub(r"[^\w.-]", "_", path.stem)[:40]
+    try:
+        handle, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-",
+                                        suffix=f"-{stem}{path.suffix.lower()}", dir=folder)
+    except OSError as exc:
+        raise OutputError(f"cannot write {_name(path)} ({exc.strerror}).") from None
+    os.close(handle)
+    temp = Path(name)
+    _LIVE_TEMPS.add(temp)
+    return temp
+
+
+def _discard(temp: Path) -> None:
+    with contextlib.suppress(OSError):
+        temp.unlink()
+    _LIVE_TEMPS.discard(temp)
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """Hold SIGINT and SIGTERM while a writer runs (in the main thread), so a signal never lands
+    inside VTK; it is delivered, and the temporary file removed, as soon as the writer returns."""
+    main = threading.current_thread() is threading.main_thread()
+    if main:
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
+    try:
+        yield
+    finally:
+        if main:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (or SIGHUP) arrived: unwinds like Ctrl-C so temporary files are removed."""
+
+
+def _on_terminate(signum, frame) -> None:
+    raise Terminated(signal.Signals(signum).name)
+
+
+def install_signal_handlers() -> dict:
+    """Turn SIGTERM and SIGHUP into ``Terminated`` (Ctrl-C already is KeyboardInterrupt), so
+    ``finally`` blocks and :class:`Outputs` remove their temporary files. Returns the previous
+    handlers ({signal number: handler}); does nothing outside the main thread."""
+    previous = {}
+    if threading.current_thread() is not threading.main_thread():
+        return previous
+    for number in (signal.SIGTERM, signal.SIGHUP):
+        previous[number] = signal.signal(number, _on_terminate)
+    return previous
+
+
+def _tell(exc: BaseException, temp: Path, path: Path) -> str:
+    """An exception's text with the temporary file's name replaced by the user's path."""
+    return _name(str(exc).replace(str(temp), str(path)).replace(temp.name, path.name))
+
+
+def check_finite(mesh: pv.PolyData, path: Path) -> None:
+    """Refuse to write a mesh with NaN or infinite coordinates (no reader could use it)."""
+    points = np.asarray(mesh.points)
+    bad = ~np.isfinite(points).all(axis=1) if points.size else np.zeros(0, bool)
+    if bad.any():
+        raise OutputError(
+            f"refusing to write {_name(path)}: {int(bad.sum())} of its {len(points)} points have "
+            "NaN or infinite coordinates (a target too far away, or beyond the precision of "
+            "the mesh's coordinates)."
+        )
+
+
+def _mesh_writer(mesh: pv.PolyData, suffix: str) -> Callable[[Path], None]:
+    def write(temp: Path) -> None:
+        if suffix == ".off":
+            _write_off(mesh, temp)
+        elif suffix == ".stl":
+            mesh.extract_surface(algorithm="dataset_surface").triangulate().save(temp, binary=True)
+        elif suffix == ".obj":
+            _obj_ready(mesh).save(temp)
+        else:
+            mesh.save(temp, binary=True)
+
+    return write
+
+
+def _obj_ready(mesh: pv.PolyData) -> pv.PolyData:
+    """A shallow copy whose ``Normals`` and ``TCoords`` are the active normals and texture
+    coordinates, which VTK's OBJ writer writes as ``vn`` and ``vt`` lines."""
+    if "Normals" not in mesh.point_data and "TCoords" not in mesh.point_data:
+        return mesh
+    out = mesh.copy(deep=False)
+    if "Normals" in out.point_data and np.asarray(out.point_data["Normals"]).shape[1:] == (3,):
+        out.point_data.active_normals_name = "Normals"
+    if "TCoords" in out.point_data and np.asarray(out.point_data["TCoords"]).shape[1:] == (2,):
+        out.point_data.active_texture_coordinates_name = "TCoords"
+    return out
+
+
+class Outputs:
+    """Several output files, written all or none.
+
+    >>> with Outputs(protected=[mesh_path]) as out:      # doctest: +SKIP
+    ...     result = out.add("r.ply", MESH_OUTPUT_EXTENSIONS)
+    ...     shot = out.add("r.png", (".png",))
+    ...     ...                                           # the work
+    ...     out.write_mesh(result, mesh)
+    ...     out.write(shot, lambda temp: render(temp))
+    ...     written = out.commit()
+
+    ``add`` checks a path (see :func:`check_output_path`; also that no two outputs are one file)
+    and creates its temporary file; leaving the block without ``commit`` (an error, Ctrl-C,
+    SIGTERM) removes every temporary file and leaves every target as it was.
+    """
+
+    def __init__(self, protected: Iterable[str | os.PathLike] = ()) -> None:
+        self.protected = [p for p in protected if p is not None]
+        self._temps: dict[Path, Path] = {}
+        self._written: set[Path] = set()
+
+    def __enter__(self) -> Outputs:
+        return self
+
+    def __exit__(self, *exc_info) -> None:
+        self.discard()
+
+    def add(self, path: str | os.PathLike, extensions=None) -> Path:
+        path = check_output_path(path, self.protected, extensions)
+        for other in self._temps:
+            if _real(other) == _real(path) or _same_file(other, path):
+                raise OutputError(f"{_name(path)} is named as two outputs; give each its own path.")
+        self._temps[path] = _reserve_temp(path)
+        return path
+
+    def write(self, path: Path, write: Callable[[Path], None]) -> None:
+        """Write ``path``'s content to its temporary file with ``write(temp)``."""
+        temp = self._temps[Path(path)]
+        try:
+            with _signals_deferred():
+                write(temp)
+        except (OutputError, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            reason = _tell(exc, temp, path)
+            raise OutputError(f"could not write {_name(path)} ({reason}).") from None
+        self._written.add(Path(path))
+
+    def write_mesh(self, path: Path, mesh: pv.PolyData) -> None:
+        path = Path(path)
+        check_finite(mesh, path)
+        self.write(path, _mesh_writer(mesh, path.suffix.lower()))
+
+    def commit(self) -> list[Path]:
+        """Rename every written temporary file onto its target; returns the targets."""
+        missing = [p for p in self._temps if p not in self._written]
+        if missing:
+            raise OutputError(f"internal error: {_name(missing[0])} was never written.")
+        done = []
+        with _signals_deferred():
+            for path, temp in self._temps.items():
+                with contextlib.suppress(OSError):  # a file system without permission bits
+                    os.chmod(temp, _new_file_mode(path))
+                try:
+                    os.replace(temp, path)
+                except OSError as exc:
+                    raise OutputError(f"could not write {_name(path)} ({exc.strerror}).") from None
+                _LIVE_TEMPS.discard(temp)
+                done.append(path)
+        self._temps.clear()
+        return done
+
+    def discard(self) -> None:
+        for temp in self._temps.values():
+            _discard(temp)
+        self._temps.clear()
+
+
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
     """Call ``write(temp_path)`` and rename the temporary file onto ``path``.
 
-    The temporary file keeps the target's extension (VTK writers choose the format by it) and
-    takes the permissions of the file it replaces (or the umask's, for a new file). If ``write``
-    raises — or the process is interrupted — the temporary file is removed and ``path`` keeps
-    its old content.
+    The temporary file keeps the target's extension, in lower case (VTK writers choose the
+    format by it), and takes the permissions of the file it replaces (or the umask's, for a new
+    file). If ``write`` raises — or the process is interrupted — the temporary file is removed
+    and ``path`` keeps its old content.
     """
     path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    handle, temp_name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=folder)
-    os.close(handle)
-    temp = Path(temp_name)
+    temp = _reserve_temp(path)
     try:
-        write(temp)
+        with _signals_deferred():
+            write(temp)
         with contextlib.suppress(OSError):  # a file system without permission bits
             os.chmod(temp, _new_file_mode(path))
         os.replace(temp, path)
+        _LIVE_TEMPS.discard(temp)
     except BaseException:
-        with contextlib.suppress(OSError):
-            temp.unlink()
+        _discard(temp)
         raise
     return path
 
@@ -106,24 +361,23 @@ def _write_off(mesh: pv.PolyData, path: Path) -> None:
 def write_mesh(
     mesh: pv.PolyData, path: str | os.PathLike, protected: Iterable[str | os.PathLike] = ()
 ) -> Path:
-    """Write a mesh (PLY, STL, OBJ, VTP, VTK or OFF) atomically; never onto ``protected``.
+    """Write a mesh (PLY, STL, OBJ, VTP, VTK or OFF; the extension in any case) atomically;
+    never onto ``protected``, never with a non-finite coordinate.
 
-    PLY and STL are written binary; point data travels in VTP, VTK and PLY.
+    PLY and STL are written binary; point data travels in VTP, VTK and PLY; an OBJ keeps its
+    ``Normals`` (vn) and ``TCoords`` (vt).
     """
-    path = check_output_path(path, protected, MESH_OUTPUT_EXTENSIONS)
-    suffix = path.suffix.lower()
+    with Outputs(protected) as outputs:
+        target = outputs.add(path, MESH_OUTPUT_EXTENSIONS)
+        outputs.write_mesh(target, mesh)
+        return outputs.commit()[0]
 
-    def write(temp: Path) -> None:
-        if suffix == ".off":
-            _write_off(mesh, temp)
-        elif suffix == ".stl":
-            mesh.extract_surface(algorithm="dataset_surface").triangulate().save(temp, binary=True)
-        else:
-            mesh.save(temp, binary=True) if suffix in (".ply", ".vtp", ".vtk") else mesh.save(temp)
 
-    try:
-        return write_atomically(path, write)
-    except OutputError:
-        raise
-    except Exception as exc:
-        raise OutputError(f"could not write {path} ({exc}).") from None
+def _cleanup_live_temps() -> None:
+    for temp in list(_LIVE_TEMPS):
+        _discard(temp)
+
+
+import atexit  # noqa: E402
+
+atexit.register(_cleanup_live_temps)

@@ -1,6 +1,6 @@
 """Extract peer projects' test meshes from local git mirrors into a cache outside the repository.
 
-    python tools/peer_corpora.py [--mirror-root /work/.mirror] [--cache ~/.cache/edgedeform/peer-corpora]
+    python tools/peer_corpora.py [--mirror-root DIR] [--cache DIR]
 
 For each peer (trimesh: ``models/``) whose mirror (``<root>/<owner>+<name>/repo``, a bare git
 directory) exists, the mesh files of its test folder at the mirror's HEAD are written to

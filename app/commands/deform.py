@@ -25,32 +25,29 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from app.progress import terminal_progress
     from core.graph import graph_polydata
-    from core.output import MESH_OUTPUT_EXTENSIONS, check_output_path, write_mesh
+    from core.output import MESH_OUTPUT_EXTENSIONS, Outputs
     from core.session import build_deformer, load_session
 
     session = load_session(args.session)
-    protected = [session.mesh, args.session]
-    # Every output path is checked before any work, so a bad one leaves nothing behind.
-    check_output_path(args.output, protected, MESH_OUTPUT_EXTENSIONS)
-    if args.screenshot:
-        check_output_path(args.screenshot, protected, (".png",))
-    if args.graph_out:
-        check_output_path(args.graph_out, protected, (".vtp", ".vtk"))
-    deformer = build_deformer(session, terminal_progress("simplifying"))
-    result = deformer.deform()
-    written = [write_mesh(result, args.output, protected)]
-    if args.graph_out:
-        graph = graph_polydata(deformer.node_positions(), deformer.graph_edges,
-                               deformer.node_vertex_ids)  # fmt: skip
-        written.append(write_mesh(graph, args.graph_out, protected))
-    if args.screenshot:
-        from app.render import render_mesh
+    # Every output path is checked (and its temporary file made) before any work; the files are
+    # renamed into place only when all of them were written, so a failure leaves none.
+    with Outputs(protected=[session.mesh, args.session]) as outputs:
+        mesh_out = outputs.add(args.output, MESH_OUTPUT_EXTENSIONS)
+        graph_out = outputs.add(args.graph_out, (".vtp", ".vtk")) if args.graph_out else None
+        shot = outputs.add(args.screenshot, (".png",)) if args.screenshot else None
+        deformer = build_deformer(session, terminal_progress("simplifying"))
+        result = deformer.deform()
+        outputs.write_mesh(mesh_out, result)
+        if graph_out:
+            graph = graph_polydata(deformer.node_positions(), deformer.graph_edges,
+                                   deformer.node_vertex_ids)  # fmt: skip
+            outputs.write_mesh(graph_out, graph)
+        if shot:
+            from app.render import render_mesh
 
-        written.append(
-            render_mesh(
-                result, args.screenshot, camera=args.camera, reference_bounds=deformer.mesh.bounds
-            )  # fmt: skip
-        )
+            outputs.write(shot, lambda temp: render_mesh(
+                result, temp, camera=args.camera, reference_bounds=deformer.mesh.bounds))
+        written = outputs.commit()
     stats = deformer.stats
     print(
         f"deformed {session.mesh.name}: {deformer.n_nodes} nodes, {stats.iterations} iterations "

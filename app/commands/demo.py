@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_meshes"
@@ -50,21 +51,47 @@ def bend_session(mesh_path: Path, nodes: int, angle_deg: float):
     return deformer, session_from_deformer(deformer, mesh_path)
 
 
+def _make_folder(folder: Path) -> list[Path]:
+    """Create ``folder`` and missing parents; returns the folders created, deepest first."""
+    created = []
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        created.append(probe)
+        probe = probe.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    return created
+
+
 def run(args: argparse.Namespace) -> int:
+    import contextlib
+
     from app.render import render_mesh
-    from core.output import write_mesh
-    from core.session import save_session
+    from core.output import MESH_OUTPUT_EXTENSIONS, Outputs
 
     mesh_path = Path(args.mesh)
     out = Path(args.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    deformer, session = bend_session(mesh_path, args.nodes, args.angle)
     stem = mesh_path.stem
-    session_path = save_session(session, out / f"{stem}_session.json")
-    result = deformer.deform()
-    mesh_out = write_mesh(result, out / f"{stem}_deformed.ply", protected=[mesh_path])
-    png = render_mesh(result, out / f"{stem}_deformed.png", camera="front",
-                      reference_bounds=deformer.mesh.bounds)  # fmt: skip
+    created = _make_folder(out)
+    try:
+        with Outputs(protected=[mesh_path]) as outputs:
+            session_path = outputs.add(out / f"{stem}_session.json", (".json",))
+            mesh_out = outputs.add(out / f"{stem}_deformed.ply", MESH_OUTPUT_EXTENSIONS)
+            png = outputs.add(out / f"{stem}_deformed.png", (".png",))
+            deformer, session = bend_session(mesh_path, args.nodes, args.angle)
+            result = deformer.deform()
+            # The session names its mesh relative to its own folder (as save_session does).
+            document = session.to_json(base=session_path.parent)
+            outputs.write(session_path, lambda temp: temp.write_text(
+                json.dumps(document, indent=2) + "\n", encoding="utf-8"))
+            outputs.write_mesh(mesh_out, result)
+            outputs.write(png, lambda temp: render_mesh(result, temp, camera="front",
+                                                        reference_bounds=deformer.mesh.bounds))
+            outputs.commit()
+    except BaseException:
+        for folder in created:  # leave no empty folders behind
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
     stats = deformer.stats
     print(
         f"bent {mesh_path.name} by {args.angle:g} degrees: {deformer.n_nodes} key points, "

@@ -24,21 +24,25 @@ def run(args: argparse.Namespace) -> int:
     from core.errors import MeshValidationError
     from core.graph import graph_polydata
     from core.intake import prepare_mesh, read_mesh
-    from core.output import check_output_path, write_mesh
+    from core.output import Outputs
 
-    check_output_path(args.output, [args.mesh], (".vtp", ".vtk"))
-    tri = prepare_mesh(read_mesh(args.mesh), source=args.mesh)
-    if len(tri.vertices) < args.nodes:
-        raise MeshValidationError(
-            f"{args.mesh} has {len(tri.vertices)} usable vertices, fewer than --nodes {args.nodes}."
+    with Outputs(protected=[args.mesh]) as outputs:  # checked before any work
+        out = outputs.add(args.output, (".vtp", ".vtk"))
+        tri = prepare_mesh(read_mesh(args.mesh), source=args.mesh)
+        if len(tri.vertices) < args.nodes:
+            raise MeshValidationError(
+                f"{args.mesh} has {len(tri.vertices)} usable vertices, fewer than "
+                f"--nodes {args.nodes}."
+            )
+        keypoints = simplify(tri.vertices, tri.faces, args.nodes,
+                             terminal_progress("simplifying"))  # fmt: skip
+        graph = graph_polydata(
+            tri.vertices[keypoints.node_vertices],
+            keypoints.graph_edges,
+            tri.vertex_to_user[keypoints.node_vertices],
         )
-    keypoints = simplify(tri.vertices, tri.faces, args.nodes, terminal_progress("simplifying"))
-    graph = graph_polydata(
-        tri.vertices[keypoints.node_vertices],
-        keypoints.graph_edges,
-        tri.vertex_to_user[keypoints.node_vertices],
-    )
-    write_mesh(graph, args.output, protected=[args.mesh])
+        outputs.write_mesh(out, graph)
+        outputs.commit()
     note = " (no valid collapse left)" if keypoints.stopped_early else ""
     print(
         f"wrote {args.output}: {graph.n_points} key points{note}, "

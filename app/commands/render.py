@@ -37,31 +37,36 @@ def run(args: argparse.Namespace) -> int:
 
     from app.checks.regression import render_result
     from core.errors import OutputError
-    from core.output import check_output_path
+    from core.output import Outputs
 
     width, height = args.size
     if width <= 0 or height <= 0 or width * height > 100_000_000:
         raise OutputError(f"--size {width} {height} is not a usable image size.")
     source = Path(args.input)
-    if source.suffix.lower() == ".json":
+    is_session = source.suffix.lower() == ".json"
+    if is_session:
         from core.session import build_deformer, load_session
 
         session = load_session(source)
-        check_output_path(args.output, [session.mesh, source], (".png",))
-        deformer = build_deformer(session)
-        result = deformer.deform()
-        bounds = deformer.mesh.bounds
-        what = f"{source.name} ({deformer.n_nodes} nodes, {deformer.stats.stop_reason})"
+        protected = [session.mesh, source]
     else:
         from core.intake import prepare_mesh, read_mesh
 
-        check_output_path(args.output, [source], (".png",))
-        result = read_mesh(source)
-        prepare_mesh(result, source=str(source))  # the same checks as for deforming it
-        bounds = result.bounds
-        what = source.name
-
-    written = render_result(result, args.output, reference_bounds=bounds, camera=args.camera,
-                            size=(width, height))  # fmt: skip
+        protected = [source]
+    with Outputs(protected) as outputs:  # the PNG's path is checked before any work
+        png = outputs.add(args.output, (".png",))
+        if is_session:
+            deformer = build_deformer(session)
+            result = deformer.deform()
+            bounds = deformer.mesh.bounds
+            what = f"{source.name} ({deformer.n_nodes} nodes, {deformer.stats.stop_reason})"
+        else:
+            result = read_mesh(source)
+            prepare_mesh(result, source=str(source))  # the same checks as for deforming it
+            bounds = result.bounds
+            what = source.name
+        outputs.write(png, lambda temp: render_result(result, temp, reference_bounds=bounds,
+                                                      camera=args.camera, size=(width, height)))
+        written = outputs.commit()[0]
     print(f"rendered {what}: wrote {written}")
     return 0

@@ -789,7 +789,9 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
         raise MeshValidationError(
             f"{source} has coordinates too large to compute with (its bounding box overflows)."
         )
-    diagonal = float(np.linalg.norm(np.ptp(points, axis=0)))
+    extent = np.ptp(points, axis=0)
+    largest = float(extent.max())
+    diagonal = largest * float(np.linalg.norm(extent / largest)) if largest > 0 else 0.0
     if 0.0 < diagonal < TINY_DIAGONAL:
         raise MeshValidationError(
             f"{source} is too small to compute with (its bounding box diagonal is "

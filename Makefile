@@ -23,7 +23,7 @@ APT_PACKAGES := xvfb xauth libgl1 libegl1 libgl1-mesa-dri libglx-mesa0 libegl-me
 	libxcb-shape0 libxcb-xinerama0 libxcb-randr0 libxcb-render-util0 libxcb-image0 \
 	libxrender1 libxi6 libdbus-1-3 libfontconfig1 libglib2.0-0 libgomp1 python3 python3-venv
 
-.PHONY: help setup system-deps demo test lint bench clean distclean
+.PHONY: help setup system-deps demo test lint bench clean distclean fuzz peer-corpora
 
 help:
 	@echo "make demo       set up, then deform a sample mesh headless (writes a mesh and a PNG)"
@@ -31,6 +31,8 @@ help:
 	@echo "make setup      install Debian packages (as root) and the .venv"
 	@echo "make lint       ruff check core app tests"
 	@echo "make bench      run the benchmark"
+	@echo "make fuzz       fuzz intake and sessions for FUZZ_SECONDS (600); findings in fuzz-out/"
+	@echo "make peer-corpora  extract peer projects' test meshes into ~/.cache (for tests)"
 	@echo "make clean      remove caches and outputs; make distclean also removes .venv"
 
 setup: system-deps $(STAMP)
@@ -80,3 +82,13 @@ clean:
 
 distclean: clean
 	rm -rf $(VENV)
+
+# Fuzz the intake and sessions (tools/fuzz.py; findings and summary.json in fuzz-out/).
+FUZZ_SECONDS ?= 600
+fuzz: setup
+	nice -n 19 $(BIN)/python tools/fuzz.py --seconds $(FUZZ_SECONDS) --out fuzz-out
+
+# Re-extract the peer projects' test meshes from their git mirrors into ~/.cache (tests skip
+# without them).
+peer-corpora:
+	$(PYTHON) tools/peer_corpora.py

@@ -275,7 +275,7 @@ def read_off(path: str | os.PathLike) -> pv.PolyData:
 def _per_point(refs: np.ndarray, values: list, n_points: int, vertex_refs: np.ndarray):
     """Per-point values from per-corner references, or None unless every point gets exactly
     one value (an OBJ's ``vn``/``vt`` map onto points only where no point has two)."""
-    if not values or len(refs) != len(vertex_refs) or (refs < 0).any():
+    if not values or not len(refs) or len(refs) != len(vertex_refs) or (refs < 0).any():
         return None
     table = np.asarray(values, dtype=np.float64)
     if refs.max() >= len(table):
@@ -516,6 +516,8 @@ def _ply_binary_element(path, data, offset, count, properties, order) -> tuple[i
     if all(len(prop) == 2 for prop in properties):
         row = np.dtype([(f"f{i}", np.dtype(p[1]).newbyteorder(order))
                         for i, p in enumerate(properties)])  # fmt: skip
+        if row.itemsize == 0:  # an element without properties holds no bytes
+            return offset, {}, {}
         if row.itemsize * count > size - offset:
             raise truncated
         table = np.frombuffer(data, row, count, offset)
@@ -746,7 +748,8 @@ def read_mesh(path: str | os.PathLike) -> pv.PolyData:
         raise MeshReadError(f"{name} is an empty (zero-byte) file.")
     readers = {".off": read_off, ".obj": read_obj, ".stl": read_stl, ".ply": read_ply}
     if suffix in readers:
-        data = readers[suffix](path)
+        with np.errstate(all="ignore"):  # overflowing casts are refused later, not printed
+            data = readers[suffix](path)
         if data.n_points == 0:
             raise MeshReadError(f"{name} holds no vertices (it is empty or not a mesh file).")
         return data
@@ -777,7 +780,8 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
     MeshValidationError
         No points, no triangles, non-finite or overflowing coordinates, only degenerate faces.
     """
-    points = np.asarray(mesh.points, dtype=np.float64).reshape(-1, 3)
+    with np.errstate(all="ignore"):  # non-finite values are counted below, not printed
+        points = np.asarray(mesh.points, dtype=np.float64).reshape(-1, 3)
     if len(points) == 0:
         raise MeshValidationError(f"{source} has no points.")
     if not np.isfinite(points).all():

@@ -1,0 +1,364 @@
+"""Structure-aware mutational fuzzer of edgedeform's intake and sessions.
+
+    python tools/fuzz.py --seconds 60 [--out fuzz-out] [--seed 0] [--cli-every 2000]
+
+Seeds: the small valid files in ``tests/fuzz_seeds/`` (STL ASCII and binary, PLY ASCII and
+binary, OBJ, VTK ASCII and binary, VTP, OFF, a session). Each input is a seed changed by one to
+four mutations that know the formats: numbers replaced by boundary values (-1, 0, 2^31, 2^32,
+2^63, 1e308, nan, ...), lines deleted, duplicated or swapped, keywords changed, bytes flipped,
+inserted or cut, the file truncated; JSON values replaced by other types.
+
+Targets: ``read_mesh`` + ``prepare_mesh`` (mesh files) and ``load_session`` (sessions), in a
+worker process; every ``--cli-every``-th input also goes through ``edgedeform graph`` (meshes)
+or ``edgedeform deform`` (sessions) in its own process. Findings:
+
+* traceback — any exception other than ``EdgeDeformError`` (or a CLI exit other than 0 / 2, or
+  more than one line on stderr);
+* crash — the worker or the CLI died by a signal;
+* hang — one input took longer than ``--timeout`` seconds.
+
+Each finding is saved as ``OUT/<kind>-<signature>.<ext>`` with the input that caused it (one
+per distinct signature). The worker writes each input to ``OUT/current.*`` before running it,
+(in /dev/shm where it can), so the parent knows which input killed it. Exit status 1 if anything was found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import random
+import re
+import select
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SEEDS = REPO / "tests" / "fuzz_seeds"
+INTERESTING = [b"-1", b"0", b"1", b"-3", b"2", b"3", b"255", b"256", b"65535", b"2147483647",
+               b"2147483648", b"4294967295", b"4294967296", b"9223372036854775807",
+               b"9223372036854775808", b"18446744073709551616", b"1e12", b"1e308", b"1e400",
+               b"-1e308", b"1e-300", b"nan", b"NaN", b"inf", b"-inf", b"0.5", b"-0", b"1e-45",
+               b"3.7", b"99999999999999999999999"]  # fmt: skip
+KEYWORDS = [b"solid", b"endsolid", b"facet", b"endloop", b"vertex", b"element", b"property",
+            b"list", b"end_header", b"face", b"POINTS", b"POLYGONS", b"POINT_DATA", b"NORMALS",
+            b"SCALARS", b"LOOKUP_TABLE", b"FIELD", b"OFF", b"f", b"v", b"vn", b"vt", b"\\",
+            b"NumberOfPoints", b"NumberOfPolys", b'format="ascii"', b"<DataArray", b"</Piece>",
+            b"binary_big_endian", b"uchar", b"double", b"OFFSETS", b"CONNECTIVITY"]  # fmt: skip
+NUMBER = re.compile(rb"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?")
+JSON_VALUES = [None, True, False, 0, -1, 1.5, 3.7, 1e150, -1e308, "", "x", [], {}, [1, 2],
+               "\u0000", 2**63, -5, 1e-300, 10**9, "../../../dev/zero", "/dev/zero"]  # fmt: skip
+
+
+# -- mutations --------------------------------------------------------------------------------
+
+
+def _numbers(data: bytes, rng: random.Random) -> bytes:
+    spans = [m.span() for m in NUMBER.finditer(data[:200_000])]
+    if not spans:
+        return data
+    for _ in range(rng.randint(1, 3)):
+        a, b = rng.choice(spans)
+        data = data[:a] + rng.choice(INTERESTING) + data[b:]
+        spans = [m.span() for m in NUMBER.finditer(data[:200_000])] or [(0, 0)]
+    return data
+
+
+def _lines(data: bytes, rng: random.Random) -> bytes:
+    lines = data.split(b"\n")
+    if len(lines) < 2:
+        return data
+    i, j = rng.randrange(len(lines)), rng.randrange(len(lines))
+    op = rng.randrange(5)
+    if op == 0:
+        del lines[i]
+    elif op == 1:
+        lines.insert(i, lines[j])
+    elif op == 2:
+        lines[i], lines[j] = lines[j], lines[i]
+    elif op == 3:
+        lines[i] = lines[i][: rng.randrange(len(lines[i]) + 1)]
+    else:
+        lines[i] = b"  " + lines[i] + rng.choice([b" \\", b" #", b"\r", b" 7"])
+    return b"\n".join(lines)
+
+
+def _keyword(data: bytes, rng: random.Random) -> bytes:
+    word = rng.choice(KEYWORDS)
+    at = data.find(word, rng.randrange(max(len(data), 1)))
+    if at < 0:
+        at = data.find(word)
+    if at < 0:
+        return data[: rng.randrange(len(data) + 1)] + word + b" " + data
+    if rng.random() < 0.5:
+        return data[:at] + rng.choice(KEYWORDS) + data[at + len(word) :]
+    return data[:at] + data[at + len(word) :]
+
+
+def _bytes(data: bytes, rng: random.Random) -> bytes:
+    data = bytearray(data)
+    for _ in range(rng.randint(1, 8)):
+        op = rng.randrange(4)
+        at = rng.randrange(len(data) + 1)
+        if op == 0 and data:
+            data[min(at, len(data) - 1)] ^= 1 << rng.randrange(8)
+        elif op == 1:
+            data[at:at] = bytes(rng.randrange(256) for _ in range(rng.randint(1, 8)))
+        elif op == 2:
+            del data[at : at + rng.randint(1, 16)]
+        elif op == 3 and len(data) >= 4:
+            data[at : at + 4] = rng.choice([b"\xff\xff\xff\xff", b"\x00\x00\x00\x80",
+                                            b"\x00\x00\xc0\x7f", b"\x00\x00\x00\x00"])  # fmt: skip
+    return bytes(data)
+
+
+def _truncate(data: bytes, rng: random.Random) -> bytes:
+    return data[: rng.randrange(len(data) + 1)]
+
+
+def _json(data: bytes, rng: random.Random) -> bytes:
+    try:
+        document = json.loads(data)
+    except (ValueError, RecursionError):
+        return _bytes(data, rng)
+
+    def paths(node, prefix=()):
+        yield prefix
+        if isinstance(node, dict):
+            for key, value in node.items():
+                yield from paths(value, (*prefix, key))
+        elif isinstance(node, list):
+            for index, value in enumerate(node):
+                yield from paths(value, (*prefix, index))
+
+    for _ in range(rng.randint(1, 3)):
+        where = rng.choice(list(paths(document)))
+        if not where:
+            continue
+        parent = document
+        for key in where[:-1]:
+            parent = parent[key]
+        op = rng.randrange(4)
+        if op == 0 and isinstance(parent, dict):
+            del parent[where[-1]]
+        elif op == 1 and isinstance(parent, dict):
+            parent[rng.choice(["fixd", "solver", "graph", "moved", "extra"])] = rng.choice(
+                JSON_VALUES)
+        else:
+            parent[where[-1]] = rng.choice(JSON_VALUES)
+    text = json.dumps(document)
+    return text.encode() if rng.random() < 0.9 else b"\xef\xbb\xbf" + text.encode()
+
+
+def mutate(data: bytes, suffix: str, rng: random.Random) -> bytes:
+    """One to four structure-aware mutations of ``data`` (a file with extension ``suffix``)."""
+    ops = [_numbers, _numbers, _lines, _keyword, _bytes, _truncate]
+    if suffix == ".json":
+        ops = [_json, _json, _json, _numbers, _bytes]
+    for _ in range(rng.randint(1, 4)):
+        data = rng.choice(ops)(data, rng)
+    return data[:1_000_000]
+
+
+# -- the worker: runs inputs in process ---------------------------------------------------------
+
+
+class Hang(Exception):
+    pass
+
+
+def _alarm(signum, frame):
+    raise Hang
+
+
+def run_one(path: Path) -> str | None:
+    """Run one input; None when it was read or refused with an EdgeDeformError, else the
+    traceback's signature."""
+    from core.errors import EdgeDeformError
+    from core.intake import prepare_mesh, read_mesh
+    from core.session import load_session
+
+    try:
+        if path.suffix == ".json":
+            load_session(path)
+        else:
+            prepare_mesh(read_mesh(path), source=str(path))
+    except EdgeDeformError as exc:
+        if "\n" in str(exc):
+            return "multi-line error"
+        return None
+    except Hang:
+        raise
+    except BaseException as exc:  # noqa: BLE001 (anything else is a finding)
+        frames = traceback.extract_tb(exc.__traceback__)
+        last = frames[-1] if frames else None
+        where = f"{Path(last.filename).name}:{last.lineno}" if last else "?"
+        return f"{type(exc).__name__} at {where}"
+    return None
+
+
+def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
+    """Mutate and run inputs until killed; print one JSON line per finding and a count line
+    every 200 inputs (the parent reads them)."""
+    import resource
+
+    memory = 4 << 30
+    resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+    signal.signal(signal.SIGALRM, _alarm)
+    rng = random.Random(seed)
+    seeds = sorted(SEEDS.iterdir())
+    corpus = [(p, p.read_bytes()) for p in seeds]
+    choices = [weights.get(p.suffix, 1.0) for p, _ in corpus]
+    count = 0
+    for path, _ in corpus:  # the mesh the sessions name
+        if path.suffix != ".json":
+            (out / path.name).write_bytes(path.read_bytes())
+    while True:
+        source, data = rng.choices(corpus, weights=choices)[0]
+        mutated = mutate(data, source.suffix, rng)
+        current = out / f"current{source.suffix}"
+        current.write_bytes(mutated)
+        signal.setitimer(signal.ITIMER_REAL, timeout)
+        try:
+            finding = run_one(current)
+        except Hang:
+            finding = "hang"
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+        count += 1
+        if finding:
+            print(json.dumps({"finding": finding, "suffix": source.suffix,
+                              "data": mutated.hex()}), flush=True)  # fmt: skip
+        if count % 200 == 0:
+            print(json.dumps({"count": count}), flush=True)
+
+
+# -- the parent: restarts the worker, keeps findings, runs the CLI now and then ---------------
+
+
+def _save(out: Path, kind: str, suffix: str, data: bytes, seen: dict) -> None:
+    signature = hashlib.sha1(kind.encode()).hexdigest()[:10]
+    if signature in seen:
+        return
+    seen[signature] = kind
+    (out / f"finding-{signature}{suffix}").write_bytes(data)
+    print(f"fuzz: FOUND {kind} ({out / f'finding-{signature}{suffix}'})", flush=True)
+
+
+def _cli(path: Path, scratch: Path, timeout: float) -> str | None:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    if path.suffix == ".json":
+        args = ["deform", str(path), "-o", str(scratch / "cli_out.ply")]
+    else:
+        args = ["graph", str(path), "--nodes", "4", "-o", str(scratch / "cli_out.vtp")]
+    try:
+        done = subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True,
+                              text=True, timeout=timeout, env=env, cwd=scratch)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return "cli hang"
+    if done.returncode < 0:
+        return f"cli crash {signal.Signals(-done.returncode).name}"
+    if done.returncode not in (0, 2) or "Traceback" in done.stderr:
+        tail = done.stderr.strip().splitlines()[-1:] or ["?"]
+        return f"cli exit {done.returncode}: {tail[0][:80]}"
+    if done.returncode == 2 and len(done.stderr.strip().splitlines()) != 1:
+        return "cli multi-line error"
+    return None
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=float(os.environ.get("FUZZ_SECONDS", 60)))
+    parser.add_argument("--out", type=Path, default=REPO / "fuzz-out")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--timeout", type=float, default=20.0, help="seconds an input may take")
+    parser.add_argument("--cli-every", type=int, default=2000, help="also run the CLI on every "
+                        "N-th input (0: never)")  # fmt: skip
+    parser.add_argument("--native-weight", type=float, default=0.03,
+                        help="relative weight of the .vtk/.vtp seeds (each read is a process)")
+    args = parser.parse_args()
+    args.out.mkdir(parents=True, exist_ok=True)
+    # The worker writes every input to a file: in memory (/dev/shm) where there is one.
+    shm = Path("/dev/shm")
+    scratch = Path(tempfile.mkdtemp(prefix="edgedeform-fuzz-",
+                                    dir=shm if shm.is_dir() and os.access(shm, os.W_OK) else None))
+    try:
+        return _campaign(args, scratch)
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
+
+
+def _campaign(args, scratch: Path) -> int:
+    weights = {".vtk": args.native_weight, ".vtp": args.native_weight}
+    deadline = time.monotonic() + args.seconds
+    total, restarts, seen, cli_runs = 0, 0, {}, 0
+    seed = args.seed
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    while time.monotonic() < deadline:
+        child = subprocess.Popen(
+            [sys.executable, __file__, "--worker", str(scratch), str(seed), str(args.timeout),
+             json.dumps(weights)], stdout=subprocess.PIPE, env=env,
+        )  # fmt: skip
+        seed += 1
+        last_beat = time.monotonic()
+        since_count = 0
+        killed_stuck = False
+        buffer = b""
+        while time.monotonic() < deadline and child.poll() is None:
+            ready, _, _ = select.select([child.stdout], [], [], 0.05)
+            if ready:
+                buffer += os.read(child.stdout.fileno(), 1 << 20)
+            *lines, buffer = buffer.split(b"\n")
+            for line in lines:
+                message = json.loads(line)
+                if "count" in message:
+                    total += message["count"] - since_count
+                    since_count = message["count"]
+                    last_beat = time.monotonic()
+                    if args.cli_every and total // args.cli_every > cli_runs:
+                        cli_runs += 1
+                        current = next(scratch.glob("current.*"), None)
+                        if current is not None:
+                            copy = scratch / f"cli_input{current.suffix}"
+                            copy.write_bytes(current.read_bytes())
+                            finding = _cli(copy, scratch, args.timeout * 3)
+                            if finding:
+                                _save(args.out, finding, copy.suffix, copy.read_bytes(), seen)
+                else:
+                    _save(args.out, message["finding"], message["suffix"],
+                          bytes.fromhex(message["data"]), seen)  # fmt: skip
+            if time.monotonic() - last_beat > args.timeout * 10:
+                child.kill()  # stuck past the in-process alarm: a hang in native code
+                killed_stuck = True
+        if child.poll() is None:
+            child.kill()
+            child.wait()
+        elif child.returncode != 0:
+            restarts += 1
+            current = next(scratch.glob("current.*"), None)
+            kind = (f"crash {signal.Signals(-child.returncode).name}" if child.returncode < 0
+                    else f"worker exit {child.returncode}")  # fmt: skip
+            kind = "hang (native)" if killed_stuck else kind
+            if current is not None:
+                _save(args.out, kind, current.suffix, current.read_bytes(), seen)
+    summary = {"inputs": total, "cli_runs": cli_runs, "findings": len(seen),
+               "kinds": sorted(seen.values()), "seconds": args.seconds}  # fmt: skip
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(f"fuzz: {total} mutated inputs, {cli_runs} CLI runs, {len(seen)} findings "
+          f"in {args.seconds:g} s", flush=True)
+    return 1 if seen else 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--worker":
+        sys.path.insert(0, str(REPO))
+        worker(Path(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), json.loads(sys.argv[5]))
+    else:
+        raise SystemExit(main())

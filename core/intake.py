@@ -594,10 +594,11 @@ def _ply_ascii_element(path, rows: list[list[bytes]], properties) -> tuple[dict,
     """Parse an element's ASCII rows (each a list of words) into scalars and lists."""
     name = _quote(path)
     if all(len(prop) == 2 for prop in properties):
-        if any(len(row) != len(properties) for row in rows):
-            raise MeshReadError(f"{name} has a PLY row with the wrong number of values.")
-        try:
-            table = np.array(rows, dtype=np.float64).reshape(len(rows), len(properties))
+        width = len(properties)
+        if any(len(row) < width for row in rows):
+            raise MeshReadError(f"{name} has a PLY row with fewer values than its properties.")
+        try:  # values beyond a row's properties are ignored, as trimesh and VTK ignore them
+            table = np.array([row[:width] for row in rows], dtype=np.float64).reshape(-1, width)
         except ValueError:
             raise MeshReadError(f"{name} has a malformed PLY row.") from None
         return {p[0]: table[:, i] for i, p in enumerate(properties)}, {}
@@ -621,8 +622,6 @@ def _ply_ascii_element(path, rows: list[list[bytes]], properties) -> tuple[dict,
                 items.extend(float(w) if prop[2][0] == "f" else _int_words([w])[0] for w in words)
                 counts.append(length)
                 at += 1 + length
-            if at != len(row):
-                raise ValueError
     except (ValueError, IndexError, OverflowError):
         raise MeshReadError(f"{name} has a malformed face row.") from None
     scalars = {k: np.array(v, dtype=np.float64) for k, v in scalar_values.items()}
@@ -715,7 +714,7 @@ def read_ply(path: str | os.PathLike) -> pv.PolyData:
     for element, _, properties in elements:
         if element == "vertex":
             dtypes = {p[0]: np.dtype(p[1]) for p in properties if len(p) == 2}
-    for key, values in _ply_point_data(vertex, dtypes).items():
+    for key, values in _ply_point_data(vertex, dtypes).items() if len(points) else ():
         mesh.point_data[key] = values
     if "TCoords" in mesh.point_data:
         mesh.point_data.active_texture_coordinates_name = "TCoords"

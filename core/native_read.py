@@ -247,7 +247,7 @@ def read_vtk_isolated(path: str | os.PathLike):
     mesh = pv.PolyData(points) if len(triangles) == 0 else pv.PolyData.from_regular_faces(
         points, triangles)  # fmt: skip
     for name, values in point_data.items():
-        if len(values) == len(points):
+        if len(values) == len(points) and len(points):
             mesh.point_data[name] = values
     return mesh
 

@@ -17,9 +17,10 @@ or ``edgedeform deform`` (sessions) in its own process. Findings:
 * crash — the worker or the CLI died by a signal;
 * hang — one input took longer than ``--timeout`` seconds.
 
-Each finding is saved as ``OUT/<kind>-<signature>.<ext>`` with the input that caused it (one
-per distinct signature). The worker writes each input to ``OUT/current.*`` before running it,
-(in /dev/shm where it can), so the parent knows which input killed it. Exit status 1 if anything was found.
+Each finding is saved as ``OUT/finding-<signature>.<ext>`` with the input that caused it (one
+per distinct signature). The worker writes each input to a scratch file (in /dev/shm where it
+can) before running it, so the parent knows which input killed it. ``OUT/summary.json`` counts
+the inputs. Exit status 1 if anything was found.
 """
 
 from __future__ import annotations

@@ -85,8 +85,9 @@ distclean: clean
 
 # Fuzz the intake and sessions (tools/fuzz.py; findings and summary.json in fuzz-out/).
 FUZZ_SECONDS ?= 600
+FUZZ_INPUTS ?= 0
 fuzz: setup
-	nice -n 19 $(BIN)/python tools/fuzz.py --seconds $(FUZZ_SECONDS) --out fuzz-out
+	nice -n 19 $(BIN)/python tools/fuzz.py --seconds $(FUZZ_SECONDS) --inputs $(FUZZ_INPUTS) --out fuzz-out
 
 # Re-extract the peer projects' test meshes from their git mirrors into ~/.cache (tests skip
 # without them).

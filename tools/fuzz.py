@@ -279,6 +279,8 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=float(os.environ.get("FUZZ_SECONDS", 60)))
     parser.add_argument("--out", type=Path, default=REPO / "fuzz-out")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--inputs", type=int, default=int(os.environ.get("FUZZ_INPUTS", 0)),
+                        help="stop after this many inputs (0: run for --seconds)")
     parser.add_argument("--timeout", type=float, default=20.0, help="seconds an input may take")
     parser.add_argument("--cli-every", type=int, default=2000, help="also run the CLI on every "
                         "N-th input (0: never)")  # fmt: skip
@@ -298,7 +300,8 @@ def main() -> int:
 
 def _campaign(args, scratch: Path) -> int:
     weights = {".vtk": args.native_weight, ".vtp": args.native_weight}
-    deadline = time.monotonic() + args.seconds
+    started = time.monotonic()
+    deadline = started + args.seconds
     total, restarts, seen, cli_runs = 0, 0, {}, 0
     seed = args.seed
     env = dict(os.environ, PYTHONPATH=str(REPO))
@@ -321,6 +324,8 @@ def _campaign(args, scratch: Path) -> int:
                 message = json.loads(line)
                 if "count" in message:
                     total += message["count"] - since_count
+                    if args.inputs and total >= args.inputs:
+                        deadline = time.monotonic()
                     since_count = message["count"]
                     last_beat = time.monotonic()
                     if args.cli_every and total // args.cli_every > cli_runs:
@@ -349,11 +354,13 @@ def _campaign(args, scratch: Path) -> int:
             kind = "hang (native)" if killed_stuck else kind
             if current is not None:
                 _save(args.out, kind, current.suffix, current.read_bytes(), seen)
+    elapsed = time.monotonic() - started
     summary = {"inputs": total, "cli_runs": cli_runs, "findings": len(seen),
-               "kinds": sorted(seen.values()), "seconds": args.seconds}  # fmt: skip
+               "kinds": sorted(seen.values()), "seconds": round(elapsed, 1),
+               "worker_restarts": restarts, "seed": args.seed}  # fmt: skip
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"fuzz: {total} mutated inputs, {cli_runs} CLI runs, {len(seen)} findings "
-          f"in {args.seconds:g} s", flush=True)
+          f"in {elapsed:.0f} s", flush=True)
     return 1 if seen else 0
 
 

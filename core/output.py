@@ -165,16 +165,29 @@ def _discard(temp: Path) -> None:
 
 @contextlib.contextmanager
 def _signals_deferred():
-    """Hold SIGINT and SIGTERM while a writer runs (in the main thread), so a signal never lands
-    inside VTK; it is delivered, and the temporary file removed, as soon as the writer returns."""
-    main = threading.current_thread() is threading.main_thread()
-    if main:
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _BLOCKED)
+    """Hold SIGINT and SIGTERM while a writer runs, so a signal never lands inside it (VTK's
+    lazy imports said "Failed to load vtkIOLegacy", or crashed); the signal takes effect —
+    KeyboardInterrupt or Terminated, and the temporary file removed — as soon as the writer
+    returns. Python runs signal handlers in the main thread only, so there it swaps them for
+    one that notes the signal (blocking the signal would not do: another thread of VTK's or
+    numba's would take it)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pending: list[int] = []
+    previous = {number: signal.signal(number, lambda n, frame: pending.append(n))
+                for number in _BLOCKED}  # fmt: skip
     try:
         yield
     finally:
-        if main:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+        if pending:
+            number, handler = pending[0], previous[pending[0]]
+            if callable(handler):
+                handler(number, None)  # default_int_handler raises KeyboardInterrupt
+            elif handler == signal.SIG_DFL:
+                raise Terminated(signal.Signals(number).name)
 
 
 class Terminated(KeyboardInterrupt):

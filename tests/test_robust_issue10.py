@@ -312,3 +312,23 @@ def test_a_signal_during_a_run_leaves_nothing(session, tmp_path, number, status)
     assert "Traceback" not in err and "Failed to load" not in err
     assert err.strip().count("\n") == 0
     assert not out.exists() and leftovers(work) == []
+
+
+def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path):
+    """SIGINT while a writer runs is held until the writer returns (it never lands inside VTK);
+    then it interrupts, the temporary file is removed and the target keeps its old content."""
+    target = tmp_path / "r.ply"
+    target.write_bytes(b"old")
+    finished = []
+
+    def writer(temp: Path) -> None:
+        os.kill(os.getpid(), signal.SIGINT)  # arrives while the writer runs
+        SPHERE.save(temp, binary=True)
+        finished.append(temp.stat().st_size)
+
+    with pytest.raises(KeyboardInterrupt), Outputs() as outputs:
+        outputs.add(target, (".ply",))
+        outputs.write(target, writer)
+        outputs.commit()
+    assert finished and finished[0] > 0  # the writer ran to its end
+    assert target.read_bytes() == b"old" and leftovers(tmp_path) == []

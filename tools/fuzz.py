@@ -15,7 +15,8 @@ or ``edgedeform deform`` (sessions) in its own process. Findings:
 * traceback — any exception other than ``EdgeDeformError`` (or a CLI exit other than 0 / 2, or
   more than one line on stderr);
 * crash — the worker or the CLI died by a signal;
-* hang — one input took longer than ``--timeout`` seconds.
+* hang — one input took more than ``--timeout`` seconds of CPU time in the worker, or the
+  worker stopped reporting for ten times that (stuck in native code).
 
 Each finding is saved as ``OUT/finding-<signature>.<ext>`` with the input that caused it (one
 per distinct signature). The worker writes each input to a scratch file (in /dev/shm where it
@@ -212,7 +213,9 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
 
     memory = 4 << 30
     resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
-    signal.signal(signal.SIGALRM, _alarm)
+    # The hang alarm counts this process's CPU time, not wall time: on a loaded machine a
+    # slow input is not a hang. (VTK/VTP reads run in a child with its own time limit.)
+    signal.signal(signal.SIGPROF, _alarm)
     rng = random.Random(seed)
     seeds = sorted(SEEDS.iterdir())
     corpus = [(p, p.read_bytes()) for p in seeds]
@@ -226,13 +229,13 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
         mutated = mutate(data, source.suffix, rng)
         current = out / f"current{source.suffix}"
         current.write_bytes(mutated)
-        signal.setitimer(signal.ITIMER_REAL, timeout)
+        signal.setitimer(signal.ITIMER_PROF, timeout)
         try:
             finding = run_one(current)
         except Hang:
             finding = "hang"
         finally:
-            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.setitimer(signal.ITIMER_PROF, 0)
         count += 1
         if finding:
             print(json.dumps({"finding": finding, "suffix": source.suffix,
@@ -292,6 +295,7 @@ def main() -> int:
     shm = Path("/dev/shm")
     scratch = Path(tempfile.mkdtemp(prefix="edgedeform-fuzz-",
                                     dir=shm if shm.is_dir() and os.access(shm, os.W_OK) else None))
+    signal.signal(signal.SIGTERM, lambda number, frame: sys.exit(143))  # clean up on SIGTERM
     try:
         return _campaign(args, scratch)
     finally:
@@ -314,35 +318,39 @@ def _campaign(args, scratch: Path) -> int:
         last_beat = time.monotonic()
         since_count = 0
         killed_stuck = False
-        buffer = b""
-        while time.monotonic() < deadline and child.poll() is None:
-            ready, _, _ = select.select([child.stdout], [], [], 0.05)
-            if ready:
-                buffer += os.read(child.stdout.fileno(), 1 << 20)
-            *lines, buffer = buffer.split(b"\n")
-            for line in lines:
-                message = json.loads(line)
-                if "count" in message:
-                    total += message["count"] - since_count
-                    if args.inputs and total >= args.inputs:
-                        deadline = time.monotonic()
-                    since_count = message["count"]
-                    last_beat = time.monotonic()
-                    if args.cli_every and total // args.cli_every > cli_runs:
-                        cli_runs += 1
-                        current = next(scratch.glob("current.*"), None)
-                        if current is not None:
-                            copy = scratch / f"cli_input{current.suffix}"
-                            copy.write_bytes(current.read_bytes())
-                            finding = _cli(copy, scratch, args.timeout * 3)
-                            if finding:
-                                _save(args.out, finding, copy.suffix, copy.read_bytes(), seen)
-                else:
-                    _save(args.out, message["finding"], message["suffix"],
-                          bytes.fromhex(message["data"]), seen)  # fmt: skip
-            if time.monotonic() - last_beat > args.timeout * 10:
-                child.kill()  # stuck past the in-process alarm: a hang in native code
-                killed_stuck = True
+        try:
+            buffer = b""
+            while time.monotonic() < deadline and child.poll() is None:
+                ready, _, _ = select.select([child.stdout], [], [], 0.05)
+                if ready:
+                    buffer += os.read(child.stdout.fileno(), 1 << 20)
+                *lines, buffer = buffer.split(b"\n")
+                for line in lines:
+                    message = json.loads(line)
+                    if "count" in message:
+                        total += message["count"] - since_count
+                        if args.inputs and total >= args.inputs:
+                            deadline = time.monotonic()
+                        since_count = message["count"]
+                        last_beat = time.monotonic()
+                        if args.cli_every and total // args.cli_every > cli_runs:
+                            cli_runs += 1
+                            current = next(scratch.glob("current.*"), None)
+                            if current is not None:
+                                copy = scratch / f"cli_input{current.suffix}"
+                                copy.write_bytes(current.read_bytes())
+                                finding = _cli(copy, scratch, args.timeout * 3)
+                                if finding:
+                                    _save(args.out, finding, copy.suffix, copy.read_bytes(), seen)
+                    else:
+                        _save(args.out, message["finding"], message["suffix"],
+                              bytes.fromhex(message["data"]), seen)  # fmt: skip
+                if time.monotonic() - last_beat > args.timeout * 10:
+                    child.kill()  # stuck past the in-process alarm: a hang in native code
+                    killed_stuck = True
+        except BaseException:
+            child.kill()
+            raise
         if child.poll() is None:
             child.kill()
             child.wait()

@@ -49,6 +49,7 @@ def main() -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     with atheris.instrument_imports():
         import fuzz  # the shared target, run_one
+
         import core.intake  # noqa: F401
         import core.session  # noqa: F401
     scratch = Path(tempfile.mkdtemp(prefix="edgedeform-atheris-", dir="/dev/shm"))

@@ -27,6 +27,7 @@ the inputs. Exit status 1 if anything was found.
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import os
@@ -151,10 +152,10 @@ def _json(data: bytes, rng: random.Random) -> bytes:
         if op == 0 and isinstance(parent, dict):
             del parent[where[-1]]
         elif op == 1 and isinstance(parent, dict):
-            parent[rng.choice(["fixd", "solver", "graph", "moved", "extra"])] = rng.choice(
-                JSON_VALUES)
+            parent[rng.choice(["fixd", "solver", "graph", "moved", "extra"])] = copy.deepcopy(
+                rng.choice(JSON_VALUES))
         else:
-            parent[where[-1]] = rng.choice(JSON_VALUES)
+            parent[where[-1]] = copy.deepcopy(rng.choice(JSON_VALUES))  # no shared (cyclic) parts
     text = json.dumps(document)
     return text.encode() if rng.random() < 0.9 else b"\xef\xbb\xbf" + text.encode()
 

@@ -47,7 +47,12 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     args, rest = parser.parse_known_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    with atheris.instrument_imports():
+    import numpy  # noqa: F401  (imported first: only edgedeform's modules are instrumented;
+    import pyvista  # noqa: F401  instrumenting numpy and pyvista takes minutes)
+
+    import core.errors  # noqa: F401
+
+    with atheris.instrument_imports(include=["core", "fuzz"]):
         import fuzz  # the shared target, run_one
 
         import core.intake  # noqa: F401

@@ -186,15 +186,13 @@ def check_header_counts(path: Path, data: bytes) -> None:
             raise _fail(path, "claims more cells than the file holds (a corrupt VTK file).")
 
 
-def _limits(size: int):
-    def apply() -> None:  # runs in the child before exec
-        import resource
+def _apply_limits(memory: int) -> None:
+    """In the child, before VTK is imported: cap its address space, no core dumps. (Set here,
+    not with ``preexec_fn``, which may deadlock when the parent has threads, as the GUI has.)"""
+    import resource
 
-        memory = BASE_MEMORY + MEMORY_PER_BYTE * size
-        resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
-        resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-
-    return apply
+    resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
 
 
 def read_vtk_isolated(path: str | os.PathLike):
@@ -213,8 +211,9 @@ def read_vtk_isolated(path: str | os.PathLike):
         out = Path(scratch) / "mesh.npz"
         try:
             done = subprocess.run(
-                [sys.executable, "-P", __file__, os.fspath(path), os.fspath(out)],
-                capture_output=True, timeout=timeout, preexec_fn=_limits(len(data)),
+                [sys.executable, "-P", __file__, os.fspath(path), os.fspath(out),
+                 str(BASE_MEMORY + MEMORY_PER_BYTE * len(data))],
+                capture_output=True, timeout=timeout,
                 env=dict(os.environ, PYTHONWARNINGS="ignore"), stdin=subprocess.DEVNULL,
             )  # fmt: skip
         except subprocess.TimeoutExpired:
@@ -327,4 +326,6 @@ def _child(path: str, out: str) -> int:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) > 3:
+        _apply_limits(int(sys.argv[3]))
     sys.exit(_child(sys.argv[1], sys.argv[2]))

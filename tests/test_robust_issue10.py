@@ -332,3 +332,18 @@ def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path):
         outputs.commit()
     assert finished and finished[0] > 0  # the writer ran to its end
     assert target.read_bytes() == b"old" and leftovers(tmp_path) == []
+
+
+def test_a_vtk_reader_that_dies_is_one_sentence(tmp_path, monkeypatch):
+    """VTK's readers run in a child process: one that runs out of memory (here: an address
+    space too small to load VTK at all) is a MeshReadError, and this process lives on."""
+    from core import native_read
+
+    path = write_mesh(SPHERE, tmp_path / "m.vtp")
+    monkeypatch.setattr(native_read, "BASE_MEMORY", 64 << 20)
+    monkeypatch.setattr(native_read, "MEMORY_PER_BYTE", 0)
+    with pytest.raises(MeshReadError, match="VTK's reader|memory") as error:
+        read_mesh(path)
+    assert "\n" not in str(error.value)
+    monkeypatch.undo()
+    assert read_mesh(path).n_points == SPHERE.n_points

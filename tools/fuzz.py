@@ -222,6 +222,7 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
     corpus = [(p, p.read_bytes()) for p in seeds]
     choices = [weights.get(p.suffix, 1.0) for p, _ in corpus]
     count = 0
+    per_format: dict[str, int] = {}
     for path, _ in corpus:  # the mesh the sessions name
         if path.suffix != ".json":
             (out / path.name).write_bytes(path.read_bytes())
@@ -238,11 +239,12 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
         finally:
             signal.setitimer(signal.ITIMER_PROF, 0)
         count += 1
+        per_format[source.suffix] = per_format.get(source.suffix, 0) + 1
         if finding:
             print(json.dumps({"finding": finding, "suffix": source.suffix,
                               "data": mutated.hex()}), flush=True)  # fmt: skip
         if count % 200 == 0:
-            print(json.dumps({"count": count}), flush=True)
+            print(json.dumps({"count": count, "formats": per_format}), flush=True)
 
 
 # -- the parent: restarts the worker, keeps findings, runs the CLI now and then ---------------
@@ -288,7 +290,7 @@ def main() -> int:
     parser.add_argument("--timeout", type=float, default=20.0, help="seconds an input may take")
     parser.add_argument("--cli-every", type=int, default=2000, help="also run the CLI on every "
                         "N-th input (0: never)")  # fmt: skip
-    parser.add_argument("--native-weight", type=float, default=0.03,
+    parser.add_argument("--native-weight", type=float, default=0.005,
                         help="relative weight of the .vtk/.vtp seeds (each read is a process)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -303,11 +305,24 @@ def main() -> int:
         shutil.rmtree(scratch, ignore_errors=True)
 
 
+def _summary(args, total, cli_runs, seen, started, restarts, formats, final=False) -> float:
+    """Write OUT/summary.json (every 30 s while running, and at the end); the elapsed time."""
+    elapsed = time.monotonic() - started
+    summary = {"inputs": total, "per_format": dict(sorted(formats.items())),
+               "cli_runs": cli_runs, "findings": len(seen), "kinds": sorted(seen.values()),
+               "seconds": round(elapsed, 1), "worker_restarts": restarts, "seed": args.seed,
+               "finished": final}  # fmt: skip
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return elapsed
+
+
 def _campaign(args, scratch: Path) -> int:
     weights = {".vtk": args.native_weight, ".vtp": args.native_weight}
     started = time.monotonic()
     deadline = started + args.seconds
     total, restarts, seen, cli_runs = 0, 0, {}, 0
+    formats: dict[str, int] = {}
+    last_summary = time.monotonic()
     seed = args.seed
     env = dict(os.environ, PYTHONPATH=str(REPO))
     while time.monotonic() < deadline:
@@ -316,6 +331,7 @@ def _campaign(args, scratch: Path) -> int:
              json.dumps(weights)], stdout=subprocess.PIPE, env=env,
         )  # fmt: skip
         seed += 1
+        done_formats = dict(formats)
         last_beat = time.monotonic()
         since_count = 0
         killed_stuck = False
@@ -333,7 +349,12 @@ def _campaign(args, scratch: Path) -> int:
                         if args.inputs and total >= args.inputs:
                             deadline = time.monotonic()
                         since_count = message["count"]
+                        for suffix, n in message["formats"].items():
+                            formats[suffix] = done_formats.get(suffix, 0) + n
                         last_beat = time.monotonic()
+                        if time.monotonic() - last_summary > 30:
+                            last_summary = time.monotonic()
+                            _summary(args, total, cli_runs, seen, started, restarts, formats)
                         if args.cli_every and total // args.cli_every > cli_runs:
                             cli_runs += 1
                             current = next(scratch.glob("current.*"), None)
@@ -363,11 +384,7 @@ def _campaign(args, scratch: Path) -> int:
             kind = "hang (native)" if killed_stuck else kind
             if current is not None:
                 _save(args.out, kind, current.suffix, current.read_bytes(), seen)
-    elapsed = time.monotonic() - started
-    summary = {"inputs": total, "cli_runs": cli_runs, "findings": len(seen),
-               "kinds": sorted(seen.values()), "seconds": round(elapsed, 1),
-               "worker_restarts": restarts, "seed": args.seed}  # fmt: skip
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    elapsed = _summary(args, total, cli_runs, seen, started, restarts, formats, final=True)
     print(f"fuzz: {total} mutated inputs, {cli_runs} CLI runs, {len(seen)} findings "
           f"in {elapsed:.0f} s", flush=True)
     return 1 if seen else 0

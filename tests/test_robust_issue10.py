@@ -347,3 +347,15 @@ def test_a_vtk_reader_that_dies_is_one_sentence(tmp_path, monkeypatch):
     assert "\n" not in str(error.value)
     monkeypatch.undo()
     assert read_mesh(path).n_points == SPHERE.n_points
+
+
+def test_a_session_path_loop_or_a_nul_mesh_is_one_line(tmp_path, capfd):
+    loop = tmp_path / "loop.json"
+    loop.symlink_to(loop)
+    out = tmp_path / "o.ply"
+    one_line(main(["deform", str(loop), "-o", str(out)]), capfd, "cannot read the session")
+    loop.unlink()
+    session = tmp_path / "s.json"
+    session.write_text(json.dumps({"edgedeform_session": 1, "mesh": "m\u0000.ply", "nodes": 4}))
+    one_line(main(["deform", str(session), "-o", str(out)]), capfd, "does not exist|NUL")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"]

@@ -67,15 +67,6 @@ def build_parser(modules: Sequence[ModuleType] | None = None) -> argparse.Argume
     return parser
 
 
-def _project_error_types() -> tuple[type[BaseException], ...]:
-    """``(core.errors.EdgeDeformError,)`` once core exists, else ``()``."""
-    try:
-        from core.errors import EdgeDeformError
-    except ImportError:
-        return ()
-    return (EdgeDeformError,)
-
-
 MAX_ERROR_LINE = 400  # characters; a longer message (a path or file content quoted) is cut
 
 
@@ -93,17 +84,18 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Exit status: what the command returns (0 on success); 2 for a bad command line or a
     ``core.errors.EdgeDeformError`` / ``OSError`` (printed as ``edgedeform: error: <message>`` on
-    one line, no traceback); 130 on Ctrl-C. Other exceptions are bugs and keep their traceback.
+    one line, no traceback); 130 on Ctrl-C, 143 on SIGTERM or SIGHUP (temporary files removed).
+    Other exceptions are bugs and keep their traceback.
     """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a usage error already printed
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
-    try:
-        from core.output import Terminated, install_signal_handlers
-    except ImportError:  # pragma: no cover (core is part of the package)
-        Terminated, install_signal_handlers = KeyboardInterrupt, lambda: {}
+    # Imported here: ``core`` loads numba and VTK, which ``--help`` does not need.
+    from core.errors import EdgeDeformError
+    from core.output import Terminated, install_signal_handlers
+
     previous = install_signal_handlers()  # SIGTERM unwinds like Ctrl-C: temporaries removed
     try:
         status = args._run(args)
@@ -113,18 +105,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         _error("interrupted")
         return EXIT_INTERRUPTED
-
     except OSError as exc:
         if exc.filename is not None and exc.strerror:
             _error(f"{exc.strerror}: {exc.filename}")
         else:
             _error(exc)
         return EXIT_USAGE
-    except Exception as exc:
-        if isinstance(exc, _project_error_types()):
-            _error(exc)
-            return EXIT_USAGE
-        raise
+    except EdgeDeformError as exc:
+        _error(exc)
+        return EXIT_USAGE
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)

@@ -44,7 +44,7 @@ def test_seeds_are_valid_files():
     seeds = REPO / "tests" / "fuzz_seeds"
     for path in sorted(seeds.iterdir()):
         if path.suffix == ".json":
-            assert load_session(path).nodes == 6
+            assert load_session(path).graph.nodes == 6
         else:
             assert len(prepare_mesh(read_mesh(path)).faces) == 20, path.name
 

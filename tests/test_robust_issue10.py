@@ -357,5 +357,6 @@ def test_a_session_path_loop_or_a_nul_mesh_is_one_line(tmp_path, capfd):
     loop.unlink()
     session = tmp_path / "s.json"
     session.write_text(json.dumps({"edgedeform_session": 1, "mesh": "m\u0000.ply", "nodes": 4}))
-    one_line(main(["deform", str(session), "-o", str(out)]), capfd, "does not exist|NUL|must be a path")
+    one_line(main(["deform", str(session), "-o", str(out)]), capfd,
+             "does not exist|NUL|must be a path")  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"]

@@ -265,11 +265,19 @@ def _cli(path: Path, scratch: Path, timeout: float) -> str | None:
         args = ["deform", str(path), "-o", str(scratch / "cli_out.ply")]
     else:
         args = ["graph", str(path), "--nodes", "4", "-o", str(scratch / "cli_out.vtp")]
+    def cpu_limit() -> None:  # a hang is CPU time spent, not wall time on a loaded machine
+        import resource
+
+        resource.setrlimit(resource.RLIMIT_CPU, (int(timeout), int(timeout) + 5))
+
     try:
         done = subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True,
-                              text=True, timeout=timeout, env=env, cwd=scratch)  # fmt: skip
+                              text=True, timeout=timeout * 20, env=env, cwd=scratch,
+                              preexec_fn=cpu_limit)  # fmt: skip
     except subprocess.TimeoutExpired:
-        return "cli hang"
+        return "cli hang (wall clock)"
+    if done.returncode == -signal.SIGXCPU:
+        return "cli hang (CPU time)"
     if done.returncode < 0:
         return f"cli crash {signal.Signals(-done.returncode).name}"
     if done.returncode not in (0, 2) or "Traceback" in done.stderr:
@@ -355,7 +363,8 @@ def _campaign(args, scratch: Path) -> int:
                         if time.monotonic() - last_summary > 30:
                             last_summary = time.monotonic()
                             _summary(args, total, cli_runs, seen, started, restarts, formats)
-                        if args.cli_every and total // args.cli_every > cli_runs:
+                        if (args.cli_every and total // args.cli_every > cli_runs
+                                and time.monotonic() < deadline):  # fmt: skip
                             cli_runs += 1
                             current = next(scratch.glob("current.*"), None)
                             if current is not None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import signal
 import sys
 from collections.abc import Sequence
 from types import ModuleType
@@ -18,6 +19,7 @@ from app.commands import COMMAND_MODULES
 PROG = "edgedeform"
 EXIT_USAGE = 2  # argparse's status for a bad command line; also used for EdgeDeformError
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM, as a shell reports a process that SIGTERM ended
 
 
 def _version() -> str:
@@ -65,8 +67,12 @@ def build_parser(modules: Sequence[ModuleType] | None = None) -> argparse.Argume
     return parser
 
 
+MAX_ERROR_LINE = 400  # characters; a longer message (a path or file content quoted) is cut
+
+
 def _one_line(message: object) -> str:
-    return " ".join(str(message).split())
+    text = " ".join(str(message).split())
+    return text if len(text) <= MAX_ERROR_LINE else text[: MAX_ERROR_LINE - 1] + "…"
 
 
 def _error(message: str) -> None:
@@ -78,7 +84,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Exit status: what the command returns (0 on success); 2 for a bad command line or a
     ``core.errors.EdgeDeformError`` / ``OSError`` (printed as ``edgedeform: error: <message>`` on
-    one line, no traceback); 130 on Ctrl-C. Other exceptions are bugs and keep their traceback.
+    one line, no traceback); 130 on Ctrl-C, 143 on SIGTERM or SIGHUP (temporary files removed).
+    Other exceptions are bugs and keep their traceback.
     """
     parser = build_parser()
     try:
@@ -87,9 +94,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     # Imported here: ``core`` loads numba and VTK, which ``--help`` does not need.
     from core.errors import EdgeDeformError
+    from core.output import Terminated, install_signal_handlers
 
+    previous = install_signal_handlers()  # SIGTERM unwinds like Ctrl-C: temporaries removed
     try:
         status = args._run(args)
+    except Terminated as exc:
+        _error(f"terminated ({exc})")
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         _error("interrupted")
         return EXIT_INTERRUPTED
@@ -102,6 +114,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except EdgeDeformError as exc:
         _error(exc)
         return EXIT_USAGE
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
     return 0 if status is None else int(status)
 
 

@@ -33,3 +33,16 @@ class OutputError(EdgeDeformError):
 
 class SettingError(EdgeDeformError):
     """A setting (``core.options``) has a wrong type or a value outside its range."""
+
+
+def quoted(value: object, limit: int = 60) -> str:
+    """``value`` as it may appear in a one-sentence message: JSON-quoted (so a newline or a
+    control character shows as an escape, never breaks the line) and cut to ``limit`` characters."""
+    import json
+
+    try:
+        text = json.dumps(value, ensure_ascii=False, allow_nan=True)
+    except (TypeError, ValueError):
+        text = repr(value)
+    text = text.encode("unicode_escape").decode("ascii") if not text.isprintable() else text
+    return text if len(text) <= limit else text[: limit - 1] + "…"

@@ -17,7 +17,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
-from core.errors import SettingError
+from core.errors import SettingError, quoted
 
 
 @dataclass(frozen=True)
@@ -52,7 +52,7 @@ class Setting:
         """The value as this setting's type, or SettingError naming the setting."""
         where = f"{source}: " if source else ""
         bad = SettingError(
-            f'{where}"{self.name}" must be {self.describe_range()}, not {value!r}.'
+            f'{where}"{self.name}" must be {self.describe_range()}, not {quoted(value)}.'
         )
         if self.kind is str:
             if not isinstance(value, str) or value not in self.choices:
@@ -143,7 +143,8 @@ def _from_mapping(cls: type, raw: Any, source: str, what: str):
     if unknown:
         where = f"{source}: " if source else ""
         raise SettingError(
-            f'{where}unknown {what} setting "{unknown[0]}" (known: {", ".join(sorted(names))}).'
+            f"{where}unknown {what} setting {quoted(unknown[0])} "
+            f'(known: {", ".join(sorted(names))}).'
         )
     values = {f.name: SETTINGS[f.name].check(raw[f.name], source) for f in fields(cls)
               if f.name in raw}  # fmt: skip
@@ -236,7 +237,9 @@ def resolve_options(
     solver = SolverOptions() if solver is None else solver
     unknown = sorted(set(settings) - set(SETTINGS))
     if unknown:
-        raise SettingError(f'unknown setting "{unknown[0]}" (known: {", ".join(SETTINGS)}).')
+        raise SettingError(
+            f'unknown setting {quoted(unknown[0])} (known: {", ".join(SETTINGS)}).'
+        )
     by_group = {"graph": {}, "solver": {}}
     for name, value in settings.items():
         by_group[SETTINGS[name].group][name] = value

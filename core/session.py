@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.errors import EdgeDeformError, SessionError
+from core.errors import EdgeDeformError, SessionError, quoted
 from core.intake import file_sha256, read_mesh
 from core.options import GraphOptions, SolverOptions
 from core.output import write_text
@@ -104,13 +104,13 @@ def _fail(source: str, message: str) -> SessionError:
 def _vertex_id(value: Any, what: str, source: str) -> int:
     # JSON booleans are Python ints, and 3.7 must not become vertex 3.
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise _fail(source, f"{what} must be a non-negative integer, not {value!r}.")
+        raise _fail(source, f"{what} must be a non-negative integer, not {quoted(value)}.")
     return value
 
 
 def _finite(value: Any, what: str, source: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(source, f"{what} must be a finite number, not {value!r}.")
+        raise _fail(source, f"{what} must be a finite number, not {quoted(value)}.")
     return float(value)
 
 
@@ -143,7 +143,9 @@ def session_from_json(document: Any, base: Path, source: str = "session") -> Ses
         )
     unknown = sorted(set(document) - set(SESSION_KEYS))
     if unknown:
-        raise _fail(source, f'unknown key "{unknown[0]}" (known: {", ".join(SESSION_KEYS)}).')
+        raise _fail(
+            source, f'unknown key {quoted(unknown[0])} (known: {", ".join(SESSION_KEYS)}).'
+        )
     mesh = document.get("mesh")
     if not isinstance(mesh, str) or not mesh or "\0" in mesh:
         raise _fail(source, '"mesh" must be a path to the mesh file.')

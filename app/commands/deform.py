@@ -93,10 +93,9 @@ def run(args: argparse.Namespace) -> int:
     from core.graph import graph_polydata
     from core.output import (
         MESH_OUTPUT_EXTENSIONS,
-        check_output_path,
+        Outputs,
         check_point_data_output,
         with_displacement,
-        write_mesh,
     )
     from core.session import build_deformer, load_session
 
@@ -113,31 +112,28 @@ def run(args: argparse.Namespace) -> int:
     if args.screenshot is True:
         raise SessionError("--screenshot needs a PNG path for a single SESSION.")
     session = load_session(args.session)
-    protected = [session.mesh, args.session]
-    # Every output path is checked before any work, so a bad one leaves nothing behind.
-    check_output_path(args.output, protected, MESH_OUTPUT_EXTENSIONS)
+    # Every output path is checked (and its temporary file made) before any work; the files are
+    # renamed into place only when all of them were written, so a failure leaves none.
     if args.displacement:
         check_point_data_output(args.output)
-    if args.screenshot:
-        check_output_path(args.screenshot, protected, (".png",))
-    if args.graph_out:
-        check_output_path(args.graph_out, protected, (".vtp", ".vtk"))
-    deformer = build_deformer(session, terminal_progress("simplifying"))
-    result = deformer.deform()
-    saved = with_displacement(result, deformer.mesh.points) if args.displacement else result
-    written = [write_mesh(saved, args.output, protected)]
-    if args.graph_out:
-        graph = graph_polydata(deformer.node_positions(), deformer.graph_edges,
-                               deformer.node_vertex_ids)  # fmt: skip
-        written.append(write_mesh(graph, args.graph_out, protected))
-    if args.screenshot:
-        from app.render import render_mesh
+    with Outputs(protected=[session.mesh, args.session]) as outputs:
+        mesh_out = outputs.add(args.output, MESH_OUTPUT_EXTENSIONS)
+        graph_out = outputs.add(args.graph_out, (".vtp", ".vtk")) if args.graph_out else None
+        shot = outputs.add(args.screenshot, (".png",)) if args.screenshot else None
+        deformer = build_deformer(session, terminal_progress("simplifying"))
+        result = deformer.deform()
+        saved = with_displacement(result, deformer.mesh.points) if args.displacement else result
+        outputs.write_mesh(mesh_out, saved)
+        if graph_out:
+            graph = graph_polydata(deformer.node_positions(), deformer.graph_edges,
+                                   deformer.node_vertex_ids)  # fmt: skip
+            outputs.write_mesh(graph_out, graph)
+        if shot:
+            from app.render import render_mesh
 
-        written.append(
-            render_mesh(
-                result, args.screenshot, camera=args.camera, reference_bounds=deformer.mesh.bounds
-            )  # fmt: skip
-        )
+            outputs.write(shot, lambda temp: render_mesh(
+                result, temp, camera=args.camera, reference_bounds=deformer.mesh.bounds))
+        written = outputs.commit()
     stats = deformer.stats
     print(
         f"deformed {session.mesh.name}: {deformer.n_nodes} nodes, {stats.iterations} iterations "

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 from app.commands.options import add_option_arguments, options_from_args
 from app.paths import SAMPLES
@@ -50,27 +52,52 @@ def bend_session(mesh_path, angle_deg: float, graph=None, solver=None):
     return deformer, session_from_deformer(deformer, mesh_path)
 
 
+def _make_folder(folder: Path) -> list[Path]:
+    """Create ``folder`` and missing parents; returns the folders created, deepest first."""
+    created = []
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        created.append(probe)
+        probe = probe.parent
+    folder.mkdir(parents=True, exist_ok=True)
+    return created
+
+
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    import contextlib
 
     from app.annotate import annotate_deformer
     from app.commands.options import check_number
-    from core.output import write_mesh
-    from core.session import save_session
+    from core.output import MESH_OUTPUT_EXTENSIONS, Outputs
 
     graph, solver = options_from_args(args)  # checked before any work
     check_number(args.angle, "--angle", low=-360.0, high=360.0)
     mesh_path = Path(args.mesh)
     out = Path(args.output_dir)
-    deformer, session = bend_session(mesh_path, args.angle, graph, solver)
-    out.mkdir(parents=True, exist_ok=True)
     stem = mesh_path.stem
-    session_path = save_session(session, out / f"{stem}_session.json")
-    result = deformer.deform()
-    mesh_out = write_mesh(result, out / f"{stem}_deformed.ply", protected=[mesh_path])
-    title = (f"{mesh_path.name} bent by {args.angle:g} degrees: one end fixed, the other "
-             "moved")  # fmt: skip
-    png = annotate_deformer(deformer, result, out / f"{stem}_deformed.png", title=title)
+    created = _make_folder(out)
+    try:
+        with Outputs(protected=[mesh_path]) as outputs:
+            session_path = outputs.add(out / f"{stem}_session.json", (".json",))
+            mesh_out = outputs.add(out / f"{stem}_deformed.ply", MESH_OUTPUT_EXTENSIONS)
+            png = outputs.add(out / f"{stem}_deformed.png", (".png",))
+            deformer, session = bend_session(mesh_path, args.angle, graph, solver)
+            result = deformer.deform()
+            # The session names its mesh relative to its own folder (as save_session does).
+            document = session.to_json(base=session_path.parent)
+            outputs.write(session_path, lambda temp: temp.write_text(
+                json.dumps(document, indent=2) + "\n", encoding="utf-8"))
+            outputs.write_mesh(mesh_out, result)
+            title = (f"{mesh_path.name} bent by {args.angle:g} degrees: one end fixed, the "
+                     "other moved")  # fmt: skip
+            outputs.write(png, lambda temp: annotate_deformer(deformer, result, temp,
+                                                              title=title))  # fmt: skip
+            outputs.commit()
+    except BaseException:
+        for folder in created:  # leave no empty folders behind
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
     stats = deformer.stats
     print(
         f"bent {mesh_path.name} by {args.angle:g} degrees: {deformer.n_nodes} key points, "

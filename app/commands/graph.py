@@ -24,15 +24,17 @@ def run(args: argparse.Namespace) -> int:
     from app.progress import terminal_progress
     from core.graph import build_graph, graph_polydata
     from core.intake import prepare_mesh, read_mesh
-    from core.output import check_output_path, write_mesh
+    from core.output import Outputs
 
     options, _ = options_from_args(args)  # checked before any work
-    check_output_path(args.output, [args.mesh], (".vtp", ".vtk"))
-    tri = prepare_mesh(read_mesh(args.mesh), source=args.mesh)
-    # The same pipeline as Deformer: these are exactly the key points a session may name.
-    graph = build_graph(tri, options, terminal_progress("building the graph"))
-    polydata = graph_polydata(graph.rest_positions, graph.edges, graph.node_vertex_ids)
-    write_mesh(polydata, args.output, protected=[args.mesh])
+    with Outputs(protected=[args.mesh]) as outputs:  # so is the output path
+        out = outputs.add(args.output, (".vtp", ".vtk"))
+        tri = prepare_mesh(read_mesh(args.mesh), source=args.mesh)
+        # The same pipeline as Deformer: these are exactly the key points a session may name.
+        graph = build_graph(tri, options, terminal_progress("building the graph"))
+        polydata = graph_polydata(graph.rest_positions, graph.edges, graph.node_vertex_ids)
+        outputs.write_mesh(out, polydata)
+        outputs.commit()
     note = " (no valid collapse left)" if graph.stopped_early else ""
     print(
         f"wrote {args.output}: {graph.n_nodes} key points{note}, {len(graph.edges)} graph edges"

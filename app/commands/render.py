@@ -42,42 +42,46 @@ def run(args: argparse.Namespace) -> int:
 
     from app.checks.regression import render_result
     from app.commands.options import check_number
-    from core.output import check_output_path
+    from core.errors import SessionError
+    from core.output import Outputs
 
     width, height = args.size
     for side in args.size:
         check_number(side, "--size", low=1, high=10_000, integer=True)
     source = Path(args.input)
-    if args.annotate and source.suffix.lower() != ".json":
-        from core.errors import SessionError
-
+    is_session = source.suffix.lower() == ".json"
+    if args.annotate and not is_session:
         raise SessionError("--annotate needs a SESSION (it shows the handles and the rest shape).")
-    if source.suffix.lower() == ".json":
+    if is_session:
         from core.session import build_deformer, load_session
 
         session = load_session(source)
-        check_output_path(args.output, [session.mesh, source], (".png",))
-        deformer = build_deformer(session)
-        result = deformer.deform()
-        bounds = deformer.mesh.bounds
-        what = f"{source.name} ({deformer.n_nodes} nodes, {deformer.stats.stop_reason})"
+        protected = [session.mesh, source]
     else:
         from core.intake import prepare_mesh, read_mesh
 
-        check_output_path(args.output, [source], (".png",))
-        result = read_mesh(source)
-        prepare_mesh(result, source=str(source))  # the same checks as for deforming it
-        bounds = result.bounds
-        what = source.name
+        protected = [source]
+    with Outputs(protected) as outputs:  # the PNG's path is checked before any work
+        png = outputs.add(args.output, (".png",))
+        if is_session:
+            deformer = build_deformer(session)
+            result = deformer.deform()
+            bounds = deformer.mesh.bounds
+            what = f"{source.name} ({deformer.n_nodes} nodes, {deformer.stats.stop_reason})"
+        else:
+            result = read_mesh(source)
+            prepare_mesh(result, source=str(source))  # the same checks as for deforming it
+            bounds = result.bounds
+            what = source.name
+        if args.annotate:
+            from app.annotate import annotate_deformer
 
-    if args.annotate:
-        from app.annotate import annotate_deformer
-
-        written = annotate_deformer(deformer, result, args.output, size=(width, height),
-                                    title=source.name)  # fmt: skip
-        print(f"rendered {what}: wrote {written}")
-        return 0
-    written = render_result(result, args.output, reference_bounds=bounds, camera=args.camera,
-                            size=(width, height))  # fmt: skip
+            outputs.write(png, lambda temp: annotate_deformer(
+                deformer, result, temp, size=(width, height), title=source.name))  # fmt: skip
+        else:
+            outputs.write(png, lambda temp: render_result(
+                result, temp, reference_bounds=bounds, camera=args.camera, size=(width, height)
+            ))  # fmt: skip
+        written = outputs.commit()[0]
     print(f"rendered {what}: wrote {written}")
     return 0

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
-from conftest import bumpy_sphere
+from conftest import bumpy_sphere, edgedeform, sphere_session
 
 from core import Deformer, SessionError
 from core.intake import file_sha256, read_mesh
@@ -88,3 +89,50 @@ def test_soft_handles_round_trip(tmp_path):
     path.write_text(json.dumps(document))
     with pytest.raises(SessionError, match="not a key point"):
         build_deformer(load_session(path))
+
+
+# -- issue 10's strict sessions, through the real CLI: one line, exit 2, nothing written ----------
+
+STRICT_CASES = [
+    ("misspelt_key", lambda d: {**{k: v for k, v in d.items() if k != "fixed"},
+                                "fixd": d["fixed"]}, '"fixd"'),
+    ("version_true", lambda d: {**d, "edgedeform_session": True}, "not an edgedeform session"),
+    ("negative_w_rot", lambda d: {**d, "solver": {"w_rot": -1}}, '"w_rot"'),
+    ("nan_w_reg", lambda d: {**d, "solver": {"w_reg": float("nan")}}, '"w_reg"'),
+    ("nan_w_con", lambda d: {**d, "solver": {"w_con": float("nan")}}, '"w_con"'),
+    ("negative_iterations", lambda d: {**d, "solver": {"max_iterations": -5}}, '"max_iterations"'),
+    ("endless_solve", lambda d: {**d, "solver": {"max_iterations": 1e9, "epsilon": 1e-300}},
+     '"epsilon"|"max_iterations"'),
+    ("float_vertex", lambda d: {**d, "fixed": [3.7]}, 'vertex id in "fixed"'),
+    ("bool_vertex", lambda d: {**d, "fixed": [True]}, 'vertex id in "fixed"'),
+    ("bool_nodes", lambda d: {**d, "graph": {**d["graph"], "nodes": True}}, '"nodes"'),
+    ("unknown_graph_key", lambda d: {**d, "graph": {**d["graph"], "speed": 2}}, '"speed"'),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("name, edit, pattern", STRICT_CASES, ids=[c[0] for c in STRICT_CASES])
+def test_strict_session_is_refused_by_the_cli(tmp_path, name, edit, pattern):
+
+    _, session_path, _ = sphere_session(tmp_path, 2, 20, 3, 8, 1.2)
+    bad = tmp_path / f"{name}.json"
+    bad.write_text(json.dumps(edit(json.loads(session_path.read_text()))))
+    out = tmp_path / "out.ply"
+    result = edgedeform("deform", bad, "-o", out)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("edgedeform: error:"), lines
+    assert re.search(pattern, lines[0]), lines[0]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["sphere.ply", "session.json", bad.name]
+    )
+
+
+def test_a_byte_order_mark_is_accepted(tmp_path):
+
+    _, session_path, _ = sphere_session(tmp_path, 2, 20, 3, 8, 1.2)
+    with_bom = tmp_path / "bom.json"
+    with_bom.write_bytes(b"\xef\xbb\xbf" + session_path.read_bytes())
+    plain = edgedeform("deform", session_path, "-o", tmp_path / "plain.ply")
+    bom = edgedeform("deform", with_bom, "-o", tmp_path / "bom.ply")
+    assert plain.returncode == bom.returncode == 0, bom.stderr
+    assert (tmp_path / "plain.ply").read_bytes() == (tmp_path / "bom.ply").read_bytes()

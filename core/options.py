@@ -86,7 +86,7 @@ SETTINGS: dict[str, Setting] = {
     s.name: s
     for s in (
         Setting("nodes", "graph", int, 200, "number of key points (graph nodes)", 4, 100_000),
-        Setting("k", "graph", int, 4, "nearest nodes blended per vertex (Eq. 3)", 1, 32),
+        Setting("k", "graph", int, 6, "nearest nodes blended per vertex (Eq. 3)", 1, 32),
         Setting(
             "weights", "graph", str, "sumner",
             "blend weights: Sumner's (1 − d/d_max)² or the paper's equal 1/K",
@@ -107,13 +107,15 @@ SETTINGS: dict[str, Setting] = {
             "α in the collapse cost ‖v − u‖ (λ_u + α); 0 is the paper's Eq. 2 exactly",
             0.0, 1e6,
         ),
-        Setting("w_reg", "solver", float, 10.0, "weight of E_reg (smoothness)", 0.0, 1e12,
+        Setting("w_reg", "solver", float, 10.0, "weight of E_reg (smoothness, mean relative strain)",
+                0.0, 1e12,
                 low_open=True),
-        Setting("w_rot", "solver", float, 1.0, "weight of E_rot (rigidity)", 0.0, 1e12,
+        Setting("w_rot", "solver", float, 5.0, "weight of E_rot (rigidity, mean over nodes)", 0.0,
+                1e12,
                 low_open=True),
         Setting(
-            "w_con", "solver", float, 1000.0,
-            "weight of the soft handles' E_con (vertices that are not key points)",
+            "w_con", "solver", float, 30000.0,
+            "weight of the soft handles' E_con (mean over handles; vertices not key points)",
             0.0, 1e12, low_open=True,
         ),
         Setting(
@@ -197,9 +199,10 @@ class SolverOptions:
     """The energy and the Gauss–Newton loop (``core.solver``).
 
     w_reg, w_rot : float
-        Weights of E_reg and E_rot (Sumner's 10 and 1), in units of the bounding-box diagonal.
+        Weights of E_reg (mean relative strain over the edges) and E_rot (mean over the nodes),
+        ``core.solver.energy``: scale-free, so they mean the same at any node count and size.
     w_con : float
-        Weight of E_con, the soft handles on vertices that are not key points.
+        Weight of E_con (mean over the soft handles, in units of the bounding-box diagonal).
     epsilon : float
         The paper's ε of the three stopping tests.
     max_iterations : int

@@ -41,23 +41,26 @@ def _tiny_problem(scale=3.0):
 
 def _reference_residuals(x, positions, edges, points, nodes, weights, targets, options):
     """f(x) straight from the paper's sums (section 3) and Sumner's E_con, written out term by
-    term with the weights as square roots, so that F = f·f."""
+    term with the weights as square roots, so that F = f·f; each term a mean (E_reg's edges
+    relative to their rest length: ``core.solver.energy``'s scale-free form)."""
     blocks = x.reshape(-1, 12)
     out = []
-    for i, j in np.concatenate([edges, edges[:, ::-1]]):
+    directed = np.concatenate([edges, edges[:, ::-1]])
+    for i, j in directed:
         r_i, t_i, t_j = blocks[i, :9].reshape(3, 3), blocks[i, 9:], blocks[j, 9:]
         residual = r_i @ (positions[j] - positions[i]) + positions[i] + t_i - (positions[j] + t_j)
-        out.extend(np.sqrt(options.w_reg) * residual)
+        length = np.linalg.norm(positions[j] - positions[i])
+        out.extend(np.sqrt(options.w_reg / len(directed)) * residual / length)
     for b in blocks:
         c1, c2, c3 = b[:9].reshape(3, 3).T
         rot = [c1 @ c2, c1 @ c3, c2 @ c3, c1 @ c1 - 1, c2 @ c2 - 1, c3 @ c3 - 1]
-        out.extend(np.sqrt(options.w_rot) * np.array(rot))
+        out.extend(np.sqrt(options.w_rot / len(blocks)) * np.array(rot))
     for v, ks, ws, q in zip(points, nodes, weights, targets, strict=True):
         blended = sum(
             w * (blocks[k, :9].reshape(3, 3) @ (v - positions[k]) + positions[k] + blocks[k, 9:])
             for k, w in zip(ks, ws, strict=True)
         )
-        out.extend(np.sqrt(options.w_con) * (blended - q))
+        out.extend(np.sqrt(options.w_con / len(points)) * (blended - q))
     return np.array(out)
 
 

@@ -1,11 +1,19 @@
 """The energy F = w_reg E_reg + w_rot E_rot (+ w_con E_con) and its Gauss–Newton terms (paper §3).
 
 Unknowns: the 12 numbers of every node, x[12i : 12i + 9] = R_i row by row, x[12i + 9 : 12i + 12]
-= T_i. Over directed graph edges i → l with g_il = P_l − P_i, columns c1, c2, c3 of R_i::
+= T_i. Over the d directed graph edges i → l with g_il = P_l − P_i, the m nodes with columns
+c1, c2, c3 of R_i and the h soft handles, each term is a *mean*, so that the weights mean the
+same at 200 and 2,000 nodes, for 1 handle and 32 (issue 12)::
 
-    E_reg = Σ_i Σ_{l ∈ N(i)} ‖R_i g_il + P_i + T_i − (P_l + T_l)‖²                  (regularisation)
-    E_rot = Σ_i (c1·c2)² + (c1·c3)² + (c2·c3)² + (c1·c1 − 1)² + (c2·c2 − 1)² + (c3·c3 − 1)²
-    E_con = Σ_c ‖ṽ_c − q_c‖²        (soft handles, ṽ_c the blended vertex: ``core.handles``)
+    E_reg = 1/d Σ_i Σ_{l ∈ N(i)} ‖R_i g_il + P_i + T_i − (P_l + T_l)‖² / ‖g_il‖²  (regularisation)
+    E_rot = 1/m Σ_i (c1·c2)² + (c1·c3)² + (c2·c3)² + (c1·c1 − 1)² + (c2·c2 − 1)² + (c3·c3 − 1)²
+    E_con = 1/h Σ_c ‖ṽ_c − q_c‖²        (soft handles, ṽ_c the blended vertex: ``core.handles``)
+
+The paper's (Sumner's) sums are these without the means and without the 1/‖g_il‖²: there an
+edge's residual counts by its length squared, so long edges (smooth, coarse regions) dominate
+and short ones (detail) hardly matter, and more nodes shift the balance of the three terms.
+Measured on the captured horse poses (``edgedeform compare --poses``, docs/QUALITY.md) the
+relative (strain) form is much closer to the truth.
 
 E_reg and E_con are *linear* least squares in x (f = J x − g): their parts of JᵀJ and Jᵀf are
 built once per graph / handle set. E_rot is the only non-linear term: one kernel,
@@ -49,7 +57,8 @@ def regularisation_jacobian(
     ``positions`` (m, 3) are the rest node positions P, ``edges`` (e, 2) the undirected graph
     edges; both directions i → l enter (d = 2e). Row 3k + a of edge k = (i → l) is the a-th
     component of R_i g_il + P_i + T_i − (P_l + T_l) with the constant part moved to g:
-    J x = R_i g_il + T_i − T_l and g = P_l − P_i = g_il.
+    J x = R_i g_il + T_i − T_l and g = P_l − P_i = g_il; every row of edge k is then divided by
+    ‖g_il‖ √d (the module's mean relative form).
     """
     m = len(positions)
     source = np.concatenate([edges[:, 0], edges[:, 1]])
@@ -68,8 +77,15 @@ def regularisation_jacobian(
         axis=1,
     )
     row_ids = np.concatenate([np.repeat(rows, 3, axis=1), rows, rows], axis=1)
+    # 1 / (‖g_il‖ √d) per edge; coincident nodes (never made by the graph builders) get the
+    # weight of the shortest real edge instead of an infinite one.
+    length = np.linalg.norm(g, axis=1)
+    positive = length[length > 0]
+    floor = positive.min() if len(positive) else 1.0
+    row_scale = 1.0 / (np.maximum(length, floor) * np.sqrt(max(d, 1)))
+    vals = vals * row_scale[:, None]
     jacobian = sp.csr_matrix((vals.ravel(), (row_ids.ravel(), cols.ravel())), shape=(3 * d, 12 * m))
-    return jacobian, g.ravel()
+    return jacobian, (g * row_scale[:, None]).ravel()
 
 
 def step_scale(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -89,17 +105,27 @@ def step_scale(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.column_stack([np.repeat(radius[:, None], 9, axis=1), np.ones((m, 3))]).ravel()
 
 
+def rotation_weight(w_rot: float, m: int) -> float:
+    """The factor of the plain sum Σ_i in w_rot E_rot: w_rot / m (E_rot is a mean over nodes)."""
+    return w_rot / max(int(m), 1)
+
+
+def constraint_weight(w_con: float, handles: SoftHandles) -> float:
+    """The factor of the plain sum Σ_c in w_con E_con: w_con / h (a mean over the handles)."""
+    return w_con / max(len(handles.nodes), 1)
+
+
 def constraint_normal_equations(handles: SoftHandles, w_con: float) -> sp.csr_matrix:
-    """E_con's constant part of JᵀJ: w_con J_conᵀ J_con (12m, 12m) for a handle set."""
-    return w_con * (handles.jacobian.T @ handles.jacobian)
+    """E_con's constant part of JᵀJ: (w_con / h) J_conᵀ J_con (12m, 12m) for a handle set."""
+    return constraint_weight(w_con, handles) * (handles.jacobian.T @ handles.jacobian)
 
 
 def constraint_pull(handles: SoftHandles, targets: np.ndarray, w_con: float) -> np.ndarray:
-    """E_con's target-dependent part of −Jᵀf at x = 0: w_con J_conᵀ (q − offset) (12m,).
+    """E_con's target-dependent part of −Jᵀf at x = 0: (w_con / h) J_conᵀ (q − offset) (12m,).
 
     ``targets`` (3h,) are the handle targets q in solver units.
     """
-    return w_con * (handles.jacobian.T @ (targets - handles.offset))
+    return constraint_weight(w_con, handles) * (handles.jacobian.T @ (targets - handles.offset))
 
 
 @nb.njit(cache=True)
@@ -192,7 +218,7 @@ _NO_POSITIONS = np.zeros((0, 45), dtype=np.int64)
 
 
 def rotation_energy(x: np.ndarray) -> float:
-    """E_rot(x), unweighted (x (12m,) the unknowns)."""
+    """m E_rot(x): the plain sum over the nodes, unweighted (x (12m,) the unknowns)."""
     return _rotation_kernel(x, 1.0, _NO_DATA, _NO_DATA, _NO_POSITIONS, ENERGY)
 
 
@@ -219,12 +245,14 @@ def energy(
     targets: np.ndarray | None = None,
     w_con: float = 0.0,
 ) -> float:
-    """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con ‖J_con x + offset − q‖²]."""
+    """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con E_con(x)], every term a mean
+    (``rotation_weight``, ``constraint_weight``; J_reg already carries E_reg's)."""
     f_reg = j_reg @ x - g_reg
     # Not f_reg @ f_reg: BLAS's threaded dot waits for a second thread, which on a busy
     # two-core machine cost milliseconds per call (the line search calls this often).
-    total = w_reg * sum_of_squares(f_reg) + w_rot * rotation_energy(x)
+    w_rot_sum = rotation_weight(w_rot, len(x) // 12)
+    total = w_reg * sum_of_squares(f_reg) + w_rot_sum * rotation_energy(x)
     if handles is not None:
         f_con = handles.jacobian @ x + handles.offset - targets
-        total += w_con * sum_of_squares(f_con)
+        total += constraint_weight(w_con, handles) * sum_of_squares(f_con)
     return float(total)

@@ -107,13 +107,15 @@ class GraphSolver:
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """Jᵀf (12m,) at x (half the gradient of F)."""
         gradient = self.a_lin @ x - self.b_lin
-        terms.add_rotation_gradient(x, self.w_rot, gradient)
+        terms.add_rotation_gradient(x, terms.rotation_weight(self.w_rot, self.m), gradient)
         return gradient
 
     def matrix(self, x: np.ndarray) -> np.ndarray:
         """The data array (in ``self.pattern``) of JᵀJ's upper triangle at x."""
         data = self.pattern.base_data.copy()
-        terms.add_rotation_matrix(x, self.w_rot, data, self.pattern.rot_positions)
+        terms.add_rotation_matrix(
+            x, terms.rotation_weight(self.w_rot, self.m), data, self.pattern.rot_positions
+        )
         return data
 
     # -- constraints -----------------------------------------------------------------------------

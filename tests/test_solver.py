@@ -77,6 +77,27 @@ def test_energy_matches_the_papers_sums():
     assert solver.energy(x) == pytest.approx(f @ f, rel=1e-12)
 
 
+@pytest.mark.parametrize("count", [5, 40])
+def test_energy_terms_are_means_independent_of_node_count(count):
+    """A uniform stretch by s of a chain of nodes (R = I) costs w_reg (s − 1)² whatever the
+    number and spacing of the nodes (E_reg is the mean relative strain, analytic); an R of
+    2 I costs w_rot · 3 · 3² per node, a mean (E_rot), and two soft handles at distance
+    0.1 of their targets cost w_con 0.01 (a mean over handles)."""
+    options = SolverOptions(w_reg=3.0, w_rot=2.0, w_con=50.0)
+    positions = np.column_stack([np.linspace(0, 1, count) ** 2, np.zeros(count), np.zeros(count)])
+    edges = np.column_stack([np.arange(count - 1), np.arange(1, count)])
+    solver = GraphSolver(positions, edges, 1.0, options)
+    stretch = identity_transforms(count).reshape(-1, 12)
+    stretch[:, 9:] = 0.5 * positions  # P_i + T_i = 1.5 P_i
+    assert solver.energy(stretch.ravel()) == pytest.approx(3.0 * 0.25, rel=1e-12)
+    doubled = 2.0 * identity_transforms(count)  # R = 2 I, T = 0: E_reg's residual R g − g = g
+    rotation = 2.0 * 3 * 3.0**2
+    assert solver.energy(doubled) == pytest.approx(3.0 * 1.0 + rotation, rel=1e-12)
+    solver.set_soft_handles(positions[[0, 1]], np.array([[0], [1]]), np.ones((2, 1)))
+    solver.set_handle_targets(positions[[0, 1]] + [0.0, 0.1, 0.0])
+    assert solver.energy(identity_transforms(count)) == pytest.approx(50.0 * 0.01, rel=1e-12)
+
+
 def test_gradient_matches_finite_differences_of_the_energy():
     solver, x, _ = _tiny_problem()
     h = 1e-6

@@ -6,8 +6,8 @@ What is measured, all in one process run on the same meshes and the same constra
    blend of every vertex), the work of one mouse move, over a scripted drag: the paper's horse
    (48,485 vertices, or a generated bumpy torus of about that size when ``../shared/meshes`` is
    absent), 200 nodes, the default K, four fixed nodes (the lowest node of each quarter of the
-   ground plan: the hooves) and one dragged node (the highest and foremost: the head), moved in equal
-   steps by (0, 0.08, 0.06) of the bounding-box diagonal (forward and up).
+   ground plan: the hooves) and one dragged node (the highest and foremost: the head), moved in
+   equal steps by (0, 0.08, 0.06) of the bounding-box diagonal (forward and up).
 2. **Open3D's ``deform_as_rigid_as_possible``** (max_iter = 10) on the full mesh with the same
    constraints (the constrained key points' vertices at the drag's final targets): the ratio of
    its time to our median update.

@@ -102,7 +102,12 @@ def build_graph(
     """
     from core.collapse import simplify
     from core.connectivity import compute_graph_skin
-    from core.sampling import farthest_point_nodes, geodesic_owners, sumner_graph_edges
+    from core.sampling import (
+        cell_adjacency_edges,
+        farthest_point_nodes,
+        geodesic_owners,
+        sumner_graph_edges,
+    )
     from core.skin import compute_skin
 
     n_vertices = len(tri.vertices)
@@ -123,8 +128,13 @@ def build_graph(
         stopped_early = keypoints.stopped_early
     else:
         node_vertices = farthest_point_nodes(tri.vertices, options.nodes)
-        edges = sumner_graph_edges(tri.vertices, tri.vertices[node_vertices], options.k)
         owner = geodesic_owners(tri.vertices, tri.faces, node_vertices)
+        if options.blending == "graph":
+            # Along the surface, like the collapse's edges (Sumner's Euclidean rule bridges
+            # parts that touch in space only).
+            edges = cell_adjacency_edges(tri.faces, owner)
+        else:
+            edges = sumner_graph_edges(tri.vertices, tri.vertices[node_vertices], options.k)
     seconds = {"nodes_s": time.perf_counter() - start, "nodes_cpu_s": time.process_time() - cpu}
     start = time.perf_counter()
     rest_positions = tri.vertices[node_vertices]

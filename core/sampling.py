@@ -5,7 +5,10 @@ Used to compare with the paper's edge-collapse key points (``edgedeform compare`
 - nodes: farthest-point sampling over the mesh vertices (deterministic: it starts at the
   vertex nearest the centroid), which spreads nodes evenly like Sumner's Poisson-disk sampling;
 - graph edges: Sumner's rule — two nodes are connected when both are among the K + 1 nearest
-  nodes of some vertex;
+  nodes of some vertex (with Euclidean blending); with graph blending (the default), two nodes
+  are connected when their geodesic cells touch along a mesh edge (``cell_adjacency_edges``),
+  so that, like the collapse's edges, the graph follows the surface and never bridges a gap
+  between parts that touch in space only;
 - owners: each vertex belongs to its nearest node along mesh edges (a geodesic Voronoi
   partition by multi-source Dijkstra), which connectivity-aware blending needs.
 """
@@ -73,3 +76,18 @@ def geodesic_owners(
     node_index = np.full(n, -1, dtype=np.int64)
     node_index[node_vertices] = np.arange(len(node_vertices))
     return np.where(sources >= 0, node_index[np.maximum(sources, 0)], -1)
+
+
+def cell_adjacency_edges(faces: np.ndarray, owner: np.ndarray) -> np.ndarray:
+    """(e, 2) node pairs (ascending, unique) whose cells share a mesh edge.
+
+    ``faces`` (f, 3) the clean mesh's triangles, ``owner`` (n,) each vertex's node
+    (``geodesic_owners``; -1 for none). An edge (a, b) of a face joins owner[a] and owner[b]
+    when they differ: the cells are neighbours along the surface.
+    """
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    pairs = owner[edges]
+    keep = (pairs[:, 0] != pairs[:, 1]) & (pairs >= 0).all(axis=1)
+    if not keep.any():
+        return np.zeros((0, 2), dtype=np.int64)
+    return np.unique(np.sort(pairs[keep], axis=1), axis=0).astype(np.int64)

@@ -68,15 +68,19 @@ def test_lifting_one_arm_leaves_the_other(u_shape, blending, moves):
         assert drift < 0.01
 
 
-@pytest.mark.parametrize("blending", ["graph", "euclidean"])
-def test_u_tube_with_touching_arms_keeps_the_pinned_arm(blending):
+@pytest.mark.parametrize(
+    "blending, sampling", [("graph", "collapse"), ("euclidean", "collapse"), ("graph", "farthest")]
+)
+def test_u_tube_with_touching_arms_keeps_the_pinned_arm(blending, sampling):
     """Issue 12 item 5: arms 1 % of the diagonal apart; one arm pinned, the other's tip dragged.
     With graph blending (the default in core.options) the pinned arm moves less than 0.3 % of
-    the drag; Euclidean blending, the paper's, drags it along (so the test can fail)."""
+    the drag, with collapse key points and with farthest points (whose graph then joins cells
+    that touch along the surface, not Sumner's nearest nodes across the gap: 0.044 of 0.3
+    before); Euclidean blending, the paper's, drags it along (so the test can fail)."""
     probe = u_bend(gap=0.05, level=10)
     diagonal = float(np.linalg.norm(np.ptp(np.asarray(probe.points), axis=0)))
     shape = u_bend(gap=0.01 * diagonal, level=10)
-    d = Deformer(shape, blending=blending)
+    d = Deformer(shape, blending=blending, sampling=sampling)
     p = d.rest_positions
     pinned = (p[:, 1] < 0) & (p[:, 0] > 0.5)  # arm 2, beyond the bend
     arm1 = (p[:, 1] > 0) & (p[:, 0] > 0.5)

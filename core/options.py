@@ -93,7 +93,7 @@ SETTINGS: dict[str, Setting] = {
             choices=WEIGHT_MODES,
         ),
         Setting(
-            "sampling", "graph", str, "collapse",
+            "sampling", "graph", str, "farthest",
             "where nodes go: the paper's edge-collapse key points or farthest-point sampling",
             choices=SAMPLING_MODES,
         ),

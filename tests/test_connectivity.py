@@ -49,7 +49,11 @@ def u_shape():
 
 @pytest.mark.parametrize("blending, moves", [("graph", False), ("euclidean", True)])
 def test_lifting_one_arm_leaves_the_other(u_shape, blending, moves):
-    d = Deformer(u_shape, nodes=150, blending=blending)
+    """Collapse key points (the paper's): with farthest points the free arm moves 0.03 for the
+    1.5 lift, without any graph edge or skin weight across the gap — through the rotations of
+    the bend's nodes (their T is held, R free), an elastic coupling the U-tube test below rules
+    out by pinning the arm."""
+    d = Deformer(u_shape, nodes=150, blending=blending, sampling="collapse")
     p = d.rest_positions
     arm1 = (p[:, 1] > 0) & (p[:, 0] > 0.5)
     base = p[:, 0] < 0.5

@@ -581,13 +581,11 @@ def test_fixing_after_a_drag_holds_the_current_shape(opened, qtbot):
     assert w.model.dirty
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11: a surface-handle drag next to a held patch still "
-    "turns a few faces by 45-50 degrees on the 60-node creature (not solved yet)",
-)
 def test_surface_handle_drag_makes_no_crease(opened, qtbot):
-    """No face normal turns more than 30 degrees against its rest neighbours' best rotation."""
+    """No face normal turns more than 30 degrees against its rest neighbours' best rotation
+    (issue 11). With the default farthest-point nodes (issue 12) it holds; with the collapse key
+    points of the 60-node creature a few faces still turn 45–50° (also with the scale-free
+    energy), so it fails there."""
     w = opened
     model = w.model
     vertex, point = free_surface_vertex(w)

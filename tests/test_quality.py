@@ -218,7 +218,7 @@ def test_scenario_definitions_are_well_formed():
 def small_session(tmp_path_factory):
     folder = tmp_path_factory.mktemp("compare")
     mesh_path = write_mesh(bumpy_sphere(3), folder / "sphere.ply")
-    d = Deformer(read_mesh(mesh_path), nodes=40)
+    d = Deformer(read_mesh(mesh_path), nodes=40, sampling="collapse")  # the paper's key points
     z = d.rest_positions[:, 2]
     d.fix(d.node_vertex_ids[z < -0.6])
     d.move(

@@ -41,23 +41,26 @@ def _tiny_problem(scale=3.0):
 
 def _reference_residuals(x, positions, edges, points, nodes, weights, targets, options):
     """f(x) straight from the paper's sums (section 3) and Sumner's E_con, written out term by
-    term with the weights as square roots, so that F = f·f."""
+    term with the weights as square roots, so that F = f·f; each term a mean (E_reg's edges
+    relative to their rest length: ``core.solver.energy``'s scale-free form)."""
     blocks = x.reshape(-1, 12)
     out = []
-    for i, j in np.concatenate([edges, edges[:, ::-1]]):
+    directed = np.concatenate([edges, edges[:, ::-1]])
+    for i, j in directed:
         r_i, t_i, t_j = blocks[i, :9].reshape(3, 3), blocks[i, 9:], blocks[j, 9:]
         residual = r_i @ (positions[j] - positions[i]) + positions[i] + t_i - (positions[j] + t_j)
-        out.extend(np.sqrt(options.w_reg) * residual)
+        length = np.linalg.norm(positions[j] - positions[i])
+        out.extend(np.sqrt(options.w_reg / len(directed)) * residual / length)
     for b in blocks:
         c1, c2, c3 = b[:9].reshape(3, 3).T
         rot = [c1 @ c2, c1 @ c3, c2 @ c3, c1 @ c1 - 1, c2 @ c2 - 1, c3 @ c3 - 1]
-        out.extend(np.sqrt(options.w_rot) * np.array(rot))
+        out.extend(np.sqrt(options.w_rot / len(blocks)) * np.array(rot))
     for v, ks, ws, q in zip(points, nodes, weights, targets, strict=True):
         blended = sum(
             w * (blocks[k, :9].reshape(3, 3) @ (v - positions[k]) + positions[k] + blocks[k, 9:])
             for k, w in zip(ks, ws, strict=True)
         )
-        out.extend(np.sqrt(options.w_con) * (blended - q))
+        out.extend(np.sqrt(options.w_con / len(points)) * (blended - q))
     return np.array(out)
 
 
@@ -72,6 +75,27 @@ def test_energy_matches_the_papers_sums():
     solver, x, reference = _tiny_problem()
     f = _reference_residuals(x, *reference)
     assert solver.energy(x) == pytest.approx(f @ f, rel=1e-12)
+
+
+@pytest.mark.parametrize("count", [5, 40])
+def test_energy_terms_are_means_independent_of_node_count(count):
+    """A uniform stretch by s of a chain of nodes (R = I) costs w_reg (s − 1)² whatever the
+    number and spacing of the nodes (E_reg is the mean relative strain, analytic); an R of
+    2 I costs w_rot · 3 · 3² per node, a mean (E_rot), and two soft handles at distance
+    0.1 of their targets cost w_con 0.01 (a mean over handles)."""
+    options = SolverOptions(w_reg=3.0, w_rot=2.0, w_con=50.0)
+    positions = np.column_stack([np.linspace(0, 1, count) ** 2, np.zeros(count), np.zeros(count)])
+    edges = np.column_stack([np.arange(count - 1), np.arange(1, count)])
+    solver = GraphSolver(positions, edges, 1.0, options)
+    stretch = identity_transforms(count).reshape(-1, 12)
+    stretch[:, 9:] = 0.5 * positions  # P_i + T_i = 1.5 P_i
+    assert solver.energy(stretch.ravel()) == pytest.approx(3.0 * 0.25, rel=1e-12)
+    doubled = 2.0 * identity_transforms(count)  # R = 2 I, T = 0: E_reg's residual R g − g = g
+    rotation = 2.0 * 3 * 3.0**2
+    assert solver.energy(doubled) == pytest.approx(3.0 * 1.0 + rotation, rel=1e-12)
+    solver.set_soft_handles(positions[[0, 1]], np.array([[0], [1]]), np.ones((2, 1)))
+    solver.set_handle_targets(positions[[0, 1]] + [0.0, 0.1, 0.0])
+    assert solver.energy(identity_transforms(count)) == pytest.approx(50.0 * 0.01, rel=1e-12)
 
 
 def test_gradient_matches_finite_differences_of_the_energy():

@@ -18,13 +18,13 @@ def has_colour(image: np.ndarray, rgb, tolerance: int = 40, count: int = 20) -> 
 
 
 def test_render_annotate_shows_the_handles_and_refuses_a_plain_mesh(tmp_path):
-    mesh_path, session_path, _ = make_sphere_session(tmp_path, 3, 40, 4, 30, 1.5)
+    mesh_path, session_path, _ = make_sphere_session(tmp_path, 3, 40, 4, 30, 2.0)
     plain, marked = tmp_path / "plain.png", tmp_path / "marked.png"
-    assert edgedeform("render", session_path, "-o", plain, "--size", "400", "300").returncode == 0
-    result = edgedeform("render", session_path, "-o", marked, "--size", "400", "300", "--annotate")
+    assert edgedeform("render", session_path, "-o", plain).returncode == 0
+    result = edgedeform("render", session_path, "-o", marked, "--annotate")
     assert result.returncode == 0, result.stderr
-    image = pv.read(marked).active_scalars.reshape(300, 400, -1)
-    plain_image = pv.read(plain).active_scalars.reshape(300, 400, -1)
+    image = pv.read(marked).active_scalars.reshape(600, 800, -1)
+    plain_image = pv.read(plain).active_scalars.reshape(600, 800, -1)
     for colour in (FIXED_COLOR, MOVED_COLOR):  # the start of the move is inside the result here
         assert has_colour(image, colour) and not has_colour(plain_image, colour)
     refused = edgedeform("render", mesh_path, "-o", tmp_path / "x.png", "--annotate")

@@ -85,28 +85,14 @@ def _store_unit_normal(positions, corners, f, normals):
     normals[f, 2] = n2 / length
 
 
-def _fast_tables(
-    positions: np.ndarray, faces: np.ndarray, head: np.ndarray, next_corner: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(corners (f, 6) int64, normals (f, 3) float64, vtab (n, 8) int64) for the fast path from
-    the plain state.
-
-    The tables are allocated by numpy, not inside the kernel: numpy asks the kernel for
-    transparent huge pages on large arrays (``madvise``), numba's allocator does not, and the
-    greedy loop reads them at random places (cost order), where 4 KiB pages cost a TLB miss
-    almost every access (at 1M vertices this alone is about 2× on the whole simplification).
-    """
-    corners = np.empty((len(faces), 6), np.int64)
-    normals = np.empty((len(faces), 3))
-    vtab = np.zeros((len(positions), 8), np.int64)
-    _fill_fast_tables(positions, faces, head, next_corner, corners, normals, vtab)
-    return corners, normals, vtab
-
-
 @nb.njit(cache=True)
-def _fill_fast_tables(positions, faces, head, next_corner, corners, normals, vtab):
+def _fast_tables(positions, faces, head, next_corner):
+    """(corners, normals, vtab) for the fast path from the plain state."""
     n = len(positions)
     n_faces = len(faces)
+    corners = np.empty((n_faces, 6), np.int64)
+    normals = np.empty((n_faces, 3))
+    vtab = np.zeros((n, 8), np.int64)
     for f in range(n_faces):
         for k in range(3):
             corners[f, k] = faces[f, k]
@@ -115,6 +101,7 @@ def _fill_fast_tables(positions, faces, head, next_corner, corners, normals, vta
         _store_unit_normal(positions, corners, f, normals)
     for v in range(n):
         vtab[v, _HEAD] = head[v]
+    return corners, normals, vtab
 
 
 def _work_table(n_vertices: int, n_faces: int) -> np.ndarray:

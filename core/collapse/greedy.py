@@ -33,17 +33,10 @@ from core.collapse.rules import INVALID, KeyPoints, _CollapseState, check_argume
 from core.errors import SettingError
 
 
-def _initial_heap(positions, normals, corners, vtab, work, costs, length_weight):
-    """The heap (max(n, 1), 3) of every vertex's best edge and its size (allocated by numpy for
-    its huge pages, see ``fast._fast_tables``)."""
-    heap = np.empty((max(len(positions), 1), 3))
-    size = _fill_heap(positions, normals, corners, vtab, work, costs, length_weight, heap)
-    return heap, size
-
-
 @nb.njit(cache=True)
-def _fill_heap(positions, normals, corners, vtab, work, costs, length_weight, heap):
+def _initial_heap(positions, normals, corners, vtab, work, costs, length_weight):
     n = len(positions)
+    heap = np.empty((max(n, 1), 3))
     size = 0
     for u in range(n):
         c, v = _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
@@ -56,7 +49,7 @@ def _fill_heap(positions, normals, corners, vtab, work, costs, length_weight, he
             size += 1
     for i in range((size - 2) // 4, -1, -1):
         _sift_down(heap, vtab, i, size)
-    return size
+    return heap, size
 
 
 @nb.njit(cache=True)

@@ -25,6 +25,7 @@ import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 import pyvista as pv
 
@@ -486,6 +487,71 @@ def polydata_triangles(mesh: pv.PolyData) -> np.ndarray:
     return np.asarray(only_polys.triangulate().regular_faces, dtype=np.int64).reshape(-1, 3)
 
 
+@nb.njit(cache=True)
+def _first_occurrence_groups(keys):
+    """Group identical rows of ``keys`` (n, 3) uint64 with a hash table, in one pass.
+
+    Returns ``label`` (n,) int64, the group of every row, groups numbered in order of their
+    first row, and ``first`` (g,) int64, the first row of every group (ascending). The same
+    groups as ``np.unique(keys, axis=0)`` and the same first rows as its ``return_index``, in
+    O(n) instead of a lexicographic sort of n rows (the sort was most of the intake at 1M
+    points). The hash (a fixed multiply–xorshift of the three words) and the probing are
+    deterministic.
+    """
+    n = len(keys)
+    size = 1
+    while size < 2 * n:
+        size *= 2
+    mask = np.uint64(size - 1)
+    table = np.full(size, -1, np.int64)
+    label = np.empty(n, np.int64)
+    first = np.empty(n, np.int64)
+    count = 0
+    for i in range(n):
+        h = np.uint64(0x9E3779B97F4A7C15)
+        for k in range(3):
+            h = (h ^ keys[i, k]) * np.uint64(0xBF58476D1CE4E5B9)
+            h ^= h >> np.uint64(31)
+        slot = h & mask
+        while True:
+            j = table[slot]
+            if j < 0:
+                table[slot] = i
+                label[i] = count
+                first[count] = i
+                count += 1
+                break
+            if keys[j, 0] == keys[i, 0] and keys[j, 1] == keys[i, 1] and keys[j, 2] == keys[i, 2]:
+                label[i] = label[j]
+                break
+            slot = (slot + np.uint64(1)) & mask
+    return label, first[:count]
+
+
+@nb.njit(cache=True)
+def _degenerate_faces(positions, tri):
+    """(f,) bool: a face of ``tri`` (f, 3) repeats a vertex or has zero area (every component
+    of (b − a) × (c − a) squares to 0, which is exactly ``np.linalg.norm(np.cross(...)) == 0``:
+    a sum of non-negative squares is 0 only when each is; the same operations as ``np.cross``)."""
+    out = np.empty(len(tri), np.bool_)
+    for f in range(len(tri)):
+        i, j, k = tri[f, 0], tri[f, 1], tri[f, 2]
+        if i == j or j == k or i == k:
+            out[f] = True
+            continue
+        e0 = positions[j, 0] - positions[i, 0]
+        e1 = positions[j, 1] - positions[i, 1]
+        e2 = positions[j, 2] - positions[i, 2]
+        g0 = positions[k, 0] - positions[i, 0]
+        g1 = positions[k, 1] - positions[i, 1]
+        g2 = positions[k, 2] - positions[i, 2]
+        c0 = e1 * g2 - e2 * g1
+        c1 = e2 * g0 - e0 * g2
+        c2 = e0 * g1 - e1 * g0
+        out[f] = c0 * c0 == 0.0 and c1 * c1 == 0.0 and c2 * c2 == 0.0
+    return out
+
+
 def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
     """Check, weld and clean a PolyData into a ``TriMesh`` (see the module docstring).
 
@@ -510,20 +576,17 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
     if len(triangles) == 0:
         raise MeshValidationError(f"{source} has no faces (a point cloud cannot be deformed).")
 
-    # Weld identical positions: np.unique on rows gives a deterministic (sorted) order.
-    unique_positions, weld = np.unique(points, axis=0, return_inverse=True)
-    weld = weld.reshape(-1)
+    # Weld identical positions (equal as numbers: + 0.0 turns -0.0 into 0.0, so equal
+    # coordinates have equal bits), welded groups numbered by their first point.
+    weld, first_user = _first_occurrence_groups((points + 0.0).view(np.uint64))
+    unique_positions = points[first_user]
     welded_points = len(points) - len(unique_positions)
     tri = weld[triangles]
 
-    a, b, c = (unique_positions[tri[:, k]] for k in range(3))
-    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    repeated = (tri[:, 0] == tri[:, 1]) | (tri[:, 1] == tri[:, 2]) | (tri[:, 0] == tri[:, 2])
-    degenerate = repeated | (area2 == 0.0)
+    degenerate = _degenerate_faces(unique_positions, tri)
     tri = tri[~degenerate]
     # Duplicate faces: the same vertex set, whatever the orientation; keep the first.
-    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)
-    keep = np.sort(first)
+    _, keep = _first_occurrence_groups(np.sort(tri, axis=1).view(np.uint64))
     duplicate_faces = len(tri) - len(keep)
     tri = tri[keep]
     if len(tri) == 0:
@@ -533,10 +596,8 @@ def prepare_mesh(mesh: pv.PolyData, source: str = "the mesh") -> TriMesh:
     used[tri.ravel()] = True
     # Number the used welded positions in order of their first user point, so the clean
     # mesh follows the user's layout (a welded vertex takes the id of its first occurrence).
-    first_user = np.full(len(unique_positions), len(points), dtype=np.int64)
-    np.minimum.at(first_user, weld, np.arange(len(points)))
-    used_ids = np.flatnonzero(used)
-    order = used_ids[np.argsort(first_user[used_ids], kind="stable")]
+    # (groups are numbered in that order already: first_user ascends)
+    order = np.flatnonzero(used)
     renumber = np.full(len(unique_positions), -1, dtype=np.int64)
     renumber[order] = np.arange(len(order))
 

@@ -50,6 +50,51 @@ def test_degenerate_duplicate_and_unused_are_dropped_and_reported():
     np.testing.assert_array_equal(tri.vertex_to_user, [0, 1, 2, 3])
 
 
+
+def _sorted_cleanup(points, triangles):
+    """The intake's welding and face cleanup by sorting (np.unique on rows, norm of the cross
+    product): an independent reference for the hash-based ``prepare_mesh``."""
+    unique_positions, weld = np.unique(points, axis=0, return_inverse=True)
+    tri = weld.reshape(-1)[triangles]
+    a, b, c = (unique_positions[tri[:, k]] for k in range(3))
+    area2 = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    repeated = (tri[:, 0] == tri[:, 1]) | (tri[:, 1] == tri[:, 2]) | (tri[:, 0] == tri[:, 2])
+    degenerate = repeated | (area2 == 0.0)
+    tri = tri[~degenerate]
+    _, first = np.unique(np.sort(tri, axis=1), axis=0, return_index=True)
+    tri = tri[np.sort(first)]
+    first_user = np.full(len(unique_positions), len(points), dtype=np.int64)
+    np.minimum.at(first_user, weld.reshape(-1), np.arange(len(points)))
+    used_ids = np.unique(tri)
+    order = used_ids[np.argsort(first_user[used_ids], kind="stable")]
+    renumber = np.full(len(unique_positions), -1, dtype=np.int64)
+    renumber[order] = np.arange(len(order))
+    return renumber[tri], renumber[weld.reshape(-1)], first_user[order], int(degenerate.sum())
+
+
+def test_hash_welding_matches_sorting_on_a_nasty_soup():
+    """-0.0 next to 0.0, many identical positions, collinear and repeated-index faces, the same
+    face in three orientations, shuffled: the same clean mesh as the sort-based reference."""
+    rng = np.random.default_rng(3)
+    mesh = bumpy_sphere(2)
+    points = np.round(np.asarray(mesh.points), 1)  # coarse grid: many identical positions
+    points[::7] *= -1.0
+    points[points == 0.0] = -0.0
+    points[1::3, 2] = np.where(points[1::3, 2] == -0.0, 0.0, points[1::3, 2])
+    line = [[0.0, 0.0, -0.0], [0.5, 0.0, 0.0], [1.0, 0.0, 0.0]]  # a collinear face
+    soup = np.concatenate([points[np.asarray(mesh.regular_faces).ravel()], line])
+    faces = np.arange(len(soup)).reshape(-1, 3)
+    flipped, rotated, repeated = faces[::5, ::-1], faces[::3][:, [1, 2, 0]], faces[::11, [0, 0, 1]]
+    faces = np.concatenate([faces, flipped, rotated, repeated])
+    faces = faces[rng.permutation(len(faces))]
+    tri = prepare_mesh(pv.PolyData.from_regular_faces(soup, faces))
+    ref_faces, ref_user_to_vertex, ref_vertex_to_user, ref_degenerate = _sorted_cleanup(soup, faces)
+    assert tri.report.degenerate_faces == ref_degenerate
+    assert 0 < tri.report.duplicate_faces and 0 < tri.report.welded_points
+    np.testing.assert_array_equal(tri.faces, ref_faces)
+    np.testing.assert_array_equal(tri.user_to_vertex, ref_user_to_vertex)
+    np.testing.assert_array_equal(tri.vertex_to_user, ref_vertex_to_user)
+
 def test_polygons_are_triangulated(tmp_path):
     path = tmp_path / "quads.off"
     path.write_text("OFF\n# a square\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n")

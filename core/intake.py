@@ -29,6 +29,7 @@ import numba as nb
 import numpy as np
 import pyvista as pv
 
+from core.collapse.fast import _area
 from core.errors import MeshReadError, MeshValidationError
 
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".vtk", ".vtp", ".off")
@@ -539,15 +540,7 @@ def _degenerate_faces(positions, tri):
         if i == j or j == k or i == k:
             out[f] = True
             continue
-        e0 = positions[j, 0] - positions[i, 0]
-        e1 = positions[j, 1] - positions[i, 1]
-        e2 = positions[j, 2] - positions[i, 2]
-        g0 = positions[k, 0] - positions[i, 0]
-        g1 = positions[k, 1] - positions[i, 1]
-        g2 = positions[k, 2] - positions[i, 2]
-        c0 = e1 * g2 - e2 * g1
-        c1 = e2 * g0 - e0 * g2
-        c2 = e0 * g1 - e1 * g0
+        c0, c1, c2 = _area(positions, i, j, k)
         out[f] = c0 * c0 == 0.0 and c1 * c1 == 0.0 and c2 * c2 == 0.0
     return out
 

@@ -116,6 +116,24 @@ def _components(n: int, edges: np.ndarray) -> np.ndarray:
     return connected_components(graph, directed=False)[1]
 
 
+
+def test_corner_lists_ascend_like_a_search_of_every_corner():
+    """Both drivers walk a vertex's faces in ascending corner order; the lists built in one
+    pass (``_link_corners``) against np.flatnonzero over all corners, vertex by vertex."""
+    from core.collapse.rules import _CollapseState
+
+    vertices, faces = _clean(bumpy_grid(9, holes=True))
+    faces = faces[np.random.default_rng(5).permutation(len(faces))]
+    state = _CollapseState(vertices, faces)
+    corners = faces.ravel()
+    for v in range(len(vertices)):
+        walked = []
+        c = state.head[v]
+        while c >= 0:
+            walked.append(c)
+            c = state.next_corner[c]
+        np.testing.assert_array_equal(walked, np.flatnonzero(corners == v))
+
 def test_result_is_a_subset_with_consistent_owners_and_edges():
     vertices, faces = _clean(bumpy_sphere(3))
     kp = simplify(vertices, faces, 40)

@@ -309,6 +309,17 @@ class KeyPoints:
     stopped_early: bool
 
 
+
+@nb.njit(cache=True)
+def _link_corners(corners, head, next_corner):
+    """Every vertex's corner list in ascending corner order: corners (3f,) pushed on the front
+    of their vertex's list from the last to the first (O(f), no sort)."""
+    for c in range(len(corners) - 1, -1, -1):
+        v = corners[c]
+        next_corner[c] = head[v]
+        head[v] = c
+
+
 class _CollapseState:
     """Mutable mesh connectivity that collapses act on (shared by both drivers: the plain rules
     act on it directly, the fast twin builds its tables from it)."""
@@ -319,14 +330,9 @@ class _CollapseState:
         n = len(self.positions)
         corners = self.faces.ravel()
         # Corner lists in ascending corner order: deterministic traversal everywhere.
-        order = np.argsort(corners, kind="stable")  # ties keep corner order (= lexsort's)
         self.head = np.full(n, -1, dtype=np.int64)
         self.next_corner = np.full(len(corners), -1, dtype=np.int64)
-        sorted_vertices = corners[order]
-        starts = np.r_[True, sorted_vertices[1:] != sorted_vertices[:-1]]
-        self.head[sorted_vertices[starts]] = order[starts]
-        same = ~starts[1:]
-        self.next_corner[order[:-1][same]] = order[1:][same]
+        _link_corners(corners, self.head, self.next_corner)
         self.face_alive = np.ones(len(self.faces), dtype=bool)
         self.vertex_alive = np.zeros(n, dtype=bool)
         self.vertex_alive[corners] = True

@@ -40,10 +40,7 @@ from core.collapse.rules import INVALID, MIN_NORMAL_COS2
 # ----------------------------------------------------------------------------------------------
 
 # Rings gathered from at most this many face corners are searched linearly, larger ones marked.
-# Marking is O(1) a look-up but writes a per-vertex row; at valence 6 (12 corners) it is still
-# about 13 % faster on the whole 1M-vertex simplification than the linear search (which mispredicts
-# a branch per slot), so only the smallest rings (boundary, valence ≤ 4) are searched linearly.
-_SMALL_RING = 8
+_SMALL_RING = 24
 # Columns of ``vtab`` (one row per vertex) and rows of ``work`` (scratch).
 _HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS, _CHANGED, _COMPUTED = range(8)
 _FU, _OTHER, _RING, _EDGE_FACES, _FV, _RING_V, _SHARED, _AFFECTED, _OPPOSITE, _TAGS = range(10)

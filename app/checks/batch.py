@@ -50,6 +50,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from app.checks.regression import session_files
 from core.errors import EdgeDeformError
 
 ENGINES = ("dask", "threads")
@@ -101,16 +102,6 @@ class BatchStats:
 
 # -- finding the cases ----------------------------------------------------------------------------
 
-
-def session_files(folder: str | os.PathLike) -> list[Path]:
-    """Every ``NAME.json`` of ``folder`` (not recursive), sorted."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise BatchError(f"{folder} is not a folder.")
-    sessions = sorted(p for p in folder.glob("*.json") if p.is_file())
-    if not sessions:
-        raise BatchError(f"{folder} holds no session files (*.json).")
-    return sessions
 
 
 def output_extension(session: Path, fmt: str | None) -> str:

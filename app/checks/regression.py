@@ -327,15 +327,21 @@ def check_session(
 # -- a folder of checks -------------------------------------------------------------------------
 
 
-def batch_cases(folder: str | os.PathLike) -> list[Case]:
-    """Every ``NAME.json`` of ``folder`` (sorted) with ``NAME.png`` and ``NAME.ref.*``."""
+def session_files(folder: str | os.PathLike) -> list[Path]:
+    """Every ``NAME.json`` of ``folder`` (not recursive), sorted: the cases of a batch."""
     folder = Path(folder)
     if not folder.is_dir():
         raise RegressionError(f"{folder} is not a folder.")
     sessions = sorted(p for p in folder.glob("*.json") if p.is_file())
     if not sessions:
         raise RegressionError(f"{folder} holds no session files (*.json).")
-    return [Case(p.stem, p, p.with_suffix(".png"), find_reference(p)) for p in sessions]
+    return sessions
+
+
+def batch_cases(folder: str | os.PathLike) -> list[Case]:
+    """Every ``NAME.json`` of ``folder`` (sorted) with ``NAME.png`` and ``NAME.ref.*``."""
+    return [Case(p.stem, p, p.with_suffix(".png"), find_reference(p))
+            for p in session_files(folder)]  # fmt: skip
 
 
 def _case_command(case: Case, options: dict) -> list[str]:

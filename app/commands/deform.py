@@ -61,7 +61,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def _run_batch(args: argparse.Namespace) -> int:
     import sys
 
-    from app.checks.batch import BatchError, Progress, run_deform_batch, session_files
+    from app.checks.batch import BatchError, Progress, run_deform_batch
+    from app.checks.regression import session_files
     from app.commands.check import check_engine_options
 
     if args.graph_out:

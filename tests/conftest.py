@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -14,6 +15,29 @@ import pyvista as pv
 from app.paths import REPO, SHARED_MESHES
 
 pv.OFF_SCREEN = True
+
+BASELINES = Path(__file__).resolve().parent / "baselines"
+FAILED_DIR = REPO / "out" / "failed_images"
+BASELINE_TOLERANCE = 200.0  # app.render.compare_images error allowed at 800 x 600
+
+
+def baseline_error(image: Path, name: str) -> float:
+    """Image error of ``image`` against ``tests/baselines/NAME``; the image is kept in
+    ``out/failed_images`` when it is over the tolerance. ``EDGEDEFORM_RESET_BASELINES=1``
+    rewrites the baseline; a missing one is made, except in CI, where it fails the test."""
+    from app.render import compare_images
+
+    baseline = BASELINES / name
+    if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1" or not baseline.exists():
+        if not baseline.exists() and os.environ.get("CI"):
+            pytest.fail(f"baseline {baseline} is missing")
+        BASELINES.mkdir(exist_ok=True)
+        shutil.copyfile(image, baseline)
+    error = compare_images(image, baseline)
+    if error > BASELINE_TOLERANCE:
+        FAILED_DIR.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(image, FAILED_DIR / name)
+    return error
 
 
 def edgedeform(

@@ -7,26 +7,19 @@ rewrites the baselines, failures are copied to out/failed_images/).
 
 from __future__ import annotations
 
-import os
-import shutil
-from pathlib import Path
-
 import numpy as np
 import pytest
 import pyvista as pv
+from conftest import BASELINE_TOLERANCE, baseline_error
 from gui_support import install_dialogs, wait_idle
 
-from app.paths import shared_mesh
+from app.paths import REPO, shared_mesh
 from app.render import compare_images
 from core.intake import read_mesh
 
 pytestmark = pytest.mark.gui
 
-REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample_meshes" / "creature.ply"
-BASELINES = Path(__file__).resolve().parent / "baselines"
-FAILED_DIR = REPO / "out" / "failed_images"
-BASELINE_TOLERANCE = 200.0
 SIZE = (480, 360)
 Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # (x, y, z) → (x, z, -y)
 
@@ -53,18 +46,6 @@ def window(qtbot, dialogs, tmp_path, monkeypatch):
     yield w
     w.close()
 
-
-def matches_baseline(image: Path, name: str) -> float:
-    baseline = BASELINES / name
-    if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1" or not baseline.exists():
-        if not baseline.exists() and os.environ.get("CI"):
-            pytest.fail(f"baseline {baseline} is missing")
-        shutil.copyfile(image, baseline)
-    error = compare_images(image, baseline)
-    if error > BASELINE_TOLERANCE:
-        FAILED_DIR.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(image, FAILED_DIR / name)
-    return error
 
 
 def test_a_y_up_mesh_opens_upright(window, tmp_path):
@@ -94,7 +75,7 @@ def test_a_y_up_mesh_opens_upright(window, tmp_path):
     w.open_mesh(lion, build=False)
     assert w.scene.up == "+y"
     image = w.export_screenshot(tmp_path / "lion.png")
-    assert matches_baseline(image, "gui_lion_upright.png") <= BASELINE_TOLERANCE
+    assert baseline_error(image, "gui_lion_upright.png") <= BASELINE_TOLERANCE
     assert pv.read(image).dimensions[:2] == SIZE
 
 
@@ -176,7 +157,7 @@ def test_distortion_colouring_matches_baseline_and_the_ghost_shows_the_rest(wind
     plain = w.export_screenshot(tmp_path / "plain.png")
     w.scene.set_distortion(values)
     image = w.export_screenshot(tmp_path / "distortion.png")
-    assert matches_baseline(image, "gui_distortion.png") <= BASELINE_TOLERANCE
+    assert baseline_error(image, "gui_distortion.png") <= BASELINE_TOLERANCE
     assert compare_images(plain, image) > 5 * BASELINE_TOLERANCE  # the comparison can fail
     assert np.array_equal(w.scene.surface.point_data["distortion"], values)
     w.scene.set_ghost(True)

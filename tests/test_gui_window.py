@@ -7,13 +7,13 @@ a second once numba's cache is warm.
 
 from __future__ import annotations
 
-import os
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import pyvista as pv
+from conftest import BASELINE_TOLERANCE, BASELINES, baseline_error
 from gui_support import (
     BUILD_TIMEOUT_MS,
     click,
@@ -30,6 +30,7 @@ from PySide6.QtWidgets import QFileDialog, QMessageBox
 
 from app.gui.model import FIXED
 from app.gui.state import STATE_DIR_ENV, read_recovery
+from app.paths import REPO
 from app.render import compare_images
 from app.studies.quality import local_rotations, normal_deviation, unique_edges
 from core.intake import read_mesh
@@ -37,11 +38,7 @@ from core.session import build_deformer, load_session
 
 pytestmark = pytest.mark.gui
 
-REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample_meshes" / "creature.ply"
-BASELINES = Path(__file__).resolve().parent / "baselines"
-FAILED_DIR = REPO / "out" / "failed_images"
-BASELINE_TOLERANCE = 200.0  # as in test_render.py: llvmpipe renders the same scene identically
 NODES = 60
 
 
@@ -320,15 +317,7 @@ def test_screenshot_matches_baseline(window, qtbot, tmp_path):
     w.scene.set_node_states(states)
     image = screenshot(w, tmp_path / "gui_scene.png")
     baseline = BASELINES / "gui_creature.png"
-    if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1" or not baseline.exists():
-        if not baseline.exists() and os.environ.get("CI"):
-            pytest.fail(f"baseline {baseline} is missing")
-        shutil.copyfile(image, baseline)
-    error = compare_images(image, baseline)
-    if error > BASELINE_TOLERANCE:
-        FAILED_DIR.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(image, FAILED_DIR / baseline.name)
-    assert error <= BASELINE_TOLERANCE
+    assert baseline_error(image, baseline.name) <= BASELINE_TOLERANCE
     assert compare_images(plain, baseline) > 5 * BASELINE_TOLERANCE  # the comparison can fail
     assert pv.read(image).dimensions[:2] == (480, 360)
     assert set(w.scene.node_states().tolist()) == {0, 1, 2}

@@ -16,22 +16,18 @@ comparison leaves its image in out/failed_images/ for inspection.
 
 from __future__ import annotations
 
-import os
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import pyvista as pv
+from conftest import BASELINE_TOLERANCE, baseline_error
 
 from app import render
+from app.paths import REPO
 from app.render import VIEWS, camera_for_bounds, compare_images, render_mesh
 
-REPO = Path(__file__).resolve().parents[1]
 SAMPLES = REPO / "sample_meshes"
-BASELINES = Path(__file__).resolve().parent / "baselines"
-FAILED_DIR = REPO / "out" / "failed_images"
-BASELINE_TOLERANCE = 200.0
 SIZE = (400, 300)
 
 
@@ -53,19 +49,6 @@ def _pixels(path: Path) -> np.ndarray:
     return np.asarray(image.active_scalars).copy()
 
 
-def _check_baseline(image: Path, name: str) -> float:
-    baseline = BASELINES / name
-    if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1" or not baseline.exists():
-        if not baseline.exists() and os.environ.get("CI"):
-            pytest.fail(f"baseline {baseline} is missing")
-        BASELINES.mkdir(exist_ok=True)
-        shutil.copyfile(image, baseline)
-    error = compare_images(image, baseline)
-    if error > BASELINE_TOLERANCE:
-        FAILED_DIR.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(image, FAILED_DIR / name)
-    return error
-
 
 def test_rendering_twice_gives_identical_pixels(creature, tmp_path):
     a = render_mesh(creature, tmp_path / "a.png", size=SIZE)
@@ -86,7 +69,7 @@ def test_image_has_requested_size_and_shows_the_mesh(creature, tmp_path):
 @pytest.mark.parametrize("view", ["iso", "front"])
 def test_matches_committed_baseline(creature, tmp_path, view):
     path = render_mesh(creature, tmp_path / f"{view}.png", camera=view, size=SIZE)
-    error = _check_baseline(path, f"creature_{view}.png")
+    error = baseline_error(path, f"creature_{view}.png")
     assert error <= BASELINE_TOLERANCE
 
 

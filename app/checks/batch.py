@@ -401,17 +401,9 @@ def run_deform_batch(
             [s.stem for s in sessions], jobs, progress,
         )  # fmt: skip
     else:
-        if ship_inputs:
-            _ship(tasks, sessions)
-        rows, stats = run_dask(
-            tasks, destinations, protected, [output], scheduler=scheduler, jobs=jobs,
-            ship_inputs=ship_inputs,
-            on_result=None if progress is None else (
-                lambda i, row, running: progress(sessions[i].stem, row["status"],
-                                                 row.get("message", ""), running)),
-        )  # fmt: skip
-        if stats_out is not None:
-            stats_out.__dict__.update(stats.__dict__)
+        rows = _run_on_dask(tasks, destinations, protected, output, sessions,
+                            [s.stem for s in sessions], scheduler, jobs, ship_inputs, progress,
+                            stats_out)  # fmt: skip
     results = []
     for session, row in zip(sessions, rows, strict=True):
         files = row.get("files", {})
@@ -423,6 +415,26 @@ def run_deform_batch(
             graph_build_s=row.get("graph_build_s", 0.0),
         ))  # fmt: skip
     return results
+
+
+def _run_on_dask(tasks: list[dict], destinations: list, protected: list, scratch: Path,
+                 sessions: list[Path], names: list[str], scheduler: str | None,
+                 jobs: int | None, ship_inputs: bool, progress, stats_out) -> list[dict]:
+    """The cases of a deform or check batch on Dask (``run_dask``): inputs shipped when asked,
+    ``progress(name, status, message, running)`` per finished case, statistics copied into
+    ``stats_out``. Returns the rows in case order."""
+    if ship_inputs:
+        _ship(tasks, sessions)
+    rows, stats = run_dask(
+        tasks, destinations, protected, [scratch], scheduler=scheduler, jobs=jobs,
+        ship_inputs=ship_inputs,
+        on_result=None if progress is None else (
+            lambda i, row, running: progress(names[i], row["status"],
+                                             row.get("message", ""), running)),
+    )  # fmt: skip
+    if stats_out is not None:
+        stats_out.__dict__.update(stats.__dict__)
+    return rows
 
 
 def _session_mesh(session: Path) -> Path | None:
@@ -531,17 +543,9 @@ def run_check_batch(
         destinations.append({"actual": diffs / f"{case.name}.actual.png",
                              "diff": diffs / f"{case.name}.diff.png"})  # fmt: skip
         protected.append([p for p in (case.session, case.baseline, case.reference) if p])
-    if ship_inputs:
-        _ship(tasks, [c.session for c in cases])
-    rows, stats = run_dask(
-        tasks, destinations, protected, [diffs], scheduler=scheduler, jobs=jobs,
-        ship_inputs=ship_inputs,
-        on_result=None if progress is None else (
-            lambda i, row, running: progress(cases[i].name, row["status"],
-                                             row.get("message", ""), running)),
-    )  # fmt: skip
-    if stats_out is not None:
-        stats_out.__dict__.update(stats.__dict__)
+    rows = _run_on_dask(tasks, destinations, protected, diffs, [c.session for c in cases],
+                        [c.name for c in cases], scheduler, jobs, ship_inputs, progress,
+                        stats_out)  # fmt: skip
     results = []
     for case, row in zip(cases, rows, strict=True):
         result = row.get("check")

@@ -110,3 +110,25 @@ def drag(
         qtbot.wait(pause_ms)
     QTest.mouseRelease(plotter, button, Qt.KeyboardModifier.NoModifier, end)
     qtbot.wait(10)
+
+
+def bent_creature(sample, nodes: np.ndarray | None = None):
+    """The sample creature with its neck bent by a formula (a fixed scene for image baselines,
+    independent of the solver): (mesh, rest frame, bent frame); the frames' node positions are
+    the points ``nodes`` (none by default)."""
+    from app.gui.model import Frame
+    from core.deformer import DeformStats
+    from core.intake import prepare_mesh, read_mesh
+    from core.skin import vertex_normals
+
+    mesh = read_mesh(sample)
+    rest = np.asarray(mesh.points, dtype=np.float64)
+    bent = rest.copy()
+    bent[:, 2] += 0.25 * np.maximum(rest[:, 0] - 1.0, 0.0) ** 2  # the head rises
+    bent_mesh = mesh.copy()
+    bent_mesh.points = bent
+    stats = DeformStats(0, 0.0, "fixed scene", 0, 0.0, 0.0)
+    ids = np.zeros(0, dtype=np.int64) if nodes is None else np.asarray(nodes)
+    rest_frame = Frame(rest, vertex_normals(prepare_mesh(mesh)), rest[ids], stats, 0.0, True)
+    frame = Frame(bent, vertex_normals(prepare_mesh(bent_mesh)), bent[ids], stats, 0.0, True)
+    return mesh, rest_frame, frame

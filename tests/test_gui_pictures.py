@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import BASELINE_TOLERANCE, baseline_error
-from gui_support import install_dialogs, wait_idle
+from gui_support import bent_creature, install_dialogs, wait_idle
 
 from app.paths import REPO, shared_mesh
 from app.render import compare_images
@@ -119,27 +119,6 @@ def test_rebuild_keeps_the_camera_distortion_shows_and_displacement_saves(
     assert "needs a .vtp or .vtk output" in dialogs.errors[-1]
 
 
-def bent_creature():
-    """The creature with its neck bent by a formula (as test_gui_window's baseline scene), and the
-    frames of its rest and bent shapes."""
-    from app.gui.model import Frame
-    from core.deformer import DeformStats
-    from core.intake import prepare_mesh
-    from core.skin import vertex_normals
-
-    mesh = read_mesh(SAMPLE)
-    rest = np.asarray(mesh.points, dtype=np.float64)
-    bent = rest.copy()
-    bent[:, 2] += 0.25 * np.maximum(rest[:, 0] - 1.0, 0.0) ** 2  # the head rises
-    bent_mesh = mesh.copy()
-    bent_mesh.points = bent
-    stats = DeformStats(0, 0.0, "fixed scene", 0, 0.0, 0.0)
-    rest_frame = Frame(rest, vertex_normals(prepare_mesh(mesh)), np.zeros((0, 3)), stats, 0.0, True)
-    frame = Frame(bent, vertex_normals(prepare_mesh(bent_mesh)), np.zeros((0, 3)), stats, 0.0,
-                  True)  # fmt: skip
-    return mesh, rest_frame, frame
-
-
 def test_distortion_colouring_matches_baseline_and_the_ghost_shows_the_rest(window, tmp_path):
     """The surface coloured by a_i of a fixed bend (inputs fixed here, not from the solver), then
     the rest shape's ghost on top of it."""
@@ -147,7 +126,7 @@ def test_distortion_colouring_matches_baseline_and_the_ghost_shows_the_rest(wind
     from core.intake import prepare_mesh
 
     w = window
-    mesh, rest_frame, frame = bent_creature()
+    mesh, rest_frame, frame = bent_creature(SAMPLE)
     tri = prepare_mesh(mesh)
     values = VertexDistortion(tri.vertices, tri.faces, tri.user_to_vertex)(frame.points)
     assert values.max() > 0.05 and np.median(values) < 1e-9  # bent neck, rigid body

@@ -16,6 +16,7 @@ import pyvista as pv
 from conftest import BASELINE_TOLERANCE, BASELINES, baseline_error
 from gui_support import (
     BUILD_TIMEOUT_MS,
+    bent_creature,
     click,
     drag,
     install_dialogs,
@@ -283,31 +284,20 @@ def test_screenshot_matches_baseline(window, qtbot, tmp_path):
     formula, 60 nodes on its points, edges to their nearest nodes, all three node states."""
     from scipy.spatial import cKDTree
 
-    from app.gui.model import Frame
-    from core.deformer import DeformStats
-    from core.intake import prepare_mesh
-    from core.skin import vertex_normals
-
     w = window
     w.plotter.setFixedSize(480, 360)
     qtbot.waitUntil(lambda: tuple(w.plotter.window_size) == (480, 360))
     w.act_help_overlay.setChecked(False)
-    mesh = read_mesh(SAMPLE)
-    rest = np.asarray(mesh.points, dtype=np.float64)
-    bent = rest.copy()
-    bent[:, 2] += 0.25 * np.maximum(rest[:, 0] - 1.0, 0.0) ** 2  # the head rises
-    bent_mesh = mesh.copy()
-    bent_mesh.points = bent
-    stats = DeformStats(0, 0.0, "fixed scene", 0, 0.0, 0.0)
-    nodes = np.arange(0, mesh.n_points, mesh.n_points // 60)[:60]
+    n_points = read_mesh(SAMPLE).n_points
+    nodes = np.arange(0, n_points, n_points // 60)[:60]
+    mesh, rest_frame, frame = bent_creature(SAMPLE, nodes)
+    rest = rest_frame.points
     neighbours = cKDTree(rest[nodes]).query(rest[nodes], k=4)[1][:, 1:]
     edges = np.unique(np.sort(np.column_stack([np.repeat(np.arange(60), 3), neighbours.ravel()]),
                               axis=1), axis=0)  # fmt: skip
     states = np.zeros(60, dtype=np.int8)
     states[rest[nodes, 2] < rest[:, 2].min() + 0.4] = 1  # feet fixed
     states[rest[nodes, 0] > 1.8] = 2  # head moved
-    rest_frame = Frame(rest, vertex_normals(prepare_mesh(mesh)), rest[nodes], stats, 0.0, True)
-    frame = Frame(bent, vertex_normals(prepare_mesh(bent_mesh)), bent[nodes], stats, 0.0, True)
 
     w.scene.set_mesh(mesh, rest_frame)
     w.scene.set_graph(rest[nodes], edges, float(np.linalg.norm(np.ptp(rest, axis=0))))

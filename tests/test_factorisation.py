@@ -66,7 +66,7 @@ def test_backends_solve_the_solver_system_alike(problem):
         steps[backend] = factorisation.factor_and_solve(data, rhs)
         scale = np.max(np.abs(reference))
         assert np.max(np.abs(steps[backend] - reference)) <= 1e-10 * scale
-        # A chord solve with the kept factor is the same solve.
+        # A solve with the kept factor is the same solve.
         np.testing.assert_array_equal(factorisation.solve(rhs), steps[backend])
     difference = np.max(np.abs(steps["cholmod"] - steps["qdldl"]))
     assert difference <= 1e-12 * np.max(np.abs(steps["qdldl"]))
@@ -109,3 +109,41 @@ def test_qdldl_takes_over_without_cvxopt(monkeypatch):
         Factorisation(solver.pattern, "cholmod")
     x, stats = solver.solve(x0, mask)
     assert stats.factorisations >= 1 and np.all(np.isfinite(x))
+
+
+def _soft_sphere(nodes=60, handles=3):
+    """A graph with a few soft handles (their nodes' R blocks stay in S) and a fixed node."""
+    positions, edges, scale = _graph(bumpy_sphere(2), nodes)
+    solver = GraphSolver(positions, edges, scale=scale)
+    rng = np.random.default_rng(7)
+    chosen = rng.choice(nodes, size=(handles, 2), replace=False)
+    points = positions[chosen].mean(axis=1)
+    solver.set_soft_handles(points, chosen, np.full((handles, 2), 0.5))
+    solver.set_handle_targets(points + 0.05 * scale)
+    x0, mask = solver.apply_constraints(identity_transforms(nodes), [0], [], np.empty((0, 3)))
+    return solver, x0 + 0.05 * rng.standard_normal(x0.shape) * ~mask, mask
+
+
+@pytest.mark.parametrize("case", ["hard constraints", "a few soft handles", "many soft handles"])
+def test_the_r_block_elimination_solves_the_whole_system(case):
+    """The R blocks eliminated densely around a sparse factorisation of the rest (S) solve the
+    whole system, against a dense solve: every node's R eliminated (S = every T), the nodes
+    tied by soft handles kept, or (handles tying most nodes) nothing eliminated."""
+    if case == "hard constraints":
+        solver, x, mask = _sphere()
+    elif case == "a few soft handles":
+        solver, x, mask = _soft_sphere()
+    else:
+        solver, x, mask = _soft_sphere(nodes=40, handles=20)
+    elimination = solver.pattern.elimination
+    m = solver.m
+    coupled = np.unique(solver.handles.nodes) if solver.handles is not None else []
+    expected = {"hard constraints": m, "a few soft handles": m - len(coupled),
+                "many soft handles": 0}[case]  # fmt: skip
+    assert elimination.ne == expected
+    assert elimination.nk == 12 * m - 9 * expected
+    data, rhs = _system(solver, x, mask)
+    reference = np.linalg.solve(_dense(solver, data), rhs)
+    for backend in ("cholmod", "qdldl"):
+        step = Factorisation(solver.pattern, backend).factor_and_solve(data, rhs)
+        assert np.max(np.abs(step - reference)) <= 1e-10 * np.max(np.abs(reference))

@@ -1,4 +1,4 @@
-"""The fast paths compute what the plain ones do: collapse tables, chord steps, blend kernels.
+"""The fast paths compute what the plain ones do: collapse tables, kept-factor steps, blend kernels.
 
 No timings here (speed lives in ``edgedeform bench``); these check that the optimisations of
 issue 4 leave the results alone.
@@ -110,18 +110,21 @@ def _drag_solves(solver, rest, steps=8):
     return out
 
 
-def test_chord_steps_keep_the_solution(monkeypatch):
+def test_kept_factor_steps_keep_the_solution(monkeypatch):
     tri = prepare_mesh(bumpy_sphere(3))
     kp = collapse.simplify(tri.vertices, tri.faces, 300)
     rest = tri.vertices[kp.node_vertices]
     solver = GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal)
-    with_chord = _drag_solves(solver, rest)
-    monkeypatch.setattr(gauss_newton_module, "_CHORD_STEPS", False)
+    with_kept = _drag_solves(solver, rest)
+    monkeypatch.setattr(gauss_newton_module, "_KEPT_FACTOR_STEPS", False)
     exact = _drag_solves(GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal), rest)
-    assert sum(s.chord_steps for _, s, *_ in with_chord) > 0  # the path is exercised
-    assert all(s.chord_steps == 0 for _, s, *_ in exact)
+    assert sum(s.kept_factor_steps for _, s, *_ in with_kept) > 0  # the path is exercised
+    assert all(s.kept_factor_steps == 0 for _, s, *_ in exact)
+    # A warm update factorises once; the exact path once per iteration.
+    assert all(s.factorisations == 1 for _, s, *_ in with_kept[1:])
+    assert all(s.factorisations == s.iterations for _, s, *_ in exact)
     for (x, stats, fixed, dragged, target), (x_exact, stats_exact, *_) in zip(
-        with_chord, exact, strict=True
+        with_kept, exact, strict=True
     ):
         assert np.all(np.diff(stats.energies) <= 0)
         assert stats.stop_reason in ("converged", "stationary")

@@ -19,9 +19,9 @@ What is measured, all in one process run on the same meshes and the same constra
    (193,934 and 775,730 vertices; real scan structure, built once into ``.cache/bench``).
 4. **Graph size scaling**: the per-drag update for 100, 200, 500, 1000 and 2000 nodes on the
    horse.
-5. **Solver internals**: iterations, factorisations and chord steps per update, and the share of
-   the update time in assembly (gradient and JᵀJ), factorisation, chord solves, energy
-   evaluations and blending.
+5. **Solver internals**: iterations, factorisations and kept-factor steps per update, and the
+   share of the update time in assembly (gradient and JᵀJ), factorisation, conjugate gradients
+   with the kept factor, energy evaluations and blending.
 6. **First-call latency of the compiled (numba) code**: a fresh process's first deformation of a
    small mesh with an empty on-disk cache (compilation) and with the cache filled (loading).
 
@@ -299,7 +299,7 @@ def drag_benchmark(
     shares = {
         "assembly": per_update("assembly_ms").sum() / total,
         "factorisation": per_update("factor_ms").sum() / total,
-        "chord_solves": per_update("chord_ms").sum() / total,
+        "kept_factor_cg": per_update("cg_ms").sum() / total,
         "energy": per_update("energy_ms").sum() / total,
         "blend": float(np.sum(blend_ms)) / total,
     }
@@ -320,7 +320,8 @@ def drag_benchmark(
         "iterations_median": float(np.median(iterations)),
         "iterations_max": int(iterations.max()),
         "factorisations_mean": float(per_update("factorisations").mean()),
-        "chord_steps_mean": float(per_update("chord_steps").mean()),
+        "kept_factor_steps_mean": float(per_update("kept_factor_steps").mean()),
+        "cg_iterations_mean": float(per_update("cg_iterations").mean()),
         "stop_reasons": sorted({s.stop_reason for s in solves}),
         "at_iteration_limit": sum(s.stop_reason == "max-iterations" for s in solves),
         "cpu_share": round(float(cpu_share), 3),  # process CPU time / wall time (1: not shared)
@@ -704,14 +705,15 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 def _solver_report(solver: dict[str, Any]) -> list[str]:
     """The drags of issue 12 as tables: backends side by side, the stretching drag, libigl."""
     header = ["nodes", "backend", "median ms", "p95 ms", "factor share", "iterations med/max",
-              "factorisations", "chord steps", "at limit"]  # fmt: skip
+              "factorisations", "kept-factor steps (CG its)", "at limit"]  # fmt: skip
 
     def row(r: dict[str, Any]) -> list[str]:
         return [
             str(r["nodes"]), r["backend"], f"{r['update_ms_median']:.2f}",
             f"{r['update_ms_p95']:.2f}", f"{100 * r['time_shares']['factorisation']:.0f}%",
             f"{r['iterations_median']:.1f} / {r['iterations_max']}",
-            f"{r['factorisations_mean']:.2f}", f"{r['chord_steps_mean']:.2f}",
+            f"{r['factorisations_mean']:.2f}",
+            f"{r['kept_factor_steps_mean']:.2f} ({r['cg_iterations_mean']:.1f})",
             str(r["at_iteration_limit"]),
         ]  # fmt: skip
 
@@ -767,10 +769,11 @@ def format_report(results: dict[str, Any]) -> str:
             str(r["nodes"]), f"{r['update_ms_median']:.2f}", f"{r['update_ms_p95']:.2f}",
             f"{r['solve_ms_median']:.2f}", f"{r['blend_ms_median']:.2f}",
             f"{r['iterations_median']:.1f} / {r['iterations_max']}",
-            f"{r['factorisations_mean']:.2f}", f"{r['chord_steps_mean']:.2f}",
+            f"{r['factorisations_mean']:.2f}",
+            f"{r['kept_factor_steps_mean']:.2f} ({r['cg_iterations_mean']:.1f})",
         ])  # fmt: skip
     lines += _table(["nodes", "median ms", "p95 ms", "solve ms", "blend ms", "iterations med/max",
-                     "factorisations", "chord steps"], rows)  # fmt: skip
+                     "factorisations", "kept-factor steps (CG its)"], rows)  # fmt: skip
     lines += ["", "share of the update time:"]
     keys = list(results["graph_sizes"][0]["time_shares"])
     rows = [[str(r["nodes"])] + [f"{100 * r['time_shares'][k]:.0f}%" for k in keys]

@@ -5,8 +5,10 @@ of every node (R_i row by row, then T_i). Where each part lives:
 
 - ``energy``: E_reg (``regularisation_jacobian``), the one E_rot kernel (energy, Jᵀf, JᵀJ
   blocks), E_con's linear terms (the model itself is ``core.handles``), F (``energy``);
-- ``pattern``: the fixed sparsity pattern of JᵀJ and its LDLᵀ factorisation (qdldl: symbolic
-  once, numeric per iteration);
+- ``pattern``: the fixed sparsity pattern of JᵀJ and its factorisation (CHOLMOD or qdldl:
+  symbolic once, numeric per factorisation), after ``elimination`` has taken out each node's
+  9×9 R block densely (Schur complement);
+- ``pcg``: conjugate gradients preconditioned by the kept factor (the steps after the first);
 - ``gauss_newton``: the loop (backtracking, Levenberg–Marquardt damping μ·s·D) and the paper's
   three stopping tests (``stopping_test``);
 - ``initial_guess``: the cold start that copes with large rotations;

@@ -23,12 +23,16 @@ from typing import Protocol
 import numpy as np
 
 from core.solver.pattern import Factorisation, JtJPattern
+from core.solver.pcg import preconditioned_cg, symmetric_product
 
 _MU_MIN = 1e-9
 _MU_MAX = 1e12
 _BACKTRACKS = 6
-# Try a step with the last factorisation before refactorising (see ``gauss_newton``).
-_CHORD_STEPS = True
+# Solve the steps after the first by conjugate gradients preconditioned by the kept factor
+# (see ``gauss_newton``), to this relative residual, in at most this many iterations.
+_KEPT_FACTOR_STEPS = True
+_CG_TOLERANCE = 1e-2
+_CG_ITERATIONS = 8
 # D, the damping per unknown of a node (R entries, then T): among equally good steps — the
 # rotations about a single handle that cost no energy — prefer the one that leaves R alone, so a
 # mesh dragged by one node with nothing fixed translates instead of also turning.
@@ -48,10 +52,11 @@ class SolveStats:
     solve_ms: float
     energies: tuple[float, ...]
     factorisations: int = 0  # numeric LDLᵀ factorisations of JᵀJ + μD
-    chord_steps: int = 0  # accepted steps that reused the last factorisation
+    kept_factor_steps: int = 0  # accepted steps solved with the kept factor (no factorisation)
+    cg_iterations: int = 0  # conjugate-gradient iterations of those steps (one solve each)
     assembly_ms: float = 0.0  # gradient and JᵀJ
     factor_ms: float = 0.0  # factorisations (with their triangular solve)
-    chord_ms: float = 0.0  # triangular solves of chord steps
+    cg_ms: float = 0.0  # conjugate gradients with the kept factor
     energy_ms: float = 0.0  # energy evaluations (line search)
 
 
@@ -117,6 +122,21 @@ def stopping_test(
     return None
 
 
+def _backtrack(
+    problem: Problem, x: np.ndarray, step: np.ndarray, energy: float
+) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """(x + s, F(x + s), s) for the first s of step, step/2, step/4, … (``_BACKTRACKS`` tries)
+    that does not raise F above ``energy``, or None — a cheap fallback, no refactorisation,
+    before a more damped system."""
+    for _ in range(_BACKTRACKS):
+        candidate = x + step
+        candidate_energy = problem.energy(candidate)
+        if np.isfinite(candidate_energy) and candidate_energy <= energy:
+            return candidate, candidate_energy, step
+        step = 0.5 * step
+    return None
+
+
 def gauss_newton(
     problem: Problem,
     x0: np.ndarray,
@@ -127,19 +147,24 @@ def gauss_newton(
 ) -> tuple[np.ndarray, SolveStats]:
     """Minimise F from x0 (already carrying the constraint values) over the free unknowns.
 
-    The first iteration factorises JᵀJ + μ·s·D at x0. Later iterations first try the step with
-    the last factor kept (a chord step: a triangular solve instead of a factorisation, the
-    costly part on large graphs) and keep it when it lowers F; otherwise JᵀJ is refactorised at
-    the current x. When the stopping tests hold after a chord step, one more exact step is taken
-    before stopping, so the end point is as accurate as with exact steps only. Factors are never
-    carried over from an earlier solve: the result depends on x0 and the constraints only.
+    The first iteration factorises JᵀJ + μ·s·D at x0. Later iterations solve their system
+    (JᵀJ at the current x) by conjugate gradients preconditioned by that factor
+    (``core.solver.pcg``: a few triangular solves instead of a numeric factorisation, the
+    costly part on large graphs) to a relative residual of ``_CG_TOLERANCE`` — or to a
+    predicted gradient the "stationary" test would accept — so every step is a Gauss–Newton
+    step to that tolerance, and no extra exact step is needed before stopping. When the
+    iterations do not get there within ``_CG_ITERATIONS``, or the step does not lower F, JᵀJ is
+    refactorised at the current x, and so is it at every later iteration of the solve (the
+    matrix then changes too fast for a kept factor: a cold solve turning parts far). A warm
+    drag update thus costs one numeric factorisation. Factors are never carried over from an
+    earlier solve: the result depends on x0 and the constraints only.
 
     ``x0`` (12m,), ``eliminated`` (12m,) bool. Returns the new unknown vector (12m,) and the
     statistics.
     """
     start = time.perf_counter()
     clock = time.perf_counter
-    timers = {"assembly": 0.0, "factor": 0.0, "chord": 0.0, "energy": 0.0}
+    timers = {"assembly": 0.0, "factor": 0.0, "cg": 0.0, "energy": 0.0}
     pattern, factorisation = problem.pattern, problem.factorisation
     x = np.array(x0, dtype=np.float64)
     free = ~eliminated
@@ -150,11 +175,15 @@ def gauss_newton(
     energies = [energy]
     initial = energy
     mu = _MU_MIN
-    damped = factorisations = chord_steps = 0
+    damped = factorisations = kept_steps = cg_iterations = 0
     reason = "max-iterations"
     iterations = 0
     last_step: tuple[float | None, float | None] = (None, None)  # (F_{k−1}, ‖d_k‖_∞)
-    chord_ready = False  # the factorisation holds one made in this solve
+    factor_ready = False  # the factorisation holds one made in this solve
+    # Until a kept-factor step fails: then the matrix changes too fast from one iterate to the
+    # next (a cold solve turning parts far), and every later iteration refactorises.
+    kept_factor_fits = _KEPT_FACTOR_STEPS
+    product = np.empty(pattern.n)
     if stop_when not in STOP_RULES:
         raise ValueError("stop_when must be 'all' or 'any'")
     if not free.any():
@@ -170,27 +199,41 @@ def gauss_newton(
         if stop is not None:
             reason = stop
             break
-        accepted = chord = False
-        if chord_ready:
-            # A chord step: the last factor kept (a triangular solve instead of a
-            # factorisation), taken when it lowers F.
+        t = clock()
+        base = problem.matrix(x)
+        base[entry_held] = 0.0
+        base[held_diagonal] = 1.0
+        diagonal_scale = float(np.mean(base[pattern.diag_positions]))
+        timers["assembly"] += clock() - t
+        accepted = kept = False
+        if factor_ready and kept_factor_fits:
+            # The system at x, solved with the kept factor as the preconditioner.
             t = clock()
-            step = factorisation.solve(-gradient)
-            step[eliminated] = 0.0
-            timers["chord"] += clock() - t
-            t = clock()
-            candidate = x + step
-            candidate_energy = problem.energy(candidate)
-            timers["energy"] += clock() - t
-            chord = bool(np.isfinite(candidate_energy) and candidate_energy <= energy)
-            accepted = chord
+            data = base.copy()
+            data[free_diagonal] += mu * diagonal_scale * damping_weight
+
+            def multiply(v: np.ndarray, data: np.ndarray = data) -> np.ndarray:
+                symmetric_product(pattern.indptr, pattern.indices, data, v, product)
+                return product
+
+            # Beyond a predicted gradient that the "stationary" test would accept, a more
+            # accurate step changes nothing the stopping tests can see.
+            step, used = preconditioned_cg(
+                multiply, factorisation.solve, -gradient, _CG_TOLERANCE, _CG_ITERATIONS,
+                enough=0.5 * epsilon * (1.0 + energy),
+            )  # fmt: skip
+            cg_iterations += used
+            timers["cg"] += clock() - t
+            if step is not None:
+                step[eliminated] = 0.0
+                t = clock()
+                found = _backtrack(problem, x, step, energy)
+                timers["energy"] += clock() - t
+                if found is not None:
+                    candidate, candidate_energy, step = found
+                    accepted = kept = True
+            kept_factor_fits = accepted
         if not accepted:
-            t = clock()
-            base = problem.matrix(x)
-            base[entry_held] = 0.0
-            base[held_diagonal] = 1.0
-            diagonal_scale = float(np.mean(base[pattern.diag_positions]))
-            timers["assembly"] += clock() - t
             while mu <= _MU_MAX:
                 t = clock()
                 data = base.copy()
@@ -198,21 +241,15 @@ def gauss_newton(
                 step = factorisation.factor_and_solve(data, -gradient)
                 factorisations += 1
                 timers["factor"] += clock() - t
-                chord_ready = step is not None and _CHORD_STEPS
+                factor_ready = step is not None
                 if step is not None:
                     step[eliminated] = 0.0
-                    # Backtrack along the Gauss–Newton direction (cheap: no refactorisation)
-                    # before falling back to a more damped system.
                     t = clock()
-                    for _ in range(_BACKTRACKS):
-                        candidate = x + step
-                        candidate_energy = problem.energy(candidate)
-                        if np.isfinite(candidate_energy) and candidate_energy <= energy:
-                            accepted = True
-                            break
-                        step *= 0.5
+                    found = _backtrack(problem, x, step, energy)
                     timers["energy"] += clock() - t
-                    if accepted:
+                    if found is not None:
+                        candidate, candidate_energy, step = found
+                        accepted = True
                         break
                 mu *= 10.0
                 damped += 1
@@ -220,24 +257,18 @@ def gauss_newton(
             reason = "no-descent"
             break
         iterations += 1
-        chord_steps += chord
+        kept_steps += kept
         previous = energy
         x, energy = candidate, candidate_energy
         energies.append(energy)
         mu = max(mu / 10.0, _MU_MIN)
         last_step = (previous, float(np.max(np.abs(step) * problem.step_scale)))
-        # The tests known right after the step (the gradient at the new x comes next).
-        stop = stopping_test(stop_when, epsilon, energy, *last_step)
-        if chord and stop is not None:
-            # Converged on chord steps: take one exact step before stopping, so that the end
-            # point is as accurate as with exact steps only (their last steps converge much
-            # faster).
-            chord_ready = False
-            last_step = (None, None)
-            continue
-        if stop_when == "any" and stop is not None:
-            reason = stop
-            break
+        if stop_when == "any":
+            # The tests known right after the step (the gradient at the new x comes next).
+            stop = stopping_test(stop_when, epsilon, energy, *last_step)
+            if stop is not None:
+                reason = stop
+                break
     stats = SolveStats(
         iterations=iterations,
         energy=energy,
@@ -247,10 +278,11 @@ def gauss_newton(
         solve_ms=(time.perf_counter() - start) * 1e3,
         energies=tuple(energies),
         factorisations=factorisations,
-        chord_steps=chord_steps,
+        kept_factor_steps=kept_steps,
+        cg_iterations=cg_iterations,
         assembly_ms=timers["assembly"] * 1e3,
         factor_ms=timers["factor"] * 1e3,
-        chord_ms=timers["chord"] * 1e3,
+        cg_ms=timers["cg"] * 1e3,
         energy_ms=timers["energy"] * 1e3,
     )
     return x, stats

@@ -3,11 +3,14 @@
 The pattern of JᵀJ is fixed for a graph (and a soft-handle set), whatever the constraints:
 constrained unknowns are eliminated by replacing their rows and columns with the identity
 (d = 0 there), so the fill-reducing ordering (AMD) and the symbolic factorisation are computed
-once, and only the numeric factorisation is redone, every iteration and every drag. The pattern
+once, and only the numeric factorisation is redone (once per solve when the kept factor serves
+the later steps, ``core.solver.gauss_newton``). The pattern
 is the union of the linear terms' entries (E_reg, E_con), each node's 9×9 R block (E_rot) and the
 diagonal (the damping), upper triangle only, CSC.
 
-Two factorisation backends, the same system solved to round-off (``Factorisation``):
+``Factorisation`` first eliminates each node's 9×9 R block densely (``core.solver.elimination``:
+the Schur complement S, a quarter of the unknowns without soft handles), then factorises S with
+one of two backends, the same system solved to round-off:
 ``"cholmod"``, CHOLMOD's supernodal Cholesky LLᵀ (BLAS-3 on dense column blocks) through cvxopt,
 when cvxopt is installed; otherwise ``"qdldl"``, a plain (column by column) LDLᵀ. Both use the AMD
 ordering and keep the symbolic analysis for the pattern's life. The matrix is positive definite
@@ -21,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 import qdldl
 import scipy.sparse as sp
+
+from core.solver.elimination import RBlockElimination
 
 try:  # CHOLMOD through cvxopt: optional (pyproject's dependencies); qdldl when absent
     from cvxopt import cholmod as _cholmod
@@ -82,6 +87,14 @@ class JtJPattern:
         self.diag_positions = self.positions_of(np.arange(n), np.arange(n))
         self._mask_key: bytes | None = None
         self._mask_cache: tuple[np.ndarray, ...] = ()
+        self._elimination: RBlockElimination | None = None
+
+    @property
+    def elimination(self) -> RBlockElimination:
+        """The index maps that eliminate the R blocks (made on first use, kept)."""
+        if self._elimination is None:
+            self._elimination = RBlockElimination(self)
+        return self._elimination
 
     def positions_of(self, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
         """Indices into the data array of the entries (rows, cols) (upper triangle, in pattern)."""
@@ -93,15 +106,15 @@ class JtJPattern:
         """Index arrays that depend on the eliminated set only (cached for the last one).
 
         ``eliminated`` (n,) bool; ``damping_weight`` (12,) the damping D per unknown of a node.
-        Returns (held entries (nnz,) bool, their diagonal positions, the free diagonal
-        positions, D on the free unknowns).
+        Returns (the positions of the held unknowns' entries, their diagonal positions, the
+        free diagonal positions, D on the free unknowns).
         """
         key = eliminated.tobytes()
         if self._mask_key != key:
             free = ~eliminated
             self._mask_key = key
             self._mask_cache = (
-                eliminated[self.entry_row] | eliminated[self.entry_col],  # held entries
+                np.flatnonzero(eliminated[self.entry_row] | eliminated[self.entry_col]),
                 self.diag_positions[eliminated],  # their diagonal
                 self.diag_positions[free],  # free diagonal
                 np.tile(damping_weight, self.n // 12)[free],
@@ -110,9 +123,10 @@ class JtJPattern:
 
 
 class Factorisation:
-    """A factorisation of matrices with one ``JtJPattern``: the ordering and symbolic
-    factorisation are made on the first ``factor_and_solve``, later calls only refactorise
-    numerically.
+    """A factorisation of matrices with one ``JtJPattern``: the R blocks are eliminated densely
+    (``core.solver.elimination``), and the remaining system S is factorised by the backend;
+    the ordering and symbolic factorisation of S are made on the first ``factor_and_solve``,
+    later calls only refactorise numerically.
 
     ``backend``: ``"cholmod"`` (supernodal LLᵀ; the default when cvxopt is installed) or
     ``"qdldl"`` (LDLᵀ; the default otherwise). Each is deterministic: the same matrix and
@@ -124,8 +138,10 @@ class Factorisation:
         self.backend = available_backends()[0] if backend is None else backend
         if self.backend not in available_backends():
             raise ValueError(f"factorisation backend {self.backend!r} is not available")
+        self.elimination = pattern.elimination
+        self._lower, self._w = self.elimination.blocks()
         self.solver: qdldl.Solver | None = None
-        self._matrix = None  # CHOLMOD: the cvxopt matrix (fixed structure, values replaced)
+        self._matrix = None  # CHOLMOD: the cvxopt matrix of S (fixed structure, values replaced)
         self._symbolic = None  # CHOLMOD: the factor (symbolic analysis kept, numeric redone)
 
     def factor_and_solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
@@ -133,31 +149,44 @@ class Factorisation:
 
         None when the factorisation fails or the solution is not finite (then the next call
         starts symbolically again)."""
+        s_data = self.elimination.reduce(data, self._lower, self._w)
+        if s_data is None:
+            return None
         if self.backend == "cholmod":
-            return self._cholmod_factor_and_solve(data, rhs)
-        n = self.pattern.n
-        matrix = sp.csc_matrix((data, self.pattern.indices, self.pattern.indptr), shape=(n, n))
+            factorised = self._cholmod_factor(s_data)
+        else:
+            factorised = self._qdldl_factor(s_data)
+        if not factorised:
+            return None
+        step = self.solve(rhs)
+        return step if np.all(np.isfinite(step)) else None
+
+    def _qdldl_factor(self, s_data: np.ndarray) -> bool:
+        elimination = self.elimination
+        nk = elimination.nk
+        matrix = sp.csc_matrix(
+            (s_data, elimination.s_indices, elimination.s_indptr), shape=(nk, nk)
+        )
         try:
             if self.solver is None:
                 self.solver = qdldl.Solver(matrix, upper=True)
             else:
                 self.solver.update(matrix, upper=True)
-            step = self.solver.solve(rhs)
         except (ValueError, RuntimeError):
             self.solver = None
-            return None
-        return step if np.all(np.isfinite(step)) else None
+            return False
+        return True
 
-    def _cholmod_factor_and_solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
-        values = _cvx_matrix(np.ascontiguousarray(data, dtype=np.float64))
+    def _cholmod_factor(self, s_data: np.ndarray) -> bool:
+        values = _cvx_matrix(s_data)
         try:
             if self._symbolic is None:
-                pattern = self.pattern
+                elimination = self.elimination
                 self._matrix = _cvx_spmatrix(
                     values,
-                    _cvx_matrix(pattern.entry_row.astype(np.int64)),
-                    _cvx_matrix(pattern.entry_col.astype(np.int64)),
-                    (pattern.n, pattern.n),
+                    _cvx_matrix(elimination.s_indices.astype(np.int64)),
+                    _cvx_matrix(elimination.s_entry_col.astype(np.int64)),
+                    (elimination.nk, elimination.nk),
                 )
                 saved = dict(_cholmod.options)
                 _cholmod.options.clear()
@@ -172,14 +201,16 @@ class Factorisation:
             _cholmod.numeric(self._matrix, self._symbolic)
         except (ArithmeticError, ValueError):
             self._symbolic = None
-            return None
-        step = self.solve(rhs)
-        return step if np.all(np.isfinite(step)) else None
+            return False
+        return True
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        """A triangular solve with the last factorisation (a chord step)."""
+        """A solve with the last factorisation: the R blocks' triangular solves around S's."""
+        y, reduced = self.elimination.forward(rhs, self._lower, self._w)
         if self.backend == "cholmod":
-            solution = _cvx_matrix(np.ascontiguousarray(rhs, dtype=np.float64))
+            solution = _cvx_matrix(reduced)
             _cholmod.solve(self._symbolic, solution)
-            return np.array(solution).ravel()
-        return self.solver.solve(rhs)
+            kept = np.array(solution).ravel()
+        else:
+            kept = self.solver.solve(reduced)
+        return self.elimination.backward(y, kept, self._lower, self._w)

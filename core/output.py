@@ -176,18 +176,22 @@ def sweep_stale_temps(folder: str | os.PathLike) -> list[Path]:
 
 
 def _reserve_temp(path: Path) -> Path:
-    """Create the temporary file for ``path`` in its folder (proving the folder writable)."""
+    """Create the temporary file for ``path`` in its folder (proving the folder writable).
+
+    Signals are held from its creation until it is registered (``_LIVE_TEMPS``), so an
+    interruption can never leave a file nobody knows of."""
     folder = path.parent if str(path.parent) else Path(".")
     sweep_stale_temps(folder)
     stem = re.sub(r"[^\w.-]", "_", path.stem)[:40]
-    try:
-        handle, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-",
-                                        suffix=f"-{stem}{path.suffix.lower()}", dir=folder)
-    except OSError as exc:
-        raise OutputError(f"cannot write {_name(path)} ({exc.strerror}).") from None
-    os.close(handle)
-    temp = Path(name)
-    _LIVE_TEMPS.add(temp)
+    with _signals_deferred():
+        try:
+            handle, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-",
+                                            suffix=f"-{stem}{path.suffix.lower()}", dir=folder)
+        except OSError as exc:
+            raise OutputError(f"cannot write {_name(path)} ({exc.strerror}).") from None
+        os.close(handle)
+        temp = Path(name)
+        _LIVE_TEMPS.add(temp)
     return temp
 
 
@@ -320,7 +324,8 @@ class Outputs:
         for other in self._temps:
             if _real(other) == _real(path) or _same_file(other, path):
                 raise OutputError(f"{_name(path)} is named as two outputs; give each its own path.")
-        self._temps[path] = _reserve_temp(path)
+        with _signals_deferred():  # the temporary file is known to ``discard`` once it exists
+            self._temps[path] = _reserve_temp(path)
         return path
 
     def write(self, path: Path, write: Callable[[Path], None]) -> None:
@@ -375,16 +380,18 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> 
     and ``path`` keeps its old content.
     """
     path = Path(path)
-    temp = _reserve_temp(path)
+    temp = None
     try:
         with _signals_deferred():
+            temp = _reserve_temp(path)
             write(temp)
         with contextlib.suppress(OSError):  # a file system without permission bits
             os.chmod(temp, _new_file_mode(path))
         os.replace(temp, path)
         _LIVE_TEMPS.discard(temp)
     except BaseException:
-        _discard(temp)
+        if temp is not None:
+            _discard(temp)
         raise
     return path
 

@@ -334,6 +334,29 @@ def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path):
     assert target.read_bytes() == b"old" and leftovers(tmp_path) == []
 
 
+@pytest.mark.parametrize("how", ["outputs", "write_mesh"])
+def test_a_signal_as_a_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch, how):
+    """SIGINT right after the temporary file is created (before anyone had noted it: a SIGTERM
+    race that the signal test above met once in CI) still ends with the file removed."""
+    from core import output as output_module
+
+    real = output_module.tempfile.mkstemp
+
+    def mkstemp_then_signal(*args, **kwargs):
+        made = real(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)  # handled as soon as mkstemp returns
+        return made
+
+    monkeypatch.setattr(output_module.tempfile, "mkstemp", mkstemp_then_signal)
+    with pytest.raises(KeyboardInterrupt):
+        if how == "outputs":
+            with Outputs() as outputs:
+                outputs.add(tmp_path / "a.ply", (".ply",))
+        else:
+            write_mesh(SPHERE, tmp_path / "a.ply")
+    assert leftovers(tmp_path) == [] and not (tmp_path / "a.ply").exists()
+
+
 def test_a_vtk_reader_that_dies_is_one_sentence(tmp_path, monkeypatch):
     """VTK's readers run in a child process: one that runs out of memory (here: an address
     space too small to load VTK at all) is a MeshReadError, and this process lives on."""

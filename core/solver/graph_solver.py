@@ -24,6 +24,7 @@ from core.solver.energy import identity_transforms, split_transforms
 from core.solver.gauss_newton import SolveStats, gauss_newton
 from core.solver.initial_guess import linear_start, rotation_smoothing
 from core.solver.pattern import Factorisation, JtJPattern
+from core.solver.pcg import symmetric_product
 
 
 class GraphSolver:
@@ -106,7 +107,10 @@ class GraphSolver:
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """Jᵀf (12m,) at x (half the gradient of F)."""
-        gradient = self.a_lin @ x - self.b_lin
+        gradient = np.empty(len(x))
+        pattern = self.pattern  # its base data is the linear part's matrix, upper triangle
+        symmetric_product(pattern.indptr, pattern.indices, pattern.base_data, x, gradient)
+        gradient -= self.b_lin
         terms.add_rotation_gradient(x, terms.rotation_weight(self.w_rot, self.m), gradient)
         return gradient
 

@@ -12,10 +12,10 @@ Each D_i is factorised densely (Cholesky, D_i = L_i L_iᵀ) and W_i = L_i⁻¹ B
 Bᵀ D⁻¹ B = Σ_i W_iᵀ W_i; S, a quarter of the unknowns when there are no soft handles (every T),
 goes to the sparse Cholesky (``core.solver.pattern.Factorisation``). A fill-reducing ordering
 of the whole matrix eliminates the R unknowns first too; done here with dense 9×9 kernels it
-skips the sparse factorisation's bookkeeping for a thousand tiny supernodes (measured: a
-factorisation 10–15 % faster at 1,000 nodes, equal at 2,000), and every later solve — the
-conjugate-gradient steps use one each — runs its sparse part on the small system (0.7 ms
-against 1.1 ms at 1,000 nodes). The sparsity patterns of S, B and the index maps depend on
+skips the sparse factorisation's bookkeeping for a thousand tiny supernodes (measured on the
+horse: factorisation and solve 7.3 ms against CHOLMOD's 9.2 ms on the whole matrix at 1,000
+nodes, 21 against 24 ms at 2,000), and every later solve — the conjugate-gradient steps use one
+each — runs its sparse part on the small system (0.6 against 0.75 ms at 1,000 nodes). The sparsity patterns of S, B and the index maps depend on
 JᵀJ's pattern only (``RBlockElimination``, made once per pattern). When soft handles tie most
 nodes' R together, nothing is eliminated (S is the whole matrix).
 
@@ -186,7 +186,7 @@ def _reduce(data, d_positions, column_ptr, b_ptr, b_positions, pair_ptr, pair_po
         for i in range(9):  # the pivots' reciprocals, once (multiplying is cheaper)
             inverse_pivot[i] = 1.0 / chol[i, i]
         # Unsigned offsets: numba then skips its negative-index wrap-around test on every
-        # access, which kept these loops from pipelining (the reduction 1.6× faster).
+        # access, which kept these loops from pipelining (the reduction 1.4× faster).
         uw, nine = np.uint64(w0), np.uint64(9)
         for c in range(width):
             col = uw + nine * np.uint64(c)

@@ -15,9 +15,10 @@ of the whole matrix eliminates the R unknowns first too; done here with dense 9�
 skips the sparse factorisation's bookkeeping for a thousand tiny supernodes (measured on the
 horse: factorisation and solve 7.3 ms against CHOLMOD's 9.2 ms on the whole matrix at 1,000
 nodes, 21 against 24 ms at 2,000), and every later solve — the conjugate-gradient steps use one
-each — runs its sparse part on the small system (0.6 against 0.75 ms at 1,000 nodes). The sparsity patterns of S, B and the index maps depend on
-JᵀJ's pattern only (``RBlockElimination``, made once per pattern). When soft handles tie most
-nodes' R together, nothing is eliminated (S is the whole matrix).
+each — runs its sparse part on the small system (0.6 against 0.75 ms at 1,000 nodes). The
+sparsity patterns of S, B and the index maps depend on JᵀJ's pattern only
+(``RBlockElimination``, made once per pattern). When soft handles tie most nodes' R together,
+nothing is eliminated (S is the whole matrix).
 
 Eliminated (held) unknowns need nothing special: their rows and columns are the identity.
 """

@@ -122,12 +122,20 @@ def stopping_test(
     return None
 
 
+def _damped(base: np.ndarray, free_diagonal: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    """A copy of JᵀJ's data ``base`` with μ·s·D (``shift``) added on the free diagonal."""
+    data = base.copy()
+    data[free_diagonal] += shift
+    return data
+
+
 def _backtrack(
-    problem: Problem, x: np.ndarray, step: np.ndarray, energy: float
+    problem: Problem, x: np.ndarray, step: np.ndarray, energy: float, eliminated: np.ndarray
 ) -> tuple[np.ndarray, float, np.ndarray] | None:
     """(x + s, F(x + s), s) for the first s of step, step/2, step/4, … (``_BACKTRACKS`` tries)
     that does not raise F above ``energy``, or None — a cheap fallback, no refactorisation,
-    before a more damped system."""
+    before a more damped system. The held unknowns' entries of ``step`` are zeroed first."""
+    step[eliminated] = 0.0
     for _ in range(_BACKTRACKS):
         candidate = x + step
         candidate_energy = problem.energy(candidate)
@@ -209,8 +217,7 @@ def gauss_newton(
         if factor_ready and kept_factor_fits:
             # The system at x, solved with the kept factor as the preconditioner.
             t = clock()
-            data = base.copy()
-            data[free_diagonal] += mu * diagonal_scale * damping_weight
+            data = _damped(base, free_diagonal, mu * diagonal_scale * damping_weight)
 
             def multiply(v: np.ndarray, data: np.ndarray = data) -> np.ndarray:
                 symmetric_product(pattern.indptr, pattern.indices, data, v, product)
@@ -225,9 +232,8 @@ def gauss_newton(
             cg_iterations += used
             timers["cg"] += clock() - t
             if step is not None:
-                step[eliminated] = 0.0
                 t = clock()
-                found = _backtrack(problem, x, step, energy)
+                found = _backtrack(problem, x, step, energy, eliminated)
                 timers["energy"] += clock() - t
                 if found is not None:
                     candidate, candidate_energy, step = found
@@ -236,16 +242,14 @@ def gauss_newton(
         if not accepted:
             while mu <= _MU_MAX:
                 t = clock()
-                data = base.copy()
-                data[free_diagonal] += mu * diagonal_scale * damping_weight
+                data = _damped(base, free_diagonal, mu * diagonal_scale * damping_weight)
                 step = factorisation.factor_and_solve(data, -gradient)
                 factorisations += 1
                 timers["factor"] += clock() - t
                 factor_ready = step is not None
                 if step is not None:
-                    step[eliminated] = 0.0
                     t = clock()
-                    found = _backtrack(problem, x, step, energy)
+                    found = _backtrack(problem, x, step, energy, eliminated)
                     timers["energy"] += clock() - t
                     if found is not None:
                         candidate, candidate_energy, step = found

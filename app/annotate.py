@@ -11,9 +11,8 @@ import os
 from pathlib import Path
 
 import numpy as np
-
-from app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG, camera_for_bounds, pv
-from core.output import write_atomically
+from edgedeform.app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG, camera_for_bounds, pv
+from edgedeform.core.output import write_atomically
 
 GHOST_COLOR = (0.55, 0.60, 0.68)
 GHOST_OPACITY = 0.3

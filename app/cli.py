@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from types import ModuleType
 
-from app.commands import COMMAND_MODULES
+from edgedeform.app.commands import COMMAND_MODULES
 
 PROG = "edgedeform"
 EXIT_USAGE = 2  # argparse's status for a bad command line; also used for EdgeDeformError
@@ -39,7 +39,7 @@ def load_command_modules(names: Sequence[str] = COMMAND_MODULES) -> list[ModuleT
     """
     modules = []
     for name in names:
-        qualified = f"app.commands.{name}"
+        qualified = f"edgedeform.app.commands.{name}"
         try:
             modules.append(importlib.import_module(qualified))
         except ModuleNotFoundError as exc:
@@ -93,8 +93,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # --help, --version, or a usage error already printed
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     # Imported here: ``core`` loads numba and VTK, which ``--help`` does not need.
-    from core.errors import EdgeDeformError
-    from core.output import Terminated, install_signal_handlers
+    from edgedeform.core.errors import EdgeDeformError
+    from edgedeform.core.output import Terminated, install_signal_handlers
 
     previous = install_signal_handlers()  # SIGTERM unwinds like Ctrl-C: temporaries removed
     try:

@@ -40,9 +40,8 @@ if not os.environ.get("DISPLAY"):
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import pyvista as pv  # noqa: E402
-
-from core.graph import edges_polydata  # noqa: E402
-from core.output import write_atomically  # noqa: E402
+from edgedeform.core.graph import edges_polydata  # noqa: E402
+from edgedeform.core.output import write_atomically  # noqa: E402
 
 VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
     # name: (direction from focal point to camera, view-up)

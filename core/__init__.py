@@ -9,8 +9,8 @@ import os
 # thread both blend; the TBB found on these machines is too old and only warns.
 os.environ.setdefault("NUMBA_THREADING_LAYER", "omp")
 
-from core.deformer import Deformer, DeformStats
-from core.errors import (
+from edgedeform.core.deformer import Deformer, DeformStats
+from edgedeform.core.errors import (
     ConstraintError,
     EdgeDeformError,
     MeshReadError,
@@ -19,7 +19,7 @@ from core.errors import (
     SessionError,
     SettingError,
 )
-from core.options import GraphOptions, SolverOptions
+from edgedeform.core.options import GraphOptions, SolverOptions
 
 __all__ = [
     "ConstraintError",

@@ -17,9 +17,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
-
-from core.graph import adjacency_matrix
-from core.skin import Skin, WeightMode, compute_skin, weights_from_distances
+from edgedeform.core.graph import adjacency_matrix
+from edgedeform.core.skin import Skin, WeightMode, compute_skin, weights_from_distances
 
 
 def node_candidates(n_nodes: int, edges: np.ndarray, minimum: int, max_hops: int = 3) -> np.ndarray:

@@ -18,13 +18,12 @@ from typing import Any
 
 import numpy as np
 import pyvista as pv
-
-from core.errors import ConstraintError
-from core.graph import DeformationGraph, build_graph
-from core.intake import TriMesh, prepare_mesh
-from core.options import GraphOptions, SolverOptions, resolve_options
-from core.skin import Skin, blend_normals, blend_points
-from core.solver import GraphSolver, SolveStats, identity_transforms
+from edgedeform.core.errors import ConstraintError
+from edgedeform.core.graph import DeformationGraph, build_graph
+from edgedeform.core.intake import TriMesh, prepare_mesh
+from edgedeform.core.options import GraphOptions, SolverOptions, resolve_options
+from edgedeform.core.skin import Skin, blend_normals, blend_points
+from edgedeform.core.solver import GraphSolver, SolveStats, identity_transforms
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyvista as pv
 import scipy.sparse as sp
+from edgedeform.core.errors import MeshValidationError
+from edgedeform.core.options import GraphOptions
+from edgedeform.core.skin import Skin
 from scipy.sparse.csgraph import connected_components
-
-from core.errors import MeshValidationError
-from core.options import GraphOptions
-from core.skin import Skin
 
 
 def adjacency_matrix(
@@ -100,15 +99,15 @@ def build_graph(
     ``progress(fraction)`` is called during simplification; returning True cancels
     (``InterruptedError``). A mesh with fewer usable vertices than ``options.nodes`` is refused.
     """
-    from core.collapse import simplify
-    from core.connectivity import compute_graph_skin
-    from core.sampling import (
+    from edgedeform.core.collapse import simplify
+    from edgedeform.core.connectivity import compute_graph_skin
+    from edgedeform.core.sampling import (
         cell_adjacency_edges,
         farthest_point_nodes,
         geodesic_owners,
         sumner_graph_edges,
     )
-    from core.skin import compute_skin
+    from edgedeform.core.skin import compute_skin
 
     n_vertices = len(tri.vertices)
     if n_vertices < options.nodes:

@@ -28,9 +28,8 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 import pyvista as pv
-
-from core.collapse.fast import _area
-from core.errors import MeshReadError, MeshValidationError
+from edgedeform.core.collapse.fast import _area
+from edgedeform.core.errors import MeshReadError, MeshValidationError
 
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".vtk", ".vtp", ".off")
 TINY_DIAGONAL = 1e-100  # smaller meshes: squared lengths underflow in the solver's energies
@@ -754,7 +753,7 @@ def read_mesh(path: str | os.PathLike) -> pv.PolyData:
         if data.n_points == 0:
             raise MeshReadError(f"{name} holds no vertices (it is empty or not a mesh file).")
         return data
-    from core.native_read import read_vtk_isolated
+    from edgedeform.core.native_read import read_vtk_isolated
 
     data = read_vtk_isolated(path)
     if data.n_points == 0:

@@ -41,8 +41,8 @@ _CELL_KEYS = {"POLYGONS", "LINES", "VERTICES", "TRIANGLE_STRIPS", "CELLS"}
 
 
 def _fail(path, reason: str):
-    from core.errors import MeshReadError
-    from core.intake import _quote
+    from edgedeform.core.errors import MeshReadError
+    from edgedeform.core.intake import _quote
 
     return MeshReadError(f"{_quote(path)} {reason}")
 
@@ -200,8 +200,7 @@ def read_vtk_isolated(path: str | os.PathLike):
     points, its polygons (fan-triangulated) and its point data. Raises ``MeshReadError``."""
     import numpy as np
     import pyvista as pv
-
-    from core.intake import _check_indices, _fan, read_input_bytes
+    from edgedeform.core.intake import _check_indices, _fan, read_input_bytes
 
     path = Path(path)
     data = read_input_bytes(path)

@@ -17,7 +17,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
-from core.errors import SettingError, quoted
+from edgedeform.core.errors import SettingError, quoted
 
 
 @dataclass(frozen=True)

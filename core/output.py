@@ -26,8 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pyvista as pv
-
-from core.errors import OutputError
+from edgedeform.core.errors import OutputError
 
 MESH_OUTPUT_EXTENSIONS = (".ply", ".stl", ".obj", ".vtp", ".vtk", ".off")
 TEMP_PREFIX = ".edgedeform-tmp-"
@@ -402,7 +401,7 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
 
 
 def _write_off(mesh: pv.PolyData, path: Path) -> None:
-    from core.intake import polydata_triangles  # local: intake imports nothing from here
+    from edgedeform.core.intake import polydata_triangles  # local: intake imports nothing from here
 
     points = np.asarray(mesh.points, dtype=np.float64)
     faces = polydata_triangles(mesh)

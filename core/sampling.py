@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from edgedeform.core.graph import adjacency_matrix
+from edgedeform.core.skin import nearest_nodes
 from scipy.sparse.csgraph import dijkstra
-
-from core.graph import adjacency_matrix
-from core.skin import nearest_nodes
 
 
 @nb.njit(cache=True)

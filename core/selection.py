@@ -11,8 +11,7 @@ import os
 from pathlib import Path
 
 import numpy as np
-
-from core.errors import ConstraintError
+from edgedeform.core.errors import ConstraintError
 
 
 def vertices_within(points: np.ndarray, centre: np.ndarray, radius: float) -> np.ndarray:

@@ -37,10 +37,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from core.errors import EdgeDeformError, SessionError, quoted
-from core.intake import file_sha256, read_mesh
-from core.options import GraphOptions, SolverOptions
-from core.output import write_text
+from edgedeform.core.errors import EdgeDeformError, SessionError, quoted
+from edgedeform.core.intake import file_sha256, read_mesh
+from edgedeform.core.options import GraphOptions, SolverOptions
+from edgedeform.core.output import write_text
 
 SESSION_VERSION = 1
 # Graph settings that may also stand at the top level of a session (the first format).
@@ -245,7 +245,7 @@ def build_deformer(
     Deformer of that mesh equal to ``Deformer(mesh, graph, solver)`` (the batch workers' cache,
     ``app.checks.runner``); the vertex ids are then checked against its mesh.
     """
-    from core.deformer import Deformer  # local: deformer is the heavier import
+    from edgedeform.core.deformer import Deformer  # local: deformer is the heavier import
 
     if not Path(session.mesh).is_file():
         raise SessionError(f"the session's mesh {session.mesh} does not exist.")

@@ -11,8 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pyvista as pv
-
-from app.paths import REPO, SHARED_MESHES
+from edgedeform.app.paths import REPO, SHARED_MESHES
 
 pv.OFF_SCREEN = True
 
@@ -25,7 +24,7 @@ def baseline_error(image: Path, name: str) -> float:
     """Image error of ``image`` against ``tests/baselines/NAME``; the image is kept in
     ``out/failed_images`` when it is over the tolerance. ``EDGEDEFORM_RESET_BASELINES=1``
     rewrites the baseline; a missing one is made, except in CI, where it fails the test."""
-    from app.render import compare_images
+    from edgedeform.app.render import compare_images
 
     baseline = BASELINES / name
     if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1" or not baseline.exists():
@@ -46,7 +45,7 @@ def edgedeform(
     """Run the CLI in a real process (``python -m app.cli ARGS``) and capture its output."""
     environment = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
     return subprocess.run(
-        [sys.executable, "-m", "app.cli", *map(str, args)],
+        [sys.executable, "-m", "edgedeform.app.cli", *map(str, args)],
         capture_output=True, text=True, cwd=cwd, env=environment, timeout=600,
     )  # fmt: skip
 
@@ -59,10 +58,10 @@ def sphere_session(
 
     Returns (mesh path, session path, the Deformer the session was made from).
     """
-    from core import Deformer
-    from core.intake import read_mesh
-    from core.output import write_mesh
-    from core.session import save_session, session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.output import write_mesh
+    from edgedeform.core.session import save_session, session_from_deformer
 
     mesh_path = write_mesh(bumpy_sphere(subdivisions), folder / "sphere.ply")
     d = Deformer(read_mesh(mesh_path), nodes=nodes)

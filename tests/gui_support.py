@@ -116,10 +116,10 @@ def bent_creature(sample, nodes: np.ndarray | None = None):
     """The sample creature with its neck bent by a formula (a fixed scene for image baselines,
     independent of the solver): (mesh, rest frame, bent frame); the frames' node positions are
     the points ``nodes`` (none by default)."""
-    from app.gui.model import Frame
-    from core.deformer import DeformStats
-    from core.intake import prepare_mesh, read_mesh
-    from core.skin import vertex_normals
+    from edgedeform.app.gui.model import Frame
+    from edgedeform.core.deformer import DeformStats
+    from edgedeform.core.intake import prepare_mesh, read_mesh
+    from edgedeform.core.skin import vertex_normals
 
     mesh = read_mesh(sample)
     rest = np.asarray(mesh.points, dtype=np.float64)

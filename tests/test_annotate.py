@@ -7,8 +7,7 @@ import numpy as np
 import pyvista as pv
 from conftest import edgedeform
 from conftest import sphere_session as make_sphere_session
-
-from app.annotate import FIXED_COLOR, MOVED_COLOR
+from edgedeform.app.annotate import FIXED_COLOR, MOVED_COLOR
 
 
 def has_colour(image: np.ndarray, rgb, tolerance: int = 40, count: int = 20) -> bool:

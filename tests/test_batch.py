@@ -23,8 +23,7 @@ from pathlib import Path
 
 import pytest
 from conftest import bumpy_grid, bumpy_sphere
-
-from app.paths import REPO
+from edgedeform.app.paths import REPO
 
 pytestmark = pytest.mark.slow
 
@@ -46,7 +45,7 @@ def environment(**extra: str) -> dict[str, str]:
 
 
 def cli(*args, env=None, timeout=240, cwd=None) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "app.cli", *map(str, args)]
+    command = [sys.executable, "-m", "edgedeform.app.cli", *map(str, args)]
     return subprocess.run(command, capture_output=True, text=True, env=env or environment(),
                           timeout=timeout, cwd=cwd)  # fmt: skip
 
@@ -62,10 +61,10 @@ def first_progress_line(client: subprocess.Popen) -> str:
 def make_cases(folder: Path, n_per_mesh: int = 6) -> list[str]:
     """Sessions on two small meshes (a .ply sphere, a .vtp open grid), 2 × n_per_mesh cases:
     the same key points fixed, one different key point moved each; one with its own ε."""
-    from core import Deformer
-    from core.intake import read_mesh
-    from core.output import write_mesh
-    from core.session import save_session, session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.output import write_mesh
+    from edgedeform.core.session import save_session, session_from_deformer
 
     folder.mkdir(parents=True, exist_ok=True)
     names = []
@@ -186,8 +185,8 @@ def two_workers(cluster):
 
 def test_cluster_batch_equals_the_local_run_and_a_fresh_deformer(cases, reference, two_workers,
                                                                   tmp_path):  # fmt: skip
-    from core.output import write_mesh
-    from core.session import build_deformer, load_session
+    from edgedeform.core.output import write_mesh
+    from edgedeform.core.session import build_deformer, load_session
 
     for ship in (False, True):
         out = tmp_path / f"ship{ship}"
@@ -264,8 +263,8 @@ def test_crashing_hanging_and_broken_cases_are_their_own_rows(cases, reference, 
 def test_a_worker_killed_mid_batch_loses_no_case(cases, reference, two_workers, tmp_path):
     out = tmp_path / "out"
     client = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "deform", "--batch", str(cases), "-o", str(out),
-         "--screenshot", "--json", "--scheduler", two_workers.address],
+        [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(cases), "-o",
+         str(out), "--screenshot", "--json", "--scheduler", two_workers.address],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environment(),
     )  # fmt: skip
     try:
@@ -292,8 +291,8 @@ def test_ctrl_c_cancels_and_leaves_no_partial_files(cases, reference, two_worker
     out = tmp_path / "out"
     engine = ["--scheduler", two_workers.address] if where == "scheduler" else ["--jobs", "2"]
     client = subprocess.Popen(
-        [sys.executable, "-m", "app.cli", "deform", "--batch", str(cases), "-o", str(out),
-         "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(cases), "-o",
+         str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         env=environment(), start_new_session=True,
     )  # fmt: skip
     try:
@@ -330,8 +329,8 @@ def readme_batch_commands() -> tuple[list[str], list[str]]:
 def test_readme_batch_commands_run_as_written(tmp_path):
     """Each command line of the README's batch section, as written; the only change is a free
     port for 8786 (another program may hold it)."""
-    from app.render import render_mesh
-    from core.session import build_deformer, load_session
+    from edgedeform.app.render import render_mesh
+    from edgedeform.core.session import build_deformer, load_session
 
     local, remote = readme_batch_commands()
     assert len(local) == 2 and len(remote) == 4

@@ -10,10 +10,9 @@ import pytest
 import pyvista as pv
 from conftest import bumpy_sphere, edgedeform
 from conftest import sphere_session as make_sphere_session
-
-from app.paths import SAMPLES
-from core.intake import read_mesh
-from core.output import write_mesh
+from edgedeform.app.paths import SAMPLES
+from edgedeform.core.intake import read_mesh
+from edgedeform.core.output import write_mesh
 
 
 @pytest.fixture(scope="module")

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import bumpy_grid, bumpy_sphere, icosphere, shared_mesh, two_spheres
-
-from core.collapse import edge_cost, importance, simplify, simplify_reference
-from core.errors import MeshValidationError, SettingError
-from core.intake import prepare_mesh, read_mesh
+from edgedeform.core.collapse import edge_cost, importance, simplify, simplify_reference
+from edgedeform.core.errors import MeshValidationError, SettingError
+from edgedeform.core.intake import prepare_mesh, read_mesh
 
 
 def _clean(mesh: pv.PolyData):
@@ -120,7 +119,7 @@ def _components(n: int, edges: np.ndarray) -> np.ndarray:
 def test_corner_lists_ascend_like_a_search_of_every_corner():
     """Both drivers walk a vertex's faces in ascending corner order; the lists built in one
     pass (``_link_corners``) against np.flatnonzero over all corners, vertex by vertex."""
-    from core.collapse.rules import _CollapseState
+    from edgedeform.core.collapse.rules import _CollapseState
 
     vertices, faces = _clean(bumpy_grid(9, holes=True))
     faces = faces[np.random.default_rng(5).permutation(len(faces))]

@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import bumpy_sphere, u_bend
+from edgedeform.core import Deformer
+from edgedeform.core.connectivity import compute_graph_skin, node_candidates
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import shortest_path
-
-from core import Deformer
-from core.connectivity import compute_graph_skin, node_candidates
 
 
 def test_candidates_are_the_hop_neighbourhoods():

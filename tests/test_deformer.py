@@ -5,11 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import bumpy_sphere, shared_mesh
+from edgedeform.core import ConstraintError, Deformer, MeshValidationError
+from edgedeform.core.intake import read_mesh
+from edgedeform.core.output import write_mesh
 from scipy.spatial.transform import Rotation
-
-from core import ConstraintError, Deformer, MeshValidationError
-from core.intake import read_mesh
-from core.output import write_mesh
 
 
 @pytest.fixture(scope="module")

@@ -10,10 +10,10 @@ from conftest import bumpy_sphere, edgedeform
 
 def vtp_session(folder):
     """A bumpy sphere as VTP with a "temperature" point array, and a session bending it."""
-    from core import Deformer
-    from core.intake import read_mesh
-    from core.output import write_mesh
-    from core.session import save_session, session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.output import write_mesh
+    from edgedeform.core.session import save_session, session_from_deformer
 
     mesh = bumpy_sphere(3)
     mesh.point_data["temperature"] = np.asarray(mesh.points)[:, 2] * 10.0 + 20.0

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pyvista as pv
+from edgedeform.core.distortion import VertexDistortion, arap_energy, unique_edges
+from edgedeform.core.intake import prepare_mesh
 from scipy.spatial.transform import Rotation
-
-from core.distortion import VertexDistortion, arap_energy, unique_edges
-from core.intake import prepare_mesh
 
 
 def sphere() -> tuple[np.ndarray, np.ndarray]:

@@ -8,12 +8,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from conftest import bumpy_sphere
+from edgedeform.core.solver import GraphSolver, identity_transforms
+from edgedeform.core.solver import gauss_newton as gn
+from edgedeform.core.solver import pattern as pattern_module
+from edgedeform.core.solver.pattern import Factorisation
 from test_solver import _graph, _tiny_problem
-
-from core.solver import GraphSolver, identity_transforms
-from core.solver import gauss_newton as gn
-from core.solver import pattern as pattern_module
-from core.solver.pattern import Factorisation
 
 pytest.importorskip("cvxopt")
 

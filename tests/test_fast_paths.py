@@ -6,24 +6,23 @@ issue 4 leave the results alone.
 
 from __future__ import annotations
 
+import edgedeform.core.solver.gauss_newton as gauss_newton_module
 import numpy as np
 import pytest
 import pyvista as pv
 from conftest import bumpy_grid, bumpy_sphere
-
-import core.solver.gauss_newton as gauss_newton_module
-from core import collapse
-from core.collapse import fast as twin
-from core.collapse import rules
-from core.intake import prepare_mesh
-from core.skin import (
+from edgedeform.core import collapse
+from edgedeform.core.collapse import fast as twin
+from edgedeform.core.collapse import rules
+from edgedeform.core.intake import prepare_mesh
+from edgedeform.core.skin import (
     _blend_normals_parallel,
     _blend_normals_serial,
     _blend_points_parallel,
     _blend_points_serial,
     compute_skin,
 )
-from core.solver import GraphSolver, identity_transforms
+from edgedeform.core.solver import GraphSolver, identity_transforms
 
 
 def _clean(mesh: pv.PolyData):

@@ -15,11 +15,10 @@ import sys
 from pathlib import Path
 
 import pytest
-
-from app.paths import REPO
-from core.errors import EdgeDeformError
-from core.intake import prepare_mesh, read_mesh
-from core.session import load_session
+from edgedeform.app.paths import REPO
+from edgedeform.core.errors import EdgeDeformError
+from edgedeform.core.intake import prepare_mesh, read_mesh
+from edgedeform.core.session import load_session
 
 REPRODUCERS = sorted((REPO / "tests" / "fuzz_reproducers").iterdir())
 # Found by the atheris comparison run; core/session.py quotes an unknown key as it is, newlines

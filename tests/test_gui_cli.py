@@ -9,15 +9,14 @@ import sys
 import time
 
 import pytest
+from edgedeform.app.gui.state import STATE_DIR_ENV
+from edgedeform.app.paths import REPO, SAMPLES
 from gui_support import install_dialogs
-
-from app.gui.state import STATE_DIR_ENV
-from app.paths import REPO, SAMPLES
 
 
 def edgedeform(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "app.cli", *args],
+        [sys.executable, "-m", "edgedeform.app.cli", *args],
         capture_output=True, text=True, cwd=REPO, env=dict(env, PYTHONPATH=str(REPO)), timeout=120,
     )  # fmt: skip
 
@@ -47,10 +46,9 @@ def test_gui_without_a_display_fails_in_one_line(variables, pattern, tmp_path):
 
 @pytest.mark.gui
 def test_gui_command_opens_the_mesh_and_builds_the_graph(qapp, monkeypatch, tmp_path):
+    from edgedeform.app.cli import main
+    from edgedeform.app.gui.window import MainWindow
     from PySide6.QtCore import QTimer
-
-    from app.cli import main
-    from app.gui.window import MainWindow
 
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
     install_dialogs(monkeypatch)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from app.gui.gestures import GESTURES, help_html, markdown_table, overlay_text
-from app.paths import REPO
+from edgedeform.app.gui.gestures import GESTURES, help_html, markdown_table, overlay_text
+from edgedeform.app.paths import REPO
 
 
 def test_readme_holds_the_gesture_table():
@@ -16,7 +16,7 @@ def test_readme_holds_the_gesture_table():
 
 
 def test_overlay_and_dialog_list_every_gesture():
-    from app.gui.scene import HELP_TEXT
+    from edgedeform.app.gui.scene import HELP_TEXT
 
     assert HELP_TEXT == overlay_text()
     lines = overlay_text().splitlines()

@@ -9,15 +9,14 @@ import sys
 import numpy as np
 import pytest
 from conftest import bumpy_sphere
-
-from app.gui import state
-from app.gui.model import FIXED, EditModel
-from app.paths import REPO
-from core.deformer import Deformer
-from core.errors import ConstraintError, EdgeDeformError
-from core.intake import prepare_mesh
-from core.session import build_deformer, load_session
-from core.skin import vertex_normals
+from edgedeform.app.gui import state
+from edgedeform.app.gui.model import FIXED, EditModel
+from edgedeform.app.paths import REPO
+from edgedeform.core.deformer import Deformer
+from edgedeform.core.errors import ConstraintError, EdgeDeformError
+from edgedeform.core.intake import prepare_mesh
+from edgedeform.core.session import build_deformer, load_session
+from edgedeform.core.skin import vertex_normals
 
 NODES = 40
 
@@ -31,7 +30,7 @@ def mesh_file(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def built(mesh_file):
-    from core.intake import read_mesh
+    from edgedeform.core.intake import read_mesh
 
     mesh = read_mesh(mesh_file)
     return mesh, Deformer(mesh, nodes=NODES)

@@ -11,11 +11,10 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import BASELINE_TOLERANCE, baseline_error
+from edgedeform.app.paths import REPO, shared_mesh
+from edgedeform.app.render import compare_images
+from edgedeform.core.intake import read_mesh
 from gui_support import bent_creature, install_dialogs, wait_idle
-
-from app.paths import REPO, shared_mesh
-from app.render import compare_images
-from core.intake import read_mesh
 
 pytestmark = pytest.mark.gui
 
@@ -31,8 +30,8 @@ def dialogs(monkeypatch):
 
 @pytest.fixture
 def window(qtbot, dialogs, tmp_path, monkeypatch):
-    from app.gui.state import STATE_DIR_ENV
-    from app.gui.window import MainWindow
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
 
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
     w = MainWindow(live_mode="sync")
@@ -122,8 +121,8 @@ def test_rebuild_keeps_the_camera_distortion_shows_and_displacement_saves(
 def test_distortion_colouring_matches_baseline_and_the_ghost_shows_the_rest(window, tmp_path):
     """The surface coloured by a_i of a fixed bend (inputs fixed here, not from the solver), then
     the rest shape's ghost on top of it."""
-    from core.distortion import VertexDistortion
-    from core.intake import prepare_mesh
+    from edgedeform.core.distortion import VertexDistortion
+    from edgedeform.core.intake import prepare_mesh
 
     w = window
     mesh, rest_frame, frame = bent_creature(SAMPLE)
@@ -150,7 +149,7 @@ def test_distortion_colouring_matches_baseline_and_the_ghost_shows_the_rest(wind
 
 def test_node_spheres_follow_the_local_spacing():
     """0.25 × the median length of each node's edges, clipped to the diagonal's fractions."""
-    from app.gui.scene import RADIUS_MAX_OF_DIAGONAL, RADIUS_MIN_OF_DIAGONAL, node_radii
+    from edgedeform.app.gui.scene import RADIUS_MAX_OF_DIAGONAL, RADIUS_MIN_OF_DIAGONAL, node_radii
 
     # A chain 0-1-2-3 with spacings 1, 1, 4 and a lone node 4; diagonal 100.
     points = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [6, 0, 0], [50, 50, 50]], float)
@@ -165,7 +164,7 @@ def test_node_spheres_follow_the_local_spacing():
 def test_status_fields_never_overlap_nor_cut_a_number(window, qtbot):
     """In a narrow window each status field shows a head of its text cut between fields or
     words (marked " …", the whole text in the tooltip) and the fields do not overlap."""
-    from app.gui.window import fit_fields
+    from edgedeform.app.gui.window import fit_fields
 
     w = window
     w.plotter.setMinimumSize(1, 1)

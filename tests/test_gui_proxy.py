@@ -7,17 +7,16 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 
+import edgedeform.app.gui.interaction as interaction
+import edgedeform.app.gui.model as gui_model
 import numpy as np
 import pytest
+from edgedeform.app.gui.proxy import build_proxy, decimate, deform_proxy
+from edgedeform.app.studies.bench import bumpy_torus
+from edgedeform.core.options import GraphOptions
 from gui_support import install_dialogs, node_display, pickable_nodes, wait_idle, widget_point
 from PySide6.QtCore import QPoint, Qt
 from PySide6.QtTest import QTest
-
-import app.gui.interaction as interaction
-import app.gui.model as gui_model
-from app.gui.proxy import build_proxy, decimate, deform_proxy
-from app.studies.bench import bumpy_torus
-from core.options import GraphOptions
 
 pytestmark = pytest.mark.gui
 
@@ -36,8 +35,8 @@ def test_decimate_hits_the_face_budget_and_is_deterministic():
 
 @pytest.fixture
 def window(qtbot, monkeypatch, tmp_path):
-    from app.gui.state import STATE_DIR_ENV
-    from app.gui.window import MainWindow
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
 
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
     dialogs = install_dialogs(monkeypatch)
@@ -131,9 +130,8 @@ def test_proxy_skin_rows_are_the_nearest_vertex_rows(window):
 
 
 def test_a_graph_that_would_drag_slowly_is_built_only_when_confirmed(window, monkeypatch):
+    from edgedeform.app.gui.window import SLOW_DRAG_MS, drag_estimate_ms
     from PySide6.QtWidgets import QMessageBox
-
-    from app.gui.window import SLOW_DRAG_MS, drag_estimate_ms
 
     w = window
     graph, solver = w.panel.options()

@@ -14,6 +14,13 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import BASELINE_TOLERANCE, BASELINES, baseline_error
+from edgedeform.app.gui.model import FIXED
+from edgedeform.app.gui.state import STATE_DIR_ENV, read_recovery
+from edgedeform.app.paths import REPO
+from edgedeform.app.render import compare_images
+from edgedeform.app.studies.quality import local_rotations, normal_deviation, unique_edges
+from edgedeform.core.intake import read_mesh
+from edgedeform.core.session import build_deformer, load_session
 from gui_support import (
     BUILD_TIMEOUT_MS,
     bent_creature,
@@ -28,14 +35,6 @@ from gui_support import (
 from PySide6.QtCore import QPoint, Qt
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QFileDialog, QMessageBox
-
-from app.gui.model import FIXED
-from app.gui.state import STATE_DIR_ENV, read_recovery
-from app.paths import REPO
-from app.render import compare_images
-from app.studies.quality import local_rotations, normal_deviation, unique_edges
-from core.intake import read_mesh
-from core.session import build_deformer, load_session
 
 pytestmark = pytest.mark.gui
 
@@ -56,7 +55,7 @@ def state_dir(tmp_path, monkeypatch):
 
 
 def make_window(qtbot, live_mode="sync"):
-    from app.gui.window import MainWindow
+    from edgedeform.app.gui.window import MainWindow
 
     window = MainWindow(live_mode=live_mode)
     qtbot.addWidget(window)
@@ -262,7 +261,7 @@ def test_saved_mesh_and_session_match_edgedeform_deform(opened, tmp_path, monkey
     reference = build_deformer(load_session(out_session)).deform()
     np.testing.assert_array_equal(saved, np.asarray(reference.points))
 
-    from app.cli import main
+    from edgedeform.app.cli import main
 
     cli_out = tmp_path / "cli_out.ply"
     assert main(["deform", str(out_session), "-o", str(cli_out)]) == 0

@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-
-from core.handles import soft_handles
-from core.skin import blend_points, compute_skin
-from core.solver import split_transforms
+from edgedeform.core.handles import soft_handles
+from edgedeform.core.skin import blend_points, compute_skin
+from edgedeform.core.solver import split_transforms
 
 
 def test_linear_model_is_the_blend():

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import bumpy_sphere, shared_mesh
-
-from core.errors import MeshReadError, MeshValidationError
-from core.intake import prepare_mesh, read_mesh
-from core.output import write_mesh
+from edgedeform.core.errors import MeshReadError, MeshValidationError
+from edgedeform.core.intake import prepare_mesh, read_mesh
+from edgedeform.core.output import write_mesh
 
 
 @pytest.mark.parametrize("suffix", [".ply", ".stl", ".obj", ".vtp", ".vtk", ".off"])

@@ -6,17 +6,17 @@ import pkgutil
 import subprocess
 import sys
 
-import core
-from app.paths import REPO
+import edgedeform.core as core
+from edgedeform.app.paths import REPO
 
 
 def test_core_imports_no_gui_or_app_module():
-    modules = [f"core.{m.name}" for m in pkgutil.iter_modules(core.__path__)]
+    modules = [f"edgedeform.core.{m.name}" for m in pkgutil.iter_modules(core.__path__)]
     code = (
         "import importlib, sys\n"
         f"for name in {modules!r}: importlib.import_module(name)\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] in "
-        "('PySide6', 'pyvistaqt', 'app', 'PyQt5', 'PyQt6'))\n"
+        "('PySide6', 'pyvistaqt', 'PyQt5', 'PyQt6') or m.startswith('edgedeform.app'))\n"
         "print(' '.join(bad))\n"
     )
     result = subprocess.run(

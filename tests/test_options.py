@@ -19,14 +19,13 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import bumpy_sphere, edgedeform, icosphere
-
-from app.cli import main
-from app.paths import SAMPLES
-from core import Deformer, GraphOptions, SettingError, SolverOptions
-from core.intake import read_mesh
-from core.options import SETTINGS, resolve_options
-from core.output import write_mesh
-from core.session import Session, build_deformer, load_session, save_session
+from edgedeform.app.cli import main
+from edgedeform.app.paths import SAMPLES
+from edgedeform.core import Deformer, GraphOptions, SettingError, SolverOptions
+from edgedeform.core.intake import read_mesh
+from edgedeform.core.options import SETTINGS, resolve_options
+from edgedeform.core.output import write_mesh
+from edgedeform.core.session import Session, build_deformer, load_session, save_session
 
 NODES = 40
 
@@ -160,8 +159,8 @@ def _bytes(mesh: pv.PolyData, path) -> bytes:
 
 @pytest.mark.parametrize("graph, solver", EVERY_OPTION_CHANGED)
 def test_gui_options_survive_save_recovery_and_the_cli(tmp_path, monkeypatch, graph, solver):
-    from app.gui.model import FIXED, EditModel
-    from app.gui.state import read_recovery, write_recovery
+    from edgedeform.app.gui.model import FIXED, EditModel
+    from edgedeform.app.gui.state import read_recovery, write_recovery
 
     changed = {n for n in SETTINGS if getattr(graph, n, getattr(solver, n, None)) !=
                SETTINGS[n].default}  # fmt: skip
@@ -254,7 +253,7 @@ def test_bad_numbers_are_one_line_errors(tmp_path, monkeypatch, capsys, argv):
 
 @pytest.mark.parametrize("bad", [3.7, 3.0, True, "3", None])
 def test_library_refuses_non_integer_vertex_ids(bad):
-    from core import ConstraintError
+    from edgedeform.core import ConstraintError
 
     d = Deformer(bumpy_sphere(2), nodes=20)
     with pytest.raises(ConstraintError, match="not an integer"):

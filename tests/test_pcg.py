@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-
-from core.solver.pcg import preconditioned_cg, symmetric_product
+from edgedeform.core.solver.pcg import preconditioned_cg, symmetric_product
 
 
 def _spd(n, seed):

@@ -18,9 +18,8 @@ import os
 from pathlib import Path
 
 import pytest
-
-from core.errors import MeshReadError, MeshValidationError
-from core.intake import prepare_mesh, read_mesh
+from edgedeform.core.errors import MeshReadError, MeshValidationError
+from edgedeform.core.intake import prepare_mesh, read_mesh
 
 CACHE = Path(os.environ.get("EDGEDEFORM_PEER_CORPORA",
                             Path.home() / ".cache/edgedeform/peer-corpora"))  # fmt: skip

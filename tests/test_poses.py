@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import edgedeform
-
-from app.paths import shared_mesh
+from edgedeform.app.paths import shared_mesh
 
 
 def bent(points: np.ndarray, radius: float) -> np.ndarray:
@@ -38,7 +37,7 @@ def bar_poses(tmp_path_factory):
 
 
 def test_pose_handles_are_a_farthest_point_sample():
-    from app.studies.poses import pose_handles
+    from edgedeform.app.studies.poses import pose_handles
 
     points = np.random.default_rng(3).random((300, 3))
     chosen = pose_handles(points, 12, seed=5)
@@ -51,7 +50,7 @@ def test_pose_handles_are_a_farthest_point_sample():
 
 
 def test_compare_poses_on_a_bent_bar(bar_poses):
-    from app.studies.poses import PoseVariant, compare_poses, markdown_table, text_table
+    from edgedeform.app.studies.poses import PoseVariant, compare_poses, markdown_table, text_table
 
     summary = compare_poses(
         bar_poses[0], bar_poses[1:], variants=[PoseVariant("defaults", {"nodes": 60})],
@@ -99,7 +98,7 @@ def test_shared_horse_pose_against_libigl():
     pose = shared_mesh("poses/horse_deftransfer_pose_01.obj")
     if rest is None or pose is None:
         pytest.skip("the shared horse poses are not there")
-    from app.studies.poses import compare_poses
+    from edgedeform.app.studies.poses import compare_poses
 
     summary = compare_poses(rest, [pose], arap_iterations=(10,), open3d=False, log=lambda _: None)
     ours, rest_row, arap = summary["methods"]

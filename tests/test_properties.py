@@ -10,12 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pyvista as pv
 from conftest import bumpy_grid
+from edgedeform.core import Deformer
+from edgedeform.core.intake import prepare_mesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
-
-from core import Deformer
-from core.intake import prepare_mesh
 
 SETTINGS = settings(
     max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True

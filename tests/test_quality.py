@@ -8,11 +8,9 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import bumpy_sphere, edgedeform, shared_mesh
-from scipy.spatial.transform import Rotation
-
-from app.paths import REPO
-from app.studies import quality
-from app.studies.scenarios import (
+from edgedeform.app.paths import REPO
+from edgedeform.app.studies import quality
+from edgedeform.app.studies.scenarios import (
     SCENARIOS,
     Regions,
     affine,
@@ -25,12 +23,13 @@ from app.studies.scenarios import (
     rotation_matrix,
     write_scenario_session,
 )
-from core import Deformer
-from core.errors import ConstraintError
-from core.intake import read_mesh
-from core.output import write_mesh
-from core.selection import read_sel
-from core.session import save_session, session_from_deformer
+from edgedeform.core import Deformer
+from edgedeform.core.errors import ConstraintError
+from edgedeform.core.intake import read_mesh
+from edgedeform.core.output import write_mesh
+from edgedeform.core.selection import read_sel
+from edgedeform.core.session import save_session, session_from_deformer
+from scipy.spatial.transform import Rotation
 
 
 @pytest.fixture(scope="module")
@@ -231,7 +230,12 @@ def small_session(tmp_path_factory):
 
 
 def test_compare_session_runs_every_variant(small_session, tmp_path):
-    from app.studies.comparison import compare_session, make_variants, markdown_table, write_figure
+    from edgedeform.app.studies.comparison import (
+        compare_session,
+        make_variants,
+        markdown_table,
+        write_figure,
+    )
 
     case = compare_session(small_session, arap_iterations=10, log=lambda _: None)
     rows = case.summary["variants"]
@@ -270,8 +274,8 @@ def test_compare_scenarios_skip_without_the_meshes(tmp_path):
 @pytest.mark.realmesh
 def test_scenario_sessions_on_the_real_meshes(tmp_path):
     shared_mesh("lion_deftransfer_reference_5000v.obj")
-    from app.studies.comparison import Variant, compare_session
-    from app.studies.scenarios import scenario_by_name
+    from edgedeform.app.studies.comparison import Variant, compare_session
+    from edgedeform.app.studies.scenarios import scenario_by_name
 
     session = write_scenario_session(scenario_by_name("lion-head"), tmp_path, nodes=100)
     document = json.loads(session.read_text())
@@ -286,7 +290,7 @@ def test_scenario_sessions_on_the_real_meshes(tmp_path):
 
 
 def test_default_arap_iterations_follow_the_mesh_size():
-    from app.studies.comparison import default_arap_iterations
+    from edgedeform.app.studies.comparison import default_arap_iterations
 
     assert default_arap_iterations(48485) == default_arap_iterations(21887) == 400
     assert default_arap_iterations(10156) == 800
@@ -294,7 +298,7 @@ def test_default_arap_iterations_follow_the_mesh_size():
 
 
 def test_best_weighs_distance_and_distortion_equally():
-    from app.studies.comparison import Variant, VariantRun, pick_best
+    from edgedeform.app.studies.comparison import Variant, VariantRun, pick_best
 
     def run(name, distance, energy):
         row = {"regions": {"mean": distance}, "distortion": {"arap_mean": energy}}

@@ -21,9 +21,8 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import edgedeform
-
-from app.commands.options import settings_markdown
-from app.paths import REPO, SAMPLES, shared_mesh
+from edgedeform.app.commands.options import settings_markdown
+from edgedeform.app.paths import REPO, SAMPLES, shared_mesh
 
 README = (REPO / "README.md").read_text(encoding="utf-8")
 
@@ -133,14 +132,14 @@ def test_workflow_runs_as_written(tmp_path, label):
 
 
 def test_regression_workflow_runs_as_written(tmp_path):
-    from core.options import GraphOptions
-    from core.session import Session, save_session
+    from edgedeform.core.options import GraphOptions
+    from edgedeform.core.session import Session, save_session
 
     cases = tmp_path / "cases"
     cases.mkdir()
     # The case the README's commands name: a bend of the bar (cost ties), 60 nodes.
-    from core import Deformer
-    from core.intake import read_mesh
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
 
     d = Deformer(read_mesh(SAMPLES / "bar.ply"), GraphOptions(nodes=60))
     p = d.rest_positions

@@ -22,10 +22,9 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import BASELINE_TOLERANCE, baseline_error
-
-from app import render
-from app.paths import REPO
-from app.render import VIEWS, camera_for_bounds, compare_images, render_mesh
+from edgedeform.app import render
+from edgedeform.app.paths import REPO
+from edgedeform.app.render import VIEWS, camera_for_bounds, compare_images, render_mesh
 
 SAMPLES = REPO / "sample_meshes"
 SIZE = (400, 300)

@@ -18,14 +18,13 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import bumpy_sphere
-
-from app.checks import regression
-from app.checks.regression import CheckResult, png_size
-from app.cli import main
-from app.paths import REPO
-from app.render import compare_images
-from core.intake import read_mesh
-from core.output import write_mesh
+from edgedeform.app.checks import regression
+from edgedeform.app.checks.regression import CheckResult, png_size
+from edgedeform.app.cli import main
+from edgedeform.app.paths import REPO
+from edgedeform.app.render import compare_images
+from edgedeform.core.intake import read_mesh
+from edgedeform.core.output import write_mesh
 
 SIZE = ["--size", "160", "120"]
 
@@ -34,8 +33,8 @@ SIZE = ["--size", "160", "120"]
 def case(tmp_path_factory):
     """A session (bend.json) on a small sphere, its baseline bend.png and reference bend.ref.ply,
     and a deliberately changed copy (changed.json: one target moved) with the same baseline."""
-    from core import Deformer
-    from core.session import save_session, session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.session import save_session, session_from_deformer
 
     folder = tmp_path_factory.mktemp("cases")
     (folder / "meshes").mkdir()
@@ -203,7 +202,8 @@ def test_batch_checks_every_case_in_separate_processes(case, tmp_path):
     shutil.copyfile(folder / "bend.png", folder / "broken.png")
     env = dict(os.environ, PYTHONPATH=str(REPO))
     done = subprocess.run(
-        [sys.executable, "-m", "app.cli", "check", "--batch", str(folder), "--jobs", "2"],
+        [sys.executable, "-m", "edgedeform.app.cli", "check", "--batch", str(folder),
+         "--jobs", "2"],
         capture_output=True, text=True, env=env, timeout=600,
     )  # fmt: skip
     assert done.returncode == 2, done.stderr  # an error outranks a failure

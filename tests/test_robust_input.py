@@ -11,11 +11,10 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import bumpy_grid, bumpy_sphere, shared_mesh
+from edgedeform.core import Deformer
+from edgedeform.core.intake import prepare_mesh, read_mesh, read_obj
+from edgedeform.core.output import write_mesh
 from scipy.spatial.transform import Rotation
-
-from core import Deformer
-from core.intake import prepare_mesh, read_mesh, read_obj
-from core.output import write_mesh
 
 RIGID_TOLERANCE = 1e-5  # of the bbox diagonal, at the default epsilon (see below)
 ROTATION = Rotation.from_euler("zyx", [35, -20, 50], degrees=True).as_matrix()

@@ -19,12 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import bumpy_sphere, sphere_session
-
-from app.cli import main
-from app.paths import REPO
-from core.errors import MeshReadError, MeshValidationError, OutputError
-from core.intake import prepare_mesh, read_mesh
-from core.output import TEMP_PREFIX, Outputs, sweep_stale_temps, write_mesh
+from edgedeform.app.cli import main
+from edgedeform.app.paths import REPO
+from edgedeform.core.errors import MeshReadError, MeshValidationError, OutputError
+from edgedeform.core.intake import prepare_mesh, read_mesh
+from edgedeform.core.output import TEMP_PREFIX, Outputs, sweep_stale_temps, write_mesh
 
 SPHERE = bumpy_sphere(1)
 POINTS = np.asarray(SPHERE.points, dtype=np.float32)
@@ -241,7 +240,7 @@ def test_failed_demo_leaves_no_folders(tmp_path, capfd):
 
 
 def test_obj_output_keeps_rotated_normals_and_texture(tmp_path):
-    from core import Deformer
+    from edgedeform.core import Deformer
 
     mesh = bumpy_sphere(2)
     normals = mesh.point_normals
@@ -291,8 +290,8 @@ def _run_and_signal(tmp_path: Path, session: Path, number: int):
     """Start ``deform`` in a process, send ``number`` once its temporary file exists."""
     out = tmp_path / "out.ply"
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    process = subprocess.Popen([sys.executable, "-m", "app.cli", "deform", str(session), "-o",
-                                str(out), "--screenshot", str(tmp_path / "out.png")],
+    process = subprocess.Popen([sys.executable, "-m", "edgedeform.app.cli", "deform",
+                                str(session), "-o", str(out), "--screenshot", str(tmp_path / "out.png")],
                                stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
     deadline = time.monotonic() + 60
     while not any(p.name.startswith(TEMP_PREFIX) for p in tmp_path.iterdir()):
@@ -338,7 +337,7 @@ def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path):
 def test_a_signal_as_a_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch, how):
     """SIGINT right after the temporary file is created (before anyone had noted it: a SIGTERM
     race that the signal test above met once in CI) still ends with the file removed."""
-    from core import output as output_module
+    from edgedeform.core import output as output_module
 
     real = output_module.tempfile.mkstemp
 
@@ -360,7 +359,7 @@ def test_a_signal_as_a_temporary_file_is_made_leaves_nothing(tmp_path, monkeypat
 def test_a_vtk_reader_that_dies_is_one_sentence(tmp_path, monkeypatch):
     """VTK's readers run in a child process: one that runs out of memory (here: an address
     space too small to load VTK at all) is a MeshReadError, and this process lives on."""
-    from core import native_read
+    from edgedeform.core import native_read
 
     path = write_mesh(SPHERE, tmp_path / "m.vtp")
     monkeypatch.setattr(native_read, "BASE_MEMORY", 64 << 20)

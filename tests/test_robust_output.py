@@ -10,13 +10,12 @@ import stat
 import pytest
 import pyvista as pv
 from conftest import bumpy_sphere
-
-from app.cli import main
-from core import output
-from core.errors import OutputError
-from core.options import GraphOptions
-from core.output import write_atomically, write_mesh, write_text
-from core.session import load_session, save_session
+from edgedeform.app.cli import main
+from edgedeform.core import output
+from edgedeform.core.errors import OutputError
+from edgedeform.core.options import GraphOptions
+from edgedeform.core.output import write_atomically, write_mesh, write_text
+from edgedeform.core.session import load_session, save_session
 
 
 def leftovers(folder) -> list[str]:
@@ -116,9 +115,9 @@ def test_write_atomically_returns_the_path_and_replaces_content(tmp_path):
 
 
 def test_no_command_writes_onto_its_inputs(tmp_path, capfd):
-    from core import Deformer
-    from core.intake import read_mesh
-    from core.session import session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.session import session_from_deformer
 
     mesh_path = write_mesh(bumpy_sphere(2), tmp_path / "sphere.ply")
     d = Deformer(read_mesh(mesh_path), nodes=20)

@@ -20,12 +20,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import bumpy_sphere, sphere_session
-
-from app.cli import main
-from app.paths import REPO
-from core.errors import MeshReadError, MeshValidationError
-from core.intake import prepare_mesh, read_mesh
-from core.output import write_mesh
+from edgedeform.app.cli import main
+from edgedeform.app.paths import REPO
+from edgedeform.core.errors import MeshReadError, MeshValidationError
+from edgedeform.core.intake import prepare_mesh, read_mesh
+from edgedeform.core.output import write_mesh
 
 SPHERE = bumpy_sphere(2)
 POINTS = np.asarray(SPHERE.points, dtype=np.float32)

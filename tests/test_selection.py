@@ -5,10 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import shared_mesh
-
-from core import ConstraintError, Deformer
-from core.intake import read_mesh
-from core.selection import read_selection, vertices_within
+from edgedeform.core import ConstraintError, Deformer
+from edgedeform.core.intake import read_mesh
+from edgedeform.core.selection import read_selection, vertices_within
 
 
 def test_vertices_within_matches_a_direct_check():

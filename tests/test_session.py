@@ -8,11 +8,15 @@ import re
 import numpy as np
 import pytest
 from conftest import bumpy_sphere, edgedeform, sphere_session
-
-from core import Deformer, SessionError
-from core.intake import file_sha256, read_mesh
-from core.output import write_mesh
-from core.session import build_deformer, load_session, save_session, session_from_deformer
+from edgedeform.core import Deformer, SessionError
+from edgedeform.core.intake import file_sha256, read_mesh
+from edgedeform.core.output import write_mesh
+from edgedeform.core.session import (
+    build_deformer,
+    load_session,
+    save_session,
+    session_from_deformer,
+)
 
 
 def test_round_trip_reproduces_the_deformation_exactly(tmp_path):

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from edgedeform.core.skin import blend_normals, blend_points, compute_skin, nearest_nodes
 from scipy.spatial.transform import Rotation
-
-from core.skin import blend_normals, blend_points, compute_skin, nearest_nodes
 
 
 def _brute_knn(points, nodes, k):

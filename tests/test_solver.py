@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from conftest import bumpy_sphere, two_spheres
-
-from core.collapse import simplify
-from core.intake import prepare_mesh
-from core.options import SolverOptions
-from core.solver import GraphSolver, identity_transforms
+from edgedeform.core.collapse import simplify
+from edgedeform.core.intake import prepare_mesh
+from edgedeform.core.options import SolverOptions
+from edgedeform.core.solver import GraphSolver, identity_transforms
 
 
 def _graph(mesh, nodes):

@@ -5,10 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from app.paths import shared_mesh
-from app.render import UP_AXES, VIEWS, camera_for_bounds, detect_up_axis, view_frame
-from core.intake import read_mesh
+from edgedeform.app.paths import shared_mesh
+from edgedeform.app.render import UP_AXES, VIEWS, camera_for_bounds, detect_up_axis, view_frame
+from edgedeform.core.intake import read_mesh
 
 # Y-up: x right, y up, front camera on +z. Maps Z-up coordinates (x, y, z) to (x, z, -y).
 Z_TO_Y = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])

@@ -184,9 +184,9 @@ def _alarm(signum, frame):
 def run_one(path: Path) -> str | None:
     """Run one input; None when it was read or refused with an EdgeDeformError, else the
     traceback's signature."""
-    from core.errors import EdgeDeformError
-    from core.intake import prepare_mesh, read_mesh
-    from core.session import load_session
+    from edgedeform.core.errors import EdgeDeformError
+    from edgedeform.core.intake import prepare_mesh, read_mesh
+    from edgedeform.core.session import load_session
 
     try:
         if path.suffix == ".json":
@@ -271,9 +271,9 @@ def _cli(path: Path, scratch: Path, timeout: float) -> str | None:
         resource.setrlimit(resource.RLIMIT_CPU, (int(timeout), int(timeout) + 5))
 
     try:
-        done = subprocess.run([sys.executable, "-m", "app.cli", *args], capture_output=True,
-                              text=True, timeout=timeout * 20, env=env, cwd=scratch,
-                              preexec_fn=cpu_limit)  # fmt: skip
+        done = subprocess.run([sys.executable, "-m", "edgedeform.app.cli", *args],
+                              capture_output=True, text=True, timeout=timeout * 20, env=env,
+                              cwd=scratch, preexec_fn=cpu_limit)  # fmt: skip
     except subprocess.TimeoutExpired:
         return "cli hang (wall clock)"
     if done.returncode == -signal.SIGXCPU:

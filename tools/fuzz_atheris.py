@@ -47,16 +47,14 @@ def main() -> int:
     parser.add_argument("--out", type=Path, required=True)
     args, rest = parser.parse_known_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    import edgedeform.core.errors  # noqa: F401
     import numpy  # noqa: F401  (imported first: only edgedeform's modules are instrumented;
     import pyvista  # noqa: F401  instrumenting numpy and pyvista takes minutes)
 
-    import core.errors  # noqa: F401
-
-    with atheris.instrument_imports(include=["core", "fuzz"]):
+    with atheris.instrument_imports(include=["edgedeform", "fuzz"]):
+        import edgedeform.core.intake  # noqa: F401
+        import edgedeform.core.session  # noqa: F401
         import fuzz  # the shared target, run_one
-
-        import core.intake  # noqa: F401
-        import core.session  # noqa: F401
     scratch = Path(tempfile.mkdtemp(prefix="edgedeform-atheris-", dir="/dev/shm"))
     corpus = Path(tempfile.mkdtemp(prefix="edgedeform-atheris-corpus-"))
     for seed in (REPO / "tests" / "fuzz_seeds").iterdir():

@@ -50,8 +50,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from app.checks.regression import session_files
-from core.errors import EdgeDeformError
+from edgedeform.app.checks.regression import session_files
+from edgedeform.core.errors import EdgeDeformError
 
 ENGINES = ("dask", "threads")
 SCHEDULER_VARIABLE = "DASK_SCHEDULER_ADDRESS"
@@ -107,7 +107,7 @@ class BatchStats:
 def output_extension(session: Path, fmt: str | None) -> str:
     """The deformed mesh's extension: ``fmt`` if given, else the session's mesh's own (a
     ``.ply`` when the session cannot be read: that case then reports its error)."""
-    from core.output import MESH_OUTPUT_EXTENSIONS
+    from edgedeform.core.output import MESH_OUTPUT_EXTENSIONS
 
     if fmt:
         return fmt if fmt.startswith(".") else "." + fmt
@@ -203,7 +203,7 @@ def _killed_worker_row(exc: BaseException) -> dict:
 
 def _commit(files: dict[str, Any], destinations: dict[str, Path], protected) -> dict[str, str]:
     """Move (path mode) or write (shipped bytes) each output to its final path."""
-    from core.output import check_output_path, write_atomically
+    from edgedeform.core.output import check_output_path, write_atomically
 
     done = {}
     for role, value in files.items():
@@ -238,8 +238,7 @@ def run_dask(
     """
     from distributed import Event, wait
     from distributed.scheduler import KilledWorker
-
-    from app.checks.runner import POLL, run_case
+    from edgedeform.app.checks.runner import POLL, run_case
 
     token = uuid.uuid4().hex[:12]
     cancel_name = f"edgedeform-cancel-{token}"
@@ -317,7 +316,7 @@ def run_dask(
 
 def _deform_thread_case(session: Path, mesh: Path, screenshot: Path | None, camera: str,
                         timeout: float | None, env: dict) -> dict:  # fmt: skip
-    command = [sys.executable, "-m", "app.cli", "deform", str(session), "-o", str(mesh),
+    command = [sys.executable, "-m", "edgedeform.app.cli", "deform", str(session), "-o", str(mesh),
                "--camera", camera]  # fmt: skip
     if screenshot is not None:
         command += ["--screenshot", str(screenshot)]
@@ -360,7 +359,7 @@ def run_deform_batch(
     ``<ext>`` is ``fmt`` or the session's mesh's extension. Rows come in the sessions' sorted
     order; ``progress(name, status, message, running)`` as each case finishes.
     """
-    from core.output import MESH_OUTPUT_EXTENSIONS
+    from edgedeform.core.output import MESH_OUTPUT_EXTENSIONS
 
     sessions = session_files(folder)
     output = Path(output)
@@ -388,7 +387,7 @@ def run_deform_batch(
                       "mesh_ext": ext, "screenshot": screenshot, "camera": camera,
                       "timeout": timeout, "scratch_folder": str(output)})  # fmt: skip
     for dest, inputs in zip(destinations, protected, strict=True):
-        from core.output import check_output_path
+        from edgedeform.core.output import check_output_path
 
         for path in dest.values():  # every output path is checked before any work
             check_output_path(path, inputs)
@@ -438,7 +437,7 @@ def _run_on_dask(tasks: list[dict], destinations: list, protected: list, scratch
 
 
 def _session_mesh(session: Path) -> Path | None:
-    from core.session import load_session
+    from edgedeform.core.session import load_session
 
     try:
         return Path(load_session(session).mesh)
@@ -448,7 +447,7 @@ def _session_mesh(session: Path) -> Path | None:
 
 def _ship(tasks: list[dict], sessions: list[Path]) -> None:
     """Read each session (and, for checks, its baseline and reference) into its task."""
-    from core.session import load_session
+    from edgedeform.core.session import load_session
 
     for task, session in zip(tasks, sessions, strict=True):
         task["session_bytes"] = session.read_bytes()
@@ -471,7 +470,7 @@ def _ship(tasks: list[dict], sessions: list[Path]) -> None:
 
 
 def _thread_env(jobs: int | None) -> dict:
-    from app.paths import REPO
+    from edgedeform.app.paths import REPO
 
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
@@ -516,7 +515,7 @@ def run_check_batch(
 ):
     """``check`` every case of ``folder`` (``app.checks.regression`` conventions); rows of
     ``CheckResult`` in the cases' sorted order."""
-    from app.checks.regression import CheckResult, batch_cases, run_batch
+    from edgedeform.app.checks.regression import CheckResult, batch_cases, run_batch
 
     if engine not in ENGINES:
         raise BatchError(f"the engine must be one of {', '.join(ENGINES)}, not {engine!r}.")

@@ -40,8 +40,8 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from app.paths import REPO
-from core.errors import EdgeDeformError
+from edgedeform.app.paths import REPO
+from edgedeform.core.errors import EdgeDeformError
 
 IMAGE_TOLERANCE = 200.0
 MESH_TOLERANCE = 1e-5
@@ -163,8 +163,8 @@ def render_result(
 ) -> Path:
     """Render ``mesh`` with the camera fitted to ``reference_bounds`` (pass the *undeformed*
     mesh's bounds) and write the PNG atomically, with the permissions of an ordinary file."""
-    from app.render import render_mesh
-    from core.output import write_atomically
+    from edgedeform.app.render import render_mesh
+    from edgedeform.core.output import write_atomically
 
     return write_atomically(
         path,
@@ -190,8 +190,7 @@ def write_diff_image(actual: str | os.PathLike, baseline: str | os.PathLike, pat
     faint grey, pixels that differ by more than one grey level in any channel in red."""
     import numpy as np
     import pyvista as pv
-
-    from core.output import write_atomically
+    from edgedeform.core.output import write_atomically
 
     a, dimensions = _pixels(Path(actual))
     b, other = _pixels(Path(baseline))
@@ -225,7 +224,7 @@ def vertex_distances(points, reference_points, diagonal: float) -> tuple[float, 
 
 def find_reference(session: Path) -> Path | None:
     """``NAME.ref.<mesh extension>`` beside ``NAME.json``, if one exists (first by extension)."""
-    from core.intake import MESH_EXTENSIONS
+    from edgedeform.core.intake import MESH_EXTENSIONS
 
     for suffix in MESH_EXTENSIONS:
         candidate = session.with_name(f"{session.stem}.ref{suffix}")
@@ -269,10 +268,10 @@ def check_session(
     """
     import shutil
 
-    from app.render import compare_images
-    from core.intake import read_mesh
-    from core.output import check_output_path, write_atomically
-    from core.session import build_deformer, load_session
+    from edgedeform.app.render import compare_images
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.output import check_output_path, write_atomically
+    from edgedeform.core.session import build_deformer, load_session
 
     start = time.perf_counter()
     session_path = Path(session_path)
@@ -345,7 +344,7 @@ def batch_cases(folder: str | os.PathLike) -> list[Case]:
 
 
 def _case_command(case: Case, options: dict) -> list[str]:
-    command = [sys.executable, "-m", "app.cli", "check", str(case.session),
+    command = [sys.executable, "-m", "edgedeform.app.cli", "check", str(case.session),
                "--baseline", str(case.baseline), "--json",
                "--tolerance", repr(options["tolerance"]),
                "--mesh-tolerance", repr(options["mesh_tolerance"]),

@@ -46,7 +46,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from core.options import GraphOptions, SolverOptions
+    from edgedeform.core.options import GraphOptions, SolverOptions
 
 FAULT_HOOK = "EDGEDEFORM_DEBUG_CASE_FAULT"
 CACHE_SIZE = 8  # Deformer templates kept per worker (least recently used dropped first)
@@ -94,9 +94,9 @@ class DeformerCache:
         self.last_build_s = 0.0  # seconds the graph of the last case took to build
 
     def __call__(self, mesh_path: Path, graph: GraphOptions, solver: SolverOptions):
-        from core.deformer import Deformer
-        from core.graph import build_graph
-        from core.intake import file_sha256, prepare_mesh, read_mesh
+        from edgedeform.core.deformer import Deformer
+        from edgedeform.core.graph import build_graph
+        from edgedeform.core.intake import file_sha256, prepare_mesh, read_mesh
 
         key = (file_sha256(mesh_path), mesh_path.suffix.lower(), graph)
         entry = self._graphs.get(key)
@@ -138,9 +138,9 @@ def _materialise(task: dict, scratch: Path) -> tuple[Path, dict[str, Path]]:
 
 
 def _deform_case(task: dict, session_path: Path, out: Path, cache: DeformerCache) -> dict:
-    from app.render import render_mesh
-    from core.output import write_mesh
-    from core.session import build_deformer, load_session
+    from edgedeform.app.render import render_mesh
+    from edgedeform.core.output import write_mesh
+    from edgedeform.core.session import build_deformer, load_session
 
     session = load_session(session_path)
     deformer = build_deformer(session, make_deformer=cache)
@@ -158,7 +158,7 @@ def _deform_case(task: dict, session_path: Path, out: Path, cache: DeformerCache
 
 
 def _check_case(task: dict, session_path: Path, inputs: dict, out: Path, cache) -> dict:
-    from app.checks.regression import check_session
+    from edgedeform.app.checks.regression import check_session
 
     result = check_session(
         session_path, inputs.get("baseline", task.get("baseline")),
@@ -194,7 +194,7 @@ def execute(task: dict, cache: DeformerCache) -> dict:
     on the same file system), from where the client renames them into place; with shipped
     inputs the outputs come back as bytes and the client writes them.
     """
-    from core.errors import EdgeDeformError
+    from edgedeform.core.errors import EdgeDeformError
 
     _debug_fault(task["name"])
     start = time.perf_counter()
@@ -240,9 +240,8 @@ def main() -> None:
     answers = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
+    import edgedeform.core.deformer  # noqa: F401
     import pyvista  # noqa: F401  (the heavy imports, before saying ready)
-
-    import core.deformer  # noqa: F401
 
     cache = DeformerCache()
     write_frame(answers, "ready")
@@ -265,14 +264,14 @@ class CaseProcess:
         self.process: subprocess.Popen | None = None
 
     def start(self) -> None:
-        from app.paths import REPO
+        from edgedeform.app.paths import REPO
 
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")  # one case per worker thread
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "app.checks.runner"], stdin=subprocess.PIPE,
+            [sys.executable, "-m", "edgedeform.app.checks.runner"], stdin=subprocess.PIPE,
             stdout=subprocess.PIPE, env=env, start_new_session=True,
         )  # fmt: skip
         if self._wait(START_TIMEOUT, None) != "ready":

@@ -49,8 +49,8 @@ def run(args: argparse.Namespace) -> int:
     import os
     import sys
 
-    from app.studies.bench import format_report, run_benchmark
-    from core.output import check_output_path
+    from edgedeform.app.studies.bench import format_report, run_benchmark
+    from edgedeform.core.output import check_output_path
 
     if args.json:
         check_output_path(args.json, [], (".json",))
@@ -59,14 +59,14 @@ def run(args: argparse.Namespace) -> int:
         print(message, file=sys.stderr, flush=True)
 
     if args.gui:
-        from app.studies import gui_bench
+        from edgedeform.app.studies import gui_bench
 
         if gui_bench.needs_display() and not os.environ.get(gui_bench.GUI_BENCH_ENV):
             return gui_bench.rerun_under_xvfb(sys.argv[1:])
         results = {"gui": gui_bench.run_gui_benchmark(quick=args.quick, echo=echo)}
         print(gui_bench.format_gui_report(results["gui"]))
     elif args.batch:
-        from app.studies.batch_bench import format_batch_report, run_batch_benchmark
+        from edgedeform.app.studies.batch_bench import format_batch_report, run_batch_benchmark
 
         results = run_batch_benchmark(quick=args.quick, echo=echo)
         print(format_batch_report(results))

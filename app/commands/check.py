@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.commands.render import CAMERAS
+from edgedeform.app.commands.render import CAMERAS
 
 DESCRIPTION = """\
 Re-run the deformation of SESSION.json, render it off screen as `edgedeform render` does, and
@@ -94,7 +94,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def _run_one(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from app.checks.regression import RegressionError, check_session, find_reference
+    from edgedeform.app.checks.regression import RegressionError, check_session, find_reference
 
     session = Path(args.session)
     if args.jobs is not None or args.timeout is not None:
@@ -124,7 +124,7 @@ def _run_one(args: argparse.Namespace) -> int:
 
 def check_engine_options(args: argparse.Namespace):
     """The scheduler address of a batch's engine options, after checking them together."""
-    from app.checks.batch import BatchError, scheduler_address
+    from edgedeform.app.checks.batch import BatchError, scheduler_address
 
     if args.jobs is not None and args.jobs < 1:
         raise BatchError("--jobs must be at least 1.")
@@ -143,8 +143,13 @@ def check_engine_options(args: argparse.Namespace):
 def _run_batch(args: argparse.Namespace) -> int:
     import sys
 
-    from app.checks.batch import Progress, run_check_batch
-    from app.checks.regression import RegressionError, batch_cases, batch_exit_status, summary_table
+    from edgedeform.app.checks.batch import Progress, run_check_batch
+    from edgedeform.app.checks.regression import (
+        RegressionError,
+        batch_cases,
+        batch_exit_status,
+        summary_table,
+    )
 
     for option, name in ((args.baseline, "--baseline"), (args.reference_mesh, "--reference-mesh"),
                          (args.output, "--output"), (args.size, "--size")):  # fmt: skip
@@ -167,8 +172,8 @@ def _run_batch(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.checks.regression import RegressionError
-    from app.commands.options import check_number
+    from edgedeform.app.checks.regression import RegressionError
+    from edgedeform.app.commands.options import check_number
 
     check_number(args.tolerance, "--tolerance", low=0.0)
     check_number(args.mesh_tolerance, "--mesh-tolerance", low=0.0)

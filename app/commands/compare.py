@@ -80,7 +80,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _size(text: str) -> tuple[int, int]:
-    from core.errors import EdgeDeformError
+    from edgedeform.core.errors import EdgeDeformError
 
     try:
         width, height = (int(v) for v in text.lower().split("x"))
@@ -93,8 +93,8 @@ def _size(text: str) -> tuple[int, int]:
 
 def _iterations(args) -> int | None:
     """The ARAP iterations asked for; None: by mesh size."""
-    from app.commands.options import check_number
-    from app.studies.comparison import QUICK_ARAP_ITERATIONS
+    from edgedeform.app.commands.options import check_number
+    from edgedeform.app.studies.comparison import QUICK_ARAP_ITERATIONS
 
     if args.arap_iterations is not None:
         check_number(args.arap_iterations, "--arap-iterations", low=1, high=100_000, integer=True)
@@ -103,8 +103,8 @@ def _iterations(args) -> int | None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from core.errors import EdgeDeformError
-    from core.options import SETTINGS
+    from edgedeform.core.errors import EdgeDeformError
+    from edgedeform.core.options import SETTINGS
 
     if args.poses is not None:
         if args.scenarios or args.session:
@@ -119,8 +119,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_session(args) -> int:
-    from app.studies.comparison import compare_session, text_table, write_figure, write_json
-    from core.output import check_output_path
+    from edgedeform.app.studies.comparison import (
+        compare_session,
+        text_table,
+        write_figure,
+        write_json,
+    )
+    from edgedeform.core.output import check_output_path
 
     if args.json:
         check_output_path(args.json, [args.session], (".json",))
@@ -143,14 +148,19 @@ def _run_scenarios(args) -> int:
     import sys
     from pathlib import Path
 
-    from app.studies.comparison import compare_session, text_table, write_figure, write_json
-    from app.studies.scenarios import (
+    from edgedeform.app.studies.comparison import (
+        compare_session,
+        text_table,
+        write_figure,
+        write_json,
+    )
+    from edgedeform.app.studies.scenarios import (
         QUICK_SCENARIOS,
         SCENARIOS,
         SHARED_MESHES,
         write_scenario_session,
     )
-    from core.errors import EdgeDeformError
+    from edgedeform.core.errors import EdgeDeformError
 
     names = [s.name for s in SCENARIOS]
     if args.only:
@@ -200,10 +210,10 @@ def _run_poses(args) -> int:
     import sys
     from pathlib import Path
 
-    from app.paths import SHARED_MESHES
-    from app.studies import poses
-    from core.errors import EdgeDeformError
-    from core.output import check_output_path, write_text
+    from edgedeform.app.paths import SHARED_MESHES
+    from edgedeform.app.studies import poses
+    from edgedeform.core.errors import EdgeDeformError
+    from edgedeform.core.output import check_output_path, write_text
 
     files = [Path(p) for p in args.poses]
     if not files:
@@ -252,7 +262,7 @@ def _run_poses(args) -> int:
 
 def _write_block(path, block: str, begin: str = BEGIN, end: str = END):
     """Write the generated block into ``path``, keeping what lies outside its markers."""
-    from core.output import write_text
+    from edgedeform.core.output import write_text
 
     text = f"{begin}\n{block}\n{end}\n"
     if path.is_file():
@@ -269,7 +279,7 @@ def scenarios_markdown(summaries, figure_paths, base, command: str) -> str:
     """Markdown: an overview table, then per scenario its figure and full table."""
     import os
 
-    from app.studies.comparison import _pct, markdown_table
+    from edgedeform.app.studies.comparison import _pct, markdown_table
 
     lines = [
         f"Made by `{command}`.",

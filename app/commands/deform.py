@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.commands import MESH_SUFFIXES
+from edgedeform.app.commands import MESH_SUFFIXES
 
 BATCH_HELP = """\
 batch (--batch DIR -o OUTDIR): every DIR/NAME.json (not recursive) is deformed into
@@ -20,7 +20,7 @@ Exit status 2 when any case could not be deformed.
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from app.commands.check import add_batch_engine_options
+    from edgedeform.app.commands.check import add_batch_engine_options
 
     parser = subparsers.add_parser(
         "deform",
@@ -61,9 +61,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def _run_batch(args: argparse.Namespace) -> int:
     import sys
 
-    from app.checks.batch import BatchError, Progress, run_deform_batch
-    from app.checks.regression import session_files
-    from app.commands.check import check_engine_options
+    from edgedeform.app.checks.batch import BatchError, Progress, run_deform_batch
+    from edgedeform.app.checks.regression import session_files
+    from edgedeform.app.commands.check import check_engine_options
 
     if args.graph_out:
         raise BatchError("--graph-out goes with a single SESSION, not with --batch.")
@@ -89,16 +89,16 @@ def _run_batch(args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.progress import terminal_progress
-    from core.errors import SessionError
-    from core.graph import graph_polydata
-    from core.output import (
+    from edgedeform.app.progress import terminal_progress
+    from edgedeform.core.errors import SessionError
+    from edgedeform.core.graph import graph_polydata
+    from edgedeform.core.output import (
         MESH_OUTPUT_EXTENSIONS,
         Outputs,
         check_point_data_output,
         with_displacement,
     )
-    from core.session import build_deformer, load_session
+    from edgedeform.core.session import build_deformer, load_session
 
     if (args.session is None) == (args.batch is None):
         raise SessionError("give either one SESSION or --batch DIR.")
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
                                    deformer.node_vertex_ids)  # fmt: skip
             outputs.write_mesh(graph_out, graph)
         if shot:
-            from app.render import render_mesh
+            from edgedeform.app.render import render_mesh
 
             outputs.write(shot, lambda temp: render_mesh(
                 result, temp, camera=args.camera, reference_bounds=deformer.mesh.bounds))

@@ -6,8 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from app.commands.options import add_option_arguments, options_from_args
-from app.paths import SAMPLES
+from edgedeform.app.commands.options import add_option_arguments, options_from_args
+from edgedeform.app.paths import SAMPLES
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -28,10 +28,9 @@ def bend_session(mesh_path, angle_deg: float, graph=None, solver=None):
     """A session that fixes the key points of the first tenth of the mesh along its longest axis
     and turns those of the last tenth about the middle by ``angle_deg`` (a cantilever bend)."""
     import numpy as np
-
-    from core import Deformer
-    from core.intake import read_mesh
-    from core.session import session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.session import session_from_deformer
 
     deformer = Deformer(read_mesh(mesh_path), graph, solver)
     p = deformer.rest_positions
@@ -66,9 +65,9 @@ def _make_folder(folder: Path) -> list[Path]:
 def run(args: argparse.Namespace) -> int:
     import contextlib
 
-    from app.annotate import annotate_deformer
-    from app.commands.options import check_number
-    from core.output import MESH_OUTPUT_EXTENSIONS, Outputs
+    from edgedeform.app.annotate import annotate_deformer
+    from edgedeform.app.commands.options import check_number
+    from edgedeform.core.output import MESH_OUTPUT_EXTENSIONS, Outputs
 
     graph, solver = options_from_args(args)  # checked before any work
     check_number(args.angle, "--angle", low=-360.0, high=360.0)

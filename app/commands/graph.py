@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.commands.options import add_option_arguments, options_from_args
+from edgedeform.app.commands.options import add_option_arguments, options_from_args
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -21,10 +21,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.progress import terminal_progress
-    from core.graph import build_graph, graph_polydata
-    from core.intake import prepare_mesh, read_mesh
-    from core.output import Outputs
+    from edgedeform.app.progress import terminal_progress
+    from edgedeform.core.graph import build_graph, graph_polydata
+    from edgedeform.core.intake import prepare_mesh, read_mesh
+    from edgedeform.core.output import Outputs
 
     options, _ = options_from_args(args)  # checked before any work
     with Outputs(protected=[args.mesh]) as outputs:  # so is the output path

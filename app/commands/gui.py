@@ -23,6 +23,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from app.gui.main import run as run_gui
+    from edgedeform.app.gui.main import run as run_gui
 
     return run_gui(mesh=args.mesh, session=args.session, live_mode=args.live)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from core.options import (
+from edgedeform.core.options import (
     SETTINGS,
     GraphOptions,
     Setting,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from app.commands import MESH_SUFFIXES
+from edgedeform.app.commands import MESH_SUFFIXES
 
 CAMERAS = ["iso", "front", "side", "top"]
 
@@ -40,10 +40,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from app.checks.regression import render_result
-    from app.commands.options import check_number
-    from core.errors import SessionError
-    from core.output import Outputs
+    from edgedeform.app.checks.regression import render_result
+    from edgedeform.app.commands.options import check_number
+    from edgedeform.core.errors import SessionError
+    from edgedeform.core.output import Outputs
 
     width, height = args.size
     for side in args.size:
@@ -53,12 +53,12 @@ def run(args: argparse.Namespace) -> int:
     if args.annotate and not is_session:
         raise SessionError("--annotate needs a SESSION (it shows the handles and the rest shape).")
     if is_session:
-        from core.session import build_deformer, load_session
+        from edgedeform.core.session import build_deformer, load_session
 
         session = load_session(source)
         protected = [session.mesh, source]
     else:
-        from core.intake import prepare_mesh, read_mesh
+        from edgedeform.core.intake import prepare_mesh, read_mesh
 
         protected = [source]
     with Outputs(protected) as outputs:  # the PNG's path is checked before any work
@@ -74,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
             bounds = result.bounds
             what = source.name
         if args.annotate:
-            from app.annotate import annotate_deformer
+            from edgedeform.app.annotate import annotate_deformer
 
             outputs.write(png, lambda temp: annotate_deformer(
                 deformer, result, temp, size=(width, height), title=source.name))  # fmt: skip

@@ -48,15 +48,14 @@ import time
 from collections import deque
 
 import numpy as np
+from edgedeform.app.gui.live import LiveDrag
+from edgedeform.app.gui.model import EditModel, Frame
+from edgedeform.app.gui.scene import Scene
 from PySide6.QtCore import QObject, QTimer, Signal
 from pyvista.plotting.render_window_interactor import (
     InteractorStyleTrackballCamera,
     RenderWindowInteractor,
 )
-
-from app.gui.live import LiveDrag
-from app.gui.model import EditModel, Frame
-from app.gui.scene import Scene
 
 CLICK_TOLERANCE_PX = 4
 HOVER_DELAY_MS = 80

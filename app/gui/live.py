@@ -29,9 +29,8 @@ from __future__ import annotations
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
+from edgedeform.app.gui.model import Change, EditModel, Frame
 from PySide6.QtCore import QObject, QTimer, Signal, Slot
-
-from app.gui.model import Change, EditModel, Frame
 
 LIVE_MODES = ("auto", "sync", "thread")
 FRAME_BUDGET_MS = 100.0

@@ -6,7 +6,7 @@ import os
 import sys
 from pathlib import Path
 
-from core.errors import EdgeDeformError
+from edgedeform.core.errors import EdgeDeformError
 
 
 def check_display() -> None:
@@ -34,7 +34,7 @@ def _preload_before_qt() -> None:
     registries then made the first graph build take 15–50 s instead of about 3 s (measured on the
     2-core test machine).
     """
-    import core.deformer  # noqa: F401 - numba and the compiled kernels' modules
+    import edgedeform.core.deformer  # noqa: F401 - numba and the compiled kernels' modules
 
     try:
         import open3d  # noqa: F401 - imported lazily by core.skin otherwise
@@ -57,10 +57,9 @@ def run(
     """Open the main window (optionally on a mesh or a session) and run Qt's event loop."""
     check_display()
     _preload_before_qt()
+    from edgedeform.app.gui.window import MainWindow
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication
-
-    from app.gui.window import MainWindow
 
     app = QApplication.instance() or QApplication([sys.argv[0] if sys.argv else "edgedeform"])
     app.setApplicationName("edgedeform")

@@ -38,16 +38,15 @@ from pathlib import Path
 
 import numpy as np
 import pyvista as pv
-
-from app.gui.proxy import PROXY_MIN_FACES, Proxy, build_proxy, deform_proxy
-from core.deformer import Deformer, DeformStats
-from core.distortion import VertexDistortion
-from core.errors import ConstraintError, EdgeDeformError
-from core.intake import file_sha256, prepare_mesh
-from core.options import GraphOptions, SolverOptions
-from core.selection import vertices_within
-from core.session import Session, save_session, session_from_deformer
-from core.skin import Skin, blend_normals, blend_points, vertex_normals
+from edgedeform.app.gui.proxy import PROXY_MIN_FACES, Proxy, build_proxy, deform_proxy
+from edgedeform.core.deformer import Deformer, DeformStats
+from edgedeform.core.distortion import VertexDistortion
+from edgedeform.core.errors import ConstraintError, EdgeDeformError
+from edgedeform.core.intake import file_sha256, prepare_mesh
+from edgedeform.core.options import GraphOptions, SolverOptions
+from edgedeform.core.selection import vertices_within
+from edgedeform.core.session import Session, save_session, session_from_deformer
+from edgedeform.core.skin import Skin, blend_normals, blend_points, vertex_normals
 
 FIXED = "fixed"
 
@@ -826,7 +825,10 @@ class EditModel:
         """Write the recovery file while there are unsaved edits; remove it otherwise."""
         if self.recovery_file is None:
             return
-        from app.gui.state import clear_recovery, write_recovery  # local: keeps imports light
+        from edgedeform.app.gui.state import (  # local: keeps imports light
+            clear_recovery,
+            write_recovery,
+        )
 
         try:
             if self.dirty and self.mesh_path is not None:

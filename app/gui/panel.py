@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from edgedeform.core.options import GraphOptions, Setting, SolverOptions, settings_of
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -18,8 +19,6 @@ from PySide6.QtWidgets import (
     QVBoxLayout,
     QWidget,
 )
-
-from core.options import GraphOptions, Setting, SolverOptions, settings_of
 
 
 class SettingField:

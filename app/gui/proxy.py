@@ -22,8 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from core.skin import Skin, blend_normals, blend_points, nearest_nodes
+from edgedeform.core.skin import Skin, blend_normals, blend_points, nearest_nodes
 
 PROXY_FACES = 8_000  # triangles of the drag proxy (about; the clustering grid is cubic)
 FACES_PER_AREA = 2.6

@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import numpy as np
 import pyvista as pv
+from edgedeform.app.gui.gestures import overlay_text
+from edgedeform.app.gui.model import Frame
+from edgedeform.app.render import UP_AXES, VIEW_ANGLE_DEG, camera_for_bounds, detect_up_axis
 from vtkmodules.vtkCommonDataModel import vtkDataObject
 from vtkmodules.vtkFiltersCore import vtkGlyph3D
 from vtkmodules.vtkFiltersSources import vtkSphereSource
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper, vtkPropPicker
-
-from app.gui.gestures import overlay_text
-from app.gui.model import Frame
-from app.render import UP_AXES, VIEW_ANGLE_DEG, camera_for_bounds, detect_up_axis
 
 SURFACE_COLOR = (0.85, 0.70, 0.50)
 BACKGROUND = (1.0, 1.0, 1.0)

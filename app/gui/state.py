@@ -20,9 +20,9 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from core.errors import EdgeDeformError, SessionError
-from core.output import write_text
-from core.session import Session, session_from_json
+from edgedeform.core.errors import EdgeDeformError, SessionError
+from edgedeform.core.output import write_text
+from edgedeform.core.session import Session, session_from_json
 
 STATE_DIR_ENV = "EDGEDEFORM_STATE_DIR"
 RECOVERY_NAME = "recovery.json"

@@ -16,6 +16,35 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from edgedeform.app.gui.gestures import help_html
+from edgedeform.app.gui.interaction import NodeEditor, NodeInteractorStyle
+from edgedeform.app.gui.live import LiveDrag
+from edgedeform.app.gui.model import EditModel, Frame
+from edgedeform.app.gui.panel import SidePanel
+from edgedeform.app.gui.scene import Scene
+from edgedeform.app.gui.state import (
+    add_recent,
+    clear_recovery,
+    load_recent,
+    read_recovery,
+    recovery_path,
+)
+from edgedeform.app.gui.workers import TaskThread
+from edgedeform.app.paths import SAMPLES
+from edgedeform.app.render import UP_AXES
+from edgedeform.core.errors import EdgeDeformError, OutputError
+from edgedeform.core.intake import MESH_EXTENSIONS, read_mesh
+from edgedeform.core.options import GraphOptions, SolverOptions
+from edgedeform.core.output import (
+    MESH_OUTPUT_EXTENSIONS,
+    POINT_DATA_EXTENSIONS,
+    check_point_data_output,
+    with_displacement,
+    write_atomically,
+    write_mesh,
+)
+from edgedeform.core.selection import read_selection
+from edgedeform.core.session import build_deformer, load_session
 from PySide6.QtCore import Qt, Slot
 from PySide6.QtGui import (
     QAction,
@@ -38,30 +67,6 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 from pyvistaqt import QtInteractor
-
-from app.gui.gestures import help_html
-from app.gui.interaction import NodeEditor, NodeInteractorStyle
-from app.gui.live import LiveDrag
-from app.gui.model import EditModel, Frame
-from app.gui.panel import SidePanel
-from app.gui.scene import Scene
-from app.gui.state import add_recent, clear_recovery, load_recent, read_recovery, recovery_path
-from app.gui.workers import TaskThread
-from app.paths import SAMPLES
-from app.render import UP_AXES
-from core.errors import EdgeDeformError, OutputError
-from core.intake import MESH_EXTENSIONS, read_mesh
-from core.options import GraphOptions, SolverOptions
-from core.output import (
-    MESH_OUTPUT_EXTENSIONS,
-    POINT_DATA_EXTENSIONS,
-    check_point_data_output,
-    with_displacement,
-    write_atomically,
-    write_mesh,
-)
-from core.selection import read_selection
-from core.session import build_deformer, load_session
 
 TITLE = "edgedeform"
 MESH_FILTER = "Meshes (" + " ".join(f"*{e}" for e in MESH_EXTENSIONS) + ");;All files (*)"

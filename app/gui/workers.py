@@ -13,9 +13,8 @@ import traceback
 from collections.abc import Callable
 from typing import Any
 
+from edgedeform.core.errors import EdgeDeformError
 from PySide6.QtCore import QThread, Signal
-
-from core.errors import EdgeDeformError
 
 
 class TaskThread(QThread):

@@ -42,10 +42,9 @@ WORKERS = 2
 def make_sessions(folder: Path, meshes: list[Path], per_mesh: int) -> int:
     """``per_mesh`` sessions per mesh into ``folder``; returns the number of cases."""
     import numpy as np
-
-    from core import Deformer
-    from core.intake import read_mesh
-    from core.session import save_session, session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.session import save_session, session_from_deformer
 
     count = 0
     for mesh_path in meshes:
@@ -87,8 +86,8 @@ def _start_cluster() -> tuple[str, list[subprocess.Popen]]:
 
 def run_batch_benchmark(quick: bool = False, echo: Callable[[str], None] = print) -> dict:
     """Time the three ways on one batch; a dict of the figures (see the module docstring)."""
-    from app.checks.batch import BatchStats, run_deform_batch
-    from app.paths import shared_mesh
+    from edgedeform.app.checks.batch import BatchStats, run_deform_batch
+    from edgedeform.app.paths import shared_mesh
 
     names = MESHES[:2] if quick else MESHES
     meshes = [shared_mesh(name) for name in names]

@@ -53,9 +53,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from app.paths import REPO, SHARED_MESHES
-from core.options import GraphOptions
+from edgedeform.app.paths import REPO, SHARED_MESHES
+from edgedeform.core.options import GraphOptions
 
 HORSE = "horse_gatech_cyberware_48485v.ply"
 CACHE = REPO / ".cache" / "bench"
@@ -169,8 +168,7 @@ def bumpy_torus(n_vertices: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]
 
 def _clean(points: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import pyvista as pv
-
-    from core.intake import prepare_mesh
+    from edgedeform.core.intake import prepare_mesh
 
     tri = prepare_mesh(pv.PolyData.from_regular_faces(points, faces))
     return tri.vertices, tri.faces
@@ -180,7 +178,7 @@ def horse() -> tuple[np.ndarray, np.ndarray, str]:
     """The paper's horse (clean vertices, faces, label), or a torus of its size when absent."""
     path = SHARED_MESHES / HORSE
     if path.is_file():
-        from core.intake import prepare_mesh, read_mesh
+        from edgedeform.core.intake import prepare_mesh, read_mesh
 
         tri = prepare_mesh(read_mesh(path))
         return tri.vertices, tri.faces, "horse"
@@ -253,8 +251,8 @@ def drag_benchmark(
     ``constraints(rest)`` fixed and dragged, the dragged one moved to ``drag`` (3,) times the
     bounding-box diagonal in equal steps; ``backend`` the factorisation (default: the
     solver's)."""
-    from core.solver import SolveStats
-    from core.solver.pattern import Factorisation
+    from edgedeform.core.solver import SolveStats
+    from edgedeform.core.solver.pattern import Factorisation
 
     solver = deformer.solver
     captured: list[SolveStats] = []
@@ -372,8 +370,8 @@ def solver_benchmark(mesh, label: str, steps: int, echo: Echo) -> dict[str, Any]
     """The drags of issue 12: the stretching drag at 200 nodes, the scripted drag at
     ``BACKEND_SIZES`` with every factorisation backend side by side, and libigl's warm ARAP drag
     step with the same constraints."""
-    from core.deformer import Deformer
-    from core.solver.pattern import available_backends
+    from edgedeform.core.deformer import Deformer
+    from edgedeform.core.solver.pattern import available_backends
 
     out: dict[str, Any] = {"backends": list(available_backends())}
     echo(f"stretching drag, {NODES} nodes ...")
@@ -402,8 +400,7 @@ def solver_benchmark(mesh, label: str, steps: int, echo: Echo) -> dict[str, Any]
 def arap_benchmark(deformer, repeats: int) -> dict[str, Any]:
     """Open3D's ARAP on the full mesh with the deformer's current key-point constraints."""
     import open3d as o3d
-
-    from app.studies.quality import keypoint_constraints
+    from edgedeform.app.studies.quality import keypoint_constraints
 
     ids, positions = keypoint_constraints(deformer)
     mesh = o3d.geometry.TriangleMesh(
@@ -458,11 +455,10 @@ def preprocess_worker(path: str, nodes: int, k: int) -> dict[str, Any]:
     saved at ``path``."""
     import open3d.core  # noqa: F401 - slow imports, done before the clock and the baseline
     import pyvista as pv  # noqa: F401
-
-    from core.graph import build_graph
-    from core.intake import prepare_mesh
-    from core.options import GraphOptions, SolverOptions
-    from core.solver import GraphSolver
+    from edgedeform.core.graph import build_graph
+    from edgedeform.core.intake import prepare_mesh
+    from edgedeform.core.options import GraphOptions, SolverOptions
+    from edgedeform.core.solver import GraphSolver
 
     data = np.load(path)
     mesh = _polydata(data["vertices"], data["faces"])
@@ -518,8 +514,7 @@ def first_call_worker() -> dict[str, Any]:
     ready; the difference is the one-time latency."""
     start = time.perf_counter()
     import open3d.core  # noqa: F401 - a slow import, not compiled code: kept out of the latency
-
-    from core.deformer import Deformer
+    from edgedeform.core.deformer import Deformer
 
     imported = time.perf_counter()
     vertices, faces = bumpy_torus(2_000)
@@ -549,7 +544,7 @@ WORKERS = {"preprocess": preprocess_worker, "fqmr": fqmr_worker, "first-call": f
 
 
 def _run_worker(name: str, *args: str, env: dict[str, str] | None = None) -> dict[str, Any]:
-    command = [sys.executable, "-m", "app.studies.bench", "--worker", name, *args]
+    command = [sys.executable, "-m", "edgedeform.app.studies.bench", "--worker", name, *args]
     environment = dict(os.environ)
     environment["PYTHONPATH"] = os.pathsep.join(
         [str(REPO), *filter(None, [environment.get("PYTHONPATH")])]
@@ -600,7 +595,7 @@ def numba_latency(quick: bool) -> dict[str, Any]:
 def run_benchmark(quick: bool = False, echo: Echo = print, drags: bool = False) -> dict[str, Any]:
     """Every measurement of the module docstring; returns the results (JSON-ready).
     ``drags``: only the drags of issue 12 (``solver_benchmark``)."""
-    from core.deformer import Deformer
+    from edgedeform.core.deformer import Deformer
 
     steps = 50 if quick else 60
     results: dict[str, Any] = {"quick": quick, "machine": machine(), "targets": TARGETS}

@@ -37,16 +37,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from app.studies import quality
-from app.studies.scenarios import (
+from edgedeform.app.studies import quality
+from edgedeform.app.studies.scenarios import (
     Regions,
     apply_to_deformer,
     read_scenario_spec,
     regions_from_session,
     regions_from_spec,
 )
-from core.options import GraphOptions
+from edgedeform.core.options import GraphOptions
 
 # Open3D's ARAP converges slowly (sub-linearly on twists and bends) and costs about n per
 # iteration: by default a mesh of n vertices gets the most of ARAP_ITERATION_STEPS with
@@ -218,10 +217,9 @@ def compare_session(
 ) -> CaseResult:
     """Run every variant on the session's constraints and measure it (see the module)."""
     import pyvista as pv
-
-    from core import Deformer
-    from core.errors import EdgeDeformError
-    from core.session import build_deformer, load_session
+    from edgedeform.core import Deformer
+    from edgedeform.core.errors import EdgeDeformError
+    from edgedeform.core.session import build_deformer, load_session
 
     if variants is None:
         variants = make_variants()
@@ -436,7 +434,7 @@ def text_table(summary: dict[str, Any]) -> str:
 
 
 def write_json(summary: dict[str, Any], path: str | os.PathLike) -> Path:
-    from core.output import write_text
+    from edgedeform.core.output import write_text
 
     return write_text(Path(path), json.dumps(summary, indent=2) + "\n")
 
@@ -448,7 +446,7 @@ COLORMAP = "viridis"
 
 
 def _camera(bounds, view: str, up: str, aspect: float):
-    from app.render import camera_for_bounds
+    from edgedeform.app.render import camera_for_bounds
 
     position, focal, view_up = camera_for_bounds(bounds, view, aspect=aspect)
     if up != "z" and view != "top":
@@ -462,9 +460,8 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
     the mean distance to the whole-regions ARAP reference and the mean a_i, in %. Written
     atomically; None when no variant ran."""
     import pyvista as pv
-
-    from app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
-    from core.output import write_atomically
+    from edgedeform.app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
+    from edgedeform.core.output import write_atomically
 
     paper, best = case.paper, case.best
     shown = [r for r in (paper, best) if r is not None]

@@ -45,8 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from app.paths import SAMPLES
+from edgedeform.app.paths import SAMPLES
 
 DRAG_STEPS = 40
 WARM_UP_FRAMES = 5  # drag frames before the timing starts
@@ -77,15 +76,15 @@ def rerun_under_xvfb(argv: list[str]) -> int:
         return 2
     env = dict(os.environ, **{GUI_BENCH_ENV: "1"})
     env.pop("QT_QPA_PLATFORM", None)
-    command = [xvfb, "-a", "-s", f"-screen 0 {XVFB_SCREEN}", sys.executable, "-m", "app.cli",
-               *argv]  # fmt: skip
+    command = [xvfb, "-a", "-s", f"-screen 0 {XVFB_SCREEN}", sys.executable, "-m",
+               "edgedeform.app.cli", *argv]  # fmt: skip
     return subprocess.call(command, env=env)
 
 
 def _meshes(quick: bool, folder: Path) -> list[tuple[str, Path]]:
     """(name, file) of the benchmark meshes that exist here."""
-    from app.paths import SHARED_MESHES
-    from app.studies.bench import HORSE, bumpy_torus, subdivided_horse
+    from edgedeform.app.paths import SHARED_MESHES
+    from edgedeform.app.studies.bench import HORSE, bumpy_torus, subdivided_horse
 
     found: list[tuple[str, Path]] = []
     creature = SAMPLES / "creature.ply"
@@ -148,10 +147,9 @@ def _dragged_node(window) -> int | None:
 
 def measure_mesh(app, window, name: str, path: Path, echo: Echo) -> dict[str, Any]:
     """Open, build, constrain and drag one mesh in ``window``; the row of the module docstring."""
+    from edgedeform.app.studies.bench import drag_constraints
     from PySide6.QtCore import QPoint, Qt
     from PySide6.QtTest import QTest
-
-    from app.studies.bench import drag_constraints
 
     start = time.perf_counter()
     window.open_mesh(path, build=False)
@@ -243,14 +241,13 @@ def measure_mesh(app, window, name: str, path: Path, echo: Echo) -> dict[str, An
 
 def run_gui_benchmark(quick: bool = False, echo: Echo = print) -> list[dict[str, Any]]:
     """Every mesh of the module docstring in one window; the rows (JSON-ready)."""
-    from app.gui.main import _preload_before_qt, check_display
+    from edgedeform.app.gui.main import _preload_before_qt, check_display
 
     check_display()
     _preload_before_qt()
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
     from PySide6.QtWidgets import QApplication
-
-    from app.gui.state import STATE_DIR_ENV
-    from app.gui.window import MainWindow
 
     app = QApplication.instance() or QApplication(["edgedeform-bench"])
     with tempfile.TemporaryDirectory(prefix="edgedeform-gui-bench-") as folder:
@@ -297,7 +294,7 @@ def gui_verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def format_gui_report(rows: list[dict[str, Any]]) -> str:
     """The frame-time table and the targets."""
-    from app.studies.bench import _table
+    from edgedeform.app.studies.bench import _table
 
     lines = ["GUI drag frame time (real Qt events, default window, medians per frame)"]
     header = ["mesh", "vertices", "drawn", "scale", "solve ms", "blend ms", "upload ms",

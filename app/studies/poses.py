@@ -47,7 +47,7 @@ class PoseVariant:
 
     def options(self) -> dict[str, Any]:
         """Every graph and solver setting (the defaults of ``core.options`` overridden)."""
-        from core.options import GraphOptions, SolverOptions, settings_of
+        from edgedeform.core.options import GraphOptions, SolverOptions, settings_of
 
         graph = {s.name for s in settings_of("graph")}
         chosen = GraphOptions.from_dict({k: v for k, v in self.settings.items() if k in graph})
@@ -59,8 +59,8 @@ class PoseVariant:
 
 def parse_variant(text: str) -> PoseVariant:
     """``"defaults"`` or ``"nodes=800,k=8"`` (setting names of ``core.options``) → a variant."""
-    from core.errors import SettingError
-    from core.options import SETTINGS
+    from edgedeform.core.errors import SettingError
+    from edgedeform.core.options import SETTINGS
 
     text = text.strip()
     if text in ("", "defaults"):
@@ -90,7 +90,7 @@ def pose_handles(vertices: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     The first vertex is drawn by ``numpy.random.default_rng(seed)``; each next one maximises
     the Euclidean distance to those already chosen (``core.sampling``'s compiled loop).
     """
-    from core.sampling import _farthest_points
+    from edgedeform.core.sampling import _farthest_points
 
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     start = int(np.random.default_rng(seed).integers(len(vertices)))
@@ -114,9 +114,8 @@ def error_summary(errors: np.ndarray) -> dict[str, float]:
 def load_poses(rest_path: str | os.PathLike, pose_paths: Sequence[str | os.PathLike]):
     """The rest PolyData and each pose's points (n_user, 3), checked to match the rest mesh."""
     import pyvista as pv
-
-    from core.errors import MeshValidationError
-    from core.intake import read_mesh
+    from edgedeform.core.errors import MeshValidationError
+    from edgedeform.core.intake import read_mesh
 
     rest = read_mesh(rest_path)
     poses = []
@@ -145,7 +144,7 @@ class PoseRun:
 
 
 def _ours(deformer, handles_user: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, dict]:
-    from app.studies.quality import clean_points
+    from edgedeform.app.studies.quality import clean_points
 
     deformer.clear()
     deformer.move({int(v): t for v, t in zip(handles_user, targets, strict=True)})
@@ -202,10 +201,9 @@ def compare_poses(
     """Run the protocol of the module; returns a JSON-able summary plus, under ``"_runs"``, the
     meshes for the figures (a list per pose of ``PoseRun``) and ``"_rest"`` (clean rest mesh)."""
     import pyvista as pv
-
-    from app.studies.quality import arap_reference
-    from core import Deformer
-    from core.intake import prepare_mesh
+    from edgedeform.app.studies.quality import arap_reference
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import prepare_mesh
 
     mesh, poses = load_poses(rest_path, pose_paths)
     tri = prepare_mesh(mesh)
@@ -346,10 +344,9 @@ def write_figures(
     """One figure per pose: rest, truth, our first variant, the best ARAP; the last two
     coloured by e_j in % (one scale, 0 … the larger 95th percentile). Written atomically."""
     import pyvista as pv
-
-    from app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
-    from app.studies.comparison import _camera
-    from core.output import write_atomically
+    from edgedeform.app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
+    from edgedeform.app.studies.comparison import _camera
+    from edgedeform.core.output import write_atomically
 
     rest = summary["_rest"]
     folder = Path(folder)

@@ -37,10 +37,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from app.paths import SHARED_MESHES
-from core.errors import SessionError
-from core.selection import read_sel
+from edgedeform.app.paths import SHARED_MESHES
+from edgedeform.core.errors import SessionError
+from edgedeform.core.selection import read_sel
 
 CONSTRAINTS = "constraints"
 AXES = {"x": 0, "y": 1, "z": 2}
@@ -350,10 +349,10 @@ def write_scenario_session(
 ) -> Path:
     """Write ``<folder>/<name>.json``: the paper variant's graph settings and key-point
     constraints (edge collapse with α = 0, uniform weights, Euclidean blending) and the regions."""
-    from core import Deformer
-    from core.intake import read_mesh
-    from core.output import write_text
-    from core.session import session_from_deformer
+    from edgedeform.core import Deformer
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.output import write_text
+    from edgedeform.core.session import session_from_deformer
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -44,7 +44,7 @@ on purpose so that tests compare two implementations), ``heap`` (the indexed hea
 ``greedy`` (``simplify``: the greedy loop on the fast twin and the heap).
 """
 
-from core.collapse.greedy import simplify
-from core.collapse.rules import KeyPoints, edge_cost, importance, simplify_reference
+from edgedeform.core.collapse.greedy import simplify
+from edgedeform.core.collapse.rules import KeyPoints, edge_cost, importance, simplify_reference
 
 __all__ = ["KeyPoints", "edge_cost", "importance", "simplify", "simplify_reference"]

@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-
-from core.collapse.rules import INVALID, MIN_NORMAL_COS2
+from edgedeform.core.collapse.rules import INVALID, MIN_NORMAL_COS2
 
 # ----------------------------------------------------------------------------------------------
 # The same rules, fast (what ``simplify`` runs). ``rules.best_edge`` states the rules plainly and

@@ -11,8 +11,7 @@ from collections.abc import Callable
 
 import numba as nb
 import numpy as np
-
-from core.collapse.fast import (
+from edgedeform.core.collapse.fast import (
     _AFFECTED,
     _CHANGED,
     _COMPUTED,
@@ -28,9 +27,9 @@ from core.collapse.fast import (
     _next,
     _work_table,
 )
-from core.collapse.heap import _heap_set, _sift_down
-from core.collapse.rules import INVALID, KeyPoints, _CollapseState, check_arguments
-from core.errors import SettingError
+from edgedeform.core.collapse.heap import _heap_set, _sift_down
+from edgedeform.core.collapse.rules import INVALID, KeyPoints, _CollapseState, check_arguments
+from edgedeform.core.errors import SettingError
 
 
 @nb.njit(cache=True)

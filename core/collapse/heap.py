@@ -9,8 +9,7 @@ of stamped entries with lazy deletion would, without the stale entries.
 from __future__ import annotations
 
 import numba as nb
-
-from core.collapse.fast import _POS
+from edgedeform.core.collapse.fast import _POS
 
 
 @nb.njit(cache=True, inline="always")

@@ -20,8 +20,7 @@ from dataclasses import dataclass
 
 import numba as nb
 import numpy as np
-
-from core.errors import MeshValidationError, SettingError
+from edgedeform.core.errors import MeshValidationError, SettingError
 
 INVALID = np.inf
 # A re-attached face may turn by at most 60° (cos² 60° = 0.25): no flips, fewer fold-overs.

@@ -15,8 +15,8 @@ of every node (R_i row by row, then T_i). Where each part lives:
 - ``graph_solver``: ``GraphSolver``, the state for one graph, world units at its boundary.
 """
 
-from core.solver.energy import identity_transforms, split_transforms
-from core.solver.gauss_newton import SolveStats, stopping_test
-from core.solver.graph_solver import GraphSolver
+from edgedeform.core.solver.energy import identity_transforms, split_transforms
+from edgedeform.core.solver.gauss_newton import SolveStats, stopping_test
+from edgedeform.core.solver.graph_solver import GraphSolver
 
 __all__ = ["GraphSolver", "SolveStats", "identity_transforms", "split_transforms", "stopping_test"]

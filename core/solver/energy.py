@@ -28,8 +28,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
-
-from core.handles import SoftHandles
+from edgedeform.core.handles import SoftHandles
 
 
 def identity_transforms(m: int) -> np.ndarray:

@@ -21,9 +21,8 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-
-from core.solver.pattern import Factorisation, JtJPattern
-from core.solver.pcg import preconditioned_cg, symmetric_product
+from edgedeform.core.solver.pattern import Factorisation, JtJPattern
+from edgedeform.core.solver.pcg import preconditioned_cg, symmetric_product
 
 _MU_MIN = 1e-9
 _MU_MAX = 1e12

@@ -14,17 +14,16 @@ The nodes of a graph component that holds no constraint (and no soft handle) kee
 from __future__ import annotations
 
 import numpy as np
-
-from core.errors import MeshValidationError
-from core.graph import graph_components
-from core.handles import SoftHandles, soft_handles
-from core.options import SolverOptions
-from core.solver import energy as terms
-from core.solver.energy import identity_transforms, split_transforms
-from core.solver.gauss_newton import SolveStats, gauss_newton
-from core.solver.initial_guess import linear_start, rotation_smoothing
-from core.solver.pattern import Factorisation, JtJPattern
-from core.solver.pcg import symmetric_product
+from edgedeform.core.errors import MeshValidationError
+from edgedeform.core.graph import graph_components
+from edgedeform.core.handles import SoftHandles, soft_handles
+from edgedeform.core.options import SolverOptions
+from edgedeform.core.solver import energy as terms
+from edgedeform.core.solver.energy import identity_transforms, split_transforms
+from edgedeform.core.solver.gauss_newton import SolveStats, gauss_newton
+from edgedeform.core.solver.initial_guess import linear_start, rotation_smoothing
+from edgedeform.core.solver.pattern import Factorisation, JtJPattern
+from edgedeform.core.solver.pcg import symmetric_product
 
 
 class GraphSolver:

@@ -17,8 +17,7 @@ from __future__ import annotations
 import numpy as np
 import qdldl
 import scipy.sparse as sp
-
-from core.solver.energy import identity_transforms
+from edgedeform.core.solver.energy import identity_transforms
 
 
 def rotation_smoothing(

@@ -24,8 +24,7 @@ from __future__ import annotations
 import numpy as np
 import qdldl
 import scipy.sparse as sp
-
-from core.solver.elimination import RBlockElimination
+from edgedeform.core.solver.elimination import RBlockElimination
 
 try:  # CHOLMOD through cvxopt: optional (pyproject's dependencies); qdldl when absent
     from cvxopt import cholmod as _cholmod

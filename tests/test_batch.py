@@ -292,8 +292,8 @@ def test_ctrl_c_cancels_and_leaves_no_partial_files(cases, reference, two_worker
     engine = ["--scheduler", two_workers.address] if where == "scheduler" else ["--jobs", "2"]
     client = subprocess.Popen(
         [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(cases), "-o",
-         str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env=environment(), start_new_session=True,
+         str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, env=environment(), start_new_session=True,
     )  # fmt: skip
     try:
         first_progress_line(client)

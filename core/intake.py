@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 import pyvista as pv
 from edgedeform.core.collapse.fast import _area
-from edgedeform.core.errors import MeshReadError, MeshValidationError
+from edgedeform.core.errors import EdgeDeformError, MeshReadError, MeshValidationError
 
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".vtk", ".vtp", ".off")
 TINY_DIAGONAL = 1e-100  # smaller meshes: squared lengths underflow in the solver's energies
@@ -100,59 +100,112 @@ def _quote(text: object) -> str:
     return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 1] + "…"
 
 
-def check_input_file(path: str | os.PathLike) -> os.stat_result:
-    """``stat`` an input path and refuse what is not a readable, non-empty regular file.
+# Flags of every input open: never block (a FIFO opens at once and is then refused by fstat),
+# never follow a link at the last step (a link the user named is resolved once, explicitly).
+_OPEN_FLAGS = (
+    os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    | getattr(os, "O_BINARY", 0)
+)  # fmt: skip
 
-    Devices (``/dev/zero``), FIFOs, sockets and folders are refused before they are opened (a
-    read from them never ends or blocks); a NUL character, a symbolic-link loop or a missing file
-    is one ``MeshReadError`` sentence, never an OSError or ValueError.
+
+def open_input_file(
+    path: str | os.PathLike,
+    kind: str = "mesh",
+    error: type[EdgeDeformError] = MeshReadError,
+    max_bytes: int | None = None,
+):
+    """Open an input file for reading, checked on the open descriptor: (binary stream, fstat).
+
+    The file is opened with ``O_NONBLOCK | O_NOFOLLOW`` and then checked with ``fstat`` on that
+    descriptor, so there is no stat-then-open race: a path swapped for a FIFO or a device
+    between a check and the open is refused at once, never read (a FIFO blocks, a device reads
+    without end). A symbolic link the user named is resolved once and its target opened the
+    same way. Devices, FIFOs, sockets, folders, files over ``max_bytes``, a NUL character, a
+    link loop or a missing file are one ``error`` sentence naming the path (``kind`` says what
+    to give instead), never an OSError or ValueError.
     """
-    name = _quote(os.fspath(path)) if not isinstance(path, bytes) else _quote(path)
-    if "\0" in os.fspath(path) if not isinstance(path, bytes) else b"\0" in path:
-        raise MeshReadError(f"the path {name!r} contains a NUL character.")
+    raw = os.fspath(path)
+    name = _quote(raw)
+    if ("\0" if isinstance(raw, str) else b"\0") in raw:
+        raise error(f"the path {name!r} contains a NUL character.")
     try:
-        info = os.stat(path)
+        try:
+            fd = os.open(raw, _OPEN_FLAGS)
+        except OSError as exc:
+            if exc.errno != errno.ELOOP or not os.path.islink(raw):
+                raise
+            fd = os.open(os.path.realpath(raw), _OPEN_FLAGS)  # the link's target, once
     except FileNotFoundError:
-        raise MeshReadError(f"{name} does not exist or is not a file.") from None
+        raise error(f"{name} does not exist or is not a file.") from None
     except OSError as exc:
         if exc.errno == errno.ELOOP:
-            raise MeshReadError(f"{name} is a loop of symbolic links.") from None
-        raise MeshReadError(f"{name} cannot be opened ({exc.strerror}).") from None
+            raise error(f"{name} is a loop of symbolic links.") from None
+        if exc.errno == errno.ENXIO:  # a socket
+            raise error(
+                f"{name} is not a regular file (a device, FIFO or socket); give a {kind} file."
+            ) from None
+        raise error(f"{name} cannot be opened ({exc.strerror}).") from None
     except ValueError:
-        raise MeshReadError(f"the path {name!r} cannot be used ({os.fspath(path)!r}).") from None
-    if stat.S_ISDIR(info.st_mode):
-        raise MeshReadError(f"{name} does not exist or is not a file (it is a folder).")
-    if not stat.S_ISREG(info.st_mode):
-        raise MeshReadError(
-            f"{name} is not a regular file (a device, FIFO or socket); give a mesh file."
-        )
+        raise error(f"the path {name!r} cannot be used ({raw!r}).") from None
+    try:
+        info = os.fstat(fd)
+        if stat.S_ISDIR(info.st_mode):
+            raise error(f"{name} does not exist or is not a file (it is a folder).")
+        if not stat.S_ISREG(info.st_mode):
+            raise error(
+                f"{name} is not a regular file (a device, FIFO or socket); give a {kind} file."
+            )
+        if max_bytes is not None and info.st_size > max_bytes:
+            raise error(
+                f"{name} is {info.st_size:,} bytes, more than a {kind} file may be "
+                f"({max_bytes:,})."
+            )
+        return os.fdopen(fd, "rb"), info
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def check_input_file(
+    path: str | os.PathLike, kind: str = "mesh", error: type[EdgeDeformError] = MeshReadError
+) -> os.stat_result:
+    """The ``fstat`` of an input path, refusing what is not a readable regular file.
+
+    Devices (``/dev/zero``), FIFOs, sockets and folders are refused before a byte is read
+    (``open_input_file``: the check is made on the open descriptor).
+    """
+    stream, info = open_input_file(path, kind, error)
+    stream.close()
     return info
 
 
-def read_input_bytes(path: str | os.PathLike) -> bytes:
-    """The bytes of a regular file, read with a budget of its size at ``stat`` time.
+def read_input_bytes(
+    path: str | os.PathLike,
+    kind: str = "mesh",
+    error: type[EdgeDeformError] = MeshReadError,
+    max_bytes: int | None = None,
+) -> bytes:
+    """The bytes of a regular file, read from the descriptor ``open_input_file`` checked, with
+    a budget of its size at that moment.
 
-    A file that grows while it is read (or is swapped for a device) is refused rather than read
-    without end.
+    A file that grows while it is read is refused rather than read without end.
     """
-    info = check_input_file(path)
+    stream, info = open_input_file(path, kind, error, max_bytes)
     try:
-        with open(path, "rb") as stream:
-            if not stat.S_ISREG(os.fstat(stream.fileno()).st_mode):
-                raise MeshReadError(f"{_quote(path)} is not a regular file.")
+        with stream:
             data = stream.read(info.st_size + 1)
     except OSError as exc:
-        raise MeshReadError(f"{_quote(path)} cannot be read ({exc.strerror}).") from None
+        raise error(f"{_quote(path)} cannot be read ({exc.strerror}).") from None
     if len(data) > info.st_size:
-        raise MeshReadError(f"{_quote(path)} changed while it was read.")
+        raise error(f"{_quote(path)} changed while it was read.")
     return data
 
 
 def file_sha256(path: str | os.PathLike) -> str:
     """Hex SHA-256 of a file's bytes (sessions store it to recognise their mesh)."""
-    check_input_file(path)
+    stream, _ = open_input_file(path)
     digest = hashlib.sha256()
-    with open(path, "rb") as stream:
+    with stream:
         for block in iter(lambda: stream.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()

@@ -81,6 +81,9 @@ class Setting:
 WEIGHT_MODES = ("sumner", "uniform")
 SAMPLING_MODES = ("collapse", "farthest")
 BLENDING_MODES = ("euclidean", "graph")
+# The energy's form (core.solver.energy): the scale-free means, or the paper's plain sums that
+# sessions written before 2026-12-15 (commit 138e363) were solved with.
+ENERGY_RULES = ("scale-free", "sums")
 
 SETTINGS: dict[str, Setting] = {
     s.name: s
@@ -116,6 +119,12 @@ SETTINGS: dict[str, Setting] = {
             "w_con", "solver", float, 30000.0,
             "weight of the soft handles' E_con (mean over handles; vertices not key points)",
             0.0, 1e12, low_open=True,
+        ),
+        Setting(
+            "energy", "solver", str, "scale-free",
+            "the energy's form: scale-free means (E_reg as edge strain) or the paper's plain "
+            "sums (sessions before 2026-12-15)",
+            choices=ENERGY_RULES,
         ),
         Setting(
             "epsilon", "solver", float, 1e-6, "Gauss–Newton tolerance ε (the stopping tests)",
@@ -203,6 +212,9 @@ class SolverOptions:
         ``core.solver.energy``: scale-free, so they mean the same at any node count and size.
     w_con : float
         Weight of E_con (mean over the soft handles, in units of the bounding-box diagonal).
+    energy : {"scale-free", "sums"}
+        The terms as means with E_reg relative to each edge's rest length, or the paper's plain
+        sums (the energy of every session written before 2026-12-15).
     epsilon : float
         The paper's ε of the three stopping tests.
     max_iterations : int
@@ -212,6 +224,7 @@ class SolverOptions:
     w_reg: float = _default("w_reg")
     w_rot: float = _default("w_rot")
     w_con: float = _default("w_con")
+    energy: str = _default("energy")
     epsilon: float = _default("epsilon")
     max_iterations: int = _default("max_iterations")
 

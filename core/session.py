@@ -3,25 +3,30 @@
 ::
 
     {
-      "edgedeform_session": 1,
+      "edgedeform_session": 2,
       "mesh": "relative/to/this/file.ply",      # or an absolute path
       "mesh_sha256": "…",                        # optional: refuse a different mesh
-      "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "collapse",
+      "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "farthest",
                 "blending": "graph", "length_weight": 0.001},
-      "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "epsilon": 1e-6,
-                 "max_iterations": 50},
+      "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "energy": "scale-free",
+                 "epsilon": 1e-6, "max_iterations": 50},
       "fixed": [vertex ids],
       "moved": [{"vertex": id, "to": [x, y, z]}],
       "soft_fixed": [vertex ids], "soft_moved": [...]  # optional: any vertex, held softly
     }
 
 ``graph`` and ``solver`` hold ``core.options.GraphOptions`` and ``SolverOptions``: any key may be
-left out (its default applies), none may be unknown, and every value is checked against its
-range. ``nodes``, ``k`` and ``weights`` may also stand at the top level (the first format, and a
-quick way to write a session by hand). Objects under ``"scenario"`` (``edgedeform compare``) and
-``"recovery"`` (the GUI's recovery file) belong to those tools and do not change the result; any
-other key is refused, so a misspelt ``"fixd"`` cannot silently drop constraints. A UTF-8 byte
-order mark is accepted.
+left out (the value of the session's version applies, ``core.session_versions``: never a later
+default), none may be unknown, and every value is checked against its range. Version 1
+sessions are read with the rules they were written under, or refused in one line saying how
+to convert them (``edgedeform session upgrade``). ``nodes``, ``k`` and ``weights`` may also
+stand at the top level (the first format, and a quick way to write a session by hand).
+Objects under ``"scenario"`` (``edgedeform compare``) and ``"recovery"`` (the GUI's recovery
+file) belong to those tools and do not change the result; any other key is refused, so a
+misspelt ``"fixd"`` cannot silently drop constraints, and so is a key given twice in one
+object (JSON would let the last one win). A UTF-8 byte order mark is accepted. Session files
+are opened like meshes (``core.intake.open_input_file``: regular files only, at most
+``MAX_SESSION_BYTES``, checked on the open descriptor).
 
 Vertex ids are the mesh file's own point indices. Floats are written with Python's shortest
 round-trip repr, so a saved session reproduces the GUI's result bit for bit.
@@ -33,16 +38,20 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from edgedeform.core import session_versions as versions
 from edgedeform.core.errors import EdgeDeformError, SessionError, quoted
-from edgedeform.core.intake import file_sha256, read_mesh
+from edgedeform.core.intake import file_sha256, read_input_bytes, read_mesh
 from edgedeform.core.options import GraphOptions, SolverOptions
 from edgedeform.core.output import write_text
+from edgedeform.core.session_versions import SESSION_VERSION
 
-SESSION_VERSION = 1
+# A session names a few thousand vertices at most in practice; 64 MiB of JSON is already
+# millions of handles, and refuses a runaway file before it is parsed into Python objects.
+MAX_SESSION_BYTES = 64 << 20
 # Graph settings that may also stand at the top level of a session (the first format).
 TOP_LEVEL_GRAPH_KEYS = ("nodes", "k", "weights")
 # Objects of other tools that a session may carry; the deformation ignores them.
@@ -66,9 +75,12 @@ class Session:
     soft_fixed: list[int] = field(default_factory=list)
     soft_moved: dict[int, Target] = field(default_factory=dict)
     mesh_sha256: str | None = None
+    # Objects of other tools ("scenario", "recovery"), carried along unchanged.
+    extensions: dict[str, dict] = field(default_factory=dict)
 
     def to_json(self, base: Path | None = None) -> dict[str, Any]:
-        """The JSON document; the mesh path is made relative to ``base`` when it can be."""
+        """The JSON document (version ``SESSION_VERSION``, every setting explicit); the mesh
+        path is made relative to ``base`` when it can be."""
         mesh = Path(self.mesh)
         if base is not None:
             try:
@@ -90,7 +102,25 @@ class Session:
         if self.soft_fixed or self.soft_moved:
             document["soft_fixed"] = [int(v) for v in self.soft_fixed]
             document["soft_moved"] = _moved_json(self.soft_moved)
+        for key in EXTENSION_KEYS:
+            if key in self.extensions:
+                document[key] = self.extensions[key]
         return document
+
+
+def session_text(session: Session, base: Path | None = None, **extensions: dict) -> str:
+    """The one writer of session files: the JSON text of ``session.to_json(base)``.
+
+    ``extensions`` (``scenario=…``, ``recovery=…``) are added to (or replace) the session's own.
+    Two-space indents, keys in the document's order, ASCII only, floats as Python's shortest
+    round-trip repr: the same session gives the same bytes everywhere.
+    """
+    unknown = sorted(set(extensions) - set(EXTENSION_KEYS))
+    if unknown:
+        raise ValueError(f"not a session extension: {unknown[0]!r}")
+    if extensions:
+        session = replace(session, extensions={**session.extensions, **extensions})
+    return json.dumps(session.to_json(base), indent=2, allow_nan=False) + "\n"
 
 
 def _moved_json(moved: dict[int, Target]) -> list[dict[str, Any]]:
@@ -114,7 +144,9 @@ def _finite(value: Any, what: str, source: str) -> float:
     return float(value)
 
 
-def _options(document: dict, source: str) -> tuple[GraphOptions, SolverOptions]:
+def _options(
+    document: dict, source: str, era: versions.Era
+) -> tuple[GraphOptions, SolverOptions]:
     graph_raw = document.get("graph", {})
     if not isinstance(graph_raw, dict):
         raise _fail(source, '"graph" must be an object.')
@@ -124,33 +156,87 @@ def _options(document: dict, source: str) -> tuple[GraphOptions, SolverOptions]:
             if key in graph_raw:
                 raise _fail(source, f'"{key}" is given both at the top level and in "graph".')
             graph_raw[key] = document[key]
+    solver_raw = document.get("solver", {})
     try:
-        graph = GraphOptions.from_dict(graph_raw, source)
-        solver = SolverOptions.from_dict(document.get("solver", {}), source)
+        # Checked (names, types, ranges) as the options objects check them; then every setting
+        # the session leaves out takes its era's value, never a current default.
+        checked_graph = GraphOptions.from_dict(graph_raw, source)
+        checked_solver = SolverOptions.from_dict(solver_raw, source)
+        graph, solver = versions.pinned_options(
+            era,
+            {key: getattr(checked_graph, key) for key in graph_raw},
+            {key: getattr(checked_solver, key) for key in solver_raw},
+        )
     except EdgeDeformError as exc:
         raise SessionError(str(exc)) from None
+    why = versions.unreproducible(era, graph)
+    if why:
+        raise _fail(source, f"this version 1 session was written {era.written}: {why}.")
     return graph, solver
 
 
-def session_from_json(document: Any, base: Path, source: str = "session") -> Session:
-    """Validate a parsed JSON document; relative mesh paths are resolved against ``base``."""
+def session_era(document: Any, source: str = "session", v1_energy: str | None = None):
+    """The ``core.session_versions.Era`` a parsed document was written under.
+
+    Version 1 documents of a form that two eras wrote (``v1_era`` gives None) need
+    ``v1_energy`` ("sums": written before the scale-free energy, "scale-free": since); without
+    it they are refused in one line that says how to convert them.
+    """
     if not isinstance(document, dict):
         raise _fail(source, "the top level must be a JSON object.")
     version = document.get("edgedeform_session")
-    if isinstance(version, bool) or version != SESSION_VERSION:
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
         raise _fail(
             source, f'not an edgedeform session (needs "edgedeform_session": {SESSION_VERSION}).'
+        )
+    if version > SESSION_VERSION:
+        raise _fail(
+            source, f"a version {version} session, from a newer edgedeform (this one reads "
+            f"versions 1 to {SESSION_VERSION}); update edgedeform to read it.",
         )
     unknown = sorted(set(document) - set(SESSION_KEYS))
     if unknown:
         raise _fail(
             source, f'unknown key {quoted(unknown[0])} (known: {", ".join(SESSION_KEYS)}).'
         )
+    if version == SESSION_VERSION:
+        if v1_energy is not None:
+            raise _fail(source, f"already a version {SESSION_VERSION} session (--energy is "
+                        "for version 1 sessions only).")  # fmt: skip
+        return versions.V2
+    era = versions.v1_era(document)
+    if era is not None:
+        if v1_energy is not None and v1_energy != era.energy:
+            raise _fail(source, f"this version 1 session was written {era.written}, "
+                        f'with the energy "{era.energy}", not "{v1_energy}".')  # fmt: skip
+        return era
+    if v1_energy in versions.V1_BY_ENERGY:
+        return versions.V1_BY_ENERGY[v1_energy]
+    if v1_energy is not None:
+        raise _fail(source, f'--energy must be one of {", ".join(versions.V1_BY_ENERGY)}.')
+    raise _fail(
+        source,
+        "a version 1 session, of a form written both before and after the energy changed "
+        "(2026-12-15, commit 138e363), which give different meshes; convert it once with "
+        f'"edgedeform session upgrade {source} -o NEW.json --energy sums" if it was saved '
+        'before, "--energy scale-free" if since.',
+    )
+
+
+def session_from_json(
+    document: Any, base: Path, source: str = "session", *, v1_energy: str | None = None
+) -> Session:
+    """Validate a parsed JSON document; relative mesh paths are resolved against ``base``.
+
+    The settings are pinned by the version (and era) the document was written under
+    (``session_era``; ``v1_energy`` for the version 1 sessions that need it).
+    """
+    era = session_era(document, source, v1_energy)
     mesh = document.get("mesh")
     if not isinstance(mesh, str) or not mesh or "\0" in mesh:
         raise _fail(source, '"mesh" must be a path to the mesh file.')
     mesh_path = Path(mesh) if Path(mesh).is_absolute() else base / mesh
-    graph, solver = _options(document, source)
+    graph, solver = _options(document, source, era)
     fixed = _id_list(document.get("fixed", []), '"fixed"', source)
     moved = _moved_list(document.get("moved", []), '"moved"', source)
     soft_fixed = _id_list(document.get("soft_fixed", []), '"soft_fixed"', source)
@@ -166,7 +252,10 @@ def session_from_json(document: Any, base: Path, source: str = "session") -> Ses
     for key in EXTENSION_KEYS:
         if key in document and not isinstance(document[key], dict):
             raise _fail(source, f'"{key}" must be an object.')
-    return Session(mesh_path, graph, solver, fixed, moved, soft_fixed, soft_moved, sha)
+    extensions = {key: document[key] for key in EXTENSION_KEYS if key in document}
+    return Session(
+        mesh_path, graph, solver, fixed, moved, soft_fixed, soft_moved, sha, extensions
+    )
 
 
 def _id_list(raw: Any, what: str, source: str) -> list[int]:
@@ -192,28 +281,65 @@ def _moved_list(raw: Any, what: str, source: str) -> dict[int, Target]:
     return moved
 
 
-def load_session(path: str | os.PathLike) -> Session:
-    """Read and validate a session file (SessionError with one sentence on any problem)."""
-    path = Path(path)
-    source = str(path)
+class _DuplicateKey(ValueError):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``object_pairs_hook``: a JSON object that names a key twice is refused (plain
+    ``json.loads`` keeps the last, so a second ``"mesh"`` would swap the mesh silently)."""
+    document = dict(pairs)
+    if len(document) != len(pairs):
+        seen: set[str] = set()
+        raise _DuplicateKey(next(k for k, _ in pairs if k in seen or seen.add(k)))
+    return document
+
+
+def parse_session_text(data: bytes | str, source: str = "session") -> Any:
+    """The parsed JSON of a session file's bytes (UTF-8, a BOM allowed), duplicate keys refused.
+
+    Raises SessionError with one sentence (the line and column of malformed JSON, the key
+    given twice).
+    """
     try:
-        text = path.read_text(encoding="utf-8-sig")  # a BOM is not an error
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SessionError(f"cannot read the session {path} ({exc.__class__.__name__}).") from None
+        text = data.decode("utf-8-sig") if isinstance(data, bytes) else data
+    except UnicodeDecodeError:
+        raise _fail(source, "cannot read it as UTF-8 text (UnicodeDecodeError).") from None
     try:
-        document = json.loads(text)
+        return json.loads(text, object_pairs_hook=_unique_keys)
+    except _DuplicateKey as exc:
+        raise _fail(source, f"the key {quoted(exc.key)} is given twice in one object.") from None
     except json.JSONDecodeError as exc:
         raise _fail(source, f"malformed JSON at line {exc.lineno}, column {exc.colno}.") from None
     except (ValueError, RecursionError) as exc:  # 5,000-digit integers, [[[[...]]]] 100,000 deep
         raise _fail(source, f"unreadable JSON ({exc.__class__.__name__}).") from None
-    return session_from_json(document, path.parent, source)
+
+
+def read_session_bytes(path: str | os.PathLike) -> bytes:
+    """A session file's bytes, opened and checked like a mesh (``open_input_file``): a FIFO,
+    a device, a folder or a file over ``MAX_SESSION_BYTES`` is one SessionError at once."""
+    return read_input_bytes(path, "session", SessionError, MAX_SESSION_BYTES)
+
+
+def read_session_document(path: str | os.PathLike) -> Any:
+    """The parsed JSON of a session file (``read_session_bytes``, ``parse_session_text``)."""
+    return parse_session_text(read_session_bytes(path), str(path))
+
+
+def load_session(path: str | os.PathLike, *, v1_energy: str | None = None) -> Session:
+    """Read and validate a session file (SessionError with one sentence on any problem)."""
+    path = Path(path)
+    return session_from_json(
+        read_session_document(path), path.parent, str(path), v1_energy=v1_energy
+    )
 
 
 def save_session(session: Session, path: str | os.PathLike) -> Path:
     """Write the session atomically; the mesh path is stored relative to the session's folder."""
     path = Path(path)
-    document = session.to_json(base=path.parent)
-    return write_text(path, json.dumps(document, indent=2) + "\n")
+    return write_text(path, session_text(session, base=path.parent))
 
 
 def session_from_deformer(

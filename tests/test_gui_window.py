@@ -357,7 +357,7 @@ def test_bad_files_show_an_error_dialog(window, qtbot, tmp_path, monkeypatch, di
     deformer = window.model.deformer
     window.open_mesh(tmp_path / "missing.obj")
     session = tmp_path / "bad_session.json"
-    session.write_text('{"edgedeform_session": 1, "mesh": "creature.ply", "nodes": "many"}')
+    session.write_text('{"edgedeform_session": 2, "mesh": "creature.ply", "nodes": "many"}')
     window.load_session(session)
     not_json = tmp_path / "not_json.json"
     not_json.write_text("{")

@@ -80,7 +80,7 @@ def _write_session_from_listing(listing, mesh, session_path) -> None:
     target = points[top].copy()
     target[(axis + 1) % 3] += 0.1 * (high - low)
     session_path.write_text(json.dumps({
-        "edgedeform_session": 1, "mesh": str(mesh),
+        "edgedeform_session": 2, "mesh": str(mesh),
         "fixed": [int(i) for i, p in zip(ids, points, strict=True)
                   if p[axis] < low + 0.4 * (high - low)],
         "moved": [{"vertex": int(ids[top]), "to": target.tolist()}],
@@ -129,6 +129,28 @@ def test_workflow_runs_as_written(tmp_path, label):
     assert bent.n_points == rest.n_points
     assert np.abs(np.asarray(bent.points) - np.asarray(rest.points)).max() > 0.01 * rest.length
     assert (tmp_path / "out" / "creature_bent.png").stat().st_size > 1000
+
+
+def test_upgrade_of_old_sessions_runs_as_written(tmp_path):
+    """The README's upgrade lines on sessions main wrote after and before the energy change
+    (tests/fixtures/sessions), moved to a scratch folder with their mesh named absolutely."""
+    fixtures = REPO / "tests" / "fixtures" / "sessions"
+    for name, folder in (("old.json", "v1-2026-12-15-main"),
+                         ("older.json", "v1-2026-12-15-before-scale-free")):  # fmt: skip
+        source = fixtures / folder / "creature_soft.json"
+        document = json.loads(source.read_text())
+        document["mesh"] = str((source.parent / document["mesh"]).resolve())
+        (tmp_path / name).write_text(json.dumps(document))
+    refused = edgedeform("deform", "older.json", "-o", "x.ply", cwd=tmp_path)
+    assert refused.returncode == 2 and "session upgrade" in refused.stderr
+    for argv in commands(readme_block("upgrade")[1]):
+        done = edgedeform(*argv, cwd=tmp_path)
+        assert done.returncode == 0, (argv, done.stderr)
+    for name in ("new.json", "older_v2.json"):
+        assert json.loads((tmp_path / name).read_text())["edgedeform_session"] == 2
+    old = pv.read(fixtures / "v1-2026-12-15-before-scale-free" / "creature_soft.ply").points
+    new = pv.read(tmp_path / "older.ply").points
+    assert np.abs(new - old).max() < 2.5e-4 * np.linalg.norm(np.ptp(old, axis=0))
 
 
 def test_regression_workflow_runs_as_written(tmp_path):

@@ -144,7 +144,7 @@ def test_special_files_and_paths_are_one_line(tmp_path, capfd):
 
 def test_a_session_on_dev_zero_is_refused(tmp_path, capfd):
     session = tmp_path / "s.json"
-    session.write_text(json.dumps({"edgedeform_session": 1, "mesh": "/dev/zero", "nodes": 4}))
+    session.write_text(json.dumps({"edgedeform_session": 2, "mesh": "/dev/zero", "nodes": 4}))
     out = tmp_path / "o.ply"
     one_line(main(["deform", str(session), "-o", str(out)]), capfd, "does not exist|regular file")
     assert not out.exists() and leftovers(tmp_path) == []
@@ -378,7 +378,7 @@ def test_a_session_path_loop_or_a_nul_mesh_is_one_line(tmp_path, capfd):
     one_line(main(["deform", str(loop), "-o", str(out)]), capfd, "cannot read the session")
     loop.unlink()
     session = tmp_path / "s.json"
-    session.write_text(json.dumps({"edgedeform_session": 1, "mesh": "m\u0000.ply", "nodes": 4}))
+    session.write_text(json.dumps({"edgedeform_session": 2, "mesh": "m\u0000.ply", "nodes": 4}))
     one_line(main(["deform", str(session), "-o", str(out)]), capfd,
              "does not exist|NUL|must be a path")  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"]

@@ -76,7 +76,7 @@ def test_a_failing_rename_leaves_the_old_file(old_mesh, monkeypatch):
 def test_an_interrupted_session_save_keeps_the_old_session(tmp_path, monkeypatch):
     mesh = write_mesh(bumpy_sphere(1), tmp_path / "m.ply")
     path = tmp_path / "s.json"
-    path.write_text(json.dumps({"edgedeform_session": 1, "mesh": "m.ply", "nodes": 10}))
+    path.write_text(json.dumps({"edgedeform_session": 2, "mesh": "m.ply", "nodes": 10}))
     before = path.read_bytes()
     session = load_session(path)
     session.graph = GraphOptions(nodes=12)

@@ -42,21 +42,21 @@ def test_round_trip_reproduces_the_deformation_exactly(tmp_path):
     [
         ([], "JSON object"),
         ({"mesh": "a.ply"}, "not an edgedeform session"),
-        ({"edgedeform_session": 1}, '"mesh"'),
-        ({"edgedeform_session": 1, "mesh": "a.ply", "k": 0}, '"k"'),
-        ({"edgedeform_session": 1, "mesh": "a.ply", "weights": "cubic"}, '"weights"'),
-        ({"edgedeform_session": 1, "mesh": "a.ply", "fixed": [-1]}, 'vertex id in "fixed"'),
+        ({"edgedeform_session": 2}, '"mesh"'),
+        ({"edgedeform_session": 2, "mesh": "a.ply", "k": 0}, '"k"'),
+        ({"edgedeform_session": 2, "mesh": "a.ply", "weights": "cubic"}, '"weights"'),
+        ({"edgedeform_session": 2, "mesh": "a.ply", "fixed": [-1]}, 'vertex id in "fixed"'),
         (
             {
-                "edgedeform_session": 1,
+                "edgedeform_session": 2,
                 "mesh": "a.ply",
                 "fixed": [1],
                 "moved": [{"vertex": 1, "to": [0, 0, 0]}],
             },
             "named twice",
         ),
-        ({"edgedeform_session": 1, "mesh": "a.ply", "solver": {"w_reg": -1}}, "positive"),
-        ({"edgedeform_session": 1, "mesh": "a.ply", "solver": {"speed": 1}}, "unknown"),
+        ({"edgedeform_session": 2, "mesh": "a.ply", "solver": {"w_reg": -1}}, "positive"),
+        ({"edgedeform_session": 2, "mesh": "a.ply", "solver": {"speed": 1}}, "unknown"),
     ],
 )
 def test_invalid_documents_are_refused(tmp_path, document, pattern):
@@ -68,7 +68,7 @@ def test_invalid_documents_are_refused(tmp_path, document, pattern):
 
 def test_non_finite_targets_are_refused(tmp_path):
     path = tmp_path / "s.json"
-    path.write_text('{"edgedeform_session": 1, "mesh": "a.ply", '
+    path.write_text('{"edgedeform_session": 2, "mesh": "a.ply", '
                     '"moved": [{"vertex": 0, "to": [0, NaN, 0]}]}')  # fmt: skip
     with pytest.raises(SessionError, match="finite"):
         load_session(path)

@@ -8,9 +8,15 @@ four mutations that know the formats: numbers replaced by boundary values (-1, 0
 2^63, 1e308, nan, ...), lines deleted, duplicated or swapped, keywords changed, bytes flipped,
 inserted or cut, the file truncated; JSON values replaced by other types.
 
-Targets: ``read_mesh`` + ``prepare_mesh`` (mesh files) and ``load_session`` (sessions), in a
-worker process; every ``--cli-every``-th input also goes through ``edgedeform graph`` (meshes)
-or ``edgedeform deform`` (sessions) in its own process. Findings:
+Sessions as files (issue 21): one session input in ``SPECIAL_RATE`` is not a file of bytes
+but a special path — a FIFO, a link to ``/dev/zero``, a folder, a sparse file over the size
+limit, a link loop, a link to a FIFO — and session values may name a FIFO or a device as the
+mesh (``fifo.ply``, ``zero.ply`` in the scratch folder) or give a key twice. Each campaign also
+runs ``edgedeform deform`` once on every special path (``_special_cli``).
+
+Targets: ``read_mesh`` + ``prepare_mesh`` (mesh files) and ``load_session`` then ``read_mesh``
+of its mesh (sessions), in a worker process; every ``--cli-every``-th input also goes through
+``edgedeform graph`` (meshes) or ``edgedeform deform`` (sessions) in its own process. Findings:
 
 * traceback — any exception other than ``EdgeDeformError`` (or a CLI exit other than 0 / 2, or
   more than one line on stderr);
@@ -57,7 +63,11 @@ KEYWORDS = [b"solid", b"endsolid", b"facet", b"endloop", b"vertex", b"element", 
             b"binary_big_endian", b"uchar", b"double", b"OFFSETS", b"CONNECTIVITY"]  # fmt: skip
 NUMBER = re.compile(rb"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?")
 JSON_VALUES = [None, True, False, 0, -1, 1.5, 3.7, 1e150, -1e308, "", "x", [], {}, [1, 2],
-               "\u0000", 2**63, -5, 1e-300, 10**9, "../../../dev/zero", "/dev/zero"]  # fmt: skip
+               "\u0000", 2**63, -5, 1e-300, 10**9, "../../../dev/zero", "/dev/zero",
+               "fifo.ply", "zero.ply", "loop.ply"]  # fmt: skip
+# Session paths that are not regular files (``special_session``), and how often one is tried.
+SPECIAL_KINDS = ("fifo", "device", "folder", "too-big", "loop", "link-to-fifo")
+SPECIAL_RATE = 0.01
 
 
 # -- mutations --------------------------------------------------------------------------------
@@ -157,7 +167,54 @@ def _json(data: bytes, rng: random.Random) -> bytes:
         else:
             parent[where[-1]] = copy.deepcopy(rng.choice(JSON_VALUES))  # no shared (cyclic) parts
     text = json.dumps(document)
+    if rng.random() < 0.1:
+        text = _duplicate_key(text, rng)
     return text.encode() if rng.random() < 0.9 else b"\xef\xbb\xbf" + text.encode()
+
+
+def _duplicate_key(text: str, rng: random.Random) -> str:
+    """A ``"key": value`` of the text given a second time in its object (JSON keeps the last)."""
+    keys = [m.start() for m in re.finditer(r'"[^"\\]*": ', text)]
+    if not keys:
+        return text
+    at = rng.choice(keys)
+    end = text.index(": ", at)
+    value = rng.choice(JSON_VALUES)
+    return f"{text[:at]}{text[at:end]}: {json.dumps(value)}, {text[at:]}"
+
+
+def special_session(folder: Path, kind: str) -> Path:
+    """``folder/special.json`` made into a path of ``kind`` (``SPECIAL_KINDS``)."""
+    path = folder / "special.json"
+    if path.is_symlink() or path.is_file() or path.is_fifo():
+        path.unlink()
+    elif path.is_dir():
+        path.rmdir()
+    if kind == "fifo":
+        os.mkfifo(path)
+    elif kind == "device":
+        path.symlink_to("/dev/zero")
+    elif kind == "folder":
+        path.mkdir()
+    elif kind == "too-big":
+        with open(path, "wb") as stream:  # sparse: no disk used
+            stream.truncate((64 << 20) + 1)
+    elif kind == "loop":
+        path.symlink_to(path)
+    else:
+        pipe = folder / "pipe"
+        if not pipe.is_fifo():
+            os.mkfifo(pipe)
+        path.symlink_to(pipe)
+    return path
+
+
+def special_meshes(folder: Path) -> None:
+    """The non-files a mutated session may name as its mesh: a FIFO, a device, a link loop."""
+    for name, make in (("fifo.ply", os.mkfifo), ("zero.ply", lambda p: p.symlink_to("/dev/zero")),
+                       ("loop.ply", lambda p: p.symlink_to(p))):  # fmt: skip
+        if not os.path.lexists(folder / name):
+            make(folder / name)
 
 
 def mutate(data: bytes, suffix: str, rng: random.Random) -> bytes:
@@ -190,7 +247,8 @@ def run_one(path: Path) -> str | None:
 
     try:
         if path.suffix == ".json":
-            load_session(path)
+            session = load_session(path)
+            read_mesh(session.mesh)  # as build_deformer does first: a FIFO here must not hang
         else:
             prepare_mesh(read_mesh(path), source=str(path))
     except EdgeDeformError as exc:
@@ -226,20 +284,26 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
     for path, _ in corpus:  # the mesh the sessions name
         if path.suffix != ".json":
             (out / path.name).write_bytes(path.read_bytes())
+    special_meshes(out)
     while True:
         source, data = rng.choices(corpus, weights=choices)[0]
         mutated = mutate(data, source.suffix, rng)
         current = out / f"current{source.suffix}"
+        target, label = current, source.suffix
+        if source.suffix == ".json" and rng.random() < SPECIAL_RATE:
+            kind = rng.choice(SPECIAL_KINDS)
+            mutated = json.dumps({"special": kind}).encode()  # what a finding saves
+            target, label = special_session(out, kind), f".json:{kind}"
         current.write_bytes(mutated)
         signal.setitimer(signal.ITIMER_PROF, timeout)
         try:
-            finding = run_one(current)
+            finding = run_one(target)
         except Hang:
             finding = "hang"
         finally:
             signal.setitimer(signal.ITIMER_PROF, 0)
         count += 1
-        per_format[source.suffix] = per_format.get(source.suffix, 0) + 1
+        per_format[label] = per_format.get(label, 0) + 1
         if finding:
             print(json.dumps({"finding": finding, "suffix": source.suffix,
                               "data": mutated.hex()}), flush=True)  # fmt: skip
@@ -288,6 +352,27 @@ def _cli(path: Path, scratch: Path, timeout: float) -> str | None:
     return None
 
 
+def _special_cli(scratch: Path, timeout: float) -> dict[str, str]:
+    """``edgedeform deform`` on every special session path, and on sessions naming a FIFO, a
+    device and a link loop as their mesh: {kind: finding} for those that did not end in one
+    line with exit 2 (within ``timeout``)."""
+    folder = scratch / "special"
+    folder.mkdir(exist_ok=True)
+    special_meshes(folder)
+    findings = {}
+    for kind in SPECIAL_KINDS:
+        finding = _cli(special_session(folder, kind), folder, timeout)
+        if finding:
+            findings[f"special session {kind}: {finding}"] = kind
+    for mesh in ("fifo.ply", "zero.ply", "loop.ply"):
+        session = folder / f"names_{mesh}.json"
+        session.write_text(json.dumps({"edgedeform_session": 2, "mesh": mesh, "nodes": 4}))
+        finding = _cli(session, folder, timeout)
+        if finding:
+            findings[f"session naming {mesh}: {finding}"] = mesh
+    return findings
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=float(os.environ.get("FUZZ_SECONDS", 60)))
@@ -333,6 +418,9 @@ def _campaign(args, scratch: Path) -> int:
     last_summary = time.monotonic()
     seed = args.seed
     env = dict(os.environ, PYTHONPATH=str(REPO))
+    for kind, what in _special_cli(scratch, args.timeout * 3).items():
+        _save(args.out, kind, ".json", json.dumps({"special": what}).encode(), seen)
+    cli_runs += len(SPECIAL_KINDS) + 3
     while time.monotonic() < deadline:
         child = subprocess.Popen(
             [sys.executable, __file__, "--worker", str(scratch), str(seed), str(args.timeout),

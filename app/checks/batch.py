@@ -111,10 +111,12 @@ def output_extension(session: Path, fmt: str | None) -> str:
 
     if fmt:
         return fmt if fmt.startswith(".") else "." + fmt
+    from edgedeform.core.session import read_session_document
+
     try:
-        document = json.loads(session.read_text(encoding="utf-8"))
+        document = read_session_document(session)
         suffix = Path(document["mesh"]).suffix.lower()
-    except (OSError, ValueError, KeyError, TypeError):
+    except (EdgeDeformError, KeyError, TypeError):
         return ".ply"
     return suffix if suffix in MESH_OUTPUT_EXTENSIONS else ".ply"
 
@@ -261,7 +263,7 @@ def run_dask(
                     task.pop("scratch_folder")
                     mesh_path = task.pop("mesh_path")
                     if mesh_path not in meshes:
-                        meshes[mesh_path] = client.scatter(Path(mesh_path).read_bytes(),
+                        meshes[mesh_path] = client.scatter(_mesh_bytes(mesh_path),
                                                            hash=False)  # fmt: skip
                     mesh = meshes[mesh_path]
                 key = f"edgedeform-{task['kind']}-{index}-{task['name']}-{token}"
@@ -436,6 +438,17 @@ def _run_on_dask(tasks: list[dict], destinations: list, protected: list, scratch
     return rows
 
 
+def _mesh_bytes(path: str) -> bytes:
+    """A shipped mesh's bytes, read as intake reads (a mesh swapped for a FIFO or a device since
+    it was listed is not read: b"", which the worker reports as an empty mesh)."""
+    from edgedeform.core.intake import read_input_bytes
+
+    try:
+        return read_input_bytes(path)
+    except EdgeDeformError:
+        return b""
+
+
 def _session_mesh(session: Path) -> Path | None:
     from edgedeform.core.session import load_session
 
@@ -447,13 +460,15 @@ def _session_mesh(session: Path) -> Path | None:
 
 def _ship(tasks: list[dict], sessions: list[Path]) -> None:
     """Read each session (and, for checks, its baseline and reference) into its task."""
-    from edgedeform.core.session import load_session
+    from edgedeform.core.session import load_session, read_session_bytes
 
     for task, session in zip(tasks, sessions, strict=True):
-        task["session_bytes"] = session.read_bytes()
         try:
+            task["session_bytes"] = read_session_bytes(session)
             mesh = Path(load_session(session).mesh)
         except EdgeDeformError:
+            # A FIFO or device is not read here; the worker reports the session's own error.
+            task.setdefault("session_bytes", b"")
             mesh = None
         if mesh is None or not mesh.is_file():
             # The worker reports the session's own error; an empty mesh cannot be read.

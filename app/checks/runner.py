@@ -122,7 +122,10 @@ def _materialise(task: dict, scratch: Path) -> tuple[Path, dict[str, Path]]:
     ``scratch`` and point the session at the mesh copy. Returns (session path, inputs)."""
     import json
 
-    document = json.loads(task["session_bytes"].decode("utf-8"))
+    from edgedeform.core.session import parse_session_text
+
+    # Parsed as load_session parses (a key given twice is refused, not collapsed to its last).
+    document = parse_session_text(task["session_bytes"], task["name"])
     mesh = scratch / ("mesh" + task["mesh_suffix"])
     mesh.write_bytes(task["mesh_bytes"])
     if isinstance(document, dict):

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from edgedeform.app.commands.options import add_option_arguments, options_from_args
@@ -68,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     from edgedeform.app.annotate import annotate_deformer
     from edgedeform.app.commands.options import check_number
     from edgedeform.core.output import MESH_OUTPUT_EXTENSIONS, Outputs
+    from edgedeform.core.session import session_text
 
     graph, solver = options_from_args(args)  # checked before any work
     check_number(args.angle, "--angle", low=-360.0, high=360.0)
@@ -83,9 +83,8 @@ def run(args: argparse.Namespace) -> int:
             deformer, session = bend_session(mesh_path, args.angle, graph, solver)
             result = deformer.deform()
             # The session names its mesh relative to its own folder (as save_session does).
-            document = session.to_json(base=session_path.parent)
-            outputs.write(session_path, lambda temp: temp.write_text(
-                json.dumps(document, indent=2) + "\n", encoding="utf-8"))
+            text = session_text(session, base=session_path.parent)
+            outputs.write(session_path, lambda temp: temp.write_text(text, encoding="utf-8"))
             outputs.write_mesh(mesh_out, result)
             title = (f"{mesh_path.name} bent by {args.angle:g} degrees: one end fixed, the "
                      "other moved")  # fmt: skip

@@ -73,6 +73,7 @@ LABELS = {
     "w_reg": "w_reg",
     "w_rot": "w_rot",
     "w_con": "w_con",
+    "energy": "Energy",
     "epsilon": "ε",
     "max_iterations": "Iterations",
 }

@@ -22,7 +22,12 @@ from pathlib import Path
 
 from edgedeform.core.errors import EdgeDeformError, SessionError
 from edgedeform.core.output import write_text
-from edgedeform.core.session import Session, session_from_json
+from edgedeform.core.session import (
+    Session,
+    read_session_document,
+    session_from_json,
+    session_text,
+)
 
 STATE_DIR_ENV = "EDGEDEFORM_STATE_DIR"
 RECOVERY_NAME = "recovery.json"
@@ -48,9 +53,9 @@ def write_recovery(session: Session, path: Path | None = None) -> Path:
     """Write ``session`` atomically as the recovery file; the mesh path is stored absolute."""
     path = recovery_path() if path is None else path
     path.parent.mkdir(parents=True, exist_ok=True)
-    document = replace(session, mesh=Path(session.mesh).resolve()).to_json(base=None)
-    document["recovery"] = {"written": time.strftime("%Y-%m-%d %H:%M:%S")}
-    return write_text(path, json.dumps(document, indent=2) + "\n")
+    session = replace(session, mesh=Path(session.mesh).resolve())
+    written = {"written": time.strftime("%Y-%m-%d %H:%M:%S")}
+    return write_text(path, session_text(session, base=None, recovery=written))
 
 
 def read_recovery(path: Path | None = None) -> tuple[Session, str] | None:
@@ -61,11 +66,16 @@ def read_recovery(path: Path | None = None) -> tuple[Session, str] | None:
     path = recovery_path() if path is None else path
     if not path.is_file():
         return None
+    document = read_session_document(path)
     try:
-        document = json.loads(path.read_text(encoding="utf-8-sig"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
-        raise SessionError(f"the recovery file {path} is unreadable.") from None
-    session = session_from_json(document, path.parent, str(path))
+        session = session_from_json(document, path.parent, str(path))
+    except SessionError as exc:
+        if isinstance(document, dict) and document.get("edgedeform_session") == 1:
+            # Unsaved work of an older version: kept beside, never discarded with the file.
+            kept = path.with_name(f"recovery-v1-{time.strftime('%Y%m%d-%H%M%S')}.json")
+            os.replace(path, kept)
+            raise SessionError(f"{exc} The recovery file is kept as {kept}.") from None
+        raise
     info = document.get("recovery") if isinstance(document, dict) else None
     written = str(info.get("written", "")) if isinstance(info, dict) else ""
     return session, written

@@ -28,7 +28,6 @@ regions by ``regions_from_session``.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Mapping
@@ -352,7 +351,7 @@ def write_scenario_session(
     from edgedeform.core import Deformer
     from edgedeform.core.intake import read_mesh
     from edgedeform.core.output import write_text
-    from edgedeform.core.session import session_from_deformer
+    from edgedeform.core.session import session_from_deformer, session_text
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -365,14 +364,14 @@ def write_scenario_session(
     deformer = Deformer(mesh, nodes=nodes, weights="uniform", length_weight=0.0)  # the paper's
     apply_to_deformer(deformer, regions)
     session = session_from_deformer(deformer, mesh_path)
-    document = session.to_json(base=folder)
-    document["scenario"] = spec
-    return write_text(path, json.dumps(document, indent=2) + "\n")
+    return write_text(path, session_text(session, base=folder, scenario=spec))
 
 
 def read_scenario_spec(path: str | os.PathLike) -> dict | None:
     """The ``"scenario"`` object of a session file, or None."""
-    document = json.loads(Path(path).read_text(encoding="utf-8"))
+    from edgedeform.core.session import read_session_document
+
+    document = read_session_document(path)
     spec = document.get("scenario") if isinstance(document, dict) else None
     if spec is not None and not isinstance(spec, dict):
         raise SessionError(f'{path}: "scenario" must be an object.')

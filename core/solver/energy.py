@@ -15,6 +15,12 @@ and short ones (detail) hardly matter, and more nodes shift the balance of the t
 Measured on the captured horse poses (``edgedeform compare --poses``, docs/QUALITY.md) the
 relative (strain) form is much closer to the truth.
 
+The plain sums stay as the setting ``energy = "sums"`` (``ENERGY_RULES``): sessions written
+before the scale-free energy (2026-12-15, commit 138e363) were solved with them, and read as
+they were written (``core.session``), they give the mesh they gave then. Only three factors
+differ: E_reg's row scale (``regularisation_jacobian``), ``rotation_weight`` and
+``constraint_weight``.
+
 E_reg and E_con are *linear* least squares in x (f = J x − g): their parts of JᵀJ and Jᵀf are
 built once per graph / handle set. E_rot is the only non-linear term: one kernel,
 ``_rotation_kernel``, gives its energy, its part of Jᵀf and its 9×9 JᵀJ block per node.
@@ -29,6 +35,7 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 from edgedeform.core.handles import SoftHandles
+from edgedeform.core.options import ENERGY_RULES
 
 
 def identity_transforms(m: int) -> np.ndarray:
@@ -49,7 +56,7 @@ ENERGY, GRADIENT, GRADIENT_AND_MATRIX = 0, 1, 2
 
 
 def regularisation_jacobian(
-    positions: np.ndarray, edges: np.ndarray
+    positions: np.ndarray, edges: np.ndarray, *, energy: str
 ) -> tuple[sp.csr_matrix, np.ndarray]:
     """E_reg as a linear least-squares problem: J_reg (3d, 12m) and g (3d,), E_reg = ‖J_reg x − g‖².
 
@@ -57,7 +64,8 @@ def regularisation_jacobian(
     edges; both directions i → l enter (d = 2e). Row 3k + a of edge k = (i → l) is the a-th
     component of R_i g_il + P_i + T_i − (P_l + T_l) with the constant part moved to g:
     J x = R_i g_il + T_i − T_l and g = P_l − P_i = g_il; every row of edge k is then divided by
-    ‖g_il‖ √d (the module's mean relative form).
+    ‖g_il‖ √d (the module's mean relative form) when ``energy`` is "scale-free"; with "sums"
+    (the paper's plain sum) the rows are left as they are.
     """
     m = len(positions)
     source = np.concatenate([edges[:, 0], edges[:, 1]])
@@ -76,6 +84,11 @@ def regularisation_jacobian(
         axis=1,
     )
     row_ids = np.concatenate([np.repeat(rows, 3, axis=1), rows, rows], axis=1)
+    if _plain_sums(energy):
+        jacobian = sp.csr_matrix(
+            (vals.ravel(), (row_ids.ravel(), cols.ravel())), shape=(3 * d, 12 * m)
+        )
+        return jacobian, g.ravel()
     # 1 / (‖g_il‖ √d) per edge; coincident nodes (never made by the graph builders) get the
     # weight of the shortest real edge instead of an infinite one.
     length = np.linalg.norm(g, axis=1)
@@ -104,27 +117,42 @@ def step_scale(positions: np.ndarray, edges: np.ndarray) -> np.ndarray:
     return np.column_stack([np.repeat(radius[:, None], 9, axis=1), np.ones((m, 3))]).ravel()
 
 
-def rotation_weight(w_rot: float, m: int) -> float:
-    """The factor of the plain sum Σ_i in w_rot E_rot: w_rot / m (E_rot is a mean over nodes)."""
-    return w_rot / max(int(m), 1)
+def _plain_sums(energy: str) -> bool:
+    """True for the paper's plain sums, False for the scale-free means (the two ENERGY_RULES)."""
+    if energy not in ENERGY_RULES:
+        raise ValueError(f"unknown energy rule {energy!r}")  # options.py checks it first
+    return energy == "sums"
 
 
-def constraint_weight(w_con: float, handles: SoftHandles) -> float:
-    """The factor of the plain sum Σ_c in w_con E_con: w_con / h (a mean over the handles)."""
-    return w_con / max(len(handles.nodes), 1)
+def rotation_weight(w_rot: float, m: int, *, energy: str) -> float:
+    """The factor of the plain sum Σ_i in w_rot E_rot: w_rot / m (E_rot is a mean over nodes);
+    w_rot itself under the "sums" rule."""
+    return w_rot if _plain_sums(energy) else w_rot / max(int(m), 1)
 
 
-def constraint_normal_equations(handles: SoftHandles, w_con: float) -> sp.csr_matrix:
+def constraint_weight(w_con: float, handles: SoftHandles, *, energy: str) -> float:
+    """The factor of the plain sum Σ_c in w_con E_con: w_con / h (a mean over the handles);
+    w_con itself under the "sums" rule."""
+    return w_con if _plain_sums(energy) else w_con / max(len(handles.nodes), 1)
+
+
+def constraint_normal_equations(
+    handles: SoftHandles, w_con: float, *, energy: str
+) -> sp.csr_matrix:
     """E_con's constant part of JᵀJ: (w_con / h) J_conᵀ J_con (12m, 12m) for a handle set."""
-    return constraint_weight(w_con, handles) * (handles.jacobian.T @ handles.jacobian)
+    weight = constraint_weight(w_con, handles, energy=energy)
+    return weight * (handles.jacobian.T @ handles.jacobian)
 
 
-def constraint_pull(handles: SoftHandles, targets: np.ndarray, w_con: float) -> np.ndarray:
+def constraint_pull(
+    handles: SoftHandles, targets: np.ndarray, w_con: float, *, energy: str
+) -> np.ndarray:
     """E_con's target-dependent part of −Jᵀf at x = 0: (w_con / h) J_conᵀ (q − offset) (12m,).
 
     ``targets`` (3h,) are the handle targets q in solver units.
     """
-    return constraint_weight(w_con, handles) * (handles.jacobian.T @ (targets - handles.offset))
+    weight = constraint_weight(w_con, handles, energy=energy)
+    return weight * (handles.jacobian.T @ (targets - handles.offset))
 
 
 @nb.njit(cache=True)
@@ -243,15 +271,18 @@ def energy(
     handles: SoftHandles | None = None,
     targets: np.ndarray | None = None,
     w_con: float = 0.0,
+    *,
+    energy: str,
 ) -> float:
     """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con E_con(x)], every term a mean
-    (``rotation_weight``, ``constraint_weight``; J_reg already carries E_reg's)."""
+    (``rotation_weight``, ``constraint_weight``; J_reg already carries E_reg's) under the
+    "scale-free" rule, plain sums under "sums"."""
     f_reg = j_reg @ x - g_reg
     # Not f_reg @ f_reg: BLAS's threaded dot waits for a second thread, which on a busy
     # two-core machine cost milliseconds per call (the line search calls this often).
-    w_rot_sum = rotation_weight(w_rot, len(x) // 12)
+    w_rot_sum = rotation_weight(w_rot, len(x) // 12, energy=energy)
     total = w_reg * sum_of_squares(f_reg) + w_rot_sum * rotation_energy(x)
     if handles is not None:
         f_con = handles.jacobian @ x + handles.offset - targets
-        total += constraint_weight(w_con, handles) * sum_of_squares(f_con)
+        total += constraint_weight(w_con, handles, energy=energy) * sum_of_squares(f_con)
     return float(total)

@@ -57,7 +57,9 @@ class GraphSolver:
         edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
         self.edges = edges
         self.n_components, self.component = graph_components(m, edges)
-        self.j_reg, self.g_reg = terms.regularisation_jacobian(self.positions, edges)
+        self.j_reg, self.g_reg = terms.regularisation_jacobian(
+            self.positions, edges, energy=self.options.energy
+        )
         self.step_scale = terms.step_scale(self.positions, edges)
         self.a_reg = (self.j_reg.T @ self.j_reg).tocsc() * self.w_reg
         self.b_reg = (self.j_reg.T @ self.g_reg) * self.w_reg
@@ -101,7 +103,7 @@ class GraphSolver:
         """F(x) = w_reg E_reg + w_rot E_rot (+ w_con E_con), in the solver's units."""
         return terms.energy(
             x, self.j_reg, self.g_reg, self.w_reg, self.w_rot,
-            self.handles, self.handle_targets, self.w_con,
+            self.handles, self.handle_targets, self.w_con, energy=self.options.energy,
         )  # fmt: skip
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
@@ -110,15 +112,15 @@ class GraphSolver:
         pattern = self.pattern  # its base data is the linear part's matrix, upper triangle
         symmetric_product(pattern.indptr, pattern.indices, pattern.base_data, x, gradient)
         gradient -= self.b_lin
-        terms.add_rotation_gradient(x, terms.rotation_weight(self.w_rot, self.m), gradient)
+        w_rot = terms.rotation_weight(self.w_rot, self.m, energy=self.options.energy)
+        terms.add_rotation_gradient(x, w_rot, gradient)
         return gradient
 
     def matrix(self, x: np.ndarray) -> np.ndarray:
         """The data array (in ``self.pattern``) of JᵀJ's upper triangle at x."""
         data = self.pattern.base_data.copy()
-        terms.add_rotation_matrix(
-            x, terms.rotation_weight(self.w_rot, self.m), data, self.pattern.rot_positions
-        )
+        w_rot = terms.rotation_weight(self.w_rot, self.m, energy=self.options.energy)
+        terms.add_rotation_matrix(x, w_rot, data, self.pattern.rot_positions)
         return data
 
     # -- constraints -----------------------------------------------------------------------------
@@ -189,7 +191,9 @@ class GraphSolver:
                 self.to_units(points), node_ids, weights, self.positions, self.m
             )
             self.a_lin = (
-                self.a_reg + terms.constraint_normal_equations(self.handles, self.w_con)
+                self.a_reg + terms.constraint_normal_equations(
+                    self.handles, self.w_con, energy=self.options.energy
+                )
             ).tocsc()
             self.handle_targets = self.handles.offset.copy()
         self.b_lin = self.b_reg
@@ -201,7 +205,7 @@ class GraphSolver:
             return
         self.handle_targets = self.to_units(np.asarray(targets, dtype=np.float64).ravel())
         self.b_lin = self.b_reg + terms.constraint_pull(
-            self.handles, self.handle_targets, self.w_con
+            self.handles, self.handle_targets, self.w_con, energy=self.options.energy
         )
 
     def handle_nodes(self) -> np.ndarray:

@@ -1,0 +1,195 @@
+"""What each session version means: the rules and defaults it was written under, frozen.
+
+A session is read with *every* setting pinned: the values it holds, and for the rest the frozen
+table of the version (for version 1, of the era) that wrote it, never ``core.options``' current
+defaults. So a later change of a default or of the energy cannot change the mesh an old session
+gives; changing a default of ``core.options.SETTINGS`` means a new session version (a test
+compares ``V2`` with the settings table).
+
+Version 1 was written by four writers of main, found in its history (``git log -- core/session.py
+core/options.py core/solver/energy.py``); tests/fixtures/sessions holds a session and the mesh
+each gave, made by those commits:
+
+=====================  ==============  ===============================================  ========
+era                    commits         form                                             energy
+=====================  ==============  ===============================================  ========
+first release          39de650 …       ``nodes``/``k``/``weights`` at the top level,    sums
+                                       ``solver`` = w_reg, w_rot, epsilon,
+                                       max_iterations; no ``graph``
+graph settings         067a1f9 …       as above plus ``graph`` = sampling, blending,    sums
+                                       length_weight (``w_con``, soft handles later)
+options, plain sums    1730ca7 …       ``graph`` and ``solver`` with every setting      sums
+                       7bdabd3
+options, scale-free    138e363 …       the same form                                    scale-free
+                       9300bb2
+=====================  ==============  ===============================================  ========
+
+The first two forms are recognised by their exact key sets (``v1_era``): no other writer made
+them. The last two cannot be told apart — the same keys, only their meaning changed — so such a
+version 1 session is refused in one line until ``edgedeform session upgrade … --energy`` says
+which it is. A session whose graph cannot be built as it was then (``unreproducible``) is
+refused with the reason.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from types import MappingProxyType
+from typing import Any
+
+from edgedeform.core.options import SETTINGS, GraphOptions, SolverOptions
+
+SESSION_VERSION = 2
+
+
+@dataclass(frozen=True)
+class Era:
+    """The rules a group of sessions was written under.
+
+    ``settings`` holds a value for every setting (frozen); ``later`` the settings added to
+    ``core.options`` after the era, with the value that keeps the era's meaning.
+    """
+
+    name: str
+    written: str  # "written by …", for messages
+    settings: Mapping[str, Any]
+    later: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+
+    @property
+    def energy(self) -> str:
+        return self.settings["energy"]
+
+
+def _frozen(**values: Any) -> Mapping[str, Any]:
+    return MappingProxyType(dict(values))
+
+
+# Settings that version 1 never had, pinned to what every version 1 session was solved with.
+# THE ONE SPOT for later settings: issue 17's ``econ`` (how E_con weighs the soft handles)
+# gives version 1 sessions today's rule, a mean over all handles, once ``econ`` exists.
+V1_LATER_SETTINGS = MappingProxyType({"econ": "mean"})
+
+FIRST_RELEASE = Era(
+    "first-release",
+    "by the first release (2026-12-12, commit 39de650)",
+    _frozen(
+        nodes=200, k=4, weights="sumner",
+        sampling="collapse", blending="euclidean", length_weight=0.0,  # no α then: Eq. 2
+        w_reg=10.0, w_rot=1.0, w_con=1000.0,  # no soft handles then: w_con never applied
+        energy="sums", epsilon=1e-6, max_iterations=50,
+    ),  # fmt: skip
+    V1_LATER_SETTINGS,
+)
+GRAPH_SETTINGS = Era(
+    "graph-settings",
+    "with graph settings, before the options table (2026-12-12, commits 067a1f9 to ff9b5a6)",
+    _frozen(
+        nodes=200, k=4, weights="sumner",
+        sampling="collapse", blending="euclidean", length_weight=1e-3,
+        w_reg=10.0, w_rot=1.0, w_con=1000.0,
+        energy="sums", epsilon=1e-6, max_iterations=50,
+    ),  # fmt: skip
+    V1_LATER_SETTINGS,
+)
+BEFORE_SCALE_FREE = Era(
+    "sums",
+    "before the scale-free energy (2026-12-15, commits 1730ca7 to 7bdabd3)",
+    _frozen(
+        nodes=200, k=4, weights="sumner",
+        sampling="collapse", blending="graph", length_weight=1e-3,
+        w_reg=10.0, w_rot=1.0, w_con=1000.0,
+        energy="sums", epsilon=1e-6, max_iterations=50,
+    ),  # fmt: skip
+    V1_LATER_SETTINGS,
+)
+SCALE_FREE = Era(
+    "scale-free",
+    "with the scale-free energy (2026-12-15, commits 138e363 to 9300bb2)",
+    _frozen(
+        nodes=200, k=6, weights="sumner",
+        sampling="farthest", blending="graph", length_weight=1e-3,
+        w_reg=10.0, w_rot=5.0, w_con=30000.0,
+        energy="scale-free", epsilon=1e-6, max_iterations=50,
+    ),  # fmt: skip
+    V1_LATER_SETTINGS,
+)
+V2 = Era(
+    "2",
+    "by version 2",
+    _frozen(
+        nodes=200, k=6, weights="sumner",
+        sampling="farthest", blending="graph", length_weight=1e-3,
+        w_reg=10.0, w_rot=5.0, w_con=30000.0,
+        energy="scale-free", epsilon=1e-6, max_iterations=50,
+    ),  # fmt: skip
+)
+V1_ERAS = (FIRST_RELEASE, GRAPH_SETTINGS, BEFORE_SCALE_FREE, SCALE_FREE)
+# ``session upgrade --energy``: the two eras that one version 1 form was written under.
+V1_BY_ENERGY = MappingProxyType({"sums": BEFORE_SCALE_FREE, "scale-free": SCALE_FREE})
+
+_FIRST_SOLVER = {"w_reg", "w_rot", "epsilon", "max_iterations"}
+_SIDE_KEYS = {"edgedeform_session", "mesh", "mesh_sha256", "scenario", "recovery"}
+
+
+def _keys(value: Any) -> set | None:
+    return set(value) if isinstance(value, dict) else None
+
+
+def v1_era(document: dict) -> Era | None:
+    """The era of a version 1 document whose keys only one writer made, else None.
+
+    The first release wrote ``nodes``, ``k``, ``weights``, ``fixed``, ``moved`` and a ``solver``
+    of exactly w_reg, w_rot, epsilon, max_iterations, and no ``graph``; from 067a1f9 a ``graph``
+    of exactly sampling, blending, length_weight joined them (and ``w_con``, soft handles from
+    3855d44). Any other form (every writer since 1730ca7, and hand-written sessions) is None.
+    """
+    top = set(document) - _SIDE_KEYS
+    solver = _keys(document.get("solver"))
+    written = {"nodes", "k", "weights", "fixed", "moved", "solver"}
+    if top == written and solver == _FIRST_SOLVER:
+        return FIRST_RELEASE
+    soft = {"soft_fixed", "soft_moved"}
+    if (
+        written | {"graph"} <= top <= written | {"graph"} | soft
+        and _keys(document.get("graph")) == {"sampling", "blending", "length_weight"}
+        and solver in (_FIRST_SOLVER, _FIRST_SOLVER | {"w_con"})
+    ):
+        return GRAPH_SETTINGS
+    return None
+
+
+def pinned_options(
+    era: Era, graph: Mapping[str, Any], solver: Mapping[str, Any]
+) -> tuple[GraphOptions, SolverOptions]:
+    """Options with every setting explicit: the checked values given, the era's for the rest.
+
+    Raises RuntimeError when the era's table misses a setting of ``core.options`` (a new
+    setting needs its value for every era here, or in ``V1_LATER_SETTINGS``).
+    """
+    table = {**era.settings, **era.later}
+    missing = sorted(set(SETTINGS) - set(table))
+    if missing:
+        raise RuntimeError(f"session era {era.name!r} pins no value for {missing[0]!r}")
+
+    def values(cls: type, given: Mapping[str, Any]) -> dict[str, Any]:
+        return {f.name: given.get(f.name, table[f.name]) for f in fields(cls)}
+
+    graph_options = GraphOptions(**values(GraphOptions, graph))
+    return graph_options, SolverOptions(**values(SolverOptions, solver))
+
+
+def unreproducible(era: Era, graph: GraphOptions) -> str | None:
+    """Why a session of ``era`` with these graph settings cannot give its old mesh, or None.
+
+    Before 138e363 farthest-point nodes with graph blending were joined by Sumner's
+    nearest-node edges; since 697a9cb by the cells that touch along the surface, and the old
+    edges are no longer built with graph blending.
+    """
+    if era.energy == "sums" and graph.sampling == "farthest" and graph.blending == "graph":
+        return (
+            "farthest-point nodes with graph blending were joined by Sumner's nearest-node "
+            "edges then, a graph this version no longer builds; its old mesh cannot be "
+            "reproduced (rebuild it as a new session)"
+        )
+    return None

@@ -1,0 +1,232 @@
+"""Saved sessions keep their meaning: every earlier version is read with the rules it was written
+under (issue 21), or refused in one line that says how to convert it.
+
+The fixtures in tests/fixtures/sessions were written by earlier commits of main, session and mesh
+both (their README says how): each must give the mesh it gave then, with today's code.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import pyvista as pv
+from conftest import edgedeform
+from edgedeform.core import session_versions as versions
+from edgedeform.core.errors import SessionError
+from edgedeform.core.options import SETTINGS, GraphOptions, SolverOptions
+from edgedeform.core.session import (
+    build_deformer,
+    load_session,
+    session_era,
+    session_from_json,
+)
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures" / "sessions"
+# Largest point distance from the old mesh, over the bounding-box diagonal. The old solves
+# stopped at ε = 1e-6 on another path (initial guess, steps); measured at most 1.2e-4
+# (docs/ROBUSTNESS.md). Read under the other era's rules the same sessions are 4e-3 to 9e-2 away.
+TOLERANCE = 2.5e-4
+# (folder, session, --energy needed for the form both eras wrote, or None)
+CASES = [
+    ("v1-2026-12-12-first-release", "bar_demo.json", None),
+    ("v1-2026-12-12-graph-settings", "bar_demo.json", None),
+    ("v1-2026-12-15-before-scale-free", "bar_demo.json", "sums"),
+    ("v1-2026-12-15-before-scale-free", "creature_soft.json", "sums"),
+    ("v1-2026-12-15-scale-free", "bar_demo.json", "scale-free"),
+    ("v1-2026-12-15-main", "bar_demo.json", "scale-free"),
+    ("v1-2026-12-15-main", "creature_soft.json", "scale-free"),
+]
+OTHER = {"sums": "scale-free", "scale-free": "sums"}
+
+
+def _deviation(session, old_mesh: Path) -> tuple[float, bool]:
+    deformer = build_deformer(session)
+    points = np.asarray(deformer.deform().points, dtype=np.float32)  # the PLY's own precision
+    old = np.asarray(pv.read(old_mesh).points)
+    deviation = float(np.abs(points - old).max() / deformer.mesh.length)
+    return deviation, bool(np.array_equal(points, old))
+
+
+@pytest.mark.parametrize(("folder", "name", "energy"), CASES, ids=lambda v: str(v))
+def test_old_session_gives_its_old_mesh(folder, name, energy):
+    path = FIXTURES / folder / name
+    session = load_session(path, v1_energy=energy)
+    deviation, _ = _deviation(session, path.with_suffix(".ply"))
+    assert deviation < TOLERANCE
+
+
+TWO_ERA_CASES = [c for c in CASES if c[2] is not None][:3]
+
+
+@pytest.mark.parametrize(("folder", "name", "energy"), TWO_ERA_CASES, ids=lambda v: str(v))
+def test_the_other_eras_rules_give_another_mesh(folder, name, energy):
+    """The tolerance tells the eras apart: read under the other energy, a session is far off."""
+    path = FIXTURES / folder / name
+    session = load_session(path, v1_energy=energy)
+    session.solver = replace(session.solver, energy=OTHER[energy])
+    deviation, _ = _deviation(session, path.with_suffix(".ply"))
+    assert deviation > 10 * TOLERANCE
+
+
+def test_main_before_the_package_layout_is_bit_identical():
+    """Sessions of the last commit before today's (5e8fd54) give the same bytes of points."""
+    for name in ("bar_demo.json", "creature_soft.json"):
+        path = FIXTURES / "v1-2026-12-15-main" / name
+        session = load_session(path, v1_energy="scale-free")
+        _, identical = _deviation(session, path.with_suffix(".ply"))
+        assert identical, name
+
+
+def test_first_forms_are_recognised_by_their_keys():
+    first = json.loads((FIXTURES / "v1-2026-12-12-first-release" / "bar_demo.json").read_text())
+    graph = json.loads((FIXTURES / "v1-2026-12-12-graph-settings" / "bar_demo.json").read_text())
+    options = json.loads((FIXTURES / "v1-2026-12-15-main" / "bar_demo.json").read_text())
+    assert versions.v1_era(first) is versions.FIRST_RELEASE
+    assert versions.v1_era(graph) is versions.GRAPH_SETTINGS
+    assert versions.v1_era(options) is None
+    # A hand-written session with only some keys is no writer's form.
+    assert versions.v1_era({"edgedeform_session": 1, "mesh": "m.ply", "nodes": 10}) is None
+
+
+def test_the_era_tables_are_what_those_commits_wrote():
+    """The demo sessions of the options form were written with their era's defaults (except
+    the demo's own choices): the frozen tables must hold exactly those values."""
+    for folder, era in (("v1-2026-12-15-before-scale-free", versions.BEFORE_SCALE_FREE),
+                        ("v1-2026-12-15-scale-free", versions.SCALE_FREE),
+                        ("v1-2026-12-15-main", versions.SCALE_FREE)):  # fmt: skip
+        document = json.loads((FIXTURES / folder / "bar_demo.json").read_text())
+        written = {**document["graph"], **document["solver"]}
+        assert written == {k: v for k, v in era.settings.items() if k in written}, folder
+        assert era.energy == ("sums" if era is versions.BEFORE_SCALE_FREE else "scale-free")
+    first = json.loads((FIXTURES / "v1-2026-12-12-first-release" / "bar_demo.json").read_text())
+    for key in ("nodes", "k", "weights"):
+        assert first[key] == versions.FIRST_RELEASE.settings[key]
+    for key, value in first["solver"].items():
+        assert versions.FIRST_RELEASE.settings[key] == value
+
+
+def test_current_version_table_is_the_settings_table():
+    """Changing a default of core.options needs a new session version (or, before the version
+    is released, this table): otherwise sessions that leave it out would change meaning."""
+    assert dict(versions.V2.settings) == {name: s.default for name, s in SETTINGS.items()}
+
+
+def test_every_era_pins_every_setting():
+    for era in (*versions.V1_ERAS, versions.V2):
+        graph, solver = versions.pinned_options(era, {}, {})
+        table = {**era.settings, **era.later}
+        assert graph.to_dict() == {f.name: table[f.name] for f in fields(GraphOptions)}
+        assert solver.to_dict() == {f.name: table[f.name] for f in fields(SolverOptions)}
+    # Version 1 was solved with E_con a mean over all handles; a later setting for it is
+    # pinned once, here (issue 17's "econ").
+    assert versions.V1_LATER_SETTINGS["econ"] == "mean"
+    incomplete = versions.Era("x", "by a test", {"nodes": 5})
+    with pytest.raises(RuntimeError, match="pins no value"):
+        versions.pinned_options(incomplete, {}, {})
+
+
+def test_old_defaults_never_leak_from_today():
+    """A version 1 session that leaves settings out gets its era's values, not today's."""
+    document = {"edgedeform_session": 1, "mesh": "m.ply", "moved": []}
+    before = session_from_json(document, Path("."), v1_energy="sums")
+    assert (before.graph.k, before.graph.sampling, before.solver.w_rot, before.solver.w_con,
+            before.solver.energy) == (4, "collapse", 1.0, 1000.0, "sums")  # fmt: skip
+    since = session_from_json(document, Path("."), v1_energy="scale-free")
+    assert (since.graph.k, since.graph.sampling, since.solver.w_rot, since.solver.energy) == (
+        6, "farthest", 5.0, "scale-free")
+    first = {"edgedeform_session": 1, "mesh": "m.ply", "nodes": 50, "k": 5, "weights": "uniform",
+             "fixed": [], "moved": [], "solver": {"w_reg": 2.0, "w_rot": 3.0, "epsilon": 1e-5,
+                                                  "max_iterations": 9}}  # fmt: skip
+    session = session_from_json(first, Path("."))
+    assert (session.graph.sampling, session.graph.blending, session.graph.length_weight,
+            session.solver.energy) == ("collapse", "euclidean", 0.0, "sums")  # fmt: skip
+
+
+def test_ambiguous_version_1_is_one_line_naming_the_conversion(tmp_path):
+    source = FIXTURES / "v1-2026-12-15-before-scale-free" / "bar_demo.json"
+    with pytest.raises(SessionError) as info:
+        load_session(source)
+    message = str(info.value)
+    assert "\n" not in message and "version 1" in message and "session upgrade" in message
+    assert "--energy sums" in message and "138e363" in message
+    out = tmp_path / "out.ply"
+    done = edgedeform("deform", source, "-o", out)
+    assert done.returncode == 2 and not out.exists()
+    assert done.stderr.count("\n") == 1 and "edgedeform session upgrade" in done.stderr
+
+
+def test_upgrade_writes_a_version_2_session_with_the_same_mesh(tmp_path):
+    old = FIXTURES / "v1-2026-12-15-before-scale-free" / "creature_soft.json"
+    before = old.read_bytes()
+    new = tmp_path / "elsewhere" / "creature_v2.json"
+    new.parent.mkdir()
+    done = edgedeform("session", "upgrade", old, "-o", new, "--energy", "sums")
+    assert done.returncode == 0, done.stderr
+    assert old.read_bytes() == before  # the input is never changed
+    document = json.loads(new.read_text())
+    assert document["edgedeform_session"] == versions.SESSION_VERSION
+    assert set(document["graph"]) == {f.name for f in fields(GraphOptions)}
+    assert set(document["solver"]) == {f.name for f in fields(SolverOptions)}
+    assert document["solver"]["energy"] == "sums"
+    upgraded = load_session(new)  # no --energy needed any more
+    assert upgraded.mesh.resolve() == load_session(old, v1_energy="sums").mesh.resolve()
+    deviation, _ = _deviation(upgraded, FIXTURES / "v1-2026-12-15-before-scale-free"
+                              / "creature_soft.ply")  # fmt: skip
+    assert deviation < TOLERANCE
+    # The same mesh as reading the old one with --energy, bit for bit.
+    a = build_deformer(load_session(old, v1_energy="sums")).deform().points
+    b = build_deformer(upgraded).deform().points
+    assert np.array_equal(a, b)
+    # Never onto its input.
+    copy = tmp_path / "copy.json"
+    copy.write_text(new.read_text())
+    again = edgedeform("session", "upgrade", copy, "-o", copy)
+    assert again.returncode == 2 and copy.read_text() == new.read_text()
+
+
+def test_upgrade_refusals_are_one_line(tmp_path):
+    first = FIXTURES / "v1-2026-12-12-first-release" / "bar_demo.json"
+    wrong = edgedeform("session", "upgrade", first, "-o", tmp_path / "n.json", "--energy",
+                       "scale-free")  # fmt: skip
+    assert wrong.returncode == 2 and wrong.stderr.count("\n") == 1
+    assert "first release" in wrong.stderr and not (tmp_path / "n.json").exists()
+    missing = edgedeform("session", "upgrade", FIXTURES / "v1-2026-12-15-main" / "bar_demo.json",
+                         "-o", tmp_path / "n.json")  # fmt: skip
+    assert missing.returncode == 2 and "--energy" in missing.stderr
+    assert not (tmp_path / "n.json").exists()
+
+
+def test_newer_and_bad_versions_are_refused():
+    for version, words in ((3, "version 3 session, from a newer edgedeform"),
+                           (True, "not an edgedeform session"), (0, "not an edgedeform session"),
+                           (1.5, "not an edgedeform session")):  # fmt: skip
+        with pytest.raises(SessionError, match=words):
+            session_era({"edgedeform_session": version, "mesh": "m.ply"})
+
+
+def test_farthest_graph_of_the_plain_sums_is_refused_with_the_reason():
+    document = {"edgedeform_session": 1, "mesh": "m.ply",
+                "graph": {"sampling": "farthest", "blending": "graph"}}  # fmt: skip
+    with pytest.raises(SessionError, match="cannot be reproduced"):
+        session_from_json(document, Path("."), v1_energy="sums")
+    # Euclidean blending with farthest nodes was built then as now.
+    document["graph"]["blending"] = "euclidean"
+    assert session_from_json(document, Path("."), v1_energy="sums").graph.sampling == "farthest"
+
+
+def test_an_old_recovery_file_is_kept_not_discarded(tmp_path):
+    """The GUI discards a broken recovery file; unsaved work of version 1 is moved aside."""
+    from edgedeform.app.gui.state import read_recovery
+
+    source = FIXTURES / "v1-2026-12-15-main" / "creature_soft.json"
+    recovery = tmp_path / "recovery.json"
+    recovery.write_bytes(source.read_bytes())
+    with pytest.raises(SessionError, match="kept as") as info:
+        read_recovery(recovery)
+    assert "\n" not in str(info.value) and not recovery.exists()
+    kept = list(tmp_path.glob("recovery-v1-*.json"))
+    assert len(kept) == 1 and kept[0].read_bytes() == source.read_bytes()

@@ -375,7 +375,7 @@ def test_a_session_path_loop_or_a_nul_mesh_is_one_line(tmp_path, capfd):
     loop = tmp_path / "loop.json"
     loop.symlink_to(loop)
     out = tmp_path / "o.ply"
-    one_line(main(["deform", str(loop), "-o", str(out)]), capfd, "cannot read the session")
+    one_line(main(["deform", str(loop), "-o", str(out)]), capfd, "loop of symbolic links")
     loop.unlink()
     session = tmp_path / "s.json"
     session.write_text(json.dumps({"edgedeform_session": 2, "mesh": "m\u0000.ply", "nodes": 4}))

@@ -41,6 +41,10 @@ from typing import Any
 from edgedeform.core.options import SETTINGS, GraphOptions, SolverOptions
 
 SESSION_VERSION = 2
+# An old session "gives its old mesh" when no point is further from it than this fraction of
+# the bounding-box diagonal: the old solves stopped at ε = 1e-6 on other paths, measured at most
+# 1.2e-4 (docs/ROBUSTNESS.md); the other era's energy is 4e-3 to 9e-2 away.
+REPRODUCED = 2.5e-4
 
 
 @dataclass(frozen=True)

@@ -26,10 +26,9 @@ from edgedeform.core.session import (
 )
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures" / "sessions"
-# Largest point distance from the old mesh, over the bounding-box diagonal. The old solves
-# stopped at ε = 1e-6 on another path (initial guess, steps); measured at most 1.2e-4
-# (docs/ROBUSTNESS.md). Read under the other era's rules the same sessions are 4e-3 to 9e-2 away.
-TOLERANCE = 2.5e-4
+# Largest point distance from the old mesh, over the bounding-box diagonal (measured at most
+# 1.2e-4; under the other era's rules the same sessions are 4e-3 to 9e-2 away).
+TOLERANCE = versions.REPRODUCED
 # (folder, session, --energy needed for the form both eras wrote, or None)
 CASES = [
     ("v1-2026-12-12-first-release", "bar_demo.json", None),
@@ -186,6 +185,23 @@ def test_upgrade_writes_a_version_2_session_with_the_same_mesh(tmp_path):
     copy.write_text(new.read_text())
     again = edgedeform("session", "upgrade", copy, "-o", copy)
     assert again.returncode == 2 and copy.read_text() == new.read_text()
+
+
+def test_upgrade_finds_the_energy_from_the_mesh_the_session_gave(tmp_path):
+    for folder, energy in (("v1-2026-12-15-before-scale-free", "sums"),
+                           ("v1-2026-12-15-main", "scale-free")):  # fmt: skip
+        old = FIXTURES / folder / "creature_soft.json"
+        new = tmp_path / f"{folder}.json"
+        done = edgedeform("session", "upgrade", old, "-o", new, "--reference-mesh",
+                          old.with_suffix(".ply"))  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        assert json.loads(new.read_text())["solver"]["energy"] == energy
+    # A mesh neither energy gives: refused, nothing written.
+    old = FIXTURES / "v1-2026-12-15-before-scale-free" / "bar_demo.json"
+    done = edgedeform("session", "upgrade", old, "-o", tmp_path / "x.json", "--reference-mesh",
+                      FIXTURES / "v1-2026-12-15-main" / "bar_demo.ply")  # fmt: skip
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert "not the mesh of one energy" in done.stderr and not (tmp_path / "x.json").exists()
 
 
 def test_upgrade_refusals_are_one_line(tmp_path):

@@ -219,7 +219,7 @@ def session_era(document: Any, source: str = "session", v1_energy: str | None = 
         "a version 1 session, of a form written both before and after the energy changed "
         "(2026-12-15, commit 138e363), which give different meshes; convert it once with "
         f'"edgedeform session upgrade {source} -o NEW.json --energy sums" if it was saved '
-        'before, "--energy scale-free" if since.',
+        'before, "--energy scale-free" if since (or "--reference-mesh" with the mesh it gave).',
     )
 
 

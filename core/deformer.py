@@ -20,10 +20,34 @@ import numpy as np
 import pyvista as pv
 from edgedeform.core.errors import ConstraintError
 from edgedeform.core.graph import DeformationGraph, build_graph
+from edgedeform.core.handles import surface_skin
 from edgedeform.core.intake import TriMesh, prepare_mesh
 from edgedeform.core.options import GraphOptions, SolverOptions, resolve_options
 from edgedeform.core.skin import Skin, blend_normals, blend_points
 from edgedeform.core.solver import GraphSolver, SolveStats, identity_transforms
+from edgedeform.core.surface import closest_surface_points
+
+MAX_LANDMARK_DISTANCE = 0.02  # of the bounding-box diagonal: a landmark farther off is refused
+
+
+@dataclass(frozen=True)
+class SurfaceHandle:
+    """A point of the surface held or moved (a landmark), bound to its closest surface point.
+
+    ``at`` (3,) is the point as given and ``distance`` its distance to the surface;
+    ``corners`` (3,) the user vertex ids of the closest point's triangle, ``bary`` (3,) its
+    barycentric coordinates there and ``rest`` (3,) = Σ_t β_t v_t the point itself; ``target``
+    (3,) where it goes (``rest`` for a held point); ``node`` the key point it lies exactly on
+    (held exactly then) or -1 (held softly: E_con on the blend of its corners).
+    """
+
+    at: np.ndarray
+    corners: np.ndarray
+    bary: np.ndarray
+    rest: np.ndarray
+    target: np.ndarray
+    node: int
+    distance: float
 
 
 @dataclass(frozen=True)
@@ -114,7 +138,10 @@ class Deformer:
         self._fixed: dict[int, int] = {}  # node index -> the user vertex id it was named by
         self._moved: dict[int, tuple[int, np.ndarray]] = {}
         self._soft: dict[int, tuple[np.ndarray, bool]] = {}  # vid -> (target, held at rest)
-        self._soft_key: tuple[int, ...] = ()
+        # Surface points (landmarks), by label: where each is bound, its target, and the node it
+        # is when it falls exactly on a key point (held exactly then), else -1.
+        self._points: dict[str, SurfaceHandle] = {}
+        self._soft_key: tuple = ((), ())
         self._x = identity_transforms(self.n_nodes)
         self._solved = True
         self.stats = DeformStats(0, 0.0, "not-solved", 0, 0.0, 0.0)
@@ -255,6 +282,88 @@ class Deformer:
                 self._moved[self.node_of(vid)] = (vid, point)
         self._solved = False
 
+    # -- surface points (landmarks) ------------------------------------------------------------
+
+    @property
+    def points(self) -> dict[str, SurfaceHandle]:
+        """{label: SurfaceHandle} of the held and moved surface points, in the order given."""
+        return dict(self._points)
+
+    def bind_points(self, labels: Iterable[str], at: np.ndarray) -> list[SurfaceHandle]:
+        """Bind points (n, 3) to their closest surface points, held where they are.
+
+        A point farther from the surface than ``MAX_LANDMARK_DISTANCE`` × the bounding-box
+        diagonal is refused (ConstraintError naming its label and distance).
+        """
+        labels = [str(label) for label in labels]
+        at = np.asarray(at, dtype=np.float64).reshape(-1, 3)
+        if len(labels) != len(at):
+            raise ConstraintError("give one label per point.")
+        if not np.isfinite(at).all():
+            raise ConstraintError("a point must be three finite numbers.")
+        if not len(at):
+            return []
+        found = closest_surface_points(self.tri.vertices, self.tri.faces, at)
+        limit = MAX_LANDMARK_DISTANCE * self.tri.bbox_diagonal
+        handles = []
+        for i, label in enumerate(labels):
+            if not found.distance[i] <= limit:
+                raise ConstraintError(
+                    f"the landmark {label!r} is {found.distance[i]:.4g} from the surface, more "
+                    f"than {MAX_LANDMARK_DISTANCE:.0%} of the mesh's diagonal ({limit:.4g})."
+                )
+            corners = self.tri.vertex_to_user[found.corners[i]]
+            bary = found.bary[i].copy()
+            rest = bary @ self.tri.points[corners]
+            node = -1
+            exact = np.flatnonzero(bary == 1.0)
+            if len(exact):
+                node = int(self._user_node[corners[exact[0]]])
+            handles.append(SurfaceHandle(at[i].copy(), corners, bary, rest, rest.copy(), node,
+                                         float(found.distance[i])))  # fmt: skip
+        return handles
+
+    def move_points(
+        self, labels: Iterable[str], at: np.ndarray, to: np.ndarray | None = None
+    ) -> None:
+        """Hold surface points where they are (``to`` None) or send them to ``to`` (n, 3).
+
+        Each point (n, 3) binds to the closest point of the surface (``bind_points``): a
+        triangle and barycentric coordinates β, whose deformed position is Σ_t β_t ṽ_t, the same
+        combination of the deformed corners. A point exactly on a key point is held exactly;
+        any other softly (E_con, ``core.handles.surface_skin``). A label given before is
+        replaced.
+        """
+        labels = [str(label) for label in labels]
+        if len(set(labels)) != len(labels):
+            raise ConstraintError("each landmark label may be given once.")
+        handles = self.bind_points(labels, at)
+        if to is not None:
+            to = np.asarray(to, dtype=np.float64).reshape(-1, 3)
+            if to.shape != (len(handles), 3) or not np.isfinite(to).all():
+                raise ConstraintError("give each landmark a target of three finite numbers.")
+            handles = [replace(h, target=to[i].copy()) for i, h in enumerate(handles)]
+        for label, handle in zip(labels, handles, strict=True):
+            self._points[label] = handle
+        self._solved = False
+
+    def release_point(self, label: str) -> None:
+        """Free a surface point (no error if it is not held)."""
+        self._points.pop(str(label), None)
+        self._solved = False
+
+    def point_positions(self, points: np.ndarray | None = None) -> np.ndarray:
+        """(s, 3) the surface points' positions Σ_t β_t p_t on ``points`` (the deformed user
+        points; default: ``deformed_points()``), in the order of ``self.points``."""
+        if points is None:
+            points = self.deformed_points()
+        points = np.asarray(points, dtype=np.float64)
+        if not self._points:
+            return np.zeros((0, 3))
+        corners = np.array([h.corners for h in self._points.values()])
+        bary = np.array([h.bary for h in self._points.values()])
+        return np.einsum("sk,ska->sa", bary, points[corners])
+
     def _drop(self, vid: int) -> None:
         self._soft.pop(vid, None)
         node = int(self._user_node[vid])
@@ -272,6 +381,7 @@ class Deformer:
         self._fixed.clear()
         self._moved.clear()
         self._soft.clear()
+        self._points.clear()
         self._x = identity_transforms(self.n_nodes)
         self._solved = False
 
@@ -279,13 +389,24 @@ class Deformer:
 
     def _update_soft_handles(self) -> None:
         ids = np.array(sorted(self._soft), dtype=np.int64)
-        if tuple(ids) != self._soft_key:
-            self._soft_key = tuple(ids)
+        soft_points = [h for h in self._points.values() if h.node < 0]
+        key = (tuple(ids), tuple((tuple(h.corners), tuple(h.bary)) for h in soft_points))
+        if key != self._soft_key:
+            self._soft_key = key
+            surface = None
+            if soft_points:
+                surface = surface_skin(
+                    np.array([h.corners for h in soft_points]),
+                    np.array([h.bary for h in soft_points]),
+                    self.tri.points, self.skin.node_ids, self.skin.weights,
+                )  # fmt: skip
             self.solver.set_soft_handles(
-                self.tri.points[ids], self.skin.node_ids[ids], self.skin.weights[ids]
-            )
-        if len(ids):
-            self.solver.set_handle_targets(np.array([self._soft[v][0] for v in ids]))
+                self.tri.points[ids], self.skin.node_ids[ids], self.skin.weights[ids],
+                surface=surface,
+            )  # fmt: skip
+        targets = [self._soft[v][0] for v in ids] + [h.target for h in soft_points]
+        if targets:
+            self.solver.set_handle_targets(np.array(targets))
 
     def solve(self, max_iterations: int | None = None, *, cold: bool = False) -> DeformStats:
         """Gauss–Newton under the current constraints.
@@ -297,9 +418,13 @@ class Deformer:
         self._update_soft_handles()
         if cold:
             self._x = identity_transforms(self.n_nodes)
-        fixed = np.array(sorted(self._fixed), dtype=np.int64)
-        moved = np.array(sorted(self._moved), dtype=np.int64)
-        targets = np.array([self._moved[i][1] for i in moved]).reshape(-1, 3)
+        moved_targets = {i: target for i, (_, target) in self._moved.items()}
+        for handle in self._points.values():  # landmarks exactly on a key point
+            if handle.node >= 0:
+                moved_targets[handle.node] = handle.target
+        fixed = np.array(sorted(set(self._fixed) - set(moved_targets)), dtype=np.int64)
+        moved = np.array(sorted(moved_targets), dtype=np.int64)
+        targets = np.array([moved_targets[i] for i in moved]).reshape(-1, 3)
         x0, eliminated = self.solver.apply_constraints(self._x, fixed, moved, targets)
         if cold and not eliminated.all():
             x0 = self.solver.initial_guess(x0, eliminated)

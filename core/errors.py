@@ -23,6 +23,10 @@ class ConstraintError(EdgeDeformError):
     """A constraint names a vertex that does not exist or is not a key point, or a bad target."""
 
 
+class LandmarkError(EdgeDeformError):
+    """A landmark file is malformed, or its points do not pair up or do not lie on the mesh."""
+
+
 class SessionError(EdgeDeformError):
     """A session file is malformed, refers to a missing mesh, or does not match its mesh."""
 

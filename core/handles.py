@@ -1,9 +1,14 @@
-"""Handles anywhere: soft positional constraints on any surface vertex (Sumner's E_con).
+"""Handles anywhere: soft positional constraints on any surface vertex or point (Sumner's E_con).
 
 A key point can be held exactly (its T is eliminated from the unknowns). Any other vertex c is
 held softly: its *blended* position must be near the target q_c::
 
     E_con = Σ_c ‖ṽ_c − q_c‖²,   ṽ_c = Σ_k w_ck [R_k (v_c − P_k) + P_k + T_k]      (Eq. 4)
+
+A *surface point* (a landmark: a triangle (a, b, c) and barycentric coordinates β) is a handle
+too: its deformed position is the same combination of the deformed corners,
+ṽ = Σ_t β_t ṽ_t = Σ_t Σ_k β_t w_tk [R_k (v_t − P_k) + P_k + T_k], a blend over the corners'
+nodes with weights β_t w_tk and each entry's own rest point v_t (``surface_skin``).
 
 ṽ_c is linear in the unknowns, ṽ_c = J_c x + Σ_k w_ck P_k, so E_con adds a constant block
 w_con J_conᵀ J_con to JᵀJ (for a given set of handle vertices) and a target-dependent part to
@@ -36,6 +41,53 @@ class SoftHandles:
     offset: np.ndarray
     nodes: np.ndarray
 
+    @property
+    def count(self) -> int:
+        """h, the number of handles (three rows each)."""
+        return self.jacobian.shape[0] // 3
+
+
+def stack_handles(first: SoftHandles, second: SoftHandles) -> SoftHandles:
+    """The handles of ``first`` then those of ``second``, as one set (rows in that order)."""
+    return SoftHandles(
+        jacobian=sp.vstack([first.jacobian, second.jacobian], format="csr"),
+        offset=np.concatenate([first.offset, second.offset]),
+        nodes=np.concatenate([first.nodes.ravel(), second.nodes.ravel()]),
+    )
+
+
+def surface_skin(
+    corners: np.ndarray,
+    bary: np.ndarray,
+    points: np.ndarray,
+    node_ids: np.ndarray,
+    weights: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The blend of surface points as entries for ``soft_handles``.
+
+    Parameters
+    ----------
+    corners : (h, 3) int
+        The user vertex ids of each point's triangle.
+    bary : (h, 3) float
+        Its barycentric coordinates β (summing to 1).
+    points : (n, 3) float
+        Rest positions of the user points (``points[corners]`` are the v_t).
+    node_ids, weights : (n, K)
+        The skin of the user points.
+
+    Returns
+    -------
+    entry_points (h, 3K, 3), entry_nodes (h, 3K), entry_weights (h, 3K): entry t·K + k (corner
+    major) is node ``node_ids[c_t, k]`` with weight β_t w_tk and rest point v_t.
+    """
+    h = len(corners)
+    k = node_ids.shape[1]
+    entry_nodes = node_ids[corners].reshape(h, 3 * k)
+    entry_weights = (bary[:, :, None] * weights[corners]).reshape(h, 3 * k)
+    entry_points = np.repeat(points[corners], k, axis=1)  # (h, 3K, 3): v_t for each of its K
+    return entry_points, entry_nodes, entry_weights
+
 
 def soft_handles(
     points: np.ndarray,
@@ -48,17 +100,19 @@ def soft_handles(
 
     Parameters
     ----------
-    points : (h, 3) float
-        Rest positions of the handle vertices (solver units).
+    points : (h, 3) or (h, K, 3) float
+        Rest positions of the handle vertices (solver units), or one rest point per skin entry
+        (a surface point's corners, ``surface_skin``).
     node_ids, weights : (h, K)
-        Their skin (``core.skin.Skin`` rows).
+        Their skin (``core.skin.Skin`` rows, or ``surface_skin``'s entries).
     node_positions : (m, 3) float
         Rest node positions P (solver units).
     n_nodes : int
         m.
     """
     h, k = node_ids.shape
-    local = points[:, None, :] - node_positions[node_ids]  # (h, K, 3): v_c − P_k
+    points = points[:, None, :] if points.ndim == 2 else points
+    local = points - node_positions[node_ids]  # (h, K, 3): v_c − P_k
     rows = np.arange(3 * h).reshape(h, 1, 3)  # row 3c + a
     # R_k[a, b] entries: weight · (v_c − P_k)_b, for a, b in 0..2.
     r_rows = np.broadcast_to(rows[:, :, :, None], (h, k, 3, 3))

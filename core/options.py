@@ -81,6 +81,7 @@ class Setting:
 WEIGHT_MODES = ("sumner", "uniform")
 SAMPLING_MODES = ("collapse", "farthest")
 BLENDING_MODES = ("euclidean", "graph")
+ECON_MODES = ("per-handle", "mean")
 
 SETTINGS: dict[str, Setting] = {
     s.name: s
@@ -114,8 +115,14 @@ SETTINGS: dict[str, Setting] = {
                 0.0, 1e12, low_open=True),
         Setting(
             "w_con", "solver", float, 30000.0,
-            "weight of the soft handles' E_con (mean over handles; vertices not key points)",
+            "weight of the soft handles' E_con (per handle, or their mean: see econ)",
             0.0, 1e12, low_open=True,
+        ),
+        Setting(
+            "econ", "solver", str, "per-handle",
+            "E_con's normalisation: a sum over the soft handles (a handle's pull does not depend "
+            "on how many others exist) or the first format's mean over them",
+            choices=ECON_MODES,
         ),
         Setting(
             "epsilon", "solver", float, 1e-6, "Gauss–Newton tolerance ε (the stopping tests)",
@@ -202,7 +209,10 @@ class SolverOptions:
         Weights of E_reg (mean relative strain over the edges) and E_rot (mean over the nodes),
         ``core.solver.energy``: scale-free, so they mean the same at any node count and size.
     w_con : float
-        Weight of E_con (mean over the soft handles, in units of the bounding-box diagonal).
+        Weight of E_con (in units of the bounding-box diagonal).
+    econ : {"per-handle", "mean"}
+        E_con as a plain sum over the soft handles, each pulled with w_con however many others
+        there are, or (sessions of the first format) their mean, w_con / h each.
     epsilon : float
         The paper's ε of the three stopping tests.
     max_iterations : int
@@ -212,6 +222,7 @@ class SolverOptions:
     w_reg: float = _default("w_reg")
     w_rot: float = _default("w_rot")
     w_con: float = _default("w_con")
+    econ: str = _default("econ")
     epsilon: float = _default("epsilon")
     max_iterations: int = _default("max_iterations")
 

@@ -19,7 +19,7 @@ def _graph(mesh, nodes):
     return tri.vertices[kp.node_vertices], kp.graph_edges, tri.bbox_diagonal
 
 
-def _tiny_problem(scale=3.0):
+def _tiny_problem(scale=3.0, econ="per-handle"):
     """Six nodes on two triangles joined by an edge, world units; two soft handles."""
     rng = np.random.default_rng(4)
     positions = scale * rng.standard_normal((6, 3))
@@ -28,7 +28,7 @@ def _tiny_problem(scale=3.0):
     handle_nodes = np.array([[0, 2], [3, 5]])
     handle_weights = np.array([[0.7, 0.3], [0.25, 0.75]])
     handle_targets = handle_points + scale * 0.2 * rng.standard_normal((2, 3))
-    options = SolverOptions(w_reg=10.0, w_rot=2.0, w_con=50.0)
+    options = SolverOptions(w_reg=10.0, w_rot=2.0, w_con=50.0, econ=econ)
     solver = GraphSolver(positions, edges, scale, options)
     solver.set_soft_handles(handle_points, handle_nodes, handle_weights)
     solver.set_handle_targets(handle_targets)
@@ -59,7 +59,8 @@ def _reference_residuals(x, positions, edges, points, nodes, weights, targets, o
             w * (blocks[k, :9].reshape(3, 3) @ (v - positions[k]) + positions[k] + blocks[k, 9:])
             for k, w in zip(ks, ws, strict=True)
         )
-        out.extend(np.sqrt(options.w_con / len(points)) * (blended - q))
+        per = options.w_con / (len(points) if options.econ == "mean" else 1)
+        out.extend(np.sqrt(per) * (blended - q))
     return np.array(out)
 
 
@@ -70,8 +71,9 @@ def _dense_upper(solver, data):
     return upper + upper.T - np.diag(np.diag(upper))
 
 
-def test_energy_matches_the_papers_sums():
-    solver, x, reference = _tiny_problem()
+@pytest.mark.parametrize("econ", ["per-handle", "mean"])
+def test_energy_matches_the_papers_sums(econ):
+    solver, x, reference = _tiny_problem(econ=econ)
     f = _reference_residuals(x, *reference)
     assert solver.energy(x) == pytest.approx(f @ f, rel=1e-12)
 
@@ -81,7 +83,8 @@ def test_energy_terms_are_means_independent_of_node_count(count):
     """A uniform stretch by s of a chain of nodes (R = I) costs w_reg (s − 1)² whatever the
     number and spacing of the nodes (E_reg is the mean relative strain, analytic); an R of
     2 I costs w_rot · 3 · 3² per node, a mean (E_rot), and two soft handles at distance
-    0.1 of their targets cost w_con 0.01 (a mean over handles)."""
+    0.1 of their targets cost 2 · w_con 0.01 (a sum over the handles, ``econ="per-handle"``) or
+    w_con 0.01 (their mean, ``econ="mean"``)."""
     options = SolverOptions(w_reg=3.0, w_rot=2.0, w_con=50.0)
     positions = np.column_stack([np.linspace(0, 1, count) ** 2, np.zeros(count), np.zeros(count)])
     edges = np.column_stack([np.arange(count - 1), np.arange(1, count)])
@@ -94,7 +97,12 @@ def test_energy_terms_are_means_independent_of_node_count(count):
     assert solver.energy(doubled) == pytest.approx(3.0 * 1.0 + rotation, rel=1e-12)
     solver.set_soft_handles(positions[[0, 1]], np.array([[0], [1]]), np.ones((2, 1)))
     solver.set_handle_targets(positions[[0, 1]] + [0.0, 0.1, 0.0])
-    assert solver.energy(identity_transforms(count)) == pytest.approx(50.0 * 0.01, rel=1e-12)
+    assert solver.energy(identity_transforms(count)) == pytest.approx(2 * 50.0 * 0.01, rel=1e-12)
+    mean = GraphSolver(positions, edges, 1.0, SolverOptions(w_reg=3.0, w_rot=2.0, w_con=50.0,
+                                                            econ="mean"))  # fmt: skip
+    mean.set_soft_handles(positions[[0, 1]], np.array([[0], [1]]), np.ones((2, 1)))
+    mean.set_handle_targets(positions[[0, 1]] + [0.0, 0.1, 0.0])
+    assert mean.energy(identity_transforms(count)) == pytest.approx(50.0 * 0.01, rel=1e-12)
 
 
 def test_gradient_matches_finite_differences_of_the_energy():
@@ -106,8 +114,9 @@ def test_gradient_matches_finite_differences_of_the_energy():
     np.testing.assert_allclose(solver.gradient(x), numeric, atol=1e-6 * np.abs(numeric).max())
 
 
-def test_gradient_and_normal_matrix_match_a_dense_jacobian():
-    solver, x, reference = _tiny_problem()
+@pytest.mark.parametrize("econ", ["per-handle", "mean"])
+def test_gradient_and_normal_matrix_match_a_dense_jacobian(econ):
+    solver, x, reference = _tiny_problem(econ=econ)
     # f is quadratic in x, so central differences give its Jacobian up to rounding.
     h = 1e-4
     jacobian = np.stack([

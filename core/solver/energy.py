@@ -2,12 +2,17 @@
 
 Unknowns: the 12 numbers of every node, x[12i : 12i + 9] = R_i row by row, x[12i + 9 : 12i + 12]
 = T_i. Over the d directed graph edges i → l with g_il = P_l − P_i, the m nodes with columns
-c1, c2, c3 of R_i and the h soft handles, each term is a *mean*, so that the weights mean the
-same at 200 and 2,000 nodes, for 1 handle and 32 (issue 12)::
+c1, c2, c3 of R_i and the h soft handles, E_reg and E_rot are *means*, so that the weights mean
+the same at 200 and 2,000 nodes (issue 12), and E_con is a *sum*, so that a handle pulls as hard
+whether it is alone or one of 2,000 held vertices (issue 17; ``econ="per-handle"``)::
 
     E_reg = 1/d Σ_i Σ_{l ∈ N(i)} ‖R_i g_il + P_i + T_i − (P_l + T_l)‖² / ‖g_il‖²  (regularisation)
     E_rot = 1/m Σ_i (c1·c2)² + (c1·c3)² + (c2·c3)² + (c1·c1 − 1)² + (c2·c2 − 1)² + (c3·c3 − 1)²
-    E_con = 1/h Σ_c ‖ṽ_c − q_c‖²        (soft handles, ṽ_c the blended vertex: ``core.handles``)
+    E_con = Σ_c ‖ṽ_c − q_c‖²            (soft handles, ṽ_c the blended point: ``core.handles``)
+
+``econ="mean"`` (sessions of the first format) keeps the earlier E_con = 1/h Σ_c ‖ṽ_c − q_c‖²,
+under which holding a large region weakens every moved handle (1,465 held vertices left three
+landmarks of the femur 0.75–1.41 mm short of a 12 mm move).
 
 The paper's (Sumner's) sums are these without the means and without the 1/‖g_il‖²: there an
 edge's residual counts by its length squared, so long edges (smooth, coarse regions) dominate
@@ -109,22 +114,29 @@ def rotation_weight(w_rot: float, m: int) -> float:
     return w_rot / max(int(m), 1)
 
 
-def constraint_weight(w_con: float, handles: SoftHandles) -> float:
-    """The factor of the plain sum Σ_c in w_con E_con: w_con / h (a mean over the handles)."""
-    return w_con / max(len(handles.nodes), 1)
+def constraint_weight(w_con: float, handles: SoftHandles, econ: str) -> float:
+    """The factor of the plain sum Σ_c in w_con E_con: w_con (``econ="per-handle"``: a sum
+    over the handles) or w_con / h (``econ="mean"``: the first format's mean over them)."""
+    if econ == "per-handle":
+        return float(w_con)
+    if econ == "mean":
+        return w_con / max(handles.count, 1)
+    raise ValueError(f"unknown E_con normalisation {econ!r}")
 
 
-def constraint_normal_equations(handles: SoftHandles, w_con: float) -> sp.csr_matrix:
-    """E_con's constant part of JᵀJ: (w_con / h) J_conᵀ J_con (12m, 12m) for a handle set."""
-    return constraint_weight(w_con, handles) * (handles.jacobian.T @ handles.jacobian)
+def constraint_normal_equations(handles: SoftHandles, weight: float) -> sp.csr_matrix:
+    """E_con's constant part of JᵀJ: weight · J_conᵀ J_con (12m, 12m) for a handle set
+    (``weight`` the factor of the plain sum, ``constraint_weight``)."""
+    return weight * (handles.jacobian.T @ handles.jacobian)
 
 
-def constraint_pull(handles: SoftHandles, targets: np.ndarray, w_con: float) -> np.ndarray:
-    """E_con's target-dependent part of −Jᵀf at x = 0: (w_con / h) J_conᵀ (q − offset) (12m,).
+def constraint_pull(handles: SoftHandles, targets: np.ndarray, weight: float) -> np.ndarray:
+    """E_con's target-dependent part of −Jᵀf at x = 0: weight · J_conᵀ (q − offset) (12m,).
 
-    ``targets`` (3h,) are the handle targets q in solver units.
+    ``targets`` (3h,) are the handle targets q in solver units, ``weight`` the factor of the
+    plain sum (``constraint_weight``).
     """
-    return constraint_weight(w_con, handles) * (handles.jacobian.T @ (targets - handles.offset))
+    return weight * (handles.jacobian.T @ (targets - handles.offset))
 
 
 @nb.njit(cache=True)
@@ -242,10 +254,11 @@ def energy(
     w_rot: float,
     handles: SoftHandles | None = None,
     targets: np.ndarray | None = None,
-    w_con: float = 0.0,
+    con_weight: float = 0.0,
 ) -> float:
-    """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con E_con(x)], every term a mean
-    (``rotation_weight``, ``constraint_weight``; J_reg already carries E_reg's)."""
+    """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con E_con(x)]: E_reg and E_rot means
+    (``rotation_weight``; J_reg already carries E_reg's), ``con_weight`` the factor of E_con's
+    plain sum (``constraint_weight``)."""
     f_reg = j_reg @ x - g_reg
     # Not f_reg @ f_reg: BLAS's threaded dot waits for a second thread, which on a busy
     # two-core machine cost milliseconds per call (the line search calls this often).
@@ -253,5 +266,5 @@ def energy(
     total = w_reg * sum_of_squares(f_reg) + w_rot_sum * rotation_energy(x)
     if handles is not None:
         f_con = handles.jacobian @ x + handles.offset - targets
-        total += constraint_weight(w_con, handles) * sum_of_squares(f_con)
+        total += con_weight * sum_of_squares(f_con)
     return float(total)

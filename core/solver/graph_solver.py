@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from edgedeform.core.errors import MeshValidationError
 from edgedeform.core.graph import graph_components
-from edgedeform.core.handles import SoftHandles, soft_handles
+from edgedeform.core.handles import SoftHandles, soft_handles, stack_handles
 from edgedeform.core.options import SolverOptions
 from edgedeform.core.solver import energy as terms
 from edgedeform.core.solver.energy import identity_transforms, split_transforms
@@ -81,6 +81,13 @@ class GraphSolver:
     def w_con(self) -> float:
         return self.options.w_con
 
+    @property
+    def con_weight(self) -> float:
+        """The factor of E_con's plain sum over the handles (``options.econ``); 0 without any."""
+        if self.handles is None:
+            return 0.0
+        return terms.constraint_weight(self.w_con, self.handles, self.options.econ)
+
     # -- units: the one adapter -------------------------------------------------------------------
 
     def to_units(self, world: np.ndarray) -> np.ndarray:
@@ -101,7 +108,7 @@ class GraphSolver:
         """F(x) = w_reg E_reg + w_rot E_rot (+ w_con E_con), in the solver's units."""
         return terms.energy(
             x, self.j_reg, self.g_reg, self.w_reg, self.w_rot,
-            self.handles, self.handle_targets, self.w_con,
+            self.handles, self.handle_targets, self.con_weight,
         )  # fmt: skip
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
@@ -171,25 +178,33 @@ class GraphSolver:
         points: np.ndarray | None,
         node_ids: np.ndarray | None = None,
         weights: np.ndarray | None = None,
+        surface: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
-        """Add E_con (weight ``options.w_con``) for handle vertices, or remove it (None or no
-        points); rebuilds the pattern. The handles are held at rest until
+        """Add E_con (weight ``options.w_con``) for handle vertices and surface points, or
+        remove it (None or no points); rebuilds the pattern. The handles are held at rest until
         ``set_handle_targets``.
 
         ``points`` (h, 3) the handle vertices' rest positions in world units; ``node_ids``,
-        ``weights`` (h, K) their skin (``core.skin.Skin`` rows). Only a change of the handle
-        *set* comes here; moving handles is ``set_handle_targets``.
+        ``weights`` (h, K) their skin (``core.skin.Skin`` rows). ``surface``, optional: the
+        entries (points (s, 3K, 3) in world units, nodes, weights (s, 3K)) of surface-point
+        handles (``core.handles.surface_skin``), which come after the vertices. Only a change of
+        the handle *set* comes here; moving handles is ``set_handle_targets``.
         """
-        if points is None or len(points) == 0:
+        groups = []
+        if points is not None and len(points):
+            groups.append((points, node_ids, weights))
+        if surface is not None and len(surface[0]):
+            groups.append(surface)
+        if not groups:
             self.handles = None
             self.a_lin = self.a_reg
             self.handle_targets = np.empty(0)
         else:
-            self.handles = soft_handles(
-                self.to_units(points), node_ids, weights, self.positions, self.m
-            )
+            built = [soft_handles(self.to_units(np.asarray(p, dtype=np.float64)), n, w,
+                                  self.positions, self.m) for p, n, w in groups]  # fmt: skip
+            self.handles = built[0] if len(built) == 1 else stack_handles(*built)
             self.a_lin = (
-                self.a_reg + terms.constraint_normal_equations(self.handles, self.w_con)
+                self.a_reg + terms.constraint_normal_equations(self.handles, self.con_weight)
             ).tocsc()
             self.handle_targets = self.handles.offset.copy()
         self.b_lin = self.b_reg
@@ -201,7 +216,7 @@ class GraphSolver:
             return
         self.handle_targets = self.to_units(np.asarray(targets, dtype=np.float64).ravel())
         self.b_lin = self.b_reg + terms.constraint_pull(
-            self.handles, self.handle_targets, self.w_con
+            self.handles, self.handle_targets, self.con_weight
         )
 
     def handle_nodes(self) -> np.ndarray:

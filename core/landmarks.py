@@ -1,0 +1,368 @@
+"""Landmark files: labelled points in world coordinates, read strictly and written back.
+
+Formats read (``read_landmarks``, by the file name's ending):
+
+- **Slicer Markups JSON** (``.mrk.json``, ``.json``): ``markups[].controlPoints[]`` with
+  ``label`` and ``position``; each markup's ``coordinateSystem`` is ``"LPS"`` (the schema's
+  default) or ``"RAS"``, its ``coordinateUnits`` ``"mm"`` (the default; others are refused).
+- **Slicer's legacy** ``.fcsv``: ``# CoordinateSystem = LPS | RAS | 0 (RAS) | 1 (LPS)`` (a file
+  without that line is RAS, as Slicer wrote them before 4.11) and ``# columns = …`` naming the
+  ``x``, ``y``, ``z`` and ``label`` columns (default: Slicer's id,x,y,z,ow,ox,oy,oz,vis,sel,lock,
+  label,desc,associatedNodeID).
+- **CSV / TSV** (``.csv``, ``.tsv``, ``.txt``): rows ``label,x,y,z`` (comma or tab), with or
+  without a header row naming the columns ``label``, ``x``, ``y``, ``z`` (any order, others
+  ignored); ``#`` lines are comments, and ``# CoordinateSystem = RAS`` (or LPS) there gives the
+  frame, else the points are in the mesh's own frame.
+- **A point set in any mesh format** edgedeform reads: its points, labelled by their index
+  (``"0"``, ``"1"``, …), in the frame of that file's ``SPACE=`` tag (LPS without one).
+
+Frames: a mesh is in the frame its header comment names (``SPACE=RAS`` or ``SPACE=LPS``, what
+Slicer writes into STL, PLY, OBJ and VTK headers; ``mesh_space``), else LPS, Slicer's default
+for models. A point given in the other frame is converted by negating x and y, which is exact
+in floating point, so LPS and RAS files of the same points give the same numbers.
+
+Every problem is one ``LandmarkError`` sentence naming the file: no points, an empty or
+duplicated label, a coordinate that is not a finite number, an unknown coordinate system or unit,
+and (``pair_landmarks``) a label of one file that the other does not have.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from edgedeform.core.errors import EdgeDeformError, LandmarkError, quoted
+from edgedeform.core.intake import MESH_EXTENSIONS, read_input_bytes, read_mesh
+
+COORDINATE_SYSTEMS = ("LPS", "RAS")
+DEFAULT_MESH_SPACE = "LPS"  # Slicer's default for model files (since 4.11)
+MARKUPS_SCHEMA = (
+    "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/"
+    "Resources/Schema/markups-schema-v1.0.0.json#"
+)
+FCSV_COLUMNS = ("id", "x", "y", "z", "ow", "ox", "oy", "oz", "vis", "sel", "lock", "label",
+                "desc", "associatedNodeID")  # fmt: skip
+TABLE_EXTENSIONS = (".csv", ".tsv", ".txt")
+LANDMARK_EXTENSIONS = (".mrk.json", ".json", ".fcsv", *TABLE_EXTENSIONS, *MESH_EXTENSIONS)
+_SPACE_TAG = re.compile(rb"SPACE\s*=\s*([A-Za-z0-9]+)")
+_HEADER_BYTES = 4096  # a mesh's header comment is looked for in its first bytes only
+
+
+@dataclass(frozen=True)
+class LandmarkSet:
+    """Labelled points as a file gives them.
+
+    Attributes
+    ----------
+    labels : tuple of str
+        One non-empty, unique label per point, in the file's order.
+    points : (n, 3) float64
+        The coordinates as written in the file (in ``system``).
+    system : {"LPS", "RAS"} or None
+        The file's frame; None: the mesh's own frame (CSV without a frame line).
+    source : str
+        The file, for messages.
+    """
+
+    labels: tuple[str, ...]
+    points: np.ndarray
+    system: str | None
+    source: str
+
+    def in_frame(self, frame: str) -> np.ndarray:
+        """(n, 3) the points in ``frame`` ("LPS" or "RAS"): x and y negated between the two."""
+        return convert(self.points, self.system, frame)
+
+    def positions(self) -> dict[str, np.ndarray]:
+        """{label: point (3,)} in the file's frame."""
+        return {label: self.points[i] for i, label in enumerate(self.labels)}
+
+
+def convert(points: np.ndarray, system: str | None, frame: str) -> np.ndarray:
+    """Points from ``system`` to ``frame`` (None: already in the frame); LPS ↔ RAS negates x, y."""
+    points = np.array(points, dtype=np.float64).reshape(-1, 3)
+    if system is not None and system != frame:
+        points[:, :2] = -points[:, :2]
+    return points
+
+
+def _fail(source: str, message: str) -> LandmarkError:
+    return LandmarkError(f"{source}: {message}")
+
+
+def _system(value: object, source: str) -> str:
+    if isinstance(value, str) and value.strip().upper() in COORDINATE_SYSTEMS:
+        return value.strip().upper()
+    raise _fail(source, f"unknown coordinate system {quoted(value)} (use LPS or RAS).")
+
+
+def mesh_space(path: str | os.PathLike) -> str:
+    """The frame of a mesh file: its header comment's ``SPACE=RAS`` / ``SPACE=LPS``, else LPS.
+
+    The tag is looked for where each format keeps comments: a binary STL's 80-byte header or an
+    ASCII STL's ``solid`` line, a PLY's ``comment`` lines, the ``#`` lines an OBJ or OFF starts
+    with, a legacy VTK's title line, a VTP's first bytes. Another value is refused.
+    """
+    path = Path(path)
+    data = read_input_bytes(path)[:_HEADER_BYTES]
+    suffix = path.suffix.lower()
+    if suffix == ".stl":
+        header = data[:80] if not data.lstrip()[:5].lower() == b"solid" else data.split(b"\n")[0]
+    elif suffix == ".ply":
+        header = b"\n".join(line for line in data.split(b"end_header")[0].split(b"\n")
+                            if line.strip().startswith(b"comment"))  # fmt: skip
+    elif suffix in (".obj", ".off"):
+        lines = []
+        for line in data.split(b"\n"):
+            if line.strip() and not line.lstrip().startswith(b"#"):
+                if suffix == ".obj" or not line.strip().upper().endswith(b"OFF"):
+                    break
+            lines.append(line)
+        header = b"\n".join(lines)
+    elif suffix == ".vtk":
+        header = b"\n".join(data.split(b"\n")[1:2])
+    else:
+        header = data
+    match = _SPACE_TAG.search(header)
+    if match is None:
+        return DEFAULT_MESH_SPACE
+    return _system(match.group(1).decode("ascii", "replace"), f"{path} (its SPACE= tag)")
+
+
+def _checked(labels: Sequence[object], points, system: str | None, source: str) -> LandmarkSet:
+    """The common rules: some points, labels non-empty and unique, coordinates finite."""
+    if not labels:
+        raise _fail(source, "holds no landmarks.")
+    seen: set[str] = set()
+    clean = []
+    for label in labels:
+        text = label.strip() if isinstance(label, str) else None
+        if not text:
+            raise _fail(source, f"a landmark has an empty label ({quoted(label)}).")
+        if text in seen:
+            raise _fail(source, f"the label {quoted(text)} is given twice.")
+        seen.add(text)
+        clean.append(text)
+    values = np.empty((len(clean), 3))
+    for i, (label, point) in enumerate(zip(clean, points, strict=True)):
+        if not isinstance(point, (list, tuple, np.ndarray)) or len(point) != 3:
+            raise _fail(source, f"the position of {quoted(label)} must be three numbers.")
+        for a, value in enumerate(point):
+            number = None
+            if not isinstance(value, (bool, np.bool_)) and isinstance(
+                value, (int, float, np.floating, np.integer)
+            ):
+                try:
+                    number = float(value)
+                except OverflowError:  # a 400-digit integer
+                    number = None
+            if number is None or not math.isfinite(number):
+                raise _fail(source, f"the position of {quoted(label)} has {quoted(value)}, "
+                                    "not a finite number.")  # fmt: skip
+            values[i, a] = number
+    return LandmarkSet(tuple(clean), values, system, source)
+
+
+def _text(path: Path, source: str) -> str:
+    try:
+        return read_input_bytes(path).decode("utf-8-sig")
+    except UnicodeDecodeError:
+        raise _fail(source, "is not UTF-8 text.") from None
+
+
+def _number(word: str, label: str, source: str) -> float:
+    try:
+        value = float(word)
+    except ValueError:
+        raise _fail(source, f"the position of {quoted(label)} has {quoted(word)}, "
+                            "not a finite number.") from None  # fmt: skip
+    return value  # NaN and infinity are refused by _checked, with the label
+
+
+def read_markups(path: Path, source: str) -> LandmarkSet:
+    """A Slicer Markups JSON file (``markups[].controlPoints[].{label, position}``)."""
+    try:
+        document = json.loads(_text(path, source))
+    except json.JSONDecodeError as exc:
+        raise _fail(source, f"malformed JSON at line {exc.lineno}, column {exc.colno}.") from None
+    except (ValueError, RecursionError) as exc:
+        raise _fail(source, f"unreadable JSON ({exc.__class__.__name__}).") from None
+    markups = document.get("markups") if isinstance(document, dict) else None
+    if not isinstance(markups, list):
+        raise _fail(source, 'not a Slicer markups file (needs a "markups" list).')
+    labels: list = []
+    points: list = []
+    systems = set()
+    for markup in markups:
+        if not isinstance(markup, dict):
+            raise _fail(source, 'each entry of "markups" must be an object.')
+        systems.add(_system(markup.get("coordinateSystem", "LPS"), source))
+        units = markup.get("coordinateUnits", "mm")
+        if units != "mm":
+            raise _fail(source, f"coordinateUnits {quoted(units)} is not supported (only mm).")
+        control = markup.get("controlPoints", [])
+        if not isinstance(control, list):
+            raise _fail(source, '"controlPoints" must be a list.')
+        for point in control:
+            if not isinstance(point, dict):
+                raise _fail(source, "each control point must be an object.")
+            label = point.get("label")
+            if "position" not in point:
+                raise _fail(source, f"the control point {quoted(label)} has no position.")
+            labels.append(label)
+            points.append(point["position"])
+    if len(systems) > 1:
+        raise _fail(source, "its markups mix the LPS and RAS coordinate systems.")
+    return _checked(labels, points, systems.pop() if systems else "LPS", source)
+
+
+def _comment_value(line: str, key: str) -> str | None:
+    match = re.match(rf"#\s*{key}\s*=\s*(.*)$", line.strip(), re.IGNORECASE)
+    return match.group(1).strip() if match else None
+
+
+def read_fcsv(path: Path, source: str) -> LandmarkSet:
+    """Slicer's legacy fiducial CSV (``.fcsv``)."""
+    system, columns = "RAS", list(FCSV_COLUMNS)
+    rows = []
+    for line in _text(path, source).splitlines():
+        if line.lstrip().startswith("#"):
+            value = _comment_value(line, "CoordinateSystem")
+            if value is not None:
+                system = {"0": "RAS", "1": "LPS"}.get(value, value)
+                system = _system(system, source)
+            value = _comment_value(line, "columns")
+            if value is not None:
+                columns = [c.strip() for c in value.split(",")]
+        elif line.strip():
+            rows.append(line)
+    missing = [c for c in ("x", "y", "z", "label") if c not in columns]
+    if missing:
+        raise _fail(source, f"its columns line has no {quoted(missing[0])} column.")
+    return _table_rows(rows, ",", columns, system, source)
+
+
+def _table_rows(rows, delimiter, columns, system, source) -> LandmarkSet:
+    index = {name: columns.index(name) for name in ("label", "x", "y", "z")}
+    labels, points = [], []
+    for number, row in enumerate(csv.reader(io.StringIO("\n".join(rows)), delimiter=delimiter),
+                                 start=1):  # fmt: skip
+        if len(row) <= max(index.values()):
+            raise _fail(source, f"data row {number} has {len(row)} fields, fewer than the "
+                                f"{max(index.values()) + 1} its columns need.")  # fmt: skip
+        label = row[index["label"]]
+        labels.append(label)
+        points.append([_number(row[index[a]].strip(), label.strip(), source) for a in "xyz"])
+    return _checked(labels, points, system, source)
+
+
+def read_table(path: Path, source: str) -> LandmarkSet:
+    """CSV or TSV rows ``label,x,y,z``, with or without a header row."""
+    system = None
+    rows = []
+    for line in _text(path, source).splitlines():
+        if line.lstrip().startswith("#"):
+            value = _comment_value(line, "CoordinateSystem")
+            if value is not None:
+                system = _system(value, source)
+        elif line.strip():
+            rows.append(line)
+    if not rows:
+        raise _fail(source, "holds no landmarks.")
+    delimiter = "\t" if "\t" in rows[0] else ","
+    first = next(csv.reader([rows[0]], delimiter=delimiter))
+    names = [c.strip().lower() for c in first]
+    if {"label", "x", "y", "z"} <= set(names):
+        return _table_rows(rows[1:], delimiter, names, system, source)
+    if len(first) != 4:
+        raise _fail(source, f"rows must be label,x,y,z (the first has {len(first)} fields), or "
+                            "give a header row naming those columns.")  # fmt: skip
+    return _table_rows(rows, delimiter, ["label", "x", "y", "z"], system, source)
+
+
+def read_point_set(path: Path, source: str) -> LandmarkSet:
+    """The points of a mesh file, labelled "0", "1", … in the frame of its SPACE= tag."""
+    points = np.asarray(read_mesh(path).points, dtype=np.float64).reshape(-1, 3)
+    labels = [str(i) for i in range(len(points))]
+    return _checked(labels, list(points), mesh_space(path), source)
+
+
+def read_landmarks(path: str | os.PathLike) -> LandmarkSet:
+    """Read a landmark file of any supported format (see the module docstring)."""
+    path = Path(path)
+    source = " ".join(str(path).split())[:240]
+    name = path.name.lower()
+    try:
+        if name.endswith(".json"):
+            return read_markups(path, source)
+        if name.endswith(".fcsv"):
+            return read_fcsv(path, source)
+        if name.endswith(TABLE_EXTENSIONS):
+            return read_table(path, source)
+        if name.endswith(MESH_EXTENSIONS):
+            return read_point_set(path, source)
+    except LandmarkError:
+        raise
+    except EdgeDeformError as exc:  # the mesh reader's sentence, as a landmark file's
+        raise LandmarkError(str(exc)) from None
+    raise LandmarkError(
+        f"{source} is not a landmark file; use one of {', '.join(LANDMARK_EXTENSIONS)}."
+    )
+
+
+@dataclass(frozen=True)
+class LandmarkPairs:
+    """Landmarks paired by label: where each is (``at``) and where it goes (``to``), both in the
+    mesh's frame, in the order of the source file."""
+
+    labels: tuple[str, ...]
+    at: np.ndarray
+    to: np.ndarray
+
+
+def pair_landmarks(source: LandmarkSet, target: LandmarkSet, frame: str) -> LandmarkPairs:
+    """Pair the points of two files by label, in ``frame`` (the mesh's, ``mesh_space``).
+
+    Every label must be in both files (LandmarkError naming the first that is not).
+    """
+    target_index = {label: i for i, label in enumerate(target.labels)}
+    for label in source.labels:
+        if label not in target_index:
+            raise LandmarkError(f"the landmark {quoted(label)} of {source.source} is not in "
+                                f"{target.source}.")  # fmt: skip
+    extra = [label for label in target.labels if label not in set(source.labels)]
+    if extra:
+        raise LandmarkError(f"the landmark {quoted(extra[0])} of {target.source} is not in "
+                            f"{source.source}.")  # fmt: skip
+    order = [target_index[label] for label in source.labels]
+    return LandmarkPairs(source.labels, source.in_frame(frame), target.in_frame(frame)[order])
+
+
+def markups_json(labels: Sequence[str], points: np.ndarray, system: str) -> str:
+    """A Slicer Markups JSON document (one point list) for ``points`` given in ``system``."""
+    control = [{"id": str(i + 1), "label": label, "position": [float(c) for c in point]}
+               for i, (label, point) in enumerate(zip(labels, points, strict=True))]  # fmt: skip
+    document = {"@schema": MARKUPS_SCHEMA, "markups": [{
+        "type": "Fiducial", "coordinateSystem": system, "coordinateUnits": "mm",
+        "controlPoints": control}]}  # fmt: skip
+    return json.dumps(document, indent=2) + "\n"
+
+
+def landmarks_csv(labels: Sequence[str], points: np.ndarray, system: str | None = None) -> str:
+    """CSV text ``label,x,y,z`` with a header (and the frame as a comment when given)."""
+    out = io.StringIO()
+    if system:
+        out.write(f"# CoordinateSystem = {system}\n")
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(["label", "x", "y", "z"])
+    for label, point in zip(labels, points, strict=True):
+        writer.writerow([label, *(repr(float(c)) for c in point)])
+    return out.getvalue()

@@ -323,10 +323,9 @@ class Deformer:
                                          float(found.distance[i])))  # fmt: skip
         return handles
 
-    def move_points(
-        self, labels: Iterable[str], at: np.ndarray, to: np.ndarray | None = None
-    ) -> None:
-        """Hold surface points where they are (``to`` None) or send them to ``to`` (n, 3).
+    def move_points(self, labels: Iterable[str], at: np.ndarray, to=None) -> None:
+        """Hold surface points where they are (``to`` None) or send them to ``to`` (n, 3; a row
+        None holds that point).
 
         Each point (n, 3) binds to the closest point of the surface (``bind_points``): a
         triangle and barycentric coordinates β, whose deformed position is Σ_t β_t ṽ_t, the same
@@ -339,10 +338,17 @@ class Deformer:
             raise ConstraintError("each landmark label may be given once.")
         handles = self.bind_points(labels, at)
         if to is not None:
-            to = np.asarray(to, dtype=np.float64).reshape(-1, 3)
-            if to.shape != (len(handles), 3) or not np.isfinite(to).all():
-                raise ConstraintError("give each landmark a target of three finite numbers.")
-            handles = [replace(h, target=to[i].copy()) for i, h in enumerate(handles)]
+            if len(to) != len(handles):
+                raise ConstraintError("give each landmark a target (or None to hold it).")
+            moved = []
+            for handle, target in zip(handles, to, strict=True):
+                if target is not None:
+                    target = np.asarray(target, dtype=np.float64).reshape(-1)
+                    if target.shape != (3,) or not np.isfinite(target).all():
+                        raise ConstraintError("a landmark's target must be three finite numbers.")
+                    handle = replace(handle, target=target.copy())
+                moved.append(handle)
+            handles = moved
         for label, handle in zip(labels, handles, strict=True):
             self._points[label] = handle
         self._solved = False

@@ -13,6 +13,8 @@
       "fixed": [vertex ids],
       "moved": [{"vertex": id, "to": [x, y, z]}],
       "soft_fixed": [vertex ids], "soft_moved": [...]  # optional: any vertex, held softly
+      "landmarks": [{"label": …, "at": [x, y, z], "to": [x, y, z]}],  # optional: surface points
+      "regions": [{"name": …, "sphere": {"center": …, "radius": …}}, …]  # optional (core.regions)
     }
 
 ``graph`` and ``solver`` hold ``core.options.GraphOptions`` and ``SolverOptions``: any key may be
@@ -37,10 +39,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from edgedeform.core.errors import EdgeDeformError, SessionError, quoted
 from edgedeform.core.intake import file_sha256, read_mesh
 from edgedeform.core.options import GraphOptions, SolverOptions
 from edgedeform.core.output import write_text
+from edgedeform.core.regions import (
+    Region,
+    SessionLandmark,
+    landmarks_from_json,
+    region_constraints,
+    regions_from_json,
+)
 
 SESSION_VERSION = 1
 # Graph settings that may also stand at the top level of a session (the first format).
@@ -49,7 +59,8 @@ TOP_LEVEL_GRAPH_KEYS = ("nodes", "k", "weights")
 EXTENSION_KEYS = ("scenario", "recovery")
 SESSION_KEYS = (
     "edgedeform_session", "mesh", "mesh_sha256", "graph", "solver",
-    "fixed", "moved", "soft_fixed", "soft_moved", *TOP_LEVEL_GRAPH_KEYS, *EXTENSION_KEYS,
+    "fixed", "moved", "soft_fixed", "soft_moved", "landmarks", "regions",
+    *TOP_LEVEL_GRAPH_KEYS, *EXTENSION_KEYS,
 )  # fmt: skip
 Target = tuple[float, float, float]
 
@@ -66,6 +77,8 @@ class Session:
     soft_fixed: list[int] = field(default_factory=list)
     soft_moved: dict[int, Target] = field(default_factory=dict)
     mesh_sha256: str | None = None
+    landmarks: list[SessionLandmark] = field(default_factory=list)
+    regions: list[Region] = field(default_factory=list)
 
     def to_json(self, base: Path | None = None) -> dict[str, Any]:
         """The JSON document; the mesh path is made relative to ``base`` when it can be."""
@@ -90,6 +103,10 @@ class Session:
         if self.soft_fixed or self.soft_moved:
             document["soft_fixed"] = [int(v) for v in self.soft_fixed]
             document["soft_moved"] = _moved_json(self.soft_moved)
+        if self.regions:
+            document["regions"] = [r.to_json(base) for r in self.regions]
+        if self.landmarks:
+            document["landmarks"] = [m.to_json() for m in self.landmarks]
         return document
 
 
@@ -166,7 +183,10 @@ def session_from_json(document: Any, base: Path, source: str = "session") -> Ses
     for key in EXTENSION_KEYS:
         if key in document and not isinstance(document[key], dict):
             raise _fail(source, f'"{key}" must be an object.')
-    return Session(mesh_path, graph, solver, fixed, moved, soft_fixed, soft_moved, sha)
+    landmarks = landmarks_from_json(document.get("landmarks", []), source)
+    regions = regions_from_json(document.get("regions", []), base, source)
+    return Session(mesh_path, graph, solver, fixed, moved, soft_fixed, soft_moved, sha,
+                   landmarks, regions)  # fmt: skip
 
 
 def _id_list(raw: Any, what: str, source: str) -> list[int]:
@@ -209,11 +229,14 @@ def load_session(path: str | os.PathLike) -> Session:
     return session_from_json(document, path.parent, source)
 
 
+def session_text(session: Session, path: str | os.PathLike) -> str:
+    """The JSON text of a session to be written at ``path`` (paths relative to its folder)."""
+    return json.dumps(session.to_json(base=Path(path).parent), indent=2) + "\n"
+
+
 def save_session(session: Session, path: str | os.PathLike) -> Path:
     """Write the session atomically; the mesh path is stored relative to the session's folder."""
-    path = Path(path)
-    document = session.to_json(base=path.parent)
-    return write_text(path, json.dumps(document, indent=2) + "\n")
+    return write_text(path, session_text(session, path))
 
 
 def session_from_deformer(
@@ -230,7 +253,24 @@ def session_from_deformer(
         soft_fixed=deformer.soft_fixed_vertex_ids,
         soft_moved={v: tuple(float(c) for c in t) for v, t in deformer.soft_moved_targets.items()},
         mesh_sha256=file_sha256(mesh_path) if with_hash and mesh_path.is_file() else None,
-    )
+        landmarks=[SessionLandmark(label, tuple(float(c) for c in h.at),
+                                   None if np.array_equal(h.target, h.rest)
+                                   else tuple(float(c) for c in h.target))
+                   for label, h in deformer.points.items()],
+    )  # fmt: skip
+
+
+def apply_regions(deformer, regions: list[Region], mesh_path: str | os.PathLike) -> None:
+    """Hold or move each region on a ``Deformer``, in order (``core.regions``)."""
+    points = deformer.tri.points
+    used = deformer.tri.user_to_vertex >= 0
+    for region in regions:
+        held, handle = region_constraints(region, points, used, mesh_path)
+        if len(held):
+            deformer.fix([int(v) for v in held])
+        if len(handle):
+            offset = np.asarray(region.by, dtype=np.float64)
+            deformer.move({int(v): points[v] + offset for v in handle})
 
 
 def build_deformer(
@@ -280,6 +320,12 @@ def build_deformer(
             deformer.fix(session.soft_fixed, soft=True)
         if session.soft_moved:
             deformer.move(session.soft_moved, soft=True)
+        apply_regions(deformer, session.regions, session.mesh)
+        if session.landmarks:
+            deformer.move_points(
+                [m.label for m in session.landmarks], np.array([m.at for m in session.landmarks]),
+                [m.to for m in session.landmarks],
+            )  # fmt: skip
     except EdgeDeformError as exc:
         raise SessionError(f"the session does not fit its mesh: {exc}") from None
     return deformer

@@ -14,6 +14,8 @@ Keep the module's top level light (argparse only) and import ``core``, pyvista a
 yet is skipped by the CLI.
 """
 
-COMMAND_MODULES = ["graph", "deform", "demo", "gui", "render", "check", "bench", "compare"]
+COMMAND_MODULES = [
+    "graph", "deform", "warp", "session", "demo", "gui", "render", "check", "bench", "compare",
+]  # fmt: skip
 
 MESH_SUFFIXES = ".ply, .stl, .obj, .vtp, .vtk or .off"

@@ -19,6 +19,10 @@ GHOST_OPACITY = 0.3
 FIXED_COLOR = (0.0, 114 / 255, 178 / 255)  # blue
 MOVED_COLOR = (213 / 255, 94 / 255, 0.0)  # vermillion
 TARGET_COLOR = (0.0, 158 / 255, 115 / 255)  # bluish green: where a moved handle started
+SOFT_FIXED_COLOR = (86 / 255, 180 / 255, 233 / 255)  # sky blue: vertices held softly
+LANDMARK_COLOR = (204 / 255, 121 / 255, 167 / 255)  # reddish purple: a landmark where it was
+LANDMARK_TARGET_COLOR = (230 / 255, 159 / 255, 0.0)  # orange: its target
+SOFT_POINT_SIZE = 7.0  # pixels: soft vertices are many, drawn as dots, not spheres
 ELEVATION_DEG = 25.0  # the oblique view: above the front view and turned about the up axis
 AZIMUTH_DEG = -35.0
 
@@ -34,6 +38,11 @@ def render_annotated(
     up: str = "+z",
     size: tuple[int, int] = (800, 600),
     title: str = "",
+    soft_fixed: np.ndarray | None = None,
+    soft_from: np.ndarray | None = None,
+    soft_to: np.ndarray | None = None,
+    landmarks_from: np.ndarray | None = None,
+    landmarks_to: np.ndarray | None = None,
 ) -> Path:
     """Write a PNG: ``result`` over the ghost of ``rest``, markers and a legend (atomically).
 
@@ -44,6 +53,10 @@ def render_annotated(
     moved_from, moved_to : (k, 3) rest and target positions of moved handles (green, vermillion
         spheres joined by a line)
     up : the up axis of the views (``app.render.UP_AXES``)
+    soft_fixed : (s, 3) vertices held softly (sky-blue dots)
+    soft_from, soft_to : vertices moved softly (dots in the moved colours, joined by lines)
+    landmarks_from, landmarks_to : (l, 3) surface points (landmarks) where they were and their
+        targets (reddish-purple and orange spheres joined by a line)
     """
     width, height = (int(v) for v in size)
     both = np.vstack([np.asarray(rest.points), np.asarray(result.points)])
@@ -69,14 +82,27 @@ def render_annotated(
                 glyphs = pv.PolyData(points).glyph(geom=sphere, scale=False, orient=False)
                 plotter.add_mesh(glyphs, color=color, show_scalar_bar=False)
                 labels.append([f"{label} ({len(points)})", color])
-        starts = np.asarray(moved_from, dtype=float).reshape(-1, 3)
-        ends = np.asarray(moved_to, dtype=float).reshape(-1, 3)
-        if len(starts):
-            lines = pv.PolyData(np.vstack([starts, ends]))
-            n = len(starts)
-            lines.lines = np.column_stack([np.full(n, 2), np.arange(n), np.arange(n) + n]).ravel()
-            plotter.add_mesh(lines, color=MOVED_COLOR, line_width=2.0, show_scalar_bar=False)
-        plotter.add_legend(labels=labels, bcolor=(1.0, 1.0, 1.0), border=True, size=(0.24, 0.22),
+        _segments(plotter, moved_from, moved_to, MOVED_COLOR)
+        for points, color, label in ((soft_fixed, SOFT_FIXED_COLOR, "held softly"),
+                                     (soft_from, TARGET_COLOR, "moved softly: from"),
+                                     (soft_to, MOVED_COLOR, "moved softly: to")):  # fmt: skip
+            points = np.asarray([] if points is None else points, dtype=float).reshape(-1, 3)
+            if len(points):
+                plotter.add_mesh(pv.PolyData(points), color=color, point_size=SOFT_POINT_SIZE,
+                                 render_points_as_spheres=True, show_scalar_bar=False)
+                labels.append([f"{label} ({len(points)})", color])
+        _segments(plotter, soft_from, soft_to, MOVED_COLOR)
+        for points, color, label in ((landmarks_from, LANDMARK_COLOR, "landmark: from"),
+                                     (landmarks_to, LANDMARK_TARGET_COLOR, "landmark: to")):
+            points = np.asarray([] if points is None else points, dtype=float).reshape(-1, 3)
+            if len(points):
+                glyphs = pv.PolyData(points).glyph(geom=sphere, scale=False, orient=False)
+                plotter.add_mesh(glyphs, color=color, show_scalar_bar=False)
+                labels.append([f"{label} ({len(points)})", color])
+        _segments(plotter, landmarks_from, landmarks_to, LANDMARK_TARGET_COLOR)
+        legend_height = 0.22 if len(labels) <= 5 else 0.044 * len(labels)
+        plotter.add_legend(labels=labels, bcolor=(1.0, 1.0, 1.0), border=True,
+                           size=(0.24, legend_height),
                            loc="upper right", face="circle")  # fmt: skip
         if title:
             plotter.add_text(title, position="upper_left", font_size=10, color="black")
@@ -93,14 +119,37 @@ def render_annotated(
     return path
 
 
+def _segments(plotter, starts, ends, color) -> None:
+    """Lines from each start (n, 3) to its end (n, 3)."""
+    starts = np.asarray([] if starts is None else starts, dtype=float).reshape(-1, 3)
+    ends = np.asarray([] if ends is None else ends, dtype=float).reshape(-1, 3)
+    if len(starts):
+        lines = pv.PolyData(np.vstack([starts, ends]))
+        n = len(starts)
+        lines.lines = np.column_stack([np.full(n, 2), np.arange(n), np.arange(n) + n]).ravel()
+        plotter.add_mesh(lines, color=color, line_width=2.0, show_scalar_bar=False)
+
+
 def annotate_deformer(deformer, result: pv.PolyData, path, *, up: str = "+z",
                       size=(800, 600), title: str = "") -> Path:  # fmt: skip
-    """``render_annotated`` with a ``Deformer``'s fixed and moved key points."""
+    """``render_annotated`` with every handle of a ``Deformer``: fixed and moved key points,
+    vertices held or moved softly, and landmarks (surface points) with their targets."""
+    points = np.asarray(deformer.mesh.points, dtype=float)
     state = deformer.node_state()
     fixed = deformer.rest_positions[state == 1]
     targets = deformer.moved_targets
     ids = np.array(list(targets), dtype=np.int64)
-    starts = np.asarray(deformer.mesh.points, dtype=float)[ids] if len(ids) else np.zeros((0, 3))
+    starts = points[ids] if len(ids) else np.zeros((0, 3))
     ends = np.array(list(targets.values()), dtype=float).reshape(-1, 3)
-    return render_annotated(result, deformer.mesh, path, fixed=fixed, moved_from=starts,
-                            moved_to=ends, up=up, size=size, title=title)  # fmt: skip
+    soft_ids = np.array(deformer.soft_fixed_vertex_ids, dtype=np.int64)
+    soft_moved = deformer.soft_moved_targets
+    soft_moved_ids = np.array(list(soft_moved), dtype=np.int64)
+    handles = list(deformer.points.values())
+    return render_annotated(
+        result, deformer.mesh, path, fixed=fixed, moved_from=starts, moved_to=ends, up=up,
+        size=size, title=title, soft_fixed=points[soft_ids] if len(soft_ids) else None,
+        soft_from=points[soft_moved_ids] if len(soft_moved_ids) else None,
+        soft_to=np.array(list(soft_moved.values())) if len(soft_moved_ids) else None,
+        landmarks_from=np.array([h.rest for h in handles]) if handles else None,
+        landmarks_to=np.array([h.target for h in handles]) if handles else None,
+    )  # fmt: skip

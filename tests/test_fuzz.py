@@ -18,7 +18,10 @@ import pytest
 from edgedeform.app.paths import REPO
 from edgedeform.core.errors import EdgeDeformError
 from edgedeform.core.intake import prepare_mesh, read_mesh
+from edgedeform.core.landmarks import read_landmarks
 from edgedeform.core.session import load_session
+
+LANDMARK_ENDINGS = (".mrk.json", ".fcsv", ".csv")
 
 REPRODUCERS = sorted((REPO / "tests" / "fuzz_reproducers").iterdir())
 # Found by the atheris comparison run; core/session.py quotes an unknown key as it is, newlines
@@ -31,7 +34,9 @@ PENDING: dict[str, str] = {}  # reproducers whose fix has not landed yet: name -
     if p.name in PENDING else p for p in REPRODUCERS], ids=[p.name for p in REPRODUCERS])
 def test_reproducer_is_read_or_refused_in_one_sentence(path: Path):
     try:
-        if path.suffix == ".json":
+        if path.name.endswith(LANDMARK_ENDINGS):
+            read_landmarks(path)
+        elif path.suffix == ".json":
             load_session(path)
         else:
             prepare_mesh(read_mesh(path), source=str(path))
@@ -42,7 +47,9 @@ def test_reproducer_is_read_or_refused_in_one_sentence(path: Path):
 def test_seeds_are_valid_files():
     seeds = REPO / "tests" / "fuzz_seeds"
     for path in sorted(seeds.iterdir()):
-        if path.suffix == ".json":
+        if path.name.endswith(LANDMARK_ENDINGS):
+            assert read_landmarks(path).labels == ("a", "b", "c"), path.name
+        elif path.suffix == ".json":
             assert load_session(path).graph.nodes == 6
         else:
             assert len(prepare_mesh(read_mesh(path)).faces) == 20, path.name

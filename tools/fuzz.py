@@ -8,9 +8,11 @@ four mutations that know the formats: numbers replaced by boundary values (-1, 0
 2^63, 1e308, nan, ...), lines deleted, duplicated or swapped, keywords changed, bytes flipped,
 inserted or cut, the file truncated; JSON values replaced by other types.
 
-Targets: ``read_mesh`` + ``prepare_mesh`` (mesh files) and ``load_session`` (sessions), in a
-worker process; every ``--cli-every``-th input also goes through ``edgedeform graph`` (meshes)
-or ``edgedeform deform`` (sessions) in its own process. Findings:
+Targets: ``read_mesh`` + ``prepare_mesh`` (mesh files), ``load_session`` (sessions, landmarks
+and regions included) and ``read_landmarks`` (Slicer ``.mrk.json`` and ``.fcsv``, CSV), in a
+worker process; every ``--cli-every``-th input also goes through ``edgedeform graph`` (meshes),
+``edgedeform deform`` (sessions) or ``edgedeform warp`` (landmarks) in its own process.
+Findings:
 
 * traceback — any exception other than ``EdgeDeformError`` (or a CLI exit other than 0 / 2, or
   more than one line on stderr);
@@ -170,6 +172,14 @@ def mutate(data: bytes, suffix: str, rng: random.Random) -> bytes:
     return data[:1_000_000]
 
 
+LANDMARK_ENDINGS = (".mrk.json", ".fcsv", ".csv")
+
+
+def ending(path: Path) -> str:
+    """The file's format ending: ``.mrk.json`` for Slicer markups, else its suffix."""
+    return ".mrk.json" if path.name.endswith(".mrk.json") else path.suffix
+
+
 # -- the worker: runs inputs in process ---------------------------------------------------------
 
 
@@ -186,10 +196,13 @@ def run_one(path: Path) -> str | None:
     traceback's signature."""
     from edgedeform.core.errors import EdgeDeformError
     from edgedeform.core.intake import prepare_mesh, read_mesh
+    from edgedeform.core.landmarks import read_landmarks
     from edgedeform.core.session import load_session
 
     try:
-        if path.suffix == ".json":
+        if ending(path) in LANDMARK_ENDINGS:
+            read_landmarks(path)
+        elif path.suffix == ".json":
             load_session(path)
         else:
             prepare_mesh(read_mesh(path), source=str(path))
@@ -220,7 +233,7 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
     rng = random.Random(seed)
     seeds = sorted(SEEDS.iterdir())
     corpus = [(p, p.read_bytes()) for p in seeds]
-    choices = [weights.get(p.suffix, 1.0) for p, _ in corpus]
+    choices = [weights.get(ending(p), 1.0) for p, _ in corpus]
     count = 0
     per_format: dict[str, int] = {}
     for path, _ in corpus:  # the mesh the sessions name
@@ -229,7 +242,7 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
     while True:
         source, data = rng.choices(corpus, weights=choices)[0]
         mutated = mutate(data, source.suffix, rng)
-        current = out / f"current{source.suffix}"
+        current = out / f"current{ending(source)}"
         current.write_bytes(mutated)
         signal.setitimer(signal.ITIMER_PROF, timeout)
         try:
@@ -239,9 +252,9 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
         finally:
             signal.setitimer(signal.ITIMER_PROF, 0)
         count += 1
-        per_format[source.suffix] = per_format.get(source.suffix, 0) + 1
+        per_format[ending(source)] = per_format.get(ending(source), 0) + 1
         if finding:
-            print(json.dumps({"finding": finding, "suffix": source.suffix,
+            print(json.dumps({"finding": finding, "suffix": ending(source),
                               "data": mutated.hex()}), flush=True)  # fmt: skip
         if count % 200 == 0:
             print(json.dumps({"count": count, "formats": per_format}), flush=True)
@@ -261,7 +274,10 @@ def _save(out: Path, kind: str, suffix: str, data: bytes, seen: dict) -> None:
 
 def _cli(path: Path, scratch: Path, timeout: float) -> str | None:
     env = dict(os.environ, PYTHONPATH=str(REPO))
-    if path.suffix == ".json":
+    if ending(path) in LANDMARK_ENDINGS:
+        args = ["warp", str(scratch / "mesh.ply"), "--from", str(path), "--to", str(path),
+                "--nodes", "4", "-o", str(scratch / "cli_out.ply")]  # fmt: skip
+    elif path.suffix == ".json":
         args = ["deform", str(path), "-o", str(scratch / "cli_out.ply")]
     else:
         args = ["graph", str(path), "--nodes", "4", "-o", str(scratch / "cli_out.vtp")]
@@ -368,11 +384,12 @@ def _campaign(args, scratch: Path) -> int:
                             cli_runs += 1
                             current = next(scratch.glob("current.*"), None)
                             if current is not None:
-                                copy = scratch / f"cli_input{current.suffix}"
+                                copy = scratch / f"cli_input{ending(current)}"
                                 copy.write_bytes(current.read_bytes())
                                 finding = _cli(copy, scratch, args.timeout * 3)
                                 if finding:
-                                    _save(args.out, finding, copy.suffix, copy.read_bytes(), seen)
+                                    _save(args.out, finding, ending(copy), copy.read_bytes(),
+                                          seen)  # fmt: skip
                     else:
                         _save(args.out, message["finding"], message["suffix"],
                               bytes.fromhex(message["data"]), seen)  # fmt: skip
@@ -392,7 +409,7 @@ def _campaign(args, scratch: Path) -> int:
                     else f"worker exit {child.returncode}")  # fmt: skip
             kind = "hang (native)" if killed_stuck else kind
             if current is not None:
-                _save(args.out, kind, current.suffix, current.read_bytes(), seen)
+                _save(args.out, kind, ending(current), current.read_bytes(), seen)
     elapsed = _summary(args, total, cli_runs, seen, started, restarts, formats, final=True)
     print(f"fuzz: {total} mutated inputs, {cli_runs} CLI runs, {len(seen)} findings "
           f"in {elapsed:.0f} s", flush=True)

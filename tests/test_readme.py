@@ -70,21 +70,18 @@ def test_library_example_runs():
     assert "DeformStats(iterations=" in result.stdout
 
 
-def _write_session_from_listing(listing, mesh, session_path) -> None:
-    """What the README's ``# write …`` line asks: fix the low key points, lift the top one."""
-    graph = pv.read(listing)
-    ids, points = np.asarray(graph.point_data["vertex_id"]), np.asarray(graph.points)
+def _regions_for(mesh_path) -> list[str]:
+    """``session new``'s region flags for a mesh other than the README's creature, the way the
+    README's spheres are meant: hold the low end along the longest axis, lift the far end."""
+    points = np.asarray(pv.read(mesh_path).points, dtype=np.float64)
     axis = int(np.argmax(np.ptp(points, axis=0)))
-    low, high = points[:, axis].min(), points[:, axis].max()
-    top = int(np.argmax(points[:, axis]))
-    target = points[top].copy()
-    target[(axis + 1) % 3] += 0.1 * (high - low)
-    session_path.write_text(json.dumps({
-        "edgedeform_session": 1, "mesh": str(mesh),
-        "fixed": [int(i) for i, p in zip(ids, points, strict=True)
-                  if p[axis] < low + 0.4 * (high - low)],
-        "moved": [{"vertex": int(ids[top]), "to": target.tolist()}],
-    }))  # fmt: skip
+    length = float(np.ptp(points[:, axis]))
+    low, high = points[np.argmin(points[:, axis])], points[np.argmax(points[:, axis])]
+    lift = np.zeros(3)
+    lift[(axis + 1) % 3] = 0.1 * length
+    return ["--hold-sphere", *map(repr, low.tolist()), repr(0.3 * length),
+            "--move-sphere", *map(repr, high.tolist()), repr(0.15 * length),
+            *map(repr, lift.tolist())]  # fmt: skip
 
 
 WORKFLOW_MESHES = {
@@ -107,23 +104,17 @@ def test_workflow_runs_as_written(tmp_path, label):
     readme_mesh = f"sample_meshes/creature{mesh.suffix}"
     shutil.copy(mesh, tmp_path / readme_mesh)
     _, text = readme_block("workflow")
-    listing = None
     for step in commands(text):
-        if not isinstance(step, str):
-            step = [readme_mesh if a == "sample_meshes/creature.ply" else a for a in step]
-        if isinstance(step, str):
-            assert step.startswith("write out/creature.json")
-            _write_session_from_listing(listing, tmp_path / readme_mesh,
-                                        tmp_path / "out" / "creature.json")  # fmt: skip
-            continue
+        assert not isinstance(step, str), step  # no step by hand: session new writes the JSON
+        step = [readme_mesh if a == "sample_meshes/creature.ply" else a for a in step]
         if step[:2] == ["mkdir", "-p"]:
             for folder in step[2:]:
                 (tmp_path / folder).mkdir(parents=True, exist_ok=True)
             continue
+        if step[:2] == ["session", "new"] and mesh.name != "creature.ply":
+            step = step[:step.index("--hold-sphere")] + _regions_for(tmp_path / readme_mesh)
         result = edgedeform(*step, cwd=tmp_path)
         assert result.returncode == 0, (step, result.stderr)
-        if step[0] == "graph":
-            listing = tmp_path / step[step.index("-o") + 1]
     bent = pv.read(tmp_path / "out" / "creature_bent.ply")
     rest = pv.read(tmp_path / readme_mesh)
     assert bent.n_points == rest.n_points
@@ -132,26 +123,34 @@ def test_workflow_runs_as_written(tmp_path, label):
 
 
 def test_regression_workflow_runs_as_written(tmp_path):
-    from edgedeform.core.options import GraphOptions
-    from edgedeform.core.session import Session, save_session
-
-    cases = tmp_path / "cases"
-    cases.mkdir()
-    # The case the README's commands name: a bend of the bar (cost ties), 60 nodes.
-    from edgedeform.core import Deformer
-    from edgedeform.core.intake import read_mesh
-
-    d = Deformer(read_mesh(SAMPLES / "bar.ply"), GraphOptions(nodes=60))
-    p = d.rest_positions
-    fixed = d.node_vertex_ids[p[:, 0] < p[:, 0].min() + 1.0]
-    top = int(np.argmax(p[:, 0]))
-    save_session(Session(SAMPLES / "bar.ply", d.graph_options, d.solver_options,
-                         fixed=[int(v) for v in fixed],
-                         moved={int(d.node_vertex_ids[top]): tuple(p[top] + [0.0, 1.5, 0.0])}),
-                 cases / "bend.json")  # fmt: skip
+    (tmp_path / "cases").mkdir()
+    (tmp_path / "sample_meshes").mkdir()
+    shutil.copy(SAMPLES / "bar.ply", tmp_path / "sample_meshes" / "bar.ply")
     _, text = readme_block("regression")
     for step in commands(text):
         result = edgedeform(*step, cwd=tmp_path)
         assert result.returncode == 0, (step, result.stdout, result.stderr)
     assert "pass" in result.stdout
+    cases = tmp_path / "cases"
     assert (cases / "bend.png").is_file() and (cases / "bend.ref.ply").is_file()
+    document = json.loads((cases / "bend.json").read_text())
+    assert [r["name"] for r in document["regions"]] == ["hold sphere 1", "move sphere 1"]
+
+
+def test_warp_workflow_runs_as_written(tmp_path):
+    (tmp_path / "sample_meshes").mkdir()
+    for name in ("bar.ply", "bar_from.mrk.json", "bar_to.mrk.json", "bar_hold.csv"):
+        shutil.copy(SAMPLES / name, tmp_path / "sample_meshes" / name)
+    _, text = readme_block("warp")
+    for step in commands(text):
+        if step[:2] == ["mkdir", "-p"]:
+            (tmp_path / step[2]).mkdir(parents=True, exist_ok=True)
+            continue
+        result = edgedeform(*step, cwd=tmp_path)
+        assert result.returncode == 0, (step, result.stdout, result.stderr)
+    out = tmp_path / "out"
+    assert (out / "bar_again.ply").read_bytes() == (out / "bar_warped.ply").read_bytes()
+    report = json.loads((out / "bar_warp.json").read_text())
+    assert len(report["landmarks"]) == 4 and report["max"] < 0.01
+    assert report["held"]["max_displacement"] < 0.01
+    assert (out / "bar_warped.mrk.json").is_file()

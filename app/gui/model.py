@@ -256,8 +256,10 @@ class EditModel:
         *,
         saved: bool = False,
         proxy: Proxy | None | bool = False,
+        landmarks: dict | None = None,
     ) -> tuple[int, int]:
-        """Use a newly built graph; re-apply ``constraints`` (default: the current ones).
+        """Use a newly built graph; re-apply ``constraints`` (default: the current ones) and
+        the landmarks (``landmarks``, {label: SurfaceHandle}; default: the current ones).
 
         ``proxy``: the graph's drag proxy if the caller built it (``make_proxy``, None for none);
         left out (False), it is built on first use.
@@ -268,6 +270,9 @@ class EditModel:
         """
         self.require_idle()
         wanted = dict(self._constraints if constraints is None else constraints)
+        # Landmarks: the session's (adopt_session), else those of the graph this one replaces.
+        points = landmarks if landmarks is not None else (
+            {} if self.deformer is None else self.deformer.points)
         deformer.clear()
         kept: dict[int, Constraint] = {}
         for vid, value in wanted.items():
@@ -278,6 +283,9 @@ class EditModel:
                 continue
             if value is not None:
                 kept[int(vid)] = value
+        if points:
+            deformer.move_points(list(points), np.array([h.at for h in points.values()]),
+                                 [h.target for h in points.values()])  # fmt: skip
         if self.rest_normals is None or deformer.mesh is not self.mesh:
             self.rest_normals = vertex_normals(deformer.tri)
         self.deformer = deformer
@@ -311,11 +319,15 @@ class EditModel:
         self._constraints = {}
         self._reset_history()
         self._emit("mesh")
-        constraints: dict[int, Constraint] = {int(v): FIXED for v in session.fixed}
-        constraints.update({int(v): tuple(to) for v, to in session.moved.items()})
-        constraints.update({int(v): FIXED for v in session.soft_fixed})
-        constraints.update({int(v): tuple(to) for v, to in session.soft_moved.items()})
-        return self.adopt_deformer(deformer, constraints, saved=saved, proxy=proxy)
+        # The built deformer holds every constraint, the session's regions expanded to vertices.
+        constraints: dict[int, Constraint] = {int(v): FIXED for v in deformer.fixed_vertex_ids}
+        constraints.update({int(v): tuple(map(float, to))
+                            for v, to in deformer.moved_targets.items()})  # fmt: skip
+        constraints.update({int(v): FIXED for v in deformer.soft_fixed_vertex_ids})
+        constraints.update({int(v): tuple(map(float, to))
+                            for v, to in deformer.soft_moved_targets.items()})  # fmt: skip
+        return self.adopt_deformer(deformer, constraints, saved=saved, proxy=proxy,
+                                   landmarks=deformer.points)  # fmt: skip
 
     def session(self) -> Session:
         """The current state as a ``core.session.Session`` (what Save session writes)."""
@@ -383,7 +395,8 @@ class EditModel:
     def dirty(self) -> bool:
         """True when there are constraint edits that no saved session holds."""
         current = self._snapshot()
-        return current != self._saved and bool(current[3] or self._saved[3])
+        return current != self._saved and bool(current[3] or self._saved[3] or current[4]
+                                               or self._saved[4])  # constraints or landmarks
 
     def mark_saved(self) -> None:
         """The current state is now the saved one."""
@@ -397,7 +410,33 @@ class EditModel:
             self.graph_options,
             self.solver_options,
             tuple(sorted(self._constraints.items(), key=lambda item: item[0])),
+            self._landmark_state(),
         )
+
+    def _landmark_state(self) -> tuple:
+        """The landmarks (label, where, target) of the deformer, for the saved-state test."""
+        if self.deformer is None:
+            return ()
+        return tuple((label, tuple(h.at), tuple(h.target))
+                     for label, h in self.deformer.points.items())  # fmt: skip
+
+    def set_landmarks(self, labels, at: np.ndarray, targets) -> None:
+        """Bind landmarks (``Deformer.move_points``: closest surface points) and send them to
+        ``targets`` (a row None: held); a label given before is replaced. Not an undo step."""
+        self.require_graph()
+        self.require_idle()
+        self.deformer.move_points(labels, at, targets)
+        self._solution_current = False
+        self._changed()
+
+    def clear_landmarks(self) -> None:
+        """Release every landmark."""
+        self.require_graph()
+        self.require_idle()
+        for label in list(self.deformer.points):
+            self.deformer.release_point(label)
+        self._solution_current = False
+        self._changed()
 
     # -- edits ----------------------------------------------------------------------------------
 

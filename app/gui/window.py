@@ -18,6 +18,7 @@ from typing import Any
 
 from edgedeform.app.gui.gestures import help_html
 from edgedeform.app.gui.interaction import NodeEditor, NodeInteractorStyle
+from edgedeform.app.gui.landmarks import LandmarkLayer
 from edgedeform.app.gui.live import LiveDrag
 from edgedeform.app.gui.model import EditModel, Frame
 from edgedeform.app.gui.panel import SidePanel
@@ -241,6 +242,7 @@ class MainWindow(QMainWindow):
         dock.setWidget(self.panel)
         dock.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable)
         self.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, dock)
+        self.landmarks = LandmarkLayer(self)  # File ▸ Load landmarks (app.gui.landmarks)
         self.task: TaskThread | None = None
         self._task_success: Callable[[Any], None] | None = None
         self._closing = False
@@ -292,6 +294,9 @@ class MainWindow(QMainWindow):
                                   "Write mesh, settings and constraints as a session")  # fmt: skip
         self.act_load_session = a("&Load session…", self.load_session_dialog, "Ctrl+Shift+O",
                                   "Open a session made here or by hand")  # fmt: skip
+        self.act_load_landmarks = a("Load lan&dmarks…", self.load_landmarks_dialog, None,
+                                    "Landmarks where they are and where they go (Slicer "
+                                    ".mrk.json, .fcsv, CSV), paired by label")  # fmt: skip
         self.act_screenshot = a("Export screens&hot…", self.screenshot_dialog, "Ctrl+E",
                                 "Save the 3-D view as a PNG")  # fmt: skip
         self.act_quit = a("&Quit", self.close, QKeySequence.StandardKey.Quit)
@@ -355,7 +360,7 @@ class MainWindow(QMainWindow):
         self.samples_menu.setEnabled(bool(sample_meshes()))
         file.addSeparator()
         for action in (self.act_save_mesh, self.act_save_displacement, self.act_save_session,
-                       self.act_load_session,
+                       self.act_load_session, self.act_load_landmarks,
                        self.act_screenshot):  # fmt: skip
             file.addAction(action)
         file.addSeparator()
@@ -865,6 +870,15 @@ class MainWindow(QMainWindow):
         return count
 
     @guarded
+    def load_landmarks_dialog(self) -> None:
+        self.landmarks.load_dialog()
+
+    @guarded
+    def load_landmarks(self, source: str | Path, target: str | Path) -> int:
+        """Load landmarks (where they are, where they go); the number loaded."""
+        return self.landmarks.load(source, target)
+
+    @guarded
     def load_selection_dialog(self) -> None:
         self.model.require_graph()
         path, _ = QFileDialog.getOpenFileName(
@@ -977,6 +991,10 @@ class MainWindow(QMainWindow):
         self._update_ui()
 
     def _on_frame(self, frame: Frame, render_ms: float) -> None:
+        if frame.exact and not frame.proxy and self.model.deformer is not None and (
+                self.model.deformer.points or self.landmarks.markers is not None):
+            self.landmarks.refresh(frame.points)
+            self.editor.render()
         now = time.perf_counter()
         recent = now - self._status_time < LIVE_STATUS_INTERVAL_S
         if not frame.exact and recent and (self.fps_label.text() or not self.editor.fps):
@@ -1031,7 +1049,8 @@ class MainWindow(QMainWindow):
         self.panel.undo_button.setEnabled(self.act_undo.isEnabled())
         self.panel.redo_button.setEnabled(self.act_redo.isEnabled())
         for action in (self.act_save_mesh, self.act_release, self.act_reset_all,
-                       self.act_fix_region, self.act_load_selection):  # fmt: skip
+                       self.act_fix_region, self.act_load_selection,
+                       self.act_load_landmarks):  # fmt: skip
             action.setEnabled(has_graph and not busy)
         self.panel.reset_button.setEnabled(has_graph and not busy and bool(m.constraints))
         self.act_save_session.setEnabled(has_mesh)

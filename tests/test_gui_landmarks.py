@@ -1,0 +1,121 @@
+"""File ▸ Load landmarks in the real window: markers, lines and labels drawn, residuals in the
+side panel, and GUI → session → ``edgedeform deform`` byte-identical with landmarks."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from edgedeform.app.gui.landmarks import LandmarkLayer
+from edgedeform.app.paths import REPO
+from edgedeform.core.intake import prepare_mesh, read_mesh
+from edgedeform.core.landmarks import markups_json
+from gui_support import install_dialogs, wait_idle
+from PySide6.QtWidgets import QFileDialog
+
+pytestmark = pytest.mark.gui
+
+SAMPLE = REPO / "sample_meshes" / "creature.ply"
+
+
+@pytest.fixture
+def opened(qtbot, tmp_path, monkeypatch):
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
+
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    dialogs = install_dialogs(monkeypatch)
+    window = MainWindow(live_mode="sync")
+    qtbot.addWidget(window)
+    window.resize(1100, 760)
+    window.show()
+    qtbot.waitExposed(window)
+    mesh = tmp_path / "creature.ply"
+    shutil.copyfile(SAMPLE, mesh)
+    window.panel.nodes.setValue(60)
+    assert window.open_mesh(mesh)
+    wait_idle(qtbot, window)
+    yield window, mesh, dialogs
+    window.close()
+
+
+def _files(tmp_path, mesh):
+    tri = prepare_mesh(read_mesh(mesh))
+    centroids = tri.vertices[tri.faces].mean(axis=1)
+    head = centroids[np.argsort(-centroids[:, 0])[:2]]
+    feet = centroids[np.argsort(centroids[:, 2])[:1]]
+    at = np.vstack([head, feet])
+    to = at + [[0.0, 0.0, 0.5], [0.0, 0.0, 0.5], [0.0, 0.0, 0.0]]
+    labels = ["nose", "crown", "foot"]
+    source, target = tmp_path / "from.mrk.json", tmp_path / "to.mrk.json"
+    source.write_text(markups_json(labels, at * [-1, -1, 1], "RAS"))  # converted on loading
+    target.write_text(markups_json(labels, to, "LPS"))
+    return source, target, at, to
+
+
+def test_loaded_landmarks_are_drawn_with_residuals_and_saved_in_the_session(opened, tmp_path,
+                                                                            monkeypatch):
+    window, mesh, dialogs = opened
+    source, target, at, to = _files(tmp_path, mesh)
+    answers = iter([(str(source), ""), (str(target), "")])
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: next(answers))
+    window.act_load_landmarks.trigger()
+    assert dialogs.errors == []
+    layer: LandmarkLayer = window.landmarks
+    d = window.model.deformer
+    assert list(d.points) == ["nose", "crown", "foot"]
+    np.testing.assert_allclose([h.at for h in d.points.values()], at, atol=1e-12)
+    assert window.model.dirty
+    # Markers where the landmarks are now, on the shown surface, and their targets.
+    shown = np.asarray(window.scene.surface.points, dtype=np.float64)
+    np.testing.assert_allclose(layer.markers.points, d.point_positions(shown), atol=1e-5)
+    np.testing.assert_allclose(layer.targets.points, to, atol=1e-6)
+    for name in ("landmark-markers", "landmark-targets", "landmark-lines",
+                 "landmark-labels-labels"):
+        assert name in window.plotter.actors
+    # The residuals in the panel are those of the shown surface.
+    residuals = np.linalg.norm(d.point_positions(shown) - to, axis=1)
+    np.testing.assert_allclose(layer.residuals, residuals, atol=1e-5)
+    assert "nose:" in layer.info.text() and "RMS" in layer.info.text()
+    assert layer.residuals.max() < 1e-2
+    # GUI → session → deform: the same bytes.
+    out_mesh, out_session = tmp_path / "gui.ply", tmp_path / "gui.json"
+    saves = iter([(str(out_mesh), ""), (str(out_session), "")])
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: next(saves))
+    window.act_save_mesh.trigger()
+    window.act_save_session.trigger()
+    assert dialogs.errors == []
+    document = json.loads(out_session.read_text())
+    assert [m["label"] for m in document["landmarks"]] == ["nose", "crown", "foot"]
+    from edgedeform.app.cli import main
+
+    cli_out = tmp_path / "cli.ply"
+    assert main(["deform", str(out_session), "-o", str(cli_out)]) == 0
+    assert cli_out.read_bytes() == out_mesh.read_bytes()
+
+
+def test_landmarks_survive_a_graph_rebuild_and_a_session_reload(opened, tmp_path, qtbot):
+    window, mesh, dialogs = opened
+    source, target, _, _ = _files(tmp_path, mesh)
+    assert window.load_landmarks(source, target) == 3
+    window.panel.nodes.setValue(50)
+    window.build_graph()
+    wait_idle(qtbot, window)
+    assert list(window.model.deformer.points) == ["nose", "crown", "foot"]
+    session = tmp_path / "s.json"
+    window.save_session(session)
+    window.load_session(session)
+    wait_idle(qtbot, window)
+    assert list(window.model.deformer.points) == ["nose", "crown", "foot"]
+    assert not window.model.dirty and dialogs.errors == []
+
+
+def test_a_bad_landmark_file_is_one_error_dialog(opened, tmp_path):
+    window, mesh, dialogs = opened
+    (tmp_path / "bad.mrk.json").write_text('{"markups": [{"coordinateSystem": "IJK"}]}')
+    source, _, _, _ = _files(tmp_path, mesh)
+    window.load_landmarks(source, tmp_path / "bad.mrk.json")
+    assert len(dialogs.errors) == 1 and "unknown coordinate system" in dialogs.errors[0]
+    assert window.model.deformer.points == {}

@@ -119,3 +119,28 @@ def test_a_bad_landmark_file_is_one_error_dialog(opened, tmp_path):
     window.load_landmarks(source, tmp_path / "bad.mrk.json")
     assert len(dialogs.errors) == 1 and "unknown coordinate system" in dialogs.errors[0]
     assert window.model.deformer.points == {}
+
+
+def test_a_landmark_marker_is_dragged_like_a_node(opened, tmp_path, qtbot):
+    from gui_support import drag, widget_point
+
+    window, mesh, dialogs = opened
+    source, target, _, to = _files(tmp_path, mesh)
+    window.load_landmarks(source, target)
+    window.scene.reset_camera(view="front")
+    window.editor.render()
+    layer = window.landmarks
+    d = window.model.deformer
+    marker = np.asarray(layer.markers.points)[2]  # the foot: held where it is
+    x, y, _ = window.scene.world_to_display(marker)
+    assert layer.landmark_at(int(round(x)), int(round(y))) == "foot"
+    start = widget_point(window, (x, y))
+    end = start + type(start)(0, -60)  # up the screen
+    drag(qtbot, window, start, end)
+    assert dialogs.errors == []
+    moved = d.points["foot"].target
+    assert moved[2] - to[2][2] > 0.05  # the target went up (front view: z is up)
+    assert abs(moved[1] - to[2][1]) < 1e-9  # in the plane facing the camera (front: normal y)
+    shown = np.asarray(window.scene.surface.points, dtype=np.float64)
+    assert np.linalg.norm(d.point_positions(shown)[2] - moved) < 1e-2  # the mesh followed
+    np.testing.assert_allclose(layer.targets.points[2], moved)

@@ -82,6 +82,7 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
         self._node: int | None = None  # left press on this node
         self._vertex: int | None = None  # Shift+left press on this surface vertex
         self._surface_click: int | None = None  # plain left press on this surface vertex
+        self._landmark: str | None = None  # left press on this landmark marker (app.gui.landmarks)
         self._press_xy = (0, 0)
         self._dragging = False
         self._right_on_node = False
@@ -98,6 +99,11 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
     def _press(self, *_) -> None:
         x, y = self._xy()
         self._press_xy, self._dragging, self._surface_click = (x, y), False, None
+        landmarks = getattr(self.editor, "landmarks", None)
+        if landmarks is not None and not self.editor.dragging:
+            self._landmark = landmarks.landmark_at(x, y)
+            if self._landmark is not None:
+                return
         node = self.editor.node_at(x, y)
         if node is not None:
             self._node = node
@@ -113,6 +119,15 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
         return max(abs(x - self._press_xy[0]), abs(y - self._press_xy[1])) > CLICK_TOLERANCE_PX
 
     def _on_move(self, *_) -> None:
+        if self._landmark is not None:
+            x, y = self._xy()
+            if self._dragging or self._moved_off(x, y):
+                if not self._dragging:
+                    self._dragging = self.editor.landmarks.begin_drag(self._landmark,
+                                                                      *self._press_xy)
+                if self._dragging:
+                    self.editor.landmarks.drag(x, y)
+            return
         if self._node is None and self._vertex is None:
             if self._surface_click is not None and self._moved_off(*self._xy()):
                 self._surface_click = None  # a camera drag, not a click
@@ -134,6 +149,11 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
         self.editor.drag(x, y)
 
     def _release(self, *_) -> None:
+        if self._landmark is not None:
+            dragging, self._landmark, self._dragging = self._dragging, None, False
+            if dragging:
+                self.editor.landmarks.end_drag(*self._xy())
+            return
         if self._node is None and self._vertex is None:
             self.OnLeftButtonUp()
             vertex, self._surface_click = self._surface_click, None
@@ -173,6 +193,7 @@ class NodeInteractorStyle(InteractorStyleTrackballCamera):
     def cancel(self) -> None:
         """Forget a press in progress (the editor cancels its drag itself)."""
         self._node, self._vertex, self._surface_click, self._dragging = None, None, None, False
+        self._landmark = None
 
 
 class NodeEditor(QObject):

@@ -46,8 +46,8 @@ class LandmarkLayer:
         self.targets: pv.PolyData | None = None
         self.lines: pv.PolyData | None = None
         self.residuals = np.zeros(0)
-        self._labels_actor = None
-        self._dragging: str | None = None
+        self._dragging: tuple | None = None  # (label, target at the grab, plane normal, grab)
+        self._pending: np.ndarray | None = None  # the dragged target, set on release
 
     # -- loading --------------------------------------------------------------------------------
 
@@ -140,20 +140,56 @@ class LandmarkLayer:
                 best, label = distance, name
         return label
 
-    def begin_drag(self, label: str) -> None:
-        self._dragging = label
+    def begin_drag(self, label: str, x: int, y: int) -> bool:
+        """Grab a landmark's marker at display (x, y): its target will follow the pointer in the
+        plane through the target that faces the camera. False when it cannot be grabbed."""
+        handle = self.model.deformer.points.get(label)
+        if handle is None or self.targets is None:
+            return False
+        normal = self.scene.view_direction()
+        grab = self.scene.pointer_on_plane(x, y, handle.target, normal)
+        if grab is None:
+            return False
+        self._dragging = (label, handle.target.copy(), normal, grab)
+        self._pending = None
+        return True
 
-    def drag_to(self, target: np.ndarray) -> None:
-        """Move the dragged landmark's target (the marker of its target follows)."""
+    def drag_target(self, x: int, y: int) -> np.ndarray | None:
+        """World target of the dragged landmark for the pointer at display (x, y)."""
+        _, anchor, normal, grab = self._dragging
+        hit = self.scene.pointer_on_plane(x, y, anchor, normal)
+        return None if hit is None else anchor + (hit - grab)
+
+    def drag(self, x: int, y: int) -> None:
+        """Move the dragged landmark's target marker and line (the mesh follows on release)."""
         if self._dragging is None:
             return
-        handle = self.model.deformer.points[self._dragging]
-        self.model.set_landmarks([self._dragging], handle.at[None], [np.asarray(target)])
-        self.targets.points[list(self.model.deformer.points).index(self._dragging)] = target
+        target = self.drag_target(x, y)
+        if target is None:
+            return
+        index = list(self.model.deformer.points).index(self._dragging[0])
+        self._pending = target
+        self.targets.points[index] = target
+        self.lines.points[len(self.targets.points) + index] = target
+        self.scene.plotter.remove_actor("landmark-targets", render=False)
+        radius = 0.7 * MARKER_SCALE * self.model.deformer.tri.bbox_diagonal
+        sphere = pv.Sphere(radius=radius, theta_resolution=12, phi_resolution=8)
+        self.scene.plotter.add_mesh(self.targets.glyph(geom=sphere, scale=False, orient=False),
+                                    color=LANDMARK_TARGET_COLOR, name="landmark-targets",
+                                    pickable=False, reset_camera=False, render=False)
+        self.window.editor.render()
 
-    def end_drag(self) -> None:
-        """Solve for the new target (the exact frame) and redraw."""
+    def end_drag(self, x: int | None = None, y: int | None = None) -> None:
+        """Set the dragged landmark's new target (the pointer last at (x, y) when given) and
+        solve: the model's change draws the exact frame, and the markers with it."""
         if self._dragging is None:
             return
+        if x is not None and y is not None:
+            self.drag(x, y)
+        label, target = self._dragging[0], self._pending
         self._dragging = None
-        self.refresh()
+        if target is None:
+            self.refresh()
+            return
+        handle = self.model.deformer.points[label]
+        self.model.set_landmarks([label], handle.at[None], [target])

@@ -243,6 +243,7 @@ class MainWindow(QMainWindow):
         dock.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable)
         self.addDockWidget(Qt.DockWidgetArea.LeftDockWidgetArea, dock)
         self.landmarks = LandmarkLayer(self)  # File ▸ Load landmarks (app.gui.landmarks)
+        self.editor.landmarks = self.landmarks  # the interactor style drags their markers
         self.task: TaskThread | None = None
         self._task_success: Callable[[Any], None] | None = None
         self._closing = False

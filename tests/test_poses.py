@@ -98,11 +98,18 @@ def test_shared_horse_pose_against_libigl():
     pose = shared_mesh("poses/horse_deftransfer_pose_01.obj")
     if rest is None or pose is None:
         pytest.skip("the shared horse poses are not there")
-    from edgedeform.app.studies.poses import compare_poses
+    from edgedeform.app.studies.poses import PoseVariant, compare_poses, parse_variant
 
-    summary = compare_poses(rest, [pose], arap_iterations=(10,), open3d=False, log=lambda _: None)
-    ours, rest_row, arap = summary["methods"]
-    # 32 soft handles far from rest: the solve stops on its tests, not at the limit (issue 12).
-    assert ours["poses"][0]["stop_reason"] == "converged"
-    assert ours["mean"] < 0.2 * rest_row["mean"]
-    assert ours["mean"] < 1.2 * arap["mean"]  # libigl ARAP after 10 iterations
+    summary = compare_poses(rest, [pose], variants=(parse_variant("econ=mean"),
+                            PoseVariant("defaults")), arap_iterations=(10,), open3d=False,
+                            log=lambda _: None)  # fmt: skip
+    mean_rule, ours, rest_row, arap = summary["methods"]
+    # 32 soft handles far from rest: the solve stops on its tests, not at the limit (issue 12),
+    # under the pull that was measured with (E_con's mean: w_con / 32 each). Per handle (issue
+    # 17's default) each pulls 32 times harder: closer to the pose, but the cold solve may now
+    # reach the iteration limit (docs/QUALITY.md, "E_con per handle").
+    assert mean_rule["poses"][0]["stop_reason"] == "converged"
+    assert ours["mean"] <= mean_rule["mean"] * 1.001
+    for row in (mean_rule, ours):
+        assert row["mean"] < 0.2 * rest_row["mean"]
+        assert row["mean"] < 1.2 * arap["mean"]  # libigl ARAP after 10 iterations

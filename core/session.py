@@ -8,8 +8,8 @@
       "mesh_sha256": "…",                        # optional: refuse a different mesh
       "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "collapse",
                 "blending": "graph", "length_weight": 0.001},
-      "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "epsilon": 1e-6,
-                 "max_iterations": 50},
+      "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "econ": "per-handle",
+                 "epsilon": 1e-6, "max_iterations": 50},
       "fixed": [vertex ids],
       "moved": [{"vertex": id, "to": [x, y, z]}],
       "soft_fixed": [vertex ids], "soft_moved": [...]  # optional: any vertex, held softly

@@ -217,3 +217,35 @@ def test_femur_landmarks_reach_their_targets_and_the_held_condyles_stay(tmp_path
     again = tmp_path / "again.stl"
     assert edgedeform("deform", tmp_path / "RAS_session.json", "-o", again).returncode == 0
     assert again.read_bytes() == outputs["LPS"].read_bytes()
+
+
+def test_session_new_with_sel_files_and_points_and_csv_landmarks_out(tmp_path):
+    mesh = tmp_path / "bar.ply"
+    shutil.copy(SAMPLES / "bar.ply", mesh)
+    rest = np.asarray(read_mesh(mesh).points, dtype=np.float64)
+    status = np.where(rest[:, 0] < -4.5, 0, np.where(rest[:, 0] > 4.5, 2, 1))
+    (tmp_path / "ends.sel").write_text("# the survey's format\n" + "\n".join(map(str, status)))
+    session = tmp_path / "s.json"
+    result = edgedeform("session", "new", mesh, "-o", session, "--nodes", "60",
+                        "--move-sel", tmp_path / "ends.sel", "0", "0.4", "0",
+                        "--fix-point", "0", "0.5", "0.05")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    document = json.loads(session.read_text())
+    assert document["regions"] == [{"name": "move ends.sel", "sel": "ends.sel",
+                                    "by": [0.0, 0.4, 0.0]}]  # fmt: skip
+    assert document["landmarks"] == [{"label": "point 1", "at": [0.0, 0.5, 0.05]}]
+    out = tmp_path / "out.ply"
+    assert edgedeform("deform", session, "-o", out).returncode == 0
+    points = np.asarray(read_mesh(out).points, dtype=np.float64)
+    np.testing.assert_allclose((points - rest)[status == 2].mean(axis=0), (0, 0.4, 0), atol=1e-2)
+    assert np.abs(points - rest)[status == 0].max() < 1e-2
+    # The deformed landmarks as CSV, in the mesh's frame (the CSV source has none).
+    (tmp_path / "a.csv").write_text("label,x,y,z\ntip,5.0,0.02,0.07\n")
+    (tmp_path / "b.csv").write_text("label,x,y,z\ntip,5.0,0.52,0.07\n")
+    warped = tmp_path / "w.csv"
+    result = edgedeform("warp", mesh, "--from", tmp_path / "a.csv", "--to", tmp_path / "b.csv",
+                        "--nodes", "60", "-o", tmp_path / "w.ply", "--landmarks-out", warped)
+    assert result.returncode == 0, result.stderr
+    back = read_landmarks(warped)
+    assert back.labels == ("tip",) and back.system == "LPS"
+    np.testing.assert_allclose(back.points, [[5.0, 0.52, 0.07]], atol=1e-3)

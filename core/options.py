@@ -84,6 +84,7 @@ BLENDING_MODES = ("euclidean", "graph")
 # The energy's form (core.solver.energy): the scale-free means, or the paper's plain sums that
 # sessions written before 2026-12-15 (commit 138e363) were solved with.
 ENERGY_RULES = ("scale-free", "sums")
+ECON_MODES = ("per-handle", "mean")
 
 SETTINGS: dict[str, Setting] = {
     s.name: s
@@ -117,7 +118,7 @@ SETTINGS: dict[str, Setting] = {
                 0.0, 1e12, low_open=True),
         Setting(
             "w_con", "solver", float, 30000.0,
-            "weight of the soft handles' E_con (mean over handles; vertices not key points)",
+            "weight of the soft handles' E_con (per handle, or their mean: see econ)",
             0.0, 1e12, low_open=True,
         ),
         Setting(
@@ -125,6 +126,12 @@ SETTINGS: dict[str, Setting] = {
             "the energy's form: scale-free means (E_reg as edge strain) or the paper's plain "
             "sums (sessions before 2026-12-15)",
             choices=ENERGY_RULES,
+        ),
+        Setting(
+            "econ", "solver", str, "per-handle",
+            "E_con's normalisation: a sum over the soft handles (a handle's pull does not depend "
+            "on how many others exist) or the mean over them of version 1 sessions",
+            choices=ECON_MODES,
         ),
         Setting(
             "epsilon", "solver", float, 1e-6, "Gauss–Newton tolerance ε (the stopping tests)",
@@ -211,10 +218,13 @@ class SolverOptions:
         Weights of E_reg (mean relative strain over the edges) and E_rot (mean over the nodes),
         ``core.solver.energy``: scale-free, so they mean the same at any node count and size.
     w_con : float
-        Weight of E_con (mean over the soft handles, in units of the bounding-box diagonal).
+        Weight of E_con (in units of the bounding-box diagonal).
     energy : {"scale-free", "sums"}
         The terms as means with E_reg relative to each edge's rest length, or the paper's plain
         sums (the energy of every session written before 2026-12-15).
+    econ : {"per-handle", "mean"}
+        E_con as a plain sum over the soft handles, each pulled with w_con however many others
+        there are, or (version 1 sessions) their mean, w_con / h each.
     epsilon : float
         The paper's ε of the three stopping tests.
     max_iterations : int
@@ -225,6 +235,7 @@ class SolverOptions:
     w_rot: float = _default("w_rot")
     w_con: float = _default("w_con")
     energy: str = _default("energy")
+    econ: str = _default("econ")
     epsilon: float = _default("epsilon")
     max_iterations: int = _default("max_iterations")
 

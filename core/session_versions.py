@@ -70,8 +70,8 @@ def _frozen(**values: Any) -> Mapping[str, Any]:
 
 
 # Settings that version 1 never had, pinned to what every version 1 session was solved with.
-# THE ONE SPOT for later settings: issue 17's ``econ`` (how E_con weighs the soft handles)
-# gives version 1 sessions today's rule, a mean over all handles, once ``econ`` exists.
+# THE ONE SPOT for later settings: ``econ`` (how E_con weighs the soft handles, issue 17)
+# gives version 1 sessions their rule, a mean over all handles.
 V1_LATER_SETTINGS = MappingProxyType({"econ": "mean"})
 
 FIRST_RELEASE = Era(
@@ -125,7 +125,7 @@ V2 = Era(
         nodes=200, k=6, weights="sumner",
         sampling="farthest", blending="graph", length_weight=1e-3,
         w_reg=10.0, w_rot=5.0, w_con=30000.0,
-        energy="scale-free", epsilon=1e-6, max_iterations=50,
+        energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
     ),  # fmt: skip
 )
 V1_ERAS = (FIRST_RELEASE, GRAPH_SETTINGS, BEFORE_SCALE_FREE, SCALE_FREE)

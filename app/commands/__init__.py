@@ -15,7 +15,7 @@ yet is skipped by the CLI.
 """
 
 COMMAND_MODULES = [
-    "graph", "deform", "demo", "gui", "render", "check", "bench", "compare", "session",
-]
+    "graph", "deform", "warp", "session", "demo", "gui", "render", "check", "bench", "compare",
+]  # fmt: skip
 
 MESH_SUFFIXES = ".ply, .stl, .obj, .vtp, .vtk or .off"

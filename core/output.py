@@ -17,6 +17,7 @@ import contextlib
 import errno
 import os
 import re
+import shutil
 import signal
 import stat
 import tempfile
@@ -136,6 +137,12 @@ def check_output_path(
             f"cannot write {_name(path)}: the folder {_name(folder)} does not exist."
         )
     return path
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
 
 
 def _new_file_mode(path: Path) -> int:
@@ -311,6 +318,7 @@ class Outputs:
         self.protected = [p for p in protected if p is not None]
         self._temps: dict[Path, Path] = {}
         self._written: set[Path] = set()
+        self._folders: dict[Path, Path] = {}  # folder outputs: target -> temporary folder
 
     def __enter__(self) -> Outputs:
         return self
@@ -340,6 +348,53 @@ class Outputs:
             raise OutputError(f"could not write {_name(path)} ({reason}).") from None
         self._written.add(Path(path))
 
+    def add_folder(self, path: str | os.PathLike, replaceable: Callable[[Path], bool]) -> Path:
+        """A folder output (a report of several files), written into a temporary folder beside
+        it and swapped in by ``commit``. An existing ``path`` is replaced only when it is an
+        empty folder or ``replaceable(path)`` says it is an earlier output of the same kind;
+        anything else there (a file, the user's folder) is refused before any work."""
+        text = os.fspath(path)
+        if "\0" in text:
+            raise OutputError(f"cannot write {_name(repr(text))}: the path has a NUL character.")
+        path = Path(text)
+        if path.is_symlink() or (path.exists() and not path.is_dir()):
+            raise OutputError(f"cannot write the folder {_name(path)}: something else is there.")
+        if path.is_dir() and any(path.iterdir()) and not replaceable(path):
+            raise OutputError(
+                f"refusing to replace {_name(path)}: it is a folder with other files; choose a "
+                "new or empty folder."
+            )
+        for other in self.protected:
+            if "\0" not in os.fspath(other) and (
+                    _real(Path(other)).startswith(_real(path) + os.sep)):  # fmt: skip
+                raise OutputError(
+                    f"refusing to replace {_name(path)}: it holds the input {_name(other)}."
+                )
+        parent = path.parent if str(path.parent) else Path(".")
+        if not parent.is_dir():
+            raise OutputError(f"cannot write {_name(path)}: the folder {_name(parent)} does not "
+                              "exist.")  # fmt: skip
+        with _signals_deferred():
+            try:
+                temp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-",
+                                             suffix=f"-{path.name[:40]}", dir=parent))  # fmt: skip
+            except OSError as exc:
+                raise OutputError(f"cannot write {_name(path)} ({exc.strerror}).") from None
+            self._folders[path] = temp
+        return path
+
+    def write_folder(self, path: Path, write: Callable[[Path], None]) -> None:
+        """Fill ``path``'s temporary folder with ``write(temp_folder)``."""
+        temp = self._folders[Path(path)]
+        try:
+            write(temp)
+        except (OutputError, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            reason = _tell(exc, temp, path)
+            raise OutputError(f"could not write {_name(path)} ({reason}).") from None
+        self._written.add(Path(path))
+
     def write_mesh(self, path: Path, mesh: pv.PolyData) -> None:
         path = Path(path)
         check_finite(mesh, path)
@@ -347,7 +402,7 @@ class Outputs:
 
     def commit(self) -> list[Path]:
         """Rename every written temporary file onto its target; returns the targets."""
-        missing = [p for p in self._temps if p not in self._written]
+        missing = [p for p in [*self._temps, *self._folders] if p not in self._written]
         if missing:
             raise OutputError(f"internal error: {_name(missing[0])} was never written.")
         done = []
@@ -361,13 +416,35 @@ class Outputs:
                     raise OutputError(f"could not write {_name(path)} ({exc.strerror}).") from None
                 _LIVE_TEMPS.discard(temp)
                 done.append(path)
+            for path, temp in self._folders.items():
+                old = None
+                try:
+                    if path.is_dir():  # swapped: the old folder aside, the new one in, old gone
+                        old = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-old-",
+                                                    dir=path.parent))  # fmt: skip
+                        os.replace(path, old)
+                    os.replace(temp, path)
+                except OSError as exc:
+                    if old is not None and not path.exists():
+                        with contextlib.suppress(OSError):
+                            os.replace(old, path)
+                    raise OutputError(f"could not write {_name(path)} ({exc.strerror}).") from None
+                if old is not None:
+                    shutil.rmtree(old, ignore_errors=True)
+                with contextlib.suppress(OSError):
+                    os.chmod(path, 0o777 & ~_umask())
+                done.append(path)
         self._temps.clear()
+        self._folders.clear()
         return done
 
     def discard(self) -> None:
         for temp in self._temps.values():
             _discard(temp)
         self._temps.clear()
+        for temp in self._folders.values():
+            shutil.rmtree(temp, ignore_errors=True)
+        self._folders.clear()
 
 
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:

@@ -220,13 +220,12 @@ def test_cluster_check_batch_passes_baselines_and_writes_diffs(cases, reference,
     # sphere1 against sphere0's baseline and reference: a failure with diff images.
     (folder / "sphere1.png").write_bytes(reference["sphere0.png"])
     (folder / "sphere1.ref.ply").write_bytes(reference["sphere0.ply"])
-    done = cli("check", "--batch", folder, "--scheduler", two_workers.address, "--json",
-               "--tolerance", "5")  # fmt: skip
+    done = cli("check", "--batch", folder, "--scheduler", two_workers.address, "--json")
     assert done.returncode == 1, done.stderr
     rows = json_rows(done.stdout)
     assert {n: r["status"] for n, r in rows.items()} == {
         "grid0": "pass", "sphere0": "pass", "sphere1": "fail"}  # fmt: skip
-    assert rows["sphere0"]["image_error"] == 0.0 and rows["sphere0"]["max_distance"] == 0.0
+    assert rows["sphere0"]["changed"] == 0.0 and rows["sphere0"]["max_distance"] == 0.0
     assert rows["sphere1"]["max_distance"] > 1e-3
     assert Path(rows["sphere1"]["diff_image"]) == folder / "sphere1.diff.png"
     assert (folder / "sphere1.diff.png").is_file() and (folder / "sphere1.actual.png").is_file()

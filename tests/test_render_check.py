@@ -1,8 +1,8 @@
 """``edgedeform render`` and ``edgedeform check`` (single and --batch): headless regression checks.
 
-Images are small (160 x 120) to keep this quick. The image error grows with the image size (a 1 %
-shift of the creature: 78 at 160 x 120, 660 at 400 x 300, 2,981 at 800 x 600); the default
-tolerance 200 is meant for the default 800 x 600 and still separates the cases here.
+Images are small (160 x 120) to keep this quick; the image figures are percentages of the
+pixels, so the default limits apply at any size (the calibration cases are in
+``tests/test_check_reports.py``).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import pytest
 import pyvista as pv
 from conftest import bumpy_sphere
 from edgedeform.app.checks import regression
+from edgedeform.app.checks.images import HIGHLIGHT
 from edgedeform.app.checks.regression import CheckResult, png_size
 from edgedeform.app.cli import main
 from edgedeform.app.paths import REPO
@@ -58,9 +59,10 @@ def one_line_error(status, capfd, pattern):
 
 
 def red_pixels(path) -> int:
+    """Pixels of a diff picture highlighted as changed."""
     image = pv.read(path)
     pixels = np.asarray(image.active_scalars)[:, :3]
-    return int(np.all(pixels == (220, 0, 0), axis=1).sum())
+    return int(np.all(pixels == HIGHLIGHT, axis=1).sum())
 
 
 # -- render ---------------------------------------------------------------------------------------
@@ -112,8 +114,9 @@ def test_check_passes_on_its_own_baseline_and_reference(case, capfd):
     status = main(["check", str(case / "bend.json")])  # NAME.png and NAME.ref.ply beside it
     out = capfd.readouterr().out
     assert status == 0, out
-    assert "image error 0.0 (tolerance 200): ok" in out
+    assert "image: 0.0000 % of the pixels changed (at most 0.02 %)" in out and ": ok" in out
     assert "vertex distance / bbox diagonal: max 0, mean 0" in out
+    assert "handles: largest residual" in out
     assert not list(case.glob("bend.*.png"))  # no diff images on a pass
 
 
@@ -125,14 +128,21 @@ def test_a_changed_deformation_fails_and_writes_a_diff(case, tmp_path, capfd):
     out = capfd.readouterr().out
     assert "TOO HIGH" in out and "FAIL" in out
     diff, actual = diffs / "changed.diff.png", diffs / "changed.actual.png"
-    assert png_size(diff) == png_size(actual) == png_size(case / "bend.png")
+    copy = diffs / "changed.baseline.png"
+    assert png_size(diff) == png_size(actual) == png_size(copy) == png_size(case / "bend.png")
     assert red_pixels(diff) > 100
     assert compare_images(actual, case / "bend.png") > 200
-    # A tolerance that large lets it pass ...
-    assert main([*argv, "--tolerance", "1e9"]) == 0
-    # ... but not past the reference mesh.
-    reference = ["--reference-mesh", str(case / "bend.ref.ply")]
-    assert main([*argv, "--tolerance", "1e9", *reference]) == 1
+    assert compare_images(copy, case / "bend.png") == 0.0  # the baseline beside them
+    # Limits that large let it pass, and the stale diff files go ...
+    loose = ["--max-changed", "100", "--max-region", "100"]
+    assert main([*argv, *loose]) == 0
+    assert sorted(p.name for p in diffs.iterdir()) == []
+    # ... but not past the reference mesh (which --baseline no longer turns off).
+    (case / "changed.ref.ply").write_bytes((case / "bend.ref.ply").read_bytes())
+    try:
+        assert main([*argv, *loose]) == 1
+    finally:
+        (case / "changed.ref.ply").unlink()
     out = capfd.readouterr().out
     assert "vertex distance" in out and out.count("TOO HIGH") == 1
 
@@ -152,7 +162,7 @@ def test_check_json_is_one_parsable_line(case, capfd):
     lines = capfd.readouterr().out.strip().splitlines()
     assert len(lines) == 1
     result = CheckResult.from_json(lines[0])
-    assert result.status == "pass" and result.image_error == 0.0 and result.max_distance == 0.0
+    assert result.status == "pass" and result.changed == 0.0 and result.max_distance == 0.0
 
 
 @pytest.mark.parametrize(
@@ -166,7 +176,8 @@ def test_check_json_is_one_parsable_line(case, capfd):
         (["check", "{case}/bend.json", "--baseline", "{case}/cut.png"], "truncated or corrupt"),
         (["check", "{case}/bend.json", "--baseline", "{case}/flip.png"], "truncated or corrupt"),
         (["check", "{case}/bend.json", "--size", "100", "100"], "differs from the baseline"),
-        (["check", "{case}/bend.json", "--tolerance", "nan"], "finite number"),
+        (["check", "{case}/bend.json", "--tolerance", "200"], "use --max-changed PERCENT"),
+        (["check", "{case}/bend.json", "--max-changed", "nan"], "--max-changed"),
         (["check", "{case}/bend.json", "--mesh-tolerance", "-1"], "finite number"),
         (["check", "{case}/bend.json", "--jobs", "2"], "go with --batch"),
         (["check", "{case}/bend.json", "--reference-mesh", "{case}/meshes/small.ply"],
@@ -218,9 +229,10 @@ def test_batch_checks_every_case_in_separate_processes(case, tmp_path):
     assert not (folder / "bend.diff.png").exists()
 
 
-def test_batch_survives_crashes_and_timeouts(case, monkeypatch):
+def test_batch_survives_crashes_and_timeouts(case, monkeypatch, tmp_path):
     """Each case is its own process: one that aborts or hangs does not stop the others."""
-    passing = CheckResult("bend", "pass", image_error=0.0).to_json()
+    passing = json.dumps({"check": json.loads(CheckResult("bend", "pass", changed=0.0).to_json()),
+                          "files": {}})
     scripts = {"bend": f"print({passing!r})",
                "changed": "import os; os.abort()",
                "slow": "import time; time.sleep(60)"}  # fmt: skip
@@ -231,11 +243,13 @@ def test_batch_survives_crashes_and_timeouts(case, monkeypatch):
     )  # fmt: skip
     seen = []
     try:
-        results = regression.run_batch(
-            case, jobs=3, timeout=3.0, progress=lambda done, total, r: seen.append((done, total))
-        )
+        pairs = regression.run_batch(
+            case, stage=tmp_path, jobs=3, timeout=3.0,
+            progress=lambda done, total, r: seen.append((done, total)),
+        )  # fmt: skip
     finally:
         (case / "slow.json").unlink()
+    results = [result for result, _ in pairs]
     assert [r.name for r in results] == ["bend", "changed", "slow"]
     assert [r.status for r in results] == ["pass", "error", "error"]
     assert results[1].message.startswith("crashed (signal")
@@ -246,14 +260,16 @@ def test_batch_survives_crashes_and_timeouts(case, monkeypatch):
 
 def test_summary_table_lines_up():
     results = [
-        CheckResult("a", "pass", image_error=0.0, max_distance=0.0, mean_distance=0.0, seconds=1),
-        CheckResult("long_name", "fail", image_error=512.25, diff_image="x/long_name.diff.png"),
+        CheckResult("a", "pass", changed=0.0, region=0.0, max_distance=0.0, mean_distance=0.0,
+                    seconds=1),
+        CheckResult("long_name", "fail", changed=0.5125, region=0.25,
+                    diff_image="x/long_name.diff.png"),
         CheckResult("c", "error", message="the baseline c.png does not exist"),
     ]
     table = regression.summary_table(results).splitlines()
-    assert table[0].split()[:3] == ["case", "result", "image"]
+    assert table[0].split()[:4] == ["case", "result", "changed", "%"]
     assert table[2].startswith("a          pass")
-    assert "512.2" in table[3] and "x/long_name.diff.png" in table[3]
+    assert "0.5125" in table[3] and "x/long_name.diff.png" in table[3]
     assert table[4].split()[1] == "ERROR" and table[-1] == "1 passed, 1 failed, 1 errors"
     assert regression.batch_exit_status(results[:2]) == 1
     assert regression.batch_exit_status(results[:1]) == 0

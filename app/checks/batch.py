@@ -501,9 +501,9 @@ def _run_threads(calls, names, jobs, progress) -> list[dict]:
 def run_check_batch(
     folder: str | os.PathLike,
     *,
-    tolerance: float,
+    tolerance=None,
     mesh_tolerance: float,
-    camera: str = "iso",
+    camera: str | None = None,
     diff_dir: str | os.PathLike | None = None,
     engine: str = "dask",
     scheduler: str | None = None,
@@ -512,49 +512,108 @@ def run_check_batch(
     ship_inputs: bool = False,
     progress: Callable[[str, str, str, int], None] | None = None,
     stats_out: BatchStats | None = None,
+    update_baselines: bool = False,
+    junit_xml: str | os.PathLike | None = None,
+    report_dir: str | os.PathLike | None = None,
+    context: dict[str, str] | None = None,
 ):
     """``check`` every case of ``folder`` (``app.checks.regression`` conventions); rows of
-    ``CheckResult`` in the cases' sorted order."""
-    from edgedeform.app.checks.regression import CheckResult, batch_cases, run_batch
+    ``CheckResult`` in the cases' sorted order.
 
+    Every output path is checked before any work. The cases' files (render, diff picture,
+    baseline copy) are gathered in a staging folder beside the diff folder and committed all
+    together at the end with the JUnit XML and the report (``regression.finish``), so an
+    interrupted batch changes nothing.
+    """
+    import tempfile
+
+    from edgedeform.app.checks.images import ImageTolerance
+    from edgedeform.app.checks.regression import (
+        CheckResult,
+        Planned,
+        batch_cases,
+        check_paths,
+        check_report_paths,
+        diff_paths,
+        finish,
+        run_batch,
+        session_sha256,
+    )
+
+    tolerance = tolerance or ImageTolerance()
     if engine not in ENGINES:
         raise BatchError(f"the engine must be one of {', '.join(ENGINES)}, not {engine!r}.")
-    if engine == "threads":
-        def adapter(done, total, result):  # regression.run_batch's progress signature
-            if progress is not None:
-                progress(result.name, result.status, result.message,
-                         min(jobs or os.cpu_count() or 1, total - done))  # fmt: skip
-
-        return run_batch(folder, jobs=jobs, tolerance=tolerance, mesh_tolerance=mesh_tolerance,
-                         camera=camera, diff_dir=diff_dir, timeout=timeout,
-                         progress=adapter)  # fmt: skip
     cases = batch_cases(folder)
     diffs = Path(diff_dir) if diff_dir is not None else Path(folder)
+    protected: list[Path] = []
+    for case in cases:
+        protected += [p for p in (case.session, case.baseline, case.reference,
+                                  _session_mesh(case.session)) if p is not None]  # fmt: skip
+    if diffs.is_dir():
+        check_paths([p for c in cases for p in diff_paths(c.name, diffs).values()], protected)
+    check_report_paths(junit_xml, report_dir, protected)
     diffs.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=".edgedeform-stage-", dir=diffs))
+    try:
+        if engine == "threads":
+            def adapter(done, total, result):  # regression.run_batch's progress signature
+                if progress is not None:
+                    progress(result.name, result.status, result.message,
+                             min(jobs or os.cpu_count() or 1, total - done))  # fmt: skip
+
+            pairs = run_batch(folder, jobs=jobs, tolerance=tolerance, mesh_tolerance=mesh_tolerance,
+                              camera=camera, stage=stage, timeout=timeout, progress=adapter,
+                              update_baselines=update_baselines)  # fmt: skip
+        else:
+            pairs = _check_on_dask(cases, stage, tolerance, mesh_tolerance, camera, scheduler,
+                                   jobs, timeout, ship_inputs, progress, stats_out,
+                                   update_baselines, session_sha256)  # fmt: skip
+        plans = []
+        for case, (result, files) in zip(cases, pairs, strict=True):
+            if result is None:
+                result = CheckResult(case.name, "error", message="no result")
+            plans.append(Planned(result, files, diffs, None, update_baselines))
+        finish(plans, protected, suite=Path(folder).resolve().name or "check",
+               junit_xml=junit_xml, report_dir=report_dir, context=context)  # fmt: skip
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return [plan.result for plan in plans]
+
+
+def _check_on_dask(cases, stage: Path, tolerance, mesh_tolerance: float, camera, scheduler,
+                   jobs, timeout, ship_inputs: bool, progress, stats_out, update: bool,
+                   sha256) -> list[tuple]:  # fmt: skip
+    """The check cases on Dask: (CheckResult or None, {role: staged file}) per case."""
+    from dataclasses import asdict
+
+    from edgedeform.app.checks.regression import CheckResult
+
     tasks, destinations, protected = [], [], []
     for case in cases:
+        try:
+            digest = sha256(case.session)
+        except OSError:
+            digest = None
         tasks.append({"kind": "check", "name": case.name, "session": str(case.session),
                       "baseline": str(case.baseline),
                       "reference": None if case.reference is None else str(case.reference),
-                      "tolerance": tolerance, "mesh_tolerance": mesh_tolerance,
-                      "camera": camera, "timeout": timeout,
-                      "scratch_folder": str(diffs)})  # fmt: skip
-        destinations.append({"actual": diffs / f"{case.name}.actual.png",
-                             "diff": diffs / f"{case.name}.diff.png"})  # fmt: skip
+                      "tolerance": asdict(tolerance), "mesh_tolerance": mesh_tolerance,
+                      "camera": camera, "timeout": timeout, "update": update,
+                      "session_sha256": digest, "scratch_folder": str(stage)})  # fmt: skip
+        mesh_suffix = case.reference.suffix if case.reference is not None else ".ply"
+        destinations.append({"render": stage / f"{case.name}.render.png",
+                             "diff": stage / f"{case.name}.diff.png",
+                             "baseline": stage / f"{case.name}.baseline.png",
+                             "mesh": stage / f"{case.name}.mesh{mesh_suffix}"})  # fmt: skip
         protected.append([p for p in (case.session, case.baseline, case.reference) if p])
-    rows = _run_on_dask(tasks, destinations, protected, diffs, [c.session for c in cases],
+    rows = _run_on_dask(tasks, destinations, protected, stage, [c.session for c in cases],
                         [c.name for c in cases], scheduler, jobs, ship_inputs, progress,
                         stats_out)  # fmt: skip
-    results = []
+    pairs = []
     for case, row in zip(cases, rows, strict=True):
         result = row.get("check")
         if result is None:
-            result = CheckResult(case.name, "error", tolerance=tolerance,
-                                 mesh_tolerance=mesh_tolerance,
-                                 message=row.get("message", ""))  # fmt: skip
-        files = row.get("files", {})
-        result.actual_image = files.get("actual")
-        result.diff_image = files.get("diff")
+            result = CheckResult(case.name, "error", message=row.get("message", ""))
         result.seconds = row.get("seconds", result.seconds)
-        results.append(result)
-    return results
+        pairs.append((result, {role: Path(p) for role, p in row.get("files", {}).items()}))
+    return pairs

@@ -158,19 +158,16 @@ def _deform_case(task: dict, session_path: Path, out: Path, cache: DeformerCache
 
 
 def _check_case(task: dict, session_path: Path, inputs: dict, out: Path, cache) -> dict:
-    from edgedeform.app.checks.regression import check_session
+    from edgedeform.app.checks.images import ImageTolerance
+    from edgedeform.app.checks.regression import evaluate
 
-    result = check_session(
-        session_path, inputs.get("baseline", task.get("baseline")),
+    result, files = evaluate(
+        session_path, inputs.get("baseline", task.get("baseline")), out,
         reference=inputs.get("reference", task.get("reference")),
-        tolerance=task["tolerance"], mesh_tolerance=task["mesh_tolerance"],
-        camera=task["camera"], diff_dir=out, make_deformer=cache,
+        tolerance=ImageTolerance(**task["tolerance"]), mesh_tolerance=task["mesh_tolerance"],
+        camera=task["camera"], make_deformer=cache, keep_mesh=task.get("update", False),
+        sha256=task.get("session_sha256"),
     )  # fmt: skip
-    files = {}
-    if result.actual_image:
-        files["actual"] = Path(result.actual_image)
-    if result.diff_image:
-        files["diff"] = Path(result.diff_image)
     return {"status": result.status, "files": files, "check": result}
 
 

@@ -40,7 +40,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from edgedeform.app.checks.regression import render_result
+    from edgedeform.app.checks.regression import render_metadata, render_result, session_sha256
     from edgedeform.app.commands.options import check_number
     from edgedeform.core.errors import SessionError
     from edgedeform.core.output import Outputs
@@ -79,8 +79,13 @@ def run(args: argparse.Namespace) -> int:
             outputs.write(png, lambda temp: annotate_deformer(
                 deformer, result, temp, size=(width, height), title=source.name))  # fmt: skip
         else:
+            # How the image was made, in its text chunks: `check` renders the same way.
+            metadata = render_metadata(args.camera, (width, height),
+                                       session_sha256(source) if is_session else None,
+                                       role="baseline" if is_session else "mesh")  # fmt: skip
             outputs.write(png, lambda temp: render_result(
-                result, temp, reference_bounds=bounds, camera=args.camera, size=(width, height)
+                result, temp, reference_bounds=bounds, camera=args.camera, size=(width, height),
+                metadata=metadata,
             ))  # fmt: skip
         written = outputs.commit()[0]
     print(f"rendered {what}: wrote {written}")

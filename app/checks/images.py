@@ -188,8 +188,8 @@ def read_png(path: str | os.PathLike, *, max_side: int = MAX_SIDE) -> PngInfo:
         inflated = inflater.decompress(b"".join(idat), expected + 1)
     except zlib.error:
         raise ImageError(f"{path} is a truncated or corrupt PNG image.") from None
-    if not idat or len(inflated) != expected or (colour == 3 and b"PLTE" not in
-                                                  {k for k, _ in chunks}):  # fmt: skip
+    complete = inflater.eof and len(inflated) == expected  # the stream ended, checksum and all
+    if not idat or not complete or (colour == 3 and b"PLTE" not in {k for k, _ in chunks}):
         raise ImageError(f"{path} is a truncated or corrupt PNG image.")
     return PngInfo(width, height, depth, colour, bool(interlace), text)
 

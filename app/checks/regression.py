@@ -58,7 +58,8 @@ from edgedeform.core.errors import EdgeDeformError
 MESH_TOLERANCE = 1e-5
 DEFAULT_TOLERANCE = ImageTolerance()  # the measured defaults (app.checks.images)
 DIFF_ROLES = ("actual", "diff", "baseline")  # NAME.<role>.png in the diff folder
-METADATA_ROLE = {"actual": "render", "diff": "diff", "baseline": "baseline-copy"}  # file role -> text
+# file role -> the "role" text chunk edgedeform wrote into it
+METADATA_ROLE = {"actual": "render", "diff": "diff", "baseline": "baseline-copy"}
 
 
 class RegressionError(EdgeDeformError):

@@ -78,7 +78,9 @@ def bar(tmp_path_factory):
     from edgedeform.core.session import save_session
 
     folder = tmp_path_factory.mktemp("bar")
-    deformer, session = bend_session(SAMPLES / "bar.ply", 45.0)
+    (folder / "meshes").mkdir()
+    mesh = shutil.copyfile(SAMPLES / "bar.ply", folder / "meshes" / "bar.ply")  # copies travel
+    deformer, session = bend_session(mesh, 45.0)
     save_session(session, folder / "same.json")
     save_session(session, folder / "bigger.json")
     length = float(np.ptp(deformer.rest_positions, axis=0).max())
@@ -152,7 +154,7 @@ def test_batch_junit_and_report_on_the_three_cases(bar, tmp_path):
 
     folder = tmp_path / "cases"
     shutil.copytree(bar, folder)
-    before = {p.name: digest(p) for p in folder.iterdir()}
+    before = {p.name: digest(p) for p in folder.iterdir() if p.is_file()}
     xml, out = tmp_path / "r.xml", tmp_path / "out"
     done = edgedeform("check", "--batch", folder, "--junit-xml", xml, "--report", out,
                       "--jobs", "2")  # fmt: skip
@@ -180,9 +182,10 @@ def test_batch_junit_and_report_on_the_three_cases(bar, tmp_path):
     assert "http://" not in html and "https://" not in html  # nothing from the network
     # Nothing of the user's changed; the failed case's three pictures beside the baselines.
     after = {p.name: digest(p) for p in folder.iterdir() if p.name in before}
+    assert (folder / "meshes" / "bar.ply").read_bytes() == (bar / "meshes" / "bar.ply").read_bytes()
     assert after == before
     assert sorted(set(p.name for p in folder.iterdir()) - set(before)) == [
-        "moved.actual.png", "moved.baseline.png", "moved.diff.png"]  # fmt: skip
+        "meshes", "moved.actual.png", "moved.baseline.png", "moved.diff.png"]  # fmt: skip
     no_temporaries(folder, tmp_path)
 
 
@@ -543,3 +546,25 @@ def test_huge_baselines_are_refused_from_their_header(sphere, size, capfd):
     done = edgedeform("check", "--batch", sphere, "--engine", "threads", "--jobs", "2")
     assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
     assert re.search(r"changed\s+ERROR.*baselines may be at most", done.stdout), done.stdout
+
+
+def test_compare_writes_its_json_and_figure_together_or_not_at_all(sphere, monkeypatch, capfd):
+    from edgedeform.app.studies import comparison
+
+    out_json, out_png = sphere / "q.json", sphere / "q.png"
+    out_json.write_text("earlier results\n")
+    argv = ["compare", str(sphere / "bend.json"), "--quick", "--arap-iterations", "5",
+            "--json", str(out_json), "--figure", str(out_png)]  # fmt: skip
+    real = comparison.write_figure
+
+    def interrupted(*args, **kwargs):  # after the measurements, while the figure is drawn
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(comparison, "write_figure", interrupted)
+    assert main(argv) == 130
+    assert out_json.read_text() == "earlier results\n" and not out_png.exists()
+    no_temporaries(sphere)
+    monkeypatch.setattr(comparison, "write_figure", real)
+    assert main(argv) == 0
+    assert len(json.loads(out_json.read_text())["variants"]) == 9 and read_png(out_png).size
+    assert capfd.readouterr().out.count("wrote ") == 2

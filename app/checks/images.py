@@ -17,8 +17,9 @@ ImageTolerance.region``. The defaults below were chosen by measurement on the sa
 (``docs/QUALITY.md``, "Image tolerance"): the same session drawn by Mesa's other software
 rasteriser (softpipe instead of llvmpipe: every silhouette differs by a pixel) gives at most
 0.0025 % / 0.0017 % at 400 × 300 to 1600 × 1200, while moving every handle target by 0.5 % of
-the bar's length (≈ 4 px at the tip at 800 × 600) gives 0.09–0.54 % / 0.04–0.52 % at
-800 × 600 and 1600 × 1200 in the iso view.
+the bar's length (≈ 4 px at the tip at 800 × 600) gives 0.09–0.53 % / 0.04–0.52 % at
+800 × 600 in the iso view (x, y or z). A change under about two pixels is forgiven (a 0.5 %
+move at 400 × 300): finer changes are the mesh check's.
 
 Baselines are read with their size checked from the header first (:func:`read_png`): nothing
 larger than ``MAX_SIDE`` on a side is decoded, so a hostile 2³¹ × 1 or 60000 × 60000 PNG is one

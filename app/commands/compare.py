@@ -119,13 +119,17 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_session(args) -> int:
+    import shutil
+    import tempfile
+    from pathlib import Path
+
     from edgedeform.app.studies.comparison import (
         compare_session,
         text_table,
         write_figure,
         write_json,
     )
-    from edgedeform.core.output import check_output_path
+    from edgedeform.core.output import Outputs, check_output_path
 
     if args.json:
         check_output_path(args.json, [args.session], (".json",))
@@ -135,11 +139,21 @@ def _run_session(args) -> int:
     case = compare_session(args.session, arap_iterations=_iterations(args),
                            drift=not args.no_drift)  # fmt: skip
     print(text_table(case.summary))
-    if args.json:
-        print(f"wrote {write_json(case.summary, args.json)}")
-    if args.figure:
-        written = write_figure(case, args.figure, size)
-        print(f"wrote {written}" if written else "no variant ran; no figure written")
+    # Both outputs are made in a scratch folder, then renamed into place together (or neither).
+    with tempfile.TemporaryDirectory(prefix="edgedeform-compare-") as scratch:
+        figure = write_figure(case, Path(scratch) / "figure.png", size) if args.figure else None
+        with Outputs([args.session]) as outputs:
+            if args.json:
+                outputs.write(outputs.add(args.json, (".json",)),
+                              lambda temp: write_json(case.summary, temp))  # fmt: skip
+            if figure is not None:
+                outputs.write(outputs.add(args.figure, (".png",)),
+                              lambda temp: shutil.copyfile(figure, temp))  # fmt: skip
+            written = outputs.commit()
+    for path in written:
+        print(f"wrote {path}")
+    if args.figure and figure is None:
+        print("no variant ran; no figure written")
     return 0
 
 

@@ -568,3 +568,37 @@ def test_compare_writes_its_json_and_figure_together_or_not_at_all(sphere, monke
     assert main(argv) == 0
     assert len(json.loads(out_json.read_text())["variants"]) == 9 and read_png(out_png).size
     assert capfd.readouterr().out.count("wrote ") == 2
+
+
+def test_junit_xml_of_every_outcome_is_valid(tmp_path):
+    """pass, fail (numbers in the message), error (control characters in it) against the
+    schema, and read back by junitparser as CI systems read it."""
+    import junitparser
+    import xmlschema
+    from edgedeform.app.checks.junit import junit_xml
+
+    results = [
+        CheckResult("a", "pass", changed=0.0, region=0.0, seconds=0.25),
+        CheckResult("b & <c>", "fail", changed=0.5, region=0.25, max_distance=3e-3,
+                    mean_distance=1e-3, handle_residual=2e-4, handles=3, seconds=1.0,
+                    notes=["the session changed since the baseline was made"]),
+        CheckResult("d", "error", message="crashed (signal 11)\x07 \x1b[0m", seconds=2.0),
+    ]  # fmt: skip
+    context = {"timestamp": "2026-01-02T03:04:05", "hostname": "ci", "command": "edgedeform …"}
+    path = tmp_path / "r.xml"
+    path.write_bytes(junit_xml(results, "cases", context))
+    xmlschema.XMLSchema(str(SCHEMA)).validate(str(path))
+    suite = next(iter(junitparser.JUnitXml.fromfile(str(path))))
+    assert (suite.tests, suite.failures, suite.errors, suite.time) == (3, 1, 1, 3.25)
+    cases = {case.name: case for case in suite}
+    failure = cases["b & <c>"].result[0]
+    assert isinstance(failure, junitparser.Failure)
+    assert "0.5000 % of the pixels changed (at most 0.02 %)" in failure.message
+    assert "max 0.003" in failure.message and "note: the session changed" in failure.text
+    error = cases["d"].result[0]
+    assert isinstance(error, junitparser.Error) and error.message.startswith("crashed (signal 11)")
+    assert cases["a"].result == [] and cases["a"].classname == "cases"
+    # The schema can fail: a testcase without its name is refused.
+    broken = path.read_text().replace('name="a"', "", 1)
+    with pytest.raises(xmlschema.XMLSchemaValidationError):
+        xmlschema.XMLSchema(str(SCHEMA)).validate(broken)

@@ -316,10 +316,24 @@ def test_render_writes_how_it_was_made_and_check_uses_it(sphere, capfd):
     out = capfd.readouterr().out
     assert re.search(r"note: the session changed since the baseline was made \(SHA-256 \w{12}…",
                      out)  # fmt: skip
+    # A baseline resized since it was rendered (text chunks kept): the failure says so.
+    resized = sphere / "resized.png"
+    Image.open(front).resize((100, 75)).save(resized, pnginfo=_text_of(front))
+    assert main(["check", str(sphere / "bend.json"), "--baseline", str(resized)]) == 1
+    assert "note: the baseline was rendered at 120x90 but is 100x75" in capfd.readouterr().out
     # The diff files carry their role, so only they are ever removed as stale.
     assert read_png(sphere / "changed.diff.png").metadata["role"] == "diff"
     assert read_png(sphere / "changed.actual.png").metadata["role"] == "render"
     assert read_png(sphere / "changed.baseline.png").metadata["role"] == "baseline-copy"
+
+
+def _text_of(path: Path):
+    from PIL.PngImagePlugin import PngInfo
+
+    info = PngInfo()
+    for key, value in read_png(path).text.items():
+        info.add_text(key, value)
+    return info
 
 
 def test_diff_dir_gets_three_pictures_and_loses_them_when_the_case_passes(sphere, tmp_path):

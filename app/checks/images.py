@@ -222,6 +222,9 @@ def read_rgb(path: str | os.PathLike, info: PngInfo | None = None) -> np.ndarray
     from PIL import Image
 
     info = info or read_png(path)
+    # The size was checked (MAX_SIDE); Pillow's own bomb warning would only add a stray line.
+    if Image.MAX_IMAGE_PIXELS is not None and Image.MAX_IMAGE_PIXELS < MAX_SIDE * MAX_SIDE:
+        Image.MAX_IMAGE_PIXELS = MAX_SIDE * MAX_SIDE
     with Image.open(path) as image:
         image.load()
         if image.mode in ("I", "I;16", "I;16B", "I;16L"):  # 16-bit grey: Pillow keeps 16 bits

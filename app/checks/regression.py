@@ -246,8 +246,8 @@ def diff_paths(name: str, folder: Path) -> dict[str, Path]:
     return {role: folder / f"{name}.{role}.png" for role in DIFF_ROLES}
 
 
-def baseline_notes(metadata: dict[str, str], current_sha256: str | None,
-                   camera: str) -> list[str]:  # fmt: skip
+def baseline_notes(metadata: dict[str, str], current_sha256: str | None, camera: str,
+                   size: Sequence[int] | None = None) -> list[str]:  # fmt: skip
     """Sentences naming how the baseline's making differs from this check's."""
     from edgedeform import __version__
 
@@ -260,6 +260,10 @@ def baseline_notes(metadata: dict[str, str], current_sha256: str | None,
     if recorded and current_sha256 and recorded != current_sha256:
         notes.append(f"the session changed since the baseline was made (SHA-256 "
                      f"{recorded[:12]}… then, {current_sha256[:12]}… now)")  # fmt: skip
+    recorded_size = metadata.get("size")
+    if size is not None and recorded_size and recorded_size != f"{size[0]}x{size[1]}":
+        notes.append(f"the baseline was rendered at {recorded_size} but is {size[0]}x{size[1]} "
+                     "pixels now (resized since?)")  # fmt: skip
     version = metadata.get("version")
     if version and version != __version__:
         notes.append(f"the baseline was made by edgedeform {version}; this is {__version__}")
@@ -372,7 +376,7 @@ def evaluate(
         rendered, expected = read_rgb(actual), read_rgb(baseline, info)
         difference = image_difference(rendered, expected, tolerance.colour)
         outcome.changed, outcome.region = difference.changed, difference.region
-        outcome.notes = baseline_notes(info.metadata, current, view[0])
+        outcome.notes = baseline_notes(info.metadata, current, view[0], view[1])
         files["render"] = actual
         files["diff"] = scratch / f"{name}.diff.png"
         write_rgb(files["diff"], diff_picture(rendered, difference),

@@ -23,10 +23,10 @@ exit status: 0 every check within tolerance, 1 a check out of tolerance, 2 a che
 (bad session, missing baseline, ...; with --batch: any such case). With --update-baselines a
 failed case whose baseline was rewritten counts as passing.
 
-image tolerance (defaults measured on the sample bar, docs/QUALITY.md): --max-changed 0.02 %%
-of the pixels, --max-region 0.01 %% (at 800x600: 96 and 48 pixels), --colour-threshold 16.
-Another Mesa rasteriser gives at most 0.003 %%; moving every handle of the sample bar by 0.5 %%
-of its length gives 0.09-0.53 %% at 800x600. Changes under about two pixels are forgiven.
+image tolerance (defaults measured on the sample bar, docs/QUALITY.md): --max-changed 0.02 %
+of the pixels, --max-region 0.01 % (at 800x600: 96 and 48 pixels), --colour-threshold 16.
+Another Mesa rasteriser gives at most 0.003 %; moving every handle of the sample bar by 0.5 %
+of its length gives 0.09-0.53 % at 800x600. Changes under about two pixels are forgiven.
 
 batch folder convention (--batch DIR, not recursive):
   DIR/NAME.json      a session

@@ -226,6 +226,19 @@ def synthetic_plans(folder: Path) -> list[Planned]:
     return plans
 
 
+def test_the_report_filters_by_status_in_the_browser(tmp_path):
+    report = tmp_path / "report"
+    report.mkdir()
+    report_module.write_report(report, synthetic_plans(tmp_path), {"command": "x"})
+    index = report / "index.html"
+    cases = rendered_cases(index, tmp_path / "profile")
+    assert [c["status"] for c in cases.values()] == ["fail", "error", "pass"]  # failures first
+    done = chromium(index.as_uri() + "#show=fail,error", "--dump-dom", profile=tmp_path / "p2")
+    hidden = dict(re.findall(r'<section class="case [^"]*" id="case-(\w+)"[^>]*?( hidden="")?>',
+                             done.stdout))  # fmt: skip
+    assert hidden == {"twist": "", "broken": "", "bend": ' hidden=""'}, done.stdout[-3000:]
+
+
 def test_report_screenshot_matches_its_baseline(tmp_path):
     """One screenshot of a report in Chromium at a laptop's 1280 x 900, against a saved picture
     (same measure and default tolerance as the checks; EDGEDEFORM_RESET_BASELINES=1 rewrites)."""

@@ -2,9 +2,10 @@
 
 ``DIR/index.html`` and ``DIR/images/NAME.{baseline,actual,diff}.png``: no network, no server,
 opens from ``file://``. A summary (passed, failed, errors; the command, versions, machine), a
-status filter, then one section per case — failed cases first, then errors, then passes — with
-the baseline, the new render and the diff picture side by side (click for full size), the
-figures and limits, the mesh distances, the handle residual and the baseline notes.
+status filter (also from the address: ``index.html#show=fail,error``), then one section per
+case — failed cases first, then errors, then passes — with the baseline, the new render and the
+diff picture side by side (click for full size), the figures and limits, the mesh distances,
+the handle residual and the baseline notes.
 
 The page marks each image once the browser has decoded it (``data-loaded="WxH"``, or
 ``"error"`` with a visible "image missing" label), which is what the tests read back from a real
@@ -79,6 +80,12 @@ const apply = () => {
   }
 };
 for (const b of boxes) { b.addEventListener("change", apply); }
+// index.html#show=fail,error opens with only those shown (a link to the failures).
+const wanted = location.hash.match(/^#show=([a-z,]+)$/);
+if (wanted) {
+  const keep = new Set(wanted[1].split(","));
+  for (const b of boxes) { b.checked = keep.has(b.value); }
+}
 apply();
 """
 

@@ -247,15 +247,21 @@ def test_report_screenshot_matches_its_baseline(tmp_path):
     context = {"command": "edgedeform check --batch cases/ --report out/", "edgedeform": "0.1.0",
                "machine": "test machine"}  # fmt: skip
     report_module.write_report(report, synthetic_plans(tmp_path), context)
-    shot = tmp_path / "shot.png"
-    done = chromium((report / "index.html").as_uri(), f"--screenshot={shot}",
-                    "--window-size=1280,900", profile=tmp_path / "profile")  # fmt: skip
-    assert done.returncode == 0 and shot.is_file(), done.stderr[-2000:]
     baseline = BASELINES / "check_report.png"
-    if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1":
-        shutil.copyfile(shot, baseline)
-    assert baseline.is_file(), f"{baseline} is missing (EDGEDEFORM_RESET_BASELINES=1 makes it)"
-    difference = image_difference(read_rgb(shot), read_rgb(baseline), ImageTolerance.colour)
+    shot = tmp_path / "shot.png"
+    # Up to three shots: on a loaded machine headless Chromium has been seen to capture before
+    # the last sections were painted (a harness race; the page itself is static).
+    for _attempt in range(3):
+        done = chromium((report / "index.html").as_uri(), f"--screenshot={shot}",
+                        "--window-size=1280,900", "--run-all-compositor-stages-before-draw",
+                        profile=tmp_path / "profile")  # fmt: skip
+        assert done.returncode == 0 and shot.is_file(), done.stderr[-2000:]
+        if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1":
+            shutil.copyfile(shot, baseline)
+        assert baseline.is_file(), f"{baseline} is missing (EDGEDEFORM_RESET_BASELINES=1 makes it)"
+        difference = image_difference(read_rgb(shot), read_rgb(baseline), ImageTolerance.colour)
+        if difference.passes(ImageTolerance()):
+            break
     if not difference.passes(ImageTolerance()):
         FAILED_DIR.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(shot, FAILED_DIR / "check_report.png")
@@ -266,7 +272,7 @@ def test_report_screenshot_matches_its_baseline(tmp_path):
     report_module.write_report(other, synthetic_plans(tmp_path)[:1], context)
     shot2 = tmp_path / "shot2.png"
     chromium((other / "index.html").as_uri(), f"--screenshot={shot2}", "--window-size=1280,900",
-             profile=tmp_path / "profile")  # fmt: skip
+             "--run-all-compositor-stages-before-draw", profile=tmp_path / "profile")  # fmt: skip
     assert not image_difference(read_rgb(shot2), read_rgb(baseline), 16).passes(ImageTolerance())
 
 

@@ -140,7 +140,7 @@ def _figures(result) -> str:
     return f'<table class="figures">{cells}</table>'
 
 
-def _section(result, images: dict[str, str]) -> str:
+def _section(result, images: dict[str, str], sizes: dict[str, tuple[int, int]]) -> str:
     name = html.escape(result.name)
     parts = [f'<section class="case {result.status}" id="case-{quote(result.name)}" '
              f'data-status="{result.status}" data-name="{name}">',
@@ -161,9 +161,11 @@ def _section(result, images: dict[str, str]) -> str:
         for role, caption in IMAGES:
             if role in images:
                 src = html.escape(images[role])
+                width, height = sizes.get(role, (None, None))
+                size = f' width="{width}" height="{height}"' if width else ""
                 figures.append(
                     f'<figure><a href="{src}"><img src="{src}" alt="{caption} of {name}" '
-                    f'data-role="{role}"><span class="missing">image missing</span></a>'
+                    f'data-role="{role}"{size}><span class="missing">image missing</span></a>'
                     f"<figcaption>{caption}</figcaption></figure>"
                 )
         parts.append(f'<div class="images">{"".join(figures)}</div>')
@@ -172,8 +174,10 @@ def _section(result, images: dict[str, str]) -> str:
 
 
 def report_html(results: Sequence, images: dict[str, dict[str, str]],
-                context: dict[str, str]) -> str:  # fmt: skip
-    """The page: ``images[name][role]`` are paths relative to the page."""
+                context: dict[str, str], sizes: dict | None = None) -> str:  # fmt: skip
+    """The page: ``images[name][role]`` are paths relative to the page, ``sizes[name][role]``
+    their (width, height), so the layout is right before the pictures arrive."""
+    sizes = sizes or {}
     counts = {s: sum(r.status == s for r in results) for s in ("fail", "error", "pass")}
     title = f"edgedeform check: {counts['fail']} failed, {counts['error']} errors, " \
             f"{counts['pass']} passed"  # fmt: skip
@@ -184,7 +188,8 @@ def report_html(results: Sequence, images: dict[str, dict[str, str]],
         f"({counts[s]})</label>" for s in ("fail", "error", "pass")
     )
     ordered = sorted(results, key=lambda r: (ORDER.get(r.status, 1), r.name))
-    sections = "\n".join(_section(r, images.get(r.name, {})) for r in ordered)
+    sections = "\n".join(_section(r, images.get(r.name, {}), sizes.get(r.name, {}))
+                         for r in ordered)  # fmt: skip
     return f"""<!DOCTYPE html>
 <html lang="en">
 <head>
@@ -214,7 +219,10 @@ def report_html(results: Sequence, images: dict[str, dict[str, str]],
 def write_report(folder: Path, plans: Sequence, context: dict[str, str]) -> None:
     """Fill ``folder`` (a fresh temporary folder) with the report of ``plans``
     (``app.checks.regression.Planned``): the page and copies of each case's images."""
+    from edgedeform.app.checks.images import read_png
+
     images: dict[str, dict[str, str]] = {}
+    sizes: dict[str, dict[str, tuple[int, int]]] = {}
     (folder / "images").mkdir()
     for plan in plans:
         name = plan.result.name
@@ -224,5 +232,6 @@ def write_report(folder: Path, plans: Sequence, context: dict[str, str]) -> None
                 target = folder / "images" / f"{name}.{role}.png"
                 shutil.copyfile(path, target)
                 images.setdefault(name, {})[role] = "images/" + quote(target.name)
-    text = report_html([p.result for p in plans], images, context)
+                sizes.setdefault(name, {})[role] = read_png(target).size
+    text = report_html([p.result for p in plans], images, context, sizes)
     (folder / "index.html").write_text(text, encoding="utf-8")

@@ -22,6 +22,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import time
 import zlib
 from pathlib import Path
@@ -635,3 +636,41 @@ def test_junit_xml_of_every_outcome_is_valid(tmp_path):
     broken = path.read_text().replace('name="a"', "", 1)
     with pytest.raises(xmlschema.XMLSchemaValidationError):
         xmlschema.XMLSchema(str(SCHEMA)).validate(broken)
+
+
+@pytest.mark.slow
+def test_sigterm_at_any_moment_leaves_a_whole_report_or_none(sphere):
+    """A real process, SIGTERM at several moments of a check with --report and --junit-xml:
+    afterwards the report is whole (the page and every picture it names) or absent, the XML
+    likewise, and no temporary file or folder is left."""
+    import signal
+
+    from edgedeform.app.paths import REPO
+
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    outcomes = set()
+    for delay in (1.0, 3.0, 5.0, 7.0, 9.0):
+        report, xml = sphere / "report", sphere / "r.xml"
+        shutil.rmtree(report, ignore_errors=True)
+        xml.unlink(missing_ok=True)
+        process = subprocess.Popen(
+            [sys.executable, "-m", "edgedeform.app.cli", "check", str(sphere / "changed.json"),
+             "--report", str(report), "--junit-xml", str(xml), "--diff-dir", str(sphere / "d")],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )  # fmt: skip
+        time.sleep(delay)
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=120)
+        # -15: still importing, before the CLI's handler (nothing started); 143: unwound.
+        assert process.returncode in (1, 143, -15), err
+        assert "Traceback" not in err, err
+        outcomes.add(process.returncode)
+        if report.exists():
+            page = (report / "index.html").read_text()
+            named = re.findall(r'src="(images/[^"]+)"', page)
+            assert len(named) == 3 and all((report / n).is_file() for n in named)
+            assert xml.is_file() and b"</testsuites>" in xml.read_bytes()
+        else:
+            assert not xml.exists()
+        no_temporaries(sphere)
+    assert 143 in outcomes  # at least one signal landed while it worked

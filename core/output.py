@@ -5,10 +5,21 @@ Every file is written to a temporary file in the target folder and renamed into 
 intact and never a partial one. A command with several outputs uses :class:`Outputs`: every
 path is checked (and its temporary file created, which proves the folder writable) before any
 work, all files are written to their temporary files, and they are renamed only once all of
-them were written; on any error, Ctrl-C or SIGTERM the temporary files are removed.
+them were written; a rename that fails puts back every file already renamed (the old ones were
+hard-linked aside first). On any error, Ctrl-C or SIGTERM the temporary files are removed.
 
-Temporary files are named ``.edgedeform-tmp-<pid>-<random>-<name>``; one whose process is gone
-(after a SIGKILL or a power cut) is removed the next time a file is written into its folder.
+Bytes are written with checked ``write`` calls and ``fsync`` (mesh formats are made in memory,
+:mod:`edgedeform.core.mesh_bytes`), so a full disk or a file-size limit (``ulimit -f``;
+SIGXFSZ is ignored so the write fails instead of killing the process) is one error, the old
+file intact. A writer given only the temporary file's name (a renderer) is checked after it
+returns: ``fsync``, the file-size limit, a file system left without a free block.
+
+Temporary files are named ``.edgedeform-tmp-<16 random hex>-<name>``, carry a marker that
+names their own inode (the extended attribute ``user.edgedeform``, or an owner file
+``<temp>.owner`` where extended attributes are unsupported) and hold an ``flock`` while their
+run lives. The sweep, run whenever a file is written into a folder, removes only a marked,
+unlocked temporary file older than ``STALE_AGE_S``: never a user's file that merely looks like
+one, never a live run's (the lock is seen from every process and container on the machine).
 """
 
 from __future__ import annotations
@@ -17,10 +28,11 @@ import contextlib
 import errno
 import os
 import re
+import secrets
 import signal
 import stat
-import tempfile
 import threading
+import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
@@ -30,9 +42,25 @@ from edgedeform.core.errors import OutputError
 
 MESH_OUTPUT_EXTENSIONS = (".ply", ".stl", ".obj", ".vtp", ".vtk", ".off")
 TEMP_PREFIX = ".edgedeform-tmp-"
-_TEMP_PATTERN = re.compile(r"^\.edgedeform-tmp-(\d+)-")
-_LIVE_TEMPS: set[Path] = set()  # temporary files of this process, removed on SIGINT/SIGTERM
+OWNER_SUFFIX = ".owner"  # the marker file of a temporary file where xattrs are unsupported
+MARK_ATTRIBUTE = "user.edgedeform"
+STALE_AGE_S = 24 * 3600.0  # a marked, unlocked temporary file this old is a dead run's
+_OWNER_TEXT = re.compile(rb"^edgedeform temporary file (\S+) \d+:\d+\n$")
+# Temporary files of this process -> the descriptor holding their lock; removed on SIGINT/TERM.
+_LIVE_TEMPS: dict[Path, int] = {}
 _BLOCKED = {signal.SIGINT, signal.SIGTERM}
+
+
+def _ignore_sigxfsz() -> None:
+    """Make a write past ``ulimit -f`` fail with EFBIG (one error line, the temporary file
+    removed) instead of SIGXFSZ killing the process with a core dump and the file left."""
+    if hasattr(signal, "SIGXFSZ") and threading.current_thread() is threading.main_thread():
+        with contextlib.suppress(ValueError, OSError):
+            if signal.getsignal(signal.SIGXFSZ) == signal.SIG_DFL:
+                signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+_ignore_sigxfsz()
 
 
 def _writer_modules() -> None:
@@ -149,29 +177,129 @@ def _new_file_mode(path: Path) -> int:
         return 0o666 & ~umask
 
 
-def sweep_stale_temps(folder: str | os.PathLike) -> list[Path]:
-    """Remove temporary files of ours in ``folder`` whose process no longer runs; returns them."""
+def _marker(name: str, info: os.stat_result) -> bytes:
+    """The marker of temporary file ``name``: it names the inode, so a copy or a look-alike
+    file never matches."""
+    return f"edgedeform temporary file {name} {info.st_dev}:{info.st_ino}\n".encode()
+
+
+def _read_small(path: Path, limit: int) -> bytes | None:
+    """Up to ``limit`` bytes of a regular file, never following a link or blocking."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        return os.read(fd, limit) if stat.S_ISREG(os.fstat(fd).st_mode) else None
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+
+
+def _is_ours(path: Path, info: os.stat_result) -> bool:
+    """Whether ``path`` (lstat ``info``) carries the marker only edgedeform writes."""
+    expected = _marker(path.name, info)
+    with contextlib.suppress(OSError, AttributeError):
+        if os.getxattr(path, MARK_ATTRIBUTE, follow_symlinks=False) == expected:
+            return True
+    return _read_small(path.with_name(path.name + OWNER_SUFFIX), len(expected) + 1) == expected
+
+
+def _locked(path: Path) -> bool:
+    """Whether a live run holds ``path``'s lock (or the lock cannot be asked: then assume so)."""
+    try:
+        import fcntl
+    except ImportError:  # no flock: the age alone decides
+        return False
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError:
+        return True
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except OSError:
+        return True
+    finally:
+        os.close(fd)
+
+
+def sweep_stale_temps(folder: str | os.PathLike, min_age: float = STALE_AGE_S) -> list[Path]:
+    """Remove the temporary files of dead runs in ``folder``; returns them.
+
+    A file goes only if it is named like ours, is a regular file, was last modified at least
+    ``min_age`` seconds ago, carries our marker for its own inode (:func:`_is_ours`) and no
+    process holds its lock; its owner file goes with it. Owner files whose temporary file is
+    gone go when they are as old and hold exactly our marker text.
+    """
     removed = []
-    with contextlib.suppress(OSError):
-        for entry in os.scandir(folder):
-            match = _TEMP_PATTERN.match(entry.name)
-            if match is None or not entry.is_file(follow_symlinks=False):
-                continue
-            pid = int(match.group(1))
-            if pid == os.getpid() and Path(entry.path) in _LIVE_TEMPS:
-                continue
-            if pid != os.getpid():
-                try:
-                    os.kill(pid, 0)
-                    continue  # its process still runs
-                except ProcessLookupError:
-                    pass
-                except (PermissionError, OverflowError):
-                    continue
+    now = time.time()
+    try:
+        entries = [Path(entry.path) for entry in os.scandir(folder)
+                   if entry.name.startswith(TEMP_PREFIX)]  # fmt: skip
+    except OSError:
+        return removed
+    for path in entries:
+        if path in _LIVE_TEMPS:
+            continue
+        try:
+            info = os.lstat(path)
+        except OSError:
+            continue
+        if not stat.S_ISREG(info.st_mode) or now - info.st_mtime < min_age:
+            continue
+        if path.name.endswith(OWNER_SUFFIX):
+            temp = path.with_name(path.name[: -len(OWNER_SUFFIX)])
+            text = _read_small(path, 4096) or b""
+            match = _OWNER_TEXT.match(text)
+            if match and match.group(1) == temp.name.encode() and not os.path.lexists(temp) \
+                    and temp not in _LIVE_TEMPS:  # fmt: skip
+                with contextlib.suppress(OSError):
+                    os.unlink(path)
+                    removed.append(path)
+            continue
+        if not _is_ours(path, info) or _locked(path):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(path)
+            removed.append(path)
             with contextlib.suppress(OSError):
-                os.unlink(entry.path)
-                removed.append(Path(entry.path))
+                os.unlink(path.with_name(path.name + OWNER_SUFFIX))
     return removed
+
+
+def _create_temp(folder: Path, stem: str, suffix: str) -> tuple[Path, int]:
+    """Create a new temporary file with a random name, exclusively, never through a link."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    for _ in range(64):
+        temp = folder / f"{TEMP_PREFIX}{secrets.token_hex(8)}-{stem}{suffix}"
+        try:
+            return temp, os.open(temp, flags, 0o600)
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no free temporary file name")
+
+
+def _mark(temp: Path, fd: int) -> None:
+    """Lock the new temporary file for this run's lifetime and mark it as ours."""
+    with contextlib.suppress(ImportError, OSError):
+        import fcntl
+
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    marker = _marker(temp.name, os.fstat(fd))
+    try:
+        os.setxattr(fd, MARK_ATTRIBUTE, marker)
+        return
+    except (OSError, AttributeError):
+        pass  # no user xattrs here (tmpfs of old kernels, FAT, some network file systems)
+    owner = temp.with_name(temp.name + OWNER_SUFFIX)
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC
+    handle = os.open(owner, flags, 0o600)
+    try:
+        _write_all(handle, marker)
+    finally:
+        os.close(handle)
 
 
 def _reserve_temp(path: Path) -> Path:
@@ -184,20 +312,99 @@ def _reserve_temp(path: Path) -> Path:
     stem = re.sub(r"[^\w.-]", "_", path.stem)[:40]
     with _signals_deferred():
         try:
-            handle, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-",
-                                            suffix=f"-{stem}{path.suffix.lower()}", dir=folder)
+            temp, fd = _create_temp(folder, stem, path.suffix.lower())
         except OSError as exc:
             raise OutputError(f"cannot write {_name(path)} ({exc.strerror}).") from None
-        os.close(handle)
-        temp = Path(name)
-        _LIVE_TEMPS.add(temp)
+        _LIVE_TEMPS[temp] = fd
+        try:
+            _mark(temp, fd)
+        except OSError as exc:
+            _discard(temp)
+            raise OutputError(f"cannot write {_name(path)} ({_why(exc)}).") from None
     return temp
 
 
 def _discard(temp: Path) -> None:
     with contextlib.suppress(OSError):
         temp.unlink()
-    _LIVE_TEMPS.discard(temp)
+    with contextlib.suppress(OSError):
+        temp.with_name(temp.name + OWNER_SUFFIX).unlink()
+    _release(temp)
+
+
+def _release(temp: Path) -> None:
+    """Close the descriptor holding ``temp``'s lock (after its rename or removal)."""
+    fd = _LIVE_TEMPS.pop(temp, None)
+    if fd is not None:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+
+
+def _why(exc: OSError) -> str:
+    """An OSError as the user's reason: a full disk and the file-size limit said plainly."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        return "no space left on the device or in the quota; the previous file is unchanged"
+    if exc.errno == errno.EFBIG:
+        return "the file-size limit (ulimit -f) is reached; the previous file is unchanged"
+    return exc.strerror or str(exc)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    """Write every byte of ``data`` at the descriptor's position (a short write is retried;
+    one that writes nothing is a full disk)."""
+    view = memoryview(data)
+    while view:
+        written = os.write(fd, view[: 1 << 24])
+        if written <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        view = view[written:]
+
+
+def _write_bytes_to(temp: Path, data: bytes) -> None:
+    """Replace ``temp``'s content with ``data`` through its own descriptor, then ``fsync``."""
+    fd = _LIVE_TEMPS[temp]
+    os.ftruncate(fd, 0)
+    os.lseek(fd, 0, os.SEEK_SET)
+    _write_all(fd, data)
+    os.fsync(fd)
+    if os.fstat(fd).st_size != len(data):
+        raise OSError(errno.EIO, f"wrote {os.fstat(fd).st_size} of {len(data)} bytes")
+
+
+def _settle(temp: Path) -> None:
+    """After a writer that was given only ``temp``'s name: flush it to the disk and refuse a
+    file the writer cut short without saying so (at the file-size limit, or on a file system
+    left without a free block)."""
+    info = os.lstat(temp)
+    fd = _LIVE_TEMPS.get(temp)
+    if fd is not None and os.path.samestat(info, os.fstat(fd)):
+        os.fsync(fd)
+    else:  # the writer replaced the file: flush the new one
+        handle = os.open(temp, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
+        try:
+            os.fsync(handle)
+        finally:
+            os.close(handle)
+    with contextlib.suppress(ImportError, ValueError, OSError):
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+        if soft != resource.RLIM_INFINITY and info.st_size >= soft:
+            raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
+    space = os.statvfs(temp.parent)
+    free = space.f_bfree if hasattr(os, "geteuid") and os.geteuid() == 0 else space.f_bavail
+    if space.f_blocks and free == 0:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def _unmark(temp: Path) -> None:
+    """Take the marker off a temporary file about to become the user's file."""
+    fd = _LIVE_TEMPS.get(temp)
+    with contextlib.suppress(OSError, AttributeError):
+        if fd is not None:
+            os.removexattr(fd, MARK_ATTRIBUTE)
+        else:
+            os.removexattr(temp, MARK_ATTRIBUTE, follow_symlinks=False)
 
 
 @contextlib.contextmanager
@@ -264,33 +471,6 @@ def check_finite(mesh: pv.PolyData, path: Path) -> None:
         )
 
 
-def _mesh_writer(mesh: pv.PolyData, suffix: str) -> Callable[[Path], None]:
-    def write(temp: Path) -> None:
-        if suffix == ".off":
-            _write_off(mesh, temp)
-        elif suffix == ".stl":
-            mesh.extract_surface(algorithm="dataset_surface").triangulate().save(temp, binary=True)
-        elif suffix == ".obj":
-            _obj_ready(mesh).save(temp)
-        else:
-            mesh.save(temp, binary=True)
-
-    return write
-
-
-def _obj_ready(mesh: pv.PolyData) -> pv.PolyData:
-    """A shallow copy whose ``Normals`` and ``TCoords`` are the active normals and texture
-    coordinates, which VTK's OBJ writer writes as ``vn`` and ``vt`` lines."""
-    if "Normals" not in mesh.point_data and "TCoords" not in mesh.point_data:
-        return mesh
-    out = mesh.copy(deep=False)
-    if "Normals" in out.point_data and np.asarray(out.point_data["Normals"]).shape[1:] == (3,):
-        out.point_data.active_normals_name = "Normals"
-    if "TCoords" in out.point_data and np.asarray(out.point_data["TCoords"]).shape[1:] == (2,):
-        out.point_data.active_texture_coordinates_name = "TCoords"
-    return out
-
-
 class Outputs:
     """Several output files, written all or none.
 
@@ -328,39 +508,102 @@ class Outputs:
         return path
 
     def write(self, path: Path, write: Callable[[Path], None]) -> None:
-        """Write ``path``'s content to its temporary file with ``write(temp)``."""
+        """Write ``path``'s content to its temporary file with ``write(temp)``; then the file
+        is flushed and checked (see :func:`_settle`)."""
         temp = self._temps[Path(path)]
         try:
             with _signals_deferred():
                 write(temp)
+                _settle(temp)
         except (OutputError, KeyboardInterrupt):
             raise
+        except OSError as exc:
+            raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
+                from None
         except Exception as exc:
             reason = _tell(exc, temp, path)
             raise OutputError(f"could not write {_name(path)} ({reason}).") from None
         self._written.add(Path(path))
 
+    def write_bytes(self, path: Path, data: bytes) -> None:
+        """Write ``data`` as ``path``'s content, every byte checked, then ``fsync``."""
+        temp = self._temps[Path(path)]
+        try:
+            with _signals_deferred():
+                _write_bytes_to(temp, data)
+        except OSError as exc:
+            raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
+                from None
+        self._written.add(Path(path))
+
     def write_mesh(self, path: Path, mesh: pv.PolyData) -> None:
+        """Write ``mesh`` in ``path``'s format (its point data kept, or refused with the
+        reason: :func:`edgedeform.core.mesh_bytes.check_point_data_fits`)."""
+        from edgedeform.core.mesh_bytes import check_point_data_fits, mesh_bytes
+
         path = Path(path)
         check_finite(mesh, path)
-        self.write(path, _mesh_writer(mesh, path.suffix.lower()))
+        check_point_data_fits(mesh, path)
+        temp = self._temps[path]
+        try:
+            with _signals_deferred():
+                data = mesh_bytes(mesh, path.suffix.lower())
+        except (OutputError, KeyboardInterrupt):
+            raise
+        except Exception as exc:
+            raise OutputError(f"could not write {_name(path)} ({_tell(exc, temp, path)}).") \
+                from None
+        self.write_bytes(path, data)
+
+    def drop(self, path: Path) -> None:
+        """Give up one output (its target stays as it was), keeping the others."""
+        temp = self._temps.pop(Path(path), None)
+        if temp is not None:
+            _discard(temp)
+        self._written.discard(Path(path))
 
     def commit(self) -> list[Path]:
-        """Rename every written temporary file onto its target; returns the targets."""
+        """Rename every written temporary file onto its target; returns the targets.
+
+        All or nothing up to the last rename: each existing target is first hard-linked to a
+        backup name in its folder; if any rename fails, the targets already renamed get their
+        old files back (or are removed, when they are new) and every temporary file goes."""
         missing = [p for p in self._temps if p not in self._written]
         if missing:
             raise OutputError(f"internal error: {_name(missing[0])} was never written.")
-        done = []
+        done: list[Path] = []
+        backups: dict[Path, Path] = {}
         with _signals_deferred():
-            for path, temp in self._temps.items():
-                with contextlib.suppress(OSError):  # a file system without permission bits
-                    os.chmod(temp, _new_file_mode(path))
-                try:
-                    os.replace(temp, path)
-                except OSError as exc:
-                    raise OutputError(f"could not write {_name(path)} ({exc.strerror}).") from None
-                _LIVE_TEMPS.discard(temp)
-                done.append(path)
+            try:
+                for path in self._temps:
+                    backup = _backup(path)
+                    if backup is not None:
+                        backups[path] = backup
+                for path, temp in self._temps.items():
+                    with contextlib.suppress(OSError):  # a file system without permission bits
+                        os.chmod(temp, _new_file_mode(path))
+                    _unmark(temp)
+                    try:
+                        os.replace(temp, path)
+                    except OSError as exc:
+                        raise OutputError(f"could not write {_name(path)} ({_why(exc)}).") \
+                            from None
+                    done.append(path)
+                    with contextlib.suppress(OSError):
+                        temp.with_name(temp.name + OWNER_SUFFIX).unlink()
+                    _release(temp)
+            except BaseException:
+                for path in reversed(done):
+                    with contextlib.suppress(OSError):
+                        if path in backups:
+                            os.replace(backups.pop(path), path)
+                        else:
+                            os.unlink(path)
+                raise
+            finally:
+                for backup in backups.values():
+                    with contextlib.suppress(OSError):
+                        os.unlink(backup)
         self._temps.clear()
         return done
 
@@ -370,13 +613,43 @@ class Outputs:
         self._temps.clear()
 
 
+def _backup(path: Path) -> Path | None:
+    """Hard-link an existing target to a fresh name beside it (None when there is no target).
+
+    Raises OutputError when the old file cannot be kept aside (no hard links here), before
+    anything was replaced."""
+    if not os.path.lexists(path):
+        return None
+    folder = path.parent if str(path.parent) else Path(".")
+    for _ in range(64):
+        backup = folder / f"{TEMP_PREFIX}{secrets.token_hex(8)}-keep-{path.name[:40]}"
+        try:
+            os.link(path, backup, follow_symlinks=False)
+            return backup
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            if exc.errno in (errno.EPERM, errno.EOPNOTSUPP, errno.EXDEV, errno.EMLINK,
+                             getattr(errno, "ENOTSUP", errno.EOPNOTSUPP)):  # fmt: skip
+                return None  # no hard links: the renames cannot be undone, but still go
+            raise OutputError(f"could not write {_name(path)} ({_why(exc)}).") from None
+    return None
+
+
+def _tell_os(exc: OSError, temp: Path, path: Path) -> str:
+    return _why(exc) if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) else \
+        _tell(exc, temp, path)
+
+
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:
     """Call ``write(temp_path)`` and rename the temporary file onto ``path``.
 
     The temporary file keeps the target's extension, in lower case (VTK writers choose the
     format by it), and takes the permissions of the file it replaces (or the umask's, for a new
-    file). If ``write`` raises — or the process is interrupted — the temporary file is removed
-    and ``path`` keeps its old content.
+    file). If ``write`` raises — or the process is interrupted, or the file is cut short by a
+    full disk or the file-size limit — the temporary file is removed and ``path`` keeps its old
+    content (an error from ``write`` itself propagates unchanged, an OSError found afterwards is
+    an OutputError).
     """
     path = Path(path)
     temp = None
@@ -384,10 +657,46 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> 
         with _signals_deferred():
             temp = _reserve_temp(path)
             write(temp)
-        with contextlib.suppress(OSError):  # a file system without permission bits
-            os.chmod(temp, _new_file_mode(path))
+            try:
+                _settle(temp)
+            except OSError as exc:
+                raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
+                    from None
+        _commit_one(temp, path)
+    except BaseException:
+        if temp is not None:
+            _discard(temp)
+        raise
+    return path
+
+
+def _commit_one(temp: Path, path: Path) -> None:
+    with contextlib.suppress(OSError):  # a file system without permission bits
+        os.chmod(temp, _new_file_mode(path))
+    _unmark(temp)
+    try:
         os.replace(temp, path)
-        _LIVE_TEMPS.discard(temp)
+    except OSError as exc:
+        raise OutputError(f"could not write {_name(path)} ({_why(exc)}).") from None
+    with contextlib.suppress(OSError):
+        temp.with_name(temp.name + OWNER_SUFFIX).unlink()
+    _release(temp)
+
+
+def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically, every byte checked and flushed (a full disk or
+    the file-size limit is an OutputError and ``path`` keeps its old content)."""
+    path = Path(path)
+    temp = None
+    try:
+        with _signals_deferred():
+            temp = _reserve_temp(path)
+            try:
+                _write_bytes_to(temp, data)
+            except OSError as exc:
+                raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
+                    from None
+        _commit_one(temp, path)
     except BaseException:
         if temp is not None:
             _discard(temp)
@@ -396,19 +705,8 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> 
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write a text file atomically."""
-    return write_atomically(path, lambda temp: temp.write_text(text, encoding="utf-8"))
-
-
-def _write_off(mesh: pv.PolyData, path: Path) -> None:
-    from edgedeform.core.intake import polydata_triangles  # local: intake imports nothing from here
-
-    points = np.asarray(mesh.points, dtype=np.float64)
-    faces = polydata_triangles(mesh)
-    with open(path, "w", encoding="ascii") as stream:
-        stream.write(f"OFF\n{len(points)} {len(faces)} 0\n")
-        np.savetxt(stream, points, fmt="%.17g")
-        np.savetxt(stream, np.column_stack([np.full(len(faces), 3), faces]), fmt="%d")
+    """Write a UTF-8 text file atomically (see :func:`write_bytes`)."""
+    return write_bytes(path, text.encode("utf-8"))
 
 
 def write_mesh(
@@ -417,8 +715,9 @@ def write_mesh(
     """Write a mesh (PLY, STL, OBJ, VTP, VTK or OFF; the extension in any case) atomically;
     never onto ``protected``, never with a non-finite coordinate.
 
-    PLY and STL are written binary; point data travels in VTP, VTK and PLY; an OBJ keeps its
-    ``Normals`` (vn) and ``TCoords`` (vt).
+    PLY and STL are written binary; every point-data array travels in VTP and VTK, the one-
+    component ones and colours in PLY; an OBJ keeps its ``Normals`` (vn) and ``TCoords`` (vt).
+    A format that would drop other point data is refused (the reason named).
     """
     with Outputs(protected) as outputs:
         target = outputs.add(path, MESH_OUTPUT_EXTENSIONS)

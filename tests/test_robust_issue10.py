@@ -206,17 +206,20 @@ def test_no_error_names_a_temporary_file(tmp_path):
     assert leftovers(tmp_path) == []
 
 
-def test_stale_temporaries_of_dead_processes_are_swept(tmp_path):
+def test_look_alike_files_of_dead_processes_are_kept(tmp_path):
+    """Files merely named like the temporary files of the first releases (a dead PID in the
+    name, no marker) are the user's: the sweep keeps them (issue 21; the sweep of ours is
+    tested in test_robust_issue21_outputs.py)."""
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True).stdout.strip()  # fmt: skip
-    stale = tmp_path / f"{TEMP_PREFIX}{dead}-abc123-out.ply"
-    alive = tmp_path / f"{TEMP_PREFIX}1-abc123-out.ply"  # pid 1 runs: not ours to remove
+    look_alike = tmp_path / f"{TEMP_PREFIX}{dead}-abc123-out.ply"
     other = tmp_path / ".out.abc.ply"  # not our pattern
-    for path in (stale, alive, other):
+    for path in (look_alike, other):
         path.write_bytes(b"partial")
+        os.utime(path, (1, 1))
     write_mesh(SPHERE, tmp_path / "out.ply")
-    assert not stale.exists() and alive.exists() and other.exists()
-    assert sweep_stale_temps(tmp_path) == []
+    assert look_alike.exists() and other.exists()
+    assert sweep_stale_temps(tmp_path, min_age=0) == []
 
 
 def test_tiny_mesh_renders_something(tmp_path, capfd):
@@ -339,14 +342,14 @@ def test_a_signal_as_a_temporary_file_is_made_leaves_nothing(tmp_path, monkeypat
     race that the signal test above met once in CI) still ends with the file removed."""
     from edgedeform.core import output as output_module
 
-    real = output_module.tempfile.mkstemp
+    real = output_module._create_temp
 
-    def mkstemp_then_signal(*args, **kwargs):
+    def create_then_signal(*args, **kwargs):
         made = real(*args, **kwargs)
-        os.kill(os.getpid(), signal.SIGINT)  # handled as soon as mkstemp returns
+        os.kill(os.getpid(), signal.SIGINT)  # handled as soon as the file exists
         return made
 
-    monkeypatch.setattr(output_module.tempfile, "mkstemp", mkstemp_then_signal)
+    monkeypatch.setattr(output_module, "_create_temp", create_then_signal)
     with pytest.raises(KeyboardInterrupt):
         if how == "outputs":
             with Outputs() as outputs:

@@ -8,7 +8,6 @@ import os
 import stat
 
 import pytest
-import pyvista as pv
 from conftest import bumpy_sphere
 from edgedeform.app.cli import main
 from edgedeform.core import output
@@ -28,19 +27,18 @@ def old_mesh(tmp_path):
     return path, path.read_bytes()
 
 
-@pytest.mark.parametrize("suffix", [".ply", ".stl", ".obj", ".vtp", ".off"])
+@pytest.mark.parametrize("suffix", [".ply", ".stl", ".obj", ".vtp", ".vtk", ".off"])
 def test_a_writer_that_fails_midway_leaves_the_old_file(tmp_path, monkeypatch, suffix):
     target = write_mesh(bumpy_sphere(1), tmp_path / f"result{suffix}")
     before = target.read_bytes()
+    real = output._write_all
 
-    def half_then_fail(self, filename, *args, **kwargs):
-        with open(filename, "wb") as stream:
-            stream.write(b"half a mesh")
-        raise RuntimeError("disk full")
+    def half_then_fail(fd, data):
+        real(fd, data[: len(data) // 2])
+        raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(pv.PolyData, "save", half_then_fail)
-    monkeypatch.setattr(output, "_write_off", lambda mesh, path: half_then_fail(None, path))
-    with pytest.raises(OutputError, match="could not write .*disk full"):
+    monkeypatch.setattr(output, "_write_all", half_then_fail)
+    with pytest.raises(OutputError, match="could not write .*no space left"):
         write_mesh(bumpy_sphere(2), target)
     assert target.read_bytes() == before
     assert leftovers(tmp_path) == []
@@ -49,11 +47,13 @@ def test_a_writer_that_fails_midway_leaves_the_old_file(tmp_path, monkeypatch, s
 def test_an_interrupt_midway_leaves_the_old_file(old_mesh, monkeypatch):
     target, before = old_mesh
 
-    def interrupted(self, filename, *args, **kwargs):
-        open(filename, "wb").write(b"partial")
+    real = output._write_all
+
+    def interrupted(fd, data):
+        real(fd, b"partial")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(pv.PolyData, "save", interrupted)
+    monkeypatch.setattr(output, "_write_all", interrupted)
     with pytest.raises(KeyboardInterrupt):  # not turned into an OutputError: Ctrl-C stays Ctrl-C
         write_mesh(bumpy_sphere(2), target)
     assert target.read_bytes() == before
@@ -67,7 +67,7 @@ def test_a_failing_rename_leaves_the_old_file(old_mesh, monkeypatch):
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(output.os, "replace", no_rename)
-    with pytest.raises(OutputError, match="No space left"):
+    with pytest.raises(OutputError, match="no space left"):
         write_mesh(bumpy_sphere(2), target)
     assert target.read_bytes() == before
     assert leftovers(target.parent) == []
@@ -81,13 +81,14 @@ def test_an_interrupted_session_save_keeps_the_old_session(tmp_path, monkeypatch
     session = load_session(path)
     session.graph = GraphOptions(nodes=12)
 
-    def broken_write_text(self, text, *args, **kwargs):
-        with open(self, "w") as stream:
-            stream.write(text[:10])
+    real = output._write_all
+
+    def broken_write(fd, data):
+        real(fd, data[:10])
         raise OSError(5, "Input/output error")
 
-    monkeypatch.setattr(output.Path, "write_text", broken_write_text)
-    with pytest.raises(OSError, match="Input/output"):
+    monkeypatch.setattr(output, "_write_all", broken_write)
+    with pytest.raises(OutputError, match="Input/output"):
         save_session(session, path)
     assert path.read_bytes() == before
     assert leftovers(tmp_path) == []

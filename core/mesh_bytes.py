@@ -18,6 +18,7 @@ carries ``Normals`` and ``TCoords``; STL and OFF carry none. ``Normals`` never b
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import tempfile
@@ -212,7 +213,7 @@ def _run_writer(writer, mesh) -> None:
     with _quiet_vtk():
         ok = writer.Write()
     if not ok or writer.GetErrorCode() or errors.messages:
-        from vtkmodules.vtkCommonCore import vtkErrorCode
+        from vtkmodules.vtkCommonMisc import vtkErrorCode
 
         code = writer.GetErrorCode()
         reason = (errors.messages[0] if errors.messages else
@@ -229,7 +230,11 @@ def _through_memory_file(writer, mesh) -> bytes:
         fd, name = tempfile.mkstemp(prefix="edgedeform-write-")
     try:
         writer.SetFileName(name)
-        _run_writer(writer, mesh)
+        try:
+            _run_writer(writer, mesh)
+        except OSError:
+            _check_limit(os.fstat(fd).st_size)  # the writer stopped at ``ulimit -f``
+            raise
         size = os.fstat(fd).st_size
         chunks, at = [], 0
         while at < size:
@@ -238,12 +243,45 @@ def _through_memory_file(writer, mesh) -> bytes:
                 break
             chunks.append(chunk)
             at += len(chunk)
-        return b"".join(chunks)
+        data = b"".join(chunks)
     finally:
         os.close(fd)
         if not hasattr(os, "memfd_create"):
             with contextlib.suppress(OSError):
                 os.unlink(name)
+    _check_limit(len(data))
+    return data
+
+
+def _check_limit(size: int) -> None:
+    """A file the writer filled up to ``ulimit -f`` was cut there (VTK's OBJ writer says
+    nothing): the same error as the output file itself would give."""
+    if size >= file_size_limit():
+        raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
+
+
+def file_size_limit() -> float:
+    """The soft RLIMIT_FSIZE in bytes (``ulimit -f``), inf when there is none."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    except (ImportError, ValueError, OSError):
+        return float("inf")
+    return float("inf") if soft == resource.RLIM_INFINITY else float(soft)
+
+
+def _check_complete(data: bytes, suffix: str, mesh: pv.PolyData) -> bytes:
+    """Refuse bytes a VTK writer cut short without an error: a binary STL's size is fixed by
+    its triangle count, an OBJ has one ``v`` line per point and ends with a line end."""
+    if suffix == ".stl":
+        count = int.from_bytes(data[80:84], "little") if len(data) >= 84 else -1
+        complete = count == mesh.n_cells and len(data) == 84 + 50 * count
+    else:
+        complete = data.endswith(b"\n") and data.count(b"\nv ") == mesh.n_points
+    if not complete:
+        raise OSError(errno.EIO, f"VTK's {suffix[1:].upper()} writer wrote an incomplete file")
+    return data
 
 
 def _escaped_names(mesh: pv.PolyData) -> tuple[pv.PolyData, dict[str, str]]:
@@ -333,11 +371,12 @@ def mesh_bytes(mesh: pv.PolyData, suffix: str) -> bytes:
         writer = vtkSTLWriter()
         writer.SetFileTypeToBinary()
         surface = mesh.extract_surface(algorithm="dataset_surface").triangulate()
-        return _through_memory_file(writer, surface)
+        return _check_complete(_through_memory_file(writer, surface), suffix, surface)
     if suffix == ".obj":
         from vtkmodules.vtkIOGeometry import vtkOBJWriter
 
-        return _through_memory_file(vtkOBJWriter(), _obj_ready(mesh))
+        data = _through_memory_file(vtkOBJWriter(), _obj_ready(mesh))
+        return _check_complete(data, suffix, mesh)
     raise OutputError(f"cannot write {suffix} files.")
 
 

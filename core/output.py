@@ -385,12 +385,10 @@ def _settle(temp: Path) -> None:
             os.fsync(handle)
         finally:
             os.close(handle)
-    with contextlib.suppress(ImportError, ValueError, OSError):
-        import resource
+    from edgedeform.core.mesh_bytes import file_size_limit
 
-        soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
-        if soft != resource.RLIM_INFINITY and info.st_size >= soft:
-            raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
+    if info.st_size >= file_size_limit():
+        raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
     space = os.statvfs(temp.parent)
     free = space.f_bfree if hasattr(os, "geteuid") and os.geteuid() == 0 else space.f_bavail
     if space.f_blocks and free == 0:
@@ -550,6 +548,9 @@ class Outputs:
                 data = mesh_bytes(mesh, path.suffix.lower())
         except (OutputError, KeyboardInterrupt):
             raise
+        except OSError as exc:
+            raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
+                from None
         except Exception as exc:
             raise OutputError(f"could not write {_name(path)} ({_tell(exc, temp, path)}).") \
                 from None

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from edgedeform.app.studies.bench import format_report, run_benchmark
-    from edgedeform.core.output import check_output_path
+    from edgedeform.core.output import check_output_path, write_text
 
     if args.json:
         check_output_path(args.json, [], (".json",))
@@ -74,8 +74,7 @@ def run(args: argparse.Namespace) -> int:
         results = run_benchmark(quick=args.quick, echo=echo, drags=args.drags)
         print(format_report(results))
     if args.json:
-        with open(args.json, "w", encoding="utf-8") as handle:
-            json.dump(results, handle, indent=2)
-            handle.write("\n")
-        print(f"wrote {args.json}")
+        # Atomic: a full disk keeps the previous results, a symbolic link is replaced, not
+        # written through.
+        print(f"wrote {write_text(args.json, json.dumps(results, indent=2) + chr(10))}")
     return 0

@@ -119,27 +119,30 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_session(args) -> int:
-    from edgedeform.app.studies.comparison import (
-        compare_session,
-        text_table,
-        write_figure,
-        write_json,
-    )
-    from edgedeform.core.output import check_output_path
+    import json
 
-    if args.json:
-        check_output_path(args.json, [args.session], (".json",))
-    if args.figure:
-        check_output_path(args.figure, [args.session], (".png",))
+    from edgedeform.app.studies.comparison import compare_session, text_table, write_figure
+    from edgedeform.core.output import Outputs
+
     size = _size(args.size)
-    case = compare_session(args.session, arap_iterations=_iterations(args),
-                           drift=not args.no_drift)  # fmt: skip
-    print(text_table(case.summary))
-    if args.json:
-        print(f"wrote {write_json(case.summary, args.json)}")
-    if args.figure:
-        written = write_figure(case, args.figure, size)
-        print(f"wrote {written}" if written else "no variant ran; no figure written")
+    # Both outputs are checked (and their temporary files made) before the work, and renamed
+    # only once both are written: a figure that fails leaves the old JSON as it was.
+    with Outputs(protected=[args.session]) as outputs:
+        json_out = outputs.add(args.json, (".json",)) if args.json else None
+        figure_out = outputs.add(args.figure, (".png",)) if args.figure else None
+        case = compare_session(args.session, arap_iterations=_iterations(args),
+                               drift=not args.no_drift)  # fmt: skip
+        print(text_table(case.summary))
+        if json_out:
+            outputs.write_bytes(json_out, (json.dumps(case.summary, indent=2) + "\n").encode())
+        figure = write_figure(case, figure_out, size, write=outputs.write) if figure_out else None
+        if figure_out and figure is None:
+            outputs.drop(figure_out)
+        written = outputs.commit()
+    for path in written:
+        print(f"wrote {path}")
+    if figure_out and figure is None:
+        print("no variant ran; no figure written")
     return 0
 
 

@@ -454,11 +454,13 @@ def _camera(bounds, view: str, up: str, aspect: float):
     return position, focal, view_up
 
 
-def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) -> Path | None:
+def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE,
+                 write=None) -> Path | None:  # fmt: skip
     """Rest / paper variant / best variant side by side, the variants coloured by the per-vertex
     ARAP energy a_i (one colour scale for both, 0 … the larger 95th percentile). Each title gives
     the mean distance to the whole-regions ARAP reference and the mean a_i, in %. Written
-    atomically; None when no variant ran."""
+    atomically — by ``write(path, writer)`` when given (``Outputs.write``, so the figure goes
+    with a command's other outputs, all or none); None when no variant ran."""
     import pyvista as pv
     from edgedeform.app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
     from edgedeform.core.output import write_atomically
@@ -520,8 +522,10 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
             position_x=0.03, position_y=0.08, width=0.07, height=0.45, title_font_size=9,
             label_font_size=8,
         )  # fmt: skip
-        path.parent.mkdir(parents=True, exist_ok=True)
-        write_atomically(path, lambda temp: plotter.screenshot(str(temp), return_img=False))
+        if write is None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        (write or write_atomically)(path, lambda temp: plotter.screenshot(str(temp),
+                                                                          return_img=False))
     finally:
         plotter.close()
     return path

@@ -321,21 +321,35 @@ def read_obj(path: str | os.PathLike) -> pv.PolyData:
             elif words[0] == "vt" and len(words) >= 3:
                 textures.append([float(v) for v in words[1:3]])
             elif words[0] == "f":
+                if len(words) < 4:  # a face of one or two vertices: a line cut short
+                    raise ValueError
                 count = len(positions)
                 for item in words[1:]:
                     parts = item.split("/")
                     ref = _int_words(parts[:1])[0]
+                    if ref == 0:  # 1-based: 0 names no vertex (it is not "the next one")
+                        raise OverflowError
                     # OBJ indices are 1-based; negative ones count back from the last vertex.
                     flat.append(ref - 1 if ref > 0 else count + ref)
                     for k, table, refs in ((1, textures, texture_refs), (2, normals, normal_refs)):
                         if len(parts) > k and parts[k]:
                             r = _int_words(parts[k : k + 1])[0]
+                            if r == 0:
+                                raise OverflowError
                             refs.append(r - 1 if r > 0 else len(table) + r)
                 lengths.append(len(words) - 1)
     except OverflowError:
-        raise MeshReadError(f"{name} has faces that refer to vertices that do not exist.") from None
+        raise MeshReadError(f"{name} has faces that refer to vertices that do not exist "
+                            f"(line {number}).") from None  # fmt: skip
     except ValueError:
-        raise MeshReadError(f"{name} is a malformed OBJ file (line {number}).") from None
+        raise MeshReadError(f"{name} is a malformed OBJ file (line {number}), or a truncated "
+                            "one.") from None  # fmt: skip
+    last = text.rstrip(" \t").rsplit("\n", 1)[-1].split("#", 1)[0].split()
+    if text and not text.endswith(("\n", "\r")) and last and last[0] in ("v", "vn", "vt", "f"):
+        # No counts in OBJ: a last record without its line end is the one sign of a file cut
+        # in the middle of a number (an interrupted download).
+        raise MeshReadError(f"{name} ends in the middle of a line (line {number}): a truncated "
+                            "OBJ file?")  # fmt: skip
     points = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     indices = _check_indices(path, np.array(flat, dtype=np.int64), len(points))
     mesh = _polydata_from_triangles(points, _fan(indices, lengths))

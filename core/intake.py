@@ -570,39 +570,16 @@ def _ply_binary_element(path, data, offset, count, properties, order) -> tuple[i
             lists = {p[0]: (table[f"l{i}"].reshape(-1), table[f"n{i}"].astype(np.int64))
                      for i, p in enumerate(properties) if len(p) == 3}  # fmt: skip
             return offset + row.itemsize * count, scalars, lists
-    # Mixed polygon sizes: walk row by row (each row is at least one byte, so ``count`` rows
-    # cannot outnumber the bytes left).
+    # Mixed polygon sizes: walked in compiled code (each row is at least one byte, so
+    # ``count`` rows cannot outnumber the bytes left).
     if count > size - offset:
         raise truncated
-    scalar_values: dict = {p[0]: [] for p in properties if len(p) == 2}
-    list_values: dict = {p[0]: ([], []) for p in properties if len(p) == 3}
-    for _ in range(count):
-        for prop in properties:
-            if len(prop) == 2:
-                item_type = np.dtype(prop[1]).newbyteorder(order)
-                if offset + item_type.itemsize > size:
-                    raise truncated
-                scalar_values[prop[0]].append(np.frombuffer(data, item_type, 1, offset)[0])
-                offset += item_type.itemsize
-                continue
-            length_type = np.dtype(prop[1]).newbyteorder(order)
-            item_type = np.dtype(prop[2]).newbyteorder(order)
-            if offset + length_type.itemsize > size:
-                raise truncated
-            length = int(np.frombuffer(data, length_type, 1, offset)[0])
-            offset += length_type.itemsize
-            if length < 0 or offset + length * item_type.itemsize > size:
-                raise truncated
-            items, counts = list_values[prop[0]]
-            items.append(np.frombuffer(data, item_type, length, offset))
-            counts.append(length)
-            offset += length * item_type.itemsize
-    scalars = {k: np.array(v, dtype=np.dtype(dict((p[0], p[1]) for p in properties
-                                                  if len(p) == 2)[k])) for k, v in
-               scalar_values.items()}  # fmt: skip
-    lists = {k: (np.concatenate(items) if items else np.empty(0, np.int64),
-                 np.array(counts, dtype=np.int64)) for k, (items, counts) in list_values.items()}
-    return offset, scalars, lists
+    from edgedeform.core.ply_walk import walk_element
+
+    try:
+        return walk_element(data, offset, count, properties, order)
+    except ValueError:
+        raise truncated from None
 
 
 def _ply_ascii_element(path, rows: list[list[bytes]], properties) -> tuple[dict, dict]:

@@ -234,20 +234,47 @@ def read_vtk_isolated(path: str | os.PathLike):
             points = np.asarray(arrays["points"]).reshape(-1, 3)
             offsets = np.asarray(arrays["offsets"], dtype=np.int64)
             connectivity = np.asarray(arrays["connectivity"])
+            strip_offsets = np.asarray(arrays["strip_offsets"], dtype=np.int64)
+            strip_connectivity = np.asarray(arrays["strip_connectivity"])
             names = json.loads(str(arrays["names"]))
             point_data = {name: np.asarray(arrays[f"pd{i}"]) for i, name in enumerate(names)}
-    lengths = np.diff(offsets) if len(offsets) else offsets
-    if len(offsets) and (offsets[0] != 0 or (lengths < 0).any() or
-                         offsets[-1] != len(connectivity)):  # fmt: skip
-        raise _fail(path, "has malformed polygons.")
-    indices = _check_indices(path, connectivity, len(points))
-    triangles = _fan(indices, lengths)
+    triangles = []
+    for cells, ids, triangulate in ((offsets, connectivity, _fan),
+                                    (strip_offsets, strip_connectivity, strip_triangles)):
+        lengths = np.diff(cells) if len(cells) else cells
+        if len(cells) and (cells[0] != 0 or (lengths < 0).any() or cells[-1] != len(ids)):
+            raise _fail(path, "has malformed polygons.")
+        triangles.append(triangulate(_check_indices(path, ids, len(points)), lengths))
+    triangles = np.vstack(triangles)
     mesh = pv.PolyData(points) if len(triangles) == 0 else pv.PolyData.from_regular_faces(
         points, triangles)  # fmt: skip
     for name, values in point_data.items():
         if len(values) == len(points) and len(points):
             mesh.point_data[name] = values
     return mesh
+
+
+def strip_triangles(flat, lengths):
+    """Triangles of triangle strips, as VTK decomposes them (``vtkTriangleStrip``): strip
+    s_0 … s_{L-1} gives, for k = 0 … L-3, (s_k, s_k+1, s_k+2) for even k and
+    (s_k+1, s_k, s_k+2) for odd k (every triangle keeps the strip's orientation).
+    Returns (t, 3) int64."""
+    import numpy as np
+
+    flat = np.asarray(flat, dtype=np.int64).reshape(-1)
+    lengths = np.asarray(lengths, dtype=np.int64).reshape(-1)
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(lengths) else lengths
+    counts = np.maximum(lengths - 2, 0)
+    total = int(counts.sum())
+    if total == 0:
+        return np.empty((0, 3), dtype=np.int64)
+    owner = np.repeat(np.arange(len(lengths)), counts)
+    k = np.arange(total) - np.concatenate([[0], np.cumsum(counts)[:-1]])[owner]
+    at = starts[owner] + k
+    odd = (k % 2).astype(bool)
+    first = np.where(odd, flat[at + 1], flat[at])
+    second = np.where(odd, flat[at], flat[at + 1])
+    return np.column_stack([first, second, flat[at + 2]])
 
 
 def _child(path: str, out: str) -> int:
@@ -261,6 +288,16 @@ def _child(path: str, out: str) -> int:
     window = vtkStringOutputWindow()
     vtkOutputWindow.SetInstance(window)
     vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
+    errors: list[str] = []
+
+    def on_error(obj, event, text=None) -> None:  # every error and warning, whatever its words
+        errors.append(str(text or "no message"))
+
+    on_error.CallDataType = "string0"
+    # A reader's warnings count too: vtkDataReader reports a short binary array as a warning
+    # ("Error reading binary data!") and goes on with zeros.
+    window.AddObserver("ErrorEvent", on_error)
+    window.AddObserver("WarningEvent", on_error)
     if path.lower().endswith(".vtp"):
         from vtkmodules.vtkIOXML import vtkXMLPolyDataReader
 
@@ -273,15 +310,23 @@ def _child(path: str, out: str) -> int:
                      "Fields"):  # fmt: skip
             getattr(reader, f"ReadAll{flag}On")()
     reader.SetFileName(path)
-    reader.Update()
+    reader.AddObserver("ErrorEvent", on_error)
+    reader.AddObserver("WarningEvent", on_error)
+    updated = reader.Update()
 
     def first_error() -> str | None:
-        for line in window.GetOutput().splitlines():
-            line = line.strip()
-            if not line or line.startswith(("ERROR: In ", "Warning: In ", "Generic Warning: In ")):
-                continue
-            if "error" in line.lower():
-                return re.sub(r"^vtk\w+ \(0x[0-9a-fA-F]+\): ", "", line)
+        """The reader's first error, by status (an ErrorEvent, the error code, a failed
+        update), not by the words of VTK's text ("Unrecognized keyword" is one)."""
+        for text in errors:
+            lines = [line.strip() for line in text.splitlines() if line.strip()
+                     and not line.strip().startswith(("ERROR: In ", "Warning: In ",
+                                                      "Generic Warning: In "))]
+            if lines:
+                return re.sub(r"^vtk\w+ \(0x[0-9a-fA-F]+\): ", "", lines[0])
+        if errors or reader.GetErrorCode():
+            return f"error code {reader.GetErrorCode()}"
+        if updated is False or updated == 0:
+            return "the reader failed"
         return None
 
     data = reader.GetOutput()
@@ -293,24 +338,32 @@ def _child(path: str, out: str) -> int:
     n_points = data.GetNumberOfPoints()
     coordinates = (vtk_to_numpy(points.GetData()) if points is not None and n_points
                    else np.empty((0, 3)))  # fmt: skip
-    offsets = np.zeros(1, dtype=np.int64)
-    connectivity = np.empty(0, dtype=np.int64)
-    if isinstance(data, vtkPolyData):
-        polys = data.GetPolys()
-        if polys is not None and polys.GetNumberOfCells():
-            offsets = vtk_to_numpy(polys.GetOffsetsArray()).astype(np.int64)
-            connectivity = vtk_to_numpy(polys.GetConnectivityArray()).astype(np.int64)
-    elif hasattr(data, "GetCells") and data.GetNumberOfCells():
-        # An unstructured grid: its 2-D cells (triangles, quads, polygons) as polygons.
-        cells = data.GetCells()
-        all_offsets = vtk_to_numpy(cells.GetOffsetsArray()).astype(np.int64)
-        all_ids = vtk_to_numpy(cells.GetConnectivityArray()).astype(np.int64)
-        types = vtk_to_numpy(data.GetCellTypesArray())
-        keep = np.isin(types, (5, 7, 9))  # VTK_TRIANGLE, VTK_POLYGON, VTK_QUAD
+    empty = (np.zeros(1, dtype=np.int64), np.empty(0, dtype=np.int64))
+    polygons, strips = empty, empty
+
+    def cell_arrays(cells):
+        if cells is None or not cells.GetNumberOfCells():
+            return empty
+        return (vtk_to_numpy(cells.GetOffsetsArray()).astype(np.int64),
+                vtk_to_numpy(cells.GetConnectivityArray()).astype(np.int64))
+
+    def of_types(all_offsets, all_ids, types, wanted):
+        keep = np.isin(types, wanted)
         starts, ends = all_offsets[:-1][keep], all_offsets[1:][keep]
-        connectivity = (np.concatenate([all_ids[s:e] for s, e in zip(starts, ends, strict=True)])
-                        if keep.any() else connectivity)  # fmt: skip
-        offsets = np.concatenate([[0], np.cumsum(ends - starts)])
+        lengths = ends - starts
+        owner = np.repeat(np.arange(len(starts)), lengths)
+        within = np.arange(int(lengths.sum())) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+        return np.concatenate([[0], np.cumsum(lengths)]), all_ids[starts[owner] + within]
+
+    if isinstance(data, vtkPolyData):
+        polygons, strips = cell_arrays(data.GetPolys()), cell_arrays(data.GetStrips())
+    elif hasattr(data, "GetCells") and data.GetNumberOfCells():
+        # An unstructured grid: its 2-D cells (triangles, quads, polygons; strips) as ours.
+        all_offsets, all_ids = cell_arrays(data.GetCells())
+        types = vtk_to_numpy(data.GetCellTypesArray())
+        polygons = of_types(all_offsets, all_ids, types, (5, 7, 9))  # triangle, polygon, quad
+        strips = of_types(all_offsets, all_ids, types, (6,))  # VTK_TRIANGLE_STRIP
+    offsets, connectivity = polygons
     names, arrays = [], {}
     attributes = data.GetPointData()
     for index in range(attributes.GetNumberOfArrays()):
@@ -320,6 +373,7 @@ def _child(path: str, out: str) -> int:
         arrays[f"pd{len(names)}"] = vtk_to_numpy(array)
         names.append(array.GetName())
     np.savez(out, points=coordinates, offsets=offsets, connectivity=connectivity,
+             strip_offsets=strips[0], strip_connectivity=strips[1],
              names=np.array(json.dumps(names)), **arrays)  # fmt: skip
     return 0
 

@@ -8,6 +8,7 @@ one-line message and exit status 2.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import signal
 import sys
@@ -79,6 +80,19 @@ def _error(message: str) -> None:
     print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
 
 
+def _safe_streams() -> None:
+    """Let stdout and stderr print any path: a file name that is not UTF-8 reaches Python as
+    lone surrogates, which a strict stream (``PYTHONIOENCODING=utf-8``) cannot encode — the
+    run then died with UnicodeEncodeError after writing its files. A UTF-8 stream gets the
+    name's own bytes back (surrogateescape), another encoding a visible escape."""
+    for stream in (sys.stdout, sys.stderr):
+        if getattr(stream, "errors", None) != "strict" or not hasattr(stream, "reconfigure"):
+            continue
+        utf8 = (getattr(stream, "encoding", "") or "").lower().replace("-", "") == "utf8"
+        with contextlib.suppress(ValueError, OSError):
+            stream.reconfigure(errors="surrogateescape" if utf8 else "backslashreplace")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI with ``argv`` (default ``sys.argv[1:]``) and return the exit status.
 
@@ -87,6 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     one line, no traceback); 130 on Ctrl-C, 143 on SIGTERM or SIGHUP (temporary files removed).
     Other exceptions are bugs and keep their traceback.
     """
+    _safe_streams()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -25,6 +25,12 @@ from edgedeform.core.options import GraphOptions, SolverOptions, resolve_options
 from edgedeform.core.skin import Skin, blend_normals, blend_points
 from edgedeform.core.solver import GraphSolver, SolveStats, identity_transforms
 
+# A handle's target may lie at most this many bounding-box diagonals from its rest position.
+# Measured (docs/ROBUSTNESS.md): up to 1e6 the solve gives the same shape as at 1e2 (handle
+# residual 0.138 of the drag on a sphere); at 1e8 it stops after 0 iterations ("stationary",
+# residual 0.218), at 1e20 nothing moves and past ~1e150 the energy overflows.
+MAX_TARGET_DIAGONALS = 1e6
+
 
 @dataclass(frozen=True)
 class DeformStats:
@@ -99,6 +105,7 @@ class Deformer:
     ) -> None:
         self.mesh = mesh
         self.tri = tri
+        self._diagonal = float(tri.bbox_diagonal)
         self.graph = graph
         self.graph_options = graph.options
         self.solver_options = solver
@@ -185,6 +192,15 @@ class Deformer:
         point = np.asarray(target, dtype=np.float64).reshape(-1)
         if point.shape != (3,) or not np.isfinite(point).all():
             raise ConstraintError(f"the target of vertex {vid} must be three finite numbers.")
+        with np.errstate(over="ignore", invalid="ignore"):
+            reach = float(np.linalg.norm(point - np.asarray(self.tri.points[vid], np.float64)))
+        diagonal = self._diagonal if self._diagonal > 0 else 1.0
+        if not reach <= MAX_TARGET_DIAGONALS * diagonal:
+            raise ConstraintError(
+                f"the target of vertex {vid} is {reach / diagonal:.3g} times the mesh's size "
+                f"away from it (at most {MAX_TARGET_DIAGONALS:g}): the solve cannot represent "
+                "it; pick a target nearer the mesh."
+            )
         return point
 
     @property

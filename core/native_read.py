@@ -230,6 +230,12 @@ def read_vtk_isolated(path: str | os.PathLike):
                                   "(a corrupt file).")  # fmt: skip
             raise _fail(path, f"could not be read by VTK's reader (exit status "
                               f"{done.returncode}).")  # fmt: skip
+        held = out.stat().st_size
+        if held > MEMORY_PER_BYTE * len(data) + (1 << 20):
+            # A compressed VTP of constant values (or a header that claims far more than its
+            # data): this process would hold many times the file; refused before it is loaded.
+            raise _fail(path, f"unpacks to {held} bytes of arrays, more than {MEMORY_PER_BYTE} "
+                              "times its size (a compression bomb or a corrupt file).")  # fmt: skip
         with np.load(out, allow_pickle=False) as arrays:
             points = np.asarray(arrays["points"]).reshape(-1, 3)
             offsets = np.asarray(arrays["offsets"], dtype=np.int64)

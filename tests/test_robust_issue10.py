@@ -186,9 +186,13 @@ def test_outputs_are_checked_before_any_work(session, tmp_path, capfd):
 
 
 def test_a_huge_target_is_refused_not_written_as_inf(tmp_path, capfd):
-    _, session_path, _ = sphere_session(tmp_path, 2, 20, 3, 10, 1e150)
+    _, session_path, _ = sphere_session(tmp_path, 2, 20, 3, 10, 1.5)
+    document = json.loads(session_path.read_text())
+    document["moved"][0]["to"] = [1e150 * c for c in document["moved"][0]["to"]]
+    session_path.write_text(json.dumps(document))
     out = tmp_path / "out.ply"
-    one_line(main(["deform", str(session_path), "-o", str(out)]), capfd, "NaN or infinite")
+    one_line(main(["deform", str(session_path), "-o", str(out)]), capfd,
+             "NaN or infinite|times the mesh's size")  # fmt: skip
     assert not out.exists() and leftovers(tmp_path) == []
 
 

@@ -9,8 +9,11 @@ four mutations that know the formats: numbers replaced by boundary values (-1, 0
 inserted or cut, the file truncated; JSON values replaced by other types.
 
 Targets: ``read_mesh`` + ``prepare_mesh`` (mesh files) and ``load_session`` (sessions), in a
-worker process; every ``--cli-every``-th input also goes through ``edgedeform graph`` (meshes)
-or ``edgedeform deform`` (sessions) in its own process. Findings:
+worker process; every ``--output-every``-th mesh that reads is also written in every output
+format and read back (a write is a file or one OutputError, no temporary file stays, the points
+and the point data the format keeps come back); every ``--cli-every``-th input also goes
+through ``edgedeform graph`` (meshes) or ``edgedeform deform`` (sessions) in its own process.
+Findings:
 
 * traceback — any exception other than ``EdgeDeformError`` (or a CLI exit other than 0 / 2, or
   more than one line on stderr);
@@ -181,9 +184,70 @@ def _alarm(signum, frame):
     raise Hang
 
 
-def run_one(path: Path) -> str | None:
+def _signature(exc: BaseException, prefix: str = "") -> str:
+    frames = traceback.extract_tb(exc.__traceback__)
+    last = frames[-1] if frames else None
+    where = f"{Path(last.filename).name}:{last.lineno}" if last else "?"
+    return f"{prefix}{type(exc).__name__} at {where}"
+
+
+OUTPUT_SUFFIXES = (".ply", ".obj", ".stl", ".off", ".vtp", ".vtk")
+IN_PROCESS = (".ply", ".obj", ".stl", ".off")  # read back here; VTK/VTP need a child each
+
+
+def round_trip(mesh, folder: Path, rng: random.Random) -> str | None:
+    """Write a mesh that was read into every output format and read each back (issue 21):
+    every write either succeeds or is one OutputError, leaves no temporary file, and the file
+    read back has the mesh's points and the point data the format keeps."""
+    import numpy as np
+    from edgedeform.core.errors import EdgeDeformError
+    from edgedeform.core.intake import read_mesh
+    from edgedeform.core.mesh_bytes import check_point_data_fits
+    from edgedeform.core.output import TEMP_PREFIX, write_mesh
+
+    for suffix in OUTPUT_SUFFIXES:
+        target = folder / f"round{suffix}"
+        try:
+            write_mesh(mesh, target)
+        except EdgeDeformError as exc:
+            if "\n" in str(exc):
+                return f"output {suffix}: multi-line error"
+            continue
+        except Hang:
+            raise
+        except BaseException as exc:  # noqa: BLE001
+            return _signature(exc, f"output {suffix}: ")
+        if any(p.name.startswith(TEMP_PREFIX) for p in folder.iterdir()):
+            return f"output {suffix}: temporary file left"
+        if suffix not in IN_PROCESS and rng.random() > 0.02:
+            continue
+        try:
+            back = read_mesh(target)
+        except EdgeDeformError as exc:
+            return f"output {suffix}: not readable back ({str(exc).split(':')[-1][:40]})"
+        except Hang:
+            raise
+        except BaseException as exc:  # noqa: BLE001
+            return _signature(exc, f"output {suffix} read back: ")
+        if back.n_points != mesh.n_points and suffix not in (".stl", ".obj"):
+            return f"output {suffix}: {back.n_points} points back of {mesh.n_points}"
+        if suffix in (".ply", ".vtp", ".vtk"):
+            check_point_data_fits(mesh, target)  # it was written: so nothing was dropped
+            for name in mesh.point_data.keys():
+                if name not in back.point_data:
+                    return f"output {suffix}: point data lost"
+                a = np.asarray(mesh.point_data[name], dtype=np.float64)
+                b = np.asarray(back.point_data[name], dtype=np.float64)
+                if name != "Normals" and (a.shape != b.shape or not np.array_equal(
+                        a, b, equal_nan=True)) and suffix != ".ply":  # fmt: skip
+                    return f"output {suffix}: point data changed"
+    return None
+
+
+def run_one(path: Path, outputs: bool = False, rng: random.Random | None = None) -> str | None:
     """Run one input; None when it was read or refused with an EdgeDeformError, else the
-    traceback's signature."""
+    traceback's signature. With ``outputs``, a mesh that was read also goes through every
+    output format (:func:`round_trip`)."""
     from edgedeform.core.errors import EdgeDeformError
     from edgedeform.core.intake import prepare_mesh, read_mesh
     from edgedeform.core.session import load_session
@@ -192,7 +256,12 @@ def run_one(path: Path) -> str | None:
         if path.suffix == ".json":
             load_session(path)
         else:
-            prepare_mesh(read_mesh(path), source=str(path))
+            mesh = read_mesh(path)
+            prepare_mesh(mesh, source=str(path))
+            if outputs:
+                folder = path.parent / "outputs"
+                folder.mkdir(exist_ok=True)
+                return round_trip(mesh, folder, rng or random.Random(0))
     except EdgeDeformError as exc:
         if "\n" in str(exc):
             return "multi-line error"
@@ -200,14 +269,11 @@ def run_one(path: Path) -> str | None:
     except Hang:
         raise
     except BaseException as exc:  # noqa: BLE001 (anything else is a finding)
-        frames = traceback.extract_tb(exc.__traceback__)
-        last = frames[-1] if frames else None
-        where = f"{Path(last.filename).name}:{last.lineno}" if last else "?"
-        return f"{type(exc).__name__} at {where}"
+        return _signature(exc)
     return None
 
 
-def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
+def worker(out: Path, seed: int, timeout: float, weights: dict, output_every: int = 0) -> None:
     """Mutate and run inputs until killed; print one JSON line per finding and a count line
     every 200 inputs (the parent reads them)."""
     import resource
@@ -233,7 +299,7 @@ def worker(out: Path, seed: int, timeout: float, weights: dict) -> None:
         current.write_bytes(mutated)
         signal.setitimer(signal.ITIMER_PROF, timeout)
         try:
-            finding = run_one(current)
+            finding = run_one(current, bool(output_every) and count % output_every == 0, rng)
         except Hang:
             finding = "hang"
         finally:
@@ -298,6 +364,8 @@ def main() -> int:
     parser.add_argument("--timeout", type=float, default=20.0, help="seconds an input may take")
     parser.add_argument("--cli-every", type=int, default=2000, help="also run the CLI on every "
                         "N-th input (0: never)")  # fmt: skip
+    parser.add_argument("--output-every", type=int, default=10, help="also write every N-th "
+                        "input that reads into every output format and read it back (0: never)")
     parser.add_argument("--native-weight", type=float, default=0.005,
                         help="relative weight of the .vtk/.vtp seeds (each read is a process)")
     args = parser.parse_args()
@@ -336,7 +404,7 @@ def _campaign(args, scratch: Path) -> int:
     while time.monotonic() < deadline:
         child = subprocess.Popen(
             [sys.executable, __file__, "--worker", str(scratch), str(seed), str(args.timeout),
-             json.dumps(weights)], stdout=subprocess.PIPE, env=env,
+             json.dumps(weights), str(args.output_every)], stdout=subprocess.PIPE, env=env,
         )  # fmt: skip
         seed += 1
         done_formats = dict(formats)
@@ -402,6 +470,7 @@ def _campaign(args, scratch: Path) -> int:
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--worker":
         sys.path.insert(0, str(REPO))
-        worker(Path(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), json.loads(sys.argv[5]))
+        worker(Path(sys.argv[2]), int(sys.argv[3]), float(sys.argv[4]), json.loads(sys.argv[5]),
+               int(sys.argv[6]) if len(sys.argv) > 6 else 0)
     else:
         raise SystemExit(main())

@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
     from edgedeform.app.progress import terminal_progress
     from edgedeform.core.errors import SessionError
     from edgedeform.core.graph import graph_polydata
+    from edgedeform.core.mesh_bytes import check_point_data_fits
     from edgedeform.core.output import (
         MESH_OUTPUT_EXTENSIONS,
         Outputs,
@@ -122,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
         graph_out = outputs.add(args.graph_out, (".vtp", ".vtk")) if args.graph_out else None
         shot = outputs.add(args.screenshot, (".png",)) if args.screenshot else None
         deformer = build_deformer(session, terminal_progress("simplifying"))
+        check_point_data_fits(deformer.mesh, mesh_out)  # before the solve, not after it
         result = deformer.deform()
         saved = with_displacement(result, deformer.mesh.points) if args.displacement else result
         outputs.write_mesh(mesh_out, saved)

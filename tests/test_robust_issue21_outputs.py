@@ -132,7 +132,7 @@ def test_a_live_run_in_another_pid_namespace_keeps_its_file(tmp_path):
     """The run's lock is seen across PID namespaces (containers sharing the folder); without
     ``unshare`` the other run is a plain process, which the PID-free sweep treats alike."""
     namespace = shutil.which("unshare") is not None and subprocess.run(
-        ["unshare", "--pid", "--fork", "true"], capture_output=True).returncode == 0
+        ["unshare", "--pid", "--fork", "--kill-child", "true"], capture_output=True).returncode == 0
     live, process = make_temp(tmp_path / "out.ply", die=False, namespace=namespace)
     try:
         age(live)

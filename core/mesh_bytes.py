@@ -316,9 +316,9 @@ def _escaped_names(mesh: pv.PolyData) -> tuple[pv.PolyData, dict[str, str]]:
         for kind in ("Scalars", "Vectors", "Normals", "TCoords") if source is not \
                 attributes[2] else ():  # fmt: skip
             active = getattr(source, f"Get{kind}")()
-            if active is not None:
-                index = next(i for i in range(source.GetNumberOfArrays())
-                             if source.GetAbstractArray(i) is active)  # fmt: skip
+            index = next((i for i in range(source.GetNumberOfArrays())
+                          if source.GetAbstractArray(i) is active), None)  # fmt: skip
+            if active is not None and index is not None:
                 getattr(target, f"Set{kind}")(target.GetArray(index))
     return out, mapping
 

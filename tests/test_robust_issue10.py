@@ -298,7 +298,8 @@ def _run_and_signal(tmp_path: Path, session: Path, number: int):
     out = tmp_path / "out.ply"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     process = subprocess.Popen([sys.executable, "-m", "edgedeform.app.cli", "deform",
-                                str(session), "-o", str(out), "--screenshot", str(tmp_path / "out.png")],
+                                str(session), "-o", str(out), "--screenshot",
+                                str(tmp_path / "out.png")],
                                stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
     deadline = time.monotonic() + 60
     while not any(p.name.startswith(TEMP_PREFIX) for p in tmp_path.iterdir()):

@@ -223,10 +223,11 @@ def _run_writer(writer, mesh) -> None:
 
 def _through_memory_file(writer, mesh) -> bytes:
     """Run a VTK file writer into an anonymous in-memory file and return its bytes."""
-    if hasattr(os, "memfd_create"):
+    in_memory = hasattr(os, "memfd_create") and os.path.isdir("/proc/self/fd")
+    if in_memory:
         fd = os.memfd_create("edgedeform-write", os.MFD_CLOEXEC)
         name = f"/proc/self/fd/{fd}"
-    else:  # no memfd: a private temporary file, removed at once
+    else:  # no memfd (or no /proc to name it): a private temporary file, removed at the end
         fd, name = tempfile.mkstemp(prefix="edgedeform-write-")
     try:
         writer.SetFileName(name)
@@ -246,7 +247,7 @@ def _through_memory_file(writer, mesh) -> bytes:
         data = b"".join(chunks)
     finally:
         os.close(fd)
-        if not hasattr(os, "memfd_create"):
+        if not in_memory:
             with contextlib.suppress(OSError):
                 os.unlink(name)
     _check_limit(len(data))

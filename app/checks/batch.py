@@ -40,8 +40,11 @@ import json
 import logging
 import os
 import shutil
+import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable, Sequence
@@ -57,7 +60,12 @@ ENGINES = ("dask", "threads")
 SCHEDULER_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 LOCAL_ALLOWED_FAILURES = 1  # the embedded cluster: a case whose worker dies twice is an error
 CANCEL_WAIT = 15.0  # seconds to let running cases stop after Ctrl-C (an external cluster)
-LOCAL_CANCEL_WAIT = 3.0  # the embedded cluster: a terminal's Ctrl-C may have hit its workers too
+LOCAL_CANCEL_WAIT = 3.0  # the embedded cluster: its case processes stop within runner.POLL
+SCHEDULER_SCHEMES = ("tcp", "tls")
+CONNECT_TIMEOUT = 10.0  # seconds for each step of reaching a scheduler (name, TCP, handshake)
+NO_WORKERS_WAIT = 10.0  # seconds a batch waits for a worker before it gives up
+PING_INTERVAL = 5.0  # seconds between looks at the scheduler while the cases run
+RESULT_TIMEOUT = 120.0  # seconds to fetch one finished case's row (its files' bytes) from a worker
 
 
 class BatchError(EdgeDeformError):
@@ -154,44 +162,309 @@ class Progress:
 
 
 def scheduler_address(option: str | None) -> str | None:
-    """``--scheduler``, else ``$DASK_SCHEDULER_ADDRESS``, else None (the embedded cluster)."""
+    """``--scheduler``, else ``$DASK_SCHEDULER_ADDRESS``, else None (the embedded cluster);
+    checked to be ``tcp://HOST:PORT`` or ``tls://HOST:PORT``."""
     address = option or os.environ.get(SCHEDULER_VARIABLE) or None
-    if address is not None and "://" not in address:
-        raise BatchError(f"the scheduler address {address!r} must look like tcp://HOST:PORT.")
+    if address is not None:
+        parse_scheduler_address(address)
     return address
 
 
-@contextlib.contextmanager
-def dask_client(scheduler: str | None, jobs: int | None):
-    """A ``distributed.Client``: connected to ``scheduler``, or to an embedded LocalCluster of
-    ``jobs`` single-threaded worker processes (default: one per core) on 127.0.0.1."""
-    import dask
-    from distributed import Client, LocalCluster
+def parse_scheduler_address(address: str) -> tuple[str, str, int]:
+    """(scheme, host, port) of ``tcp://HOST:PORT`` / ``tls://HOST:PORT`` (IPv6 in brackets), or
+    a BatchError that says what is wrong with it, in one line."""
+    shape = (f"the scheduler address {address!r} must look like tcp://HOST:PORT or "
+             "tls://HOST:PORT")  # fmt: skip
+    scheme, separator, rest = address.partition("://")
+    if not separator or scheme not in SCHEDULER_SCHEMES:
+        raise BatchError(f"{shape} (schemes: {', '.join(SCHEDULER_SCHEMES)}).")
+    if not rest or any(c.isspace() or not c.isprintable() for c in rest) or "/" in rest:
+        raise BatchError(f"{shape}.")
+    if rest.startswith("["):
+        host, bracket, tail = rest[1:].partition("]")
+        port = tail[1:] if bracket and tail.startswith(":") else ""
+    else:
+        host, _, port = rest.rpartition(":")
+        if ":" in host:
+            raise BatchError(f"{shape} (an IPv6 address goes in brackets: tcp://[::1]:8786).")
+    if not host:
+        raise BatchError(f"{shape} (no HOST).")
+    if not (port.isascii() and port.isdigit() and 0 < int(port) < 65536):
+        raise BatchError(f"{shape} (PORT is a number from 1 to 65535).")
+    return scheme, host, int(port)
 
-    if scheduler is not None:
+
+@dataclass(frozen=True)
+class SchedulerTLS:
+    """``--tls-ca-file``, ``--tls-cert``, ``--tls-key`` for a ``--scheduler`` (None: Dask's
+    configuration, ``distributed.comm.tls.ca-file`` / ``client.cert`` / ``client.key``)."""
+
+    ca_file: str | None = None
+    cert: str | None = None
+    key: str | None = None
+
+    def given(self) -> bool:
+        return any((self.ca_file, self.cert, self.key))
+
+
+def scheduler_security(address: str, tls: SchedulerTLS | None = None, warn=None):
+    """The ``distributed.security.Security`` to reach ``address`` with: the TLS files given,
+    the rest from Dask's configuration. A ``tls://`` address needs a CA file and a client
+    certificate; a ``tcp://`` one is allowed with a one-line warning through ``warn`` (it is
+    neither encrypted nor authenticated: whoever reaches it runs code on its workers)."""
+    from distributed.security import Security
+
+    tls = tls or SchedulerTLS()
+    scheme, _, _ = parse_scheduler_address(address)
+    given = {}
+    for field_name, flag, value in (("tls_ca_file", "--tls-ca-file", tls.ca_file),
+                                    ("tls_client_cert", "--tls-cert", tls.cert),
+                                    ("tls_client_key", "--tls-key", tls.key)):  # fmt: skip
+        if value is None:
+            continue
         try:
-            client = Client(scheduler, timeout="10s")
-        except (OSError, TimeoutError) as exc:
-            raise BatchError(f"cannot reach the Dask scheduler at {scheduler} ({exc}).") from None
+            with open(value, "rb") as stream:
+                stream.read(1)
+        except OSError as exc:
+            raise BatchError(f"{flag} {value}: {exc.strerror or exc}.") from None
+        given[field_name] = value
+    try:
+        security = Security(**given)
+    except (ValueError, TypeError, ImportError) as exc:
+        raise BatchError(f"Dask's TLS configuration cannot be used ({_short(exc)}).") from None
+    has_tls = bool(security.tls_ca_file and security.tls_client_cert)
+    if scheme == "tcp":
+        if given:
+            raise BatchError("--tls-ca-file, --tls-cert and --tls-key go with a tls:// "
+                             "scheduler address.")  # fmt: skip
+        if security.require_encryption:
+            raise BatchError("Dask's configuration requires encryption (distributed.comm."
+                             f"require-encryption); {address} is not tls://.")  # fmt: skip
+        if warn is not None:
+            warn(f"{address} is neither encrypted nor authenticated: whoever can reach it "
+                 "can run code on its workers; use tls:// with --tls-ca-file/--tls-cert/"
+                 "--tls-key or Dask's TLS configuration.")  # fmt: skip
+    elif not has_tls:
+        raise BatchError(f"{address} needs TLS credentials: --tls-ca-file and --tls-cert (and "
+                         "--tls-key), or Dask's distributed.comm.tls configuration.")  # fmt: skip
+    return security
+
+
+def _short(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= 200 else text[:199] + "…"
+
+
+def _resolve(host: str, port: int, timeout: float) -> tuple:
+    """``getaddrinfo`` in a daemon thread, so that a resolver that hangs cannot hold the batch."""
+    found: list = []
+
+    def look_up() -> None:
         try:
-            yield client
+            found.append(socket.getaddrinfo(host, port, type=socket.SOCK_STREAM))
+        except (OSError, UnicodeError) as exc:
+            found.append(exc)
+
+    thread = threading.Thread(target=look_up, daemon=True)
+    thread.start()
+    thread.join(timeout)
+    if not found:
+        raise BatchError(f"cannot resolve the scheduler's host {host!r} "
+                         f"(no answer within {timeout:g} s).")  # fmt: skip
+    if isinstance(found[0], BaseException) or not found[0]:
+        reason = _short(found[0]) if found[0] else "no address"
+        raise BatchError(f"cannot resolve the scheduler's host {host!r} ({reason}).")
+    return found[0][0]
+
+
+def probe_scheduler(address: str, security, timeout: float = CONNECT_TIMEOUT) -> dict:
+    """Reach the scheduler at ``address`` and hear its identity within ``timeout`` seconds
+    each step (name, TCP connection, Dask's handshake, TLS included), or a one-line BatchError.
+    ``distributed.Client`` itself waits for ever on a listener that accepts and stays silent."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    scheme, host, port = parse_scheduler_address(address)
+    family, _, _, _, sockaddr = _resolve(host, port, timeout)
+    try:
+        socket.create_connection(sockaddr[:2], timeout=timeout).close()
+    except OSError as exc:
+        raise BatchError(f"cannot reach the Dask scheduler at {address} "
+                         f"({exc.strerror or _short(exc)}).") from None  # fmt: skip
+    ip = f"[{sockaddr[0]}]" if family == socket.AF_INET6 else sockaddr[0]
+
+    async def hello():
+        comm = await connect(f"{scheme}://{ip}:{port}", timeout=timeout,
+                             **security.get_connection_args("client"))  # fmt: skip
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
         finally:
-            client.close()
+            comm.abort()
+
+    try:
+        identity = asyncio.run(asyncio.wait_for(hello(), timeout))
+    except TimeoutError:
+        raise BatchError(f"the Dask scheduler at {address} did not answer within {timeout:g} s "
+                         "(is it a Dask scheduler, with the same TLS setting?).") from None
+    except Exception as exc:
+        raise BatchError(f"cannot talk to the Dask scheduler at {address} "
+                         f"({_short(exc)}).") from None  # fmt: skip
+    if not isinstance(identity, dict) or identity.get("type") != "Scheduler":
+        raise BatchError(f"{address} did not answer as a Dask scheduler.")
+    return identity
+
+
+@contextlib.contextmanager
+def _children_ignore_sigint():
+    """SIGINT ignored while the embedded cluster starts its worker processes: they inherit it,
+    so a terminal's Ctrl-C (sent to the whole process group) reaches only this process, which
+    cancels the batch, instead of printing each worker's KeyboardInterrupt traceback. (A worker
+    started again later ignores it through the ``runner.dask_setup`` preload.)"""
+    if threading.current_thread() is not threading.main_thread():
+        yield
         return
-    n_workers = max(1, jobs or os.cpu_count() or 1)
-    with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES}):
-        cluster = LocalCluster(
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _local_cluster(n_workers: int):
+    """The embedded cluster: TLS with credentials made for this run and held in memory only
+    (``Security.temporary``), so no other process, local user or not, can connect to its
+    scheduler, nannies or workers; their HTTP servers answer ``/health`` and nothing else."""
+    from distributed import LocalCluster
+    from distributed.security import Security
+
+    try:
+        security = Security.temporary()
+    except ImportError:
+        raise BatchError("the embedded cluster's TLS credentials need the Python package "
+                         "cryptography (pip install cryptography).") from None  # fmt: skip
+    with _children_ignore_sigint():
+        return LocalCluster(
             n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-            dashboard_address=None, silence_logs=logging.ERROR,
+            dashboard_address=None, silence_logs=logging.ERROR, security=security,
+            preload=["edgedeform.app.checks.runner"],
             # No dashboard; the scheduler's bare HTTP routes (health) on a free loopback port.
             scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
         )  # fmt: skip
-        client = Client(cluster)
+
+
+LOCAL_CONFIG = {
+    "distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
+    "distributed.scheduler.http.routes": ["distributed.http.health"],
+    "distributed.worker.http.routes": ["distributed.http.health"],
+}
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, jobs: int | None, tls: SchedulerTLS | None = None,
+                warn=None):  # fmt: skip
+    """A ``distributed.Client``: connected to ``scheduler`` (TLS from ``tls`` or Dask's
+    configuration; see ``scheduler_security``), or to an embedded, TLS-only LocalCluster of
+    ``jobs`` single-threaded worker processes (default: one per core) on 127.0.0.1. Every step
+    has a time limit: a scheduler that does not answer, or has no workers, is a BatchError."""
+    import dask
+    from distributed import Client
+
+    if scheduler is not None:
+        security = scheduler_security(scheduler, tls, warn)
+        probe_scheduler(scheduler, security)
+        try:
+            client = Client(scheduler, security=security, timeout=f"{CONNECT_TIMEOUT}s")
+        except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            raise BatchError(f"cannot reach the Dask scheduler at {scheduler} "
+                             f"({_short(exc)}).") from None  # fmt: skip
+        try:
+            _wait_for_a_worker(client, scheduler)
+            yield client
+        finally:
+            with contextlib.suppress(Exception):
+                client.close(timeout=CONNECT_TIMEOUT)
+        return
+    n_workers = max(1, jobs or os.cpu_count() or 1)
+    with dask.config.set(LOCAL_CONFIG):
+        cluster = _local_cluster(n_workers)
+        try:
+            client = Client(cluster)
+        except BaseException:
+            cluster.close()
+            raise
     try:
+        _wait_for_a_worker(client, "the embedded cluster")
         yield client
     finally:
-        client.close()
-        cluster.close()
+        with contextlib.suppress(Exception):
+            client.close(timeout=CONNECT_TIMEOUT)
+        with contextlib.suppress(Exception):
+            cluster.close(timeout=CONNECT_TIMEOUT)
+
+
+def _wait_for_a_worker(client, where: str) -> None:
+    try:
+        client.wait_for_workers(1, timeout=NO_WORKERS_WAIT)
+    except TimeoutError:
+        raise BatchError(f"the Dask scheduler at {where} has no workers (none came within "
+                         f"{NO_WORKERS_WAIT:g} s).") from None  # fmt: skip
+
+
+class _Watch:
+    """Looks at the scheduler every ``PING_INTERVAL`` seconds while cases run, each look bounded
+    by ``CONNECT_TIMEOUT``: a scheduler that stops answering, or that has had no worker for
+    ``NO_WORKERS_WAIT`` seconds, ends the batch with a BatchError instead of a wait for ever."""
+
+    def __init__(self, client, where: str) -> None:
+        self.client, self.where = client, where
+        self.last_look = self.last_worker = time.monotonic()
+
+    def __call__(self) -> None:
+        now = time.monotonic()
+        if now - self.last_look < PING_INTERVAL:
+            return
+        self.last_look = now
+        try:
+            identity = self.client.sync(self.client.scheduler.identity,
+                                        callback_timeout=CONNECT_TIMEOUT)  # fmt: skip
+        except Exception as exc:
+            raise BatchError(f"lost the Dask scheduler at {self.where} ({_short(exc)}).") from None
+        if identity.get("workers"):
+            self.last_worker = now
+        elif now - self.last_worker > NO_WORKERS_WAIT:
+            raise BatchError(f"the Dask scheduler at {self.where} has had no workers for "
+                             f"{NO_WORKERS_WAIT:g} s; the batch cannot finish.")  # fmt: skip
+
+
+class _Noted:
+    """A SIGINT noted by ``_sigint_noted``; ``check`` raises KeyboardInterrupt once it came."""
+
+    def __init__(self) -> None:
+        self.came = threading.Event()
+
+    def check(self) -> None:
+        if self.came.is_set():
+            raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _sigint_noted():
+    """While a Dask batch runs, Ctrl-C is noted, and raised as KeyboardInterrupt by the batch
+    loop at its next look (within a second), never inside Dask's own waits (there it makes
+    Dask log tracebacks). An ignored SIGINT (``nohup``, some CI runners) stays ignored."""
+    noted = _Noted()
+    main = threading.current_thread() is threading.main_thread()
+    if not main or not callable(signal.getsignal(signal.SIGINT)):
+        yield noted
+        return
+    previous = signal.signal(signal.SIGINT, lambda number, frame: noted.came.set())
+    try:
+        yield noted
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    noted.check()  # a Ctrl-C while the cluster closed
 
 
 def _killed_worker_row(exc: BaseException) -> dict:
@@ -216,6 +489,16 @@ def _commit(files: dict[str, Any], destinations: dict[str, Path], protected) -> 
     return done
 
 
+def _fetch(get, scheduler: str | None):
+    """``future.result`` / ``future.exception`` within ``RESULT_TIMEOUT`` seconds."""
+    try:
+        return get(timeout=RESULT_TIMEOUT)
+    except TimeoutError:
+        raise BatchError(f"a finished case's row did not arrive from "
+                         f"{scheduler or 'the embedded cluster'} within {RESULT_TIMEOUT:g} s."
+                         ) from None  # fmt: skip
+
+
 def rows_missing(rows: list) -> list[bool]:
     return [row is None for row in rows]
 
@@ -230,13 +513,16 @@ def run_dask(
     jobs: int | None = None,
     ship_inputs: bool = False,
     on_result: Callable[[int, dict, int], None] | None = None,
+    tls: SchedulerTLS | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> tuple[list[dict], BatchStats]:
     """Run ``tasks`` (see ``app.checks.runner.execute``) as Dask tasks; rows in task order.
 
     ``destinations[i]`` maps an output role ("mesh", "screenshot", "actual", "diff") to its final
     path; ``on_result(index, row, running)`` is called as each case finishes and is committed.
+    ``tls`` and ``warn``: see ``scheduler_security``.
     """
-    from distributed import Event, wait
+    from distributed import wait
     from distributed.scheduler import KilledWorker
     from edgedeform.app.checks.runner import POLL, run_case
 
@@ -246,7 +532,9 @@ def run_dask(
     rows: list[dict | None] = [None] * len(tasks)
     stats = BatchStats(cases=len(tasks))
     try:
-        with dask_client(scheduler, jobs) as client:
+        with _sigint_noted() as interrupted, dask_client(scheduler, jobs, tls, warn) as client:
+            interrupted.check()
+            watch = _Watch(client, scheduler or "the embedded cluster")
             stats.workers = len(client.scheduler_info()["workers"])
             for folder in scratch.values():
                 folder.mkdir()
@@ -262,24 +550,27 @@ def run_dask(
                     mesh_path = task.pop("mesh_path")
                     if mesh_path not in meshes:
                         meshes[mesh_path] = client.scatter(Path(mesh_path).read_bytes(),
-                                                           hash=False)  # fmt: skip
+                                                           hash=False,
+                                                           timeout=RESULT_TIMEOUT)  # fmt: skip
                     mesh = meshes[mesh_path]
                 key = f"edgedeform-{task['kind']}-{index}-{task['name']}-{token}"
                 futures[client.submit(run_case, task, mesh, key=key, pure=False)] = index
             pending = set(futures)
             try:
                 while pending:
+                    interrupted.check()
                     try:
                         finished, pending = wait(pending, timeout=1.0,
                                                  return_when="FIRST_COMPLETED")  # fmt: skip
                     except TimeoutError:
+                        watch()
                         continue
                     for future in finished:
                         index = futures[future]
                         if future.status == "finished":
-                            row = future.result()
+                            row = _fetch(future.result, scheduler)
                         else:
-                            exc = future.exception()
+                            exc = _fetch(future.exception, scheduler)
                             row = (_killed_worker_row(exc) if isinstance(exc, KilledWorker)
                                    else {"status": "error", "files": {}, "seconds": 0.0,
                                          "message": f"{type(exc).__name__}: {exc}"})  # fmt: skip
@@ -295,10 +586,12 @@ def run_dask(
                             on_result(index, row, min(len(pending), stats.workers))
             except BaseException:  # Ctrl-C: stop the running cases before anything is removed
                 with contextlib.suppress(BaseException):
-                    Event(cancel_name, client=client).set()
+                    # The scheduler's Event, set with a time limit (Event.set has none).
+                    client.sync(client.scheduler.event_set, name=cancel_name,
+                                callback_timeout=CONNECT_TIMEOUT)  # fmt: skip
                     wait(pending, timeout=CANCEL_WAIT if scheduler else LOCAL_CANCEL_WAIT)
                 with contextlib.suppress(BaseException):
-                    client.cancel(list(pending))
+                    client.sync(client._cancel, list(pending), callback_timeout=CONNECT_TIMEOUT)
                 raise
     finally:
         # The cluster is closed here: a case process whose worker is gone exits within
@@ -353,20 +646,26 @@ def run_deform_batch(
     ship_inputs: bool = False,
     progress: Callable[[str, str, str, int], None] | None = None,
     stats_out: BatchStats | None = None,
+    tls: SchedulerTLS | None = None,
+    warn: Callable[[str], None] | None = None,
 ) -> list[DeformResult]:
     """Deform every ``NAME.json`` of ``folder`` into ``output/NAME<ext>`` (and ``NAME.png``).
 
     ``<ext>`` is ``fmt`` or the session's mesh's extension. Rows come in the sessions' sorted
     order; ``progress(name, status, message, running)`` as each case finishes.
     """
+    from edgedeform.app.checks.regression import batch_cases
     from edgedeform.core.output import MESH_OUTPUT_EXTENSIONS
 
     sessions = session_files(folder)
+    cases = batch_cases(folder)  # check's baselines and references: never overwritten either
     output = Path(output)
+    made = False
     if not output.is_dir():
         if not output.parent.is_dir():
             raise BatchError(f"the output folder {output} cannot be made: no {output.parent}.")
         output.mkdir(exist_ok=True)
+        made = True
     if fmt and output_extension(sessions[0], fmt) not in MESH_OUTPUT_EXTENSIONS:
         raise BatchError(f"--format must be one of {', '.join(MESH_OUTPUT_EXTENSIONS)}.")
     if engine not in ENGINES:
@@ -378,19 +677,14 @@ def run_deform_batch(
         if screenshot:
             dest["screenshot"] = output / f"{session.stem}.png"
         destinations.append(dest)
-        inputs = [session]
-        mesh_path = _session_mesh(session)
-        if mesh_path is not None:
-            inputs.append(mesh_path)
-        protected.append(inputs)
+        protected.append([session, _session_mesh(session)])
         tasks.append({"kind": "deform", "name": session.stem, "session": str(session),
                       "mesh_ext": ext, "screenshot": screenshot, "camera": camera,
                       "timeout": timeout, "scratch_folder": str(output)})  # fmt: skip
-    for dest, inputs in zip(destinations, protected, strict=True):
-        from edgedeform.core.output import check_output_path
-
-        for path in dest.values():  # every output path is checked before any work
-            check_output_path(path, inputs)
+    guarded = [[("session", session), ("mesh", mesh), ("baseline image", case.baseline),
+                ("reference mesh", case.reference)]
+               for session, (_, mesh), case in zip(sessions, protected, cases, strict=True)]
+    _refuse_outputs_on_inputs(destinations, sessions, guarded, output if made else None)
     if engine == "threads":
         rows = _run_threads(
             [lambda s=s, d=d, env=env: _deform_thread_case(s, d["mesh"], d.get("screenshot"),
@@ -402,7 +696,7 @@ def run_deform_batch(
     else:
         rows = _run_on_dask(tasks, destinations, protected, output, sessions,
                             [s.stem for s in sessions], scheduler, jobs, ship_inputs, progress,
-                            stats_out)  # fmt: skip
+                            stats_out, tls, warn)  # fmt: skip
     results = []
     for session, row in zip(sessions, rows, strict=True):
         files = row.get("files", {})
@@ -418,7 +712,8 @@ def run_deform_batch(
 
 def _run_on_dask(tasks: list[dict], destinations: list, protected: list, scratch: Path,
                  sessions: list[Path], names: list[str], scheduler: str | None,
-                 jobs: int | None, ship_inputs: bool, progress, stats_out) -> list[dict]:
+                 jobs: int | None, ship_inputs: bool, progress, stats_out, tls=None,
+                 warn=None) -> list[dict]:  # fmt: skip
     """The cases of a deform or check batch on Dask (``run_dask``): inputs shipped when asked,
     ``progress(name, status, message, running)`` per finished case, statistics copied into
     ``stats_out``. Returns the rows in case order."""
@@ -426,7 +721,7 @@ def _run_on_dask(tasks: list[dict], destinations: list, protected: list, scratch
         _ship(tasks, sessions)
     rows, stats = run_dask(
         tasks, destinations, protected, [scratch], scheduler=scheduler, jobs=jobs,
-        ship_inputs=ship_inputs,
+        ship_inputs=ship_inputs, tls=tls, warn=warn,
         on_result=None if progress is None else (
             lambda i, row, running: progress(names[i], row["status"],
                                              row.get("message", ""), running)),
@@ -434,6 +729,47 @@ def _run_on_dask(tasks: list[dict], destinations: list, protected: list, scratch
     if stats_out is not None:
         stats_out.__dict__.update(stats.__dict__)
     return rows
+
+
+def _refuse_outputs_on_inputs(destinations: list[dict[str, Path]], sessions: list[Path],
+                              inputs: list[list[tuple[str, Path | None]]],
+                              made: Path | None) -> None:  # fmt: skip
+    """Before any work: no output of any case may be an input of any case of the batch (its
+    session, its mesh, its check baseline or reference mesh) — case A's output is not case B's
+    scan. Files are compared by device and inode and by resolved path, through two lookups
+    (not cases × cases comparisons). On a refusal the output folder this batch made is removed.
+    """
+    from edgedeform.core.output import check_output_path
+
+    by_inode: dict[tuple[int, int], tuple[str, Path, Path]] = {}
+    by_path: dict[str, tuple[str, Path, Path]] = {}
+    for session, roles in zip(sessions, inputs, strict=True):
+        for role, path in roles:
+            if path is None or (role == "baseline image" and not os.path.lexists(path)):
+                continue  # no baseline yet: a rendering may become one
+            entry = (role, path, session)
+            by_path.setdefault(os.path.realpath(os.path.abspath(path)), entry)
+            with contextlib.suppress(OSError, ValueError):
+                info = os.stat(path)
+                by_inode.setdefault((info.st_dev, info.st_ino), entry)
+    try:
+        for dest in destinations:
+            for path in dest.values():
+                check_output_path(path)
+                found = by_path.get(os.path.realpath(os.path.abspath(path)))
+                with contextlib.suppress(OSError, ValueError):
+                    info = os.stat(path)
+                    found = found or by_inode.get((info.st_dev, info.st_ino))
+                if found is not None:
+                    role, other, session = found
+                    raise BatchError(f"refusing to overwrite {other}, the {role} of the case "
+                                     f"{session.name}, with an output of this batch ({path}); "
+                                     "choose another output folder.")  # fmt: skip
+    except BaseException:
+        if made is not None:
+            with contextlib.suppress(OSError):
+                made.rmdir()
+        raise
 
 
 def _session_mesh(session: Path) -> Path | None:
@@ -512,6 +848,8 @@ def run_check_batch(
     ship_inputs: bool = False,
     progress: Callable[[str, str, str, int], None] | None = None,
     stats_out: BatchStats | None = None,
+    tls: SchedulerTLS | None = None,
+    warn: Callable[[str], None] | None = None,
 ):
     """``check`` every case of ``folder`` (``app.checks.regression`` conventions); rows of
     ``CheckResult`` in the cases' sorted order."""
@@ -530,6 +868,7 @@ def run_check_batch(
                          progress=adapter)  # fmt: skip
     cases = batch_cases(folder)
     diffs = Path(diff_dir) if diff_dir is not None else Path(folder)
+    made = not diffs.is_dir()
     diffs.mkdir(parents=True, exist_ok=True)
     tasks, destinations, protected = [], [], []
     for case in cases:
@@ -542,9 +881,14 @@ def run_check_batch(
         destinations.append({"actual": diffs / f"{case.name}.actual.png",
                              "diff": diffs / f"{case.name}.diff.png"})  # fmt: skip
         protected.append([p for p in (case.session, case.baseline, case.reference) if p])
+    guarded = [[("session", case.session), ("mesh", _session_mesh(case.session)),
+                ("baseline image", case.baseline), ("reference mesh", case.reference)]
+               for case in cases]  # fmt: skip
+    _refuse_outputs_on_inputs(destinations, [c.session for c in cases], guarded,
+                              diffs if made else None)  # fmt: skip
     rows = _run_on_dask(tasks, destinations, protected, diffs, [c.session for c in cases],
                         [c.name for c in cases], scheduler, jobs, ship_inputs, progress,
-                        stats_out)  # fmt: skip
+                        stats_out, tls, warn)  # fmt: skip
     results = []
     for case, row in zip(cases, rows, strict=True):
         result = row.get("check")

@@ -332,6 +332,13 @@ class CaseProcess:
                 "graph_cached": False, "graph_build_s": 0.0, "pid": None}  # fmt: skip
 
 
+def dask_setup(worker) -> None:
+    """Dask preload (``batch._local_cluster``): an embedded cluster's worker ignores SIGINT, so
+    a terminal's Ctrl-C stops the batch through its client and prints no worker traceback."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 _local = threading.local()
 
 

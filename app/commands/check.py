@@ -43,10 +43,19 @@ def add_batch_engine_options(parser: argparse.ArgumentParser) -> None:
         help="with --batch: Dask tasks (default) or the old one-process-per-case thread pool",
     )  # fmt: skip
     parser.add_argument(
-        "--scheduler", metavar="tcp://HOST:PORT",
+        "--scheduler", metavar="tls://HOST:PORT",
         help="with --batch: run on this Dask cluster (default: $DASK_SCHEDULER_ADDRESS, else "
-        "an embedded local cluster)",
+        "an embedded local cluster, TLS with credentials of its own); tcp:// is allowed, with a "
+        "warning",
     )  # fmt: skip
+    for flag, what in (("--tls-ca-file", "the CA certificate"),
+                       ("--tls-cert", "the client certificate"),
+                       ("--tls-key", "the client's private key")):  # fmt: skip
+        parser.add_argument(
+            flag, metavar="PEM",
+            help=f"with a tls:// --scheduler: {what} (default: Dask's distributed.comm.tls "
+            "configuration)",
+        )  # fmt: skip
     parser.add_argument(
         "--ship-inputs", action="store_true",
         help="with --batch: send sessions and meshes to the workers as bytes and write the "
@@ -99,8 +108,8 @@ def _run_one(args: argparse.Namespace) -> int:
     session = Path(args.session)
     if args.jobs is not None or args.timeout is not None:
         raise RegressionError("--jobs and --timeout go with --batch.")
-    if args.scheduler or args.ship_inputs or args.engine != "dask":
-        raise RegressionError("--engine, --scheduler and --ship-inputs go with --batch.")
+    if args.scheduler or args.ship_inputs or args.engine != "dask" or tls_options(args).given():
+        raise RegressionError("--engine, --scheduler, --tls-* and --ship-inputs go with --batch.")
     baseline = Path(args.baseline) if args.baseline else session.with_suffix(".png")
     reference = args.reference_mesh
     if reference is None and not args.baseline:
@@ -122,6 +131,20 @@ def _run_one(args: argparse.Namespace) -> int:
     return result.exit_status
 
 
+def tls_options(args: argparse.Namespace):
+    """``--tls-ca-file``, ``--tls-cert``, ``--tls-key`` as a ``batch.SchedulerTLS``."""
+    from edgedeform.app.checks.batch import SchedulerTLS
+
+    return SchedulerTLS(args.tls_ca_file, args.tls_cert, args.tls_key)
+
+
+def warn(message: str) -> None:
+    """One line on stderr, ``edgedeform: warning: <message>``."""
+    import sys
+
+    print(f"edgedeform: warning: {' '.join(message.split())}", file=sys.stderr, flush=True)
+
+
 def check_engine_options(args: argparse.Namespace):
     """The scheduler address of a batch's engine options, after checking them together."""
     from edgedeform.app.checks.batch import BatchError, scheduler_address
@@ -131,12 +154,15 @@ def check_engine_options(args: argparse.Namespace):
     if args.timeout is not None and not args.timeout > 0:
         raise BatchError("--timeout must be a positive number of seconds.")
     if args.engine == "threads":
-        if args.scheduler or args.ship_inputs:
-            raise BatchError("--scheduler and --ship-inputs go with --engine dask.")
+        if args.scheduler or args.ship_inputs or tls_options(args).given():
+            raise BatchError("--scheduler, --tls-* and --ship-inputs go with --engine dask.")
         return None
     scheduler = scheduler_address(args.scheduler)
     if scheduler is not None and args.jobs is not None:
         raise BatchError("--jobs sizes the embedded cluster; a --scheduler's cluster has its own.")
+    if scheduler is None and tls_options(args).given():
+        raise BatchError("--tls-ca-file, --tls-cert and --tls-key go with --scheduler (the "
+                         "embedded cluster makes credentials of its own).")  # fmt: skip
     return scheduler
 
 
@@ -162,6 +188,7 @@ def _run_batch(args: argparse.Namespace) -> int:
         camera=args.camera, diff_dir=args.diff_dir, engine=args.engine, scheduler=scheduler,
         jobs=args.jobs, timeout=args.timeout, ship_inputs=args.ship_inputs,
         progress=lambda name, status, message, running: progress(name, status, message, running),
+        tls=tls_options(args), warn=warn,
     )  # fmt: skip
     if args.json:
         for result in results:

@@ -63,7 +63,7 @@ def _run_batch(args: argparse.Namespace) -> int:
 
     from edgedeform.app.checks.batch import BatchError, Progress, run_deform_batch
     from edgedeform.app.checks.regression import session_files
-    from edgedeform.app.commands.check import check_engine_options
+    from edgedeform.app.commands.check import check_engine_options, tls_options, warn
 
     if args.graph_out:
         raise BatchError("--graph-out goes with a single SESSION, not with --batch.")
@@ -73,6 +73,7 @@ def _run_batch(args: argparse.Namespace) -> int:
         args.batch, args.output, screenshot=bool(args.screenshot), camera=args.camera,
         fmt=args.format, engine=args.engine, scheduler=scheduler, jobs=args.jobs,
         timeout=args.timeout, ship_inputs=args.ship_inputs, progress=progress,
+        tls=tls_options(args), warn=warn,
     )  # fmt: skip
     for result in results:
         if args.json:
@@ -107,7 +108,9 @@ def run(args: argparse.Namespace) -> int:
             raise SessionError("--displacement goes with a single SESSION, not with --batch.")
         return _run_batch(args)
     for value, name in ((args.format, "--format"), (args.jobs, "--jobs"),
-                        (args.timeout, "--timeout"), (args.scheduler, "--scheduler")):
+                        (args.timeout, "--timeout"), (args.scheduler, "--scheduler"),
+                        (args.tls_ca_file, "--tls-ca-file"), (args.tls_cert, "--tls-cert"),
+                        (args.tls_key, "--tls-key")):  # fmt: skip
         if value is not None:
             raise SessionError(f"{name} goes with --batch.")
     if args.screenshot is True:

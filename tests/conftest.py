@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -37,6 +38,22 @@ def baseline_error(image: Path, name: str) -> float:
         FAILED_DIR.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(image, FAILED_DIR / name)
     return error
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child that a test interrupts: SIGINT back to its default, so the
+    child's Python turns it into KeyboardInterrupt even when the test run itself was started with
+    SIGINT ignored (``nohup``, ``trap '' INT``, many CI runners), which children inherit."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def python_sigint():
+    """Python's own SIGINT handler (KeyboardInterrupt) for a test that sends itself SIGINT,
+    whatever disposition the test run inherited; the inherited one is restored afterwards."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 def edgedeform(

@@ -22,7 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from conftest import bumpy_grid, bumpy_sphere
+from conftest import bumpy_grid, bumpy_sphere, default_sigint
 from edgedeform.app.paths import REPO
 
 pytestmark = pytest.mark.slow
@@ -137,8 +137,10 @@ class Cluster:
         self.workers: list[subprocess.Popen] = []
 
     def _start(self, args: list[str]) -> subprocess.Popen:
-        return subprocess.Popen([str(BIN / "dask"), *args], env=self.env, start_new_session=True,
-                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+        # ``python -m dask``: the ``dask`` script may not be installed beside this Python.
+        return subprocess.Popen([sys.executable, "-m", "dask", *args], env=self.env,
+                                start_new_session=True, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)  # fmt: skip
 
     def add_worker(self) -> subprocess.Popen:
         worker = self._start(["worker", self.address, "--host", "127.0.0.1", "--nworkers", "1",
@@ -292,8 +294,8 @@ def test_ctrl_c_cancels_and_leaves_no_partial_files(cases, reference, two_worker
     engine = ["--scheduler", two_workers.address] if where == "scheduler" else ["--jobs", "2"]
     client = subprocess.Popen(
         [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(cases), "-o",
-         str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env=environment(), start_new_session=True,
+         str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True, env=environment(), start_new_session=True, preexec_fn=default_sigint,
     )  # fmt: skip
     try:
         first_progress_line(client)
@@ -306,7 +308,10 @@ def test_ctrl_c_cancels_and_leaves_no_partial_files(cases, reference, two_worker
         if client.poll() is None:
             os.killpg(client.pid, signal.SIGKILL)
     assert client.returncode == 130, stderr
-    assert "edgedeform: error: interrupted" in stderr
+    # One line: no worker's KeyboardInterrupt traceback, no Dask log.
+    lines = [line for line in stderr.splitlines()
+             if line.strip() and not line.startswith(("deform [", "edgedeform: warning:"))]
+    assert lines == ["edgedeform: error: interrupted"], stderr
     time.sleep(1.0)  # nothing may appear afterwards either
     left = outputs(out)
     assert 0 < len(left) < len(reference), sorted(left)

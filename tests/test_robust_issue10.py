@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import bumpy_sphere, sphere_session
+from conftest import bumpy_sphere, default_sigint, sphere_session
 from edgedeform.app.cli import main
 from edgedeform.app.paths import REPO
 from edgedeform.core.errors import MeshReadError, MeshValidationError, OutputError
@@ -291,8 +291,10 @@ def _run_and_signal(tmp_path: Path, session: Path, number: int):
     out = tmp_path / "out.ply"
     env = dict(os.environ, PYTHONPATH=str(REPO))
     process = subprocess.Popen([sys.executable, "-m", "edgedeform.app.cli", "deform",
-                                str(session), "-o", str(out), "--screenshot", str(tmp_path / "out.png")],
-                               stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
+                                str(session), "-o", str(out), "--screenshot",
+                                str(tmp_path / "out.png")],
+                               stderr=subprocess.PIPE, text=True, env=env,
+                               preexec_fn=default_sigint)  # fmt: skip
     deadline = time.monotonic() + 60
     while not any(p.name.startswith(TEMP_PREFIX) for p in tmp_path.iterdir()):
         assert time.monotonic() < deadline and process.poll() is None
@@ -313,7 +315,7 @@ def test_a_signal_during_a_run_leaves_nothing(session, tmp_path, number, status)
     assert not out.exists() and leftovers(work) == []
 
 
-def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path):
+def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path, python_sigint):
     """SIGINT while a writer runs is held until the writer returns (it never lands inside VTK);
     then it interrupts, the temporary file is removed and the target keeps its old content."""
     target = tmp_path / "r.ply"
@@ -334,7 +336,8 @@ def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path):
 
 
 @pytest.mark.parametrize("how", ["outputs", "write_mesh"])
-def test_a_signal_as_a_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch, how):
+def test_a_signal_as_a_temporary_file_is_made_leaves_nothing(tmp_path, monkeypatch, how,
+                                                             python_sigint):  # fmt: skip
     """SIGINT right after the temporary file is created (before anyone had noted it: a SIGTERM
     race that the signal test above met once in CI) still ends with the file removed."""
     from edgedeform.core import output as output_module

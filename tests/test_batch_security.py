@@ -194,9 +194,9 @@ def test_another_local_user_cannot_run_code_on_a_running_batch(cases, tmp_path):
             os.killpg(batch.pid, signal.SIGKILL)
             batch.wait()
         shutil.rmtree(home, ignore_errors=True)
-    for port, tries in report.items():
-        for _attempt, outcome in tries.items():
-            assert outcome != 200 and not str(outcome).startswith("ran code"), (port, tries)
+    got_in = {port: tries for port, tries in report.items()
+              if any(o == 200 or str(o).startswith("ran code") for o in tries.values())}
+    assert not got_in, report
     assert batch.returncode == 130 and error_lines(stderr) == ["edgedeform: error: interrupted"]
 
 

@@ -32,7 +32,7 @@ help:
 	@echo "make lint       ruff check core app tests"
 	@echo "make bench      run the benchmark"
 	@echo "make fuzz       fuzz intake and sessions for FUZZ_SECONDS (600); findings in fuzz-out/"
-	@echo "make peer-corpora  extract peer projects' test meshes into ~/.cache (for tests)"
+	@echo "make peer-corpora TRIMESH_GIT=PATH  remake tests/peer_corpora/ from a trimesh git directory"
 	@echo "make clean      remove caches and outputs; make distclean also removes .venv"
 
 setup: system-deps $(STAMP)
@@ -89,7 +89,8 @@ FUZZ_INPUTS ?= 0
 fuzz: setup
 	nice -n 19 $(BIN)/python tools/fuzz.py --seconds $(FUZZ_SECONDS) --inputs $(FUZZ_INPUTS) --out fuzz-out
 
-# Re-extract the peer projects' test meshes from their git mirrors into ~/.cache (tests skip
-# without them).
+# Remake the peer corpus shipped in tests/peer_corpora/ from a git directory of trimesh (the
+# tests use the shipped archive; this is only for a newer trimesh).
 peer-corpora:
-	$(PYTHON) tools/peer_corpora.py
+	@[ -n "$(TRIMESH_GIT)" ] || { echo "peer-corpora: give TRIMESH_GIT=PATH/TO/trimesh/.git" >&2; exit 2; }
+	$(PYTHON) tools/peer_corpora.py --git-dir "$(TRIMESH_GIT)"

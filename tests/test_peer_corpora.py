@@ -1,7 +1,8 @@
 """Peer projects' test meshes: every file loads, or is refused with its true reason.
 
-The corpora are extracted from git mirrors into a cache outside the repository by
-``make peer-corpora`` (tools/peer_corpora.py); the tests skip when the cache is absent.
+The corpus ships in the repository (``tests/peer_corpora/trimesh-models.tar.xz``, MIT, with
+trimesh's licence; see the README there) and is unpacked into a temporary folder of the test run,
+so nothing outside the repository is needed and nothing is skipped.
 
 trimesh (``models/``, 97 mesh files): the expected outcome of each file was derived from what
 trimesh 5.2.5 reads (``trimesh.load(path, force="mesh", process=False)``): every file from which
@@ -14,16 +15,16 @@ in its repository, so they are not a usable second corpus; see docs/ROBUSTNESS.m
 
 from __future__ import annotations
 
-import os
+import sys
 from pathlib import Path
 
 import pytest
+from edgedeform.app.paths import REPO
 from edgedeform.core.errors import MeshReadError, MeshValidationError
 from edgedeform.core.intake import prepare_mesh, read_mesh
 
-CACHE = Path(os.environ.get("EDGEDEFORM_PEER_CORPORA",
-                            Path.home() / ".cache/edgedeform/peer-corpora"))  # fmt: skip
-TRIMESH = CACHE / "trimesh"
+sys.path.insert(0, str(REPO / "tools"))
+from peer_corpora import archive_path, unpack  # noqa: E402
 
 # file: triangles trimesh reads from it
 TRIMESH_LOADS = {
@@ -136,21 +137,26 @@ REASONS = {
 TRIMESH_COUNTS = {"wallhole.obj": (92, 66), "whitespace.off": (8, 12)}
 
 
-def _corpus() -> Path:
-    if not TRIMESH.is_dir():
-        pytest.skip(f"{TRIMESH} is absent (make peer-corpora extracts it)")
-    return TRIMESH
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory) -> Path:
+    """trimesh's ``models/``, unpacked from the archive shipped in the repository."""
+    return unpack(archive_path("trimesh"), tmp_path_factory.mktemp("trimesh"))
 
 
-def test_the_table_covers_the_corpus():
-    root = _corpus()
+def test_the_archive_and_its_licence_are_shipped():
+    assert archive_path("trimesh").is_file()
+    assert "MIT License" in (archive_path("trimesh").parent / "trimesh-LICENSE.md").read_text()
+
+
+def test_the_table_covers_the_corpus(corpus):
+    root = corpus
     files = {str(p.relative_to(root)) for p in root.rglob("*") if p.is_file()}
     assert files == set(TRIMESH_LOADS) | set(TRIMESH_REFUSALS)
 
 
 @pytest.mark.parametrize("name", sorted(TRIMESH_LOADS))
-def test_trimesh_file_loads_with_trimesh_s_triangles(name):
-    path = _corpus() / name
+def test_trimesh_file_loads_with_trimesh_s_triangles(corpus, name):
+    path = corpus / name
     tri = prepare_mesh(read_mesh(path), source=name)
     assert tri.report.user_faces == TRIMESH_LOADS[name]
     if name in TRIMESH_COUNTS:
@@ -158,8 +164,8 @@ def test_trimesh_file_loads_with_trimesh_s_triangles(name):
 
 
 @pytest.mark.parametrize("name", sorted(TRIMESH_REFUSALS))
-def test_trimesh_file_is_refused_for_its_true_reason(name):
-    path = _corpus() / name
+def test_trimesh_file_is_refused_for_its_true_reason(corpus, name):
+    path = corpus / name
     with pytest.raises((MeshReadError, MeshValidationError)) as error:
         prepare_mesh(read_mesh(path), source=name)
     message = str(error.value)

@@ -47,6 +47,22 @@ def default_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _own_state_dir(tmp_path_factory):
+    """The GUI's state folder (recovery file, recent files) in the test run's temporary folder,
+    for every test and every process it starts: no test reads or writes ``~/.cache``, so an
+    empty or unwritable HOME changes nothing and the user's own recovery file is never touched."""
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+
+    previous = os.environ.get(STATE_DIR_ENV)
+    os.environ[STATE_DIR_ENV] = str(tmp_path_factory.mktemp("gui-state"))
+    yield
+    if previous is None:
+        os.environ.pop(STATE_DIR_ENV, None)
+    else:
+        os.environ[STATE_DIR_ENV] = previous
+
+
 @pytest.fixture
 def python_sigint():
     """Python's own SIGINT handler (KeyboardInterrupt) for a test that sends itself SIGINT,

@@ -18,6 +18,15 @@ or ``edgedeform deform`` (sessions) in its own process. Findings:
 * hang — one input took more than ``--timeout`` seconds of CPU time in the worker, or the
   worker stopped reporting for ten times that (stuck in native code).
 
+Batches (``--batches N``, after the inputs; ``--seconds 0`` for batches only): N whole runs of
+``deform --batch`` / ``check --batch`` on random folders (sessions on the seed mesh, some
+mutated, with awkward names: ``mesh``, ``a.actual``; check baselines and references beside them)
+with random options (output folder = the input folder or its mesh, bad or unreachable
+``--scheduler`` values, the threads engine, odd ``--timeout`` / ``--jobs``). A finding: an exit
+status other than 0, 1, 2; a traceback or any stderr line but progress and one ``edgedeform:
+error:``/``warning:`` line; a run past ``--batch-timeout``; an input file changed; a temporary
+file left. Saved as ``OUT/batch-<signature>.json`` (command and files).
+
 Each finding is saved as ``OUT/finding-<signature>.<ext>`` with the input that caused it (one
 per distinct signature). The worker writes each input to a scratch file (in /dev/shm where it
 can) before running it, so the parent knows which input killed it. ``OUT/summary.json`` counts
@@ -288,6 +297,119 @@ def _cli(path: Path, scratch: Path, timeout: float) -> str | None:
     return None
 
 
+# -- batches: whole ``deform --batch`` / ``check --batch`` runs ----------------------------------
+
+BAD_ADDRESSES = ["tcp://", "tcp://127.0.0.1:0", "tcp://127.0.0.1:1", "tcp://[::1", "tls://x:1",
+                 "tcp://localhost:99999", "inproc://x", "tcp://a b:1", "127.0.0.1:8786",
+                 "tcp://\u00e9:1", "tls://127.0.0.1:1", "ws://127.0.0.1:1", "tcp://:1"]  # fmt: skip
+BATCH_NAMES = ["a", "b", "mesh", "a.actual", "a.diff", "mesh.ref", "z z", "\u00e9"]
+PROGRESS = re.compile(r"^(deform|check) \[[#.]+\] ")
+
+
+def _batch_folder(folder: Path, rng: random.Random) -> None:
+    """Sessions on the seed mesh (some mutated), the mesh itself (sometimes mutated), and now
+    and then a check baseline or reference beside a session."""
+    session = (SEEDS / "session.json").read_bytes()
+    mesh = (SEEDS / "mesh.ply").read_bytes()
+    folder.mkdir()
+    (folder / "mesh.ply").write_bytes(mesh if rng.random() < 0.8 else mutate(mesh, ".ply", rng))
+    for name in rng.sample(BATCH_NAMES, rng.randint(1, 3)):
+        data = session if rng.random() < 0.6 else mutate(session, ".json", rng)
+        (folder / f"{name}.json").write_bytes(data)
+        if rng.random() < 0.3:
+            (folder / f"{name}.png").write_bytes(b"\x89PNG\r\n\x1a\n" + rng.randbytes(40))
+        if rng.random() < 0.2:
+            (folder / f"{name}.ref.ply").write_bytes(mesh)
+
+
+def _batch_command(folder: Path, scratch: Path, rng: random.Random) -> list[str]:
+    kind = rng.choice(["deform", "check"])
+    args = [kind, "--batch", str(folder)]
+    if kind == "deform":
+        target = rng.choice([scratch / "out", folder, folder / "new", folder / "mesh.ply"])
+        args += ["-o", str(target)] + (["--screenshot"] if rng.random() < 0.5 else [])
+    elif rng.random() < 0.5:
+        args += ["--diff-dir", str(rng.choice([folder, scratch / "diffs"]))]
+    engine = rng.random()
+    if engine < 0.45:
+        address = rng.choice(BAD_ADDRESSES)
+        if rng.random() < 0.3:
+            address = mutate(address.encode(), ".txt", rng).decode("utf-8", "replace")
+        args += ["--scheduler", address.replace("\0", "")]
+    elif engine < 0.6:
+        args += ["--engine", "threads", "--jobs", "1"]
+    else:
+        args += ["--jobs", "1"]
+    if rng.random() < 0.3:
+        args += ["--timeout", rng.choice(["0", "-1", "nan", "1e308", "0.001", "30"])]
+    if rng.random() < 0.1:
+        args += ["--jobs", rng.choice(["0", "-3", "99999999999", "x"])]
+    return args
+
+
+def _snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*"))
+            if p.is_file()}  # fmt: skip
+
+
+def run_batch_case(folder: Path, scratch: Path, args: list[str], timeout: float) -> str | None:
+    """One batch run; None when it ended as the rules say, else the finding's kind: an exit
+    status other than 0/1/2, a traceback or any stderr line that is neither progress nor one
+    ``edgedeform: error:`` / ``warning:`` line, a run past ``timeout`` s, an input changed or
+    a temporary file left behind."""
+    before = _snapshot(folder)
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env.pop("DASK_SCHEDULER_ADDRESS", None)
+    try:
+        done = subprocess.run([sys.executable, "-m", "edgedeform.app.cli", *args],
+                              capture_output=True, text=True, errors="replace", env=env,
+                              timeout=timeout, cwd=scratch, start_new_session=True)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return "batch hang"
+    if done.returncode < 0:
+        return f"batch crash {signal.Signals(-done.returncode).name}"
+    if done.returncode not in (0, 1, 2):
+        return f"batch exit {done.returncode}"
+    lines = [line for line in done.stderr.splitlines()
+             if line.strip() and not PROGRESS.match(line)]  # fmt: skip
+    if "Traceback" in done.stderr or any(
+            not line.startswith(("edgedeform: error: ", "edgedeform: warning: "))
+            for line in lines):  # fmt: skip
+        return "batch stderr: " + next((line for line in reversed(lines)), "?")[:60]
+    if sum(line.startswith("edgedeform: error: ") for line in lines) > 1:
+        return "batch multi-line error"
+    after = _snapshot(folder)
+    if any(after.get(name) != data for name, data in before.items()):
+        return "batch changed an input"
+    if any(p.name.startswith(".edgedeform") for p in [*folder.rglob("*"), *scratch.rglob("*")]):
+        return "batch left a temporary file"
+    return None
+
+
+def batch_campaign(args, scratch: Path) -> dict[str, str]:
+    """``args.batches`` whole batches of random folders and options; findings saved as
+    ``OUT/batch-<signature>.json`` (the command and every file of the folder, hex)."""
+    rng = random.Random(args.seed)
+    seen: dict[str, str] = {}
+    for number in range(args.batches):
+        work = scratch / f"batch{number}"
+        work.mkdir()
+        folder = work / "cases"
+        _batch_folder(folder, rng)
+        command = _batch_command(folder, work, rng)
+        files = {name: data.hex() for name, data in _snapshot(folder).items()}
+        finding = run_batch_case(folder, work, command, args.batch_timeout)
+        print(f"fuzz: batch {number + 1}/{args.batches}: {finding or 'ok'}", flush=True)
+        if finding:
+            signature = hashlib.sha1(finding.encode()).hexdigest()[:10]
+            if signature not in seen:
+                seen[signature] = finding
+                (args.out / f"batch-{signature}.json").write_text(json.dumps(
+                    {"finding": finding, "command": command, "files": files}, indent=1))
+        shutil.rmtree(work, ignore_errors=True)
+    return seen
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=float(os.environ.get("FUZZ_SECONDS", 60)))
@@ -300,6 +422,11 @@ def main() -> int:
                         "N-th input (0: never)")  # fmt: skip
     parser.add_argument("--native-weight", type=float, default=0.005,
                         help="relative weight of the .vtk/.vtp seeds (each read is a process)")
+    parser.add_argument("--batches", type=int, default=0,
+                        help="then run this many whole batches (deform/check --batch) of random "
+                        "folders and options")  # fmt: skip
+    parser.add_argument("--batch-timeout", type=float, default=300.0,
+                        help="seconds a batch may take before it counts as a hang")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     # The worker writes every input to a file: in memory (/dev/shm) where there is one.
@@ -308,7 +435,16 @@ def main() -> int:
                                     dir=shm if shm.is_dir() and os.access(shm, os.W_OK) else None))
     signal.signal(signal.SIGTERM, lambda number, frame: sys.exit(143))  # clean up on SIGTERM
     try:
-        return _campaign(args, scratch)
+        status = _campaign(args, scratch) if args.seconds > 0 else 0
+        if args.batches:
+            batches = batch_campaign(args, scratch)
+            summary = json.loads((args.out / "summary.json").read_text()) if (
+                args.out / "summary.json").is_file() else {}  # fmt: skip
+            summary.update(batches=args.batches, batch_findings=sorted(batches.values()))
+            (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            print(f"fuzz: {args.batches} batches, {len(batches)} findings", flush=True)
+            status = max(status, 1 if batches else 0)
+        return status
     finally:
         shutil.rmtree(scratch, ignore_errors=True)
 

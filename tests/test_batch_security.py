@@ -35,11 +35,20 @@ NOBODY = 65534
 
 
 def environment(**extra: str) -> dict[str, str]:
-    env = dict(os.environ, PYTHONPATH=str(REPO), **extra)
-    for name in list(env):
-        if name == "DASK_SCHEDULER_ADDRESS" or name.startswith("DASK_DISTRIBUTED__COMM__"):
-            env.pop(name)
-    return env
+    env = {name: value for name, value in os.environ.items()
+           if name != "DASK_SCHEDULER_ADDRESS" and not name.startswith("DASK_DISTRIBUTED__COMM__")}
+    return dict(env, PYTHONPATH=str(REPO), **extra)
+
+
+def start_up_seconds(tmp_path: Path) -> float:
+    """How long this machine takes now to start the CLI and refuse a batch at once (``--jobs
+    0``): what a time limit below adds to its own seconds on a loaded machine."""
+    (tmp_path / "startup").mkdir(exist_ok=True)
+    (tmp_path / "startup" / "a.json").write_text("{}")
+    done, seconds = cli("deform", "--batch", tmp_path / "startup", "-o", tmp_path / "o",
+                        "--jobs", "0")  # fmt: skip
+    assert done.returncode == 2
+    return seconds
 
 
 def cli(*args, env=None, timeout=180) -> tuple[subprocess.CompletedProcess, float]:
@@ -268,6 +277,7 @@ def test_a_silent_listener_as_scheduler_is_one_line_within_seconds(cases, tmp_pa
     """Before issue 21 ``distributed.Client`` waited on it for ever, ``timeout`` notwithstanding."""
     from edgedeform.app.checks.batch import CONNECT_TIMEOUT
 
+    startup = start_up_seconds(tmp_path)
     listener = SilentListener()
     tls = certificates.flags() if scheme == "tls" else []
     try:
@@ -280,7 +290,7 @@ def test_a_silent_listener_as_scheduler_is_one_line_within_seconds(cases, tmp_pa
     assert lines[-1].startswith("edgedeform: error: the Dask scheduler at") and (
         f"did not answer within {CONNECT_TIMEOUT:g} s" in lines[-1]), lines  # fmt: skip
     assert len([line for line in lines if "error" in line]) == 1
-    assert seconds < 3 * CONNECT_TIMEOUT + 30  # start-up of a loaded machine included
+    assert seconds - startup < 2 * CONNECT_TIMEOUT + 15  # before: no end
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
@@ -314,8 +324,9 @@ def wait_for_scheduler(address: str) -> None:
 
 
 def test_a_scheduler_without_workers_is_one_line_within_seconds(cases, tmp_path):
-    from edgedeform.app.checks.batch import NO_WORKERS_WAIT
+    from edgedeform.app.checks.batch import CONNECT_TIMEOUT, NO_WORKERS_WAIT
 
+    startup = start_up_seconds(tmp_path)
     port = free_port()
     scheduler = dask_process("scheduler", "--host", "127.0.0.1", "--port", str(port),
                              "--no-dashboard", env=environment())  # fmt: skip
@@ -329,7 +340,7 @@ def test_a_scheduler_without_workers_is_one_line_within_seconds(cases, tmp_path)
     assert error_lines(done.stderr)[-1] == (
         f"edgedeform: error: the Dask scheduler at tcp://127.0.0.1:{port} has no workers (none "
         f"came within {NO_WORKERS_WAIT:g} s).")  # fmt: skip
-    assert seconds < NO_WORKERS_WAIT + 60
+    assert seconds - startup < NO_WORKERS_WAIT + 2 * CONNECT_TIMEOUT  # before: no end
 
 
 # -- a cluster with TLS certificates ------------------------------------------------------------

@@ -27,7 +27,7 @@ import pytest
 from conftest import default_sigint
 from edgedeform.app.cli import main
 from edgedeform.app.paths import REPO
-from test_batch import free_port, make_cases, outputs
+from test_batch import free_port, make_cases, outputs, wait_for_workers
 
 pytestmark = pytest.mark.slow
 
@@ -341,6 +341,55 @@ def test_a_scheduler_without_workers_is_one_line_within_seconds(cases, tmp_path)
         f"edgedeform: error: the Dask scheduler at tcp://127.0.0.1:{port} has no workers (none "
         f"came within {NO_WORKERS_WAIT:g} s).")  # fmt: skip
     assert seconds - startup < NO_WORKERS_WAIT + 2 * CONNECT_TIMEOUT  # before: no end
+
+
+def test_a_cluster_that_loses_its_last_worker_ends_the_batch_in_one_line(cases, tmp_path):
+    """The only worker is killed while it runs a (hanging) case: before issue 21 the client
+    waited for a worker for ever; now the batch ends once there has been none for 10 s."""
+    import psutil
+    from edgedeform.app.checks.batch import NO_WORKERS_WAIT, PING_INTERVAL
+
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    session = json.loads((cases / "sphere0.json").read_text())
+    session["mesh"] = str((cases / session["mesh"]).resolve())
+    (folder / "zz_hang.json").write_text(json.dumps(session))
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = environment(EDGEDEFORM_DEBUG_CASE_FAULT="zz_hang=hang")
+    scheduler = dask_process("scheduler", "--host", "127.0.0.1", "--port", str(port),
+                             "--no-dashboard", env=env)  # fmt: skip
+    worker = dask_process("worker", address, "--host", "127.0.0.1", "--nworkers", "1",
+                          "--nthreads", "1", "--no-dashboard", "--no-nanny", env=env)
+    batch = None
+    try:
+        wait_for_workers(address, 1)
+        batch = subprocess.Popen(
+            [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(folder), "-o",
+             str(tmp_path / "out"), "--scheduler", address], env=environment(),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        )  # fmt: skip
+        deadline = time.monotonic() + 150
+        while not running_case_process(worker.pid):
+            assert batch.poll() is None and time.monotonic() < deadline, batch.communicate()
+            time.sleep(0.2)
+        for child in psutil.Process(worker.pid).children(recursive=True):
+            child.kill()  # the case process too: nothing of the worker is left
+        stop(worker)
+        killed = time.monotonic()
+        _, stderr = batch.communicate(timeout=120)
+        seconds = time.monotonic() - killed
+    finally:
+        if batch is not None and batch.poll() is None:
+            os.killpg(batch.pid, signal.SIGKILL)
+            batch.wait()
+        stop(worker, scheduler)
+    assert batch.returncode == 2, stderr
+    assert error_lines(stderr)[-1] == (
+        f"edgedeform: error: the Dask scheduler at {address} has had no workers for "
+        f"{NO_WORKERS_WAIT:g} s; the batch cannot finish.")  # fmt: skip
+    assert seconds < NO_WORKERS_WAIT + 2 * PING_INTERVAL + 30
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
 # -- a cluster with TLS certificates ------------------------------------------------------------

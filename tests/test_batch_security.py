@@ -548,7 +548,7 @@ def test_a_check_batch_keeps_another_case_s_baseline(crossed, capfd):
     for name in ("sphere0", "grid0", "sphere0.actual"):
         (crossed / f"{name}.png").write_bytes(b"baseline of " + name.encode())
     before = snapshot(crossed)
-    for extra in ([], ["--diff-dir", str(crossed)]):
+    for extra in ([], ["--diff-dir", str(crossed)], ["--engine", "threads"]):
         assert main(["check", "--batch", str(crossed), *extra]) == 2
         err = capfd.readouterr().err
         assert err.count("\n") == 1 and (

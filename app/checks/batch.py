@@ -857,15 +857,6 @@ def run_check_batch(
 
     if engine not in ENGINES:
         raise BatchError(f"the engine must be one of {', '.join(ENGINES)}, not {engine!r}.")
-    if engine == "threads":
-        def adapter(done, total, result):  # regression.run_batch's progress signature
-            if progress is not None:
-                progress(result.name, result.status, result.message,
-                         min(jobs or os.cpu_count() or 1, total - done))  # fmt: skip
-
-        return run_batch(folder, jobs=jobs, tolerance=tolerance, mesh_tolerance=mesh_tolerance,
-                         camera=camera, diff_dir=diff_dir, timeout=timeout,
-                         progress=adapter)  # fmt: skip
     cases = batch_cases(folder)
     diffs = Path(diff_dir) if diff_dir is not None else Path(folder)
     made = not diffs.is_dir()
@@ -886,6 +877,15 @@ def run_check_batch(
                for case in cases]  # fmt: skip
     _refuse_outputs_on_inputs(destinations, [c.session for c in cases], guarded,
                               diffs if made else None)  # fmt: skip
+    if engine == "threads":
+        def adapter(done, total, result):  # regression.run_batch's progress signature
+            if progress is not None:
+                progress(result.name, result.status, result.message,
+                         min(jobs or os.cpu_count() or 1, total - done))  # fmt: skip
+
+        return run_batch(folder, jobs=jobs, tolerance=tolerance, mesh_tolerance=mesh_tolerance,
+                         camera=camera, diff_dir=diff_dir, timeout=timeout,
+                         progress=adapter)  # fmt: skip
     rows = _run_on_dask(tasks, destinations, protected, diffs, [c.session for c in cases],
                         [c.name for c in cases], scheduler, jobs, ship_inputs, progress,
                         stats_out, tls, warn)  # fmt: skip

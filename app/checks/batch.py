@@ -421,17 +421,20 @@ class _Watch:
         self.client, self.where = client, where
         self.last_look = self.last_worker = time.monotonic()
 
+    def identity(self) -> dict:
+        """The scheduler's ``identity`` (its workers among it), within ``CONNECT_TIMEOUT``."""
+        try:
+            return self.client.sync(self.client.scheduler.identity,
+                                    callback_timeout=CONNECT_TIMEOUT)  # fmt: skip
+        except Exception as exc:
+            raise BatchError(f"lost the Dask scheduler at {self.where} ({_short(exc)}).") from None
+
     def __call__(self) -> None:
         now = time.monotonic()
         if now - self.last_look < PING_INTERVAL:
             return
         self.last_look = now
-        try:
-            identity = self.client.sync(self.client.scheduler.identity,
-                                        callback_timeout=CONNECT_TIMEOUT)  # fmt: skip
-        except Exception as exc:
-            raise BatchError(f"lost the Dask scheduler at {self.where} ({_short(exc)}).") from None
-        if identity.get("workers"):
+        if self.identity().get("workers"):
             self.last_worker = now
         elif now - self.last_worker > NO_WORKERS_WAIT:
             raise BatchError(f"the Dask scheduler at {self.where} has had no workers for "
@@ -535,7 +538,7 @@ def run_dask(
         with _sigint_noted() as interrupted, dask_client(scheduler, jobs, tls, warn) as client:
             interrupted.check()
             watch = _Watch(client, scheduler or "the embedded cluster")
-            stats.workers = len(client.scheduler_info()["workers"])
+            stats.workers = len(watch.identity().get("workers") or ())
             for folder in scratch.values():
                 folder.mkdir()
             meshes: dict[str, Any] = {}

@@ -61,3 +61,20 @@ def test_a_short_campaign_finds_nothing(tmp_path):
     assert summary["findings"] == 0, (summary, done.stdout[-2000:])
     assert summary["inputs"] > 10 * seconds  # it did run (about 130 inputs a second on 1 core)
     assert done.returncode == 0, done.stderr[-2000:]
+
+
+@pytest.mark.slow
+def test_a_short_batch_campaign_finds_nothing(tmp_path):
+    """Whole ``deform --batch`` / ``check --batch`` runs on random folders and options
+    (``tools/fuzz.py --batches``): every one ends with its results or one line, exit 0/1/2,
+    with no input changed and no temporary file left."""
+    batches = int(os.environ.get("FUZZ_BATCHES", 3))
+    done = subprocess.run(
+        [sys.executable, str(REPO / "tools" / "fuzz.py"), "--seconds", "0", "--batches",
+         str(batches), "--seed", "1", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600 * batches,
+        env=dict(os.environ, PYTHONPATH=str(REPO)),
+    )  # fmt: skip
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["batches"] == batches and summary["batch_findings"] == [], done.stdout
+    assert done.stdout.count(": ok\n") == batches and done.returncode == 0, done.stdout

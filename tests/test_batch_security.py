@@ -79,8 +79,9 @@ ATTACK = textwrap.dedent("""
     from distributed.security import Security
 
     async def run_code(address, security):
+        # On the scheduler, in the batch's own process (its worker threads may all be busy).
         async with Client(address, security=security, asynchronous=True, timeout=4) as client:
-            return await client.submit(os.getuid, pure=False)
+            return await client.run_on_scheduler(os.getuid)
 
     report = {}
     for port in json.loads(sys.argv[1]):
@@ -99,7 +100,7 @@ ATTACK = textwrap.dedent("""
             except BaseException as exc:
                 tries[route] = "refused: " + type(exc).__name__
         report[port] = tries
-    print(json.dumps(report))
+    print(json.dumps({"uid": os.getuid(), "ports": report}))
 """)
 
 
@@ -166,7 +167,7 @@ def test_another_local_user_cannot_run_code_on_a_running_batch(cases, tmp_path):
     """A batch whose one case hangs (the runner's test hook), so its cluster stays up; the other
     user's client tries every TCP port of the batch's processes, as plain Dask (tcp://) and as
     TLS with credentials of its own, and the HTTP routes that would tell it about the cluster.
-    Before issue 21 the plain client ran ``os.getuid()`` on a worker and got 0 (root)."""
+    Before issue 21 the plain client ran ``os.getuid()`` in the batch's scheduler (0: root)."""
     folder = tmp_path / "cases"
     folder.mkdir()
     shutil.copyfile(cases / "sphere0.json", folder / "zz_hang.json")
@@ -194,7 +195,9 @@ def test_another_local_user_cannot_run_code_on_a_running_batch(cases, tmp_path):
                                 env=attacker_env, cwd="/", capture_output=True, text=True,
                                 timeout=300, **other_user())  # fmt: skip
         assert attack.returncode == 0, attack.stderr
-        report = json.loads(attack.stdout.strip().splitlines()[-1])
+        answer = json.loads(attack.stdout.strip().splitlines()[-1])
+        report = answer["ports"]
+        assert answer["uid"] == (NOBODY if os.geteuid() == 0 else os.geteuid())
         assert batch.poll() is None  # the batch was still running through the attack
         batch.send_signal(signal.SIGINT)
         _, stderr = batch.communicate(timeout=60)

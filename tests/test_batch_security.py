@@ -395,6 +395,46 @@ def test_a_cluster_that_loses_its_last_worker_ends_the_batch_in_one_line(cases, 
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
+def test_a_scheduler_that_stops_answering_ends_the_batch_in_one_line(cases, tmp_path):
+    """The scheduler is stopped (SIGSTOP) while a (hanging) case runs: its connections stay
+    open and silent. The batch's look at it every few seconds has a time limit: one line."""
+    folder = tmp_path / "cases"
+    folder.mkdir()
+    session = json.loads((cases / "sphere0.json").read_text())
+    session["mesh"] = str((cases / session["mesh"]).resolve())
+    (folder / "zz_hang.json").write_text(json.dumps(session))
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = environment(EDGEDEFORM_DEBUG_CASE_FAULT="zz_hang=hang")
+    scheduler = dask_process("scheduler", "--host", "127.0.0.1", "--port", str(port),
+                             "--no-dashboard", env=env)  # fmt: skip
+    worker = dask_process("worker", address, "--host", "127.0.0.1", "--nworkers", "1",
+                          "--nthreads", "1", "--no-dashboard", "--no-nanny", env=env)
+    batch = None
+    try:
+        wait_for_workers(address, 1)
+        batch = subprocess.Popen(
+            [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(folder), "-o",
+             str(tmp_path / "out"), "--scheduler", address], env=environment(),
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        )  # fmt: skip
+        deadline = time.monotonic() + 150
+        while not running_case_process(worker.pid):
+            assert batch.poll() is None and time.monotonic() < deadline, batch.communicate()
+            time.sleep(0.2)
+        scheduler.send_signal(signal.SIGSTOP)
+        _, stderr = batch.communicate(timeout=240)
+    finally:
+        if batch is not None and batch.poll() is None:
+            os.killpg(batch.pid, signal.SIGKILL)
+            batch.wait()
+        scheduler.send_signal(signal.SIGCONT)
+        stop(worker, scheduler)
+    assert batch.returncode == 2, stderr
+    assert error_lines(stderr)[-1].startswith(
+        f"edgedeform: error: lost the Dask scheduler at {address}"), stderr
+
+
 # -- a cluster with TLS certificates ------------------------------------------------------------
 
 

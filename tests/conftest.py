@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -37,6 +38,38 @@ def baseline_error(image: Path, name: str) -> float:
         FAILED_DIR.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(image, FAILED_DIR / name)
     return error
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child that a test interrupts: SIGINT back to its default, so the
+    child's Python turns it into KeyboardInterrupt even when the test run itself was started with
+    SIGINT ignored (``nohup``, ``trap '' INT``, many CI runners), which children inherit."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _own_state_dir(tmp_path_factory):
+    """The GUI's state folder (recovery file, recent files) in the test run's temporary folder,
+    for every test and every process it starts: no test reads or writes ``~/.cache``, so an
+    empty or unwritable HOME changes nothing and the user's own recovery file is never touched."""
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+
+    previous = os.environ.get(STATE_DIR_ENV)
+    os.environ[STATE_DIR_ENV] = str(tmp_path_factory.mktemp("gui-state"))
+    yield
+    if previous is None:
+        os.environ.pop(STATE_DIR_ENV, None)
+    else:
+        os.environ[STATE_DIR_ENV] = previous
+
+
+@pytest.fixture
+def python_sigint():
+    """Python's own SIGINT handler (KeyboardInterrupt) for a test that sends itself SIGINT,
+    whatever disposition the test run inherited; the inherited one is restored afterwards."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
 
 
 def edgedeform(

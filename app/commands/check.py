@@ -55,10 +55,19 @@ def add_batch_engine_options(parser: argparse.ArgumentParser) -> None:
         help="with --batch: Dask tasks (default) or the old one-process-per-case thread pool",
     )  # fmt: skip
     parser.add_argument(
-        "--scheduler", metavar="tcp://HOST:PORT",
+        "--scheduler", metavar="tls://HOST:PORT",
         help="with --batch: run on this Dask cluster (default: $DASK_SCHEDULER_ADDRESS, else "
-        "an embedded local cluster)",
+        "an embedded local cluster, TLS with credentials of its own); tcp:// is allowed, with a "
+        "warning",
     )  # fmt: skip
+    for flag, what in (("--tls-ca-file", "the CA certificate"),
+                       ("--tls-cert", "the client certificate"),
+                       ("--tls-key", "the client's private key")):  # fmt: skip
+        parser.add_argument(
+            flag, metavar="PEM",
+            help=f"with a tls:// --scheduler: {what} (default: Dask's distributed.comm.tls "
+            "configuration)",
+        )  # fmt: skip
     parser.add_argument(
         "--ship-inputs", action="store_true",
         help="with --batch: send sessions and meshes to the workers as bytes and write the "
@@ -151,8 +160,8 @@ def _run_one(args: argparse.Namespace) -> int:
     session = Path(args.session)
     if args.jobs is not None or args.timeout is not None:
         raise RegressionError("--jobs and --timeout go with --batch.")
-    if args.scheduler or args.ship_inputs or args.engine != "dask":
-        raise RegressionError("--engine, --scheduler and --ship-inputs go with --batch.")
+    if args.scheduler or args.ship_inputs or args.engine != "dask" or tls_options(args).given():
+        raise RegressionError("--engine, --scheduler, --tls-* and --ship-inputs go with --batch.")
     reference = args.reference_mesh or find_reference(session)
     baseline = Path(args.baseline) if args.baseline else session.with_suffix(".png")
     if args.baseline or reference is None:
@@ -200,6 +209,20 @@ def _print_reports(args: argparse.Namespace) -> None:
         print(f"wrote {Path(args.report) / 'index.html'}")
 
 
+def tls_options(args: argparse.Namespace):
+    """``--tls-ca-file``, ``--tls-cert``, ``--tls-key`` as a ``batch.SchedulerTLS``."""
+    from edgedeform.app.checks.batch import SchedulerTLS
+
+    return SchedulerTLS(args.tls_ca_file, args.tls_cert, args.tls_key)
+
+
+def warn(message: str) -> None:
+    """One line on stderr, ``edgedeform: warning: <message>``."""
+    import sys
+
+    print(f"edgedeform: warning: {' '.join(message.split())}", file=sys.stderr, flush=True)
+
+
 def check_engine_options(args: argparse.Namespace):
     """The scheduler address of a batch's engine options, after checking them together."""
     from edgedeform.app.checks.batch import BatchError, scheduler_address
@@ -209,12 +232,15 @@ def check_engine_options(args: argparse.Namespace):
     if args.timeout is not None and not args.timeout > 0:
         raise BatchError("--timeout must be a positive number of seconds.")
     if args.engine == "threads":
-        if args.scheduler or args.ship_inputs:
-            raise BatchError("--scheduler and --ship-inputs go with --engine dask.")
+        if args.scheduler or args.ship_inputs or tls_options(args).given():
+            raise BatchError("--scheduler, --tls-* and --ship-inputs go with --engine dask.")
         return None
     scheduler = scheduler_address(args.scheduler)
     if scheduler is not None and args.jobs is not None:
         raise BatchError("--jobs sizes the embedded cluster; a --scheduler's cluster has its own.")
+    if scheduler is None and tls_options(args).given():
+        raise BatchError("--tls-ca-file, --tls-cert and --tls-key go with --scheduler (the "
+                         "embedded cluster makes credentials of its own).")  # fmt: skip
     return scheduler
 
 
@@ -243,6 +269,7 @@ def _run_batch(args: argparse.Namespace) -> int:
         progress=lambda name, status, message, running: progress(name, status, message, running),
         update_baselines=args.update_baselines, junit_xml=args.junit_xml,
         report_dir=args.report,
+        tls=tls_options(args), warn=warn,
     )  # fmt: skip
     if args.json:
         for result in results:

@@ -1,5 +1,8 @@
-"""Where things are: the repository, its sample meshes and the shared real meshes beside it.
+"""Where things are: the package's folder, its sample meshes and the shared real meshes beside it.
 
+``REPO`` is the folder of the package ``edgedeform``: in a checkout the repository itself (its
+root is the package), in an installed wheel ``site-packages/edgedeform``; the sample meshes are
+package data, so ``SAMPLES`` is found either way.
 ``SHARED_MESHES`` is ``../shared/meshes`` next to the repository, or ``$EDGEDEFORM_SHARED_MESHES``;
 the studies and the tests read real meshes from there and skip cleanly when it is absent.
 """

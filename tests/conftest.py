@@ -42,8 +42,8 @@ def baseline_error(image: Path, name: str) -> float:
 def edgedeform(
     *args: object, cwd: Path | None = None, env: dict[str, str] | None = None
 ) -> subprocess.CompletedProcess:
-    """Run the CLI in a real process (``python -m app.cli ARGS``) and capture its output."""
-    environment = dict(os.environ, PYTHONPATH=str(REPO), **(env or {}))
+    """Run the CLI in a real process (``python -m edgedeform.app.cli ARGS``), capture output."""
+    environment = dict(os.environ, **(env or {}))
     return subprocess.run(
         [sys.executable, "-m", "edgedeform.app.cli", *map(str, args)],
         capture_output=True, text=True, cwd=cwd, env=environment, timeout=600,

@@ -38,7 +38,7 @@ def free_port() -> int:
 
 
 def environment(**extra: str) -> dict[str, str]:
-    env = dict(os.environ, PYTHONPATH=str(REPO), **extra)
+    env = dict(os.environ, **extra)
     env["PATH"] = os.pathsep.join([str(BIN), env.get("PATH", "")])
     env.pop("DASK_SCHEDULER_ADDRESS", None)
     return env
@@ -292,7 +292,8 @@ def test_ctrl_c_cancels_and_leaves_no_partial_files(cases, reference, two_worker
     engine = ["--scheduler", two_workers.address] if where == "scheduler" else ["--jobs", "2"]
     client = subprocess.Popen(
         [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(cases), "-o",
-         str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+         str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True,
         env=environment(), start_new_session=True,
     )  # fmt: skip
     try:

@@ -55,7 +55,7 @@ def test_a_short_campaign_finds_nothing(tmp_path):
         [sys.executable, str(REPO / "tools" / "fuzz.py"), "--seconds", str(seconds), "--out",
          str(tmp_path), "--cli-every", "1500"],
         capture_output=True, text=True, timeout=seconds + 300,
-        env=dict(os.environ, PYTHONPATH=str(REPO)),
+        env=dict(os.environ),
     )  # fmt: skip
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["findings"] == 0, (summary, done.stdout[-2000:])

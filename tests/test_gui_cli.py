@@ -17,7 +17,7 @@ from gui_support import install_dialogs
 def edgedeform(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, "-m", "edgedeform.app.cli", *args],
-        capture_output=True, text=True, cwd=REPO, env=dict(env, PYTHONPATH=str(REPO)), timeout=120,
+        capture_output=True, text=True, cwd=REPO, env=env, timeout=120,
     )  # fmt: skip
 
 

@@ -21,7 +21,6 @@ from conftest import bumpy_sphere
 from edgedeform.app.checks import regression
 from edgedeform.app.checks.regression import CheckResult, png_size
 from edgedeform.app.cli import main
-from edgedeform.app.paths import REPO
 from edgedeform.app.render import compare_images
 from edgedeform.core.intake import read_mesh
 from edgedeform.core.output import write_mesh
@@ -200,7 +199,7 @@ def test_batch_checks_every_case_in_separate_processes(case, tmp_path):
     broken["mesh"] = "meshes/missing.ply"
     (folder / "broken.json").write_text(json.dumps(broken))
     shutil.copyfile(folder / "bend.png", folder / "broken.png")
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ)
     done = subprocess.run(
         [sys.executable, "-m", "edgedeform.app.cli", "check", "--batch", str(folder),
          "--jobs", "2"],

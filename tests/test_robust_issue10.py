@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 from conftest import bumpy_sphere, sphere_session
 from edgedeform.app.cli import main
-from edgedeform.app.paths import REPO
 from edgedeform.core.errors import MeshReadError, MeshValidationError, OutputError
 from edgedeform.core.intake import prepare_mesh, read_mesh
 from edgedeform.core.output import TEMP_PREFIX, Outputs, sweep_stale_temps, write_mesh
@@ -289,9 +288,10 @@ def test_peer_variants_load(tmp_path):
 def _run_and_signal(tmp_path: Path, session: Path, number: int):
     """Start ``deform`` in a process, send ``number`` once its temporary file exists."""
     out = tmp_path / "out.ply"
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ)
     process = subprocess.Popen([sys.executable, "-m", "edgedeform.app.cli", "deform",
-                                str(session), "-o", str(out), "--screenshot", str(tmp_path / "out.png")],
+                                str(session), "-o", str(out), "--screenshot",
+                                str(tmp_path / "out.png")],
                                stderr=subprocess.PIPE, text=True, env=env)  # fmt: skip
     deadline = time.monotonic() + 60
     while not any(p.name.startswith(TEMP_PREFIX) for p in tmp_path.iterdir()):

@@ -470,10 +470,7 @@ def _ship(tasks: list[dict], sessions: list[Path]) -> None:
 
 
 def _thread_env(jobs: int | None) -> dict:
-    from edgedeform.app.paths import REPO
-
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     if (jobs or os.cpu_count() or 1) > 1:
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")

@@ -40,7 +40,6 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from edgedeform.app.paths import REPO
 from edgedeform.core.errors import EdgeDeformError
 
 IMAGE_TOLERANCE = 200.0
@@ -413,7 +412,6 @@ def run_batch(
     options = {"tolerance": tolerance, "mesh_tolerance": mesh_tolerance, "camera": camera,
                "diff_dir": diff_dir}  # fmt: skip
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     if jobs > 1:  # one process per core: keep each process to one thread
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")

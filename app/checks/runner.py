@@ -264,10 +264,7 @@ class CaseProcess:
         self.process: subprocess.Popen | None = None
 
     def start(self) -> None:
-        from edgedeform.app.paths import REPO
-
         env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")  # one case per worker thread
         self.process = subprocess.Popen(

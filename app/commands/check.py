@@ -134,6 +134,9 @@ def check_engine_options(args: argparse.Namespace):
         if args.scheduler or args.ship_inputs:
             raise BatchError("--scheduler and --ship-inputs go with --engine dask.")
         return None
+    from edgedeform.app.extras import require
+
+    require("batch", "--batch with --engine dask")
     scheduler = scheduler_address(args.scheduler)
     if scheduler is not None and args.jobs is not None:
         raise BatchError("--jobs sizes the embedded cluster; a --scheduler's cluster has its own.")

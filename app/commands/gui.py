@@ -23,6 +23,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    from edgedeform.app.extras import require
+
+    require("gui", "edgedeform gui")
     from edgedeform.app.gui.main import run as run_gui
 
     return run_gui(mesh=args.mesh, session=args.session, live_mode=args.live)

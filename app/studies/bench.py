@@ -546,9 +546,6 @@ WORKERS = {"preprocess": preprocess_worker, "fqmr": fqmr_worker, "first-call": f
 def _run_worker(name: str, *args: str, env: dict[str, str] | None = None) -> dict[str, Any]:
     command = [sys.executable, "-m", "edgedeform.app.studies.bench", "--worker", name, *args]
     environment = dict(os.environ)
-    environment["PYTHONPATH"] = os.pathsep.join(
-        [str(REPO), *filter(None, [environment.get("PYTHONPATH")])]
-    )
     environment.update(env or {})
     done = subprocess.run(
         command, cwd=REPO, env=environment, capture_output=True, text=True, check=False

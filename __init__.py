@@ -1,5 +1,16 @@
 """edgedeform: detail-preserving deformation of triangle surfaces.
 
+The public API: ``deform`` (one call, mesh in, deformed mesh out), ``Deformer`` (one mesh, many
+solves), ``read_mesh`` / ``as_polydata`` (what a mesh may be), ``GraphOptions`` /
+``SolverOptions`` and the presets ``DEFAULT`` and ``PAPER`` (every setting, ``core.options``),
+and the typed errors (all ``EdgeDeformError``).
+
+>>> import edgedeform, pyvista as pv
+>>> out = edgedeform.deform(pv.Icosphere(nsub=3), fixed=[0], moved={5: (0.0, 0.0, 1.2)},
+...                         nodes=50)
+>>> out.n_points
+642
+
 The package's folders stay at the repository's root: ``edgedeform.core`` (``core/``, the
 algorithm, no Qt) and ``edgedeform.app`` (``app/``, the command line, rendering and the GUI).
 """
@@ -13,13 +24,15 @@ from edgedeform.core import (
     EdgeDeformError,
     GraphOptions,
     MeshReadError,
+    MeshTypeError,
     MeshValidationError,
     OutputError,
     SessionError,
     SettingError,
     SolverOptions,
 )
-from edgedeform.core.intake import read_mesh
+from edgedeform.core.api import deform
+from edgedeform.core.intake import as_polydata, read_mesh
 
 try:
     __version__ = _metadata.version("edgedeform")
@@ -33,11 +46,14 @@ __all__ = [
     "EdgeDeformError",
     "GraphOptions",
     "MeshReadError",
+    "MeshTypeError",
     "MeshValidationError",
     "OutputError",
     "SessionError",
     "SettingError",
     "SolverOptions",
     "__version__",
+    "as_polydata",
+    "deform",
     "read_mesh",
 ]

@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 import pyvista as pv
-from edgedeform.core.errors import ConstraintError
+from edgedeform.core.errors import ConstraintError, SettingError
 from edgedeform.core.graph import DeformationGraph, build_graph
-from edgedeform.core.intake import TriMesh, prepare_mesh
+from edgedeform.core.intake import MeshLike, TriMesh, as_polydata, prepare_mesh
 from edgedeform.core.options import GraphOptions, SolverOptions, resolve_options
 from edgedeform.core.skin import Skin, blend_normals, blend_points
 from edgedeform.core.solver import GraphSolver, SolveStats, identity_transforms
@@ -54,8 +54,10 @@ class Deformer:
 
     Parameters
     ----------
-    mesh : pyvista.PolyData
-        The user's surface; never modified.
+    mesh : pyvista.PolyData, (vertices, faces), path or pyvista.UnstructuredGrid
+        The user's surface (``core.intake.as_polydata``); never modified. ``Deformer(V, F)``
+        with two arrays is ``Deformer((V, F))`` (and ``Deformer(V, F, graph)`` takes the graph
+        options third).
     graph : GraphOptions, optional
         How the graph is built (nodes, K, weights, sampling, blending, length_weight);
         ``core.options`` defines every default and range.
@@ -65,18 +67,47 @@ class Deformer:
         ``progress(fraction)`` during simplification; returning True cancels.
     **settings
         Any setting of either object by name, overriding it: ``Deformer(mesh, nodes=100)``.
+
+    Examples
+    --------
+    >>> import numpy as np, pyvista as pv
+    >>> from edgedeform import Deformer
+    >>> sphere = pv.Icosphere(nsub=3)
+    >>> d = Deformer(sphere.points, sphere.regular_faces, nodes=60)
+    >>> d.n_nodes, len(d.node_vertex_ids)
+    (60, 60)
+    >>> d.fix(d.node_vertex_ids[:5])                      # key points: held exactly
+    >>> d.move({7: sphere.points[7] * 1.2})               # any other vertex: a soft handle
+    >>> out = d.deform()
+    >>> bool(np.linalg.norm(out.points[7] - sphere.points[7] * 1.2) < 1e-3 * sphere.length)
+    True
+    >>> d.stats.stop_reason
+    'converged'
     """
 
     def __init__(
         self,
-        mesh: pv.PolyData,
+        mesh: MeshLike,
         graph: GraphOptions | None = None,
         solver: SolverOptions | None = None,
         *,
         progress: Callable[[float], bool | None] | None = None,
         **settings: Any,
     ) -> None:
+        if graph is not None and not isinstance(graph, GraphOptions):
+            if not isinstance(mesh, (np.ndarray, list, tuple)):
+                raise SettingError(
+                    f"graph must be a GraphOptions, not {type(graph).__name__} (settings by "
+                    "name go as keywords: Deformer(mesh, nodes=100))."
+                )
+            # Deformer(V, F) or Deformer(V, F, GraphOptions(...)): the options move up one.
+            mesh, graph = (mesh, graph), None
+            if isinstance(solver, GraphOptions):
+                graph, solver = solver, None
+        if solver is not None and not isinstance(solver, SolverOptions):
+            raise SettingError(f"solver must be a SolverOptions, not {type(solver).__name__}.")
         graph_options, solver_options = resolve_options(graph, solver, **settings)
+        mesh = as_polydata(mesh)
         tri = prepare_mesh(mesh)
         self._setup(mesh, tri, build_graph(tri, graph_options, progress), solver_options)
 

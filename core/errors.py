@@ -15,6 +15,11 @@ class MeshReadError(EdgeDeformError):
     """The file could not be read as a mesh (missing, empty, unknown format, corrupt)."""
 
 
+class MeshTypeError(EdgeDeformError, TypeError):
+    """The object given as a mesh is of a kind edgedeform cannot take (not a surface, a pair of
+    arrays or a path), or its arrays have the wrong shape or type."""
+
+
 class MeshValidationError(EdgeDeformError):
     """The mesh was read but cannot be deformed (no faces, non-finite coordinates, too small)."""
 

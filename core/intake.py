@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 import pyvista as pv
 from edgedeform.core.collapse.fast import _area
-from edgedeform.core.errors import MeshReadError, MeshValidationError
+from edgedeform.core.errors import MeshReadError, MeshTypeError, MeshValidationError
 
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".vtk", ".vtp", ".off")
 TINY_DIAGONAL = 1e-100  # smaller meshes: squared lengths underflow in the solver's energies
@@ -735,6 +735,19 @@ def read_mesh(path: str | os.PathLike) -> pv.PolyData:
     ------
     MeshReadError
         Missing, special (device, FIFO), empty, unknown-format or unreadable file.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile, pyvista as pv
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "ball.ply"
+    >>> pv.Icosphere(nsub=2).save(path)
+    >>> mesh = read_mesh(path)
+    >>> mesh.n_points, mesh.n_cells
+    (162, 320)
+    >>> read_mesh(path.with_suffix(".stl"))
+    Traceback (most recent call last):
+    ...
+    edgedeform.core.errors.MeshReadError: /.../ball.stl does not exist or is not a file.
     """
     info = check_input_file(path)
     path = Path(path)
@@ -759,6 +772,97 @@ def read_mesh(path: str | os.PathLike) -> pv.PolyData:
     if data.n_points == 0:
         raise MeshReadError(f"{name} holds no points (it is empty, truncated or not a mesh file).")
     return data
+
+
+MeshLike = "pv.PolyData | pv.UnstructuredGrid | tuple[np.ndarray, np.ndarray] | str | os.PathLike"
+
+
+def as_polydata(mesh: MeshLike) -> pv.PolyData:
+    """The surface a mesh-like object stands for, as a ``pyvista.PolyData``; never a copy made
+    by modifying the input.
+
+    Parameters
+    ----------
+    mesh : pyvista.PolyData, pyvista.UnstructuredGrid, (vertices, faces) or path
+        A PolyData is returned as it is. A pair ``(vertices (n, 3), faces (f, 3))`` of arrays
+        becomes a new PolyData. A path is read with ``read_mesh``. Any other pyvista dataset (an
+        UnstructuredGrid of tetrahedra or hexahedra, say) gives its boundary surface, on *all* of
+        its points, so vertex ids stay the grid's own (interior points are used by no face and
+        follow the nearest nodes).
+
+    Raises
+    ------
+    MeshTypeError
+        Any other type, arrays of the wrong shape or kind, or a dataset with no surface.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> tetra = as_polydata((np.eye(4, 3), [[0, 1, 2], [0, 3, 1], [1, 3, 2], [0, 2, 3]]))
+    >>> tetra.n_points, tetra.n_cells
+    (4, 4)
+    >>> as_polydata(42)
+    Traceback (most recent call last):
+    ...
+    edgedeform.core.errors.MeshTypeError: a mesh must be a pyvista.PolyData, a (vertices, \
+faces) pair of arrays or a path to a mesh file, not int.
+    """
+    if isinstance(mesh, pv.PolyData):
+        return mesh
+    if isinstance(mesh, (str, os.PathLike)):
+        return read_mesh(mesh)
+    if isinstance(mesh, pv.PointSet):
+        raise MeshTypeError("a PointSet has no faces (a point cloud cannot be deformed).")
+    if isinstance(mesh, pv.DataSet):
+        return _surface_of(mesh)
+    if isinstance(mesh, (tuple, list)) and len(mesh) == 2:
+        return _polydata_from_arrays(*mesh)
+    raise MeshTypeError(
+        "a mesh must be a pyvista.PolyData, a (vertices, faces) pair of arrays or a path to a "
+        f"mesh file, not {type(mesh).__name__}."
+    )
+
+
+def _polydata_from_arrays(vertices, faces) -> pv.PolyData:
+    try:
+        points = np.asarray(vertices)
+        triangles = np.asarray(faces)
+    except (TypeError, ValueError):
+        raise MeshTypeError("the vertices and faces must be arrays of numbers.") from None
+    if points.ndim != 2 or points.shape[1] != 3 or points.dtype.kind not in "iuf":
+        raise MeshTypeError(
+            f"the vertices must be an (n, 3) array of numbers, not {points.dtype} of shape "
+            f"{points.shape}."
+        )
+    if triangles.size == 0:
+        triangles = triangles.reshape(0, 3).astype(np.int64)
+    if triangles.ndim != 2 or triangles.shape[1] != 3 or triangles.dtype.kind not in "iu":
+        raise MeshTypeError(
+            f"the faces must be an (f, 3) array of vertex indices, not {triangles.dtype} of "
+            f"shape {triangles.shape}."
+        )
+    if len(triangles) and (triangles.min() < 0 or triangles.max() >= len(points)):
+        raise MeshTypeError(
+            f"the faces refer to vertices that do not exist (the mesh has {len(points)})."
+        )
+    # A copy (the user's array is never aliased), keeping float32 as float32: the result has the
+    # dtype a PolyData of the same points would give.
+    points = np.array(points, dtype=points.dtype if points.dtype.kind == "f" else np.float64)
+    return _polydata_from_triangles(points, triangles.astype(np.int64))
+
+
+def _surface_of(dataset: pv.DataSet) -> pv.PolyData:
+    surface = dataset.extract_surface(pass_pointid=True, algorithm="dataset_surface")
+    triangles = polydata_triangles(surface)
+    if len(triangles) == 0:
+        raise MeshTypeError(
+            f"the {type(dataset).__name__} has no surface to deform (no faces or volume cells)."
+        )
+    original = np.asarray(surface.point_data["vtkOriginalPointIds"], dtype=np.int64)
+    out = _polydata_from_triangles(np.array(dataset.points, dtype=np.float64), original[triangles])
+    for name in dataset.point_data.keys():
+        out.point_data[name] = np.asarray(dataset.point_data[name]).copy()
+    return out
 
 
 def polydata_triangles(mesh: pv.PolyData) -> np.ndarray:

@@ -234,6 +234,20 @@ def resolve_options(
 
     ``resolve_options(nodes=100, w_rot=2.0)`` is ``(GraphOptions(nodes=100),
     SolverOptions(w_rot=2.0))``; an unknown name is refused (SettingError).
+
+    Examples
+    --------
+    >>> graph, solver = resolve_options(nodes=100, w_rot=2.0)
+    >>> graph.nodes, graph.k, solver.w_rot
+    (100, 6, 2.0)
+    >>> resolve_options(knodes=3)
+    Traceback (most recent call last):
+    ...
+    edgedeform.core.errors.SettingError: unknown setting "knodes" (known: nodes, k, ...).
+    >>> GraphOptions(k=0)
+    Traceback (most recent call last):
+    ...
+    edgedeform.core.errors.SettingError: "k" must be an integer ≥ 1 and ≤ 32, not 0.
     """
     graph = GraphOptions() if graph is None else graph
     solver = SolverOptions() if solver is None else solver

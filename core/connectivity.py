@@ -17,7 +17,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
-from edgedeform.core.graph import adjacency_matrix
+from edgedeform.core.meshops import adjacency_matrix
 from edgedeform.core.skin import Skin, WeightMode, compute_skin, weights_from_distances
 
 
@@ -88,8 +88,9 @@ def compute_graph_skin(
     point_owner: np.ndarray,
     node_positions: np.ndarray,
     edges: np.ndarray,
-    k: int = 4,
-    mode: WeightMode = "sumner",
+    *,
+    k: int,
+    mode: WeightMode,
 ) -> Skin:
     """Skin whose K nodes are the nearest among the graph neighbourhood of each point's owner.
 
@@ -101,6 +102,8 @@ def compute_graph_skin(
     node_positions : (m, 3) float
     edges : (e, 2) int
         Graph edges.
+    k, mode : int, {"sumner", "uniform"}
+        ``GraphOptions.k`` and ``GraphOptions.weights`` (no defaults here: ``core.options``).
     """
     m = len(node_positions)
     k = min(k, m)
@@ -117,7 +120,7 @@ def compute_graph_skin(
         k + extra,
     )
     if (~owned).any():
-        fallback = compute_skin(points[~owned], node_positions, k, mode)
+        fallback = compute_skin(points[~owned], node_positions, k=k, mode=mode)
         ids[~owned, :k] = fallback.node_ids
         ids[~owned, k:] = -1
         distances[~owned] = np.nan  # weights are copied from the fallback below

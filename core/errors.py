@@ -40,6 +40,19 @@ class SettingError(EdgeDeformError):
     """A setting (``core.options``) has a wrong type or a value outside its range."""
 
 
+MAX_MESSAGE = 240  # characters of file content or reader text quoted in one error sentence
+
+
+def one_line(text: object) -> str:
+    r"""``text`` on one line, cut to MAX_MESSAGE characters (an error sentence stays readable).
+
+    >>> one_line("a   file\nname")
+    'a file name'
+    """
+    text = " ".join(str(text).split())
+    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 1] + "…"
+
+
 def quoted(value: object, limit: int = 60) -> str:
     """``value`` as it may appear in a one-sentence message: JSON-quoted (so a newline or a
     control character shows as an escape, never breaks the line) and cut to ``limit`` characters."""

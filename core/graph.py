@@ -18,33 +18,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pyvista as pv
-import scipy.sparse as sp
+from edgedeform.core.collapse import simplify
+from edgedeform.core.connectivity import compute_graph_skin
 from edgedeform.core.errors import MeshValidationError
 from edgedeform.core.options import GraphOptions
-from edgedeform.core.skin import Skin
-from scipy.sparse.csgraph import connected_components
-
-
-def adjacency_matrix(
-    n: int, edges: np.ndarray, weights: np.ndarray | None = None, symmetric: bool = True
-) -> sp.csr_matrix:
-    """(n, n) CSR adjacency of index pairs ``edges`` (e, 2).
-
-    Entries are ``weights`` (e,) or 1; with ``symmetric`` each pair enters in both directions.
-    Duplicate pairs are summed (as scipy does), so pass each pair once where that matters.
-    """
-    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    values = np.ones(len(edges)) if weights is None else np.asarray(weights, dtype=np.float64)
-    rows, cols = edges[:, 0], edges[:, 1]
-    if symmetric:
-        rows, cols, values = np.r_[rows, cols], np.r_[cols, rows], np.r_[values, values]
-    return sp.coo_matrix((values, (rows, cols)), shape=(n, n)).tocsr()
-
-
-def graph_components(n: int, edges: np.ndarray) -> tuple[int, np.ndarray]:
-    """(number of connected components, (n,) component label of every node)."""
-    count, labels = connected_components(adjacency_matrix(n, edges), directed=False)
-    return int(count), labels
+from edgedeform.core.sampling import (
+    cell_adjacency_edges,
+    farthest_point_nodes,
+    geodesic_owners,
+    sumner_graph_edges,
+)
+from edgedeform.core.skin import Skin, compute_skin
 
 
 @dataclass(frozen=True)
@@ -99,16 +83,6 @@ def build_graph(
     ``progress(fraction)`` is called during simplification; returning True cancels
     (``InterruptedError``). A mesh with fewer usable vertices than ``options.nodes`` is refused.
     """
-    from edgedeform.core.collapse import simplify
-    from edgedeform.core.connectivity import compute_graph_skin
-    from edgedeform.core.sampling import (
-        cell_adjacency_edges,
-        farthest_point_nodes,
-        geodesic_owners,
-        sumner_graph_edges,
-    )
-    from edgedeform.core.skin import compute_skin
-
     n_vertices = len(tri.vertices)
     if n_vertices < options.nodes:
         raise MeshValidationError(
@@ -119,8 +93,9 @@ def build_graph(
     start, cpu = time.perf_counter(), time.process_time()
     if options.sampling == "collapse":
         keypoints = simplify(
-            tri.vertices, tri.faces, options.nodes, progress, options.length_weight
-        )
+            tri.vertices, tri.faces, target=options.nodes, length_weight=options.length_weight,
+            progress=progress,
+        )  # fmt: skip
         node_vertices, edges, owner = (
             keypoints.node_vertices, keypoints.graph_edges, keypoints.owner
         )  # fmt: skip
@@ -133,7 +108,7 @@ def build_graph(
             # parts that touch in space only).
             edges = cell_adjacency_edges(tri.faces, owner)
         else:
-            edges = sumner_graph_edges(tri.vertices, tri.vertices[node_vertices], options.k)
+            edges = sumner_graph_edges(tri.vertices, tri.vertices[node_vertices], k=options.k)
     seconds = {"nodes_s": time.perf_counter() - start, "nodes_cpu_s": time.process_time() - cpu}
     start = time.perf_counter()
     rest_positions = tri.vertices[node_vertices]
@@ -141,10 +116,10 @@ def build_graph(
     point_owner = np.where(used, owner[np.maximum(tri.user_to_vertex, 0)], -1)
     if options.blending == "graph":
         skin = compute_graph_skin(
-            tri.points, point_owner, rest_positions, edges, options.k, options.weights
+            tri.points, point_owner, rest_positions, edges, k=options.k, mode=options.weights
         )
     else:
-        skin = compute_skin(tri.points, rest_positions, options.k, options.weights)
+        skin = compute_skin(tri.points, rest_positions, k=options.k, mode=options.weights)
     seconds["skin_s"] = time.perf_counter() - start
     return DeformationGraph(
         options=options,

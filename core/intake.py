@@ -28,8 +28,8 @@ from pathlib import Path
 import numba as nb
 import numpy as np
 import pyvista as pv
-from edgedeform.core.collapse.fast import _area
-from edgedeform.core.errors import MeshReadError, MeshTypeError, MeshValidationError
+from edgedeform.core.errors import MeshReadError, MeshTypeError, MeshValidationError, one_line
+from edgedeform.core.meshops import area_vector, fan_triangles
 
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".vtk", ".vtp", ".off")
 TINY_DIAGONAL = 1e-100  # smaller meshes: squared lengths underflow in the solver's energies
@@ -91,15 +91,6 @@ class TriMesh:
         return float(np.linalg.norm(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
 
 
-MAX_MESSAGE = 240  # characters of file content or reader text quoted in one error sentence
-
-
-def _quote(text: object) -> str:
-    """``text`` on one line, cut to MAX_MESSAGE characters (an error sentence stays readable)."""
-    text = " ".join(str(text).split())
-    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 1] + "…"
-
-
 def check_input_file(path: str | os.PathLike) -> os.stat_result:
     """``stat`` an input path and refuse what is not a readable, non-empty regular file.
 
@@ -107,7 +98,7 @@ def check_input_file(path: str | os.PathLike) -> os.stat_result:
     read from them never ends or blocks); a NUL character, a symbolic-link loop or a missing file
     is one ``MeshReadError`` sentence, never an OSError or ValueError.
     """
-    name = _quote(os.fspath(path)) if not isinstance(path, bytes) else _quote(path)
+    name = one_line(os.fspath(path)) if not isinstance(path, bytes) else one_line(path)
     if "\0" in os.fspath(path) if not isinstance(path, bytes) else b"\0" in path:
         raise MeshReadError(f"the path {name!r} contains a NUL character.")
     try:
@@ -139,12 +130,12 @@ def read_input_bytes(path: str | os.PathLike) -> bytes:
     try:
         with open(path, "rb") as stream:
             if not stat.S_ISREG(os.fstat(stream.fileno()).st_mode):
-                raise MeshReadError(f"{_quote(path)} is not a regular file.")
+                raise MeshReadError(f"{one_line(path)} is not a regular file.")
             data = stream.read(info.st_size + 1)
     except OSError as exc:
-        raise MeshReadError(f"{_quote(path)} cannot be read ({exc.strerror}).") from None
+        raise MeshReadError(f"{one_line(path)} cannot be read ({exc.strerror}).") from None
     if len(data) > info.st_size:
-        raise MeshReadError(f"{_quote(path)} changed while it was read.")
+        raise MeshReadError(f"{one_line(path)} changed while it was read.")
     return data
 
 
@@ -164,30 +155,10 @@ def _polydata_from_triangles(points: np.ndarray, faces: np.ndarray) -> pv.PolyDa
     return pv.PolyData.from_regular_faces(points, faces)
 
 
-def _fan(flat: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Fan-triangulate polygons given as their concatenated indices and lengths.
-
-    Polygon p (indices ``flat[o_p : o_p + L_p]``) gives the triangles (o, o+j, o+j+1) for
-    j = 1 … L_p - 2; polygons of fewer than three indices give none. Returns (t, 3) int64.
-    """
-    flat = np.asarray(flat, dtype=np.int64).reshape(-1)
-    lengths = np.asarray(lengths, dtype=np.int64).reshape(-1)
-    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]) if len(lengths) else lengths
-    n_tri = np.maximum(lengths - 2, 0)
-    total = int(n_tri.sum())
-    if total == 0:
-        return np.empty((0, 3), dtype=np.int64)
-    owner = np.repeat(np.arange(len(lengths)), n_tri)
-    first_tri = np.concatenate([[0], np.cumsum(n_tri)[:-1]])
-    j = np.arange(total) - first_tri[owner] + 1
-    base = starts[owner]
-    return np.column_stack([flat[base], flat[base + j], flat[base + j + 1]])
-
-
 def _fan_triangulate(polygons: list[list[int]]) -> np.ndarray:
     lengths = np.array([len(p) for p in polygons], dtype=np.int64)
     flat = np.array([i for p in polygons for i in p], dtype=np.int64)
-    return _fan(flat, lengths)
+    return fan_triangles(flat, lengths)
 
 
 _INDEX_LIMIT = 2**62  # larger indices (up to and past 2**63) cannot name a vertex of any file
@@ -199,7 +170,7 @@ def _check_indices(path, indices, n_points: int) -> np.ndarray:
     if flat.size == 0:
         return flat.astype(np.int64)
     if flat.dtype.kind not in "iu" or flat.min() < 0 or flat.max() >= n_points:
-        raise MeshReadError(f"{_quote(path)} has faces that refer to vertices that do not exist.")
+        raise MeshReadError(f"{one_line(path)} has faces that refer to vertices that do not exist.")
     return flat.astype(np.int64)
 
 
@@ -221,7 +192,7 @@ def read_off(path: str | os.PathLike) -> pv.PolyData:
     header line (even glued to it: ``OFF8 6 12``), colours after a face's indices. More rows
     than the header announces, or fewer, are refused.
     """
-    name = _quote(path)
+    name = one_line(path)
     tokens = [line.split("#", 1)[0].split() for line in _lines(read_input_bytes(path))]
     lines = [t for t in tokens if t]
     if not lines:
@@ -270,7 +241,7 @@ def read_off(path: str | os.PathLike) -> pv.PolyData:
     except (ValueError, IndexError):
         raise MeshReadError(f"{name} is a truncated or malformed OFF file.") from None
     flat = _check_indices(path, np.array(flat, dtype=np.int64), n_points)
-    return _polydata_from_triangles(points, _fan(flat, lengths))
+    return _polydata_from_triangles(points, fan_triangles(flat, lengths))
 
 
 def _per_point(refs: np.ndarray, values: list, n_points: int, vertex_refs: np.ndarray):
@@ -306,7 +277,7 @@ def read_obj(path: str | os.PathLike) -> pv.PolyData:
     number = 0
     text = read_input_bytes(path).decode("utf-8", errors="replace")
     text = re.sub(r"\\[ \t]*\r?\n", " ", text)  # a trailing backslash continues the line
-    name = _quote(path)
+    name = one_line(path)
     try:
         for number, line in enumerate(text.splitlines(), start=1):  # noqa: B007 (the error)
             words = line.split("#", 1)[0].split()
@@ -338,7 +309,7 @@ def read_obj(path: str | os.PathLike) -> pv.PolyData:
         raise MeshReadError(f"{name} is a malformed OBJ file (line {number}).") from None
     points = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     indices = _check_indices(path, np.array(flat, dtype=np.int64), len(points))
-    mesh = _polydata_from_triangles(points, _fan(indices, lengths))
+    mesh = _polydata_from_triangles(points, fan_triangles(indices, lengths))
     for key, values, refs in (("Normals", normals, normal_refs), ("TCoords", textures,
                                                                   texture_refs)):  # fmt: skip
         per_point = _per_point(np.array(refs, dtype=np.int64), values, len(points), indices)
@@ -373,7 +344,7 @@ def read_stl(path: str | os.PathLike) -> pv.PolyData:
     ``endsolid`` included; the first line that is not names its number.
     """
     data = read_input_bytes(path)
-    name = _quote(path)
+    name = one_line(path)
     size = len(data)
     count = int.from_bytes(data[80:84], "little") if size >= 84 else -1
     looks_ascii = data.lstrip()[:5].lower() == b"solid" and b"\0" not in data[:1024]
@@ -452,7 +423,7 @@ def _read_ascii_stl(name: str, data: bytes) -> pv.PolyData:
     if not corners:
         raise MeshReadError(f"{name} is an ASCII STL with no triangles.")
     flat_points = np.array(corners, dtype=np.float64)
-    triangles = _fan(np.arange(len(flat_points)), lengths)
+    triangles = fan_triangles(np.arange(len(flat_points)), lengths)
     points, faces = _weld_soup(flat_points[triangles].reshape(-1, 3))
     return _polydata_from_triangles(points, faces)
 
@@ -472,7 +443,7 @@ _PLY_INDEX_NAMES = ("vertex_indices", "vertex_index")
 def _ply_header(path, data: bytes) -> tuple[str, list, int]:
     """(format, elements, body offset) of a PLY file; elements are (name, count, properties)
     with properties ("name", dtype) or ("name", count dtype, item dtype) for lists."""
-    name = _quote(path)
+    name = one_line(path)
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise MeshReadError(f"{name} is not a PLY file (no ply ... end_header header).")
@@ -499,7 +470,7 @@ def _ply_header(path, data: bytes) -> tuple[str, list, int]:
     except (IndexError, KeyError, ValueError):
         raise MeshReadError(f"{name} has a malformed PLY header.") from None
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
-        raise MeshReadError(f"{name} has an unknown PLY format {_quote(fmt)!r}.")
+        raise MeshReadError(f"{name} has an unknown PLY format {one_line(fmt)!r}.")
     if any(count < 0 for _, count, _ in elements):
         raise MeshReadError(f"{name} has a malformed PLY header (a negative element count).")
     return fmt, elements, body
@@ -509,7 +480,7 @@ def _ply_binary_element(path, data, offset, count, properties, order) -> tuple[i
     """Walk one binary element; returns (end offset, {scalar name: (count,) array},
     {list name: (concatenated items, (count,) lengths)}). Every length and offset is checked
     against the file's size before it is used."""
-    truncated = MeshReadError(f"{_quote(path)} is a truncated binary PLY file.")
+    truncated = MeshReadError(f"{one_line(path)} is a truncated binary PLY file.")
     size = len(data)
     if count == 0:
         return offset, {p[0]: np.empty(0, p[1]) for p in properties if len(p) == 2}, {
@@ -536,7 +507,7 @@ def _ply_binary_element(path, data, offset, count, properties, order) -> tuple[i
             raise truncated
         length = int(np.frombuffer(data, length_type, 1, probe)[0])
         if length < 0 or probe + length_type.itemsize + length * np.dtype(prop[2]).itemsize > size:
-            raise MeshReadError(f"{_quote(path)} has a face list of length {length} that the "
+            raise MeshReadError(f"{one_line(path)} has a face list of length {length} that the "
                                 "file cannot hold (a truncated or corrupt binary PLY file).")
         lengths.append(length)
         probe += length_type.itemsize + length * np.dtype(prop[2]).itemsize
@@ -593,7 +564,7 @@ def _ply_binary_element(path, data, offset, count, properties, order) -> tuple[i
 
 def _ply_ascii_element(path, rows: list[list[bytes]], properties) -> tuple[dict, dict]:
     """Parse an element's ASCII rows (each a list of words) into scalars and lists."""
-    name = _quote(path)
+    name = one_line(path)
     if all(len(prop) == 2 for prop in properties):
         width = len(properties)
         if any(len(row) < width for row in rows):
@@ -666,7 +637,7 @@ def read_ply(path: str | os.PathLike) -> pv.PolyData:
     ``MeshReadError``; a file whose ``face`` element is empty is read as a point cloud.
     """
     data = read_input_bytes(path)
-    name = _quote(path)
+    name = one_line(path)
     fmt, elements, offset = _ply_header(path, data)
     parsed: dict = {}
     if fmt == "ascii":
@@ -709,7 +680,7 @@ def read_ply(path: str | os.PathLike) -> pv.PolyData:
         items, lengths = lists[key]
         if items.dtype.kind == "f":
             raise MeshReadError(f"{name} has face indices that are not integers.")
-        triangles = _fan(_check_indices(path, items, len(points)), lengths)
+        triangles = fan_triangles(_check_indices(path, items, len(points)), lengths)
     mesh = _polydata_from_triangles(points, triangles)
     dtypes = {}
     for element, _, properties in elements:
@@ -751,7 +722,7 @@ def read_mesh(path: str | os.PathLike) -> pv.PolyData:
     """
     info = check_input_file(path)
     path = Path(path)
-    name = _quote(path)
+    name = one_line(path)
     suffix = path.suffix.lower()
     if suffix not in MESH_EXTENSIONS:
         raise MeshReadError(
@@ -768,7 +739,12 @@ def read_mesh(path: str | os.PathLike) -> pv.PolyData:
         return data
     from edgedeform.core.native_read import read_vtk_isolated
 
-    data = read_vtk_isolated(path)
+    points, lengths, connectivity, point_data = read_vtk_isolated(path, read_input_bytes(path))
+    triangles = fan_triangles(_check_indices(path, connectivity, len(points)), lengths)
+    data = _polydata_from_triangles(points, triangles)
+    for array_name, values in point_data.items():
+        if len(values) == len(points) and len(points):
+            data.point_data[array_name] = values
     if data.n_points == 0:
         raise MeshReadError(f"{name} holds no points (it is empty, truncated or not a mesh file).")
     return data
@@ -928,7 +904,7 @@ def _degenerate_faces(positions, tri):
         if i == j or j == k or i == k:
             out[f] = True
             continue
-        c0, c1, c2 = _area(positions, i, j, k)
+        c0, c1, c2 = area_vector(positions, i, j, k)
         out[f] = c0 * c0 == 0.0 and c1 * c1 == 0.0 and c2 * c2 == 0.0
     return out
 

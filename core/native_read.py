@@ -41,10 +41,9 @@ _CELL_KEYS = {"POLYGONS", "LINES", "VERTICES", "TRIANGLE_STRIPS", "CELLS"}
 
 
 def _fail(path, reason: str):
-    from edgedeform.core.errors import MeshReadError
-    from edgedeform.core.intake import _quote
+    from edgedeform.core.errors import MeshReadError, one_line
 
-    return MeshReadError(f"{_quote(path)} {reason}")
+    return MeshReadError(f"{one_line(path)} {reason}")
 
 
 def _int(word: bytes) -> int:
@@ -195,15 +194,20 @@ def _apply_limits(memory: int) -> None:
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
 
 
-def read_vtk_isolated(path: str | os.PathLike):
-    """Read a .vtk or .vtp file with VTK in a child process; a ``pyvista.PolyData`` of its
-    points, its polygons (fan-triangulated) and its point data. Raises ``MeshReadError``."""
+def read_vtk_isolated(path: str | os.PathLike, data: bytes):
+    """Read a .vtk or .vtp file (its bytes ``data``, read by the caller) with VTK in a child
+    process. Raises ``MeshReadError``.
+
+    Returns
+    -------
+    points : (n, 3) array
+    lengths : (p,) int64, the number of indices of each polygon
+    connectivity : (Σ lengths,) array, the polygons' point indices (checked by the caller)
+    point_data : dict of name to array
+    """
     import numpy as np
-    import pyvista as pv
-    from edgedeform.core.intake import _check_indices, _fan, read_input_bytes
 
     path = Path(path)
-    data = read_input_bytes(path)
     check_header_counts(path, data)
     timeout = BASE_SECONDS + SECONDS_PER_MB * len(data) / 1e6
     with tempfile.TemporaryDirectory(prefix="edgedeform-read-") as scratch:
@@ -240,14 +244,7 @@ def read_vtk_isolated(path: str | os.PathLike):
     if len(offsets) and (offsets[0] != 0 or (lengths < 0).any() or
                          offsets[-1] != len(connectivity)):  # fmt: skip
         raise _fail(path, "has malformed polygons.")
-    indices = _check_indices(path, connectivity, len(points))
-    triangles = _fan(indices, lengths)
-    mesh = pv.PolyData(points) if len(triangles) == 0 else pv.PolyData.from_regular_faces(
-        points, triangles)  # fmt: skip
-    for name, values in point_data.items():
-        if len(values) == len(points) and len(points):
-            mesh.point_data[name] = values
-    return mesh
+    return points, lengths, connectivity, point_data
 
 
 def _child(path: str, out: str) -> int:

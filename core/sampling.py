@@ -1,6 +1,7 @@
-"""Sumner et al.'s alternative to key points: nodes sampled uniformly over the surface.
+"""Nodes sampled evenly over the surface (Sumner et al.): the default (``sampling="farthest"``).
 
-Used to compare with the paper's edge-collapse key points (``edgedeform compare``):
+The paper's edge-collapse key points (``sampling="collapse"``, ``core.collapse``) stay available
+as the seed paper's method; ``edgedeform compare`` measures both (``docs/QUALITY.md``):
 
 - nodes: farthest-point sampling over the mesh vertices (deterministic: it starts at the
   vertex nearest the centroid), which spreads nodes evenly like Sumner's Poisson-disk sampling;
@@ -15,46 +16,23 @@ Used to compare with the paper's edge-collapse key points (``edgedeform compare`
 
 from __future__ import annotations
 
-import numba as nb
 import numpy as np
-from edgedeform.core.graph import adjacency_matrix
+from edgedeform.core.meshops import adjacency_matrix, face_edges, farthest_points
 from edgedeform.core.skin import nearest_nodes
 from scipy.sparse.csgraph import dijkstra
-
-
-@nb.njit(cache=True)
-def _farthest_points(vertices, count, start):
-    n = len(vertices)
-    chosen = np.empty(count, np.int64)
-    nearest = np.full(n, np.inf)
-    current = start
-    for s in range(count):
-        chosen[s] = current
-        best = -1.0
-        best_index = 0
-        for j in range(n):
-            d = 0.0
-            for a in range(3):
-                diff = vertices[j, a] - vertices[current, a]
-                d += diff * diff
-            if d < nearest[j]:
-                nearest[j] = d
-            if nearest[j] > best:
-                best = nearest[j]
-                best_index = j
-        current = best_index
-    return chosen
 
 
 def farthest_point_nodes(vertices: np.ndarray, count: int) -> np.ndarray:
     """Vertex ids (count,) of a farthest-point sample, ascending."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     start = int(np.argmin(np.linalg.norm(vertices - vertices.mean(axis=0), axis=1)))
-    return np.sort(_farthest_points(vertices, min(count, len(vertices)), start))
+    return np.sort(farthest_points(vertices, count, start))
 
 
-def sumner_graph_edges(vertices: np.ndarray, node_positions: np.ndarray, k: int = 4) -> np.ndarray:
-    """(e, 2) node pairs that share the (K + 1)-nearest-node set of at least one vertex."""
+def sumner_graph_edges(vertices: np.ndarray, node_positions: np.ndarray, *, k: int) -> np.ndarray:
+    """(e, 2) node pairs that share the (K + 1)-nearest-node set of at least one vertex.
+
+    ``k`` is ``GraphOptions.k`` (the caller's; no default here: ``core.options`` holds it)."""
     ids, _ = nearest_nodes(vertices, node_positions, min(k + 1, len(node_positions)))
     a, b = np.triu_indices(ids.shape[1], 1)
     pairs = np.sort(np.stack([ids[:, a].ravel(), ids[:, b].ravel()], axis=1), axis=1)
@@ -65,7 +43,7 @@ def geodesic_owners(
     vertices: np.ndarray, faces: np.ndarray, node_vertices: np.ndarray
 ) -> np.ndarray:
     """(n,) node index nearest to each vertex along mesh edges (-1 where none is reachable)."""
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    edges = face_edges(faces)
     lengths = np.linalg.norm(vertices[edges[:, 0]] - vertices[edges[:, 1]], axis=1)
     n = len(vertices)
     graph = adjacency_matrix(n, edges, lengths, symmetric=False)
@@ -84,8 +62,7 @@ def cell_adjacency_edges(faces: np.ndarray, owner: np.ndarray) -> np.ndarray:
     (``geodesic_owners``; -1 for none). An edge (a, b) of a face joins owner[a] and owner[b]
     when they differ: the cells are neighbours along the surface.
     """
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    pairs = owner[edges]
+    pairs = owner[face_edges(faces)]
     keep = (pairs[:, 0] != pairs[:, 1]) & (pairs >= 0).all(axis=1)
     if not keep.any():
         return np.zeros((0, 2), dtype=np.int64)

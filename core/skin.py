@@ -27,9 +27,9 @@ from typing import Literal
 
 import numba as nb
 import numpy as np
+from edgedeform.core.options import SETTINGS, WEIGHT_MODES
 
 WeightMode = Literal["uniform", "sumner"]
-WEIGHT_MODES: tuple[str, ...] = ("uniform", "sumner")
 
 
 @dataclass(frozen=True)
@@ -96,13 +96,15 @@ def weights_from_distances(distances: np.ndarray, k: int, mode: WeightMode) -> n
 
 
 def compute_skin(
-    points: np.ndarray, node_positions: np.ndarray, k: int = 4, mode: WeightMode = "sumner"
+    points: np.ndarray, node_positions: np.ndarray, *, k: int, mode: WeightMode
 ) -> Skin:
-    """K nearest nodes and weights for every point (Eq. 4 or Sumner's weights)."""
-    if mode not in WEIGHT_MODES:
-        raise ValueError(f"unknown weight mode {mode!r}; use one of {WEIGHT_MODES}")
-    if k < 1:
-        raise ValueError("k must be at least 1")
+    """K nearest nodes and weights for every point (Eq. 4 or Sumner's weights).
+
+    ``k`` and ``mode`` are ``GraphOptions.k`` and ``GraphOptions.weights``, checked against
+    their settings (``core.options``: the one place that holds their ranges and defaults).
+    """
+    k = SETTINGS["k"].check(k)
+    mode = SETTINGS["weights"].check(mode)
     k = min(k, len(node_positions))
     extra = 1 if mode == "sumner" and len(node_positions) > k else 0
     ids, distances = nearest_nodes(points, node_positions, k + extra)

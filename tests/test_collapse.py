@@ -22,7 +22,7 @@ def test_cost_by_hand():
     u, v, a, b, c = [0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [-1, 0, 1]
     positions = np.array([u, v, a, b, c], dtype=float)
     faces = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [0, 4, 3]])
-    cost = edge_cost(0, 1, positions, faces, np.arange(4))
+    cost = edge_cost(0, 1, positions, faces, np.arange(4), 0.0)
     assert cost == pytest.approx(2.0 - np.sqrt(2.0), abs=1e-15)
     # Eq. 1 alone, and Eq. 2 with α: ‖v − u‖ (λ_u + α).
     lam = importance(0, 1, positions, faces, np.arange(4))
@@ -30,9 +30,10 @@ def test_cost_by_hand():
     assert edge_cost(0, 1, positions, faces, np.arange(4), 0.5) == lam + 0.5
     # Doubling the edge length doubles the cost; a flat fan costs nothing.
     positions[1] = [2, 0, 0]
-    assert edge_cost(0, 1, positions, faces, np.arange(4)) == pytest.approx(2 * (2 - np.sqrt(2)))
+    expected = pytest.approx(2 * (2 - np.sqrt(2)))
+    assert edge_cost(0, 1, positions, faces, np.arange(4), 0.0) == expected
     positions[4] = [-1, 0, 0]
-    assert edge_cost(0, 1, positions, faces, np.arange(4)) == pytest.approx(0.0, abs=1e-15)
+    assert edge_cost(0, 1, positions, faces, np.arange(4), 0.0) == pytest.approx(0.0, abs=1e-15)
 
 
 def _reference_cost(positions, faces, u, v):
@@ -52,13 +53,13 @@ def _reference_cost(positions, faces, u, v):
 def test_bad_arguments_are_typed_errors():
     vertices, faces = _clean(bumpy_sphere(1))
     with pytest.raises(SettingError, match="at least 1"):
-        simplify(vertices, faces, 0)
+        simplify(vertices, faces, target=0, length_weight=0.0)
     with pytest.raises(SettingError, match="length_weight"):
-        simplify(vertices, faces, 10, length_weight=-1.0)
+        simplify(vertices, faces, target=10, length_weight=-1.0)
     with pytest.raises(MeshValidationError, match="triangles"):
-        simplify(vertices, faces[:, :2], 10)
+        simplify(vertices, faces[:, :2], target=10, length_weight=0.0)
     with pytest.raises(SettingError):
-        simplify_reference(vertices, faces, 0)
+        simplify_reference(vertices, faces, target=0, length_weight=0.0)
 
 
 def test_cost_matches_numpy_definition_on_every_directed_edge():
@@ -68,7 +69,8 @@ def test_cost_matches_numpy_definition_on_every_directed_edge():
         neighbours = np.unique(faces[faces_u])
         for v in neighbours[neighbours != u]:
             expected = _reference_cost(vertices, faces, u, v)
-            assert edge_cost(u, v, vertices, faces, faces_u) == pytest.approx(expected, abs=1e-13)
+            cost = edge_cost(u, v, vertices, faces, faces_u, 0.0)
+            assert cost == pytest.approx(expected, abs=1e-13)
 
 
 @pytest.mark.parametrize(
@@ -84,8 +86,8 @@ def test_cost_matches_numpy_definition_on_every_directed_edge():
 )
 def test_heap_gives_the_brute_force_sequence(make, target):
     vertices, faces = _clean(make())
-    fast = simplify(vertices, faces, target)
-    slow = simplify_reference(vertices, faces, target)
+    fast = simplify(vertices, faces, target=target, length_weight=0.0)
+    slow = simplify_reference(vertices, faces, target=target, length_weight=0.0)
     np.testing.assert_array_equal(fast.sequence, slow.sequence)
     np.testing.assert_array_equal(fast.node_vertices, slow.node_vertices)
     np.testing.assert_array_equal(fast.graph_edges, slow.graph_edges)
@@ -119,11 +121,11 @@ def _components(n: int, edges: np.ndarray) -> np.ndarray:
 def test_corner_lists_ascend_like_a_search_of_every_corner():
     """Both drivers walk a vertex's faces in ascending corner order; the lists built in one
     pass (``_link_corners``) against np.flatnonzero over all corners, vertex by vertex."""
-    from edgedeform.core.collapse.rules import _CollapseState
+    from edgedeform.core.collapse.rules import CollapseState
 
     vertices, faces = _clean(bumpy_grid(9, holes=True))
     faces = faces[np.random.default_rng(5).permutation(len(faces))]
-    state = _CollapseState(vertices, faces)
+    state = CollapseState(vertices, faces)
     corners = faces.ravel()
     for v in range(len(vertices)):
         walked = []
@@ -135,7 +137,7 @@ def test_corner_lists_ascend_like_a_search_of_every_corner():
 
 def test_result_is_a_subset_with_consistent_owners_and_edges():
     vertices, faces = _clean(bumpy_sphere(3))
-    kp = simplify(vertices, faces, 40)
+    kp = simplify(vertices, faces, target=40, length_weight=0.0)
     assert len(kp.node_vertices) == 40 and not kp.stopped_early
     assert np.all(np.diff(kp.node_vertices) > 0)  # distinct original vertex ids, ascending
     # Every key point owns itself; every vertex has an owner; the graph is the simplified mesh's.
@@ -161,11 +163,11 @@ def test_result_is_a_subset_with_consistent_owners_and_edges():
 def test_holes_keep_their_outline_and_components_keep_nodes():
     vertices, faces = _clean(bumpy_grid(14, holes=True))
     assert _boundary_loops(faces) == 3
-    kp = simplify(vertices, faces, 20)
+    kp = simplify(vertices, faces, target=20, length_weight=0.0)
     assert _boundary_loops(kp.simplified_faces) == 3
 
     vertices, faces = _clean(two_spheres())
-    kp = simplify(vertices, faces, 10)
+    kp = simplify(vertices, faces, target=10, length_weight=0.0)
     labels = _components(len(vertices), np.concatenate([faces[:, :2], faces[:, 1:]]))
     assert set(labels[kp.node_vertices]) == {0, 1}
     # Owners never cross components.
@@ -181,8 +183,8 @@ def test_non_manifold_edge_is_simplified_without_pinching():
         fins.append(pv.PolyData.from_regular_faces(fin, bumpy_grid(8).regular_faces))
     mesh = fins[0].merge(fins[1]).merge(fins[2]).clean()
     vertices, faces = _clean(mesh)
-    kp = simplify(vertices, faces, 20)
-    slow = simplify_reference(vertices, faces, 20)
+    kp = simplify(vertices, faces, target=20, length_weight=0.0)
+    slow = simplify_reference(vertices, faces, target=20, length_weight=0.0)
     np.testing.assert_array_equal(kp.sequence, slow.sequence)
     assert len(kp.node_vertices) == 20
     assert len(np.unique(np.sort(kp.simplified_faces, axis=1), axis=0)) == len(kp.simplified_faces)
@@ -191,14 +193,14 @@ def test_non_manifold_edge_is_simplified_without_pinching():
 def test_stops_early_when_nothing_can_collapse():
     tetrahedron = pv.Tetrahedron()
     vertices, faces = _clean(tetrahedron)
-    kp = simplify(vertices, faces, 2)
+    kp = simplify(vertices, faces, target=2, length_weight=0.0)
     assert kp.stopped_early and len(kp.node_vertices) == 4
 
 
 def test_deterministic():
     vertices, faces = _clean(bumpy_sphere(3))
-    a = simplify(vertices, faces, 50)
-    b = simplify(vertices.copy(), faces.copy(), 50)
+    a = simplify(vertices, faces, target=50, length_weight=0.0)
+    b = simplify(vertices.copy(), faces.copy(), target=50, length_weight=0.0)
     np.testing.assert_array_equal(a.sequence, b.sequence)
 
 
@@ -213,7 +215,7 @@ def test_deterministic():
 def test_paper_meshes_reduce_to_200_key_points(name, n_vertices):
     tri = prepare_mesh(read_mesh(shared_mesh(name)))
     assert len(tri.vertices) == n_vertices
-    kp = simplify(tri.vertices, tri.faces, 200)
+    kp = simplify(tri.vertices, tri.faces, target=200, length_weight=0.0)
     assert len(kp.node_vertices) == 200 and not kp.stopped_early
     assert len(kp.graph_edges) > 200
     assert len(np.unique(kp.owner)) == 200

@@ -29,7 +29,8 @@ def test_candidates_are_the_hop_neighbourhoods():
 
 def test_graph_skin_is_the_euclidean_one_among_candidates():
     d = Deformer(bumpy_sphere(3), nodes=60)
-    skin = compute_graph_skin(d.tri.points, d.point_owner, d.rest_positions, d.graph_edges, 4)
+    skin = compute_graph_skin(d.tri.points, d.point_owner, d.rest_positions, d.graph_edges,
+                              k=4, mode="sumner")  # fmt: skip
     candidates = node_candidates(d.n_nodes, d.graph_edges, minimum=10)
     rng = np.random.default_rng(0)
     for j in rng.choice(len(d.tri.points), 50, replace=False):

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pyvista as pv
-from edgedeform.core.distortion import VertexDistortion, arap_energy, unique_edges
+from edgedeform.core.distortion import VertexDistortion, arap_energy
 from edgedeform.core.intake import prepare_mesh
+from edgedeform.core.meshops import unique_edges
 from scipy.spatial.transform import Rotation
 
 

@@ -32,7 +32,7 @@ def _clean(mesh: pv.PolyData):
 
 def star_disk(spokes: int = 40, rings: int = 3, seed: int = 2) -> pv.PolyData:
     """An open, bumpy disk whose centre has ``spokes`` faces: the fast path's marker arrays
-    (rings larger than ``twin._SMALL_RING``) are used from the first collapse on."""
+    (rings larger than ``twin.SMALL_RING``) are used from the first collapse on."""
     rng = np.random.default_rng(seed)
     points = [[0.0, 0.0, 0.0]]
     for r in range(1, rings + 1):
@@ -61,34 +61,35 @@ MESHES = {
 @pytest.mark.parametrize("name", list(MESHES))
 def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length_weight):
     vertices, faces = _clean(MESHES[name]())
-    sequence = collapse.simplify(vertices, faces, 12, length_weight=length_weight).sequence
-    plain = rules._CollapseState(vertices, faces)
-    fast = rules._CollapseState(vertices, faces)
-    corners, normals, vtab = twin._fast_tables(
+    kp = collapse.simplify(vertices, faces, target=12, length_weight=length_weight)
+    sequence = kp.sequence
+    plain = rules.CollapseState(vertices, faces)
+    fast = rules.CollapseState(vertices, faces)
+    corners, normals, vtab = twin.fast_tables(
         fast.positions, fast.faces, fast.head, fast.next_corner
     )
-    work = twin._work_table(len(vertices), len(faces))
+    work = twin.work_table(len(vertices), len(faces))
     costs = np.empty(work.shape[1])
     checkpoints = set(np.linspace(0, len(sequence), 5).astype(int).tolist())
     for step, (u, v) in enumerate([*sequence.tolist(), (-1, -1)]):
         if step in checkpoints:
             for w in np.flatnonzero(plain.vertex_alive):
                 expected = plain.best_edge(int(w), length_weight)
-                got = twin._best_edge_fast(
+                got = twin.best_edge_fast(
                     int(w), fast.positions, normals, corners, vtab, work, costs, length_weight
                 )
                 assert got[1] == expected[1] and (got[0] == expected[0] or got[1] < 0), (step, w)
         if u < 0:
             break
         plain.collapse(u, v)
-        twin._collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive)
+        twin.collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive)
     np.testing.assert_array_equal(corners[fast.face_alive, :3], plain.faces[plain.face_alive])
 
 
 def test_star_vertex_simplifies_as_the_brute_force_does():
     vertices, faces = _clean(star_disk())
-    fast = collapse.simplify(vertices, faces, 15)
-    slow = collapse.simplify_reference(vertices, faces, 15)
+    fast = collapse.simplify(vertices, faces, target=15, length_weight=0.0)
+    slow = collapse.simplify_reference(vertices, faces, target=15, length_weight=0.0)
     np.testing.assert_array_equal(fast.sequence, slow.sequence)
 
 
@@ -111,7 +112,7 @@ def _drag_solves(solver, rest, steps=8):
 
 def test_kept_factor_steps_keep_the_solution(monkeypatch):
     tri = prepare_mesh(bumpy_sphere(3))
-    kp = collapse.simplify(tri.vertices, tri.faces, 300)
+    kp = collapse.simplify(tri.vertices, tri.faces, target=300, length_weight=0.0)
     rest = tri.vertices[kp.node_vertices]
     solver = GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal)
     with_kept = _drag_solves(solver, rest)
@@ -140,7 +141,7 @@ def test_kept_factor_steps_keep_the_solution(monkeypatch):
 
 def test_solves_are_deterministic_and_independent_of_earlier_ones():
     tri = prepare_mesh(bumpy_sphere(3))
-    kp = collapse.simplify(tri.vertices, tri.faces, 200)
+    kp = collapse.simplify(tri.vertices, tri.faces, target=200, length_weight=0.0)
     rest = tri.vertices[kp.node_vertices]
     solver = GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal)
     first = _drag_solves(solver, rest)
@@ -154,7 +155,7 @@ def test_serial_and_parallel_blends_agree_bit_for_bit():
     rng = np.random.default_rng(3)
     points = rng.standard_normal((5000, 3))
     nodes = rng.standard_normal((60, 3))
-    skin = compute_skin(points, nodes, 4)
+    skin = compute_skin(points, nodes, k=4, mode="sumner")
     matrices = np.eye(3) + 0.2 * rng.standard_normal((60, 3, 3))
     offsets = rng.standard_normal((60, 3))
     args = (points, skin.node_ids, skin.weights, matrices, offsets)

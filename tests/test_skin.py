@@ -27,7 +27,7 @@ def test_nearest_nodes_match_brute_force():
 def test_weights_match_the_formula_and_sum_to_one(mode):
     rng = np.random.default_rng(1)
     points, nodes = rng.random((300, 3)), rng.random((30, 3))
-    skin = compute_skin(points, nodes, 4, mode)
+    skin = compute_skin(points, nodes, k=4, mode=mode)
     ref_ids, ref_d = _brute_knn(points, nodes, 5)
     np.testing.assert_array_equal(skin.node_ids, ref_ids[:, :4])
     if mode == "uniform":
@@ -42,7 +42,7 @@ def test_weights_match_the_formula_and_sum_to_one(mode):
 def test_sumner_weights_vanish_at_the_neighbourhood_edge():
     # Crossing the point where the 4th and 5th nearest nodes swap, the weights stay continuous.
     nodes = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [3, 0, 0], [-3.2, 0, 0]], float)
-    before = compute_skin(np.array([[0.1, 0.2, 0.3]]), nodes, 4, "sumner")
+    before = compute_skin(np.array([[0.1, 0.2, 0.3]]), nodes, k=4, mode="sumner")
     assert before.weights.min() >= 0
 
 
@@ -50,7 +50,7 @@ def test_sumner_weights_vanish_at_the_neighbourhood_edge():
 def test_blending_reproduces_one_affine_map_exactly(mode):
     rng = np.random.default_rng(2)
     points, nodes = rng.random((400, 3)), rng.random((25, 3))
-    skin = compute_skin(points, nodes, 4, mode)
+    skin = compute_skin(points, nodes, k=4, mode=mode)
     rotation = Rotation.from_euler("xyz", [30, -20, 10], degrees=True).as_matrix()
     shift = np.array([0.3, -1.0, 2.0])
     rotations = np.repeat(rotation[None], 25, axis=0)
@@ -66,7 +66,7 @@ def test_blending_reproduces_one_affine_map_exactly(mode):
 def test_blend_matches_equation_4_term_by_term():
     rng = np.random.default_rng(3)
     points, nodes = rng.random((50, 3)), rng.random((12, 3))
-    skin = compute_skin(points, nodes, 4, "sumner")
+    skin = compute_skin(points, nodes, k=4, mode="sumner")
     rotations = np.eye(3) + 0.2 * rng.standard_normal((12, 3, 3))
     translations = 0.1 * rng.standard_normal((12, 3))
     out = blend_points(points, skin, nodes, rotations, translations)

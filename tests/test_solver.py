@@ -15,7 +15,7 @@ from edgedeform.core.solver import GraphSolver, identity_transforms
 
 def _graph(mesh, nodes):
     tri = prepare_mesh(mesh)
-    kp = simplify(tri.vertices, tri.faces, nodes)
+    kp = simplify(tri.vertices, tri.faces, target=nodes, length_weight=0.0)
     return tri.vertices[kp.node_vertices], kp.graph_edges, tri.bbox_diagonal
 
 

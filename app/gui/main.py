@@ -26,7 +26,7 @@ def check_display() -> None:
         )
 
 
-def _preload_before_qt() -> None:
+def preload_before_qt() -> None:
     """Import the heavy non-Qt modules before PySide6.
 
     Once PySide6 is loaded, shiboken's import hook reads the source of every module imported
@@ -56,7 +56,7 @@ def run(
 ) -> int:
     """Open the main window (optionally on a mesh or a session) and run Qt's event loop."""
     check_display()
-    _preload_before_qt()
+    preload_before_qt()
     from edgedeform.app.gui.window import MainWindow
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication

@@ -43,6 +43,7 @@ from edgedeform.core.deformer import Deformer, DeformStats
 from edgedeform.core.distortion import VertexDistortion
 from edgedeform.core.errors import ConstraintError, EdgeDeformError
 from edgedeform.core.intake import file_sha256, prepare_mesh
+from edgedeform.core.meshops import farthest_points
 from edgedeform.core.options import GraphOptions, SolverOptions
 from edgedeform.core.selection import vertices_within
 from edgedeform.core.session import Session, save_session, session_from_deformer
@@ -119,23 +120,6 @@ def _frozen(value: Constraint) -> Constraint:
         return value
     kind = Held if isinstance(value, Held) else tuple
     return kind(float(c) for c in np.asarray(value, dtype=np.float64).reshape(3))
-
-
-def farthest_samples(points: np.ndarray, first: int, count: int) -> np.ndarray:
-    """Indices of ``count`` farthest-point samples of ``points`` (p, 3), starting at ``first``.
-
-    Deterministic (ties go to the lowest index); O(count · p) with numpy.
-    """
-    count = min(int(count), len(points))
-    chosen = [int(first)]
-    distance = np.linalg.norm(points - points[first], axis=1)
-    for _ in range(count - 1):
-        nxt = int(np.argmax(distance))
-        if distance[nxt] <= 0.0:
-            break
-        chosen.append(nxt)
-        distance = np.minimum(distance, np.linalg.norm(points - points[nxt], axis=1))
-    return np.array(chosen, dtype=np.int64)
 
 
 class EditModel:
@@ -506,7 +490,7 @@ class EditModel:
         near = np.union1d(near, [int(vertex_id)])
         first = int(np.flatnonzero(near == int(vertex_id))[0])
         rest = np.asarray(self.deformer.tri.points, dtype=np.float64)[near]
-        return near[farthest_samples(rest, first, HANDLE_SAMPLES)]
+        return near[farthest_points(rest, HANDLE_SAMPLES, first)]
 
     def handles_near(self, vertex_id: int) -> list[int]:
         """Constrained vertices that are not key points within the handle radius (a handle

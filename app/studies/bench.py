@@ -683,7 +683,7 @@ def verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
+def columns(header: list[str], rows: list[list[str]]) -> list[str]:
     """Right-aligned columns (the first left-aligned) under a header."""
     widths = [max(len(str(cell)) for cell in column) for column in zip(header, *rows, strict=True)]
     out = []
@@ -713,7 +713,7 @@ def _solver_report(solver: dict[str, Any]) -> list[str]:
     first = solver["backend_sizes"][0]
     lines = [f"scripted drag ({first['fixed_nodes']} fixed + 1 dragged node, {first['steps']} "
              "steps), factorisation backends side by side:"]  # fmt: skip
-    lines += _table(header, [row(r) for r in solver["backend_sizes"]])
+    lines += columns(header, [row(r) for r in solver["backend_sizes"]])
     lines.append(f"  libigl ARAP warm drag step (arap_solve, max_iter 1, same "
                  f"{lib['constrained_vertices']} vertices held, full mesh): median "
                  f"{lib['step_ms_median']:.1f} ms, p95 {lib['step_ms_p95']:.1f} ms "
@@ -721,7 +721,7 @@ def _solver_report(solver: dict[str, Any]) -> list[str]:
     s = solver["stretch"][0]
     lines += ["", f"stretching drag ({s['fixed_nodes']} fixed + 1 dragged node, {s['steps']} steps "
               "of 0.36 % of the diagonal):"]  # fmt: skip
-    lines += _table(header, [row(r) for r in solver["stretch"]])
+    lines += columns(header, [row(r) for r in solver["stretch"]])
     lines.append(f"  libigl ARAP warm drag step, same {stretch_lib['constrained_vertices']} "
                  f"vertices held: median {stretch_lib['step_ms_median']:.1f} ms, p95 "
                  f"{stretch_lib['step_ms_p95']:.1f} ms")  # fmt: skip
@@ -764,13 +764,13 @@ def format_report(results: dict[str, Any]) -> str:
             f"{r['factorisations_mean']:.2f}",
             f"{r['kept_factor_steps_mean']:.2f} ({r['cg_iterations_mean']:.1f})",
         ])  # fmt: skip
-    lines += _table(["nodes", "median ms", "p95 ms", "solve ms", "blend ms", "iterations med/max",
+    lines += columns(["nodes", "median ms", "p95 ms", "solve ms", "blend ms", "iterations med/max",
                      "factorisations", "kept-factor steps (CG its)"], rows)  # fmt: skip
     lines += ["", "share of the update time:"]
     keys = list(results["graph_sizes"][0]["time_shares"])
     rows = [[str(r["nodes"])] + [f"{100 * r['time_shares'][k]:.0f}%" for k in keys]
             for r in results["graph_sizes"]]  # fmt: skip
-    lines += _table(["nodes", *keys], rows)
+    lines += columns(["nodes", *keys], rows)
     lines += ["", "preprocessing to 200 nodes, fresh process per mesh (simplify + knn/weights is "
               "'preprocess'):"]  # fmt: skip
     rows = []
@@ -781,7 +781,7 @@ def format_report(results: dict[str, Any]) -> str:
             f"{r['total_s']:.2f}",
             f"{r['peak_rss_mib']:.0f}", f"{r['fqmr_s']:.2f}", f"{r['simplify_over_fqmr']:.1f}x",
         ])  # fmt: skip
-    lines += _table(["mesh", "vertices", "intake s", "simplify s", "(CPU s)", "knn+w s",
+    lines += columns(["mesh", "vertices", "intake s", "simplify s", "(CPU s)", "knn+w s",
                      "preprocess s", "total s", "peak MiB", "FQMR s", "simplify/FQMR"],
                     rows)  # fmt: skip
     n = results["numba"]
@@ -806,7 +806,7 @@ def _verdict_table(results: dict[str, Any]) -> list[str]:
         value = "-" if v["value"] is None else f"{v['value']:.3g}"
         bound = ">=" if v["target"].startswith("faster") else "<="
         rows.append([v["target"], value, f"{bound} {v['limit']:g}", v["status"]])
-    return _table(["target", "measured", "limit", ""], rows)
+    return columns(["target", "measured", "limit", ""], rows)
 
 
 def _worker_main(argv: list[str]) -> int:

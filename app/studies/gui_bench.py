@@ -241,10 +241,10 @@ def measure_mesh(app, window, name: str, path: Path, echo: Echo) -> dict[str, An
 
 def run_gui_benchmark(quick: bool = False, echo: Echo = print) -> list[dict[str, Any]]:
     """Every mesh of the module docstring in one window; the rows (JSON-ready)."""
-    from edgedeform.app.gui.main import _preload_before_qt, check_display
+    from edgedeform.app.gui.main import check_display, preload_before_qt
 
     check_display()
-    _preload_before_qt()
+    preload_before_qt()
     from edgedeform.app.gui.state import STATE_DIR_ENV
     from edgedeform.app.gui.window import MainWindow
     from PySide6.QtWidgets import QApplication
@@ -294,7 +294,7 @@ def gui_verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 def format_gui_report(rows: list[dict[str, Any]]) -> str:
     """The frame-time table and the targets."""
-    from edgedeform.app.studies.bench import _table
+    from edgedeform.app.studies.bench import columns
 
     lines = ["GUI drag frame time (real Qt events, default window, medians per frame)"]
     header = ["mesh", "vertices", "drawn", "scale", "solve ms", "blend ms", "upload ms",
@@ -309,7 +309,7 @@ def format_gui_report(rows: list[dict[str, Any]]) -> str:
             f"{r['draw_ms']:.0f}", f"{r['frame_ms']:.0f}", f"{r['fps']:.1f}",
             f"{r['render_only_ms']:.0f}", f"{r['overhead_ms']:.1f}", f"{r['full_render_ms']:.0f}",
         ])  # fmt: skip
-    lines += _table(header, body)
+    lines += columns(header, body)
     lines.append("")
     for v in gui_verdicts(rows):
         lines.append(f"{'met   ' if v['met'] else 'MISSED'} {v['target']}: {v['value']} "

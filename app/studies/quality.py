@@ -48,7 +48,8 @@ Local distortion against the rest shape (``distortion``):
 from __future__ import annotations
 
 import numpy as np
-from edgedeform.core.distortion import arap_energy, kabsch_rotations, local_rotations, unique_edges
+from edgedeform.core.distortion import arap_energy, kabsch_rotations, local_rotations
+from edgedeform.core.meshops import unique_edges
 
 DISTORTION_KEYS = (
     "edge_mean", "edge_p95", "arap_mean", "arap_p95", "normal_mean_deg", "normal_p95_deg",

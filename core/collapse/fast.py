@@ -3,7 +3,9 @@
 Kept as a twin on purpose: ``rules`` states the paper's rules plainly and ``simplify_reference``
 drives them; this module computes exactly the same thing — the same floating-point operations in
 the same order — much faster. The tests (``tests/test_collapse.py``, ``tests/test_fast_paths.py``)
-compare the two implementations, so neither may be folded into the other.
+compare the two implementations, so neither may be folded into the other. Its table layout
+(the column names below) and kernels are public to the rest of ``core.collapse``: ``greedy``
+and ``heap`` run them.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 from edgedeform.core.collapse.rules import INVALID, MIN_NORMAL_COS2
+from edgedeform.core.meshops import area_vector  # rules._area_vector's arithmetic, unallocated
 
 # ----------------------------------------------------------------------------------------------
 # The same rules, fast (what ``simplify`` runs). ``rules.best_edge`` states the rules plainly and
@@ -19,7 +22,7 @@ from edgedeform.core.collapse.rules import INVALID, MIN_NORMAL_COS2
 # validity answers — but
 #
 # - every face's unit normal is kept in ``normals`` (recomputed only when a face is
-#   re-attached) and every vertex's face count in ``vtab[:, _N_FACES]``;
+#   re-attached) and every vertex's face count in ``vtab[:, N_FACES]``;
 # - nothing is allocated per call, and few arrays are passed: each array argument of a numba
 #   function costs two atomic reference-count updates per call, which dominated the first
 #   version. So the state lives in a handful of tables — ``corners`` (a face's three vertices and
@@ -39,10 +42,10 @@ from edgedeform.core.collapse.rules import INVALID, MIN_NORMAL_COS2
 # ----------------------------------------------------------------------------------------------
 
 # Rings gathered from at most this many face corners are searched linearly, larger ones marked.
-_SMALL_RING = 24
+SMALL_RING = 24
 # Columns of ``vtab`` (one row per vertex) and rows of ``work`` (scratch).
-_HEAD, _N_FACES, _MARK, _SLOT, _MARK_V, _POS, _CHANGED, _COMPUTED = range(8)
-_FU, _OTHER, _RING, _EDGE_FACES, _FV, _RING_V, _SHARED, _AFFECTED, _OPPOSITE, _TAGS = range(10)
+HEAD, N_FACES, MARK, SLOT, MARK_V, POS, CHANGED, COMPUTED = range(8)
+FU, OTHER, RING, EDGE_FACES, FV, RING_V, SHARED, AFFECTED, OPPOSITE, TAGS = range(10)
 
 
 @nb.njit(cache=True, inline="always")
@@ -56,28 +59,15 @@ def _find(work, row, count, w):
 
 @nb.njit(cache=True, inline="always")
 def _on_edge(work, i, j):
-    """Whether face i of u (``work[_FU, i]``) holds the edge from u to ring slot j."""
-    return work[_OTHER, 2 * i] == j or work[_OTHER, 2 * i + 1] == j
-
-
-@nb.njit(cache=True, inline="always")
-def _area(positions, i0, i1, i2):
-    """Twice the area vector of the triangle (i0, i1, i2): ``rules._area_vector``'s arithmetic,
-    as three numbers (no array is allocated)."""
-    a0 = positions[i1, 0] - positions[i0, 0]
-    a1 = positions[i1, 1] - positions[i0, 1]
-    a2 = positions[i1, 2] - positions[i0, 2]
-    b0 = positions[i2, 0] - positions[i0, 0]
-    b1 = positions[i2, 1] - positions[i0, 1]
-    b2 = positions[i2, 2] - positions[i0, 2]
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+    """Whether face i of u (``work[FU, i]``) holds the edge from u to ring slot j."""
+    return work[OTHER, 2 * i] == j or work[OTHER, 2 * i + 1] == j
 
 
 @nb.njit(cache=True, error_model="numpy")
 def _store_unit_normal(positions, corners, f, normals):
     """normals[f] = _unit_normal(positions, faces, f), with the same operations (and, like
     that array division, NaN or inf rather than an exception for a degenerate face)."""
-    n0, n1, n2 = _area(positions, corners[f, 0], corners[f, 1], corners[f, 2])
+    n0, n1, n2 = area_vector(positions, corners[f, 0], corners[f, 1], corners[f, 2])
     length = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
     normals[f, 0] = n0 / length
     normals[f, 1] = n1 / length
@@ -85,7 +75,7 @@ def _store_unit_normal(positions, corners, f, normals):
 
 
 @nb.njit(cache=True)
-def _fast_tables(positions, faces, head, next_corner):
+def fast_tables(positions, faces, head, next_corner):
     """(corners, normals, vtab) for the fast path from the plain state."""
     n = len(positions)
     n_faces = len(faces)
@@ -96,22 +86,22 @@ def _fast_tables(positions, faces, head, next_corner):
         for k in range(3):
             corners[f, k] = faces[f, k]
             corners[f, 3 + k] = next_corner[3 * f + k]
-            vtab[faces[f, k], _N_FACES] += 1
+            vtab[faces[f, k], N_FACES] += 1
         _store_unit_normal(positions, corners, f, normals)
     for v in range(n):
-        vtab[v, _HEAD] = head[v]
+        vtab[v, HEAD] = head[v]
     return corners, normals, vtab
 
 
-def _work_table(n_vertices: int, n_faces: int) -> np.ndarray:
+def work_table(n_vertices: int, n_faces: int) -> np.ndarray:
     """Scratch rows; only their first few entries are touched (except for star vertices)."""
     work = np.empty((10, 2 * max(n_vertices, n_faces) + 2), np.int64)
-    work[_TAGS, :2] = 0
+    work[TAGS, :2] = 0
     return work
 
 
 @nb.njit(cache=True)
-def _next(corners, c):
+def corner_after(corners, c):
     return corners[c // 3, 3 + c % 3]
 
 
@@ -119,88 +109,88 @@ def _next(corners, c):
 def _gather_faces(u, corners, vtab, work, row):
     """The faces of u, in list order, into work[row, :count]; returns the count."""
     count = 0
-    c = vtab[u, _HEAD]
+    c = vtab[u, HEAD]
     while c >= 0:
         work[row, count] = c // 3
         count += 1
-        c = _next(corners, c)
+        c = corner_after(corners, c)
     return count
 
 
 @nb.njit(cache=True)
 def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
-    """``rules.is_valid(u, v, ...)`` for v = ring slot j of the ring that ``_best_edge_fast``
+    """``rules.is_valid(u, v, ...)`` for v = ring slot j of the ring that ``best_edge_fast``
     gathered."""
-    v = work[_RING, j]
+    v = work[RING, j]
     n_shared = 0
     for i in range(nu):
         if _on_edge(work, i, j):
             n_shared += 1
             # The vertex opposite the edge must keep a face once this one is gone.
-            f = work[_FU, i]
+            f = work[FU, i]
             w = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
-            if vtab[w, _N_FACES] <= 1:
+            if vtab[w, N_FACES] <= 1:
                 return False
-    if n_shared == nu and vtab[v, _N_FACES] == n_shared:
+    if n_shared == nu and vtab[v, N_FACES] == n_shared:
         return False
     # Orientation of every re-attached face (the arithmetic of ``_area_vector``).
     for i in range(nu):
         if _on_edge(work, i, j):
             continue
-        f = work[_FU, i]
+        f = work[FU, i]
         f0, f1, f2 = corners[f, 0], corners[f, 1], corners[f, 2]
         g0 = v if f0 == u else f0
         g1 = v if f1 == u else f1
         g2 = v if f2 == u else f2
-        o0, o1, o2 = _area(positions, f0, f1, f2)
-        n0, n1, n2 = _area(positions, g0, g1, g2)
+        o0, o1, o2 = area_vector(positions, f0, f1, f2)
+        n0, n1, n2 = area_vector(positions, g0, g1, g2)
         dot = o0 * n0 + o1 * n1 + o2 * n2
         old_len2 = o0 * o0 + o1 * o1 + o2 * o2
         new_len2 = n0 * n0 + n1 * n1 + n2 * n2
         if dot <= 0.0 or dot * dot < MIN_NORMAL_COS2 * old_len2 * new_len2:
             return False
     # Faces and ring of v (marked when large).
-    nv = _gather_faces(v, corners, vtab, work, _FV)
-    large = 2 * nv > _SMALL_RING
+    nv = _gather_faces(v, corners, vtab, work, FV)
+    large = 2 * nv > SMALL_RING
     if large:
-        work[_TAGS, 1] += 1
-    tag = work[_TAGS, 1]
+        work[TAGS, 1] += 1
+    tag = work[TAGS, 1]
     m_v = 0
     for i in range(nv):
-        g = work[_FV, i]
+        g = work[FV, i]
         for k in range(3):
             w = corners[g, k]
             if w == v:
                 continue
             if large:
-                if vtab[w, _MARK_V] != tag:
-                    vtab[w, _MARK_V] = tag
-                    work[_RING_V, m_v] = w
+                if vtab[w, MARK_V] != tag:
+                    vtab[w, MARK_V] = tag
+                    work[RING_V, m_v] = w
                     m_v += 1
             else:
-                if _find(work, _RING_V, m_v, w) == m_v:
-                    work[_RING_V, m_v] = w
+                if _find(work, RING_V, m_v, w) == m_v:
+                    work[RING_V, m_v] = w
                     m_v += 1
     # Link condition: common neighbours == opposite vertices (one per shared face).
     common = 0
     for k in range(m):
-        if k != j and _in_ring_v(work[_RING, k], vtab, work, m_v, large, tag):
+        if k != j and _in_ring_v(work[RING, k], vtab, work, m_v, large, tag):
             common += 1
     if common != n_shared:
         return False
     # The re-attached face (v, a, b) must not exist already.
     for i in range(nu):
-        a = work[_OTHER, 2 * i]
-        b = work[_OTHER, 2 * i + 1]
+        a = work[OTHER, 2 * i]
+        b = work[OTHER, 2 * i + 1]
         if a == j or b == j or b < 0:
             continue
-        a = work[_RING, a]
-        b = work[_RING, b]
+        a = work[RING, a]
+        b = work[RING, b]
         if _in_ring_v(a, vtab, work, m_v, large, tag) and _in_ring_v(
             b, vtab, work, m_v, large, tag
         ):
             for k in range(nv):
-                g = work[_FV, k]
+                g = work[FV, k]
                 has_a = corners[g, 0] == a or corners[g, 1] == a or corners[g, 2] == a
                 has_b = corners[g, 0] == b or corners[g, 1] == b or corners[g, 2] == b
                 if has_a and has_b:
@@ -211,80 +201,80 @@ def _is_valid_fast(u, j, positions, corners, vtab, work, nu, m):
 @nb.njit(cache=True, inline="always")
 def _in_ring_v(w, vtab, work, m_v, large, tag):
     if large:
-        return vtab[w, _MARK_V] == tag
+        return vtab[w, MARK_V] == tag
     for s in range(m_v):
-        if work[_RING_V, s] == w:
+        if work[RING_V, s] == w:
             return True
     return False
 
 
 @nb.njit(cache=True)
-def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
+def best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
     """``best_edge(u, ...)``: the same (cost, v), from the tables."""
     # Faces of u, in list order.
-    nu = _gather_faces(u, corners, vtab, work, _FU)
+    nu = _gather_faces(u, corners, vtab, work, FU)
     if nu == 0:
         return INVALID, -1
     # Ring of u in first-seen order (as ``_ring``), edge-face counts, and for face i the ring
-    # slots of its two other corners in work[_OTHER, 2i], work[_OTHER, 2i + 1].
+    # slots of its two other corners in work[OTHER, 2i], work[OTHER, 2i + 1].
     m = 0
-    large = 2 * nu > _SMALL_RING
+    large = 2 * nu > SMALL_RING
     if large:
-        work[_TAGS, 0] += 1
-    tag = work[_TAGS, 0]
+        work[TAGS, 0] += 1
+    tag = work[TAGS, 0]
     for i in range(nu):
-        f = work[_FU, i]
-        work[_OTHER, 2 * i + 1] = -1
+        f = work[FU, i]
+        work[OTHER, 2 * i + 1] = -1
         o = 0
         for k in range(3):
             w = corners[f, k]
             if w == u:
                 continue
             if large:
-                if vtab[w, _MARK] == tag:
-                    s = vtab[w, _SLOT]
+                if vtab[w, MARK] == tag:
+                    s = vtab[w, SLOT]
                 else:
-                    vtab[w, _MARK] = tag
-                    vtab[w, _SLOT] = m
+                    vtab[w, MARK] = tag
+                    vtab[w, SLOT] = m
                     s = m
             else:
-                s = _find(work, _RING, m, w)
+                s = _find(work, RING, m, w)
             if s == m:
-                work[_RING, m] = w
-                work[_EDGE_FACES, m] = 1
+                work[RING, m] = w
+                work[EDGE_FACES, m] = 1
                 m += 1
             else:
-                work[_EDGE_FACES, s] += 1
+                work[EDGE_FACES, s] += 1
             if o < 2:
-                work[_OTHER, 2 * i + o] = s
+                work[OTHER, 2 * i + o] = s
             o += 1
     on_boundary = False
     for j in range(m):
-        if work[_EDGE_FACES, j] == 1:
+        if work[EDGE_FACES, j] == 1:
             on_boundary = True
     # Every candidate's cost (``edge_cost``'s operations, normals from the cache).
     has_nan = False
     for j in range(m):
-        if on_boundary and work[_EDGE_FACES, j] != 1:
+        if on_boundary and work[EDGE_FACES, j] != 1:
             costs[j] = INVALID  # skipped, as in ``best_edge``
             continue
-        v = work[_RING, j]
+        v = work[RING, j]
         n_shared = 0
         for i in range(nu):
             if _on_edge(work, i, j):
-                work[_SHARED, n_shared] = work[_FU, i]
+                work[SHARED, n_shared] = work[FU, i]
                 n_shared += 1
         importance = 0.0
         for i in range(nu):
             if _on_edge(work, i, j):
                 continue
-            t = work[_FU, i]
+            t = work[FU, i]
             t0 = normals[t, 0]
             t1 = normals[t, 1]
             t2 = normals[t, 2]
             smallest = np.inf
             for k in range(n_shared):
-                s = work[_SHARED, k]
+                s = work[SHARED, k]
                 d = 1.0 - (t0 * normals[s, 0] + t1 * normals[s, 1] + t2 * normals[s, 2])
                 if d < smallest:
                     smallest = d
@@ -303,21 +293,21 @@ def _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_we
                 if costs[j] < INVALID and (
                     best_j < 0
                     or costs[j] < costs[best_j]
-                    or (costs[j] == costs[best_j] and work[_RING, j] < work[_RING, best_j])
+                    or (costs[j] == costs[best_j] and work[RING, j] < work[RING, best_j])
                 ):
                     best_j = j
             if best_j < 0:
                 return INVALID, -1
             if _is_valid_fast(u, best_j, positions, corners, vtab, work, nu, m):
-                return costs[best_j], work[_RING, best_j]
+                return costs[best_j], work[RING, best_j]
             costs[best_j] = INVALID
     # A NaN cost: ``best_edge``'s own loop, in ring order (a twin of ``rules.best_edge``'s loop on
     # purpose: this module is the fast twin of ``rules``, see the module docstring).
     best_cost = INVALID
     best_v = -1
     for j in range(m):
-        v = work[_RING, j]
-        if on_boundary and work[_EDGE_FACES, j] != 1:
+        v = work[RING, j]
+        if on_boundary and work[EDGE_FACES, j] != 1:
             continue
         cost = costs[j]
         if cost > best_cost or (cost == best_cost and v > best_v):
@@ -333,10 +323,10 @@ def _relink_fast(v, extra_head, corners, vtab, face_alive):
     """``rules._relink`` on the fast tables (a twin on purpose, see the module docstring)."""
     new_head = -1
     tail = -1
-    for start in (vtab[v, _HEAD], extra_head):
+    for start in (vtab[v, HEAD], extra_head):
         c = start
         while c >= 0:
-            following = _next(corners, c)
+            following = corner_after(corners, c)
             if face_alive[c // 3]:
                 if tail < 0:
                     new_head = c
@@ -346,33 +336,33 @@ def _relink_fast(v, extra_head, corners, vtab, face_alive):
             c = following
     if tail >= 0:
         corners[tail // 3, 3 + tail % 3] = -1
-    vtab[v, _HEAD] = new_head
+    vtab[v, HEAD] = new_head
 
 
 @nb.njit(cache=True)
-def _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
+def collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
     """``collapse_edge(u, v, ...)`` on the fast tables, keeping normals and face counts."""
-    nu = _gather_faces(u, corners, vtab, work, _FU)
+    nu = _gather_faces(u, corners, vtab, work, FU)
     for i in range(nu):
-        f = work[_FU, i]
+        f = work[FU, i]
         if corners[f, 0] == v or corners[f, 1] == v or corners[f, 2] == v:
             face_alive[f] = False
             for k in range(3):
-                vtab[corners[f, k], _N_FACES] -= 1
+                vtab[corners[f, k], N_FACES] -= 1
     n_opposite = 0
     for i in range(nu):
-        f = work[_FU, i]
+        f = work[FU, i]
         if face_alive[f]:
             for k in range(3):
                 if corners[f, k] == u:
                     corners[f, k] = v
             _store_unit_normal(positions, corners, f, normals)
-            vtab[v, _N_FACES] += 1
+            vtab[v, N_FACES] += 1
         else:
-            work[_OPPOSITE, n_opposite] = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
+            work[OPPOSITE, n_opposite] = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
             n_opposite += 1
-    vtab[u, _N_FACES] = 0
-    _relink_fast(v, vtab[u, _HEAD], corners, vtab, face_alive)
-    vtab[u, _HEAD] = -1
+    vtab[u, N_FACES] = 0
+    _relink_fast(v, vtab[u, HEAD], corners, vtab, face_alive)
+    vtab[u, HEAD] = -1
     for i in range(n_opposite):
-        _relink_fast(work[_OPPOSITE, i], -1, corners, vtab, face_alive)
+        _relink_fast(work[OPPOSITE, i], -1, corners, vtab, face_alive)

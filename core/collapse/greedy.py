@@ -12,24 +12,24 @@ from collections.abc import Callable
 import numba as nb
 import numpy as np
 from edgedeform.core.collapse.fast import (
-    _AFFECTED,
-    _CHANGED,
-    _COMPUTED,
-    _HEAD,
-    _MARK,
-    _N_FACES,
-    _POS,
-    _SMALL_RING,
-    _TAGS,
-    _best_edge_fast,
-    _collapse_fast,
-    _fast_tables,
-    _next,
-    _work_table,
+    AFFECTED,
+    CHANGED,
+    COMPUTED,
+    HEAD,
+    MARK,
+    N_FACES,
+    POS,
+    SMALL_RING,
+    TAGS,
+    best_edge_fast,
+    collapse_fast,
+    corner_after,
+    fast_tables,
+    work_table,
 )
-from edgedeform.core.collapse.heap import _heap_set, _sift_down
-from edgedeform.core.collapse.rules import INVALID, KeyPoints, _CollapseState, check_arguments
-from edgedeform.core.errors import SettingError
+from edgedeform.core.collapse.heap import heap_set, sift_down
+from edgedeform.core.collapse.rules import INVALID, CollapseState, KeyPoints, check_arguments
+from edgedeform.core.options import SETTINGS
 
 
 @nb.njit(cache=True)
@@ -38,16 +38,16 @@ def _initial_heap(positions, normals, corners, vtab, work, costs, length_weight)
     heap = np.empty((max(n, 1), 3))
     size = 0
     for u in range(n):
-        c, v = _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
-        vtab[u, _POS] = -1
+        c, v = best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
+        vtab[u, POS] = -1
         if v >= 0:
             heap[size, 0] = c
             heap[size, 1] = u
             heap[size, 2] = v
-            vtab[u, _POS] = size
+            vtab[u, POS] = size
             size += 1
     for i in range((size - 2) // 4, -1, -1):
-        _sift_down(heap, vtab, i, size)
+        sift_down(heap, vtab, i, size)
     return heap, size
 
 
@@ -66,23 +66,23 @@ def _run_collapses(
         # when it changed. best_edge(u) reads only the faces of u and of its neighbours, so
         # when none of them changed since u's entry was computed, the re-check would give the
         # entry back and is skipped.
-        computed = vtab[u, _COMPUTED]
-        stale = vtab[u, _CHANGED] > computed
-        c = vtab[u, _HEAD]
+        computed = vtab[u, COMPUTED]
+        stale = vtab[u, CHANGED] > computed
+        c = vtab[u, HEAD]
         while c >= 0 and not stale:
             f = c // 3
             for k in range(3):
-                if vtab[corners[f, k], _CHANGED] > computed:
+                if vtab[corners[f, k], CHANGED] > computed:
                     stale = True
-            c = _next(corners, c)
+            c = corner_after(corners, c)
         if stale:
-            c, b = _best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
-            vtab[u, _COMPUTED] = n_done
+            c, b = best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
+            vtab[u, COMPUTED] = n_done
             if b != v or c != heap[0, 0]:
-                heap_size = _heap_set(heap, vtab, heap_size, u, c, b)
+                heap_size = heap_set(heap, vtab, heap_size, u, c, b)
                 continue
-        heap_size = _heap_set(heap, vtab, heap_size, u, INVALID, -1)
-        _collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
+        heap_size = heap_set(heap, vtab, heap_size, u, INVALID, -1)
+        collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
         vertex_alive[u] = False
         sequence[n_done, 0] = u
         sequence[n_done, 1] = v
@@ -91,12 +91,12 @@ def _run_collapses(
         steps += 1
         # v and its ring, in the order of ``_ring``: every vertex whose best edge may change.
         n_affected = 1
-        work[_AFFECTED, 0] = v
-        large = 2 * vtab[v, _N_FACES] > _SMALL_RING
+        work[AFFECTED, 0] = v
+        large = 2 * vtab[v, N_FACES] > SMALL_RING
         if large:
-            work[_TAGS, 0] += 1
-        tag = work[_TAGS, 0]
-        c = vtab[v, _HEAD]
+            work[TAGS, 0] += 1
+        tag = work[TAGS, 0]
+        c = vtab[v, HEAD]
         while c >= 0:
             f = c // 3
             for k in range(3):
@@ -104,26 +104,26 @@ def _run_collapses(
                 if w == v:
                     continue
                 if large:
-                    seen = vtab[w, _MARK] == tag
-                    vtab[w, _MARK] = tag
+                    seen = vtab[w, MARK] == tag
+                    vtab[w, MARK] = tag
                 else:
                     seen = False
                     for i in range(1, n_affected):
-                        if work[_AFFECTED, i] == w:
+                        if work[AFFECTED, i] == w:
                             seen = True
                             break
                 if not seen:
-                    work[_AFFECTED, n_affected] = w
+                    work[AFFECTED, n_affected] = w
                     n_affected += 1
-            c = _next(corners, c)
+            c = corner_after(corners, c)
         # Their faces changed (v, u's old neighbours, the opposite vertices are all here).
         for i in range(n_affected):
-            vtab[work[_AFFECTED, i], _CHANGED] = n_done
+            vtab[work[AFFECTED, i], CHANGED] = n_done
         for i in range(n_affected):
-            a = work[_AFFECTED, i]
-            c, b = _best_edge_fast(a, positions, normals, corners, vtab, work, costs, length_weight)
-            vtab[a, _COMPUTED] = n_done
-            heap_size = _heap_set(heap, vtab, heap_size, a, c, b)
+            a = work[AFFECTED, i]
+            c, b = best_edge_fast(a, positions, normals, corners, vtab, work, costs, length_weight)
+            vtab[a, COMPUTED] = n_done
+            heap_size = heap_set(heap, vtab, heap_size, a, c, b)
     return heap_size, n_alive, n_done
 
 
@@ -133,9 +133,10 @@ PROGRESS_CHUNK = 5_000
 def simplify(
     vertices: np.ndarray,
     faces: np.ndarray,
-    target: int = 200,
+    *,
+    target: int,
+    length_weight: float,
     progress: Callable[[float], bool | None] | None = None,
-    length_weight: float = 0.0,
 ) -> KeyPoints:
     """Collapse directed edges, cheapest first (Eq. 1–2), until ``target`` vertices remain.
 
@@ -146,32 +147,31 @@ def simplify(
     faces : (f, 3) int
         Triangles; every vertex should be used by one.
     target : int
-        Number of key points to keep (the paper uses 200).
+        Number of key points to keep (``GraphOptions.nodes``; the paper uses 200).
     progress : callable, optional
         Called with the fraction done (0..1) every few thousand collapses; returning True
         cancels (``InterruptedError`` is raised).
     length_weight : float
-        α in C(u → v) = ‖v − u‖ (λ_u + α). 0 (default) is the paper's cost exactly. On flat,
-        CAD-like parts λ_u is exactly 0 for most edges, every cost ties, and the paper's order
+        α in C(u → v) = ‖v − u‖ (λ_u + α) (``GraphOptions.length_weight``, whose range is
+        checked here by ``core.options``). 0 is the paper's cost exactly. On flat, CAD-like
+        parts λ_u is exactly 0 for most edges, every cost ties, and the paper's order
         degenerates to vertex-id order, which heaps the key points in one corner; a small α
-        (``core.deformer.DEFAULT_LENGTH_WEIGHT``) makes such ties go to the shortest edge, so
-        collapses spread evenly, while barely changing the order elsewhere.
+        (the setting's default) makes such ties go to the shortest edge, so collapses spread
+        evenly, while barely changing the order elsewhere.
 
     Returns
     -------
     KeyPoints
     """
     check_arguments(vertices, faces, target)
-    length_weight = float(length_weight)
-    if not length_weight >= 0.0:
-        raise SettingError(f"length_weight must be a non-negative number, not {length_weight}.")
-    state = _CollapseState(vertices, faces)
+    length_weight = SETTINGS["length_weight"].check(length_weight)
+    state = CollapseState(vertices, faces)
     if progress is not None and progress(0.0):
         raise InterruptedError("simplification cancelled")
     n_alive = int(state.vertex_alive.sum())
-    corners, normals, vtab = _fast_tables(state.positions, state.faces, state.head,
+    corners, normals, vtab = fast_tables(state.positions, state.faces, state.head,
                                           state.next_corner)  # fmt: skip
-    work = _work_table(len(state.positions), len(state.faces))
+    work = work_table(len(state.positions), len(state.faces))
     costs = np.empty(work.shape[1])
     tables = (state.positions, normals, corners, vtab, work, costs)
     heap, heap_size = _initial_heap(*tables, length_weight)

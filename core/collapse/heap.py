@@ -1,7 +1,7 @@
 """The indexed 4-ary min-heap of the greedy loop (``core.collapse.greedy``).
 
 One row (cost, u, v) per vertex u that has a valid collapse, ordered by
-(cost, u) (u is unique), and vtab[u, _POS] its row (-1 when absent). Ids are exact in float64.
+(cost, u) (u is unique), and vtab[u, POS] its row (-1 when absent). Ids are exact in float64.
 The heap holds exactly the current best edge of every vertex, so it pops the same edge as a heap
 of stamped entries with lazy deletion would, without the stale entries.
 """
@@ -9,7 +9,7 @@ of stamped entries with lazy deletion would, without the stale entries.
 from __future__ import annotations
 
 import numba as nb
-from edgedeform.core.collapse.fast import _POS
+from edgedeform.core.collapse.fast import POS
 
 
 @nb.njit(cache=True, inline="always")
@@ -26,11 +26,11 @@ def _put(heap, vtab, i, c, u, v):
     heap[i, 0] = c
     heap[i, 1] = u
     heap[i, 2] = v
-    vtab[int(u), _POS] = i
+    vtab[int(u), POS] = i
 
 
 @nb.njit(cache=True)
-def _sift_down(heap, vtab, i, size):
+def sift_down(heap, vtab, i, size):
     """Move row i down to its place (4-ary heap: children of i are 4i + 1 … 4i + 4)."""
     c = heap[i, 0]
     u = heap[i, 1]
@@ -65,25 +65,25 @@ def _sift_up(heap, vtab, i):
 
 
 @nb.njit(cache=True)
-def _heap_set(heap, vtab, size, u, c, v):
+def heap_set(heap, vtab, size, u, c, v):
     """Give u the entry (c, u, v), or none when v < 0; returns the new size."""
-    i = vtab[u, _POS]
+    i = vtab[u, POS]
     if v < 0:
         if i < 0:
             return size
         last = size - 1
-        vtab[u, _POS] = -1
+        vtab[u, POS] = -1
         if i != last:
             for k in range(3):
                 heap[i, k] = heap[last, k]
-            vtab[int(heap[i, 1]), _POS] = i
-            _sift_down(heap, vtab, i, last)
+            vtab[int(heap[i, 1]), POS] = i
+            sift_down(heap, vtab, i, last)
             _sift_up(heap, vtab, i)
         return last
     if i < 0:
         i = size
         size += 1
-        vtab[u, _POS] = i
+        vtab[u, POS] = i
         heap[i, 0] = c
         heap[i, 1] = u
         heap[i, 2] = v
@@ -91,6 +91,6 @@ def _heap_set(heap, vtab, size, u, c, v):
         return size
     heap[i, 0] = c
     heap[i, 2] = v
-    _sift_down(heap, vtab, i, size)
+    sift_down(heap, vtab, i, size)
     _sift_up(heap, vtab, i)
     return size

@@ -140,7 +140,7 @@ def importance(u, v, positions, faces, faces_u):
 
 
 @nb.njit(cache=True)
-def edge_cost(u, v, positions, faces, faces_u, length_weight=0.0):
+def edge_cost(u, v, positions, faces, faces_u, length_weight):
     """C(u → v) = ‖v − u‖ · (λ_u + α) (Eq. 2), λ_u = ``importance`` with u's faces ``faces_u``.
 
     α = ``length_weight`` = 0 is the paper's cost exactly; see ``simplify``.
@@ -206,7 +206,7 @@ def is_valid(u, v, positions, faces, faces_u, ring_u, head, next_corner, face_al
 
 
 @nb.njit(cache=True)
-def best_edge(u, positions, faces, head, next_corner, face_alive, length_weight=0.0):
+def best_edge(u, positions, faces, head, next_corner, face_alive, length_weight):
     """Cheapest valid collapse leaving u: (cost, v); (inf, -1) when there is none.
 
     Ties go to the smaller v, so with the heap's (cost, u, v) order the whole sequence is
@@ -319,7 +319,7 @@ def _link_corners(corners, head, next_corner):
         head[v] = c
 
 
-class _CollapseState:
+class CollapseState:
     """Mutable mesh connectivity that collapses act on (shared by both drivers: the plain rules
     act on it directly, the fast twin builds its tables from it)."""
 
@@ -338,7 +338,7 @@ class _CollapseState:
         self.sequence = np.empty((max(int(self.vertex_alive.sum()) - 1, 0), 2), dtype=np.int64)
         self.n_done = 0
 
-    def best_edge(self, u: int, length_weight: float = 0.0) -> tuple[float, int]:
+    def best_edge(self, u: int, length_weight: float) -> tuple[float, int]:
         return best_edge(u, self.positions, self.faces, self.head, self.next_corner,
                          self.face_alive, length_weight)  # fmt: skip
 
@@ -390,14 +390,14 @@ def check_arguments(vertices: np.ndarray, faces: np.ndarray, target: int) -> Non
 
 
 def simplify_reference(
-    vertices: np.ndarray, faces: np.ndarray, target: int = 200, length_weight: float = 0.0
+    vertices: np.ndarray, faces: np.ndarray, *, target: int, length_weight: float
 ) -> KeyPoints:
     """Brute force: recompute every vertex's cheapest valid collapse each step, take the minimum.
 
     O(n²); for tests on small meshes only. Must give the same sequence as ``simplify``.
     """
     check_arguments(vertices, faces, target)
-    state = _CollapseState(vertices, faces)
+    state = CollapseState(vertices, faces)
     while state.vertex_alive.sum() > target:
         best = (np.inf, -1, -1)
         for u in np.flatnonzero(state.vertex_alive):

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 from edgedeform.core.errors import MeshValidationError
-from edgedeform.core.graph import graph_components
 from edgedeform.core.handles import SoftHandles, soft_handles
+from edgedeform.core.meshops import graph_components
 from edgedeform.core.options import SolverOptions
 from edgedeform.core.solver import energy as terms
 from edgedeform.core.solver.energy import identity_transforms, split_transforms

@@ -27,6 +27,7 @@ from typing import Literal
 
 import numba as nb
 import numpy as np
+from edgedeform.core.meshops import face_area_vectors
 from edgedeform.core.options import SETTINGS, WEIGHT_MODES
 
 WeightMode = Literal["uniform", "sumner"]
@@ -244,7 +245,7 @@ def vertex_normals(tri) -> np.ndarray:
     ``blend_normals`` maps along with a deformation.
     """
     v, f = tri.vertices, tri.faces
-    face_normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    face_normals = face_area_vectors(v, f)
     corners = f.ravel()
     weights = np.repeat(face_normals, 3, axis=0)
     acc = np.column_stack(

@@ -49,7 +49,7 @@ from __future__ import annotations
 
 import numpy as np
 from edgedeform.core.distortion import arap_energy, kabsch_rotations, local_rotations
-from edgedeform.core.meshops import unique_edges
+from edgedeform.core.meshops import face_area_vectors, unique_edges
 
 DISTORTION_KEYS = (
     "edge_mean", "edge_p95", "arap_mean", "arap_p95", "normal_mean_deg", "normal_p95_deg",
@@ -61,8 +61,7 @@ def face_normals_and_areas(
     vertices: np.ndarray, faces: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals (f, 3) (zero for degenerate faces) and face areas (f,)."""
-    v = np.asarray(vertices, dtype=np.float64)
-    cross = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    cross = face_area_vectors(vertices, faces)
     norm = np.linalg.norm(cross, axis=1)
     normals = np.divide(cross, norm[:, None], out=np.zeros_like(cross), where=norm[:, None] > 0)
     return normals, 0.5 * norm

@@ -40,16 +40,19 @@ if not os.environ.get("DISPLAY"):
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import pyvista as pv  # noqa: E402
+from edgedeform.app.views import DEFAULT_VIEW, VIEW_NAMES  # noqa: E402
 from edgedeform.core.graph import edges_polydata  # noqa: E402
 from edgedeform.core.output import write_atomically  # noqa: E402
 
-VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
-    # name: (direction from focal point to camera, view-up)
-    "iso": ((1.0, -1.0, 0.8), (0.0, 0.0, 1.0)),
-    "front": ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),
-    "side": ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),
-    "top": ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
-}
+# (direction from focal point to camera, view-up) of each view of ``app.views.VIEW_NAMES``.
+VIEWS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = dict(
+    zip(VIEW_NAMES, (
+        ((1.0, -1.0, 0.8), (0.0, 0.0, 1.0)),  # iso
+        ((0.0, -1.0, 0.0), (0.0, 0.0, 1.0)),  # front
+        ((1.0, 0.0, 0.0), (0.0, 0.0, 1.0)),  # side
+        ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)),  # top
+    ), strict=True)
+)  # fmt: skip
 
 BACKGROUND = "white"
 SURFACE_COLOR = (0.85, 0.70, 0.50)  # a light tan
@@ -149,7 +152,7 @@ def detect_up_axis(points: np.ndarray) -> str:
 
 
 def camera_for_bounds(
-    bounds: Sequence[float], view: str = "iso", aspect: float = 4 / 3, up: str = "+z"
+    bounds: Sequence[float], view: str = DEFAULT_VIEW, aspect: float = 4 / 3, up: str = "+z"
 ) -> tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]:
     """Camera (position, focal point, view-up) that frames ``bounds`` from ``view``.
 
@@ -207,7 +210,7 @@ def _unit_scene(mesh: pv.PolyData, bounds, graph_points):
 def build_plotter(
     mesh: pv.PolyData,
     *,
-    camera: str = "iso",
+    camera: str = DEFAULT_VIEW,
     size: tuple[int, int] = (800, 600),
     reference_bounds: Sequence[float] | None = None,
     graph_points: np.ndarray | None = None,
@@ -286,7 +289,7 @@ def render_mesh(
     mesh: pv.PolyData,
     path: str | os.PathLike,
     *,
-    camera: str = "iso",
+    camera: str = DEFAULT_VIEW,
     size: tuple[int, int] = (800, 600),
     reference_bounds: Sequence[float] | None = None,
     graph_points: np.ndarray | None = None,

@@ -51,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from edgedeform.app.checks.regression import session_files
+from edgedeform.app.views import DEFAULT_VIEW
 from edgedeform.core.errors import EdgeDeformError
 
 ENGINES = ("dask", "threads")
@@ -344,7 +345,7 @@ def run_deform_batch(
     output: str | os.PathLike,
     *,
     screenshot: bool = False,
-    camera: str = "iso",
+    camera: str = DEFAULT_VIEW,
     fmt: str | None = None,
     engine: str = "dask",
     scheduler: str | None = None,
@@ -500,7 +501,7 @@ def run_check_batch(
     *,
     tolerance: float,
     mesh_tolerance: float,
-    camera: str = "iso",
+    camera: str = DEFAULT_VIEW,
     diff_dir: str | os.PathLike | None = None,
     engine: str = "dask",
     scheduler: str | None = None,

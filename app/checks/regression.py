@@ -40,9 +40,9 @@ from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+from edgedeform.app.views import DEFAULT_VIEW, IMAGE_TOLERANCE
 from edgedeform.core.errors import EdgeDeformError
 
-IMAGE_TOLERANCE = 200.0
 MESH_TOLERANCE = 1e-5
 DIFF_THRESHOLD = 1  # grey levels per channel, as in app.render.compare_images
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -158,7 +158,7 @@ def png_size(path: str | os.PathLike) -> tuple[int, int]:
 
 
 def render_result(
-    mesh, path: str | os.PathLike, *, reference_bounds, camera: str = "iso", size=(800, 600)
+    mesh, path: str | os.PathLike, *, reference_bounds, camera: str = DEFAULT_VIEW, size=(800, 600)
 ) -> Path:
     """Render ``mesh`` with the camera fitted to ``reference_bounds`` (pass the *undeformed*
     mesh's bounds) and write the PNG atomically, with the permissions of an ordinary file."""
@@ -247,7 +247,7 @@ def check_session(
     tolerance: float = IMAGE_TOLERANCE,
     reference: str | os.PathLike | None = None,
     mesh_tolerance: float = MESH_TOLERANCE,
-    camera: str = "iso",
+    camera: str = DEFAULT_VIEW,
     size: Sequence[int] | None = None,
     output: str | os.PathLike | None = None,
     diff_dir: str | os.PathLike | None = None,
@@ -396,7 +396,7 @@ def run_batch(
     jobs: int | None = None,
     tolerance: float = IMAGE_TOLERANCE,
     mesh_tolerance: float = MESH_TOLERANCE,
-    camera: str = "iso",
+    camera: str = DEFAULT_VIEW,
     diff_dir: str | os.PathLike | None = None,
     timeout: float | None = None,
     progress: Callable[[int, int, CheckResult], None] | None = None,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from edgedeform.app.commands.render import CAMERAS
+from edgedeform.app.views import DEFAULT_VIEW, IMAGE_TOLERANCE, VIEW_NAMES
 
 DESCRIPTION = """\
 Re-run the deformation of SESSION.json, render it off screen as `edgedeform render` does, and
@@ -66,8 +66,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--baseline", help="baseline PNG (default: SESSION's NAME.png beside it)")
     parser.add_argument("--batch", metavar="DIR", help="check every NAME.json of DIR instead")
     parser.add_argument(
-        "--tolerance", type=float, default=200.0,
-        help="largest image error that passes (200, for 800x600 images)",
+        "--tolerance", type=float, default=IMAGE_TOLERANCE,
+        help=f"largest image error that passes ({IMAGE_TOLERANCE:g}, for 800x600 images)",
     )  # fmt: skip
     parser.add_argument(
         "--reference-mesh", metavar="REF",
@@ -78,7 +78,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "--mesh-tolerance", type=float, default=1e-5,
         help="largest max vertex distance / bbox diagonal that passes (1e-5)",
     )  # fmt: skip
-    parser.add_argument("--camera", default="iso", choices=CAMERAS,
+    parser.add_argument("--camera", default=DEFAULT_VIEW, choices=VIEW_NAMES,
                         help="view; must be the baseline's (iso)")  # fmt: skip
     parser.add_argument("--size", nargs=2, type=int, metavar=("W", "H"),
                         help="image size (default: the baseline's)")  # fmt: skip

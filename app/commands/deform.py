@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from edgedeform.app.commands import MESH_SUFFIXES
+from edgedeform.app.views import DEFAULT_VIEW, VIEW_NAMES
 
 BATCH_HELP = """\
 batch (--batch DIR -o OUTDIR): every DIR/NAME.json (not recursive) is deformed into
@@ -47,7 +48,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "output (.vtp or .vtk), to colour and measure it in ParaView; the input's point data "
         "are kept",
     )  # fmt: skip
-    parser.add_argument("--camera", default="iso", choices=["iso", "front", "side", "top"])
+    parser.add_argument("--camera", default=DEFAULT_VIEW, choices=VIEW_NAMES)
     parser.add_argument("--format", metavar="EXT",
                         help="with --batch: mesh extension of the outputs (the input's)")
     parser.add_argument("--jobs", type=int, help="with --batch: local worker processes (cores)")

@@ -6,8 +6,8 @@ from __future__ import annotations
 import argparse
 
 from edgedeform.app.commands import MESH_SUFFIXES
-
-CAMERAS = ["iso", "front", "side", "top"]
+from edgedeform.app.views import DEFAULT_VIEW
+from edgedeform.app.views import VIEW_NAMES as CAMERAS
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -24,7 +24,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "input", metavar="SESSION", help=f"session file (.json), or a mesh ({MESH_SUFFIXES})"
     )
     parser.add_argument("-o", "--output", required=True, help="PNG to write")
-    parser.add_argument("--camera", default="iso", choices=CAMERAS, help="view (iso)")
+    parser.add_argument("--camera", default=DEFAULT_VIEW, choices=CAMERAS,
+                        help=f"view ({DEFAULT_VIEW})")  # fmt: skip
     parser.add_argument(
         "--size", nargs=2, type=int, default=[800, 600], metavar=("W", "H"),
         help="image size in pixels (800 600)",

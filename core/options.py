@@ -269,3 +269,34 @@ def resolve_options(
 def settings_of(group: str) -> list[Setting]:
     """The settings of one group ("graph" or "solver"), in definition order."""
     return [s for s in SETTINGS.values() if s.group == group]
+
+
+# Named presets: whole graph settings under one name (the studies, the README and users refer to
+# these instead of spelling the fields out). ``DEFAULT`` is the measured default; ``PAPER`` the
+# seed paper's method — its greedy edge-collapse key points with the exact cost of Eq. 2 (α = 0),
+# equal 1/K weights and Euclidean K-nearest blending (K is not given by the paper: the default
+# applies). ``dataclasses.replace(PAPER, nodes=100)`` changes one field.
+DEFAULT = GraphOptions()
+PAPER = GraphOptions(sampling="collapse", weights="uniform", blending="euclidean",
+                     length_weight=0.0)  # fmt: skip
+PRESETS: dict[str, GraphOptions] = {"default": DEFAULT, "paper": PAPER}
+
+
+def method_of(graph: GraphOptions) -> tuple[str, str, str, float | None]:
+    """What decides a graph's method, not its size: (sampling, weights, blending, α), α None
+    for farthest-point sampling (where the collapse cost is not used).
+
+    >>> method_of(PAPER)
+    ('collapse', 'uniform', 'euclidean', 0.0)
+    >>> method_of(replace(PAPER, nodes=100)) == method_of(PAPER)
+    True
+    >>> method_of(DEFAULT)
+    ('farthest', 'sumner', 'graph', None)
+    """
+    alpha = graph.length_weight if graph.sampling == "collapse" else None
+    return graph.sampling, graph.weights, graph.blending, alpha
+
+
+def is_paper(graph: GraphOptions) -> bool:
+    """True for the paper's method at any node count and K (``PAPER`` up to nodes and k)."""
+    return method_of(graph) == method_of(PAPER)

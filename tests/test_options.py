@@ -262,3 +262,24 @@ def test_library_refuses_non_integer_vertex_ids(bad):
         d.move({bad: (0.0, 0.0, 0.0)})
     d.fix(np.int64(d.node_vertex_ids[0]))  # numpy integers are ids
     assert d.fixed_vertex_ids == [int(d.node_vertex_ids[0])]
+
+
+def test_the_presets_name_whole_methods():
+    from dataclasses import replace
+
+    from edgedeform.app.studies.comparison import make_variants, variant_name
+    from edgedeform.core.options import DEFAULT, PAPER, PRESETS, GraphOptions, is_paper
+
+    assert DEFAULT == GraphOptions() and PRESETS == {"default": DEFAULT, "paper": PAPER}
+    assert (PAPER.sampling, PAPER.weights, PAPER.blending, PAPER.length_weight) == (
+        "collapse", "uniform", "euclidean", 0.0)  # fmt: skip
+    assert PAPER.nodes == 200  # the paper's examples
+    assert is_paper(replace(PAPER, nodes=50, k=4)) and not is_paper(DEFAULT)
+    assert not is_paper(replace(PAPER, length_weight=1e-3))
+    # The comparison's variants are option objects: the first is PAPER at the session's size.
+    variants = make_variants(replace(DEFAULT, nodes=120))
+    assert variants[0] == replace(PAPER, nodes=120)
+    assert len(set(variants)) == 9 and all(v.nodes == 120 for v in variants)
+    assert replace(DEFAULT, nodes=120) in variants  # the session's own graph is one of them
+    assert [variant_name(v) for v in variants[:2]] == [
+        "collapse(α=0)/uniform/euclidean", "collapse/uniform/euclidean"]  # fmt: skip

@@ -234,12 +234,15 @@ def test_compare_session_runs_every_variant(small_session, tmp_path):
         compare_session,
         make_variants,
         markdown_table,
+        variant_name,
         write_figure,
     )
+    from edgedeform.core.session import load_session
 
     case = compare_session(small_session, arap_iterations=10, log=lambda _: None)
     rows = case.summary["variants"]
-    assert [r["variant"] for r in rows] == [v.name for v in make_variants()]
+    variants = make_variants(load_session(small_session).graph)
+    assert [r["variant"] for r in rows] == [variant_name(v) for v in variants]
     assert rows[0]["paper"] and sum(r["paper"] for r in rows) == 1
     assert all("error" not in r and r["moved_nodes"] > 0 for r in rows)
     # The paper's variant gets exactly the session's constraints.
@@ -274,19 +277,29 @@ def test_compare_scenarios_skip_without_the_meshes(tmp_path):
 @pytest.mark.realmesh
 def test_scenario_sessions_on_the_real_meshes(tmp_path):
     shared_mesh("lion_deftransfer_reference_5000v.obj")
-    from edgedeform.app.studies.comparison import Variant, compare_session
+    from dataclasses import replace
+
+    from edgedeform.app.studies.comparison import compare_session
     from edgedeform.app.studies.scenarios import scenario_by_name
+    from edgedeform.core.options import DEFAULT, PAPER
+    from edgedeform.core.session import load_session
 
     session = write_scenario_session(scenario_by_name("lion-head"), tmp_path, nodes=100)
     document = json.loads(session.read_text())
     assert document["scenario"]["name"] == "lion-head" and document["fixed"] and document["moved"]
-    variants = [
-        Variant("collapse", "uniform", "euclidean", 0.0),
-        Variant("farthest", "sumner", "graph"),
-    ]
+    # The scenario's session is the paper's method (so ``edgedeform deform`` on it gives the
+    # paper variant's result), at the asked node count.
+    assert load_session(session).graph == replace(PAPER, nodes=100)
+    variants = [replace(PAPER, nodes=100), replace(DEFAULT, nodes=100)]
     case = compare_session(session, arap_iterations=5, drift=False, region_reference=False,
                            variants=variants, log=lambda _: None)  # fmt: skip
-    assert all(r["moved_nodes"] > 0 for r in case.summary["variants"])
+    rows = case.summary["variants"]
+    assert [r["variant"] for r in rows] == ["collapse(α=0)/uniform/euclidean",
+                                            "farthest/sumner/graph"]  # fmt: skip
+    assert [r["paper"] for r in rows] == [True, False]
+    assert all(r["moved_nodes"] > 0 for r in rows)
+    # The paper's variant is the session's own deformer: its constraints are the session's.
+    assert case.runs[0].deformer.graph_options == load_session(session).graph
 
 
 def test_default_arap_iterations_follow_the_mesh_size():
@@ -298,15 +311,16 @@ def test_default_arap_iterations_follow_the_mesh_size():
 
 
 def test_best_weighs_distance_and_distortion_equally():
-    from edgedeform.app.studies.comparison import Variant, VariantRun, pick_best
+    from edgedeform.app.studies.comparison import VariantRun, pick_best
+    from edgedeform.core.options import GraphOptions
 
-    def run(name, distance, energy):
+    def run(nodes, distance, energy):
         row = {"regions": {"mean": distance}, "distortion": {"arap_mean": energy}}
-        return VariantRun(Variant(name, "uniform", "euclidean"), None, np.zeros(1), None, row)
+        return VariantRun(GraphOptions(nodes=nodes), None, np.zeros(1), None, row)
 
-    closest_but_kinked = run("a", 0.0277, 0.297)
-    smooth = run("b", 0.0363, 0.0972)
-    failed = VariantRun(Variant("c", "uniform", "euclidean"), None, None, None, {})
+    closest_but_kinked = run(10, 0.0277, 0.297)
+    smooth = run(11, 0.0363, 0.0972)
+    failed = VariantRun(GraphOptions(nodes=12), None, None, None, {})
     assert pick_best([closest_but_kinked, smooth, failed]) is smooth
-    assert pick_best([run("a", 0.01, 0.02), run("b", 0.011, 0.02)]).variant.sampling == "a"
+    assert pick_best([run(10, 0.01, 0.02), run(11, 0.011, 0.02)]).variant.nodes == 10
     assert pick_best([failed]) is None

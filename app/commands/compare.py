@@ -279,7 +279,7 @@ def scenarios_markdown(summaries, figure_paths, base, command: str) -> str:
     """Markdown: an overview table, then per scenario its figure and full table."""
     import os
 
-    from edgedeform.app.studies.comparison import _pct, markdown_table
+    from edgedeform.app.studies.comparison import markdown_table, pct
 
     lines = [
         f"Made by `{command}`.",
@@ -300,15 +300,15 @@ def scenarios_markdown(summaries, figure_paths, base, command: str) -> str:
         ref = s["references"].get("regions")
 
         def distance(row):
-            return _pct(row.get("regions", row["reference"])["mean"]) if row else "–"
+            return pct(row.get("regions", row["reference"])["mean"]) if row else "–"
 
         def energy(row):
-            return _pct(row["distortion"]["arap_mean"]) if row else "–"
+            return pct(row["distortion"]["arap_mean"]) if row else "–"
 
         lines.append(
             f"| [{s['name']}](#{s['name']}) | {s['vertices']} | {distance(paper)} | "
             f"{energy(paper)} | `{s['best']}` | {distance(best)} | {energy(best)} | "
-            f"{_pct(ref['distortion']['arap_mean']) if ref else '–'} |"
+            f"{pct(ref['distortion']['arap_mean']) if ref else '–'} |"
         )
     for s, figure in zip(summaries, figure_paths, strict=True):
         lines += [

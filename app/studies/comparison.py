@@ -45,7 +45,7 @@ from edgedeform.app.studies.scenarios import (
     regions_from_session,
     regions_from_spec,
 )
-from edgedeform.core.options import GraphOptions
+from edgedeform.core.options import DEFAULT, PAPER, GraphOptions, is_paper, method_of
 
 # Open3D's ARAP converges slowly (sub-linearly on twists and bends) and costs about n per
 # iteration: by default a mesh of n vertices gets the most of ARAP_ITERATION_STEPS with
@@ -56,65 +56,31 @@ ARAP_WORK = 1.0e7
 QUICK_ARAP_ITERATIONS = 60
 
 
-@dataclass(frozen=True)
-class Variant:
-    """One way of building the graph and the skin.
-
-    ``length_weight`` is the collapse cost's tie-break α (``Deformer(length_weight=…)``; 0 is the
-    paper's Eq. 2 exactly); it is ignored (None) for farthest-point sampling.
-    """
-
-    sampling: str
-    weights: str
-    blending: str
-    length_weight: float | None = None
-
-    @property
-    def nodes_label(self) -> str:
-        """The key-point set: "collapse", "collapse(α=0)" or "farthest"."""
-        if self.sampling == "collapse" and self.length_weight == 0.0:
-            return "collapse(α=0)"
-        return self.sampling
-
-    @property
-    def name(self) -> str:
-        return f"{self.nodes_label}/{self.weights}/{self.blending}"
-
-    @property
-    def is_paper(self) -> bool:
-        return self.name == "collapse(α=0)/uniform/euclidean"
-
-    def deformer_options(self) -> dict[str, Any]:
-        options: dict[str, Any] = dict(
-            sampling=self.sampling, weights=self.weights, blending=self.blending
-        )
-        if self.sampling == "collapse":
-            options["length_weight"] = self.length_weight
-        return options
-
-    def matches(self, deformer) -> bool:
-        """Whether ``deformer`` was built this way (so it can be reused)."""
-        options = deformer.graph_options
-        same = (options.sampling, options.weights, options.blending) == (
-            self.sampling, self.weights, self.blending,
-        )  # fmt: skip
-        if self.sampling == "collapse":
-            same = same and options.length_weight == self.length_weight
-        return same
+def variant_name(graph: GraphOptions) -> str:
+    """``nodes/weights/blending``, nodes "collapse(α=0)" (the paper's exact cost), "collapse"
+    (with the tie-break α) or "farthest"."""
+    sampling, weights, blending, alpha = method_of(graph)
+    nodes = "collapse(α=0)" if alpha == 0.0 else sampling
+    return f"{nodes}/{weights}/{blending}"
 
 
-def _default_length_weight() -> float:
-    return GraphOptions().length_weight
+def nodes_label(graph: GraphOptions) -> str:
+    """The key-point set of a variant (variants that share it share their ARAP reference)."""
+    return variant_name(graph).split("/")[0]
 
 
-def make_variants() -> tuple[Variant, ...]:
-    """The paper's variant (edge collapse with its exact cost, α = 0, equal weights, Euclidean
-    blending), then every combination of {edge collapse with the default tie-break α,
-    farthest-point} × {uniform, sumner} × {euclidean, graph}."""
-    alpha = _default_length_weight()
-    paper = Variant("collapse", "uniform", "euclidean", 0.0)
+def make_variants(base: GraphOptions = DEFAULT) -> tuple[GraphOptions, ...]:
+    """The paper's variant (``PAPER``), then every combination of {edge collapse with the default
+    tie-break α, farthest-point} × {uniform, sumner} × {euclidean, graph}; nodes and K are
+    ``base``'s (a session's graph), and so is α for farthest-point sampling (it does not use it),
+    so the variant that is the session's own graph equals it and reuses its deformer."""
+    def variant(sampling: str, weights: str, blending: str, alpha: float) -> GraphOptions:
+        return replace(base, sampling=sampling, weights=weights, blending=blending,
+                       length_weight=alpha)  # fmt: skip
+
+    paper = variant(PAPER.sampling, PAPER.weights, PAPER.blending, PAPER.length_weight)
     return (paper,) + tuple(
-        Variant(s, w, b, alpha if s == "collapse" else None)
+        variant(s, w, b, DEFAULT.length_weight if s == "collapse" else base.length_weight)
         for s in ("collapse", "farthest")
         for w in ("uniform", "sumner")
         for b in ("euclidean", "graph")
@@ -125,7 +91,7 @@ def make_variants() -> tuple[Variant, ...]:
 class VariantRun:
     """One variant's deformer, result (clean vertex order) and per-vertex ARAP energy."""
 
-    variant: Variant
+    variant: GraphOptions
     deformer: Any
     points: np.ndarray | None
     energy: np.ndarray | None
@@ -144,12 +110,12 @@ class CaseResult:
 
     @property
     def paper(self) -> VariantRun | None:
-        return next((r for r in self.runs if r.variant.is_paper and r.points is not None), None)
+        return next((r for r in self.runs if is_paper(r.variant) and r.points is not None), None)
 
     @property
     def best(self) -> VariantRun | None:
         name = self.summary.get("best")
-        return next((r for r in self.runs if r.variant.name == name), None)
+        return next((r for r in self.runs if variant_name(r.variant) == name), None)
 
 
 def _log_default(message: str) -> None:
@@ -212,19 +178,20 @@ def compare_session(
     arap_iterations: int | None = None,
     drift: bool = True,
     region_reference: bool = True,
-    variants: Sequence[Variant] | None = None,
+    variants: Sequence[GraphOptions] | None = None,
     log: Callable[[str], None] = _log_default,
 ) -> CaseResult:
-    """Run every variant on the session's constraints and measure it (see the module)."""
+    """Run every variant (``make_variants`` of the session's graph, or ``variants``: graph
+    options) on the session's constraints and measure it (see the module)."""
     import pyvista as pv
     from edgedeform.core import Deformer
     from edgedeform.core.errors import EdgeDeformError
     from edgedeform.core.session import build_deformer, load_session
 
-    if variants is None:
-        variants = make_variants()
     session_path = Path(session_path)
     session = load_session(session_path)
+    if variants is None:
+        variants = make_variants(session.graph)
     spec = read_scenario_spec(session_path)
     base = build_deformer(session)  # checks the mesh (hash, ids) and gives the plain regions
     mesh = base.mesh
@@ -250,34 +217,32 @@ def compare_session(
     runs: list[VariantRun] = []
     for variant in variants:
         start = time.perf_counter()
-        if variant.matches(base):
-            deformer = base
-        else:
-            graph = replace(session.graph, **variant.deformer_options())
-            deformer = Deformer(mesh, graph, session.solver)
+        deformer = base if base.graph_options == variant else Deformer(
+            mesh, variant, session.solver)  # fmt: skip
         build_s = time.perf_counter() - start
         n_fixed, n_moved = apply_to_deformer(deformer, regions)
+        name = variant_name(variant)
+        sampling, weights, blending, alpha = method_of(variant)
         row: dict[str, Any] = {
-            "variant": variant.name, "sampling": variant.sampling, "weights": variant.weights,
-            "blending": variant.blending, "length_weight": variant.length_weight,
-            "paper": variant.is_paper,
+            "variant": name, "sampling": sampling, "weights": weights,
+            "blending": blending, "length_weight": alpha, "paper": is_paper(variant),
             "fixed_nodes": n_fixed, "moved_nodes": n_moved, "build_s": round(build_s, 2),
         }  # fmt: skip
         if n_moved == 0:
             row["error"] = "no key point lies in the handle region"
-            log(f"  {variant.name:32s} skipped: {row['error']}")
+            log(f"  {name:32s} skipped: {row['error']}")
             runs.append(VariantRun(variant, deformer, None, None, row))
             continue
         try:
             result = deformer.deform()
         except EdgeDeformError as exc:
             row["error"] = str(exc)
-            log(f"  {variant.name:32s} failed: {exc}")
+            log(f"  {name:32s} failed: {exc}")
             runs.append(VariantRun(variant, deformer, None, None, row))
             continue
         stats = deformer.stats
         points = quality.clean_points(deformer, np.asarray(result.points, dtype=np.float64))
-        key = variant.nodes_label
+        key = nodes_label(variant)
         if key not in references:
             ids, positions = quality.keypoint_constraints(deformer)
             log(f"  Open3D ARAP, {key} key points ({len(ids)} constrained) …")
@@ -296,7 +261,7 @@ def compare_session(
         )  # fmt: skip
         runs.append(VariantRun(variant, deformer, points, energy, row))
         log(
-            f"  {variant.name:32s} {n_fixed:3d} fixed {n_moved:3d} moved  vs ARAP "
+            f"  {name:32s} {n_fixed:3d} fixed {n_moved:3d} moved  vs ARAP "
             f"{100 * row['reference']['mean']:.2f}% / {100 * row['reference']['max']:.2f}%  "
             f"edge p95 {100 * summary['edge_p95']:.2f}%  "
             f"ARAP energy {100 * summary['arap_mean']:.2f}%"
@@ -326,7 +291,7 @@ def compare_session(
         "arap_iterations": int(arap_iterations),
         "references": references,
         "variants": [r.row for r in runs],
-        "best": best.variant.name if best else None,
+        "best": variant_name(best.variant) if best else None,
     }
     rest_mesh = pv.PolyData.from_regular_faces(rest, tri.faces)
     return CaseResult(summary, rest_mesh, runs, spec.get("view", "iso"), spec.get("up", "z"))
@@ -335,7 +300,7 @@ def compare_session(
 # -- output -----------------------------------------------------------------------------------
 
 
-def _pct(value: float | None, digits: int = 2, signed: bool = False) -> str:
+def pct(value: float | None, digits: int = 2, signed: bool = False) -> str:
     if value is None:
         return "–"
     return f"{100 * value:+.{digits}f}" if signed else f"{100 * value:.{digits}f}"
@@ -351,9 +316,9 @@ TABLE_RULE = "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
 
 def _distortion_cells(d: dict[str, float]) -> list[str]:
     return [
-        _pct(d["edge_mean"]), _pct(d["edge_p95"]), _pct(d["arap_mean"]), _pct(d["arap_p95"]),
+        pct(d["edge_mean"]), pct(d["edge_p95"]), pct(d["arap_mean"]), pct(d["arap_p95"]),
         f"{d['normal_mean_deg']:.2f}", f"{d['normal_p95_deg']:.2f}",
-        _pct(d["area_change"], signed=True),
+        pct(d["area_change"], signed=True),
     ]  # fmt: skip
 
 
@@ -373,15 +338,15 @@ def markdown_table(summary: dict[str, Any]) -> str:
             continue
         regions = row.get("regions", {}).get("mean")
         cells = [
-            name, nodes, _pct(row["reference"]["mean"]), _pct(row["reference"]["max"]),
-            _pct(regions), *_distortion_cells(row["distortion"]), f"{row['solve_ms']:.0f}",
+            name, nodes, pct(row["reference"]["mean"]), pct(row["reference"]["max"]),
+            pct(regions), *_distortion_cells(row["distortion"]), f"{row['solve_ms']:.0f}",
         ]  # fmt: skip
         lines.append("| " + " | ".join(cells) + " |")
     labels = {"regions": "Open3D ARAP, whole regions"}
     for key, info in summary["references"].items():
         drift = ""
         if "drift_mean" in info:
-            drift = f" (drift {_pct(info['drift_mean'], 3)} / {_pct(info['drift_max'], 2)})"
+            drift = f" (drift {pct(info['drift_mean'], 3)} / {pct(info['drift_max'], 2)})"
         cells = [
             f"*{labels.get(key, f'Open3D ARAP, {key} key points')}*{drift}",
             f"{info['constrained_vertices']} vertices",
@@ -411,20 +376,20 @@ def text_table(summary: dict[str, Any]) -> str:
         d = row["distortion"]
         regions = row.get("regions", {}).get("mean")
         lines.append(
-            f"{label:34s} {nodes:>8s} {_pct(row['reference']['mean']):>8s} "
-            f"{_pct(row['reference']['max']):>7s} {_pct(regions):>8s} {_pct(d['edge_mean']):>6s} "
-            f"{_pct(d['edge_p95']):>6s} {_pct(d['arap_mean']):>6s} {_pct(d['arap_p95']):>6s} "
+            f"{label:34s} {nodes:>8s} {pct(row['reference']['mean']):>8s} "
+            f"{pct(row['reference']['max']):>7s} {pct(regions):>8s} {pct(d['edge_mean']):>6s} "
+            f"{pct(d['edge_p95']):>6s} {pct(d['arap_mean']):>6s} {pct(d['arap_p95']):>6s} "
             f"{d['normal_mean_deg']:6.2f} {d['normal_p95_deg']:6.2f} "
-            f"{_pct(d['area_change'], signed=True):>7s} {row['solve_ms']:6.0f}"
+            f"{pct(d['area_change'], signed=True):>7s} {row['solve_ms']:6.0f}"
         )
     for key, info in summary["references"].items():
         d = info["distortion"]
-        drift = f" drift {_pct(info.get('drift_mean'), 3)}%" if "drift_mean" in info else ""
+        drift = f" drift {pct(info.get('drift_mean'), 3)}%" if "drift_mean" in info else ""
         lines.append(
             f"{'ARAP ' + key:34s} {info['constrained_vertices']:>8d} {'':>8s} {'':>7s} {'':>8s} "
-            f"{_pct(d['edge_mean']):>6s} {_pct(d['edge_p95']):>6s} {_pct(d['arap_mean']):>6s} "
-            f"{_pct(d['arap_p95']):>6s} {d['normal_mean_deg']:6.2f} {d['normal_p95_deg']:6.2f} "
-            f"{_pct(d['area_change'], signed=True):>7s} {1000 * info['seconds']:6.0f}{drift}"
+            f"{pct(d['edge_mean']):>6s} {pct(d['edge_p95']):>6s} {pct(d['arap_mean']):>6s} "
+            f"{pct(d['arap_p95']):>6s} {d['normal_mean_deg']:6.2f} {d['normal_p95_deg']:6.2f} "
+            f"{pct(d['area_change'], signed=True):>7s} {1000 * info['seconds']:6.0f}{drift}"
         )
     lines.append(
         "P = the paper's variant, * = best (lowest d/d_min + a/a_min: distance to the "
@@ -445,7 +410,7 @@ FIGURE_SIZE = (900, 300)
 COLORMAP = "viridis"
 
 
-def _camera(bounds, view: str, up: str, aspect: float):
+def study_camera(bounds, view: str, up: str, aspect: float):
     from edgedeform.app.render import camera_for_bounds
 
     position, focal, view_up = camera_for_bounds(bounds, view, aspect=aspect)
@@ -477,7 +442,7 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
     bounds = np.ravel(np.column_stack([all_points.min(axis=0), all_points.max(axis=0)]))
     top = max(float(np.percentile(r.energy, 95)) for r in shown)
     clim = (0.0, top if top > 0 else 1.0)
-    camera = _camera(bounds, case.view, case.up, aspect=(width / panels) / height)
+    camera = study_camera(bounds, case.view, case.up, aspect=(width / panels) / height)
     plotter = pv.Plotter(
         off_screen=True, window_size=[width, height], shape=(1, panels),
         lighting="light kit", theme=pv.themes.Theme(), border=False,
@@ -486,13 +451,13 @@ def write_figure(case: CaseResult, path: str | os.PathLike, size=FIGURE_SIZE) ->
         titles = ["rest"]
         meshes: list[tuple[Any, np.ndarray | None]] = [(rest.copy(), None)]
         for run in shown:
-            label = "paper" if run.variant.is_paper else "best"
+            label = "paper" if is_paper(run.variant) else "best"
             if run is best and run is paper:
                 label = "paper = best"
             mean = _distance(run)
             energy = run.row["distortion"]["arap_mean"]
             titles.append(
-                f"{label}: {run.variant.name.replace('α', 'alpha')}\n"
+                f"{label}: {variant_name(run.variant).replace('α', 'alpha')}\n"
                 f"distance {100 * mean:.2f}%, energy {100 * energy:.1f}%"
             )
             meshes.append((pv.PolyData.from_regular_faces(run.points, rest.regular_faces),

@@ -88,13 +88,12 @@ def pose_handles(vertices: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     """(count,) vertex indices of a farthest-point sample, in the order chosen.
 
     The first vertex is drawn by ``numpy.random.default_rng(seed)``; each next one maximises
-    the Euclidean distance to those already chosen (``core.sampling``'s compiled loop).
+    the Euclidean distance to those already chosen (``core.meshops.farthest_points``).
     """
-    from edgedeform.core.sampling import _farthest_points
+    from edgedeform.core.meshops import farthest_points
 
-    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     start = int(np.random.default_rng(seed).integers(len(vertices)))
-    return _farthest_points(vertices, min(int(count), len(vertices)), start)
+    return farthest_points(vertices, count, start)
 
 
 def vertex_errors(deformed: np.ndarray, truth: np.ndarray, diagonal: float) -> np.ndarray:
@@ -345,7 +344,7 @@ def write_figures(
     coloured by e_j in % (one scale, 0 … the larger 95th percentile). Written atomically."""
     import pyvista as pv
     from edgedeform.app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
-    from edgedeform.app.studies.comparison import _camera
+    from edgedeform.app.studies.comparison import study_camera
     from edgedeform.core.output import write_atomically
 
     rest = summary["_rest"]
@@ -361,7 +360,7 @@ def write_figures(
         bounds = np.ravel(np.column_stack([all_points.min(axis=0), all_points.max(axis=0)]))
         panels = 2 + len(shown)
         top = max(float(np.percentile(r.errors, 95)) for r in shown) * 100
-        camera = _camera(bounds, "side", "y", aspect=(width / panels) / height)
+        camera = study_camera(bounds, "side", "y", aspect=(width / panels) / height)
         plotter = pv.Plotter(
             off_screen=True, window_size=[width, height], shape=(1, panels),
             lighting="light kit", theme=pv.themes.Theme(), border=False,

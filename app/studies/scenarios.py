@@ -347,10 +347,14 @@ def scenario_by_name(name: str) -> Scenario:
 def write_scenario_session(
     scenario: Scenario, folder: str | os.PathLike, nodes: int = 200, meshes: Path = SHARED_MESHES
 ) -> Path:
-    """Write ``<folder>/<name>.json``: the paper variant's graph settings and key-point
-    constraints (edge collapse with α = 0, uniform weights, Euclidean blending) and the regions."""
+    """Write ``<folder>/<name>.json``: the paper's graph (``core.options.PAPER`` at ``nodes``:
+    edge collapse with α = 0, uniform weights, Euclidean blending), its key-point constraints
+    and the regions."""
+    from dataclasses import replace
+
     from edgedeform.core import Deformer
     from edgedeform.core.intake import read_mesh
+    from edgedeform.core.options import PAPER
     from edgedeform.core.output import write_text
     from edgedeform.core.session import session_from_deformer
 
@@ -362,7 +366,7 @@ def write_scenario_session(
     points = np.asarray(mesh.points, dtype=np.float64)
     spec = scenario.spec(points, folder, meshes)
     regions = regions_from_spec(spec, points, folder)
-    deformer = Deformer(mesh, nodes=nodes, weights="uniform", length_weight=0.0)  # the paper's
+    deformer = Deformer(mesh, replace(PAPER, nodes=nodes))
     apply_to_deformer(deformer, regions)
     session = session_from_deformer(deformer, mesh_path)
     document = session.to_json(base=folder)

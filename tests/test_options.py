@@ -283,3 +283,8 @@ def test_the_presets_name_whole_methods():
     assert replace(DEFAULT, nodes=120) in variants  # the session's own graph is one of them
     assert [variant_name(v) for v in variants[:2]] == [
         "collapse(α=0)/uniform/euclidean", "collapse/uniform/euclidean"]  # fmt: skip
+    # The pose study takes a preset by name.
+    from edgedeform.app.studies.poses import parse_variant
+
+    chosen = parse_variant("paper").options()
+    assert GraphOptions.from_dict({k: chosen[k] for k in PAPER.to_dict()}) == PAPER

@@ -69,7 +69,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     poses.add_argument("--seed", type=int, default=0, help="seed of the first handle (0)")
     poses.add_argument(
         "--variant", action="append", metavar="SETTINGS",
-        help="our variant: 'defaults' or NAME=VALUE,… over the defaults (repeatable; "
+        help="our variant: 'defaults', a preset ('paper') or NAME=VALUE,… over the defaults "
+        "(repeatable; "
         "default: defaults)",
     )
     poses.add_argument("--pose-arap-iterations", type=int, nargs="+", default=[10, 100],

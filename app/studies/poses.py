@@ -58,13 +58,16 @@ class PoseVariant:
 
 
 def parse_variant(text: str) -> PoseVariant:
-    """``"defaults"`` or ``"nodes=800,k=8"`` (setting names of ``core.options``) → a variant."""
+    """``"defaults"``, a preset's name (``core.options.PRESETS``: ``"paper"``) or
+    ``"nodes=800,k=8"`` (setting names of ``core.options``) → a variant."""
     from edgedeform.core.errors import SettingError
-    from edgedeform.core.options import SETTINGS
+    from edgedeform.core.options import PRESETS, SETTINGS
 
     text = text.strip()
     if text in ("", "defaults"):
         return PoseVariant("defaults")
+    if text in PRESETS:
+        return PoseVariant(text, PRESETS[text].to_dict())
     settings: dict[str, Any] = {}
     for part in text.split(","):
         name, sep, value = part.partition("=")

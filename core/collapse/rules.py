@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 from edgedeform.core.errors import MeshValidationError, SettingError
+from edgedeform.core.meshops import face_edges
 
 INVALID = np.inf
 # A re-attached face may turn by at most 60° (cos² 60° = 0.25): no flips, fewer fold-overs.
@@ -361,7 +362,7 @@ class CollapseState:
         owner = node_index[owner_vertex]
         live = self.faces[self.face_alive]
         simplified_faces = node_index[live]
-        edges = np.sort(np.concatenate([live[:, [0, 1]], live[:, [1, 2]], live[:, [2, 0]]]), axis=1)
+        edges = np.sort(face_edges(live), axis=1)
         graph_edges = np.unique(node_index[edges], axis=0)
         return KeyPoints(
             node_vertices=node_vertices,

@@ -205,7 +205,10 @@ class Deformer:
         vid = self._vertex(vertex_id)
         node = int(self._user_node[vid])
         if node < 0:
-            raise ConstraintError(f"vertex {vid} is not a key point; pick one of the graph nodes.")
+            raise ConstraintError(
+                f"vertex {vid} is not a key point; pick one of the graph nodes, or hold it as a "
+                "soft handle (any vertex may be one: soft_fixed / soft_moved in a session)."
+            )
         return node
 
     def is_key_point(self, vertex_id: int) -> bool:

@@ -6,7 +6,7 @@
       "edgedeform_session": 1,
       "mesh": "relative/to/this/file.ply",      # or an absolute path
       "mesh_sha256": "…",                        # optional: refuse a different mesh
-      "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "collapse",
+      "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "farthest",
                 "blending": "graph", "length_weight": 0.001},
       "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "epsilon": 1e-6,
                  "max_iterations": 50},

@@ -12,26 +12,33 @@ import numpy as np
 import pytest
 import pyvista as pv
 from edgedeform.app.paths import REPO, SHARED_MESHES
+from edgedeform.app.views import IMAGE_TOLERANCE
 
 pv.OFF_SCREEN = True
 
 BASELINES = Path(__file__).resolve().parent / "baselines"
 FAILED_DIR = REPO / "out" / "failed_images"
-BASELINE_TOLERANCE = 200.0  # app.render.compare_images error allowed at 800 x 600
+BASELINE_TOLERANCE = IMAGE_TOLERANCE  # app.render.compare_images error allowed at 800 x 600
 
 
 def baseline_error(image: Path, name: str) -> float:
     """Image error of ``image`` against ``tests/baselines/NAME``; the image is kept in
     ``out/failed_images`` when it is over the tolerance. ``EDGEDEFORM_RESET_BASELINES=1``
-    rewrites the baseline; a missing one is made, except in CI, where it fails the test."""
+    rewrites the baseline. A missing baseline fails the test, everywhere (a test that makes its
+    own reference would pass whatever it draws); the image is kept in ``out/failed_images``."""
     from edgedeform.app.render import compare_images
 
     baseline = BASELINES / name
-    if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1" or not baseline.exists():
-        if not baseline.exists() and os.environ.get("CI"):
-            pytest.fail(f"baseline {baseline} is missing")
+    if os.environ.get("EDGEDEFORM_RESET_BASELINES") == "1":
         BASELINES.mkdir(exist_ok=True)
         shutil.copyfile(image, baseline)
+    elif not baseline.exists():
+        FAILED_DIR.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(image, FAILED_DIR / name)
+        pytest.fail(
+            f"baseline {baseline} is missing: the image is in {FAILED_DIR / name}; look at it "
+            "and, if it is right, make the baseline with EDGEDEFORM_RESET_BASELINES=1"
+        )
     error = compare_images(image, baseline)
     if error > BASELINE_TOLERANCE:
         FAILED_DIR.mkdir(parents=True, exist_ok=True)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import BASELINE_TOLERANCE, baseline_error
+from conftest import BASELINE_TOLERANCE, BASELINES, baseline_error
 from edgedeform.app import render
 from edgedeform.app.paths import REPO
 from edgedeform.app.render import VIEWS, camera_for_bounds, compare_images, render_mesh
@@ -157,3 +157,16 @@ def test_write_is_atomic_and_leaves_no_temporary_files(creature, tmp_path, monke
         render_mesh(creature, target, size=SIZE)
     assert target.read_bytes() == before
     assert [p.name for p in target.parent.iterdir()] == ["img.png"]
+
+
+def test_a_missing_baseline_fails_the_test_and_makes_nothing(creature, tmp_path, monkeypatch):
+    monkeypatch.delenv("EDGEDEFORM_RESET_BASELINES", raising=False)
+    monkeypatch.delenv("CI", raising=False)  # not only under CI
+    path = render_mesh(creature, tmp_path / "new.png", size=(200, 150))
+    name = "no_such_baseline_i18.png"
+    with pytest.raises(pytest.fail.Exception, match="is missing"):
+        baseline_error(path, name)
+    assert not (BASELINES / name).exists()
+    kept = REPO / "out" / "failed_images" / name
+    assert kept.read_bytes() == path.read_bytes()
+    kept.unlink()

@@ -11,8 +11,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser = subparsers.add_parser(
         "graph",
         help="extract the key points and deformation graph of a mesh",
-        description="Simplify MESH by directed edge collapse and write the key points (point "
-        "data 'vertex_id': their index in MESH) and the graph edges (lines) as a VTP file.",
+        description="Pick the key points of MESH with the graph options a session uses "
+        "(farthest-point sampling by default, the paper's directed edge collapse with --sampling "
+        "collapse) and write them (point data 'vertex_id': their index in MESH) and the graph "
+        "edges (lines) as a VTP file.",
     )
     parser.add_argument("mesh", help="input mesh (STL, PLY, OBJ, VTK, VTP, OFF)")
     parser.add_argument("-o", "--output", required=True, help="graph file to write (.vtp)")

@@ -5,7 +5,8 @@ of every node (R_i row by row, then T_i). Where each part lives:
 
 - ``energy``: E_reg (``regularisation_jacobian``), the one E_rot kernel (energy, Jᵀf, JᵀJ
   blocks), E_con's linear terms (the model itself is ``core.handles``), F (``energy``);
-- ``pattern``: the fixed sparsity pattern of JᵀJ and its factorisation (CHOLMOD or qdldl:
+- ``pattern``: the sparsity pattern of JᵀJ (fixed for a graph and a set of soft handles) and
+  its factorisation (CHOLMOD or qdldl:
   symbolic once, numeric per factorisation), after ``elimination`` has taken out each node's
   9×9 R block densely (Schur complement);
 - ``pcg``: conjugate gradients preconditioned by the kept factor (the steps after the first);

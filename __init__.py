@@ -33,6 +33,7 @@ from edgedeform.core import (
 )
 from edgedeform.core.api import deform
 from edgedeform.core.intake import as_polydata, read_mesh
+from edgedeform.core.options import DEFAULT, PAPER, PRESETS
 
 try:
     __version__ = _metadata.version("edgedeform")
@@ -40,6 +41,9 @@ except _metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
 __all__ = [
+    "DEFAULT",
+    "PAPER",
+    "PRESETS",
     "ConstraintError",
     "DeformStats",
     "Deformer",

@@ -81,6 +81,7 @@ def fresh_env(wheel, tmp_path_factory) -> Path:
 
 
 def _run(env: Path, args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    """Run a command of the fresh environment, outside the repository, with no PYTHONPATH."""
     environment = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     environment["NUMBA_CACHE_DIR"] = str(cwd / "numba-cache")
     return subprocess.run(args, cwd=cwd, env=environment, capture_output=True, text=True,
@@ -106,6 +107,31 @@ def test_installed_wheel_imports_edgedeform_only(fresh_env, tmp_path):
     for name in ("core", "app"):
         gone = _run(fresh_env, [python, "-c", f"import {name}"], tmp_path)
         assert gone.returncode == 1 and f"No module named '{name}'" in gone.stderr
+
+
+@pytest.mark.slow
+def test_the_readme_library_example_runs_from_the_wheel_on_a_new_mesh(fresh_env, tmp_path):
+    from conftest import bumpy_sphere
+    from edgedeform.core.output import write_mesh
+    from test_readme import library_example_reach, readme_block
+
+    language, text = readme_block("library")
+    assert language == "python" and '"sample_meshes/bar.ply"' in text
+    # A mesh the example was never written for: a long bumpy capsule, 2,562 points.
+    capsule = bumpy_sphere(4, seed=7).scale((3.0, 1.0, 0.7), inplace=False)
+    mesh = write_mesh(capsule, tmp_path / "capsule.ply")
+    code = text.replace('"sample_meshes/bar.ply"', repr(str(mesh)))
+    done = _run(fresh_env, [str(fresh_env / "bin" / "python"), "-c", code], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert library_example_reach(done.stdout) < 1e-3
+    # Most of its handles are not key points: they are held and moved softly.
+    import edgedeform
+    import numpy as np
+
+    d = edgedeform.Deformer(edgedeform.read_mesh(mesh), nodes=200)
+    x = np.asarray(capsule.points)[:, 0]
+    ends = np.flatnonzero((x < x.min() + 0.05 * np.ptp(x)) | (x > x.max() - 0.05 * np.ptp(x)))
+    assert sum(not d.is_key_point(v) for v in ends) > 0.8 * len(ends) > 20
 
 
 @pytest.mark.slow

@@ -68,6 +68,14 @@ def test_library_example_runs():
                             text=True, timeout=300)  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "DeformStats(iterations=" in result.stdout
+    assert library_example_reach(result.stdout) < 1e-3
+
+
+def library_example_reach(stdout: str) -> float:
+    """The fraction of the mesh size the library example's handles stayed from their targets."""
+    found = re.search(r"the handles are within (\S+) of their targets", stdout)
+    assert found, stdout
+    return float(found.group(1))
 
 
 def _write_session_from_listing(listing, mesh, session_path) -> None:

@@ -240,12 +240,13 @@ def energy(
     g_reg: np.ndarray,
     w_reg: float,
     w_rot: float,
-    handles: SoftHandles | None = None,
-    targets: np.ndarray | None = None,
-    w_con: float = 0.0,
+    handles: SoftHandles | None,
+    targets: np.ndarray | None,
+    w_con: float,
 ) -> float:
     """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con E_con(x)], every term a mean
-    (``rotation_weight``, ``constraint_weight``; J_reg already carries E_reg's)."""
+    (``rotation_weight``, ``constraint_weight``; J_reg already carries E_reg's). The weights
+    are the caller's ``SolverOptions``; E_con counts when ``handles`` is not None."""
     f_reg = j_reg @ x - g_reg
     # Not f_reg @ f_reg: BLAS's threaded dot waits for a second thread, which on a busy
     # two-core machine cost milliseconds per call (the line search calls this often).

@@ -45,7 +45,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="skip the N/2-iteration ARAP run that measures convergence",
     )
-    parser.add_argument("--nodes", type=int, default=200, help="key points of the scenarios (200)")
+    parser.add_argument("--nodes", type=int, help="key points of the scenarios (the paper's, 200)")
     parser.add_argument(
         "--out-dir",
         default="out/quality",
@@ -113,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
         return _run_poses(args)
     if args.scenarios == bool(args.session):
         raise EdgeDeformError("give either SESSION.json or --scenarios.")
-    SETTINGS["nodes"].check(args.nodes, "--nodes")
+    if args.nodes is not None:
+        SETTINGS["nodes"].check(args.nodes, "--nodes")
     if args.scenarios:
         return _run_scenarios(args)
     return _run_session(args)

@@ -345,7 +345,8 @@ def scenario_by_name(name: str) -> Scenario:
 
 
 def write_scenario_session(
-    scenario: Scenario, folder: str | os.PathLike, nodes: int = 200, meshes: Path = SHARED_MESHES
+    scenario: Scenario, folder: str | os.PathLike, nodes: int | None = None,
+    meshes: Path = SHARED_MESHES
 ) -> Path:
     """Write ``<folder>/<name>.json``: the paper's graph (``core.options.PAPER`` at ``nodes``:
     edge collapse with α = 0, uniform weights, Euclidean blending), its key-point constraints
@@ -366,7 +367,7 @@ def write_scenario_session(
     points = np.asarray(mesh.points, dtype=np.float64)
     spec = scenario.spec(points, folder, meshes)
     regions = regions_from_spec(spec, points, folder)
-    deformer = Deformer(mesh, replace(PAPER, nodes=nodes))
+    deformer = Deformer(mesh, PAPER if nodes is None else replace(PAPER, nodes=nodes))
     apply_to_deformer(deformer, regions)
     session = session_from_deformer(deformer, mesh_path)
     document = session.to_json(base=folder)

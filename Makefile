@@ -29,7 +29,7 @@ help:
 	@echo "make demo       set up, then deform a sample mesh headless (writes a mesh and a PNG)"
 	@echo "make test       set up, then run all tests (GUI tests under Xvfb via pytest-xvfb)"
 	@echo "make setup      install Debian packages (as root) and the .venv"
-	@echo "make lint       ruff check core app tests"
+	@echo "make lint       ruff check core app tests __init__.py"
 	@echo "make bench      run the benchmark"
 	@echo "make fuzz       fuzz intake and sessions for FUZZ_SECONDS (600); findings in fuzz-out/"
 	@echo "make peer-corpora  extract peer projects' test meshes into ~/.cache (for tests)"
@@ -71,7 +71,7 @@ test: setup
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 lint: setup
-	$(BIN)/ruff check core app tests
+	$(BIN)/ruff check core app tests __init__.py
 
 bench: setup
 	$(BIN)/edgedeform bench

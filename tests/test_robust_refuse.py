@@ -175,9 +175,10 @@ def test_bad_file_is_one_line_on_the_command_line(tmp_path, capfd, name, content
 
 
 def test_crashing_ply_files_are_refused_in_a_real_process(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ)
     code = (
-        "import sys\nfrom core.intake import read_mesh\nfrom core.errors import MeshReadError\n"
+        "import sys\nfrom edgedeform.core.intake import read_mesh\n"
+        "from edgedeform.core.errors import MeshReadError\n"
         "for path in sys.argv[1:]:\n"
         "    try:\n        read_mesh(path)\n        print('read', path)\n"
         "    except MeshReadError as exc:\n        print(exc)\n"

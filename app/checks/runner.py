@@ -1,7 +1,8 @@
 """The worker side of a batch (``app.checks.batch``): one case of ``deform`` or ``check`` per task.
 
-Each Dask worker thread keeps one *case process*: a child ``python -m app.checks.runner`` that
-runs the cases sent to it one after another and lives as long as the worker. So
+Each Dask worker thread keeps one *case process*: a child ``python -m
+edgedeform.app.checks.runner`` that runs the cases sent to it one after another and lives as
+long as the worker. So
 
 - the compiled numba code and the imports are paid once per worker, at its first case;
 - the child keeps a cache of built Deformers (:class:`DeformerCache`, keyed by the mesh file's

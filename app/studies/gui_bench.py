@@ -68,7 +68,8 @@ def needs_display() -> bool:
 
 def rerun_under_xvfb(argv: list[str]) -> int:
     """Run ``python -m edgedeform.app.cli argv`` under ``xvfb-run`` (a private virtual X
-    server); its exit status. EdgeDeformError-free: a missing xvfb-run is reported as exit 2 with one sentence."""
+    server); its exit status. EdgeDeformError-free: a missing xvfb-run is reported as exit 2
+    with one sentence."""
     xvfb = shutil.which("xvfb-run")
     if xvfb is None:
         print("edgedeform: error: no display and no xvfb-run to make one; install xvfb or run "

@@ -15,6 +15,11 @@ class MeshReadError(EdgeDeformError):
     """The file could not be read as a mesh (missing, empty, unknown format, corrupt)."""
 
 
+class MeshTypeError(EdgeDeformError, TypeError):
+    """The object given as a mesh is of a kind edgedeform cannot take (not a surface, a pair of
+    arrays or a path), or its arrays have the wrong shape or type."""
+
+
 class MeshValidationError(EdgeDeformError):
     """The mesh was read but cannot be deformed (no faces, non-finite coordinates, too small)."""
 
@@ -37,6 +42,19 @@ class OutputError(EdgeDeformError):
 
 class SettingError(EdgeDeformError):
     """A setting (``core.options``) has a wrong type or a value outside its range."""
+
+
+MAX_MESSAGE = 240  # characters of file content or reader text quoted in one error sentence
+
+
+def one_line(text: object) -> str:
+    r"""``text`` on one line, cut to MAX_MESSAGE characters (an error sentence stays readable).
+
+    >>> one_line("a   file\nname")
+    'a file name'
+    """
+    text = " ".join(str(text).split())
+    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 1] + "…"
 
 
 def quoted(value: object, limit: int = 60) -> str:

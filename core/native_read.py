@@ -41,10 +41,9 @@ _CELL_KEYS = {"POLYGONS", "LINES", "VERTICES", "TRIANGLE_STRIPS", "CELLS"}
 
 
 def _fail(path, reason: str):
-    from edgedeform.core.errors import MeshReadError
-    from edgedeform.core.intake import _quote
+    from edgedeform.core.errors import MeshReadError, one_line
 
-    return MeshReadError(f"{_quote(path)} {reason}")
+    return MeshReadError(f"{one_line(path)} {reason}")
 
 
 def _int(word: bytes) -> int:
@@ -195,15 +194,21 @@ def _apply_limits(memory: int) -> None:
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
 
 
-def read_vtk_isolated(path: str | os.PathLike):
-    """Read a .vtk or .vtp file with VTK in a child process; a ``pyvista.PolyData`` of its
-    points, its polygons (fan-triangulated) and its point data. Raises ``MeshReadError``."""
+def read_vtk_isolated(path: str | os.PathLike, data: bytes):
+    """Read a .vtk or .vtp file (its bytes ``data``, read by the caller) with VTK in a child
+    process. Raises ``MeshReadError``.
+
+    Returns
+    -------
+    points : (n, 3) array
+    lengths : (p,) int64, the number of indices of each polygon
+    connectivity : (Σ lengths,) array, the polygons' point indices (checked by the caller);
+        triangle strips follow as their triangles (``strip_triangles``)
+    point_data : dict of name to array
+    """
     import numpy as np
-    import pyvista as pv
-    from edgedeform.core.intake import _check_indices, _fan, read_input_bytes
 
     path = Path(path)
-    data = read_input_bytes(path)
     check_header_counts(path, data)
     timeout = BASE_SECONDS + SECONDS_PER_MB * len(data) / 1e6
     with tempfile.TemporaryDirectory(prefix="edgedeform-read-") as scratch:
@@ -244,20 +249,18 @@ def read_vtk_isolated(path: str | os.PathLike):
             strip_connectivity = np.asarray(arrays["strip_connectivity"])
             names = json.loads(str(arrays["names"]))
             point_data = {name: np.asarray(arrays[f"pd{i}"]) for i, name in enumerate(names)}
-    triangles = []
-    for cells, ids, triangulate in ((offsets, connectivity, _fan),
-                                    (strip_offsets, strip_connectivity, strip_triangles)):
-        lengths = np.diff(cells) if len(cells) else cells
-        if len(cells) and (cells[0] != 0 or (lengths < 0).any() or cells[-1] != len(ids)):
+    lengths = np.diff(offsets) if len(offsets) else offsets
+    strip_lengths = np.diff(strip_offsets) if len(strip_offsets) else strip_offsets
+    for cells, ids, cell_lengths in ((offsets, connectivity, lengths),
+                                     (strip_offsets, strip_connectivity, strip_lengths)):
+        if len(cells) and (cells[0] != 0 or (cell_lengths < 0).any() or cells[-1] != len(ids)):
             raise _fail(path, "has malformed polygons.")
-        triangles.append(triangulate(_check_indices(path, ids, len(points)), lengths))
-    triangles = np.vstack(triangles)
-    mesh = pv.PolyData(points) if len(triangles) == 0 else pv.PolyData.from_regular_faces(
-        points, triangles)  # fmt: skip
-    for name, values in point_data.items():
-        if len(values) == len(points) and len(points):
-            mesh.point_data[name] = values
-    return mesh
+    if len(strip_lengths):  # strips become triangles, as VTK decomposes them
+        triangles = strip_triangles(strip_connectivity, strip_lengths)
+        lengths = np.concatenate([lengths, np.full(len(triangles), 3, dtype=np.int64)])
+        connectivity = np.concatenate([np.asarray(connectivity, dtype=np.int64),
+                                       triangles.ravel()])  # fmt: skip
+    return points, lengths, connectivity, point_data
 
 
 def strip_triangles(flat, lengths):

@@ -38,7 +38,7 @@ def free_port() -> int:
 
 
 def environment(**extra: str) -> dict[str, str]:
-    env = dict(os.environ, PYTHONPATH=str(REPO), **extra)
+    env = dict(os.environ, **extra)
     env["PATH"] = os.pathsep.join([str(BIN), env.get("PATH", "")])
     env.pop("DASK_SCHEDULER_ADDRESS", None)
     return env

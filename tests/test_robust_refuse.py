@@ -175,7 +175,7 @@ def test_bad_file_is_one_line_on_the_command_line(tmp_path, capfd, name, content
 
 
 def test_crashing_ply_files_are_refused_in_a_real_process(tmp_path):
-    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env = dict(os.environ)
     code = (
         "import sys\nfrom edgedeform.core.intake import read_mesh\n"
         "from edgedeform.core.errors import MeshReadError\n"

@@ -54,6 +54,7 @@ from pathlib import Path
 from typing import Any
 
 from edgedeform.app.checks.regression import session_files
+from edgedeform.app.views import DEFAULT_VIEW
 from edgedeform.core.errors import EdgeDeformError
 
 ENGINES = ("dask", "threads")
@@ -642,7 +643,7 @@ def run_deform_batch(
     output: str | os.PathLike,
     *,
     screenshot: bool = False,
-    camera: str = "iso",
+    camera: str = DEFAULT_VIEW,
     fmt: str | None = None,
     engine: str = "dask",
     scheduler: str | None = None,
@@ -824,10 +825,7 @@ def _ship(tasks: list[dict], sessions: list[Path]) -> None:
 
 
 def _thread_env(jobs: int | None) -> dict:
-    from edgedeform.app.paths import REPO
-
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     if (jobs or os.cpu_count() or 1) > 1:
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")

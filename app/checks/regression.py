@@ -52,7 +52,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from edgedeform.app.checks.images import ImageError, ImageTolerance, png_size  # noqa: F401
-from edgedeform.app.paths import REPO
+from edgedeform.app.views import DEFAULT_VIEW
 from edgedeform.core.errors import EdgeDeformError
 
 MESH_TOLERANCE = 1e-5
@@ -170,7 +170,7 @@ def render_metadata(camera: str, size: Sequence[int], session_sha256: str | None
 
 
 def render_result(
-    mesh, path: str | os.PathLike, *, reference_bounds, camera: str = "iso", size=(800, 600),
+    mesh, path: str | os.PathLike, *, reference_bounds, camera: str = DEFAULT_VIEW, size=(800, 600),
     metadata: dict[str, str] | None = None,
 ) -> Path:  # fmt: skip
     """Render ``mesh`` with the camera fitted to ``reference_bounds`` (pass the *undeformed*
@@ -697,7 +697,6 @@ def run_batch(
     cases = batch_cases(folder)
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(cases)))
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
     if jobs > 1:  # one process per core: keep each process to one thread
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")

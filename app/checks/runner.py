@@ -1,7 +1,8 @@
 """The worker side of a batch (``app.checks.batch``): one case of ``deform`` or ``check`` per task.
 
-Each Dask worker thread keeps one *case process*: a child ``python -m app.checks.runner`` that
-runs the cases sent to it one after another and lives as long as the worker. So
+Each Dask worker thread keeps one *case process*: a child ``python -m
+edgedeform.app.checks.runner`` that runs the cases sent to it one after another and lives as
+long as the worker. So
 
 - the compiled numba code and the imports are paid once per worker, at its first case;
 - the child keeps a cache of built Deformers (:class:`DeformerCache`, keyed by the mesh file's
@@ -264,10 +265,7 @@ class CaseProcess:
         self.process: subprocess.Popen | None = None
 
     def start(self) -> None:
-        from edgedeform.app.paths import REPO
-
         env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(REPO), env.get("PYTHONPATH")]))
         for variable in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
             env.setdefault(variable, "1")  # one case per worker thread
         self.process = subprocess.Popen(

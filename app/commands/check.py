@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from edgedeform.app.commands.render import CAMERAS
+from edgedeform.app.views import VIEW_NAMES
 
 DESCRIPTION = """\
 Re-run the deformation of SESSION.json, render it off screen as `edgedeform render` does, and
@@ -114,7 +114,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="largest max vertex distance / bbox diagonal that passes (1e-5)",
     )  # fmt: skip
     parser.add_argument(
-        "--camera", default=None, choices=CAMERAS,
+        "--camera", default=None, choices=VIEW_NAMES,
         help="view (default: the baseline's, from its metadata; else iso)",
     )  # fmt: skip
     parser.add_argument("--size", nargs=2, type=int, metavar=("W", "H"),
@@ -235,6 +235,9 @@ def check_engine_options(args: argparse.Namespace):
         if args.scheduler or args.ship_inputs or tls_options(args).given():
             raise BatchError("--scheduler, --tls-* and --ship-inputs go with --engine dask.")
         return None
+    from edgedeform.app.extras import require
+
+    require("batch", "--batch with --engine dask")
     scheduler = scheduler_address(args.scheduler)
     if scheduler is not None and args.jobs is not None:
         raise BatchError("--jobs sizes the embedded cluster; a --scheduler's cluster has its own.")

@@ -45,7 +45,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         action="store_true",
         help="skip the N/2-iteration ARAP run that measures convergence",
     )
-    parser.add_argument("--nodes", type=int, default=200, help="key points of the scenarios (200)")
+    parser.add_argument("--nodes", type=int, help="key points of the scenarios (the paper's, 200)")
     parser.add_argument(
         "--out-dir",
         default="out/quality",
@@ -69,7 +69,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     poses.add_argument("--seed", type=int, default=0, help="seed of the first handle (0)")
     poses.add_argument(
         "--variant", action="append", metavar="SETTINGS",
-        help="our variant: 'defaults' or NAME=VALUE,… over the defaults (repeatable; "
+        help="our variant: 'defaults', a preset ('paper') or NAME=VALUE,… over the defaults "
+        "(repeatable; "
         "default: defaults)",
     )
     poses.add_argument("--pose-arap-iterations", type=int, nargs="+", default=[10, 100],
@@ -112,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
         return _run_poses(args)
     if args.scenarios == bool(args.session):
         raise EdgeDeformError("give either SESSION.json or --scenarios.")
-    SETTINGS["nodes"].check(args.nodes, "--nodes")
+    if args.nodes is not None:
+        SETTINGS["nodes"].check(args.nodes, "--nodes")
     if args.scenarios:
         return _run_scenarios(args)
     return _run_session(args)
@@ -282,7 +284,7 @@ def scenarios_markdown(summaries, figure_paths, base, command: str) -> str:
     """Markdown: an overview table, then per scenario its figure and full table."""
     import os
 
-    from edgedeform.app.studies.comparison import _pct, markdown_table
+    from edgedeform.app.studies.comparison import markdown_table, pct
 
     lines = [
         f"Made by `{command}`.",
@@ -303,15 +305,15 @@ def scenarios_markdown(summaries, figure_paths, base, command: str) -> str:
         ref = s["references"].get("regions")
 
         def distance(row):
-            return _pct(row.get("regions", row["reference"])["mean"]) if row else "–"
+            return pct(row.get("regions", row["reference"])["mean"]) if row else "–"
 
         def energy(row):
-            return _pct(row["distortion"]["arap_mean"]) if row else "–"
+            return pct(row["distortion"]["arap_mean"]) if row else "–"
 
         lines.append(
             f"| [{s['name']}](#{s['name']}) | {s['vertices']} | {distance(paper)} | "
             f"{energy(paper)} | `{s['best']}` | {distance(best)} | {energy(best)} | "
-            f"{_pct(ref['distortion']['arap_mean']) if ref else '–'} |"
+            f"{pct(ref['distortion']['arap_mean']) if ref else '–'} |"
         )
     for s, figure in zip(summaries, figure_paths, strict=True):
         lines += [

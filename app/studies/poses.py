@@ -58,13 +58,16 @@ class PoseVariant:
 
 
 def parse_variant(text: str) -> PoseVariant:
-    """``"defaults"`` or ``"nodes=800,k=8"`` (setting names of ``core.options``) → a variant."""
+    """``"defaults"``, a preset's name (``core.options.PRESETS``: ``"paper"``) or
+    ``"nodes=800,k=8"`` (setting names of ``core.options``) → a variant."""
     from edgedeform.core.errors import SettingError
-    from edgedeform.core.options import SETTINGS
+    from edgedeform.core.options import PRESETS, SETTINGS
 
     text = text.strip()
     if text in ("", "defaults"):
         return PoseVariant("defaults")
+    if text in PRESETS:
+        return PoseVariant(text, PRESETS[text].to_dict())
     settings: dict[str, Any] = {}
     for part in text.split(","):
         name, sep, value = part.partition("=")
@@ -88,13 +91,12 @@ def pose_handles(vertices: np.ndarray, count: int, seed: int = 0) -> np.ndarray:
     """(count,) vertex indices of a farthest-point sample, in the order chosen.
 
     The first vertex is drawn by ``numpy.random.default_rng(seed)``; each next one maximises
-    the Euclidean distance to those already chosen (``core.sampling``'s compiled loop).
+    the Euclidean distance to those already chosen (``core.meshops.farthest_points``).
     """
-    from edgedeform.core.sampling import _farthest_points
+    from edgedeform.core.meshops import farthest_points
 
-    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     start = int(np.random.default_rng(seed).integers(len(vertices)))
-    return _farthest_points(vertices, min(int(count), len(vertices)), start)
+    return farthest_points(vertices, count, start)
 
 
 def vertex_errors(deformed: np.ndarray, truth: np.ndarray, diagonal: float) -> np.ndarray:
@@ -345,7 +347,7 @@ def write_figures(
     coloured by e_j in % (one scale, 0 … the larger 95th percentile). Written atomically."""
     import pyvista as pv
     from edgedeform.app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG
-    from edgedeform.app.studies.comparison import _camera
+    from edgedeform.app.studies.comparison import study_camera
     from edgedeform.core.output import write_atomically
 
     rest = summary["_rest"]
@@ -361,7 +363,7 @@ def write_figures(
         bounds = np.ravel(np.column_stack([all_points.min(axis=0), all_points.max(axis=0)]))
         panels = 2 + len(shown)
         top = max(float(np.percentile(r.errors, 95)) for r in shown) * 100
-        camera = _camera(bounds, "side", "y", aspect=(width / panels) / height)
+        camera = study_camera(bounds, "side", "y", aspect=(width / panels) / height)
         plotter = pv.Plotter(
             off_screen=True, window_size=[width, height], shape=(1, panels),
             lighting="light kit", theme=pv.themes.Theme(), border=False,

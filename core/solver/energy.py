@@ -274,9 +274,9 @@ def energy(
     g_reg: np.ndarray,
     w_reg: float,
     w_rot: float,
-    handles: SoftHandles | None = None,
-    targets: np.ndarray | None = None,
-    con_weight: float = 0.0,
+    handles: SoftHandles | None,
+    targets: np.ndarray | None,
+    con_weight: float,
     *,
     energy: str,
 ) -> float:

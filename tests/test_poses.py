@@ -50,21 +50,37 @@ def test_pose_handles_are_a_farthest_point_sample():
 
 
 def test_compare_poses_on_a_bent_bar(bar_poses):
-    from edgedeform.app.studies.poses import PoseVariant, compare_poses, markdown_table, text_table
+    from edgedeform.app.studies.poses import (
+        PoseVariant,
+        anchor_verdict,
+        compare_poses,
+        markdown_table,
+        text_table,
+    )
 
     summary = compare_poses(
         bar_poses[0], bar_poses[1:], variants=[PoseVariant("defaults", {"nodes": 60})],
         handles=12, arap_iterations=(100,), open3d=False, log=lambda _: None,
     )  # fmt: skip
-    ours, rest, arap = summary["methods"]  # ours, the rest shape, libigl after 100 iterations
+    # ours, the rest shape, libigl after 100 iterations, the thin-plate spline
+    ours, rest, arap, tps = summary["methods"]
+    assert tps["label"] == "thin-plate spline"
     rigid, bend = 0, 1
-    # A rigid motion of the rest shape is reproduced exactly by both methods.
+    # A rigid motion of the rest shape is reproduced exactly by every method.
     assert ours["poses"][rigid]["max"] < 1e-3
     assert arap["poses"][rigid]["max"] < 1e-3
-    # Far from the rest shape, both get close to the analytic bend from 12 handles.
+    assert tps["poses"][rigid]["max"] < 1e-6  # the pose files hold float32
+    # Far from the rest shape, each gets close to the analytic bend from 12 handles.
     assert rest["poses"][bend]["mean"] > 0.15
     assert ours["poses"][bend]["mean"] < 0.1 * rest["poses"][bend]["mean"]
     assert arap["poses"][bend]["mean"] < 0.1 * rest["poses"][bend]["mean"]
+    assert tps["poses"][bend]["mean"] < 0.2 * rest["poses"][bend]["mean"]
+    verdict = anchor_verdict(summary)
+    best = min((arap, tps), key=lambda m: m["mean"])
+    assert verdict["best_anchor"] == best["label"]
+    assert verdict["mean_ratio"] == pytest.approx(ours["mean"] / best["mean"])
+    assert verdict["speedup"] == pytest.approx(arap["solve_ms_mean"] / ours["solve_ms_mean"])
+    assert "against the best anchor" in text_table(summary)
     for row in ours["poses"]:
         assert row["stop_reason"] != "max-iterations"
         assert row["p95"] <= row["max"]
@@ -75,15 +91,21 @@ def test_compare_poses_on_a_bent_bar(bar_poses):
 def test_compare_poses_command(bar_poses, tmp_path):
     out = tmp_path / "poses.json"
     result = edgedeform(
-        "compare", "--poses", *bar_poses[:2], "--handles", "8", "--variant", "nodes=40",
+        "compare", "--poses", *bar_poses[:2], "--handles", "6", "8", "--variant", "nodes=40",
         "--pose-arap-iterations", "10", "--no-open3d", "--json", out,
         "--figures-dir", tmp_path / "fig", "--markdown", tmp_path / "Q.md",
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
-    summary = json.loads(out.read_text())
-    assert summary["handles"] == 8 and len(summary["handle_vertices"]) == 8
-    assert (tmp_path / "fig" / "pose-01.png").stat().st_size > 1000
-    assert "poses:begin" in (tmp_path / "Q.md").read_text()
+    runs = json.loads(out.read_text())["runs"]
+    assert [r["handles"] for r in runs] == [6, 8]
+    assert [len(r["handle_vertices"]) for r in runs] == [6, 8]
+    assert [m["label"] for m in runs[1]["methods"]][-1] == "thin-plate spline"
+    assert (tmp_path / "fig" / "pose-8h-01.png").stat().st_size > 1000
+    text = (tmp_path / "Q.md").read_text()
+    assert "poses:begin" in text and "**6 handles**" in text and "**8 handles**" in text
+    assert text.count("against the best anchor") == 2
+    unknown = edgedeform("compare", "--poses", "--pose-set", "nope")
+    assert unknown.returncode == 2 and "unknown pose set" in unknown.stderr
     other = tmp_path / "other.ply"
     pv.Sphere().save(other)
     refused = edgedeform("compare", "--poses", bar_poses[0], other)
@@ -101,7 +123,7 @@ def test_shared_horse_pose_against_libigl():
     from edgedeform.app.studies.poses import compare_poses
 
     summary = compare_poses(rest, [pose], arap_iterations=(10,), open3d=False, log=lambda _: None)
-    ours, rest_row, arap = summary["methods"]
+    ours, rest_row, arap, _tps = summary["methods"]
     # 32 soft handles far from rest: the solve stops on its tests, not at the limit (issue 12).
     assert ours["poses"][0]["stop_reason"] == "converged"
     assert ours["mean"] < 0.2 * rest_row["mean"]

@@ -60,12 +60,14 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--size", default="900x300", help="figure size WxH (900x300)")
     poses = parser.add_argument_group(
         "poses", "--poses [REST POSE ...]: reconstruct captured poses (same points and faces as "
-        "REST) from a few handles, against libigl's and Open3D's ARAP; without files, the "
+        "REST) from a few handles, against libigl's and Open3D's ARAP and a thin-plate spline; "
+        "without files, the "
         "shared horse gallop (../shared/meshes/poses, skipped when absent)",
     )
     poses.add_argument("--poses", nargs="*", metavar="MESH",
                        help="rest mesh, then pose meshes")
-    poses.add_argument("--handles", type=int, default=32, help="handle vertices (32)")
+    poses.add_argument("--handles", type=int, nargs="+", default=[8, 32], metavar="N",
+                       help="handle vertices; one run per count (8 32)")
     poses.add_argument("--seed", type=int, default=0, help="seed of the first handle (0)")
     poses.add_argument(
         "--variant", action="append", metavar="SETTINGS",
@@ -76,6 +78,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        metavar="N", help="ARAP iterations (10 100)")
     poses.add_argument("--no-open3d", action="store_true", help="skip Open3D's ARAP")
     poses.add_argument("--no-libigl", action="store_true", help="skip libigl's ARAP")
+    poses.add_argument("--no-tps", action="store_true", help="skip the thin-plate spline")
+    poses.add_argument("--pose-set", metavar="NAME",
+                       help="a training set of ../shared/meshes/poses instead of MESH files: "
+                       "horse-poses (the default), horse-gallop, cat-poses, elephant-poses; "
+                       "its own block in --markdown")
     return parser  # fmt: skip
 
 
@@ -216,46 +223,72 @@ def _run_poses(args) -> int:
     from edgedeform.core.output import check_output_path, write_text
 
     files = [Path(p) for p in args.poses]
+    if args.pose_set is not None and files:
+        raise EdgeDeformError("give either --poses MESH … or --pose-set NAME.")
     if not files:
-        rest = SHARED_MESHES / "horse_deftransfer_reference_8431v.obj"
-        found = sorted((SHARED_MESHES / "poses").glob("horse_deftransfer_pose_*.obj"))
-        if not rest.is_file() or not found:
-            print(f"skipped: no rest mesh and poses in {SHARED_MESHES}")
+        name = args.pose_set or "horse-poses"
+        if name not in poses.POSE_SETS:
+            raise EdgeDeformError(
+                f"unknown pose set {name!r}; choose from {', '.join(poses.POSE_SETS)}."
+            )
+        found = poses.pose_set(name)
+        if found is None:
+            print(f"skipped: the pose set {name} is not in {SHARED_MESHES}")
             return 0
-        files = [rest, *found]
+        files = [found[0], *found[1]]
     if len(files) < 2:
         raise EdgeDeformError("--poses needs a rest mesh and at least one pose mesh.")
-    if args.handles < 1:
+    if any(n < 1 for n in args.handles):
         raise EdgeDeformError("--handles must be at least 1.")
     if any(n < 1 for n in args.pose_arap_iterations):
         raise EdgeDeformError("--pose-arap-iterations must be at least 1.")
     if args.json:
         check_output_path(args.json, files, (".json",))
     variants = [poses.parse_variant(v) for v in (args.variant or ["defaults"])]
-    summary = poses.compare_poses(
-        files[0], files[1:], variants=variants, handles=args.handles, seed=args.seed,
-        arap_iterations=args.pose_arap_iterations, libigl=not args.no_libigl,
-        open3d=not args.no_open3d,
-    )  # fmt: skip
-    print(poses.text_table(summary))
+    summaries = []
+    for count in args.handles:
+        summary = poses.compare_poses(
+            files[0], files[1:], variants=variants, handles=count, seed=args.seed,
+            arap_iterations=args.pose_arap_iterations, libigl=not args.no_libigl,
+            open3d=not args.no_open3d, tps=not args.no_tps,
+        )  # fmt: skip
+        print(poses.text_table(summary))
+        summaries.append(summary)
     if args.json:
-        print(f"wrote {write_text(Path(args.json), json.dumps(poses.public(summary), indent=2))}")
-    figures = []
+        text = json.dumps({"runs": [poses.public(s) for s in summaries]}, indent=2)
+        print(f"wrote {write_text(Path(args.json), text)}")
+    figures: dict[int, list] = {}
     if args.figures_dir:
         width, height = _size(args.size) if args.size != "900x300" else (1200, 330)
-        figures = poses.write_figures(summary, args.figures_dir, (width, height))
-        print(f"wrote {len(figures)} figures in {args.figures_dir}")
+        for summary in summaries:
+            # One handle count keeps the plain names (pose-01.png …).
+            prefix = "pose" if len(summaries) == 1 else f"pose-{summary['handles']}h"
+            figures[summary["handles"]] = poses.write_figures(
+                summary, args.figures_dir, (width, height), prefix
+            )
+        print(f"wrote {sum(map(len, figures.values()))} figures in {args.figures_dir}")
     if args.markdown:
         import os
 
         markdown = Path(args.markdown)
         argv = ["edgedeform", "compare", *sys.argv[2:]] if sys.argv[1:2] == ["compare"] else None
         command = shlex.join(argv) if argv else "edgedeform compare --poses"
-        lines = [f"Made by `{command}`.", "", poses.markdown_table(summary), ""]
-        for figure in figures:
-            link = os.path.relpath(figure, markdown.parent).replace(os.sep, "/")
-            lines.append(f"![{figure.stem}]({link})")
-        written = _write_block(markdown, "\n".join(lines).rstrip("\n"), POSES_BEGIN, POSES_END)
+        lines = [f"Made by `{command}`.", ""]
+        for summary in summaries:
+            lines += [
+                f"**{summary['handles']} handles** (seed {summary['seed']}), "
+                f"`{summary['rest']}`, {summary['vertices']} vertices:", "",
+                poses.markdown_table(summary), "", poses.verdict_line(summary), "",
+            ]  # fmt: skip
+            for figure in figures.get(summary["handles"], []):
+                link = os.path.relpath(figure, markdown.parent).replace(os.sep, "/")
+                lines.append(f"![{figure.stem}]({link})")
+            lines.append("")
+        begin, end = POSES_BEGIN, POSES_END
+        if args.pose_set not in (None, "horse-poses"):  # one block per training set
+            begin = begin.replace("poses:begin", f"poses:begin {args.pose_set}")
+            end = end.replace("poses:end", f"poses:end {args.pose_set}")
+        written = _write_block(markdown, "\n".join(lines).rstrip("\n"), begin, end)
         print(f"wrote {written}")
     return 0
 

@@ -17,7 +17,12 @@ the solve time, iterations and the stop reason. Methods:
 - libigl's ARAP (``igl.arap_precomputation`` / ``igl.arap_solve``, spokes-and-rims energy, hard
   handles, from the rest shape), at each of ``ARAP_ITERATIONS``;
 - Open3D's ARAP (``TriangleMesh.deform_as_rigid_as_possible``, spokes energy, hard handles), at
-  the same iteration counts (its set-up is inside its solve time).
+  the same iteration counts (its set-up is inside its solve time);
+- a thin-plate-spline warp of the handle displacements (``thin_plate_spline``, scipy's
+  ``RBFInterpolator``): the smooth interpolant that knows nothing of the surface.
+
+``anchor_verdict`` compares our first variant with the best of these anchors: the ratios of the
+mean and p95 errors and libigl's solve time (its most iterations) over ours.
 
 A figure per pose shows rest, truth, our first variant and the best ARAP, coloured by e_j.
 """
@@ -35,6 +40,28 @@ import numpy as np
 
 ARAP_ITERATIONS = (10, 100)
 DEFAULT_HANDLES = 32
+
+# The training sets (``--pose-set NAME``): (rest mesh, glob of its poses) under SHARED_MESHES.
+POSE_SETS: dict[str, tuple[str, str]] = {
+    "horse-poses": ("horse_deftransfer_reference_8431v.obj", "poses/horse_deftransfer_pose_*.obj"),
+    "horse-gallop": ("poses/horse-gallop/horse-gallop_ref.obj", "poses/horse-gallop/*_0*.obj"),
+    "cat-poses": ("poses/cat-poses/cat-poses_ref.obj", "poses/cat-poses/cat-poses_0*.obj"),
+    "elephant-poses": (
+        "poses/elephant-poses/elephant-poses_ref.obj", "poses/elephant-poses/elephant-poses_0*.obj"
+    ),
+}  # fmt: skip
+
+
+def pose_set(name: str) -> tuple[Path, list[Path]] | None:
+    """(rest mesh, pose meshes) of a training set of ``POSE_SETS``, or None when absent."""
+    from edgedeform.app.paths import SHARED_MESHES
+
+    rest, pattern = POSE_SETS[name]
+    rest_path = SHARED_MESHES / rest
+    poses = sorted(SHARED_MESHES.glob(pattern))
+    if not rest_path.is_file() or not poses:
+        return None
+    return rest_path, poses
 
 
 @dataclass(frozen=True)
@@ -160,6 +187,22 @@ def _ours(deformer, handles_user: np.ndarray, targets: np.ndarray) -> tuple[np.n
     return clean_points(deformer, np.asarray(result.points, dtype=np.float64)), info
 
 
+def thin_plate_spline(rest: np.ndarray, handles: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Every vertex moved by the thin-plate spline of the handle displacements.
+
+    d(x) = Σ_c a_c φ(‖x − x_c‖) + b·(1, x), φ(r) = r² log r, with d(x_c) = q_c − x_c at the
+    handles and the side conditions Σ_c a_c = 0, Σ_c a_c x_c = 0 (scipy's ``RBFInterpolator``,
+    ``kernel="thin_plate_spline"``, degree 1); returns (n, 3) rest + d(rest). An affine motion
+    of the handles is reproduced exactly.
+    """
+    from scipy.interpolate import RBFInterpolator
+
+    rest = np.asarray(rest, dtype=np.float64)
+    warp = RBFInterpolator(rest[handles], np.asarray(targets, float) - rest[handles],
+                           kernel="thin_plate_spline", degree=1)  # fmt: skip
+    return rest + warp(rest)
+
+
 class LibiglArap:
     """libigl's ARAP with hard handles, precomputed once for a handle set (spokes and rims)."""
 
@@ -196,6 +239,7 @@ def compare_poses(
     arap_iterations: Sequence[int] = ARAP_ITERATIONS,
     libigl: bool = True,
     open3d: bool = True,
+    tps: bool = True,
     log: Callable[[str], None] = lambda message: print(message, flush=True),
 ) -> dict[str, Any]:
     """Run the protocol of the module; returns a JSON-able summary plus, under ``"_runs"``, the
@@ -269,6 +313,13 @@ def compare_poses(
                         "iterations": int(iterations)}  # fmt: skip
                 per_pose.append((points, info))
             record(f"Open3D ARAP, {iterations} iterations", "open3d", 0.0, per_pose)
+    if tps:
+        per_pose = []
+        for truth in truths:
+            t = time.perf_counter()
+            points = thin_plate_spline(rest, chosen, truth[chosen])
+            per_pose.append((points, {"solve_ms": round((time.perf_counter() - t) * 1e3, 1)}))
+        record("thin-plate spline", "tps", 0.0, per_pose)
     return {
         "rest": Path(rest_path).name,
         "poses": [Path(p).name for p in pose_paths],
@@ -282,6 +333,48 @@ def compare_poses(
         "_rest": pv.PolyData.from_regular_faces(rest, tri.faces),
         "_truths": truths,
     }
+
+
+def anchor_verdict(summary: dict[str, Any]) -> dict[str, Any] | None:
+    """Our first variant against the best anchor (ARAP or thin-plate spline, lowest mean error).
+
+    ``mean_ratio`` = our mean / the best anchor's mean (the goal: ≤ 0.9), ``p95_ratio`` = our
+    p95 / the lowest anchor p95 (goal ≤ 1), ``speedup`` = libigl's solve time at its most
+    iterations / our cold solve (goal ≥ 20); each averaged over the poses first. None without
+    an anchor.
+    """
+    methods = summary["methods"]
+    ours = next((m for m in methods if m["kind"] == "ours"), None)
+    anchors = [m for m in methods if m["kind"] in ("libigl", "open3d", "tps")]
+    if ours is None or not anchors:
+        return None
+
+    def p95(m):
+        return float(np.mean([r["p95"] for r in m["poses"]]))
+
+    best = min(anchors, key=lambda m: m["mean"])
+    best_p95 = min(anchors, key=p95)
+    libigl = [m for m in methods if m["kind"] == "libigl"]
+    verdict = {
+        "ours": ours["label"], "best_anchor": best["label"],
+        "mean_ratio": ours["mean"] / best["mean"],
+        "best_p95_anchor": best_p95["label"], "p95_ratio": p95(ours) / p95(best_p95),
+    }  # fmt: skip
+    if libigl:
+        verdict["speedup"] = libigl[-1]["solve_ms_mean"] / max(ours["solve_ms_mean"], 1e-9)
+    return verdict
+
+
+def verdict_line(summary: dict[str, Any]) -> str:
+    """One sentence of ``anchor_verdict`` for the tables."""
+    v = anchor_verdict(summary)
+    if v is None:
+        return ""
+    speed = f"; libigl's solve / ours {v['speedup']:.1f}× (goal ≥ 20)" if "speedup" in v else ""
+    return (
+        f"{v['ours']} against the best anchor: mean {v['mean_ratio']:.2f}× {v['best_anchor']} "
+        f"(goal ≤ 0.9), p95 {v['p95_ratio']:.2f}× {v['best_p95_anchor']} (goal ≤ 1){speed}."
+    )
 
 
 def public(summary: dict[str, Any]) -> dict[str, Any]:
@@ -312,7 +405,8 @@ def text_table(summary: dict[str, Any]) -> str:
             f"{m['solve_ms_mean']:9.1f} {(f'{np.mean(iters):.1f}' if iters else '–'):>6s}  "
             + ", ".join(stops)
         )
-    return "\n".join(lines)
+    verdict = verdict_line(summary)
+    return "\n".join(lines + ([verdict] if verdict else []))
 
 
 def markdown_table(summary: dict[str, Any]) -> str:

@@ -40,6 +40,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="instead: the editor's frame time while dragging, per mesh size, through real Qt "
         "events (app/studies/gui_bench.py; runs itself under xvfb-run when there is no display)",
     )  # fmt: skip
+    parser.add_argument(
+        "--cold", action="store_true",
+        help="only the cold solves: 32 soft handles at 200 nodes on the horse poses, stage by "
+        "stage, against libigl's ARAP (under a minute)",
+    )  # fmt: skip
     parser.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
     return parser
 
@@ -71,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
         results = run_batch_benchmark(quick=args.quick, echo=echo)
         print(format_batch_report(results))
     else:
-        results = run_benchmark(quick=args.quick, echo=echo, drags=args.drags)
+        results = run_benchmark(quick=args.quick, echo=echo, drags=args.drags, cold=args.cold)
         print(format_report(results))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:

@@ -85,6 +85,8 @@ TARGETS = {
     "simplify_1m_s": 20.0,  # 1M -> 200
     "fqmr_ratio": 3.0,  # simplification within this factor of fast-simplification
     "peak_1m_gib": 3.0,  # whole 1M preprocessing
+    "cold_ms": 20.0,  # cold solve, 32 soft handles, 200 nodes (issue 20)
+    "cold_libigl_ratio": 20.0,  # at least this many times faster than libigl's 100 iterations
 }
 
 Echo = Callable[[str], None]
@@ -325,6 +327,134 @@ def drag_benchmark(
         "cpu_share": round(float(cpu_share), 3),  # process CPU time / wall time (1: not shared)
         "time_shares": {key: round(float(value), 4) for key, value in shares.items()},
     }
+
+
+COLD_HANDLES = 32
+COLD_SEEDS = (0, 1, 2)
+
+
+def cold_solve_benchmark(
+    settings: dict[str, Any] | None = None, echo: Echo = print, libigl: bool = True
+) -> dict[str, Any] | None:
+    """Cold solves with 32 soft handles (issue 20): what ``deform``, batches and every pose
+    comparison pay.
+
+    The shared horse poses (``app.studies.poses``, 8,431 vertices), 200 nodes (``settings``
+    over the defaults), 32 farthest-point handle vertices sent to their pose positions. Every
+    solve has a new handle set (seeds ``COLD_SEEDS`` in turn, five poses each), so each pays
+    the soft-handle set-up (E_con's model and the sparsity pattern it changes, ``Deformer``'s
+    ``_update_soft_handles``), then the constraints and the linear initial guess, then
+    Gauss–Newton (assembly, factorisations, kept-factor conjugate gradients, line-search
+    energies), then the blend. Medians over the 15 solves, in ms; libigl's ARAP (100
+    iterations, the same handles held) on the same poses for the ratio. None without the
+    poses.
+    """
+    from edgedeform.app.studies.poses import LibiglArap, load_poses, pose_handles, pose_set
+    from edgedeform.core.deformer import Deformer
+
+    found = pose_set("horse-poses")
+    if found is None:
+        return None
+    mesh, poses = load_poses(*found)
+    settings = {"nodes": NODES, **(settings or {})}
+    deformer = Deformer(mesh, **settings)
+    tri = deformer.tri
+    solver = deformer.solver
+    captured: dict[str, Any] = {}
+    plain_solve, plain_guess = solver.solve, solver.initial_guess
+
+    def recording_solve(*args, **kwargs):
+        x, stats = plain_solve(*args, **kwargs)
+        captured["stats"] = stats
+        return x, stats
+
+    def timed_guess(*args, **kwargs):
+        start = time.perf_counter()
+        x = plain_guess(*args, **kwargs)
+        captured["guess_ms"] = (time.perf_counter() - start) * 1e3
+        return x
+
+    handle_sets = {s: tri.vertex_to_user[pose_handles(tri.vertices, COLD_HANDLES, s)]
+                   for s in COLD_SEEDS}  # fmt: skip
+    rows = []
+    solver.solve, solver.initial_guess = recording_solve, timed_guess
+    try:
+        for run in range(-1, len(poses) * len(COLD_SEEDS)):
+            # run −1 loads the compiled code; the next 15 are measured
+            pose = poses[max(run, 0) // len(COLD_SEEDS)]
+            ids = handle_sets[COLD_SEEDS[max(run, 0) % len(COLD_SEEDS)]]
+            deformer.clear()
+            deformer.move({int(v): pose[v] for v in ids})
+            start = time.perf_counter()
+            deformer._update_soft_handles()  # the new set's E_con model and pattern
+            handles_ms = (time.perf_counter() - start) * 1e3
+            deformer.solve(cold=True)
+            solve_ms = (time.perf_counter() - start) * 1e3 - handles_ms
+            deformer.deformed_points()
+            total_ms = (time.perf_counter() - start) * 1e3
+            stats = captured["stats"]
+            if run < 0:
+                continue
+            rows.append({
+                "total_ms": total_ms, "soft_handles_ms": handles_ms,
+                "initial_guess_ms": captured["guess_ms"], "gauss_newton_ms": stats.solve_ms,
+                "other_ms": solve_ms - captured["guess_ms"] - stats.solve_ms,
+                "blend_ms": deformer.stats.blend_ms, "assembly_ms": stats.assembly_ms,
+                "factor_ms": stats.factor_ms, "cg_ms": stats.cg_ms, "energy_ms": stats.energy_ms,
+                "iterations": stats.iterations, "factorisations": stats.factorisations,
+                "kept_factor_steps": stats.kept_factor_steps, "stop": stats.stop_reason,
+            })  # fmt: skip
+    finally:
+        solver.solve, solver.initial_guess = plain_solve, plain_guess
+    numbers = [k for k, v in rows[0].items() if not isinstance(v, str)]
+    result: dict[str, Any] = {
+        "settings": settings, "vertices": int(len(tri.vertices)), "nodes": deformer.n_nodes,
+        "handles": COLD_HANDLES, "solves": len(rows),
+        "median": {k: float(np.median([r[k] for r in rows])) for k in numbers},
+        "max": {k: float(np.max([r[k] for r in rows])) for k in numbers},
+        "stops": sorted({r["stop"] for r in rows}),
+        "backend": solver.factorisation.backend,
+        "pattern_unknowns": int(solver.pattern.n),
+        "reduced_unknowns": int(solver.pattern.elimination.nk),
+    }  # fmt: skip
+    if libigl:
+        times = []
+        for seed in COLD_SEEDS[:1]:
+            handles = pose_handles(tri.vertices, COLD_HANDLES, seed)
+            arap = LibiglArap(tri.vertices, tri.faces, handles)
+            for pose in poses:
+                start = time.perf_counter()
+                arap.solve(pose[tri.vertex_to_user][handles], 100)
+                times.append((time.perf_counter() - start) * 1e3)
+        result["libigl_100_ms_median"] = float(np.median(times))
+        result["libigl_ratio"] = result["libigl_100_ms_median"] / result["median"]["total_ms"]
+    echo(f"cold solves {settings}: median {result['median']['total_ms']:.1f} ms")
+    return result
+
+
+def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
+    """The cold solves as a table (medians over the solves, ms)."""
+    header = ["settings", "total", "soft handles", "initial guess", "Gauss–Newton",
+              "(factor)", "(assembly)", "(CG)", "(energy)", "blend", "iterations med/max",
+              "factorisations", "libigl 100 its", "libigl / ours"]  # fmt: skip
+    table = []
+    for r in rows:
+        m, x = r["median"], r["max"]
+        label = ",".join(f"{k}={v}" for k, v in r["settings"].items())
+        table.append([
+            label, f"{m['total_ms']:.1f}", f"{m['soft_handles_ms']:.1f}",
+            f"{m['initial_guess_ms']:.1f}", f"{m['gauss_newton_ms']:.1f}",
+            f"{m['factor_ms']:.1f}", f"{m['assembly_ms']:.1f}", f"{m['cg_ms']:.1f}",
+            f"{m['energy_ms']:.1f}", f"{m['blend_ms']:.2f}",
+            f"{m['iterations']:.0f} / {x['iterations']:.0f}", f"{m['factorisations']:.0f}",
+            f"{r.get('libigl_100_ms_median', float('nan')):.0f}",
+            f"{r.get('libigl_ratio', float('nan')):.1f}x",
+        ])  # fmt: skip
+    first = rows[0]
+    return [f"cold solves, {first['handles']} soft handles, horse poses ({first['vertices']:,} "
+            f"vertices), a new handle set each, {first['solves']} solves; medians in ms "
+            f"(the parenthesised columns are parts of Gauss–Newton):",
+            *_table(header, table)]  # fmt: skip
 
 
 def libigl_drag_benchmark(
@@ -592,13 +722,23 @@ def numba_latency(quick: bool) -> dict[str, Any]:
 # -- the whole benchmark ----------------------------------------------------------------------
 
 
-def run_benchmark(quick: bool = False, echo: Echo = print, drags: bool = False) -> dict[str, Any]:
+def run_benchmark(
+    quick: bool = False, echo: Echo = print, drags: bool = False, cold: bool = False
+) -> dict[str, Any]:
     """Every measurement of the module docstring; returns the results (JSON-ready).
-    ``drags``: only the drags of issue 12 (``solver_benchmark``)."""
+    ``drags``: only the drags of issue 12 (``solver_benchmark``); ``cold``: only the cold
+    solves of issue 20 (``cold_solve_benchmark``)."""
     from edgedeform.core.deformer import Deformer
 
     steps = 50 if quick else 60
     results: dict[str, Any] = {"quick": quick, "machine": machine(), "targets": TARGETS}
+    echo("cold solves with 32 soft handles ...")
+    cold_rows = [cold_solve_benchmark(None, echo)]
+    results["cold"] = [r for r in cold_rows if r is not None]
+    if cold:
+        results["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+        results["verdicts"] = verdicts(results)
+        return results
     vertices, faces, label = horse()
     mesh = _polydata(vertices, faces)
     results["solver"] = solver_benchmark(mesh, label, steps, echo)
@@ -656,6 +796,13 @@ def verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
             status = "met" if (value <= target if at_most else value >= target) else "missed"
         out.append({"target": name, "value": value, "limit": target, "status": status})
 
+    for row in results.get("cold", [])[:1]:
+        add("cold solve, 32 soft handles, 200 nodes (ms)", row["median"]["total_ms"],
+            TARGETS["cold_ms"])  # fmt: skip
+        add("cold solve faster than libigl ARAP, 100 iterations (x)", row.get("libigl_ratio"),
+            TARGETS["cold_libigl_ratio"], False)  # fmt: skip
+    if "solver" not in results:
+        return out
     solver = results["solver"]
     best = solver["backends"][0]
     sizes = {r["nodes"]: r for r in solver["backend_sizes"] if r["backend"] == best}
@@ -739,9 +886,11 @@ def format_report(results: dict[str, Any]) -> str:
         f" load average {m.get('load_average_at_start')} at start,"
         f" {m.get('load_average_at_end')} at the end",
         "",
-        *_solver_report(results["solver"]),
-        "",
+        *(_cold_report(results["cold"]) + [""] if results.get("cold") else []),
     ]
+    if "solver" not in results:
+        return "\n".join(lines + ["targets:", *_verdict_table(results)])
+    lines += [*_solver_report(results["solver"]), ""]
     if "drag" not in results:
         return "\n".join(lines + ["targets:", *_verdict_table(results)])
     d = results["drag"]
@@ -807,7 +956,7 @@ def _verdict_table(results: dict[str, Any]) -> list[str]:
     rows = []
     for v in results["verdicts"]:
         value = "-" if v["value"] is None else f"{v['value']:.3g}"
-        bound = ">=" if v["target"].startswith("faster") else "<="
+        bound = ">=" if "faster" in v["target"] else "<="
         rows.append([v["target"], value, f"{bound} {v['limit']:g}", v["status"]])
     return _table(["target", "measured", "limit", ""], rows)
 

@@ -15,13 +15,14 @@ of n 3 × 3 matrices and ``np.bincount`` scatters over the edges.
 from __future__ import annotations
 
 import numpy as np
+from edgedeform.core.unique import unique_pairs
 
 
 def unique_edges(faces: np.ndarray) -> np.ndarray:
     """(e, 2) unique undirected edges of triangles (f, 3), smaller index first, sorted."""
     faces = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
     edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    return np.unique(np.sort(edges, axis=1), axis=0)
+    return unique_pairs(np.sort(edges, axis=1))
 
 
 def kabsch_rotations(covariances: np.ndarray) -> np.ndarray:

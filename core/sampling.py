@@ -19,6 +19,7 @@ import numba as nb
 import numpy as np
 from edgedeform.core.graph import adjacency_matrix
 from edgedeform.core.skin import nearest_nodes
+from edgedeform.core.unique import unique_pairs
 from scipy.sparse.csgraph import dijkstra
 
 
@@ -58,7 +59,7 @@ def sumner_graph_edges(vertices: np.ndarray, node_positions: np.ndarray, k: int 
     ids, _ = nearest_nodes(vertices, node_positions, min(k + 1, len(node_positions)))
     a, b = np.triu_indices(ids.shape[1], 1)
     pairs = np.sort(np.stack([ids[:, a].ravel(), ids[:, b].ravel()], axis=1), axis=1)
-    return np.unique(pairs, axis=0)
+    return unique_pairs(pairs)
 
 
 def geodesic_owners(
@@ -89,4 +90,4 @@ def cell_adjacency_edges(faces: np.ndarray, owner: np.ndarray) -> np.ndarray:
     keep = (pairs[:, 0] != pairs[:, 1]) & (pairs >= 0).all(axis=1)
     if not keep.any():
         return np.zeros((0, 2), dtype=np.int64)
-    return np.unique(np.sort(pairs[keep], axis=1), axis=0).astype(np.int64)
+    return unique_pairs(np.sort(pairs[keep], axis=1))

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
+from edgedeform.core.unique import unique_ints
 
 
 class RBlockElimination:
@@ -78,7 +79,7 @@ class RBlockElimination:
         block = block_of[node_of[d_unknown]]
         # The kept columns each block couples to, sorted: block e owns
         # coupled_columns[column_ptr[e]:column_ptr[e + 1]] (k_e of them).
-        keys = np.unique(block * nk + k_unknown)
+        keys = unique_ints(block * nk + k_unknown)
         key_block = keys // nk
         self.coupled_columns = keys % nk
         self.column_ptr = np.searchsorted(key_block, np.arange(ne + 1))
@@ -105,7 +106,7 @@ class RBlockElimination:
         first = self.coupled_columns[self.column_ptr[pair_block] + a_local]
         second = self.coupled_columns[self.column_ptr[pair_block] + b_local]
         pair_rows, pair_cols = np.minimum(first, second), np.maximum(first, second)
-        s_keys = np.unique(np.concatenate([c_cols * nk + c_rows, pair_cols * nk + pair_rows]))
+        s_keys = unique_ints(np.concatenate([c_cols * nk + c_rows, pair_cols * nk + pair_rows]))
         s_cols, s_rows = s_keys // nk, s_keys % nk
         self.s_indices = s_rows
         self.s_indptr = np.searchsorted(s_cols, np.arange(nk + 1))

@@ -128,3 +128,21 @@ def test_shared_horse_pose_against_libigl():
     assert ours["poses"][0]["stop_reason"] == "converged"
     assert ours["mean"] < 0.2 * rest_row["mean"]
     assert ours["mean"] < 1.2 * arap["mean"]  # libigl ARAP after 10 iterations
+
+
+@pytest.mark.realmesh
+def test_cold_solve_benchmark_splits_the_solve_into_its_stages():
+    from edgedeform.app.studies.bench import _cold_report, cold_solve_benchmark
+
+    result = cold_solve_benchmark({"nodes": 60}, echo=lambda _: None, libigl=False, seeds=(0, 1))
+    if result is None:
+        pytest.skip("the shared horse poses are not there")
+    assert result["solves"] == 10 and result["handles"] == 32
+    assert set(result["stops"]) <= {"converged", "stationary", "max-iterations"}
+    m = result["median"]
+    assert m["iterations"] >= 1 and m["factorisations"] >= 1
+    # Gauss–Newton's parts lie within it, and the stages within the total.
+    assert m["factor_ms"] + m["assembly_ms"] + m["energy_ms"] <= 1.05 * m["gauss_newton_ms"]
+    for stage in ("soft_handles_ms", "initial_guess_ms", "gauss_newton_ms", "blend_ms"):
+        assert 0 < m[stage] < m["total_ms"]
+    assert "nodes=60" in "\n".join(_cold_report([result]))

@@ -334,7 +334,10 @@ COLD_SEEDS = (0, 1, 2)
 
 
 def cold_solve_benchmark(
-    settings: dict[str, Any] | None = None, echo: Echo = print, libigl: bool = True
+    settings: dict[str, Any] | None = None,
+    echo: Echo = print,
+    libigl: bool = True,
+    seeds: tuple[int, ...] = COLD_SEEDS,
 ) -> dict[str, Any] | None:
     """Cold solves with 32 soft handles (issue 20): what ``deform``, batches and every pose
     comparison pay.
@@ -345,7 +348,7 @@ def cold_solve_benchmark(
     the soft-handle set-up (E_con's model and the sparsity pattern it changes, ``Deformer``'s
     ``_update_soft_handles``), then the constraints and the linear initial guess, then
     Gauss–Newton (assembly, factorisations, kept-factor conjugate gradients, line-search
-    energies), then the blend. Medians over the 15 solves, in ms; libigl's ARAP (100
+    energies), then the blend. Medians over the 15 solves (5 per seed), in ms; libigl's ARAP (100
     iterations, the same handles held) on the same poses for the ratio. None without the
     poses.
     """
@@ -375,14 +378,14 @@ def cold_solve_benchmark(
         return x
 
     handle_sets = {s: tri.vertex_to_user[pose_handles(tri.vertices, COLD_HANDLES, s)]
-                   for s in COLD_SEEDS}  # fmt: skip
+                   for s in seeds}  # fmt: skip
     rows = []
     solver.solve, solver.initial_guess = recording_solve, timed_guess
     try:
-        for run in range(-1, len(poses) * len(COLD_SEEDS)):
-            # run −1 loads the compiled code; the next 15 are measured
-            pose = poses[max(run, 0) // len(COLD_SEEDS)]
-            ids = handle_sets[COLD_SEEDS[max(run, 0) % len(COLD_SEEDS)]]
+        for run in range(-1, len(poses) * len(seeds)):
+            # run −1 loads the compiled code; the next ones are measured
+            pose = poses[max(run, 0) // len(seeds)]
+            ids = handle_sets[seeds[max(run, 0) % len(seeds)]]
             deformer.clear()
             deformer.move({int(v): pose[v] for v in ids})
             start = time.perf_counter()
@@ -419,7 +422,7 @@ def cold_solve_benchmark(
     }  # fmt: skip
     if libigl:
         times = []
-        for seed in COLD_SEEDS[:1]:
+        for seed in seeds[:1]:
             handles = pose_handles(tri.vertices, COLD_HANDLES, seed)
             arap = LibiglArap(tri.vertices, tri.faces, handles)
             for pose in poses:
@@ -733,7 +736,9 @@ def run_benchmark(
     steps = 50 if quick else 60
     results: dict[str, Any] = {"quick": quick, "machine": machine(), "targets": TARGETS}
     echo("cold solves with 32 soft handles ...")
-    cold_rows = [cold_solve_benchmark(None, echo)]
+    # The defaults, then the other key points side by side (the defaults' libigl ratio only).
+    cold_rows = [cold_solve_benchmark(None, echo),
+                 cold_solve_benchmark({"sampling": "farthest"}, echo, libigl=False)]  # fmt: skip
     results["cold"] = [r for r in cold_rows if r is not None]
     if cold:
         results["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]

@@ -93,7 +93,7 @@ SETTINGS: dict[str, Setting] = {
             choices=WEIGHT_MODES,
         ),
         Setting(
-            "sampling", "graph", str, "farthest",
+            "sampling", "graph", str, "collapse",
             "where nodes go: the paper's edge-collapse key points or farthest-point sampling",
             choices=SAMPLING_MODES,
         ),
@@ -103,7 +103,7 @@ SETTINGS: dict[str, Setting] = {
             choices=BLENDING_MODES,
         ),
         Setting(
-            "length_weight", "graph", float, 1e-3,
+            "length_weight", "graph", float, 100.0,
             "α in the collapse cost ‖v − u‖ (λ_u + α); 0 is the paper's Eq. 2 exactly",
             0.0, 1e6,
         ),
@@ -172,7 +172,8 @@ class GraphOptions:
         K nearest nodes in space (the paper), or among the graph neighbourhood of each vertex's
         owner node, so parts near in space but not along the surface do not drag each other.
     length_weight : float
-        α in the collapse cost ‖v − u‖ (λ_u + α); only matters where the paper's costs tie.
+        α in the collapse cost ‖v − u‖ (λ_u + α): 0 is the paper's cost; the default 100 makes
+        the edge length dominant and λ_u break its near-ties (``docs/QUALITY.md``, issue 20).
     """
 
     nodes: int = _default("nodes")

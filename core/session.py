@@ -7,7 +7,7 @@
       "mesh": "relative/to/this/file.ply",      # or an absolute path
       "mesh_sha256": "…",                        # optional: refuse a different mesh
       "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "collapse",
-                "blending": "graph", "length_weight": 0.001},
+                "blending": "graph", "length_weight": 100.0},
       "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "epsilon": 1e-6,
                  "max_iterations": 50},
       "fixed": [vertex ids],

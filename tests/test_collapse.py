@@ -82,10 +82,11 @@ def test_cost_matches_numpy_definition_on_every_directed_edge():
         (lambda: pv.Plane(i_resolution=9, j_resolution=9).triangulate(), 12),  # flat: all ties
     ],
 )
-def test_heap_gives_the_brute_force_sequence(make, target):
+@pytest.mark.parametrize("length_weight", [0.0, 100.0])  # the paper's cost, the default α
+def test_heap_gives_the_brute_force_sequence(make, target, length_weight):
     vertices, faces = _clean(make())
-    fast = simplify(vertices, faces, target)
-    slow = simplify_reference(vertices, faces, target)
+    fast = simplify(vertices, faces, target, length_weight=length_weight)
+    slow = simplify_reference(vertices, faces, target, length_weight=length_weight)
     np.testing.assert_array_equal(fast.sequence, slow.sequence)
     np.testing.assert_array_equal(fast.node_vertices, slow.node_vertices)
     np.testing.assert_array_equal(fast.graph_edges, slow.graph_edges)

@@ -57,7 +57,7 @@ MESHES = {
 }
 
 
-@pytest.mark.parametrize("length_weight", [0.0, 1e-3])
+@pytest.mark.parametrize("length_weight", [0.0, 1e-3, 100.0])  # 100: the default (issue 20)
 @pytest.mark.parametrize("name", list(MESHES))
 def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length_weight):
     vertices, faces = _clean(MESHES[name]())

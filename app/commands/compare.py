@@ -285,7 +285,7 @@ def _run_poses(args) -> int:
                 lines.append(f"![{figure.stem}]({link})")
             lines.append("")
         begin, end = POSES_BEGIN, POSES_END
-        if args.pose_set not in (None, "horse-poses"):  # one block per training set
+        if args.pose_set is not None:  # one block per training set
             begin = begin.replace("poses:begin", f"poses:begin {args.pose_set}")
             end = end.replace("poses:end", f"poses:end {args.pose_set}")
         written = _write_block(markdown, "\n".join(lines).rstrip("\n"), begin, end)

@@ -104,6 +104,16 @@ def test_compare_poses_command(bar_poses, tmp_path):
     text = (tmp_path / "Q.md").read_text()
     assert "poses:begin" in text and "**6 handles**" in text and "**8 handles**" in text
     assert text.count("against the best anchor") == 2
+    # A markdown file without the block keeps its text; the block is added at its end.
+    notes = tmp_path / "notes.md"
+    notes.write_text("# my notes\n\nkeep me\n")
+    again = edgedeform(
+        "compare", "--poses", *bar_poses[:2], "--handles", "6", "--variant", "nodes=40",
+        "--no-open3d", "--no-libigl", "--markdown", notes,
+    )  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    kept = notes.read_text()
+    assert kept.startswith("# my notes\n\nkeep me\n") and "poses:begin" in kept
     unknown = edgedeform("compare", "--poses", "--pose-set", "nope")
     assert unknown.returncode == 2 and "unknown pose set" in unknown.stderr
     other = tmp_path / "other.ply"

@@ -294,7 +294,8 @@ def _run_poses(args) -> int:
 
 
 def _write_block(path, block: str, begin: str = BEGIN, end: str = END):
-    """Write the generated block into ``path``, keeping what lies outside its markers."""
+    """Write the generated block into ``path``, keeping what lies outside its markers (a file
+    without them gets the block appended)."""
     from edgedeform.core.output import write_text
 
     text = f"{begin}\n{block}\n{end}\n"
@@ -304,6 +305,8 @@ def _write_block(path, block: str, begin: str = BEGIN, end: str = END):
             head, rest = old.split(begin, 1)
             _, tail = rest.split(end, 1)
             text = head + text.rstrip("\n") + tail
+        else:  # a file without this block keeps all it has; the block goes at its end
+            text = old.rstrip("\n") + "\n\n" + text
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_text(path, text)
 

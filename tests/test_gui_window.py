@@ -561,9 +561,9 @@ def test_fixing_after_a_drag_holds_the_current_shape(opened, qtbot):
 
 def test_surface_handle_drag_makes_no_crease(opened, qtbot):
     """No face normal turns more than 30 degrees against its rest neighbours' best rotation
-    (issue 11). With the default farthest-point nodes (issue 12) it holds; with the collapse key
-    points of the 60-node creature a few faces still turn 45–50° (also with the scale-free
-    energy), so it fails there."""
+    (issue 11). With the default collapse key points (α = 100, issue 20) it holds, as with
+    farthest-point nodes (issue 12); with the old tie-break α = 0.001 a face of the 60-node
+    creature turned 40°: the long graph edges of that cost made the crease."""
     w = opened
     model = w.model
     vertex, point = free_surface_vertex(w)

@@ -8,12 +8,16 @@ from collections.abc import Callable
 
 
 def terminal_progress(label: str, delay_s: float = 1.0) -> Callable[[float], None]:
-    """A ``progress(fraction)`` callback that draws ``label: NN%`` on stderr after ``delay_s``."""
-    start = time.perf_counter()
+    """A ``progress(fraction)`` callback that draws ``label: NN%`` on stderr once the work has
+    run ``delay_s`` (counted from its first report, so slow loading before it — a busy
+    machine reading the compiled code — does not make quick work print)."""
+    start: float | None = None
     shown = False
 
     def report(fraction: float) -> None:
-        nonlocal shown
+        nonlocal shown, start
+        if start is None:
+            start = time.perf_counter()
         if not shown and time.perf_counter() - start < delay_s:
             return  # quick work stays silent, its end included
         if not (shown and fraction < 1.0) or sys.stderr.isatty():

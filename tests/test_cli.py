@@ -128,3 +128,22 @@ def test_demo_writes_a_mesh_a_png_and_a_session_that_reproduces(tmp_path):
     np.testing.assert_array_equal(read_mesh(again).points, read_mesh(mesh).points)
     bar = read_mesh(SAMPLES / "bar.ply")
     assert not np.allclose(read_mesh(mesh).points, bar.points)
+
+
+def test_terminal_progress_counts_from_the_first_report(capsys):
+    """Quick work stays silent even when it starts late (slow loading before it); work that
+    runs past the delay shows its progress and its end."""
+    import time
+
+    from edgedeform.app.progress import terminal_progress
+
+    late = terminal_progress("quick", delay_s=0.2)
+    time.sleep(0.3)  # loading before the work: not counted
+    for fraction in (0.0, 0.5, 1.0):
+        late(fraction)
+    assert capsys.readouterr().err == ""
+    slow = terminal_progress("slow", delay_s=0.05)
+    slow(0.0)
+    time.sleep(0.1)
+    slow(1.0)
+    assert capsys.readouterr().err.splitlines()[-1] == "slow: 100%"

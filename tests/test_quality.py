@@ -217,7 +217,8 @@ def test_scenario_definitions_are_well_formed():
 def small_session(tmp_path_factory):
     folder = tmp_path_factory.mktemp("compare")
     mesh_path = write_mesh(bumpy_sphere(3), folder / "sphere.ply")
-    d = Deformer(read_mesh(mesh_path), nodes=40, sampling="collapse")  # the paper's key points
+    # the paper's key points (α = 0: the default α = 100 orders the collapses differently)
+    d = Deformer(read_mesh(mesh_path), nodes=40, sampling="collapse", length_weight=0.0)
     z = d.rest_positions[:, 2]
     d.fix(d.node_vertex_ids[z < -0.6])
     d.move(

@@ -301,3 +301,28 @@ def test_recent_files_and_state_dir(tmp_path, monkeypatch, mesh_file):
     (tmp_path / "st" / "recovery.json").write_text("{not json")
     with pytest.raises(EdgeDeformError):
         state.read_recovery()
+
+
+def test_a_surface_handle_holds_no_key_point_and_clicks_off_completely(model):
+    """A patch near a key point (the collapse's key points are surface vertices) holds only
+    vertices that are not key points, so clicking the handle off frees all it held."""
+    d = model.deformer
+    rest = np.asarray(d.tri.points, dtype=np.float64)
+    keys = set(d.node_vertex_ids.tolist())
+    radius = model.current_handle_radius()
+    clicked = []
+    for node in d.node_vertex_ids[:20]:
+        # The free vertex farthest from the key point within the radius: a farthest-point
+        # patch around it reaches for the key point first.
+        distance = np.linalg.norm(rest - rest[int(node)], axis=1)
+        inside = [int(v) for v in np.argsort(distance) if distance[v] < radius and v not in keys]
+        clicked.append(inside[-1])
+    for vertex in clicked:
+        patch = model.handle_patch(vertex)
+        assert vertex in patch and not keys & set(patch.tolist())
+    vertex = clicked[0]
+    patch = model.handle_patch(vertex)
+    model.toggle_handle(vertex)
+    assert set(model.constraints) == set(patch.tolist()) and model.deformer.fixed_vertex_ids == []
+    model.toggle_handle(vertex)
+    assert model.constraints == {}

@@ -501,8 +501,12 @@ class EditModel:
 
     def handle_patch(self, vertex_id: int) -> np.ndarray:
         """The vertices a surface handle at ``vertex_id`` constrains: the vertex itself and up to
-        HANDLE_SAMPLES − 1 farthest-point samples within the handle radius (rest shape)."""
+        HANDLE_SAMPLES − 1 farthest-point samples within the handle radius (rest shape) that are
+        not key points — a key point is a node, held by its own clicks, and a patch that took one
+        would hold it exactly and leave it held when the handle is clicked off (the collapse's
+        key points are surface vertices)."""
         near = self.vertices_near(vertex_id, self.current_handle_radius())
+        near = near[~np.array([self.deformer.is_key_point(int(v)) for v in near], dtype=bool)]
         near = np.union1d(near, [int(vertex_id)])
         first = int(np.flatnonzero(near == int(vertex_id))[0])
         rest = np.asarray(self.deformer.tri.points, dtype=np.float64)[near]

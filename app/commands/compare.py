@@ -61,8 +61,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     poses = parser.add_argument_group(
         "poses", "--poses [REST POSE ...]: reconstruct captured poses (same points and faces as "
         "REST) from a few handles, against libigl's and Open3D's ARAP and a thin-plate spline; "
-        "without files, the "
-        "shared horse gallop (../shared/meshes/poses, skipped when absent)",
+        "without files, the shared horse poses (../shared/meshes/poses, skipped when absent) or "
+        "the set of --pose-set",
     )
     poses.add_argument("--poses", nargs="*", metavar="MESH",
                        help="rest mesh, then pose meshes")

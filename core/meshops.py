@@ -11,6 +11,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 import scipy.sparse as sp
+from edgedeform.core.unique import unique_pairs
 from scipy.sparse.csgraph import connected_components
 
 
@@ -30,7 +31,7 @@ def unique_edges(faces: np.ndarray) -> np.ndarray:
     >>> unique_edges(np.array([[0, 1, 2], [2, 1, 3]])).tolist()
     [[0, 1], [0, 2], [1, 2], [1, 3], [2, 3]]
     """
-    return np.unique(np.sort(face_edges(faces), axis=1), axis=0)
+    return unique_pairs(np.sort(face_edges(faces), axis=1))  # np.unique(axis=0) is slow here
 
 
 def adjacency_matrix(

@@ -6,8 +6,8 @@
       "edgedeform_session": 2,
       "mesh": "relative/to/this/file.ply",      # or an absolute path
       "mesh_sha256": "…",                        # optional: refuse a different mesh
-      "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "farthest",
-                "blending": "graph", "length_weight": 0.001},
+      "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "collapse",
+                "blending": "graph", "length_weight": 100.0},
       "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "energy": "scale-free",
                  "econ": "per-handle", "epsilon": 1e-6, "max_iterations": 50},
       "fixed": [vertex ids],

@@ -123,7 +123,7 @@ V2 = Era(
     "by version 2",
     _frozen(
         nodes=200, k=6, weights="sumner",
-        sampling="farthest", blending="graph", length_weight=1e-3,
+        sampling="collapse", blending="graph", length_weight=100.0,
         w_reg=10.0, w_rot=5.0, w_con=30000.0,
         energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
     ),  # fmt: skip

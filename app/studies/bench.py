@@ -457,7 +457,7 @@ def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
     return [f"cold solves, {first['handles']} soft handles, horse poses ({first['vertices']:,} "
             f"vertices), a new handle set each, {first['solves']} solves; medians in ms "
             f"(the parenthesised columns are parts of Gauss–Newton):",
-            *_table(header, table)]  # fmt: skip
+            *columns(header, table)]  # fmt: skip
 
 
 def libigl_drag_benchmark(

@@ -164,7 +164,7 @@ def test_node_spheres_follow_the_local_spacing():
 def test_status_fields_never_overlap_nor_cut_a_number(window, qtbot):
     """In a narrow window each status field shows a head of its text cut between fields or
     words (marked " …", the whole text in the tooltip) and the fields do not overlap."""
-    from edgedeform.app.gui.window import fit_fields
+    from edgedeform.app.gui.status import fit_fields
 
     w = window
     w.plotter.setMinimumSize(1, 1)

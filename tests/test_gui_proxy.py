@@ -130,7 +130,7 @@ def test_proxy_skin_rows_are_the_nearest_vertex_rows(window):
 
 
 def test_a_graph_that_would_drag_slowly_is_built_only_when_confirmed(window, monkeypatch):
-    from edgedeform.app.gui.window import SLOW_DRAG_MS, drag_estimate_ms
+    from edgedeform.app.gui.builds import SLOW_DRAG_MS, drag_estimate_ms
     from PySide6.QtWidgets import QMessageBox
 
     w = window

@@ -9,7 +9,13 @@ Modules, from the bottom up:
 ``interaction``  picking and dragging nodes (VTK interactor style) and the editor glue
 ``workers``      graph building in a thread with progress and Cancel
 ``panel``        the side panel's widgets
-``window``       the main window: menus, tool bar, status bar, dialogs
+``guard``        the title, one-sentence errors and ``guarded`` (every command)
+``status``       status-bar fields
+``actions``      actions, menus and tool bar, declared as data
+``files``        file commands: Open, Save, sessions, recovery, screenshots
+``builds``       Build graph and Cancel, the background task
+``commands``     edit and view commands
+``window``       the main window: wires Qt (view, panel, status bar) to the edit model
 ``main``         ``run``: the QApplication for ``edgedeform gui``
 
 Importing this package imports no Qt; ``app.gui.model`` and ``app.gui.state`` never do.

@@ -17,11 +17,13 @@ export NUMBA_CACHE_DIR := $(CURDIR)/.cache/numba
 
 # Debian 12 packages: X server for GUI tests, GL/EGL for VTK with Mesa's software rasteriser
 # (llvmpipe, which the image baselines were made with), libusb for open3d, the Qt xcb plugin's
-# libraries, the OpenMP runtime, and python3-venv so `python3 -m venv` works on a bare machine.
+# libraries, the OpenMP runtime, python3-venv so `python3 -m venv` works on a bare machine, and
+# x11-utils (xwininfo: the GUI signal tests find the editor's window with it).
 APT_PACKAGES := xvfb xauth libgl1 libegl1 libgl1-mesa-dri libglx-mesa0 libegl-mesa0 \
 	libusb-1.0-0 libxkbcommon-x11-0 libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 \
 	libxcb-shape0 libxcb-xinerama0 libxcb-randr0 libxcb-render-util0 libxcb-image0 \
-	libxrender1 libxi6 libdbus-1-3 libfontconfig1 libglib2.0-0 libgomp1 python3 python3-venv
+	libxrender1 libxi6 libdbus-1-3 libfontconfig1 libglib2.0-0 libgomp1 python3 python3-venv \
+	x11-utils
 
 .PHONY: help setup system-deps demo test lint bench clean distclean fuzz peer-corpora
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 from PySide6.QtCore import QPoint, Qt
 from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QMessageBox
@@ -132,3 +133,22 @@ def bent_creature(sample, nodes: np.ndarray | None = None):
     rest_frame = Frame(rest, vertex_normals(prepare_mesh(mesh)), rest[ids], stats, 0.0, True)
     frame = Frame(bent, vertex_normals(prepare_mesh(bent_mesh)), bent[ids], stats, 0.0, True)
     return mesh, rest_frame, frame
+
+
+def free_surface_vertex(window, margin_px: int = 60, exclude=()) -> tuple[int, QPoint]:
+    """A surface vertex whose pixel picks that very vertex and no node, well inside the view."""
+    scene = window.scene
+    width, height = window.plotter.window_size
+    node_ids = set(window.model.deformer.node_vertex_ids.tolist())
+    for vertex in range(0, window.model.mesh.n_points, 37):
+        if vertex in node_ids or vertex in exclude:
+            continue
+        x, y, _ = scene.world_to_display(scene.surface.points[vertex])
+        point = widget_point(window, (x, y))
+        px, py = point.x(), window.plotter.height() - 1 - point.y()
+        if not (margin_px < px < width - margin_px and margin_px < py < height - margin_px):
+            continue
+        found = scene.surface_vertex_at(px, py)
+        if scene.node_at(px, py) is None and found is not None and found[0] == vertex:
+            return vertex, point
+    pytest.fail("no visible surface vertex away from the nodes")

@@ -185,7 +185,8 @@ def test_status_fields_never_overlap_nor_cut_a_number(window, qtbot):
             assert label.toolTip() == full
             assert shown in (full, "…") or (shown.endswith(" …") and full.startswith(shown[:-2])
                                      and full[len(shown) - 2] in " ·,")  # fmt: skip
-        boxes = sorted((label.geometry().left(), label.geometry().right()) for label in labels)
+        boxes = sorted((label.geometry().left(), label.geometry().right()) for label in labels
+                       if label.isVisible())  # fmt: skip
         assert all(a[1] < b[0] for a, b in zip(boxes, boxes[1:], strict=False))
     assert w.solve_label.text() != text  # 700 px is too narrow for all of it: it was cut
     # Cutting itself: between fields, then words; a number is never split.

@@ -26,6 +26,7 @@ from gui_support import (
     bent_creature,
     click,
     drag,
+    free_surface_vertex,
     install_dialogs,
     node_display,
     pickable_nodes,
@@ -326,7 +327,7 @@ def test_cancelled_build_leaves_previous_state(opened, qtbot, dialogs):
     assert w.editor.node_at(10, 10) is None  # no editing while a build runs
     qtbot.mouseClick(w.panel.cancel_button, Qt.MouseButton.LeftButton)
     wait_idle(qtbot, w)
-    assert "cancelled" in w.statusBar().currentMessage()
+    assert "Cancelled" in w.statusBar().currentMessage()
     assert w.model.deformer is deformer and w.model.constraints == constraints
     assert len(w.model._history) == steps
     np.testing.assert_array_equal(surface_points(w), points)
@@ -432,25 +433,6 @@ def test_status_bar_and_panel(opened):
     w.act_help.trigger()
 
 
-def free_surface_vertex(window, margin_px: int = 60, exclude=()) -> tuple[int, QPoint]:
-    """A surface vertex whose pixel picks that very vertex and no node, well inside the view."""
-    scene = window.scene
-    width, height = window.plotter.window_size
-    node_ids = set(window.model.deformer.node_vertex_ids.tolist())
-    for vertex in range(0, window.model.mesh.n_points, 37):
-        if vertex in node_ids or vertex in exclude:
-            continue
-        x, y, _ = scene.world_to_display(scene.surface.points[vertex])
-        point = widget_point(window, (x, y))
-        px, py = point.x(), window.plotter.height() - 1 - point.y()
-        if not (margin_px < px < width - margin_px and margin_px < py < height - margin_px):
-            continue
-        found = scene.surface_vertex_at(px, py)
-        if scene.node_at(px, py) is None and found is not None and found[0] == vertex:
-            return vertex, point
-    pytest.fail("no visible surface vertex away from the nodes")
-
-
 def test_click_on_the_surface_adds_a_soft_handle(opened, qtbot, tmp_path):
     w = opened
     model, scene = w.model, w.scene
@@ -473,7 +455,7 @@ def test_click_on_the_surface_adds_a_soft_handle(opened, qtbot, tmp_path):
     assert set(scene.handle_ids.tolist()) == set(patch.tolist())
     assert scene.handle_actor.GetVisibility()
     assert w.plotter.camera_position == camera  # a click, not a rotation
-    assert f"({len(patch)} surface-handle vertices)" in w.panel.constraint_info.text()
+    assert f"surface handles: {len(patch)} fixed, 0 moved" in w.panel.constraint_info.text()
     click(w, point)  # toggles it off again
     assert model.constraints == {} and scene.handle_ids.tolist() == []
     model.undo()
@@ -615,7 +597,7 @@ def test_cancel_works_at_any_moment_of_a_build(opened, qtbot, dialogs, moment):
     else:
         qtbot.waitUntil(lambda: w.task is not thread, timeout=BUILD_TIMEOUT_MS)
     assert w.task is None and w.editor.enabled and not w.panel.progress.isVisible()
-    assert w.statusBar().currentMessage() == "cancelled; nothing changed"
+    assert w.statusBar().currentMessage() == "Cancelled; nothing changed"
     qtbot.waitUntil(lambda: not w._abandoned, timeout=BUILD_TIMEOUT_MS)
     qtbot.wait(20)
     assert w.model.deformer is deformer and w.model.constraints == constraints

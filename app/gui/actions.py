@@ -122,7 +122,9 @@ def build_actions(w) -> None:
                    tip="Which axis of the mesh points up in the views", checkable=True)
         w.up_group.addAction(action)
         w.act_up[choice] = action
+    w.act_up["auto"].blockSignals(True)  # the start state: nothing to turn nor to say
     w.act_up["auto"].setChecked(True)
+    w.act_up["auto"].blockSignals(False)
     a("smaller_handle", "S&maller handle",
       lambda: w.scale_handle_radius(1.0 / HANDLE_RADIUS_STEP), "[",
       "Shrink the surface-handle radius")  # fmt: skip

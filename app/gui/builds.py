@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from edgedeform.app.gui.guard import TITLE, guarded
+from edgedeform.app.gui.guard import TITLE, count, guarded, idle
 from edgedeform.app.gui.model import EditModel
 from edgedeform.app.gui.workers import TaskThread
 from edgedeform.core.errors import EdgeDeformError
@@ -53,6 +53,7 @@ class BuildCommands:
 
     # -- graph building -------------------------------------------------------------------------
 
+    @idle
     @guarded
     def build_graph(self, options: tuple[GraphOptions, SolverOptions] | None = None) -> None:
         """Build key points and graph in the worker thread (the model changes only on success).
@@ -65,15 +66,23 @@ class BuildCommands:
         if self.task is not None:
             raise EdgeDeformError("a build is already running; wait for it or cancel it.")
         graph, solver = self.panel.options() if options is None else options
-        if (
-            self.model.constraints
-            and self.model.deformer is not None
-            and self.model.options_differ(graph, solver)
-        ):
+        model = self.model
+        if model.deformer is not None and not model.options_differ(graph, solver):
+            # The same graph again would only throw the undo history away.
+            self.say("the graph already has these settings; nothing to rebuild (change a "
+                     "setting first)")  # fmt: skip
+            return
+        lost = []
+        if model.deformer is not None and model.constraints:
+            lost.append("constraints on vertices that are not key points of the new graph "
+                        "become surface handles (held softly)")  # fmt: skip
+        steps = model.history_length
+        if model.deformer is not None and steps:
+            lost.append(f"the undo history ({count(steps, 'step')}) is cleared")
+        if lost:
             answer = QMessageBox.question(
                 self, TITLE,
-                "Constraints on vertices that are not key points of the new graph become "
-                "vertex handles (held softly), and the undo history starts over. Build it?",
+                f"A new graph: {'; '.join(lost)}. Build it?",
                 QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
                 QMessageBox.StandardButton.No,
             )  # fmt: skip
@@ -92,7 +101,7 @@ class BuildCommands:
             first = self.model.deformer is None
             kept, dropped = self.model.adopt_deformer(deformer, proxy=proxy)
             note = f"; {dropped} constraints did not fit the new graph" if dropped else ""
-            self.statusBar().showMessage(f"graph built: {deformer.n_nodes} nodes{note}", 8000)
+            self.say(f"graph built: {deformer.n_nodes} nodes{note}", 8000)
             if first:
                 self.scene.reset_camera()
                 self.editor.render()
@@ -127,7 +136,7 @@ class BuildCommands:
         self.panel.set_building(True)
         self.solve_label.setText("")  # the last graph's numbers are not this one's
         self.fps_label.setText("")
-        self.statusBar().showMessage(f"{label}…")
+        self.say(f"{label}…")
         self._update_ui()
         thread.start()
 
@@ -162,5 +171,5 @@ class BuildCommands:
             task.cancel()
             self._abandoned.append(task)
             self._task_done_ui()
-            self.statusBar().showMessage("cancelled; nothing changed", 5000)
+            self.say("cancelled; nothing changed", 5000)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from edgedeform.app.gui.guard import TITLE, count, guarded
+from edgedeform.app.gui.guard import TITLE, count, guarded, idle
 from edgedeform.core.errors import EdgeDeformError
 from edgedeform.core.selection import read_selection
 from PySide6.QtWidgets import QFileDialog, QInputDialog
@@ -21,24 +21,22 @@ SELECTION_FILTER = "Selections (*.sel);;All files (*)"
 class EditCommands:
     """Edits of the constraints (mix-in of ``MainWindow``)."""
 
+    @idle
     @guarded
     def undo(self) -> None:
-        if self.editor.dragging:  # a key pressed mid-drag: the drag comes first
-            return
         self.model.undo()
 
+    @idle
     @guarded
     def redo(self) -> None:
-        if self.editor.dragging:  # a key pressed mid-drag: the drag comes first
-            return
         self.model.redo()
 
+    @idle
     @guarded
     def reset_all(self) -> None:
-        if self.editor.dragging:  # a key pressed mid-drag: the drag comes first
-            return
         self.model.reset_all()
 
+    @idle
     @guarded
     def release_last(self) -> None:
         self.model.require_graph()
@@ -52,6 +50,7 @@ class EditCommands:
         """5 % of the mesh's bounding-box diagonal (``EditModel.default_region_radius``)."""
         return self.model.default_region_radius()
 
+    @idle
     @guarded
     def fix_region_dialog(self) -> None:
         self.model.require_graph()
@@ -66,6 +65,7 @@ class EditCommands:
         if ok:
             self.fix_region(radius)
 
+    @idle
     @guarded
     def fix_region(self, radius: float | None = None) -> int:
         """Hold every free vertex within ``radius`` (default 5 % of the bbox diagonal) of the
@@ -78,10 +78,11 @@ class EditCommands:
         radius = self.default_region_radius() if radius is None else float(radius)
         change = self.model.hold_region(vertex, radius)
         held = 0 if change is None else len(change.items)
-        self.statusBar().showMessage(f"held {count(held, 'vertex', 'vertices')} within "
+        self.say(f"held {count(held, 'vertex', 'vertices')} within "
                                      f"{radius:.4g}", 8000)  # fmt: skip
         return held
 
+    @idle
     @guarded
     def load_selection_dialog(self) -> None:
         self.model.require_graph()
@@ -91,6 +92,7 @@ class EditCommands:
         if path:
             self.load_selection(path)
 
+    @idle
     @guarded
     def load_selection(self, path: str | Path) -> int:
         """Fix the selection's 0 vertices and hold its 2 vertices (handles) at rest, one undo
@@ -101,7 +103,7 @@ class EditCommands:
         ids = selection["fixed"].tolist() + selection["handle"].tolist()
         change = self.model.fix_many(ids, "load selection")
         held = 0 if change is None else len(change.items)
-        self.statusBar().showMessage(
+        self.say(
             f"{Path(path).name}: {len(selection['fixed'])} fixed, "
             f"{len(selection['handle'])} handles at rest", 8000,
         )  # fmt: skip
@@ -156,7 +158,7 @@ class ViewCommands:
             self.act_up[choice].setChecked(True)
         self.scene.reset_camera()
         self.editor.render()
-        self.statusBar().showMessage(f"up axis {self.scene.up.upper()}"
+        self.say(f"up axis {self.scene.up.upper()}"
                                      + (" (detected)" if choice == "auto" else ""), 5000)
 
     def _label_detected_up(self) -> None:

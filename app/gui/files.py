@@ -10,10 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from edgedeform.app.gui.builds import collapse_share, with_proxy
-from edgedeform.app.gui.guard import TITLE, count, guarded
+from edgedeform.app.gui.guard import TITLE, count, guarded, idle
 from edgedeform.app.gui.state import add_recent, clear_recovery, load_recent, read_recovery
 from edgedeform.core.errors import EdgeDeformError, OutputError
-from edgedeform.core.intake import MESH_EXTENSIONS, read_mesh
+from edgedeform.core.intake import MESH_EXTENSIONS, prepare_mesh, read_mesh
 from edgedeform.core.output import (
     MESH_OUTPUT_EXTENSIONS,
     POINT_DATA_EXTENSIONS,
@@ -53,7 +53,7 @@ class FileCommands:
             found = read_recovery(self.recovery_file)
         except EdgeDeformError as exc:
             clear_recovery(self.recovery_file)
-            self.statusBar().showMessage(f"discarded a broken recovery file ({exc})", 8000)
+            self.say(f"discarded a broken recovery file ({exc})", 8000)
             return False
         if found is None:
             return False
@@ -63,13 +63,16 @@ class FileCommands:
         what = count(nodes, "constrained node")
         if soft:
             what += " and " + count(soft, "surface-handle vertex", "surface-handle vertices")
+        when = f", autosaved {written}" if written else ""
         answer = QMessageBox.question(
             self, TITLE,
-            f"The last session ({Path(session.mesh).name}, {what}, saved "
-            f"{written or 'earlier'}) was not saved. Restore it?",
+            f"{TITLE} did not close normally last time and left unsaved work on "
+            f"{Path(session.mesh).name} ({what}{when}). Restore it?",
             QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
             QMessageBox.StandardButton.Yes,
         )  # fmt: skip
+        if self.terminated_by is not None:
+            return True  # a signal ended the question: the work stays for the next start
         if answer != QMessageBox.StandardButton.Yes:
             clear_recovery(self.recovery_file)
             return False
@@ -82,29 +85,34 @@ class FileCommands:
         path = self.model.mesh_path
         return str(path.parent) if path is not None else str(Path.cwd())
 
+    @idle
     @guarded
     def open_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(self, "Open mesh", self._start_folder(), MESH_FILTER)
         if path:
             self.open_mesh(path)
 
+    @idle
     @guarded
     def open_mesh(self, path: str | Path, build: bool = True) -> bool:
         """Open a mesh file (a ``.json`` is loaded as a session) and build its graph."""
         path = Path(path)
         if path.suffix.lower() == ".json":
             return self.load_session(path)
-        if not self._confirm_discard("open another mesh"):
-            return False
         QApplication.setOverrideCursor(Qt.CursorShape.WaitCursor)
         try:
-            mesh = read_mesh(path)  # MeshReadError before anything changes
-            self._stop_task()
-            self.model.open_mesh(mesh, path)
+            # Read and check the file first: a bad file is refused before anything is asked
+            # (the unsaved-changes question) or changes.
+            mesh = read_mesh(path)
+            tri = prepare_mesh(mesh, str(path))
         finally:
             QApplication.restoreOverrideCursor()
+        if not self._confirm_discard("open another mesh"):
+            return False
+        self._stop_task()
+        self.model.open_mesh(mesh, path, tri=tri)
         add_recent(path)
-        self.statusBar().showMessage(f"opened {path}", 5000)
+        self.say(f"opened {path.name}")
         if build:
             self.build_graph()
         return True
@@ -143,6 +151,7 @@ class FileCommands:
         self._save_folder = path.parent
         return path
 
+    @idle
     @guarded
     def save_mesh_dialog(self) -> None:
         self.model.require_graph()
@@ -158,6 +167,7 @@ class FileCommands:
         if path:
             self.save_mesh(path)
 
+    @idle
     @guarded
     def save_mesh(self, path: str | Path, displacement: bool | None = None) -> Path:
         """Write the deformed mesh atomically (refuses to overwrite the input); with
@@ -176,9 +186,10 @@ class FileCommands:
             mesh = with_displacement(mesh, self.model.mesh.points)
         written = write_mesh(mesh, path, protected=[self.model.mesh_path])
         self.editor.show_exact()
-        self.statusBar().showMessage(f"saved {written}", 5000)
+        self.say(f"saved {written.name}")
         return written
 
+    @idle
     @guarded
     def save_session_dialog(self) -> bool:
         if self.model.mesh_path is None:
@@ -189,6 +200,7 @@ class FileCommands:
             return False
         return self.save_session(path) is not None
 
+    @idle
     @guarded
     def save_session(self, path: str | Path) -> Path:
         """Write the session (mesh, settings, constraints) atomically."""
@@ -200,9 +212,10 @@ class FileCommands:
             raise OutputError(f"refusing to overwrite the input {path}; choose another name.")
         written = self.model.save_session(path)
         add_recent(written)
-        self.statusBar().showMessage(f"saved session {written}", 5000)
+        self.say(f"saved session {written.name}")
         return written
 
+    @idle
     @guarded
     def load_session_dialog(self) -> None:
         path, _ = QFileDialog.getOpenFileName(
@@ -211,10 +224,11 @@ class FileCommands:
         if path:
             self.load_session(path)
 
+    @idle
     @guarded
     def load_session(self, path: str | Path) -> bool:
         """Load a session: its mesh, graph settings and constraints (built in the worker)."""
-        session = load_session(path)  # SessionError before anything changes
+        session = load_session(path)  # SessionError before anything is asked or changes
         if not self._confirm_discard("load a session"):
             return False
         self._start_session(session, path=Path(path), saved=True, label="loading the session")
@@ -228,7 +242,7 @@ class FileCommands:
             self.panel.show_options(self.model.graph_options, self.model.solver_options)
             self.scene.reset_camera()
             self.editor.render()
-            self.statusBar().showMessage(f"{label}: done", 5000)
+            self.say(f"{label}: done")
 
         self._stop_task()
         self._start_task(
@@ -239,6 +253,7 @@ class FileCommands:
             done,
         )
 
+    @idle
     @guarded
     def screenshot_dialog(self) -> None:
         path, _ = QFileDialog.getSaveFileName(
@@ -255,13 +270,15 @@ class FileCommands:
             path = path.with_suffix(".png")
         self.editor.render()
         written = write_atomically(path, lambda temp: self.plotter.screenshot(str(temp)))
-        self.statusBar().showMessage(f"saved {written}", 5000)
+        self.say(f"saved {written.name}")
         return written
 
     def _confirm_discard(self, action: str) -> bool:
         """True when there are no unsaved edits or the user saved or discarded them."""
         if not self.model.dirty:
             return True
+        if self.terminated_by is not None:
+            return False
         answer = QMessageBox.question(
             self, TITLE,
             f"The constraints have unsaved changes. Save the session before you {action}?",

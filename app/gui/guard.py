@@ -15,6 +15,15 @@ from typing import Any
 from edgedeform.core.errors import EdgeDeformError
 
 TITLE = "edgedeform"
+# What a command that needs an idle model says while a mouse button is down on the view (in the
+# status bar: a dialog would take the pointer, and the drag would never see its release).
+DRAG_FIRST = "Finish the drag first: release the mouse button."
+
+
+def capitalised(message: str) -> str:
+    """A message as the window shows it: a sentence, first letter upper case (the core's
+    messages are lower case for ``edgedeform: error: …``)."""
+    return message[:1].upper() + message[1:]
 
 
 def sentence(exc: BaseException) -> str:
@@ -37,6 +46,20 @@ def guarded(method: Callable[..., Any]) -> Callable[..., Any]:
             traceback.print_exc()
             self.show_error(f"unexpected error: {sentence(exc)}")
         return None
+
+    return wrapper
+
+
+def idle(method: Callable[..., Any]) -> Callable[..., Any]:
+    """Refuse a command while a mouse button is down on the view (a drag, a click, a camera
+    move): before any dialog opens, with a status-bar message, and nothing changes."""
+
+    @functools.wraps(method)
+    def wrapper(self, *args: Any, **kwargs: Any) -> Any:
+        if self.pointer_busy():
+            self.say(DRAG_FIRST)
+            return None
+        return method(self, *args, **kwargs)
 
     return wrapper
 

@@ -49,7 +49,7 @@ from collections import deque
 
 import numpy as np
 from edgedeform.app.gui.live import LiveDrag
-from edgedeform.app.gui.model import EditModel, Frame
+from edgedeform.app.gui.model import EditModel, Frame, is_held
 from edgedeform.app.gui.scene import Scene
 from PySide6.QtCore import QObject, QTimer, Signal
 from pyvista.plotting.render_window_interactor import (
@@ -242,7 +242,8 @@ class NodeEditor(QObject):
         if self.model.deformer is None or self.model.dragging:
             return None
         frame = self.model.exact_frame()
-        self.scene.set_handles(self.model.soft_handles())
+        soft = self.model.soft_handles()
+        self.scene.set_handles(soft, moved=[v for v, c in soft.items() if not is_held(c)])
         self.scene.update(frame)
         self.scene.set_node_states(self.model.node_states())
         self._paint_distortion(frame)
@@ -360,7 +361,7 @@ class NodeEditor(QObject):
         if grab is None:
             return False
         try:
-            patch = self.model.handle_patch(vertex)
+            patch = self.model.drag_patch(vertex)
             self.live.begin(vertex, patch)
         except Exception as exc:  # noqa: BLE001
             self.error.emit(str(exc))
@@ -368,7 +369,9 @@ class NodeEditor(QObject):
         self.last_vertex = vertex
         self._drag = (None, anchor, normal, grab)
         soft = {int(v) for v in patch if not self.model.deformer.is_key_point(int(v))}
-        self.scene.set_handles(set(self.model.soft_handles()) | soft)
+        handles = self.model.soft_handles()
+        moved = soft | {v for v, c in handles.items() if not is_held(c)}
+        self.scene.set_handles(set(handles) | soft, moved=moved)
         self.scene.set_hover(None, 0.0)
         self._begin_display()
         self._frame_times.clear()

@@ -8,6 +8,8 @@ from pathlib import Path
 
 from edgedeform.core.errors import EdgeDeformError
 
+TERMINATE_WAIT_MS = 400  # SIGTERM: how long a running build may take to stop before exiting
+
 
 def check_display() -> None:
     """Raise EdgeDeformError when Qt would find no display to open a window on (Linux/BSD)."""
@@ -57,6 +59,7 @@ def run(
     """Open the main window (optionally on a mesh or a session) and run Qt's event loop."""
     check_display()
     _preload_before_qt()
+    from edgedeform.app.gui import signals
     from edgedeform.app.gui.window import MainWindow
     from PySide6.QtCore import QTimer
     from PySide6.QtWidgets import QApplication
@@ -64,6 +67,7 @@ def run(
     app = QApplication.instance() or QApplication([sys.argv[0] if sys.argv else "edgedeform"])
     app.setApplicationName("edgedeform")
     window = MainWindow(live_mode=live_mode)
+    restore = signals.install(window, window.terminate)
     window.show()
     QTimer.singleShot(
         0,
@@ -72,4 +76,17 @@ def run(
             session=Path(session) if session is not None else None,
         ),
     )
-    return int(app.exec())
+    try:
+        status = int(app.exec())
+    finally:
+        restore()
+    if window.terminated_by is not None:
+        # Everything is saved (the recovery file is written atomically after every change).
+        # Python's own exit would take seconds (VTK, numba and open3d tear down; measured 3.8 s
+        # under load) and abort on a build thread still in a long step of the core, which
+        # cannot be stopped: a signal must end the process within a second.
+        window.wait_tasks(TERMINATE_WAIT_MS)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(128 + window.terminated_by)  # the shell's code for "ended by that signal"
+    return status

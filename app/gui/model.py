@@ -59,6 +59,11 @@ class Held(tuple):
 
 
 Constraint = None | str | tuple[float, float, float]
+
+
+def is_held(value: Constraint) -> bool:
+    """True for a constraint drawn as fixed: ``FIXED`` or held where it was (``Held``)."""
+    return isinstance(value, Held) or (isinstance(value, str) and value == FIXED)
 HISTORY_LIMIT = 1000
 LIVE_ITERATIONS = 3
 REGION_RADIUS_OF_DIAGONAL = 0.05  # Fix region's default radius
@@ -78,6 +83,9 @@ class Change:
     label: str
     items: tuple[tuple[int, Constraint, Constraint], ...]
     keeps_shape: bool = False  # a hold: the current solution satisfies it both ways
+    # (vertex id, handle group before, after): which vertices form one surface handle (a patch
+    # held or dragged together), so a click or right-click on any of it frees all of it.
+    groups: tuple[tuple[int, int | None, int | None], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -173,6 +181,8 @@ class EditModel:
         self.session_path: Path | None = None
         self.autosave_error: str | None = None
         self._constraints: dict[int, Constraint] = {}
+        self._group_of: dict[int, int] = {}  # vertex id -> handle group (``Change.groups``)
+        self._next_group = 1
         self._history: list[Change] = []
         self._position = 0  # number of history records applied
         self._saved: tuple = self._snapshot()
@@ -198,9 +208,10 @@ class EditModel:
 
     # -- document -------------------------------------------------------------------------------
 
-    def open_mesh(self, mesh: pv.PolyData, path: str | Path) -> None:
-        """Start over on a mesh (checked first: MeshValidationError leaves the model as it was)."""
-        tri = prepare_mesh(mesh, str(path))
+    def open_mesh(self, mesh: pv.PolyData, path: str | Path, tri=None) -> None:
+        """Start over on a mesh (checked first: MeshValidationError leaves the model as it was);
+        ``tri``: its ``prepare_mesh`` result when the caller checked it already."""
+        tri = prepare_mesh(mesh, str(path)) if tri is None else tri
         self.require_idle()
         self.mesh = mesh
         self.mesh_path = Path(path)
@@ -209,6 +220,7 @@ class EditModel:
         self.deformer = None
         self.session_path = None
         self._constraints = {}
+        self._group_of = {}
         self._reset_history()
         self._saved = self._snapshot()
         self._autosave()
@@ -286,6 +298,7 @@ class EditModel:
         self.graph_options = deformer.graph_options
         self.solver_options = deformer.solver_options
         self._constraints = kept
+        self._group_of = {v: g for v, g in self._group_of.items() if v in kept}
         self._solution_current = False
         self._reset_history()
         if saved:
@@ -309,6 +322,7 @@ class EditModel:
         self.rest_normals = vertex_normals(deformer.tri)
         self.deformer = None
         self._constraints = {}
+        self._group_of = {}
         self._reset_history()
         self._emit("mesh")
         constraints: dict[int, Constraint] = {int(v): FIXED for v in session.fixed}
@@ -370,10 +384,14 @@ class EditModel:
             return {}
         return {v: c for v, c in self._constraints.items() if not self.deformer.is_key_point(v)}
 
-    def counts(self) -> tuple[int, int]:
-        """(fixed, moved) numbers of constrained vertices (key points and soft handles)."""
-        fixed = sum(1 for v in self._constraints.values() if v == FIXED)
-        return fixed, len(self._constraints) - fixed
+    def counts(self, vertex_ids: Iterable[int] | None = None) -> tuple[int, int]:
+        """(fixed, moved) numbers of constrained vertices (of ``vertex_ids``, default all), as
+        they are drawn: held where it is (``Held``) counts as fixed, like ``FIXED``."""
+        values = (self._constraints.values() if vertex_ids is None
+                  else [self._constraints[v] for v in vertex_ids if v in self._constraints])
+        values = list(values)  # fmt: skip
+        fixed = sum(1 for v in values if is_held(v))
+        return fixed, len(values) - fixed
 
     def soft_count(self) -> int:
         """Number of soft handles (constrained vertices that are not key points)."""
@@ -422,7 +440,9 @@ class EditModel:
         skin = Skin(d.skin.node_ids[ids], d.skin.weights[ids])
         return blend_points(d.tri.points[ids], skin, d.rest_positions, rotations, translations)
 
-    def hold(self, vertex_ids: Iterable[int], label: str = "fix") -> Change | None:
+    def hold(
+        self, vertex_ids: Iterable[int], label: str = "fix", *, group: bool = False
+    ) -> Change | None:
         """Hold vertices where they are *now* (one undo step); the mesh does not move.
 
         A vertex at its rest position (within 1e-12 of the diagonal: blending the identity is
@@ -444,7 +464,7 @@ class EditModel:
             v: FIXED if still else Held(position.tolist())
             for v, position, still in zip(ids, positions, at_rest, strict=True)
         }
-        return self._change(label, values, keeps_shape=True)
+        return self._change(label, values, keeps_shape=True, group=group)
 
     def fix(self, vertex_id: int) -> Change | None:
         """Hold a vertex at its rest position (a non-key vertex softly)."""
@@ -509,11 +529,28 @@ class EditModel:
         return near[farthest_samples(rest, first, HANDLE_SAMPLES)]
 
     def handles_near(self, vertex_id: int) -> list[int]:
-        """Constrained vertices that are not key points within the handle radius (a handle
-        there), ascending."""
+        """The surface handle at a vertex, ascending: the constrained vertices that are not key
+        points within the handle radius, with every vertex of their handle groups (a patch held
+        or dragged together, however far it reaches from the vertex clicked)."""
         near = set(self.vertices_near(vertex_id, self.current_handle_radius()).tolist())
         near.add(int(vertex_id))
-        return sorted(v for v in self.soft_handles() if v in near)
+        soft = self.soft_handles()
+        found = {v for v in soft if v in near}
+        groups = {self._group_of[v] for v in found if v in self._group_of}
+        found |= {v for v, g in self._group_of.items() if g in groups and v in soft}
+        return sorted(found)
+
+    def drag_patch(self, vertex_id: int) -> np.ndarray:
+        """What a Shift-drag at a vertex moves: the handle there (``handles_near``) when there
+        is one, else a new patch (``handle_patch``)."""
+        found = self.handles_near(vertex_id)
+        if not found:
+            return self.handle_patch(vertex_id)
+        rest = np.asarray(self.deformer.tri.points, dtype=np.float64)[found]
+        start = int(np.argmin(np.linalg.norm(rest - self.deformer.tri.points[int(vertex_id)],
+                                             axis=1)))  # fmt: skip
+        found = np.asarray(found, dtype=np.int64)
+        return np.concatenate([[found[start]], np.delete(found, start)])
 
     def toggle_handle(self, vertex_id: int) -> Change | None:
         """A click on the surface: free the handle there, else hold a new patch where it is."""
@@ -521,7 +558,7 @@ class EditModel:
         if found:
             return self.release_many(found, "release handle")
         ids = [int(v) for v in self.handle_patch(vertex_id) if int(v) not in self._constraints]
-        return self.hold(ids, "hold handle")
+        return self.hold(ids, "hold handle", group=True)
 
     def release_at(self, vertex_id: int) -> Change | None:
         """A right-click on the surface: free the handle there (None when there is none)."""
@@ -572,8 +609,9 @@ class EditModel:
         return self._change("reset all", dict.fromkeys(self._constraints))
 
     def _change(
-        self, label: str, values: dict[int, Constraint], *, keeps_shape: bool = False
-    ) -> Change | None:
+        self, label: str, values: dict[int, Constraint], *, keeps_shape: bool = False,
+        group: bool = False,
+    ) -> Change | None:  # fmt: skip
         self.require_graph()
         self.require_idle()
         items = []
@@ -586,7 +624,14 @@ class EditModel:
                 items.append((vid, before, value))
         if not items:
             return None
-        change = Change(label, tuple(items), keeps_shape)
+        gid = self._next_group if group else None
+        self._next_group += bool(group)
+        groups = tuple(
+            (vid, self._group_of.get(vid),
+             None if after is None else (gid if group else self._group_of.get(vid)))
+            for vid, _, after in items
+        )  # fmt: skip
+        change = Change(label, tuple(items), keeps_shape, groups)
         self._apply(change, forward=True)
         del self._history[self._position :]
         self._history.append(change)
@@ -597,6 +642,11 @@ class EditModel:
         return change
 
     # -- undo -----------------------------------------------------------------------------------
+
+    @property
+    def history_length(self) -> int:
+        """Undo steps recorded (undone ones included: Redo can repeat them)."""
+        return len(self._history)
 
     @property
     def can_undo(self) -> bool:
@@ -686,7 +736,7 @@ class EditModel:
         if targets is None:
             return None
         # The constraint dict still holds ``before``; the deformer already holds the targets.
-        change = self._change("move", targets)
+        change = self._change("move", targets, group=len(targets) > 1)
         if change is None:
             for v, value in before.items():
                 self._apply_to(self.deformer, v, value)
@@ -816,6 +866,12 @@ class EditModel:
                 self._constraints.pop(vid, None)
             else:
                 self._constraints[vid] = value
+        for vid, before, after in change.groups:
+            value = after if forward else before
+            if value is None:
+                self._group_of.pop(vid, None)
+            else:
+                self._group_of[vid] = value
 
     def _changed(self) -> None:
         self._autosave()

@@ -5,6 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from edgedeform.core.options import GraphOptions, Setting, SolverOptions, settings_of
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
@@ -16,6 +17,7 @@ from PySide6.QtWidgets import (
     QProgressBar,
     QPushButton,
     QSpinBox,
+    QToolButton,
     QVBoxLayout,
     QWidget,
 )
@@ -96,20 +98,31 @@ class SidePanel(QWidget):
         self.fields = {s.name: SettingField(s) for s in every}
         for setting in settings_of("graph"):
             form.addRow(LABELS.get(setting.name, setting.name), self.fields[setting.name].widget)
-        solver_box = QGroupBox("Solver")
-        solver_box.setCheckable(True)
-        solver_box.setChecked(False)  # folded away: the defaults serve most meshes
-        solver_form = QFormLayout(solver_box)
+        # The solver's settings fold away (the defaults serve most meshes) behind a button that
+        # says what it does: a checkbox would read as "solver on/off".
+        self.solver_toggle = QToolButton()
+        self.solver_toggle.setText("Solver settings")
+        self.solver_toggle.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextBesideIcon)
+        self.solver_toggle.setArrowType(Qt.ArrowType.RightArrow)
+        self.solver_toggle.setCheckable(True)
+        self.solver_toggle.setAutoRaise(True)
+        self.solver_toggle.setToolTip("Show or hide the solver's settings")
         solver_rows = QWidget()
         solver_rows_form = QFormLayout(solver_rows)
-        solver_rows_form.setContentsMargins(0, 0, 0, 0)
+        solver_rows_form.setContentsMargins(12, 0, 0, 0)
         for setting in settings_of("solver"):
             solver_rows_form.addRow(LABELS.get(setting.name, setting.name),
                                     self.fields[setting.name].widget)  # fmt: skip
-        solver_form.addRow(solver_rows)
         solver_rows.setVisible(False)
-        solver_box.toggled.connect(solver_rows.setVisible)
-        form.addRow(solver_box)
+
+        def fold(open_: bool) -> None:
+            solver_rows.setVisible(open_)
+            arrow = Qt.ArrowType.DownArrow if open_ else Qt.ArrowType.RightArrow
+            self.solver_toggle.setArrowType(arrow)
+
+        self.solver_toggle.toggled.connect(fold)
+        form.addRow(self.solver_toggle)
+        form.addRow(solver_rows)
         self.nodes = self.fields["nodes"].widget
         self.k = self.fields["k"].widget
         self.weights = self.fields["weights"].widget
@@ -140,7 +153,7 @@ class SidePanel(QWidget):
 
         edits = QGroupBox("Constraints")
         column = QVBoxLayout(edits)
-        self.constraint_info = QLabel("0 fixed, 0 moved")
+        self.constraint_info = QLabel("Nodes: 0 fixed, 0 moved")
         self.constraint_info.setWordWrap(True)
         column.addWidget(self.constraint_info)
         row = QHBoxLayout()

@@ -339,16 +339,20 @@ class Scene:
         )  # fmt: skip
         self._legend_handles = with_handles
 
-    def set_handles(self, vertex_ids) -> None:
-        """Show markers on these user vertices (the soft handles); their positions follow
-        the surface in ``update``."""
+    def set_handles(self, vertex_ids, moved=()) -> None:
+        """Show markers on these user vertices (the soft handles), coloured as the nodes: fixed
+        (held) blue, ``moved`` ones vermillion; their positions follow the surface in
+        ``update``."""
         ids = np.asarray(sorted(int(v) for v in vertex_ids), dtype=np.int64)
+        moved = {int(v) for v in moved}
+        self.handle_state = np.array([2 if int(v) in moved else 1 for v in ids], dtype=np.int8)
         if self.handle_actor is not None:
             self.plotter.remove_actor(self.handle_actor, render=False)
             self.handles = self.handle_actor = None
         self.handle_ids = ids
         if self.surface is not None and len(ids):
             self.handles = pv.PolyData(np.array(self.surface.points[ids], dtype=np.float64))
+            self.handles.point_data["colors"] = STATE_COLORS[self.handle_state.astype(np.int64)]
             radius = HANDLE_OF_NODE_RADIUS * (self.radius or RADIUS_MIN_OF_DIAGONAL * 2.5)
             glyphs = self.handles.glyph(
                 geom=pv.Sphere(radius=radius, theta_resolution=8, phi_resolution=6),
@@ -356,8 +360,8 @@ class Scene:
             )  # fmt: skip
             self._handle_source = glyphs
             self.handle_actor = self.plotter.add_mesh(
-                glyphs, color=HANDLE_COLOR, name="handles", reset_camera=False, render=False,
-                show_scalar_bar=False,
+                glyphs, scalars="colors", rgb=True, name="handles", reset_camera=False,
+                render=False, show_scalar_bar=False,
             )  # fmt: skip
             self.handle_actor.SetPickable(False)
         if self.node_actor is not None and self._legend_handles != bool(len(ids)):

@@ -19,21 +19,22 @@ from typing import Any
 
 from edgedeform.app.gui.actions import build_actions, build_menus, build_toolbar
 from edgedeform.app.gui.builds import BuildCommands
+from edgedeform.app.gui.buttons import ReleaseWatch
 from edgedeform.app.gui.commands import EditCommands, ViewCommands
 from edgedeform.app.gui.files import FileCommands
 from edgedeform.app.gui.gestures import help_html
-from edgedeform.app.gui.guard import TITLE, count, guarded
+from edgedeform.app.gui.guard import TITLE, capitalised, count, guarded, idle
 from edgedeform.app.gui.interaction import NodeEditor, NodeInteractorStyle
 from edgedeform.app.gui.live import LiveDrag
 from edgedeform.app.gui.model import EditModel, Frame
 from edgedeform.app.gui.panel import SidePanel
 from edgedeform.app.gui.scene import Scene
 from edgedeform.app.gui.state import clear_recovery, recovery_path
-from edgedeform.app.gui.status import FieldLabel
+from edgedeform.app.gui.status import StatusFields
 from edgedeform.app.gui.workers import TaskThread
 from PySide6.QtCore import Qt, Slot
 from PySide6.QtGui import QCloseEvent, QDragEnterEvent, QDropEvent
-from PySide6.QtWidgets import QDockWidget, QMainWindow, QMessageBox, QWidget
+from PySide6.QtWidgets import QApplication, QDockWidget, QMainWindow, QMessageBox, QWidget
 from pyvistaqt import QtInteractor
 
 # A drag updates the status bar's numbers at most this often: each update repaints the status
@@ -72,6 +73,7 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         self.editor = NodeEditor(self.model, self.scene, self.live, self)
         self.style = NodeInteractorStyle(self.plotter.iren, self.editor)
         self.plotter.iren.style = self.style
+        self.release_watch = ReleaseWatch(self.plotter, self)  # every press gets its release
         self.panel = SidePanel()
         # A fixed width: longer status texts in the panel must not resize the 3-D view (image
         # exports of one session would then change size between edits).
@@ -84,10 +86,11 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         self.task: TaskThread | None = None
         self._task_success: Callable[[Any], None] | None = None
         self._closing = False
+        self.terminated_by: int | None = None  # the signal that ends the window (``terminate``)
+        self._build_status_bar()  # first: building the actions may already say something
         build_actions(self)
         build_menus(self)
         build_toolbar(self)
-        self._build_status_bar()
         self._connect_panel()
         self.model.subscribe(self._on_model)
         self.editor.frame_shown.connect(self._on_frame)
@@ -100,14 +103,9 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         self._update_ui()
 
     def _build_status_bar(self) -> None:
-        status = self.statusBar()
-        self.mesh_label = FieldLabel("no mesh", 10)
-        self.graph_label = FieldLabel("", 10)
-        self.solve_label = FieldLabel("", 12)
-        self.fps_label = FieldLabel("", 6)
-        for label, stretch in ((self.mesh_label, 3), (self.graph_label, 2),
-                               (self.solve_label, 4), (self.fps_label, 0)):  # fmt: skip
-            status.addPermanentWidget(label, stretch)
+        self.status = StatusFields(self.statusBar())
+        self.mesh_label, self.graph_label = self.status.mesh, self.status.graph
+        self.solve_label, self.fps_label = self.status.solve, self.status.fps
 
     def _connect_panel(self) -> None:
         p = self.panel
@@ -147,7 +145,7 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
     @Slot()
     def _task_cancelled(self) -> None:
         if self._is_current():
-            self.statusBar().showMessage("cancelled; nothing changed", 5000)
+            self.say("cancelled; nothing changed")
 
     @Slot()
     def _task_finished(self) -> None:
@@ -162,15 +160,22 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
 
     # -- messages ------------------------------------------------------------------------------
 
-    def _show_hint(self, text: str) -> None:
-        if text:
-            self.statusBar().showMessage(text)
-        else:
-            self.statusBar().clearMessage()
+    def pointer_busy(self) -> bool:
+        """True while a mouse button is down on the view (a drag, a click, a camera move)."""
+        return bool(self.release_watch.held) or self.editor.dragging
 
+    def say(self, text: str, ms: int | None = None) -> None:
+        """A status-bar message, as a sentence, shown long enough to read."""
+        self.status.say(capitalised(text), ms)
+
+    def _show_hint(self, text: str) -> None:
+        self.status.hint(capitalised(text))
+
+    @idle
     def show_help(self) -> None:
         QMessageBox.information(self, f"{TITLE}: interaction", help_html())
 
+    @idle
     def show_about(self) -> None:
         QMessageBox.about(
             self, f"About {TITLE}",
@@ -180,7 +185,8 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
 
     def show_error(self, message: str) -> None:
         """One sentence in a dialog (and the status bar)."""
-        self.statusBar().showMessage(message, 10000)
+        message = capitalised(message)
+        self.say(message)
         QMessageBox.critical(self, TITLE, message)
 
     # -- observing ------------------------------------------------------------------------------
@@ -215,15 +221,15 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         has_graph = m.deformer is not None
         busy = self.task is not None
         if has_mesh:
-            self.mesh_label.setText(f"{m.mesh_path.name}: {m.mesh.n_points:,} points, "
-                                    f"{m.mesh.n_cells:,} faces")  # fmt: skip
+            # The file's name is in the title bar; the field keeps to the numbers.
+            self.mesh_label.setText(f"{m.mesh.n_points:,} points, {m.mesh.n_cells:,} faces")
+            self.mesh_label.setToolTip(f"{m.mesh_path}: {m.mesh.n_points:,} points, "
+                                       f"{m.mesh.n_cells:,} faces")  # fmt: skip
         else:
             self.mesh_label.setText("no mesh")
-        fixed, moved = m.counts()
         if has_graph:
             d = m.deformer
             self.graph_label.setText(f"{d.n_nodes} nodes, {len(d.graph_edges)} edges")
-            self.graph_label.setToolTip(f"{fixed} fixed, {moved} moved")
             self.panel.graph_info.setText(
                 f"{d.n_nodes} key points, {len(d.graph_edges)} edges, "
                 f"K={d.graph_options.k}, {d.graph_options.weights}"
@@ -231,11 +237,7 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         else:
             self.graph_label.setText("no graph")
             self.panel.graph_info.setText("no graph")
-        soft = m.soft_count()
-        handles = count(soft, "surface-handle vertex", "surface-handle vertices")
-        self.panel.constraint_info.setText(
-            f"{fixed} fixed, {moved} moved" + (f" ({handles})" if soft else "")
-        )
+        self.panel.constraint_info.setText(self.constraint_summary())
         self.act_undo.setEnabled(m.can_undo and not busy)
         self.act_undo.setToolTip(f"Undo {m.undo_label()} (Ctrl+Z)" if m.can_undo else "Undo")
         self.act_redo.setEnabled(m.can_redo and not busy)
@@ -253,12 +255,49 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         name = m.mesh_path.name if has_mesh else ""
         self.setWindowTitle(f"{TITLE} — {name}{' *' if m.dirty else ''}" if name else TITLE)
         if m.autosave_error:
-            self.statusBar().showMessage(m.autosave_error, 8000)
+            self.say(m.autosave_error)
+
+    def constraint_summary(self) -> str:
+        """The panel's counts, by what is drawn: nodes fixed (held: blue) and moved
+        (vermillion), then the surface handles' vertices the same way."""
+        m = self.model
+        soft = m.soft_handles()
+        keys = [v for v in m.constraints if v not in soft]
+        fixed, moved = m.counts(keys)
+        text = f"Nodes: {fixed} fixed, {moved} moved"
+        if soft:
+            held, pulled = m.counts(soft)
+            text += (f"; surface handles: {held} fixed, {pulled} moved "
+                     f"({count(len(soft), 'vertex', 'vertices')})")  # fmt: skip
+        return text
 
     # -- leaving --------------------------------------------------------------------------------
 
+    def terminate(self, signum: int) -> None:
+        """SIGTERM or SIGHUP (``app.gui.signals``): close now, as File ▸ Quit would but without
+        asking; unsaved work stays in the recovery file, which the next start offers."""
+        self.terminated_by = int(signum)
+        if self.editor.dragging:
+            self.style.cancel()
+            self.editor.cancel_drag()
+        self.release_watch.held.clear()
+        self._closing = True  # closeEvent accepts without a question
+        for task in [self.task, *self._abandoned]:
+            if task is not None:
+                task.cancel()
+        self.live.shutdown()
+        self.close()
+        QApplication.exit(128 + int(signum))  # also ends the loop of a dialog that is open
+
+    def wait_tasks(self, timeout_ms: int) -> bool:
+        """Wait up to ``timeout_ms`` for every build thread to stop; True when they did."""
+        threads = [t for t in [self.task, *self._abandoned] if t is not None]
+        return all(t.wait(int(timeout_ms)) for t in threads)
+
     def closeEvent(self, event: QCloseEvent) -> None:  # noqa: N802 - Qt override
         if self._closing:
+            if self.terminated_by is not None:
+                self.plotter.close()
             event.accept()
             return
         if self.editor.dragging:

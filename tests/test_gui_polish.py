@@ -1,0 +1,433 @@
+"""Issue 22: the editor polished for daily use, tried with real mouse and key events on the real
+window under Xvfb (``QTest`` events through Qt to the widgets, as a user's would arrive).
+
+Each test names the issue's item it covers; each failed before its fix.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+from edgedeform.app.gui.guard import DRAG_FIRST
+from edgedeform.app.gui.state import STATE_DIR_ENV
+from edgedeform.app.paths import REPO
+from gui_support import (
+    click,
+    drag,
+    free_surface_vertex,
+    install_dialogs,
+    node_display,
+    pickable_nodes,
+    wait_idle,
+    widget_point,
+)
+from PySide6.QtCore import QPoint, Qt
+from PySide6.QtTest import QTest
+from PySide6.QtWidgets import QFileDialog, QMessageBox, QWidget
+
+pytestmark = pytest.mark.gui
+
+SAMPLE = REPO / "sample_meshes" / "creature.ply"
+NODES = 60
+LEFT = Qt.MouseButton.LeftButton
+NO_MODIFIER = Qt.KeyboardModifier.NoModifier
+
+
+@pytest.fixture
+def dialogs(monkeypatch):
+    return install_dialogs(monkeypatch)
+
+
+@pytest.fixture
+def window(qtbot, dialogs, tmp_path, monkeypatch):
+    """The editor at its default size (the window sizes itself: 1200 × 800)."""
+    from edgedeform.app.gui.window import MainWindow
+
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    w = MainWindow(live_mode="sync")
+    qtbot.addWidget(w)
+    w.show()
+    qtbot.waitExposed(w)
+    activate(qtbot, w)
+    yield w
+    w.close()
+
+
+@pytest.fixture
+def opened(window, qtbot, tmp_path, dialogs):
+    mesh = tmp_path / "creature.ply"
+    shutil.copyfile(SAMPLE, mesh)
+    window.panel.nodes.setValue(NODES)
+    assert window.open_mesh(mesh)
+    wait_idle(qtbot, window)
+    assert window.model.deformer is not None and dialogs.errors == []
+    return window
+
+
+def activate(qtbot, w) -> None:
+    """Shortcuts need the active window (Xvfb has no window manager to give it)."""
+    w.raise_()
+    w.activateWindow()
+    qtbot.waitUntil(w.isActiveWindow, timeout=5000)
+
+
+def far_node(w) -> int:
+    nodes = pickable_nodes(w)
+    assert nodes, "no visible node"
+    xy = np.array([node_display(w, n)[:2] for n in nodes])
+    centre = np.array(w.plotter.window_size) / 2
+    return nodes[int(np.argmin(np.linalg.norm(xy - centre, axis=1)))]
+
+
+def press_and_move(qtbot, w, start: QPoint, offsets) -> QPoint:
+    QTest.mousePress(w.plotter, LEFT, NO_MODIFIER, start)
+    point = start
+    for dx, dy in offsets:
+        point = start + QPoint(dx, dy)
+        QTest.mouseMove(w.plotter, point)
+        qtbot.wait(5)
+    return point
+
+
+def surface(w) -> np.ndarray:
+    return np.array(w.scene.surface.points)
+
+
+def assert_drag_over(qtbot, w, steps: int) -> None:
+    """The drag ended as one undo step after ``steps``; the pointer moving on changes
+    nothing."""
+    assert not w.editor.dragging and not w.model.dragging
+    assert w.model._position == steps + 1 and w.model.undo_label() == "move"
+    shown = surface(w)
+    for i in range(1, 6):
+        QTest.mouseMove(w.plotter, QPoint(200 + 10 * i, 200 + 7 * i))
+        qtbot.wait(5)
+    qtbot.wait(30)
+    np.testing.assert_array_equal(surface(w), shown)
+    assert not w.release_watch.held
+
+
+# -- item 1: a drag always ends on its release ------------------------------------------------
+
+
+def test_item1_a_shortcut_during_a_drag_opens_no_dialog(opened, qtbot, monkeypatch, dialogs):
+    """Ctrl+O with the button down: refused before any dialog opens (a status message says
+    why); the release then ends the drag as usual."""
+    w = opened
+    asked = []
+    monkeypatch.setattr(QFileDialog, "getOpenFileName",
+                        lambda *a, **k: asked.append(a) or ("", ""))  # fmt: skip
+    steps = w.model._position
+    start = widget_point(w, node_display(w, far_node(w)))
+    end = press_and_move(qtbot, w, start, [(6 * i, -4 * i) for i in range(1, 8)])
+    assert w.editor.dragging
+    QTest.keyClick(w.plotter, Qt.Key.Key_O, Qt.KeyboardModifier.ControlModifier)
+    qtbot.wait(20)
+    assert asked == [] and dialogs.errors == []
+    assert w.statusBar().currentMessage() == DRAG_FIRST
+    QTest.mouseRelease(w.plotter, LEFT, NO_MODIFIER, end)
+    assert_drag_over(qtbot, w, steps)
+
+
+def test_item1_a_dialog_during_a_drag_ends_it(opened, qtbot):
+    """A dialog opens mid-drag (an error, say) and the button comes up over it: the drag ends
+    where the pointer last was, one undo step, and the mesh no longer follows the pointer."""
+    w = opened
+    steps = w.model._position
+    start = widget_point(w, node_display(w, far_node(w)))
+    press_and_move(qtbot, w, start, [(5 * i, 5 * i) for i in range(1, 8)])
+    assert w.editor.dragging
+    box = QMessageBox(QMessageBox.Icon.Warning, "edgedeform", "Something went wrong.",
+                      QMessageBox.StandardButton.Ok, w)  # fmt: skip
+    box.open()
+    qtbot.waitExposed(box)
+    box.activateWindow()
+    qtbot.waitUntil(lambda: not w.isActiveWindow(), timeout=5000)
+    QTest.mouseRelease(box, LEFT, NO_MODIFIER, QPoint(5, 5))  # the release lands on the dialog
+    box.accept()
+    activate(qtbot, w)
+    assert_drag_over(qtbot, w, steps)
+
+
+def test_item1_focus_loss_and_a_lost_release_end_the_drag(opened, qtbot):
+    """Another window takes the focus mid-drag; and a release that never reaches the view (the
+    next move comes with no button held): both end the drag."""
+    w = opened
+    steps = w.model._position
+    start = widget_point(w, node_display(w, far_node(w)))
+    press_and_move(qtbot, w, start, [(-5 * i, 4 * i) for i in range(1, 8)])
+    other = QWidget()
+    qtbot.addWidget(other)
+    other.resize(200, 100)
+    other.show()
+    qtbot.waitExposed(other)
+    other.activateWindow()
+    qtbot.waitUntil(lambda: not w.isActiveWindow(), timeout=5000)
+    QTest.mouseRelease(other, LEFT, NO_MODIFIER, QPoint(10, 10))
+    other.close()
+    activate(qtbot, w)
+    assert_drag_over(qtbot, w, steps)
+
+    # The release goes to another widget of the window: the next move over the view says no
+    # button is held.
+    w.model.undo()
+    steps = w.model._position
+    start = widget_point(w, node_display(w, far_node(w)))
+    press_and_move(qtbot, w, start, [(4 * i, -6 * i) for i in range(1, 8)])
+    assert w.editor.dragging
+    QTest.mouseRelease(w.statusBar(), LEFT, NO_MODIFIER, QPoint(3, 3))
+    for i in range(3):
+        QTest.mouseMove(w.plotter, QPoint(100 + 3 * i, 100))
+        qtbot.wait(10)
+    qtbot.waitUntil(lambda: not w.editor.dragging, timeout=2000)
+    assert_drag_over(qtbot, w, steps)
+
+
+def test_item1_the_pointer_leaving_the_window_keeps_the_drag_to_its_release(opened, qtbot):
+    """The pointer leaves the view mid-drag (the view keeps the grab) and the button comes up
+    outside: the drag ends there."""
+    from PySide6.QtCore import QEvent
+    from PySide6.QtWidgets import QApplication
+
+    w = opened
+    steps = w.model._position
+    start = widget_point(w, node_display(w, far_node(w)))
+    press_and_move(qtbot, w, start, [(8 * i, 0) for i in range(1, 6)])
+    QApplication.sendEvent(w.plotter, QEvent(QEvent.Type.Leave))
+    outside = QPoint(w.plotter.width() + 30, start.y())
+    QTest.mouseMove(w.plotter, outside)
+    QTest.mouseRelease(w.plotter, LEFT, NO_MODIFIER, outside)
+    assert_drag_over(qtbot, w, steps)
+
+
+def shift_drag(qtbot, w, start: QPoint, offset: QPoint, steps: int = 6) -> None:
+    shift = Qt.KeyboardModifier.ShiftModifier
+    QTest.mousePress(w.plotter, LEFT, shift, start)
+    for i in range(1, steps + 1):
+        QTest.mouseMove(w.plotter, start + QPoint(round(offset.x() * i / steps),
+                                                  round(offset.y() * i / steps)))  # fmt: skip
+        qtbot.wait(0)
+    QTest.mouseRelease(w.plotter, LEFT, shift, start + offset)
+    qtbot.wait(10)
+
+
+def vertex_point(w, vertex: int) -> tuple[QPoint, int | None]:
+    """Widget point of a drawn surface vertex and the vertex a pick there finds."""
+    x, y, _ = w.scene.world_to_display(w.scene.surface.points[vertex])
+    point = widget_point(w, (x, y))
+    found = w.scene.surface_vertex_at(point.x(), w.plotter.height() - 1 - point.y())
+    return point, None if found is None else found[0]
+
+
+# -- item 3: Build graph with unchanged settings keeps the undo history -------------------------
+
+
+def test_item3_build_with_unchanged_settings_keeps_the_history(opened, qtbot, dialogs):
+    w = opened
+    start = widget_point(w, node_display(w, far_node(w)))
+    drag(qtbot, w, start, start + QPoint(40, -30), steps=6)
+    assert w.act_undo.isEnabled()
+    deformer, constraints = w.model.deformer, w.model.constraints
+    qtbot.mouseClick(w.panel.build_button, LEFT)
+    qtbot.wait(20)
+    assert w.task is None and w.model.deformer is deformer
+    assert dialogs.questions == []
+    assert w.act_undo.isEnabled() and w.panel.undo_button.isEnabled()
+    assert "nothing to rebuild" in w.statusBar().currentMessage()
+    activate(qtbot, w)
+    QTest.keyClick(w.plotter, Qt.Key.Key_Z, Qt.KeyboardModifier.ControlModifier)
+    assert w.model.constraints == {} and constraints != {}
+
+    # Other settings: asked first, naming what goes; "No" keeps everything.
+    QTest.keyClick(w.plotter, Qt.Key.Key_Z, Qt.KeyboardModifier.ControlModifier
+                   | Qt.KeyboardModifier.ShiftModifier)  # fmt: skip
+    w.panel.nodes.setFocus()
+    QTest.keyClick(w.panel.nodes, Qt.Key.Key_Up)
+    assert w.panel.nodes.value() == NODES + 1
+    dialogs.answers.append(QMessageBox.StandardButton.No)
+    qtbot.mouseClick(w.panel.build_button, LEFT)
+    assert "undo history (1 step)" in dialogs.questions[-1]
+    assert w.task is None and w.model.deformer is deformer and w.model.can_undo
+
+
+# -- item 4: a right-click releases the whole surface handle ----------------------------------
+
+
+def test_item4_right_click_anywhere_on_a_moved_handle_releases_all_of_it(opened, qtbot):
+    w = opened
+    model = w.model
+    vertex, start = free_surface_vertex(w, margin_px=120)
+    shift_drag(qtbot, w, start, QPoint(20, -15))
+    soft = set(model.soft_handles())
+    assert len(soft) > 1 and model.undo_label() == "move"
+    # The patch vertex whose pick leaves most of the patch outside the handle radius.
+    radius = model.current_handle_radius()
+    best = None
+    for v in soft:
+        point, found = vertex_point(w, v)
+        if found not in soft or w.scene.node_at(point.x(), w.plotter.height() - 1 - point.y()):
+            continue
+        outside = len(soft - set(model.vertices_near(found, radius).tolist()))
+        if best is None or outside > best[0]:
+            best = (outside, point)
+    assert best is not None and best[0] > 0, "every pick covers the whole patch: no test"
+    camera = w.plotter.camera_position
+    click(w, best[1], Qt.MouseButton.RightButton)
+    assert model.soft_handles() == {} and model.constraints == {}
+    assert len(w.scene.handle_ids) == 0 and w.plotter.camera_position == camera
+    assert model.undo_label() == "release handle"
+
+
+# -- item 6: the counts say what the colours show -----------------------------------------------
+
+
+def drawn_counts(w) -> tuple[int, int, int, int]:
+    """(blue nodes, vermillion nodes, blue handle markers, vermillion handle markers) as the
+    scene draws them."""
+    from edgedeform.app.gui.scene import STATE_COLORS
+
+    nodes = w.scene.node_states()
+    markers = np.zeros(0, dtype=int)
+    if w.scene.handles is not None:
+        colors = np.asarray(w.scene.handles.point_data["colors"])
+        markers = np.argmax((colors[:, None, :] == STATE_COLORS[None]).all(axis=2), axis=1)
+    return (int((nodes == 1).sum()), int((nodes == 2).sum()), int((markers == 1).sum()),
+            int((markers == 2).sum()))  # fmt: skip
+
+
+def summary_counts(w) -> tuple[int, int, int, int]:
+    import re
+
+    numbers = [int(n) for n in re.findall(r"(\d+) (?:fixed|moved)", w.panel.constraint_info.text())]
+    return tuple(numbers + [0] * (4 - len(numbers)))
+
+
+def test_item6_counts_match_the_colours(opened, qtbot):
+    w = opened
+    a = far_node(w)
+    start = widget_point(w, node_display(w, a))
+    drag(qtbot, w, start, start + QPoint(50, -35), steps=8)
+    assert summary_counts(w) == drawn_counts(w) == (0, 1, 0, 0)
+    others = [n for n in pickable_nodes(w) if n != a]
+    click(w, widget_point(w, node_display(w, others[0])))  # held where it is after the drag
+    click(w, widget_point(w, node_display(w, a)))  # the moved node: held where it is now
+    assert drawn_counts(w) == (2, 0, 0, 0)
+    assert summary_counts(w) == drawn_counts(w)
+    vertex, point = free_surface_vertex(w)
+    click(w, point)  # a patch held where it is now
+    held = drawn_counts(w)
+    assert held[2] > 1 and held[3] == 0
+    assert summary_counts(w) == held
+    patch = set(w.model.soft_handles())
+    _, start = free_surface_vertex(w, margin_px=120, exclude=patch)
+    shift_drag(qtbot, w, start, QPoint(15, -12))
+    both = drawn_counts(w)
+    assert both[2] == held[2] and both[3] > 1
+    assert summary_counts(w) == both
+
+
+# -- item 11: words ------------------------------------------------------------------------------
+
+
+def test_item11_messages_are_sentences_and_bad_files_are_refused_first(
+    opened, qtbot, monkeypatch, dialogs, tmp_path
+):
+    w = opened
+    click(w, widget_point(w, node_display(w, far_node(w))))
+    assert w.model.dirty
+    bad = tmp_path / "broken.ply"
+    bad.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 3\nend_header\n1 2\n")
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: (str(bad), ""))
+    activate(qtbot, w)
+    QTest.keyClick(w.plotter, Qt.Key.Key_O, Qt.KeyboardModifier.ControlModifier)
+    assert dialogs.questions == []  # the unsaved-changes question comes only for a good file
+    assert len(dialogs.errors) == 1
+    assert "broken.ply" in dialogs.errors[0] and w.model.dirty
+    QTest.keyClick(w.plotter, Qt.Key.Key_R, Qt.KeyboardModifier.ControlModifier)  # Fix region
+    assert dialogs.errors[-1].startswith("No surface point was picked yet")
+
+    # The solver settings fold away behind a button that says so, not a checkbox.
+    from PySide6.QtWidgets import QGroupBox
+
+    assert not any(box.isCheckable() for box in w.panel.findChildren(QGroupBox))
+    toggle = w.panel.solver_toggle
+    assert not w.panel.fields["w_reg"].widget.isVisible()
+    qtbot.mouseClick(toggle, LEFT)
+    assert w.panel.fields["w_reg"].widget.isVisible()
+    qtbot.mouseClick(toggle, LEFT)
+    assert not w.panel.fields["w_reg"].widget.isVisible()
+
+
+def test_item11_the_recovery_question_reads_right(qtbot, dialogs, tmp_path, monkeypatch):
+    from edgedeform.app.gui.state import write_recovery
+    from edgedeform.app.gui.window import MainWindow
+    from edgedeform.core.options import GraphOptions
+    from edgedeform.core.session import Session
+
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    mesh = tmp_path / "creature.ply"
+    shutil.copyfile(SAMPLE, mesh)
+    w = MainWindow(live_mode="sync")
+    qtbot.addWidget(w)
+    write_recovery(Session(mesh, GraphOptions(nodes=NODES), fixed=[0]), w.recovery_file)
+    dialogs.answers.append(QMessageBox.StandardButton.No)
+    w.start()
+    question = dialogs.questions[-1]
+    assert "was not saved" not in question and "autosaved" in question
+    assert "creature.ply" in question and question.endswith("Restore it?")
+    w.close()
+
+
+# -- item 2: status messages people see -------------------------------------------------------
+
+
+def assert_message_visible(qtbot, w, text: str) -> None:
+    """The message is the status bar's and the permanent fields leave it room."""
+    qtbot.waitUntil(lambda: text in w.statusBar().currentMessage(), timeout=3000)
+    qtbot.wait(30)  # the status bar lays itself out again
+    message = w.statusBar().currentMessage()
+    fields = [f for f in w.status.fields if f.isVisible() and f.width() > 0]
+    left = min((f.geometry().left() for f in fields), default=w.statusBar().width())
+    width = w.statusBar().fontMetrics().horizontalAdvance(message)
+    assert width <= left - 8, f"{message!r} needs {width} px, has {left - 8}"
+
+
+def test_item2_status_messages_show_at_the_default_size(opened, qtbot, monkeypatch, dialogs,
+                                                         tmp_path):  # fmt: skip
+    w = opened
+    assert (w.width(), w.height()) == (1200, 800)
+    for field in w.status.fields:  # no field is cut ("15 f", "96,966 …")
+        assert field.text() == field.full_text()
+    # Hover: the hint the README promises.
+    node = far_node(w)
+    QTest.mouseMove(w.plotter, widget_point(w, node_display(w, node)))
+    assert_message_visible(qtbot, w, f"Node {node}")
+    # Saved session, shown long enough to read.
+    session = tmp_path / "work.json"
+    monkeypatch.setattr(QFileDialog, "getSaveFileName", lambda *a, **k: (str(session), ""))
+    activate(qtbot, w)
+    QTest.keyClick(w.plotter, Qt.Key.Key_S, Qt.KeyboardModifier.ControlModifier
+                   | Qt.KeyboardModifier.ShiftModifier)  # fmt: skip
+    assert_message_visible(qtbot, w, "Saved session work.json")
+    qtbot.wait(3000)
+    assert w.statusBar().currentMessage() == "Saved session work.json"
+    # A cancelled build.
+    w.panel.nodes.setValue(NODES + 30)
+    qtbot.mouseClick(w.panel.build_button, LEFT)
+    qtbot.mouseClick(w.panel.cancel_button, LEFT)
+    assert_message_visible(qtbot, w, "Cancelled; nothing changed")
+    # The echo of a failed open.
+    missing = tmp_path / "missing.obj"
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: (str(missing), ""))
+    QTest.keyClick(w.plotter, Qt.Key.Key_O, Qt.KeyboardModifier.ControlModifier)
+    assert dialogs.errors and "missing.obj" in dialogs.errors[-1]
+    assert_message_visible(qtbot, w, dialogs.errors[-1])
+    # A long message hides fields while it shows, and they come back.
+    long = "A long message of many words " * 5
+    w.say(long)
+    assert_message_visible(qtbot, w, long.strip())
+    w.statusBar().clearMessage()
+    qtbot.wait(30)
+    assert all(f.isVisible() for f in w.status.fields if f.full_text())

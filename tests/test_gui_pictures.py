@@ -100,7 +100,7 @@ def test_rebuild_keeps_the_camera_distortion_shows_and_displacement_saves(
     w.model.move(int(d.node_vertex_ids[30]), d.rest_positions[30] + [0.0, 0.0, 0.5])
     w.act_distortion.setChecked(True)
     shown = np.array(w.scene.surface.point_data["distortion"])  # a copy: drawn data change
-    np.testing.assert_array_equal(shown, w.model.distortion(w.scene.surface.points))
+    np.testing.assert_array_equal(shown, 100.0 * w.model.distortion(w.scene.surface.points))
     assert shown.max() > 0.01
     w.model.move(int(d.node_vertex_ids[30]), d.rest_positions[30] + [0.0, 0.0, 1.0])
     assert np.asarray(w.scene.surface.point_data["distortion"]).mean() > shown.mean()  # follows
@@ -137,7 +137,7 @@ def test_distortion_colouring_matches_baseline_and_the_ghost_shows_the_rest(wind
     image = w.export_screenshot(tmp_path / "distortion.png")
     assert baseline_error(image, "gui_distortion.png") <= BASELINE_TOLERANCE
     assert compare_images(plain, image) > 5 * BASELINE_TOLERANCE  # the comparison can fail
-    assert np.array_equal(w.scene.surface.point_data["distortion"], values)
+    assert np.array_equal(w.scene.surface.point_data["distortion"], 100.0 * values)  # percent
     w.scene.set_ghost(True)
     ghosted = w.export_screenshot(tmp_path / "ghost.png")
     assert compare_images(ghosted, image) > 2 * BASELINE_TOLERANCE  # a small region changes

@@ -431,3 +431,115 @@ def test_item2_status_messages_show_at_the_default_size(opened, qtbot, monkeypat
     w.statusBar().clearMessage()
     qtbot.wait(30)
     assert all(f.isVisible() for f in w.status.fields if f.full_text())
+
+
+# -- item 7: a distortion colour bar that explains itself; the ghost in the legend ---------------
+
+
+def test_item7_distortion_bar_has_a_unit_and_a_fitted_range(opened, qtbot):
+    from edgedeform.app.gui.scene import DISTORTION_NAME, distortion_top
+
+    w = opened
+    nodes = pickable_nodes(w)
+    xy = np.array([node_display(w, n)[:2] for n in nodes])
+    anchor, pulled = nodes[int(np.argmin(xy[:, 0]))], nodes[int(np.argmax(xy[:, 0]))]
+    click(w, widget_point(w, node_display(w, anchor)))  # held: the drag bends the body
+    start = widget_point(w, node_display(w, pulled))
+    drag(qtbot, w, start, start + QPoint(30, -110), steps=12)
+    activate(qtbot, w)
+    QTest.keyClick(w.plotter, Qt.Key.Key_D)
+    assert w.act_distortion.isChecked() and w.scene.distortion_bar is not None
+    assert "%" in w.scene.distortion_bar.GetTitle()
+    shown = np.asarray(w.scene.surface.point_data[DISTORTION_NAME])
+    np.testing.assert_allclose(shown, 100 * w.model.distortion(w.scene.surface.points))
+    low, top = w.scene.surface_actor.GetMapper().GetScalarRange()
+    assert low == 0.0 and top == distortion_top(shown)
+    assert np.quantile(shown, 0.98) <= top < 5 * max(np.quantile(shown, 0.98), 0.1)
+    assert (shown >= top).mean() <= 0.02  # the body is not drawn at the top colour
+    QTest.keyClick(w.plotter, Qt.Key.Key_R)
+    assert w.scene.ghost_actor is not None and w.panel.legend.labels[-1].isVisible()
+    QTest.keyClick(w.plotter, Qt.Key.Key_R)
+    assert not w.panel.legend.labels[-1].isVisible()
+
+
+def test_item7_distortion_top_is_a_round_number_above_the_values():
+    from edgedeform.app.gui.scene import DISTORTION_MIN_TOP, distortion_top
+
+    assert distortion_top(np.linspace(0.0, 3.2, 1001)) == 5.0
+    assert distortion_top(np.full(10, 0.17)) == 0.2
+    assert distortion_top(np.full(10, 12.0)) == 20.0
+    assert distortion_top(np.full(10, 1.0)) == 1.0
+    assert distortion_top(np.zeros(5)) == DISTORTION_MIN_TOP
+
+
+# -- item 8: no leftovers, overlays that do not hide nor blur ----------------------------------
+
+
+def test_item8_overlays_and_leftovers(opened, qtbot, dialogs):
+    from edgedeform.app.gui.interaction import REDUCED_SCALE
+
+    w = opened
+    # The legend is the panel's: nothing drawn over the model, the same size whatever it lists.
+    assert w.plotter.legend is None
+    size = w.panel.legend.sizeHint()
+    vertex, point = free_surface_vertex(w)
+    click(w, point)
+    QTest.keyClick(w.plotter, Qt.Key.Key_R)
+    assert w.panel.legend.sizeHint() == size
+    # The help text has a box behind it and a face whose brackets are brackets.
+    text = w.scene.help_actor.GetTextProperty()
+    assert text.GetBackgroundOpacity() > 0.5 and text.GetFontFamilyAsString() == "Courier"
+    assert "[ and ]" in w.scene.help_actor.GetText(0)
+    # A drag drawn at a reduced resolution hides the help text instead of blurring it.
+    w.editor.drag_scale = REDUCED_SCALE
+    start = widget_point(w, node_display(w, far_node(w)))
+    end = press_and_move(qtbot, w, start, [(4 * i, -3 * i) for i in range(1, 8)])
+    qtbot.waitUntil(lambda: w.scene.render_scale == REDUCED_SCALE, timeout=3000)
+    assert not w.scene.help_actor.GetVisibility()
+    QTest.mouseRelease(w.plotter, LEFT, NO_MODIFIER, end)
+    assert w.scene.render_scale == 1 and w.scene.help_actor.GetVisibility()
+    # The handle radius drawn around the pointer goes with its mesh.
+    vertex, point = free_surface_vertex(w)
+    QTest.mouseMove(w.plotter, point)
+    qtbot.waitUntil(lambda: w.scene.hover_actor.GetVisibility(), timeout=3000)
+    dialogs.default_answer = QMessageBox.StandardButton.Discard
+    bar = next(a for a in w.samples_menu.actions() if a.text() == "bar.ply")
+    bar.trigger()
+    wait_idle(qtbot, w)
+    assert not w.scene.hover_actor.GetVisibility()
+
+
+# -- item 5: no flash when a drag starts ---------------------------------------------------------
+
+
+def test_item5_the_view_never_shows_a_picture_of_another_size(opened, qtbot):
+    """A drag that renders at a reduced resolution: whenever the event loop runs (and may paint)
+    the render window's last picture has the window's current size, and no picture on screen
+    differs from the one before by more than the drag's own change."""
+    from edgedeform.app.gui.interaction import REDUCED_SCALE
+
+    w = opened
+    w.editor.drag_scale = REDUCED_SCALE
+    window = w.plotter.ren_win
+    rendered = []
+    window.AddObserver("EndEvent", lambda *_: rendered.append(tuple(window.GetSize())))
+    screen = w.plotter.screen()
+
+    def picture() -> np.ndarray:
+        image = screen.grabWindow(w.plotter.winId()).toImage()
+        image = image.convertToFormat(image.Format.Format_RGB888)
+        return np.frombuffer(image.constBits(), dtype=np.uint8).astype(np.int16)
+
+    pictures = [picture()]
+    start = widget_point(w, node_display(w, far_node(w)))
+    QTest.mousePress(w.plotter, LEFT, NO_MODIFIER, start)
+    for i in range(1, 10):
+        QTest.mouseMove(w.plotter, start + QPoint(3 * i, -2 * i))
+        # Control is back in the event loop: what it would paint is the last render.
+        assert rendered and rendered[-1] == tuple(window.GetSize()), (i, rendered[-3:])
+        qtbot.wait(5)
+        pictures.append(picture())
+    QTest.mouseRelease(w.plotter, LEFT, NO_MODIFIER, start + QPoint(27, -18))
+    assert w.scene.render_scale == 1
+    changes = [np.abs(b - a).mean() for a, b in zip(pictures, pictures[1:], strict=False)]
+    assert max(changes) < 12.0, changes  # a stretched quarter of the view changes far more

@@ -57,7 +57,8 @@ class ReleaseWatch(QObject):
     def release(self, buttons=None) -> None:
         """Send the view a release of ``buttons`` (default: every held one) where the pointer
         last was with them held."""
-        if self._sending:
+        if self._sending or getattr(self.view, "_closed", False):
+            self.held.clear()
             return
         self._sending = True
         try:

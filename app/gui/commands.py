@@ -135,6 +135,7 @@ class ViewCommands:
     def set_ghost_visible(self, on: bool) -> None:
         """Show the rest shape as a translucent ghost (``R``)."""
         self.scene.set_ghost(on)
+        self.panel.legend.set_ghost(on)
         self.editor.render()
 
     def set_help_visible(self, visible: bool) -> None:

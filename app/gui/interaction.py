@@ -211,6 +211,7 @@ class NodeEditor(QObject):
         self.exact_render_ms: deque[float] = deque(maxlen=EXACT_RENDERS_KEPT)
         self.drag_scale = 1  # resolution divisor for drags of this graph (grows when slow)
         self._slow_renders = 0
+        self._pending_scale: int | None = None  # resolution for the next drag render
         self._scene_proxy = None  # the model's Proxy the scene holds
         self._hover_xy: tuple[int, int] | None = None
         self._hover_timer = QTimer(self)
@@ -258,7 +259,7 @@ class NodeEditor(QObject):
         if not self.scene.distortion_on:
             return
         if frame.exact or len(frame.points) <= DISTORTION_LIVE_MAX_POINTS:
-            self.scene.set_distortion(self.model.distortion(frame.points))
+            self.scene.set_distortion(self.model.distortion(frame.points), fit=frame.exact)
 
     # -- what a drag draws ----------------------------------------------------------------------
 
@@ -272,11 +273,16 @@ class NodeEditor(QObject):
         self.live.proxy = proxy is not None
         self.live.track = np.asarray(self.scene.handle_ids, dtype=np.int64)
         self._slow_renders = 0
-        self.scene.set_render_scale(self.drag_scale)
+        # The resolution changes with the drag's first render, not now: a render window whose
+        # size changed shows, until it renders again, its old picture's lower-left part
+        # stretched over the view (a one-frame flash when the event loop paints in between).
+        self._pending_scale = self.drag_scale
         self.scene.set_coarse_nodes(slow or self.drag_scale > 1)
 
     def _end_display(self) -> None:
-        """Back to full resolution (the exact frame that follows shows the full surface)."""
+        """Back to full resolution (the exact frame that follows shows the full surface, in the
+        same call: no event is handled in between)."""
+        self._pending_scale = None
         self.scene.set_render_scale(1)
         self.scene.set_coarse_nodes(False)
 
@@ -284,7 +290,7 @@ class NodeEditor(QObject):
         self._slow_renders = self._slow_renders + 1 if render_ms > DRAG_RENDER_BUDGET_MS else 0
         if self._slow_renders >= SLOW_RENDERS and self.drag_scale < REDUCED_SCALE:
             self.drag_scale = REDUCED_SCALE
-            self.scene.set_render_scale(self.drag_scale)
+            self._pending_scale = self.drag_scale  # applied with the next frame's render
             self.scene.set_coarse_nodes(True)
 
     def render(self) -> float:
@@ -469,6 +475,9 @@ class NodeEditor(QObject):
         self.scene.update(frame)
         upload_ms = (time.perf_counter() - start) * 1e3
         self._paint_distortion(frame)
+        if self._pending_scale is not None:
+            self.scene.set_render_scale(self._pending_scale)
+            self._pending_scale = None
         render_ms = self.render()
         self._after_drag_render(render_ms)
         now = time.perf_counter()

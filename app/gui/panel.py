@@ -6,10 +6,12 @@ from typing import Any
 
 from edgedeform.core.options import GraphOptions, Setting, SolverOptions, settings_of
 from PySide6.QtCore import Qt
+from PySide6.QtGui import QColor, QPainter, QPixmap
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
     QFormLayout,
+    QGridLayout,
     QGroupBox,
     QHBoxLayout,
     QLabel,
@@ -78,6 +80,67 @@ LABELS = {
     "epsilon": "ε",
     "max_iterations": "Iterations",
 }
+
+
+def _dot(rgb, diameter: int, opacity: float = 1.0) -> QPixmap:
+    """A filled circle with a dark outline (so white shows on the panel), as an icon."""
+    size = diameter + 2
+    pixmap = QPixmap(size, size)
+    pixmap.fill(Qt.GlobalColor.transparent)
+    painter = QPainter(pixmap)
+    painter.setRenderHint(QPainter.RenderHint.Antialiasing)
+    colour = QColor(*(int(c) for c in rgb))
+    colour.setAlphaF(opacity)
+    painter.setBrush(colour)
+    painter.setPen(QColor(60, 60, 60))
+    painter.drawEllipse(1, 1, diameter - 1, diameter - 1)
+    painter.end()
+    return pixmap
+
+
+class Legend(QGroupBox):
+    """What the colours in the view mean (``app.gui.scene``'s colours): nodes, surface handles,
+    and the rest shape's ghost while it shows. Out of the view, so it never hides the model,
+    and always the same size."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        from edgedeform.app.gui.scene import GHOST_COLOR, GHOST_OPACITY, STATE_COLORS
+
+        super().__init__("Legend", parent)
+        grid = QGridLayout(self)
+        grid.setContentsMargins(8, 4, 8, 4)
+        # Two columns, nodes and surface handles: the panel must fit the default window.
+        cells = [
+            (_dot(STATE_COLORS[0], 12), "free node"),
+            (_dot(STATE_COLORS[1], 12), "fixed node"),
+            (_dot(STATE_COLORS[2], 12), "moved node"),
+            (_dot(STATE_COLORS[1], 7), "fixed handle"),
+            (_dot(STATE_COLORS[2], 7), "moved handle"),
+            (_dot([255 * c for c in GHOST_COLOR], 12, max(GHOST_OPACITY, 0.5)), "rest shape"),
+        ]
+        self.labels: list[QLabel] = []
+        marks: list[QLabel] = []
+        for index, (icon, text) in enumerate(cells):
+            row, column = index % 3, 2 * (index // 3)
+            mark = QLabel()
+            mark.setPixmap(icon)
+            label = QLabel(text)
+            grid.addWidget(mark, row, column)
+            grid.addWidget(label, row, column + 1)
+            self.labels.append(label)
+            marks.append(mark)
+        self.setToolTip("Fixed: held where it is (blue); a handle is a patch of surface "
+                        "vertices (the small dots); the rest shape shows with R")  # fmt: skip
+        self._ghost_row = (marks[-1], self.labels[-1])
+        self.set_ghost(False)
+
+    def set_ghost(self, on: bool) -> None:
+        """Show the ghost's row (the space stays: the panel does not jump)."""
+        for widget in self._ghost_row:
+            policy = widget.sizePolicy()
+            policy.setRetainSizeWhenHidden(True)
+            widget.setSizePolicy(policy)
+            widget.setVisible(bool(on))
 
 
 class SidePanel(QWidget):
@@ -150,6 +213,9 @@ class SidePanel(QWidget):
         for box in (self.show_lines, self.see_through, self.show_help):
             column.addWidget(box)
         layout.addWidget(display)
+
+        self.legend = Legend()
+        layout.addWidget(self.legend)
 
         edits = QGroupBox("Constraints")
         column = QVBoxLayout(edits)

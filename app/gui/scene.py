@@ -1,4 +1,7 @@
-"""The 3-D scene in the window: surface, key-point spheres, graph lines, legend, overlays.
+"""The 3-D scene in the window: surface, key-point spheres, graph lines, overlays.
+
+The legend of the colours is the side panel's (``app.gui.panel.Legend``): drawn in the view it
+hid the part of the model dragged under it.
 
 Every array the GUI changes per frame is written in place into the VTK data the actors already
 draw (surface points and normals, node positions), so a drag frame costs one copy and a render.
@@ -34,16 +37,13 @@ BACKGROUND_TOP = (0.82, 0.86, 0.93)
 # blue), free nodes white, fixed/held blue, moved vermillion, surface handles yellow.
 LINE_COLOR = (0.33, 0.33, 0.33)
 TEXT_COLOR = (0.15, 0.15, 0.15)
-# free, fixed, moved — also the legend.
+# free, fixed, moved — also the panel's legend (app.gui.panel.Legend).
 STATE_NAMES = ("free", "fixed", "moved")
 STATE_COLORS = np.array([[240, 240, 240], [0, 114, 178], [213, 94, 0]], dtype=np.uint8)
-# Soft handles (constrained vertices that are not key points): markers, in the legend only
-# while there are some.
-HANDLE_NAME = "surface handle"
-HANDLE_COLOR = (0.94, 0.89, 0.26)
+# Soft handles (constrained vertices that are not key points): smaller markers in the nodes'
+# colours (fixed or held blue, moved vermillion), so the counts and the colours agree.
 HANDLE_OF_NODE_RADIUS = 0.6
 HOVER_COLOR = (0.34, 0.71, 0.91)  # sky blue: the handle radius around the pointer
-LEGEND_BACKGROUND = (0.22, 0.22, 0.25)
 SEE_THROUGH_OPACITY = 0.45
 # Sphere radius of each node: this fraction of the median length of its graph edges (so nodes
 # crowded in detail, paws and faces, get small spheres), kept between the two fractions of the
@@ -51,10 +51,16 @@ SEE_THROUGH_OPACITY = 0.45
 RADIUS_OF_EDGE = 0.25
 RADIUS_MIN_OF_DIAGONAL = 0.003
 RADIUS_MAX_OF_DIAGONAL = 0.02
-# Distortion colouring: the per-vertex ARAP energy a_i (core.distortion) on viridis (colour-blind
-# safe, light = more), 0 … DISTORTION_TOP (10 % relative edge error), saturating above.
+# Distortion colouring: the per-vertex ARAP energy a_i (core.distortion), a relative RMS edge
+# error after the best local rotation, drawn in percent on viridis (colour-blind safe, light =
+# more). The bar runs from 0 to a round number just above the DISTORTION_QUANTILE of the
+# values shown (fitted on every exact frame, kept during a drag so colours compare while it
+# runs), at least DISTORTION_MIN_TOP percent: a fixed 0 … 10 % scale left most of a bent
+# body at its top colour and a stiff one all dark.
 DISTORTION_NAME = "distortion"
-DISTORTION_TOP = 0.10
+DISTORTION_TITLE = "edge error (%)"
+DISTORTION_QUANTILE = 0.98
+DISTORTION_MIN_TOP = 0.1
 DISTORTION_CMAP = "viridis"
 # The rest shape's ghost: a light grey, translucent copy drawn behind coincident surface.
 GHOST_COLOR = (0.55, 0.60, 0.68)
@@ -63,6 +69,22 @@ FULL_SPHERE = (12, 8)  # theta, phi resolution of a node sphere
 COARSE_SPHERE = (6, 4)  # the same during a drag on a slow renderer (``set_coarse_nodes``)
 
 HELP_TEXT = overlay_text()
+HELP_FONT_SIZE = 11  # at 9 the overlay's "[ and ]" read as "( and )"
+HELP_BACKGROUND_OPACITY = 0.85  # the overlay's box, so it reads over the model
+
+
+def distortion_top(percent: np.ndarray) -> float:
+    """Top of the distortion colour bar: the ``DISTORTION_QUANTILE`` of the values (percent),
+    rounded up to 1, 2 or 5 × 10^k, at least ``DISTORTION_MIN_TOP``."""
+    values = np.asarray(percent, dtype=np.float64).reshape(-1)
+    high = float(np.quantile(values, DISTORTION_QUANTILE)) if len(values) else 0.0
+    high = max(high, DISTORTION_MIN_TOP)
+    exponent = np.floor(np.log10(high))
+    for step in (1.0, 2.0, 5.0, 10.0):
+        top = step * 10.0**exponent
+        if top >= high * (1 - 1e-12):
+            return float(top)
+    return float(10.0 ** (exponent + 1))
 EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
 
 
@@ -116,7 +138,6 @@ class Scene:
         self.node_actor: vtkActor | None = None
         self.lines: pv.PolyData | None = None
         self.lines_actor = None
-        self.legend = None
         self.radius = 0.0
         self.lines_visible = True
         self.see_through = False
@@ -131,9 +152,15 @@ class Scene:
         self.ghost_actor = None
         self._rest_points: np.ndarray | None = None
         self.help_actor = plotter.add_text(
-            HELP_TEXT, position="lower_left", font_size=9, color=TEXT_COLOR, name="help",
-            render=False,
+            HELP_TEXT, position="lower_left", font_size=HELP_FONT_SIZE, color=TEXT_COLOR,
+            name="help", render=False,
         )  # fmt: skip
+        text = self.help_actor.GetTextProperty()
+        text.SetBackgroundColor(*BACKGROUND)
+        text.SetBackgroundOpacity(HELP_BACKGROUND_OPACITY)
+        text.SetFontFamilyToCourier()  # brackets and parentheses differ clearly
+        self.help_visible = True
+        self.distortion_top = DISTORTION_MIN_TOP
         self.hint_actor = plotter.add_text(
             EMPTY_TEXT, position="upper_left", font_size=14, color=TEXT_COLOR, name="hint",
             render=False,
@@ -146,7 +173,6 @@ class Scene:
         self.handles: pv.PolyData | None = None
         self.handle_actor = None
         self.handle_ids = np.zeros(0, dtype=np.int64)
-        self._legend_handles = False
         self._hover_source = vtkSphereSource()
         self._hover_source.SetThetaResolution(24)
         self._hover_source.SetPhiResolution(12)
@@ -199,7 +225,7 @@ class Scene:
         self._rest_points = np.array(frame.points, dtype=np.float64)
         mapper = self.surface_actor.GetMapper()
         mapper.SetLookupTable(pv.LookupTable(cmap=DISTORTION_CMAP))
-        mapper.SetScalarRange(0.0, DISTORTION_TOP)
+        mapper.SetScalarRange(0.0, self.distortion_top)
         mapper.SetScalarModeToUsePointFieldData()
         mapper.SelectColorArray(DISTORTION_NAME)
         mapper.SetScalarVisibility(False)
@@ -258,6 +284,8 @@ class Scene:
             self._full_dpi = window.GetDPI()
         width, height = self._full_size
         self.render_scale = scale
+        # The help text would blur at a reduced resolution: it hides until the full one is back.
+        self.help_actor.SetVisibility(self.help_visible and scale == 1)
         if scale == 1:
             window.SetSize(width, height)
             window.SetDPI(self._full_dpi)
@@ -324,20 +352,7 @@ class Scene:
         )  # fmt: skip
         self.lines_actor.SetPickable(False)
         self.lines_actor.SetVisibility(self.lines_visible)
-        self._add_legend(with_handles=False)
         self._picker.AddPickList(actor)
-
-    def _add_legend(self, with_handles: bool) -> None:
-        if self.legend is not None:
-            self.plotter.remove_legend(render=False)
-        labels = [[name, tuple(STATE_COLORS[i] / 255.0)] for i, name in enumerate(STATE_NAMES)]
-        if with_handles:
-            labels.append([HANDLE_NAME, HANDLE_COLOR])
-        self.legend = self.plotter.add_legend(
-            labels=labels, bcolor=LEGEND_BACKGROUND, border=True,
-            size=(0.13, 0.11 * len(labels) / 3), loc="upper right", face="circle", name="legend",
-        )  # fmt: skip
-        self._legend_handles = with_handles
 
     def set_handles(self, vertex_ids, moved=()) -> None:
         """Show markers on these user vertices (the soft handles), coloured as the nodes: fixed
@@ -364,8 +379,6 @@ class Scene:
                 render=False, show_scalar_bar=False,
             )  # fmt: skip
             self.handle_actor.SetPickable(False)
-        if self.node_actor is not None and self._legend_handles != bool(len(ids)):
-            self._add_legend(with_handles=bool(len(ids)))
 
     def _update_handles(self, tracked: np.ndarray | None = None) -> None:
         """Move the handle markers to the surface (or to ``tracked`` (h, 3) positions of
@@ -390,20 +403,17 @@ class Scene:
         return np.zeros((0, 3)) if self.handles is None else np.array(self.handles.points)
 
     def clear_graph(self) -> None:
-        """Remove spheres, lines, handle markers and legend."""
+        """Remove spheres, lines and handle markers."""
         if self.handle_actor is not None:
             self.plotter.remove_actor(self.handle_actor, render=False)
         self.handles = self.handle_actor = None
         self.handle_ids = np.zeros(0, dtype=np.int64)
-        self._legend_handles = False
         if self.node_actor is not None:
             self._picker.DeletePickList(self.node_actor)
             self.plotter.remove_actor(self.node_actor, render=False)
         if self.lines_actor is not None:
             self.plotter.remove_actor(self.lines_actor, render=False)
-        if self.legend is not None:
-            self.plotter.remove_legend(render=False)
-        self.nodes = self.node_actor = self.lines = self.lines_actor = self.legend = None
+        self.nodes = self.node_actor = self.lines = self.lines_actor = None
 
     def clear(self) -> None:
         """Remove everything but the overlays; show the empty-scene hint."""
@@ -417,6 +427,7 @@ class Scene:
         self._rest_points = None
         self._apply_ghost()
         self._remove_distortion_bar()
+        self.set_hover(None, 0.0)  # the handle radius of the previous mesh's pointer
         self.hint_actor.SetVisibility(True)
 
     # -- per frame ------------------------------------------------------------------------------
@@ -483,11 +494,12 @@ class Scene:
         if self.surface_actor is not None:  # the proxy shares the surface's property
             self.surface_actor.prop.opacity = SEE_THROUGH_OPACITY if self.see_through else 1.0
 
-    def set_distortion(self, values: np.ndarray | None) -> None:
-        """Colour the surface by (n_user,) a_i values (``core.distortion``); None: plain colour.
+    def set_distortion(self, values: np.ndarray | None, fit: bool = True) -> None:
+        """Colour the surface by (n_user,) a_i values (``core.distortion``, drawn in percent);
+        None: plain colour.
 
-        The values are written into the drawn data in place after the first call; the colour
-        scale is fixed (0 … ``DISTORTION_TOP``) so colours compare across edits and meshes.
+        The values are written into the drawn data in place after the first call; with
+        ``fit`` the colour bar's top is fitted to them (``distortion_top``), else kept.
         """
         self.distortion_on = values is not None
         if self.surface is None or self.surface_actor is None:
@@ -497,7 +509,10 @@ class Scene:
             mapper.SetScalarVisibility(False)
             self._remove_distortion_bar()
             return
-        values = np.asarray(values, dtype=np.float64).reshape(-1)
+        values = 100.0 * np.asarray(values, dtype=np.float64).reshape(-1)
+        if fit:
+            self.distortion_top = distortion_top(values)
+            mapper.SetScalarRange(0.0, self.distortion_top)
         data = self.surface.point_data
         if DISTORTION_NAME in data and len(data[DISTORTION_NAME]) == len(values):
             data[DISTORTION_NAME][:] = values
@@ -508,14 +523,14 @@ class Scene:
         mapper.SetScalarVisibility(True)
         if self.distortion_bar is None:
             self.distortion_bar = self.plotter.add_scalar_bar(
-                title=DISTORTION_NAME, mapper=mapper, n_labels=3, fmt="%.2f", color=TEXT_COLOR,
+                title=DISTORTION_TITLE, mapper=mapper, n_labels=3, fmt="%.3g", color=TEXT_COLOR,
                 vertical=True, position_x=0.86, position_y=0.08, width=0.06, height=0.35,
                 title_font_size=12, label_font_size=11, render=False,
             )  # fmt: skip
 
     def _remove_distortion_bar(self) -> None:
         if self.distortion_bar is not None:
-            self.plotter.remove_scalar_bar(DISTORTION_NAME, render=False)
+            self.plotter.remove_scalar_bar(DISTORTION_TITLE, render=False)
             self.distortion_bar = None
 
     def set_ghost(self, on: bool) -> None:
@@ -541,7 +556,8 @@ class Scene:
         mapper.SetRelativeCoincidentTopologyPolygonOffsetParameters(4.0, 4.0)
 
     def set_help_visible(self, visible: bool) -> None:
-        self.help_actor.SetVisibility(bool(visible))
+        self.help_visible = bool(visible)
+        self.help_actor.SetVisibility(self.help_visible and self.render_scale == 1)
 
     # -- camera and coordinates -----------------------------------------------------------------
 

@@ -307,6 +307,7 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
             event.ignore()
             return
         self._closing = True
+        self.release_watch.held.clear()  # nothing may reach the view once it is closed
         self._stop_task()
         self.live.shutdown()
         clear_recovery(self.recovery_file)

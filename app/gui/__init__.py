@@ -3,8 +3,14 @@
 Modules, from the bottom up:
 
 ``state``        the GUI's own files: recovery session, recent files (no Qt)
+``records``      constraint values, undo steps and frames (no Qt)
+``handles``      the model's regions and surface handles (no Qt)
+``frames``       the model's drags and frames (no Qt)
 ``model``        the editing model: constraints, undo history, dirty flag, autosave (no Qt)
-``scene``        actors in the 3-D view: surface, node spheres, graph lines, legend, overlays
+``overlays``     the scene's distortion colouring, rest ghost and help text
+``picking``      the scene's camera, coordinates and picking
+``scene``        actors in the 3-D view: surface, node spheres, graph lines, overlays
+``buttons``      every press on the view gets its release (dialogs, focus loss)
 ``live``         live drag frames with coalescing, on the GUI thread or in a worker
 ``interaction``  picking and dragging nodes (VTK interactor style) and the editor glue
 ``workers``      graph building in a thread with progress and Cancel
@@ -16,7 +22,9 @@ Modules, from the bottom up:
 ``builds``       Build graph and Cancel, the background task
 ``commands``     edit and view commands
 ``window``       the main window: wires Qt (view, panel, status bar) to the edit model
+``signals``      SIGTERM and SIGHUP through the Qt event loop
 ``main``         ``run``: the QApplication for ``edgedeform gui``
 
-Importing this package imports no Qt; ``app.gui.model`` and ``app.gui.state`` never do.
+Importing this package imports no Qt; ``model``, ``records``, ``handles``, ``frames`` and
+``state`` never do.
 """

@@ -31,122 +31,35 @@ only the deformer, so it may run in a worker thread while the GUI thread leaves 
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import pyvista as pv
-from edgedeform.app.gui.proxy import PROXY_MIN_FACES, Proxy, build_proxy, deform_proxy
-from edgedeform.core.deformer import Deformer, DeformStats
-from edgedeform.core.distortion import VertexDistortion
+from edgedeform.app.gui.frames import DragFrames
+from edgedeform.app.gui.handles import SurfaceHandles
+from edgedeform.app.gui.proxy import PROXY_MIN_FACES, Proxy, build_proxy
+from edgedeform.app.gui.records import (  # noqa: F401 - the records are the model's words too
+    FIXED,
+    Change,
+    Constraint,
+    Frame,
+    Held,
+    farthest_samples,
+    frozen,
+    is_held,
+)
+from edgedeform.core.deformer import Deformer
 from edgedeform.core.errors import ConstraintError, EdgeDeformError
 from edgedeform.core.intake import file_sha256, prepare_mesh
 from edgedeform.core.options import GraphOptions, SolverOptions
-from edgedeform.core.selection import vertices_within
 from edgedeform.core.session import Session, save_session, session_from_deformer
-from edgedeform.core.skin import Skin, blend_normals, blend_points, vertex_normals
+from edgedeform.core.skin import Skin, blend_points, vertex_normals
 
-FIXED = "fixed"
-
-
-class Held(tuple):
-    """A position constraint made by "fix" (held where the point was): drawn as fixed, saved
-    as a move."""
-
-    __slots__ = ()
-
-
-Constraint = None | str | tuple[float, float, float]
-
-
-def is_held(value: Constraint) -> bool:
-    """True for a constraint drawn as fixed: ``FIXED`` or held where it was (``Held``)."""
-    return isinstance(value, Held) or (isinstance(value, str) and value == FIXED)
 HISTORY_LIMIT = 1000
 LIVE_ITERATIONS = 3
-REGION_RADIUS_OF_DIAGONAL = 0.05  # Fix region's default radius
-# Surface handles: a patch of at most HANDLE_SAMPLES vertices (farthest-point samples, the
-# picked vertex first) within the handle radius, held or moved together. The default radius is
-# HANDLE_RADIUS_OF_EDGE × the median graph-edge length, clipped to the diagonal fractions below.
-HANDLE_SAMPLES = 16
-HANDLE_RADIUS_OF_EDGE = 0.6
-HANDLE_RADIUS_MIN_OF_DIAGONAL = 0.005
-HANDLE_RADIUS_MAX_OF_DIAGONAL = 0.15
 
-
-@dataclass(frozen=True)
-class Change:
-    """One undo step: ``items`` are (vertex id, value before, value after)."""
-
-    label: str
-    items: tuple[tuple[int, Constraint, Constraint], ...]
-    keeps_shape: bool = False  # a hold: the current solution satisfies it both ways
-    # (vertex id, handle group before, after): which vertices form one surface handle (a patch
-    # held or dragged together), so a click or right-click on any of it frees all of it.
-    groups: tuple[tuple[int, int | None, int | None], ...] = ()
-
-
-@dataclass(frozen=True)
-class Frame:
-    """What the scene draws after a solve.
-
-    Attributes
-    ----------
-    points, normals : (n_user, 3) float64
-        Deformed user points and their unit normals.
-    nodes : (m, 3) float64
-        Deformed key-point positions.
-    stats : DeformStats
-        Of the solve and blend that made the frame.
-    normals_ms : float
-        Time spent blending normals.
-    exact : bool
-        True for a cold solve (the reproducible result), False for a live drag frame.
-    proxy : bool
-        ``points`` and ``normals`` are those of the model's drag proxy (p, 3), deformed by the
-        same node transforms, instead of the mesh's.
-    tracked : (t, 3) float64 or None
-        Deformed positions of the user vertices ``live_frame`` was asked to track (the surface
-        handles drawn as markers), when ``points`` does not hold them.
-    """
-
-    points: np.ndarray
-    normals: np.ndarray
-    nodes: np.ndarray
-    stats: DeformStats
-    normals_ms: float
-    exact: bool
-    proxy: bool = False  # points/normals are the drag proxy's (``app.gui.proxy``), not the mesh's
-    tracked: np.ndarray | None = None  # (t, 3) positions of the user vertices asked for
-
-
-def _frozen(value: Constraint) -> Constraint:
-    if value is None or (isinstance(value, str) and value == FIXED):
-        return value
-    kind = Held if isinstance(value, Held) else tuple
-    return kind(float(c) for c in np.asarray(value, dtype=np.float64).reshape(3))
-
-
-def farthest_samples(points: np.ndarray, first: int, count: int) -> np.ndarray:
-    """Indices of ``count`` farthest-point samples of ``points`` (p, 3), starting at ``first``.
-
-    Deterministic (ties go to the lowest index); O(count · p) with numpy.
-    """
-    count = min(int(count), len(points))
-    chosen = [int(first)]
-    distance = np.linalg.norm(points - points[first], axis=1)
-    for _ in range(count - 1):
-        nxt = int(np.argmax(distance))
-        if distance[nxt] <= 0.0:
-            break
-        chosen.append(nxt)
-        distance = np.minimum(distance, np.linalg.norm(points - points[nxt], axis=1))
-    return np.array(chosen, dtype=np.int64)
-
-
-class EditModel:
+class EditModel(SurfaceHandles, DragFrames):
     """The document the GUI edits.
 
     Parameters
@@ -283,7 +196,7 @@ class EditModel:
         deformer.clear()
         kept: dict[int, Constraint] = {}
         for vid, value in wanted.items():
-            value = _frozen(value)
+            value = frozen(value)
             try:
                 self._apply_to(deformer, vid, value)
             except ConstraintError:
@@ -479,123 +392,6 @@ class EditModel:
         """Free many vertices as one undo step."""
         return self._change(label, dict.fromkeys(int(v) for v in vertex_ids))
 
-    # -- regions and surface handles --------------------------------------------------------
-
-    def default_region_radius(self) -> float:
-        """Fix region's default radius: 5 % of the bounding-box diagonal."""
-        self.require_graph()
-        return REGION_RADIUS_OF_DIAGONAL * float(self.deformer.tri.bbox_diagonal)
-
-    def vertices_near(self, vertex_id: int, radius: float) -> np.ndarray:
-        """User vertex ids within ``radius`` of a vertex, measured on the rest shape (so a region
-        does not depend on the deformation shown)."""
-        self.require_graph()
-        rest = np.asarray(self.deformer.tri.points, dtype=np.float64)
-        return vertices_within(rest, rest[int(vertex_id)], float(radius))
-
-    def hold_region(self, vertex_id: int, radius: float | None = None) -> Change | None:
-        """Fix region: hold every free vertex within ``radius`` (default 5 % of the diagonal)
-        where it is now, one undo step."""
-        radius = self.default_region_radius() if radius is None else float(radius)
-        ids = [int(v) for v in self.vertices_near(vertex_id, radius) if v not in self._constraints]
-        return self.hold(ids, "fix region")
-
-    def default_handle_radius(self) -> float:
-        """Surface-handle radius for the graph: HANDLE_RADIUS_OF_EDGE × the median graph-edge
-        length, between HANDLE_RADIUS_MIN/MAX_OF_DIAGONAL of the diagonal."""
-        self.require_graph()
-        d = self.deformer
-        diagonal = float(d.tri.bbox_diagonal)
-        e = d.graph_edges
-        if len(e):
-            lengths = np.linalg.norm(d.rest_positions[e[:, 0]] - d.rest_positions[e[:, 1]], axis=1)
-            radius = HANDLE_RADIUS_OF_EDGE * float(np.median(lengths))
-        else:
-            radius = HANDLE_RADIUS_MIN_OF_DIAGONAL * diagonal
-        return float(np.clip(radius, HANDLE_RADIUS_MIN_OF_DIAGONAL * diagonal,
-                             HANDLE_RADIUS_MAX_OF_DIAGONAL * diagonal))  # fmt: skip
-
-    def current_handle_radius(self) -> float:
-        """The handle radius in use (the user's, else the default)."""
-        return self.default_handle_radius() if self.handle_radius is None else self.handle_radius
-
-    def handle_patch(self, vertex_id: int) -> np.ndarray:
-        """The vertices a surface handle at ``vertex_id`` constrains: the vertex itself and up to
-        HANDLE_SAMPLES − 1 farthest-point samples within the handle radius (rest shape)."""
-        near = self.vertices_near(vertex_id, self.current_handle_radius())
-        near = np.union1d(near, [int(vertex_id)])
-        first = int(np.flatnonzero(near == int(vertex_id))[0])
-        rest = np.asarray(self.deformer.tri.points, dtype=np.float64)[near]
-        return near[farthest_samples(rest, first, HANDLE_SAMPLES)]
-
-    def handles_near(self, vertex_id: int) -> list[int]:
-        """The surface handle at a vertex, ascending: the constrained vertices that are not key
-        points within the handle radius, with every vertex of their handle groups (a patch held
-        or dragged together, however far it reaches from the vertex clicked)."""
-        near = set(self.vertices_near(vertex_id, self.current_handle_radius()).tolist())
-        near.add(int(vertex_id))
-        soft = self.soft_handles()
-        found = {v for v in soft if v in near}
-        groups = {self._group_of[v] for v in found if v in self._group_of}
-        found |= {v for v, g in self._group_of.items() if g in groups and v in soft}
-        return sorted(found)
-
-    def drag_patch(self, vertex_id: int) -> np.ndarray:
-        """What a Shift-drag at a vertex moves: the handle there (``handles_near``) when there
-        is one, else a new patch (``handle_patch``)."""
-        found = self.handles_near(vertex_id)
-        if not found:
-            return self.handle_patch(vertex_id)
-        rest = np.asarray(self.deformer.tri.points, dtype=np.float64)[found]
-        start = int(np.argmin(np.linalg.norm(rest - self.deformer.tri.points[int(vertex_id)],
-                                             axis=1)))  # fmt: skip
-        found = np.asarray(found, dtype=np.int64)
-        return np.concatenate([[found[start]], np.delete(found, start)])
-
-    def toggle_handle(self, vertex_id: int) -> Change | None:
-        """A click on the surface: free the handle there, else hold a new patch where it is."""
-        found = self.handles_near(vertex_id)
-        if found:
-            return self.release_many(found, "release handle")
-        ids = [int(v) for v in self.handle_patch(vertex_id) if int(v) not in self._constraints]
-        return self.hold(ids, "hold handle", group=True)
-
-    def release_at(self, vertex_id: int) -> Change | None:
-        """A right-click on the surface: free the handle there (None when there is none)."""
-        found = self.handles_near(vertex_id)
-        if int(vertex_id) in self._constraints and int(vertex_id) not in found:
-            found.append(int(vertex_id))
-        return self.release_many(found, "release handle") if found else None
-
-    def hover_hint(self, vertex_id: int | None, node: int | None) -> str:
-        """What a click at the pointer would do, in words (the status bar's hover text)."""
-        if self.deformer is None:
-            return ""
-        if node is not None:
-            c = self.constraint_of(self.node_vertex_id(node))
-            if c is None:
-                return f"node {node}: click holds it here, drag moves it"
-            if isinstance(c, Held) or c == FIXED:
-                return f"node {node} (held): click or right-click frees it, drag moves it"
-            return f"node {node} (moved): click holds it here, right-click frees it, drag moves it"
-        if vertex_id is None:
-            return ""
-        found = self.handles_near(vertex_id)
-        if found:
-            return (f"handle of {len(found)} vertices: click or right-click frees it, "
-                    "Shift+drag moves it")  # fmt: skip
-        return (f"surface: click holds {len(self.handle_patch(vertex_id))} vertices here "
-                "(a handle), Shift+drag moves them")  # fmt: skip
-
-    def node_states(self) -> np.ndarray:
-        """(m,) int8 for drawing: 0 free, 1 fixed or held, 2 moved."""
-        self.require_graph()
-        state = self.deformer.node_state()
-        for vid, value in self._constraints.items():
-            if isinstance(value, Held) and self.deformer.is_key_point(vid):
-                state[self.deformer.node_of(vid)] = 1
-        return state
-
     def release(self, vertex_id: int) -> Change | None:
         """Free a vertex."""
         return self._change("release", {vertex_id: None})
@@ -617,7 +413,7 @@ class EditModel:
         items = []
         for vid, value in values.items():
             vid = int(vid)
-            value = _frozen(value)
+            value = frozen(value)
             self.deformer.is_key_point(vid)  # ConstraintError before anything changes
             before = self._constraints.get(vid)
             if before != value:
@@ -689,151 +485,6 @@ class EditModel:
     def _reset_history(self) -> None:
         self._history.clear()
         self._position = 0
-
-    # -- dragging -------------------------------------------------------------------------------
-
-    @property
-    def dragging(self) -> bool:
-        return self._drag is not None
-
-    def begin_drag(self, vertex_id: int, patch: Iterable[int] | None = None) -> None:
-        """Start moving a vertex (key point or soft handle), or a surface patch around it
-        (``patch``: the vertices that move rigidly with it, see ``handle_patch``); nothing is
-        recorded until ``end_drag``."""
-        self.require_graph()
-        self.require_idle()
-        anchor = int(vertex_id)
-        ids = [anchor] + [int(v) for v in (() if patch is None else patch) if int(v) != anchor]
-        for v in ids:
-            self.deformer.is_key_point(v)  # ConstraintError for a vertex the mesh lacks
-        bases = self.current_positions(ids)
-        self._drag = {v: self._constraints.get(v) for v in ids}
-        self._drag_base = dict(zip(ids, bases, strict=True))
-        self._drag_anchor = anchor
-        self._drag_target = None
-
-    def drag_to(self, target: Iterable[float]) -> None:
-        """Move the dragged vertex to ``target``, a patch by the same offset (deformer only; safe
-        from the live worker thread)."""
-        if self._drag is None:
-            raise EdgeDeformError("no drag is in progress.")
-        point = np.asarray(_frozen(tuple(target)), dtype=np.float64)
-        offset = point - self._drag_base[self._drag_anchor]
-        targets = {
-            v: point if v == self._drag_anchor else base + offset
-            for v, base in self._drag_base.items()
-        }
-        self.deformer.move(targets)
-        self._drag_target = {v: _frozen(t) for v, t in targets.items()}
-
-    def end_drag(self) -> Change | None:
-        """Finish the drag as one undo step (None when nothing moved)."""
-        if self._drag is None:
-            return None
-        before, targets = self._drag, self._drag_target
-        self._drag = self._drag_target = self._drag_anchor = None
-        self._drag_base = {}
-        if targets is None:
-            return None
-        # The constraint dict still holds ``before``; the deformer already holds the targets.
-        change = self._change("move", targets, group=len(targets) > 1)
-        if change is None:
-            for v, value in before.items():
-                self._apply_to(self.deformer, v, value)
-        return change
-
-    def cancel_drag(self) -> None:
-        """Abandon the drag and put the vertices back as they were."""
-        if self._drag is None:
-            return
-        before = self._drag
-        self._drag = self._drag_target = self._drag_anchor = None
-        self._drag_base = {}
-        for v, value in before.items():
-            self._apply_to(self.deformer, v, value)
-
-    # -- solving --------------------------------------------------------------------------------
-
-    def exact_frame(self) -> Frame:
-        """Solve cold under the current constraints (the reproducible result)."""
-        self.require_graph()
-        self._ensure_solved()
-        return self._frame(exact=True)
-
-    def _ensure_solved(self) -> None:
-        if not self._solution_current:
-            self.deformer.solve(cold=True)
-            self._solution_current = True
-
-    def live_frame(
-        self, target: Iterable[float] | None = None, *, proxy: bool = False,
-        track: np.ndarray | None = None,
-    ) -> Frame:  # fmt: skip
-        """One drag frame: move the dragged node to ``target`` and warm-start a few iterations.
-
-        With ``proxy`` (and a proxy for the graph) only the drag proxy is blended, and the user
-        vertices ``track`` (t,) are blended on their own into ``Frame.tracked``.
-        """
-        self.require_graph()
-        if target is not None:
-            self.drag_to(target)
-        self._solution_current = False  # a live frame is not the exact solution
-        self.deformer.solve(max_iterations=self.live_iterations)
-        chosen = self.proxy if proxy else None
-        if chosen is None:
-            return self._frame(exact=False)
-        return self._proxy_frame(chosen, track)
-
-    def _proxy_frame(self, proxy: Proxy, track: np.ndarray | None) -> Frame:
-        deformer = self.deformer
-        start = time.perf_counter()
-        rotations, translations = deformer.transforms()
-        points, normals = deform_proxy(proxy, deformer.rest_positions, rotations, translations)
-        tracked = None
-        if track is not None and len(track):
-            ids = np.asarray(track, dtype=np.int64)
-            skin = deformer.skin
-            tracked = blend_points(deformer.tri.points[ids], Skin(skin.node_ids[ids],
-                                   skin.weights[ids]), deformer.rest_positions, rotations,
-                                   translations)  # fmt: skip
-        blend_ms = (time.perf_counter() - start) * 1e3
-        stats = replace(deformer.stats, blend_ms=blend_ms)
-        nodes = deformer.rest_positions + translations
-        return Frame(points, normals, nodes, stats, 0.0, False, proxy=True, tracked=tracked)
-
-    def distortion(self, points: np.ndarray) -> np.ndarray:
-        """(n_user,) per-point ARAP energy a_i (``core.distortion``) of user points (n_user, 3)
-        against the rest shape; zeros before a graph exists."""
-        if self.deformer is None:
-            return np.zeros(len(points))
-        tri = self.deformer.tri
-        if getattr(self, "_distortion_of", None) is not tri:
-            self._distortion = VertexDistortion(tri.vertices, tri.faces, tri.user_to_vertex)
-            self._distortion_of = tri
-        return self._distortion(points)
-
-    def rest_frame(self) -> Frame:
-        """The undeformed mesh (before a graph exists)."""
-        if self.mesh is None or self.rest_normals is None:
-            raise EdgeDeformError("there is no mesh; open one first.")
-        points = np.asarray(self.mesh.points, dtype=np.float64)
-        return Frame(points, self.rest_normals, np.zeros((0, 3)),
-                     DeformStats(0, 0.0, "rest", 0, 0.0, 0.0), 0.0, True)  # fmt: skip
-
-    def _frame(self, exact: bool) -> Frame:
-        deformer = self.deformer
-        start = time.perf_counter()
-        rotations, translations = deformer.transforms()
-        # Blended here, not by ``deformed_points``: that would solve again after a hold.
-        points = blend_points(deformer.tri.points, deformer.skin, deformer.rest_positions,
-                              rotations, translations)  # fmt: skip
-        blend_ms = (time.perf_counter() - start) * 1e3
-        start = time.perf_counter()
-        normals = blend_normals(self.rest_normals, deformer.skin, rotations)
-        normals_ms = (time.perf_counter() - start) * 1e3
-        stats = replace(deformer.stats, blend_ms=blend_ms)
-        nodes = deformer.rest_positions + translations
-        return Frame(points, normals, nodes, stats, normals_ms, exact)
 
     # -- internals ------------------------------------------------------------------------------
 

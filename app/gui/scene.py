@@ -24,7 +24,18 @@ import numpy as np
 import pyvista as pv
 from edgedeform.app.gui.gestures import overlay_text
 from edgedeform.app.gui.model import Frame
-from edgedeform.app.render import UP_AXES, VIEW_ANGLE_DEG, camera_for_bounds, detect_up_axis
+from edgedeform.app.gui.overlays import (  # noqa: F401 - the scene's words too
+    DISTORTION_CMAP,
+    DISTORTION_MIN_TOP,
+    DISTORTION_NAME,
+    GHOST_COLOR,
+    GHOST_OPACITY,
+    TEXT_COLOR,
+    Overlays,
+    distortion_top,
+)
+from edgedeform.app.gui.picking import ViewGeometry
+from edgedeform.app.render import detect_up_axis
 from vtkmodules.vtkCommonDataModel import vtkDataObject
 from vtkmodules.vtkFiltersCore import vtkGlyph3D
 from vtkmodules.vtkFiltersSources import vtkSphereSource
@@ -36,7 +47,6 @@ BACKGROUND_TOP = (0.82, 0.86, 0.93)
 # Colours from Okabe & Ito's colour-blind-safe palette: graph lines dark grey (not the fixed
 # blue), free nodes white, fixed/held blue, moved vermillion, surface handles yellow.
 LINE_COLOR = (0.33, 0.33, 0.33)
-TEXT_COLOR = (0.15, 0.15, 0.15)
 # free, fixed, moved — also the panel's legend (app.gui.panel.Legend).
 STATE_NAMES = ("free", "fixed", "moved")
 STATE_COLORS = np.array([[240, 240, 240], [0, 114, 178], [213, 94, 0]], dtype=np.uint8)
@@ -51,41 +61,13 @@ SEE_THROUGH_OPACITY = 0.45
 RADIUS_OF_EDGE = 0.25
 RADIUS_MIN_OF_DIAGONAL = 0.003
 RADIUS_MAX_OF_DIAGONAL = 0.02
-# Distortion colouring: the per-vertex ARAP energy a_i (core.distortion), a relative RMS edge
-# error after the best local rotation, drawn in percent on viridis (colour-blind safe, light =
-# more). The bar runs from 0 to a round number just above the DISTORTION_QUANTILE of the
-# values shown (fitted on every exact frame, kept during a drag so colours compare while it
-# runs), at least DISTORTION_MIN_TOP percent: a fixed 0 … 10 % scale left most of a bent
-# body at its top colour and a stiff one all dark.
-DISTORTION_NAME = "distortion"
-DISTORTION_TITLE = "edge error (%)"
-DISTORTION_QUANTILE = 0.98
-DISTORTION_MIN_TOP = 0.1
-DISTORTION_CMAP = "viridis"
-# The rest shape's ghost: a light grey, translucent copy drawn behind coincident surface.
-GHOST_COLOR = (0.55, 0.60, 0.68)
-GHOST_OPACITY = 0.25
 FULL_SPHERE = (12, 8)  # theta, phi resolution of a node sphere
 COARSE_SPHERE = (6, 4)  # the same during a drag on a slow renderer (``set_coarse_nodes``)
 
 HELP_TEXT = overlay_text()
+EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
 HELP_FONT_SIZE = 11  # at 9 the overlay's "[ and ]" read as "( and )"
 HELP_BACKGROUND_OPACITY = 0.85  # the overlay's box, so it reads over the model
-
-
-def distortion_top(percent: np.ndarray) -> float:
-    """Top of the distortion colour bar: the ``DISTORTION_QUANTILE`` of the values (percent),
-    rounded up to 1, 2 or 5 × 10^k, at least ``DISTORTION_MIN_TOP``."""
-    values = np.asarray(percent, dtype=np.float64).reshape(-1)
-    high = float(np.quantile(values, DISTORTION_QUANTILE)) if len(values) else 0.0
-    high = max(high, DISTORTION_MIN_TOP)
-    exponent = np.floor(np.log10(high))
-    for step in (1.0, 2.0, 5.0, 10.0):
-        top = step * 10.0**exponent
-        if top >= high * (1 - 1e-12):
-            return float(top)
-    return float(10.0 ** (exponent + 1))
-EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
 
 
 def node_radii(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> np.ndarray:
@@ -119,7 +101,7 @@ def node_radius(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) 
     return float(np.median(radii)) if len(radii) else RADIUS_MIN_OF_DIAGONAL * diagonal
 
 
-class Scene:
+class Scene(Overlays, ViewGeometry):
     """Actors of one plotter (a pyvistaqt ``QtInteractor`` or any pyvista plotter)."""
 
     def __init__(self, plotter: pv.BasePlotter) -> None:
@@ -493,184 +475,3 @@ class Scene:
     def _apply_see_through(self) -> None:
         if self.surface_actor is not None:  # the proxy shares the surface's property
             self.surface_actor.prop.opacity = SEE_THROUGH_OPACITY if self.see_through else 1.0
-
-    def set_distortion(self, values: np.ndarray | None, fit: bool = True) -> None:
-        """Colour the surface by (n_user,) a_i values (``core.distortion``, drawn in percent);
-        None: plain colour.
-
-        The values are written into the drawn data in place after the first call; with
-        ``fit`` the colour bar's top is fitted to them (``distortion_top``), else kept.
-        """
-        self.distortion_on = values is not None
-        if self.surface is None or self.surface_actor is None:
-            return
-        mapper = self.surface_actor.GetMapper()
-        if values is None:
-            mapper.SetScalarVisibility(False)
-            self._remove_distortion_bar()
-            return
-        values = 100.0 * np.asarray(values, dtype=np.float64).reshape(-1)
-        if fit:
-            self.distortion_top = distortion_top(values)
-            mapper.SetScalarRange(0.0, self.distortion_top)
-        data = self.surface.point_data
-        if DISTORTION_NAME in data and len(data[DISTORTION_NAME]) == len(values):
-            data[DISTORTION_NAME][:] = values
-            self.surface.GetPointData().GetArray(DISTORTION_NAME).Modified()
-        else:
-            data[DISTORTION_NAME] = values
-            data.active_normals_name = "Normals"
-        mapper.SetScalarVisibility(True)
-        if self.distortion_bar is None:
-            self.distortion_bar = self.plotter.add_scalar_bar(
-                title=DISTORTION_TITLE, mapper=mapper, n_labels=3, fmt="%.3g", color=TEXT_COLOR,
-                vertical=True, position_x=0.86, position_y=0.08, width=0.06, height=0.35,
-                title_font_size=12, label_font_size=11, render=False,
-            )  # fmt: skip
-
-    def _remove_distortion_bar(self) -> None:
-        if self.distortion_bar is not None:
-            self.plotter.remove_scalar_bar(DISTORTION_TITLE, render=False)
-            self.distortion_bar = None
-
-    def set_ghost(self, on: bool) -> None:
-        """Show the rest shape as a translucent ghost behind the deformed surface."""
-        self.ghost_on = bool(on)
-        self._apply_ghost()
-
-    def _apply_ghost(self) -> None:
-        if self.ghost_actor is not None:
-            self.plotter.remove_actor(self.ghost_actor, render=False)
-            self.ghost_actor = None
-        if not self.ghost_on or self.surface is None or self._rest_points is None:
-            return
-        ghost = pv.PolyData(self._rest_points.copy(), faces=self.surface.faces)
-        self.ghost_actor = self.plotter.add_mesh(
-            ghost, color=GHOST_COLOR, opacity=GHOST_OPACITY, smooth_shading=False,
-            show_scalar_bar=False, name="ghost", reset_camera=False, render=False, lighting=True,
-        )  # fmt: skip
-        self.ghost_actor.SetPickable(False)
-        # Where the surface has not moved, the ghost lies on it: push the ghost back in depth.
-        mapper = self.ghost_actor.GetMapper()
-        mapper.SetResolveCoincidentTopologyToPolygonOffset()
-        mapper.SetRelativeCoincidentTopologyPolygonOffsetParameters(4.0, 4.0)
-
-    def set_help_visible(self, visible: bool) -> None:
-        self.help_visible = bool(visible)
-        self.help_actor.SetVisibility(self.help_visible and self.render_scale == 1)
-
-    # -- camera and coordinates -----------------------------------------------------------------
-
-    @property
-    def up(self) -> str:
-        """The up axis the views use: the user's choice, or the one detected for this mesh."""
-        return self.detected_up if self.up_choice == "auto" else self.up_choice
-
-    def set_up_choice(self, choice: str) -> None:
-        """"auto" or one of ``app.render.UP_AXES`` (the camera is not moved here)."""
-        if choice != "auto" and choice not in UP_AXES:
-            raise ValueError(f"unknown up axis {choice!r}")
-        self.up_choice = choice
-
-    def reset_camera(self, bounds=None, view: str = "iso") -> None:
-        """Frame ``bounds`` (default: the surface) from a view of ``app.render`` (iso, front,
-        side, top), turned to the up axis (``up``)."""
-        if bounds is None:
-            if self.surface is None:
-                return
-            bounds = self.surface.bounds
-        width, height = self.plotter.window_size
-        self.plotter.camera_position = camera_for_bounds(
-            bounds, view, aspect=width / max(height, 1), up=self.up
-        )
-        self.plotter.camera.view_angle = VIEW_ANGLE_DEG
-        self.renderer.ResetCameraClippingRange()
-
-    def _display_ratio(self) -> np.ndarray:
-        """(2,) render-window pixels per widget pixel: 1 at full resolution; W'/W, H'/H (not
-        1/scale: a rounded-up odd size) while ``set_render_scale`` has shrunk the window."""
-        if self.render_scale == 1 or self._full_size is None:
-            return np.ones(2)
-        return np.asarray(self.plotter.ren_win.GetSize(), dtype=float) / np.asarray(
-            self._full_size, dtype=float
-        )
-
-    def world_to_display(self, point: np.ndarray) -> np.ndarray:
-        """(3,) display x, y (pixels) and depth of a world point."""
-        self.renderer.SetWorldPoint(*(float(c) for c in point), 1.0)
-        self.renderer.WorldToDisplay()
-        display = np.array(self.renderer.GetDisplayPoint(), dtype=float)
-        display[:2] /= self._display_ratio()
-        return display
-
-    def display_to_world(self, x: float, y: float, depth: float) -> np.ndarray:
-        """(3,) world point at display (x, y) and depth."""
-        ratio = self._display_ratio()
-        self.renderer.SetDisplayPoint(float(x) * ratio[0], float(y) * ratio[1], float(depth))
-        self.renderer.DisplayToWorld()
-        world = np.array(self.renderer.GetWorldPoint(), dtype=float)
-        return world[:3] / world[3]
-
-    def view_direction(self) -> np.ndarray:
-        """(3,) unit direction the camera looks along."""
-        camera = self.renderer.GetActiveCamera()
-        direction = np.array(camera.GetDirectionOfProjection(), dtype=float)
-        return direction / np.linalg.norm(direction)
-
-    def pointer_on_plane(
-        self, x: float, y: float, point: np.ndarray, normal: np.ndarray
-    ) -> np.ndarray | None:
-        """(3,) where the pointer's ray at display (x, y) meets the plane (point, normal).
-
-        None when the ray runs parallel to the plane. The ray goes through the near and far
-        clipping planes' points under the pointer, so the result does not depend on the
-        clipping range (which follows the deforming mesh).
-        """
-        near = self.display_to_world(x, y, 0.0)
-        ray = self.display_to_world(x, y, 1.0) - near
-        denominator = float(ray @ normal)
-        if abs(denominator) < 1e-12 * max(np.linalg.norm(ray), 1e-300):
-            return None
-        return near + (float((point - near) @ normal) / denominator) * ray
-
-    def node_at(self, x: int, y: int) -> int | None:
-        """Index of the node sphere visible at display (x, y), None for anything else.
-
-        VTK's prop picker finds the front-most of the surface and the spheres under the pixel
-        (so a node behind the surface is not picked); the sphere whose centre is nearest to the
-        picked point is the node.
-        """
-        if self.node_actor is None or not self.node_actor.GetVisibility():
-            return None
-        if not self._picker.Pick(float(x), float(y), 0.0, self.renderer):
-            return None
-        if self._picker.GetViewProp() is not self.node_actor:
-            return None
-        picked = np.array(self._picker.GetPickPosition())
-        squared = np.einsum("ij,ij->i", self.nodes.points - picked, self.nodes.points - picked)
-        node = int(np.argmin(squared))
-        return node if squared[node] <= (2.0 * self.radii[node]) ** 2 else None
-
-    def surface_vertex_at(self, x: int, y: int) -> tuple[int, np.ndarray] | None:
-        """(user vertex id, picked world point) of the surface under display (x, y), or None.
-
-        A cell picker finds the triangle under the pixel; of its corners the one nearest to
-        the picked position is the vertex.
-        """
-        if self.surface_actor is None or self.surface is None:
-            return None
-        if not self._cell_picker.Pick(float(x), float(y), 0.0, self.renderer):
-            return None
-        cell = self._cell_picker.GetCellId()
-        if cell < 0:
-            return None
-        picked = np.array(self._cell_picker.GetPickPosition(), dtype=float)
-        ids = vtk_id_list(self.surface.GetCell(cell).GetPointIds())
-        corners = np.asarray(self.surface.points[ids], dtype=float)
-        nearest = ids[int(np.argmin(np.linalg.norm(corners - picked, axis=1)))]
-        return int(nearest), picked
-
-
-def vtk_id_list(ids) -> np.ndarray:
-    """A ``vtkIdList`` as an int64 array."""
-    return np.array([ids.GetId(i) for i in range(ids.GetNumberOfIds())], dtype=np.int64)

@@ -49,7 +49,7 @@ from collections import deque
 
 import numpy as np
 from edgedeform.app.gui.live import LiveDrag
-from edgedeform.app.gui.model import EditModel, Frame
+from edgedeform.app.gui.model import EditModel, Frame, is_held
 from edgedeform.app.gui.scene import Scene
 from PySide6.QtCore import QObject, QTimer, Signal
 from pyvista.plotting.render_window_interactor import (
@@ -232,6 +232,7 @@ class NodeEditor(QObject):
         self.exact_render_ms: deque[float] = deque(maxlen=EXACT_RENDERS_KEPT)
         self.drag_scale = 1  # resolution divisor for drags of this graph (grows when slow)
         self._slow_renders = 0
+        self._pending_scale: int | None = None  # resolution for the next drag render
         self._scene_proxy = None  # the model's Proxy the scene holds
         self._hover_xy: tuple[int, int] | None = None
         self._hover_timer = QTimer(self)
@@ -263,7 +264,8 @@ class NodeEditor(QObject):
         if self.model.deformer is None or self.model.dragging:
             return None
         frame = self.model.exact_frame()
-        self.scene.set_handles(self.model.soft_handles())
+        soft = self.model.soft_handles()
+        self.scene.set_handles(soft, moved=[v for v, c in soft.items() if not is_held(c)])
         self.scene.update(frame)
         self.scene.set_node_states(self.model.node_states())
         self._paint_distortion(frame)
@@ -278,7 +280,7 @@ class NodeEditor(QObject):
         if not self.scene.distortion_on:
             return
         if frame.exact or len(frame.points) <= DISTORTION_LIVE_MAX_POINTS:
-            self.scene.set_distortion(self.model.distortion(frame.points))
+            self.scene.set_distortion(self.model.distortion(frame.points), fit=frame.exact)
 
     # -- what a drag draws ----------------------------------------------------------------------
 
@@ -292,11 +294,16 @@ class NodeEditor(QObject):
         self.live.proxy = proxy is not None
         self.live.track = np.asarray(self.scene.handle_ids, dtype=np.int64)
         self._slow_renders = 0
-        self.scene.set_render_scale(self.drag_scale)
+        # The resolution changes with the drag's first render, not now: a render window whose
+        # size changed shows, until it renders again, its old picture's lower-left part
+        # stretched over the view (a one-frame flash when the event loop paints in between).
+        self._pending_scale = self.drag_scale
         self.scene.set_coarse_nodes(slow or self.drag_scale > 1)
 
     def _end_display(self) -> None:
-        """Back to full resolution (the exact frame that follows shows the full surface)."""
+        """Back to full resolution (the exact frame that follows shows the full surface, in the
+        same call: no event is handled in between)."""
+        self._pending_scale = None
         self.scene.set_render_scale(1)
         self.scene.set_coarse_nodes(False)
 
@@ -304,7 +311,7 @@ class NodeEditor(QObject):
         self._slow_renders = self._slow_renders + 1 if render_ms > DRAG_RENDER_BUDGET_MS else 0
         if self._slow_renders >= SLOW_RENDERS and self.drag_scale < REDUCED_SCALE:
             self.drag_scale = REDUCED_SCALE
-            self.scene.set_render_scale(self.drag_scale)
+            self._pending_scale = self.drag_scale  # applied with the next frame's render
             self.scene.set_coarse_nodes(True)
 
     def render(self) -> float:
@@ -381,7 +388,7 @@ class NodeEditor(QObject):
         if grab is None:
             return False
         try:
-            patch = self.model.handle_patch(vertex)
+            patch = self.model.drag_patch(vertex)
             self.live.begin(vertex, patch)
         except Exception as exc:  # noqa: BLE001
             self.error.emit(str(exc))
@@ -389,7 +396,9 @@ class NodeEditor(QObject):
         self.last_vertex = vertex
         self._drag = (None, anchor, normal, grab)
         soft = {int(v) for v in patch if not self.model.deformer.is_key_point(int(v))}
-        self.scene.set_handles(set(self.model.soft_handles()) | soft)
+        handles = self.model.soft_handles()
+        moved = soft | {v for v, c in handles.items() if not is_held(c)}
+        self.scene.set_handles(set(handles) | soft, moved=moved)
         self.scene.set_hover(None, 0.0)
         self._begin_display()
         self._frame_times.clear()
@@ -487,6 +496,9 @@ class NodeEditor(QObject):
         self.scene.update(frame)
         upload_ms = (time.perf_counter() - start) * 1e3
         self._paint_distortion(frame)
+        if self._pending_scale is not None:
+            self.scene.set_render_scale(self._pending_scale)
+            self._pending_scale = None
         render_ms = self.render()
         self._after_drag_render(render_ms)
         now = time.perf_counter()

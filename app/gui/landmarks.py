@@ -72,7 +72,7 @@ class LandmarkLayer:
         self.model.set_landmarks(list(pairs.labels), pairs.at, list(pairs.to))
         self.refresh()  # the model's change drew the exact frame already; this adds the markers
         self.window.editor.render()
-        self.window.statusBar().showMessage(
+        self.window.say(
             f"{len(pairs.labels)} landmarks from {Path(source).name} → {Path(target).name}", 8000
         )
         return len(pairs.labels)

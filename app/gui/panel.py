@@ -5,10 +5,13 @@ from __future__ import annotations
 from typing import Any
 
 from edgedeform.core.options import GraphOptions, Setting, SolverOptions, settings_of
+from PySide6.QtCore import Qt
+from PySide6.QtGui import QColor, QPainter, QPixmap
 from PySide6.QtWidgets import (
     QCheckBox,
     QComboBox,
     QFormLayout,
+    QGridLayout,
     QGroupBox,
     QHBoxLayout,
     QLabel,
@@ -16,6 +19,7 @@ from PySide6.QtWidgets import (
     QProgressBar,
     QPushButton,
     QSpinBox,
+    QToolButton,
     QVBoxLayout,
     QWidget,
 )
@@ -79,6 +83,67 @@ LABELS = {
 }
 
 
+def _dot(rgb, diameter: int, opacity: float = 1.0) -> QPixmap:
+    """A filled circle with a dark outline (so white shows on the panel), as an icon."""
+    size = diameter + 2
+    pixmap = QPixmap(size, size)
+    pixmap.fill(Qt.GlobalColor.transparent)
+    painter = QPainter(pixmap)
+    painter.setRenderHint(QPainter.RenderHint.Antialiasing)
+    colour = QColor(*(int(c) for c in rgb))
+    colour.setAlphaF(opacity)
+    painter.setBrush(colour)
+    painter.setPen(QColor(60, 60, 60))
+    painter.drawEllipse(1, 1, diameter - 1, diameter - 1)
+    painter.end()
+    return pixmap
+
+
+class Legend(QGroupBox):
+    """What the colours in the view mean (``app.gui.scene``'s colours): nodes, surface handles,
+    and the rest shape's ghost while it shows. Out of the view, so it never hides the model,
+    and always the same size."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        from edgedeform.app.gui.scene import GHOST_COLOR, GHOST_OPACITY, STATE_COLORS
+
+        super().__init__("Legend", parent)
+        grid = QGridLayout(self)
+        grid.setContentsMargins(8, 4, 8, 4)
+        # Two columns, nodes and surface handles: the panel must fit the default window.
+        cells = [
+            (_dot(STATE_COLORS[0], 12), "free node"),
+            (_dot(STATE_COLORS[1], 12), "fixed node"),
+            (_dot(STATE_COLORS[2], 12), "moved node"),
+            (_dot(STATE_COLORS[1], 7), "fixed handle"),
+            (_dot(STATE_COLORS[2], 7), "moved handle"),
+            (_dot([255 * c for c in GHOST_COLOR], 12, max(GHOST_OPACITY, 0.5)), "rest shape"),
+        ]
+        self.labels: list[QLabel] = []
+        marks: list[QLabel] = []
+        for index, (icon, text) in enumerate(cells):
+            row, column = index % 3, 2 * (index // 3)
+            mark = QLabel()
+            mark.setPixmap(icon)
+            label = QLabel(text)
+            grid.addWidget(mark, row, column)
+            grid.addWidget(label, row, column + 1)
+            self.labels.append(label)
+            marks.append(mark)
+        self.setToolTip("Fixed: held where it is (blue); a handle is a patch of surface "
+                        "vertices (the small dots); the rest shape shows with R")  # fmt: skip
+        self._ghost_row = (marks[-1], self.labels[-1])
+        self.set_ghost(False)
+
+    def set_ghost(self, on: bool) -> None:
+        """Show the ghost's row (the space stays: the panel does not jump)."""
+        for widget in self._ghost_row:
+            policy = widget.sizePolicy()
+            policy.setRetainSizeWhenHidden(True)
+            widget.setSizePolicy(policy)
+            widget.setVisible(bool(on))
+
+
 class SidePanel(QWidget):
     """Widgets only; the window connects them to its actions."""
 
@@ -97,20 +162,31 @@ class SidePanel(QWidget):
         self.fields = {s.name: SettingField(s) for s in every}
         for setting in settings_of("graph"):
             form.addRow(LABELS.get(setting.name, setting.name), self.fields[setting.name].widget)
-        solver_box = QGroupBox("Solver")
-        solver_box.setCheckable(True)
-        solver_box.setChecked(False)  # folded away: the defaults serve most meshes
-        solver_form = QFormLayout(solver_box)
+        # The solver's settings fold away (the defaults serve most meshes) behind a button that
+        # says what it does: a checkbox would read as "solver on/off".
+        self.solver_toggle = QToolButton()
+        self.solver_toggle.setText("Solver settings")
+        self.solver_toggle.setToolButtonStyle(Qt.ToolButtonStyle.ToolButtonTextBesideIcon)
+        self.solver_toggle.setArrowType(Qt.ArrowType.RightArrow)
+        self.solver_toggle.setCheckable(True)
+        self.solver_toggle.setAutoRaise(True)
+        self.solver_toggle.setToolTip("Show or hide the solver's settings")
         solver_rows = QWidget()
         solver_rows_form = QFormLayout(solver_rows)
-        solver_rows_form.setContentsMargins(0, 0, 0, 0)
+        solver_rows_form.setContentsMargins(12, 0, 0, 0)
         for setting in settings_of("solver"):
             solver_rows_form.addRow(LABELS.get(setting.name, setting.name),
                                     self.fields[setting.name].widget)  # fmt: skip
-        solver_form.addRow(solver_rows)
         solver_rows.setVisible(False)
-        solver_box.toggled.connect(solver_rows.setVisible)
-        form.addRow(solver_box)
+
+        def fold(open_: bool) -> None:
+            solver_rows.setVisible(open_)
+            arrow = Qt.ArrowType.DownArrow if open_ else Qt.ArrowType.RightArrow
+            self.solver_toggle.setArrowType(arrow)
+
+        self.solver_toggle.toggled.connect(fold)
+        form.addRow(self.solver_toggle)
+        form.addRow(solver_rows)
         self.nodes = self.fields["nodes"].widget
         self.k = self.fields["k"].widget
         self.weights = self.fields["weights"].widget
@@ -139,9 +215,12 @@ class SidePanel(QWidget):
             column.addWidget(box)
         layout.addWidget(display)
 
+        self.legend = Legend()
+        layout.addWidget(self.legend)
+
         edits = QGroupBox("Constraints")
         column = QVBoxLayout(edits)
-        self.constraint_info = QLabel("0 fixed, 0 moved")
+        self.constraint_info = QLabel("Nodes: 0 fixed, 0 moved")
         self.constraint_info.setWordWrap(True)
         column.addWidget(self.constraint_info)
         row = QHBoxLayout()

@@ -1,4 +1,7 @@
-"""The 3-D scene in the window: surface, key-point spheres, graph lines, legend, overlays.
+"""The 3-D scene in the window: surface, key-point spheres, graph lines, overlays.
+
+The legend of the colours is the side panel's (``app.gui.panel.Legend``): drawn in the view it
+hid the part of the model dragged under it.
 
 Every array the GUI changes per frame is written in place into the VTK data the actors already
 draw (surface points and normals, node positions), so a drag frame costs one copy and a render.
@@ -21,7 +24,18 @@ import numpy as np
 import pyvista as pv
 from edgedeform.app.gui.gestures import overlay_text
 from edgedeform.app.gui.model import Frame
-from edgedeform.app.render import UP_AXES, VIEW_ANGLE_DEG, camera_for_bounds, detect_up_axis
+from edgedeform.app.gui.overlays import (  # noqa: F401 - the scene's words too
+    DISTORTION_CMAP,
+    DISTORTION_MIN_TOP,
+    DISTORTION_NAME,
+    GHOST_COLOR,
+    GHOST_OPACITY,
+    TEXT_COLOR,
+    Overlays,
+    distortion_top,
+)
+from edgedeform.app.gui.picking import ViewGeometry
+from edgedeform.app.render import detect_up_axis
 from vtkmodules.vtkCommonDataModel import vtkDataObject
 from vtkmodules.vtkFiltersCore import vtkGlyph3D
 from vtkmodules.vtkFiltersSources import vtkSphereSource
@@ -33,17 +47,13 @@ BACKGROUND_TOP = (0.82, 0.86, 0.93)
 # Colours from Okabe & Ito's colour-blind-safe palette: graph lines dark grey (not the fixed
 # blue), free nodes white, fixed/held blue, moved vermillion, surface handles yellow.
 LINE_COLOR = (0.33, 0.33, 0.33)
-TEXT_COLOR = (0.15, 0.15, 0.15)
-# free, fixed, moved — also the legend.
+# free, fixed, moved — also the panel's legend (app.gui.panel.Legend).
 STATE_NAMES = ("free", "fixed", "moved")
 STATE_COLORS = np.array([[240, 240, 240], [0, 114, 178], [213, 94, 0]], dtype=np.uint8)
-# Soft handles (constrained vertices that are not key points): markers, in the legend only
-# while there are some.
-HANDLE_NAME = "surface handle"
-HANDLE_COLOR = (0.94, 0.89, 0.26)
+# Soft handles (constrained vertices that are not key points): smaller markers in the nodes'
+# colours (fixed or held blue, moved vermillion), so the counts and the colours agree.
 HANDLE_OF_NODE_RADIUS = 0.6
 HOVER_COLOR = (0.34, 0.71, 0.91)  # sky blue: the handle radius around the pointer
-LEGEND_BACKGROUND = (0.22, 0.22, 0.25)
 SEE_THROUGH_OPACITY = 0.45
 # Sphere radius of each node: this fraction of the median length of its graph edges (so nodes
 # crowded in detail, paws and faces, get small spheres), kept between the two fractions of the
@@ -51,19 +61,13 @@ SEE_THROUGH_OPACITY = 0.45
 RADIUS_OF_EDGE = 0.25
 RADIUS_MIN_OF_DIAGONAL = 0.003
 RADIUS_MAX_OF_DIAGONAL = 0.02
-# Distortion colouring: the per-vertex ARAP energy a_i (core.distortion) on viridis (colour-blind
-# safe, light = more), 0 … DISTORTION_TOP (10 % relative edge error), saturating above.
-DISTORTION_NAME = "distortion"
-DISTORTION_TOP = 0.10
-DISTORTION_CMAP = "viridis"
-# The rest shape's ghost: a light grey, translucent copy drawn behind coincident surface.
-GHOST_COLOR = (0.55, 0.60, 0.68)
-GHOST_OPACITY = 0.25
 FULL_SPHERE = (12, 8)  # theta, phi resolution of a node sphere
 COARSE_SPHERE = (6, 4)  # the same during a drag on a slow renderer (``set_coarse_nodes``)
 
 HELP_TEXT = overlay_text()
 EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
+HELP_FONT_SIZE = 11  # at 9 the overlay's "[ and ]" read as "( and )"
+HELP_BACKGROUND_OPACITY = 0.85  # the overlay's box, so it reads over the model
 
 
 def node_radii(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> np.ndarray:
@@ -97,7 +101,7 @@ def node_radius(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) 
     return float(np.median(radii)) if len(radii) else RADIUS_MIN_OF_DIAGONAL * diagonal
 
 
-class Scene:
+class Scene(Overlays, ViewGeometry):
     """Actors of one plotter (a pyvistaqt ``QtInteractor`` or any pyvista plotter)."""
 
     def __init__(self, plotter: pv.BasePlotter) -> None:
@@ -116,7 +120,6 @@ class Scene:
         self.node_actor: vtkActor | None = None
         self.lines: pv.PolyData | None = None
         self.lines_actor = None
-        self.legend = None
         self.radius = 0.0
         self.lines_visible = True
         self.see_through = False
@@ -131,9 +134,15 @@ class Scene:
         self.ghost_actor = None
         self._rest_points: np.ndarray | None = None
         self.help_actor = plotter.add_text(
-            HELP_TEXT, position="lower_left", font_size=9, color=TEXT_COLOR, name="help",
-            render=False,
+            HELP_TEXT, position="lower_left", font_size=HELP_FONT_SIZE, color=TEXT_COLOR,
+            name="help", render=False,
         )  # fmt: skip
+        text = self.help_actor.GetTextProperty()
+        text.SetBackgroundColor(*BACKGROUND)
+        text.SetBackgroundOpacity(HELP_BACKGROUND_OPACITY)
+        text.SetFontFamilyToCourier()  # brackets and parentheses differ clearly
+        self.help_visible = True
+        self.distortion_top = DISTORTION_MIN_TOP
         self.hint_actor = plotter.add_text(
             EMPTY_TEXT, position="upper_left", font_size=14, color=TEXT_COLOR, name="hint",
             render=False,
@@ -146,7 +155,6 @@ class Scene:
         self.handles: pv.PolyData | None = None
         self.handle_actor = None
         self.handle_ids = np.zeros(0, dtype=np.int64)
-        self._legend_handles = False
         self._hover_source = vtkSphereSource()
         self._hover_source.SetThetaResolution(24)
         self._hover_source.SetPhiResolution(12)
@@ -199,7 +207,7 @@ class Scene:
         self._rest_points = np.array(frame.points, dtype=np.float64)
         mapper = self.surface_actor.GetMapper()
         mapper.SetLookupTable(pv.LookupTable(cmap=DISTORTION_CMAP))
-        mapper.SetScalarRange(0.0, DISTORTION_TOP)
+        mapper.SetScalarRange(0.0, self.distortion_top)
         mapper.SetScalarModeToUsePointFieldData()
         mapper.SelectColorArray(DISTORTION_NAME)
         mapper.SetScalarVisibility(False)
@@ -258,6 +266,8 @@ class Scene:
             self._full_dpi = window.GetDPI()
         width, height = self._full_size
         self.render_scale = scale
+        # The help text would blur at a reduced resolution: it hides until the full one is back.
+        self.help_actor.SetVisibility(self.help_visible and scale == 1)
         if scale == 1:
             window.SetSize(width, height)
             window.SetDPI(self._full_dpi)
@@ -324,31 +334,22 @@ class Scene:
         )  # fmt: skip
         self.lines_actor.SetPickable(False)
         self.lines_actor.SetVisibility(self.lines_visible)
-        self._add_legend(with_handles=False)
         self._picker.AddPickList(actor)
 
-    def _add_legend(self, with_handles: bool) -> None:
-        if self.legend is not None:
-            self.plotter.remove_legend(render=False)
-        labels = [[name, tuple(STATE_COLORS[i] / 255.0)] for i, name in enumerate(STATE_NAMES)]
-        if with_handles:
-            labels.append([HANDLE_NAME, HANDLE_COLOR])
-        self.legend = self.plotter.add_legend(
-            labels=labels, bcolor=LEGEND_BACKGROUND, border=True,
-            size=(0.13, 0.11 * len(labels) / 3), loc="upper right", face="circle", name="legend",
-        )  # fmt: skip
-        self._legend_handles = with_handles
-
-    def set_handles(self, vertex_ids) -> None:
-        """Show markers on these user vertices (the soft handles); their positions follow
-        the surface in ``update``."""
+    def set_handles(self, vertex_ids, moved=()) -> None:
+        """Show markers on these user vertices (the soft handles), coloured as the nodes: fixed
+        (held) blue, ``moved`` ones vermillion; their positions follow the surface in
+        ``update``."""
         ids = np.asarray(sorted(int(v) for v in vertex_ids), dtype=np.int64)
+        moved = {int(v) for v in moved}
+        self.handle_state = np.array([2 if int(v) in moved else 1 for v in ids], dtype=np.int8)
         if self.handle_actor is not None:
             self.plotter.remove_actor(self.handle_actor, render=False)
             self.handles = self.handle_actor = None
         self.handle_ids = ids
         if self.surface is not None and len(ids):
             self.handles = pv.PolyData(np.array(self.surface.points[ids], dtype=np.float64))
+            self.handles.point_data["colors"] = STATE_COLORS[self.handle_state.astype(np.int64)]
             radius = HANDLE_OF_NODE_RADIUS * (self.radius or RADIUS_MIN_OF_DIAGONAL * 2.5)
             glyphs = self.handles.glyph(
                 geom=pv.Sphere(radius=radius, theta_resolution=8, phi_resolution=6),
@@ -356,12 +357,10 @@ class Scene:
             )  # fmt: skip
             self._handle_source = glyphs
             self.handle_actor = self.plotter.add_mesh(
-                glyphs, color=HANDLE_COLOR, name="handles", reset_camera=False, render=False,
-                show_scalar_bar=False,
+                glyphs, scalars="colors", rgb=True, name="handles", reset_camera=False,
+                render=False, show_scalar_bar=False,
             )  # fmt: skip
             self.handle_actor.SetPickable(False)
-        if self.node_actor is not None and self._legend_handles != bool(len(ids)):
-            self._add_legend(with_handles=bool(len(ids)))
 
     def _update_handles(self, tracked: np.ndarray | None = None) -> None:
         """Move the handle markers to the surface (or to ``tracked`` (h, 3) positions of
@@ -386,20 +385,17 @@ class Scene:
         return np.zeros((0, 3)) if self.handles is None else np.array(self.handles.points)
 
     def clear_graph(self) -> None:
-        """Remove spheres, lines, handle markers and legend."""
+        """Remove spheres, lines and handle markers."""
         if self.handle_actor is not None:
             self.plotter.remove_actor(self.handle_actor, render=False)
         self.handles = self.handle_actor = None
         self.handle_ids = np.zeros(0, dtype=np.int64)
-        self._legend_handles = False
         if self.node_actor is not None:
             self._picker.DeletePickList(self.node_actor)
             self.plotter.remove_actor(self.node_actor, render=False)
         if self.lines_actor is not None:
             self.plotter.remove_actor(self.lines_actor, render=False)
-        if self.legend is not None:
-            self.plotter.remove_legend(render=False)
-        self.nodes = self.node_actor = self.lines = self.lines_actor = self.legend = None
+        self.nodes = self.node_actor = self.lines = self.lines_actor = None
 
     def clear(self) -> None:
         """Remove everything but the overlays; show the empty-scene hint."""
@@ -413,6 +409,7 @@ class Scene:
         self._rest_points = None
         self._apply_ghost()
         self._remove_distortion_bar()
+        self.set_hover(None, 0.0)  # the handle radius of the previous mesh's pointer
         self.hint_actor.SetVisibility(True)
 
     # -- per frame ------------------------------------------------------------------------------
@@ -478,179 +475,3 @@ class Scene:
     def _apply_see_through(self) -> None:
         if self.surface_actor is not None:  # the proxy shares the surface's property
             self.surface_actor.prop.opacity = SEE_THROUGH_OPACITY if self.see_through else 1.0
-
-    def set_distortion(self, values: np.ndarray | None) -> None:
-        """Colour the surface by (n_user,) a_i values (``core.distortion``); None: plain colour.
-
-        The values are written into the drawn data in place after the first call; the colour
-        scale is fixed (0 … ``DISTORTION_TOP``) so colours compare across edits and meshes.
-        """
-        self.distortion_on = values is not None
-        if self.surface is None or self.surface_actor is None:
-            return
-        mapper = self.surface_actor.GetMapper()
-        if values is None:
-            mapper.SetScalarVisibility(False)
-            self._remove_distortion_bar()
-            return
-        values = np.asarray(values, dtype=np.float64).reshape(-1)
-        data = self.surface.point_data
-        if DISTORTION_NAME in data and len(data[DISTORTION_NAME]) == len(values):
-            data[DISTORTION_NAME][:] = values
-            self.surface.GetPointData().GetArray(DISTORTION_NAME).Modified()
-        else:
-            data[DISTORTION_NAME] = values
-            data.active_normals_name = "Normals"
-        mapper.SetScalarVisibility(True)
-        if self.distortion_bar is None:
-            self.distortion_bar = self.plotter.add_scalar_bar(
-                title=DISTORTION_NAME, mapper=mapper, n_labels=3, fmt="%.2f", color=TEXT_COLOR,
-                vertical=True, position_x=0.86, position_y=0.08, width=0.06, height=0.35,
-                title_font_size=12, label_font_size=11, render=False,
-            )  # fmt: skip
-
-    def _remove_distortion_bar(self) -> None:
-        if self.distortion_bar is not None:
-            self.plotter.remove_scalar_bar(DISTORTION_NAME, render=False)
-            self.distortion_bar = None
-
-    def set_ghost(self, on: bool) -> None:
-        """Show the rest shape as a translucent ghost behind the deformed surface."""
-        self.ghost_on = bool(on)
-        self._apply_ghost()
-
-    def _apply_ghost(self) -> None:
-        if self.ghost_actor is not None:
-            self.plotter.remove_actor(self.ghost_actor, render=False)
-            self.ghost_actor = None
-        if not self.ghost_on or self.surface is None or self._rest_points is None:
-            return
-        ghost = pv.PolyData(self._rest_points.copy(), faces=self.surface.faces)
-        self.ghost_actor = self.plotter.add_mesh(
-            ghost, color=GHOST_COLOR, opacity=GHOST_OPACITY, smooth_shading=False,
-            show_scalar_bar=False, name="ghost", reset_camera=False, render=False, lighting=True,
-        )  # fmt: skip
-        self.ghost_actor.SetPickable(False)
-        # Where the surface has not moved, the ghost lies on it: push the ghost back in depth.
-        mapper = self.ghost_actor.GetMapper()
-        mapper.SetResolveCoincidentTopologyToPolygonOffset()
-        mapper.SetRelativeCoincidentTopologyPolygonOffsetParameters(4.0, 4.0)
-
-    def set_help_visible(self, visible: bool) -> None:
-        self.help_actor.SetVisibility(bool(visible))
-
-    # -- camera and coordinates -----------------------------------------------------------------
-
-    @property
-    def up(self) -> str:
-        """The up axis the views use: the user's choice, or the one detected for this mesh."""
-        return self.detected_up if self.up_choice == "auto" else self.up_choice
-
-    def set_up_choice(self, choice: str) -> None:
-        """"auto" or one of ``app.render.UP_AXES`` (the camera is not moved here)."""
-        if choice != "auto" and choice not in UP_AXES:
-            raise ValueError(f"unknown up axis {choice!r}")
-        self.up_choice = choice
-
-    def reset_camera(self, bounds=None, view: str = "iso") -> None:
-        """Frame ``bounds`` (default: the surface) from a view of ``app.render`` (iso, front,
-        side, top), turned to the up axis (``up``)."""
-        if bounds is None:
-            if self.surface is None:
-                return
-            bounds = self.surface.bounds
-        width, height = self.plotter.window_size
-        self.plotter.camera_position = camera_for_bounds(
-            bounds, view, aspect=width / max(height, 1), up=self.up
-        )
-        self.plotter.camera.view_angle = VIEW_ANGLE_DEG
-        self.renderer.ResetCameraClippingRange()
-
-    def _display_ratio(self) -> np.ndarray:
-        """(2,) render-window pixels per widget pixel: 1 at full resolution; W'/W, H'/H (not
-        1/scale: a rounded-up odd size) while ``set_render_scale`` has shrunk the window."""
-        if self.render_scale == 1 or self._full_size is None:
-            return np.ones(2)
-        return np.asarray(self.plotter.ren_win.GetSize(), dtype=float) / np.asarray(
-            self._full_size, dtype=float
-        )
-
-    def world_to_display(self, point: np.ndarray) -> np.ndarray:
-        """(3,) display x, y (pixels) and depth of a world point."""
-        self.renderer.SetWorldPoint(*(float(c) for c in point), 1.0)
-        self.renderer.WorldToDisplay()
-        display = np.array(self.renderer.GetDisplayPoint(), dtype=float)
-        display[:2] /= self._display_ratio()
-        return display
-
-    def display_to_world(self, x: float, y: float, depth: float) -> np.ndarray:
-        """(3,) world point at display (x, y) and depth."""
-        ratio = self._display_ratio()
-        self.renderer.SetDisplayPoint(float(x) * ratio[0], float(y) * ratio[1], float(depth))
-        self.renderer.DisplayToWorld()
-        world = np.array(self.renderer.GetWorldPoint(), dtype=float)
-        return world[:3] / world[3]
-
-    def view_direction(self) -> np.ndarray:
-        """(3,) unit direction the camera looks along."""
-        camera = self.renderer.GetActiveCamera()
-        direction = np.array(camera.GetDirectionOfProjection(), dtype=float)
-        return direction / np.linalg.norm(direction)
-
-    def pointer_on_plane(
-        self, x: float, y: float, point: np.ndarray, normal: np.ndarray
-    ) -> np.ndarray | None:
-        """(3,) where the pointer's ray at display (x, y) meets the plane (point, normal).
-
-        None when the ray runs parallel to the plane. The ray goes through the near and far
-        clipping planes' points under the pointer, so the result does not depend on the
-        clipping range (which follows the deforming mesh).
-        """
-        near = self.display_to_world(x, y, 0.0)
-        ray = self.display_to_world(x, y, 1.0) - near
-        denominator = float(ray @ normal)
-        if abs(denominator) < 1e-12 * max(np.linalg.norm(ray), 1e-300):
-            return None
-        return near + (float((point - near) @ normal) / denominator) * ray
-
-    def node_at(self, x: int, y: int) -> int | None:
-        """Index of the node sphere visible at display (x, y), None for anything else.
-
-        VTK's prop picker finds the front-most of the surface and the spheres under the pixel
-        (so a node behind the surface is not picked); the sphere whose centre is nearest to the
-        picked point is the node.
-        """
-        if self.node_actor is None or not self.node_actor.GetVisibility():
-            return None
-        if not self._picker.Pick(float(x), float(y), 0.0, self.renderer):
-            return None
-        if self._picker.GetViewProp() is not self.node_actor:
-            return None
-        picked = np.array(self._picker.GetPickPosition())
-        squared = np.einsum("ij,ij->i", self.nodes.points - picked, self.nodes.points - picked)
-        node = int(np.argmin(squared))
-        return node if squared[node] <= (2.0 * self.radii[node]) ** 2 else None
-
-    def surface_vertex_at(self, x: int, y: int) -> tuple[int, np.ndarray] | None:
-        """(user vertex id, picked world point) of the surface under display (x, y), or None.
-
-        A cell picker finds the triangle under the pixel; of its corners the one nearest to
-        the picked position is the vertex.
-        """
-        if self.surface_actor is None or self.surface is None:
-            return None
-        if not self._cell_picker.Pick(float(x), float(y), 0.0, self.renderer):
-            return None
-        cell = self._cell_picker.GetCellId()
-        if cell < 0:
-            return None
-        picked = np.array(self._cell_picker.GetPickPosition(), dtype=float)
-        ids = vtk_id_list(self.surface.GetCell(cell).GetPointIds())
-        corners = np.asarray(self.surface.points[ids], dtype=float)
-        nearest = ids[int(np.argmin(np.linalg.norm(corners - picked, axis=1)))]
-        return int(nearest), picked
-
-
-def vtk_id_list(ids) -> np.ndarray:
-    """A ``vtkIdList`` as an int64 array."""
-    return np.array([ids.GetId(i) for i in range(ids.GetNumberOfIds())], dtype=np.int64)

@@ -351,8 +351,6 @@ def read_obj(path: str | os.PathLike) -> pv.PolyData:
             elif words[0] == "vt" and len(words) >= 3:
                 textures.append([float(v) for v in words[1:3]])
             elif words[0] == "f":
-                if len(words) < 4:  # a face of one or two vertices: a line cut short
-                    raise ValueError
                 count = len(positions)
                 for item in words[1:]:
                     parts = item.split("/")
@@ -375,9 +373,9 @@ def read_obj(path: str | os.PathLike) -> pv.PolyData:
         raise MeshReadError(f"{name} is a malformed OBJ file (line {number}), or a truncated "
                             "one.") from None  # fmt: skip
     last = text.rstrip(" \t").rsplit("\n", 1)[-1].split("#", 1)[0].split()
-    if text and not text.endswith(("\n", "\r")) and last and last[0] in ("v", "vn", "vt", "f"):
-        # No counts in OBJ: a last record without its line end is the one sign of a file cut
-        # in the middle of a number (an interrupted download).
+    if text and not text.endswith(("\n", "\r")) and last and last[0] == "f" and len(last) < 4:
+        # OBJ has no counts: a last face of one or two corners with no line end is a file cut
+        # short (an interrupted download). Elsewhere such faces are skipped, as trimesh does.
         raise MeshReadError(f"{name} ends in the middle of a line (line {number}): a truncated "
                             "OBJ file?")  # fmt: skip
     points = np.asarray(positions, dtype=np.float64).reshape(-1, 3)

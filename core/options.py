@@ -316,7 +316,7 @@ def method_of(graph: GraphOptions) -> tuple[str, str, str, float | None]:
     >>> method_of(replace(PAPER, nodes=100)) == method_of(PAPER)
     True
     >>> method_of(DEFAULT)
-    ('farthest', 'sumner', 'graph', None)
+    ('collapse', 'sumner', 'graph', 100.0)
     """
     alpha = graph.length_weight if graph.sampling == "collapse" else None
     return graph.sampling, graph.weights, graph.blending, alpha

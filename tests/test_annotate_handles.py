@@ -18,7 +18,7 @@ def test_annotate_draws_soft_handles_and_landmarks(tmp_path):
     shutil.copy(SAMPLES / "bar.ply", tmp_path / "bar.ply")
     session = tmp_path / "s.json"
     session.write_text(json.dumps({
-        "edgedeform_session": 1, "mesh": "bar.ply", "graph": {"nodes": 40},
+        "edgedeform_session": 2, "mesh": "bar.ply", "graph": {"nodes": 40},
         "regions": [{"name": "left", "sphere": {"center": [-5, 0, 0], "radius": 1.5}}],
         "landmarks": [{"label": "tip", "at": [5.0, 0.02, 0.07], "to": [5.0, 1.5, 0.07]}],
     }))  # fmt: skip

@@ -49,11 +49,11 @@ def u_shape():
 
 @pytest.mark.parametrize("blending, moves", [("graph", False), ("euclidean", True)])
 def test_lifting_one_arm_leaves_the_other(u_shape, blending, moves):
-    """Collapse key points (the paper's): with farthest points the free arm moves 0.03 for the
-    1.5 lift, without any graph edge or skin weight across the gap — through the rotations of
-    the bend's nodes (their T is held, R free), an elastic coupling the U-tube test below rules
-    out by pinning the arm."""
-    d = Deformer(u_shape, nodes=150, blending=blending, sampling="collapse")
+    """Collapse key points with the curvature-led cost (α = 0.001): with farthest points, and
+    with the default α = 100 (0.049), the free arm moves 0.03–0.05 for the 1.5 lift, without any
+    graph edge or skin weight across the gap — through the rotations of the bend's nodes (their
+    T is held, R free), an elastic coupling the U-tube test below rules out by pinning the arm."""
+    d = Deformer(u_shape, nodes=150, blending=blending, sampling="collapse", length_weight=1e-3)
     p = d.rest_positions
     arm1 = (p[:, 1] > 0) & (p[:, 0] > 0.5)
     base = p[:, 0] < 0.5

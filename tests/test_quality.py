@@ -296,7 +296,7 @@ def test_scenario_sessions_on_the_real_meshes(tmp_path):
                            variants=variants, log=lambda _: None)  # fmt: skip
     rows = case.summary["variants"]
     assert [r["variant"] for r in rows] == ["collapse(α=0)/uniform/euclidean",
-                                            "farthest/sumner/graph"]  # fmt: skip
+                                            "collapse/sumner/graph"]  # fmt: skip
     assert [r["paper"] for r in rows] == [True, False]
     assert all(r["moved_nodes"] > 0 for r in rows)
     # The paper's variant is the session's own deformer: its constraints are the session's.

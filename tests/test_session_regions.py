@@ -28,7 +28,7 @@ def bar(tmp_path):
 
 
 def _write(tmp_path, **keys):
-    document = {"edgedeform_session": 1, "mesh": "bar.ply", "graph": {"nodes": 40}, **keys}
+    document = {"edgedeform_session": 2, "mesh": "bar.ply", "graph": {"nodes": 40}, **keys}
     path = tmp_path / "s.json"
     path.write_text(json.dumps(document))
     return path

@@ -64,7 +64,7 @@ def test_surface_handle_model_is_the_barycentric_blend_of_the_corners():
     rng = np.random.default_rng(0)
     nodes = rng.random((20, 3))
     points = rng.random((30, 3))
-    skin = compute_skin(points, nodes, 4, "sumner")
+    skin = compute_skin(points, nodes, k=4, mode="sumner")
     corners = np.array([[0, 1, 2], [5, 9, 11], [3, 4, 29]])
     bary = rng.dirichlet(np.ones(3), size=3)
     entries = surface_skin(corners, bary, points, skin.node_ids, skin.weights)

@@ -903,14 +903,15 @@ def run_check_batch(
     for case in cases:
         protected += [p for p in (case.session, case.baseline, case.reference,
                                   _session_mesh(case.session)) if p is not None]  # fmt: skip
-    if diffs.is_dir():
-        check_paths([p for c in cases for p in diff_paths(c.name, diffs).values()], protected)
-    check_report_paths(junit_xml, report_dir, protected)
     guarded = [[("session", case.session), ("mesh", _session_mesh(case.session)),
                 ("baseline image", case.baseline), ("reference mesh", case.reference)]
                for case in cases]  # fmt: skip
+    # First the refusal that names the case whose input an output would be.
     _refuse_outputs_on_inputs([diff_paths(c.name, diffs) for c in cases],
                               [c.session for c in cases], guarded, None)  # fmt: skip
+    if diffs.is_dir():
+        check_paths([p for c in cases for p in diff_paths(c.name, diffs).values()], protected)
+    check_report_paths(junit_xml, report_dir, protected)
     diffs.mkdir(parents=True, exist_ok=True)
     stage = Path(tempfile.mkdtemp(prefix=".edgedeform-stage-", dir=diffs))
     try:

@@ -42,6 +42,8 @@ class LandmarkLayer:
         column.addWidget(self.info)
         layout = window.panel.layout()
         layout.insertWidget(max(layout.count() - 1, 0), self.box)  # above the stretch
+        # Shown once landmarks are loaded: the panel keeps its height (the window its size).
+        self.box.setVisible(False)
         self.markers: pv.PolyData | None = None
         self.targets: pv.PolyData | None = None
         self.lines: pv.PolyData | None = None
@@ -94,7 +96,9 @@ class LandmarkLayer:
             self._clear_actors()
             self.residuals = np.zeros(0)
             self.info.setText("none loaded (File ▸ Load landmarks)")
+            self.box.setVisible(False)
             return
+        self.box.setVisible(True)
         if points is None:
             points = self.model.exact_frame().points
         reached = deformer.point_positions(np.asarray(points, dtype=np.float64))

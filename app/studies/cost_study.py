@@ -52,10 +52,10 @@ def run_study(
 ) -> None:
     """Append one JSON line per (set, variant, nodes, handles, seed) to ``out``."""
     from edgedeform.app.studies.poses import (
-        _ours,
         load_poses,
         parse_variant,
         pose_handles,
+        solve_ours,
         vertex_errors,
     )
     from edgedeform.core import Deformer
@@ -88,7 +88,7 @@ def run_study(
                     user = tri.vertex_to_user[ids]
                     means, p95s, solves, iterations = [], [], [], []
                     for pose, truth in zip(poses, truths, strict=True):
-                        points, info = _ours(deformer, user, pose[user])
+                        points, info = solve_ours(deformer, user, pose[user])
                         errors = vertex_errors(points, truth, tri.bbox_diagonal)
                         means.append(errors.mean())
                         p95s.append(np.percentile(errors, 95))

@@ -172,7 +172,7 @@ class PoseRun:
     row: dict[str, Any]
 
 
-def _ours(deformer, handles_user: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, dict]:
+def solve_ours(deformer, handles_user: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, dict]:
     from edgedeform.app.studies.quality import clean_points
 
     deformer.clear()
@@ -288,7 +288,7 @@ def compare_poses(
         start = time.perf_counter()
         deformer = Deformer(mesh, **variant.options())
         setup_ms = (time.perf_counter() - start) * 1e3
-        per_pose = [_ours(deformer, chosen_user, pose[chosen_user]) for pose in poses]
+        per_pose = [solve_ours(deformer, chosen_user, pose[chosen_user]) for pose in poses]
         for (_, info), _pose in zip(per_pose, poses, strict=True):
             info["nodes"] = deformer.n_nodes
         record(f"ours: {variant.label}", "ours", setup_ms, per_pose)

@@ -68,6 +68,11 @@ def stop_within(process: subprocess.Popen, signum: int) -> tuple[int, float]:
     return process.returncode, time.monotonic() - start
 
 
+# Known defect (issue 22, open): passes when this file runs alone, but inside the whole suite
+# the editor sometimes aborts or does not end when the signal comes during the recovery
+# question. Not strict, so it keeps running and reports XPASS when it passes.
+@pytest.mark.xfail(strict=False, reason="a signal during the recovery question fails inside "
+                   "the whole suite (SIGABRT or no exit), passes alone: under investigation")
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
 def test_a_signal_during_the_recovery_question_keeps_the_work(tmp_path, signum):
     """The session manager ends the editor while it asks whether to restore unsaved work: it

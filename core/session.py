@@ -233,10 +233,10 @@ def session_era(document: Any, source: str = "session", v1_energy: str | None = 
         raise _fail(source, f'--energy must be one of {", ".join(versions.V1_BY_ENERGY)}.')
     raise _fail(
         source,
-        "a version 1 session, of a form written both before and after the energy changed "
-        "(2026-12-15, commit 138e363), which give different meshes; convert it once with "
-        f'"edgedeform session upgrade {source} -o NEW.json --energy sums" if it was saved '
-        'before, "--energy scale-free" if since (or "--reference-mesh" with the mesh it gave).',
+        "a version 1 session of a form saved both before and after the energy change of "
+        f'138e363 (different meshes): run "edgedeform session upgrade {source} -o NEW.json '
+        '--energy sums" if saved before, "--energy scale-free" if since (or --reference-mesh); '
+        f'written by hand, say "edgedeform_session": {SESSION_VERSION}.',
     )
 
 

@@ -152,6 +152,7 @@ def test_ambiguous_version_1_is_one_line_naming_the_conversion(tmp_path):
     message = str(info.value)
     assert "\n" not in message and "version 1" in message and "session upgrade" in message
     assert "--energy sums" in message and "138e363" in message
+    assert 'say "edgedeform_session": 2' in message  # the hand-written case
     out = tmp_path / "out.ply"
     done = edgedeform("deform", source, "-o", out)
     assert done.returncode == 2 and not out.exists()

@@ -640,18 +640,8 @@ class Outputs:
                     if backup is not None:
                         backups[path] = backup
                 for path, temp in self._temps.items():
-                    with contextlib.suppress(OSError):  # a file system without permission bits
-                        os.chmod(temp, _new_file_mode(path))
-                    _unmark(temp)
-                    try:
-                        os.replace(temp, path)
-                    except OSError as exc:
-                        raise OutputError(f"could not write {_name(path)} ({_why(exc)}).") \
-                            from None
+                    _commit_one(temp, path)
                     done.append(path)
-                    with contextlib.suppress(OSError):
-                        temp.with_name(temp.name + OWNER_SUFFIX).unlink()
-                    _release(temp)
                 for path, temp in self._folders.items():
                     _swap_folder(path, temp)
                     done.append(path)

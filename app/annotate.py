@@ -11,7 +11,14 @@ import os
 from pathlib import Path
 
 import numpy as np
-from edgedeform.app.render import BACKGROUND, SURFACE_COLOR, VIEW_ANGLE_DEG, camera_for_bounds, pv
+from edgedeform.app.render import (
+    BACKGROUND,
+    RENDER_SIZE,
+    SURFACE_COLOR,
+    VIEW_ANGLE_DEG,
+    camera_for_bounds,
+    pv,
+)
 from edgedeform.core.output import write_atomically
 
 GHOST_COLOR = (0.55, 0.60, 0.68)
@@ -36,7 +43,7 @@ def render_annotated(
     moved_from: np.ndarray,
     moved_to: np.ndarray,
     up: str = "+z",
-    size: tuple[int, int] = (800, 600),
+    size: tuple[int, int] = RENDER_SIZE,
     title: str = "",
     soft_fixed: np.ndarray | None = None,
     soft_from: np.ndarray | None = None,
@@ -131,7 +138,7 @@ def _segments(plotter, starts, ends, color) -> None:
 
 
 def annotate_deformer(deformer, result: pv.PolyData, path, *, up: str = "+z",
-                      size=(800, 600), title: str = "") -> Path:  # fmt: skip
+                      size=RENDER_SIZE, title: str = "") -> Path:  # fmt: skip
     """``render_annotated`` with every handle of a ``Deformer``: fixed and moved key points,
     vertices held or moved softly, and landmarks (surface points) with their targets."""
     points = np.asarray(deformer.mesh.points, dtype=float)

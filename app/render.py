@@ -40,7 +40,7 @@ if not os.environ.get("DISPLAY"):
     os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
 
 import pyvista as pv  # noqa: E402
-from edgedeform.app.views import DEFAULT_VIEW, VIEW_NAMES  # noqa: E402
+from edgedeform.app.views import DEFAULT_VIEW, RENDER_SIZE, VIEW_NAMES  # noqa: E402
 from edgedeform.core.graph import edges_polydata  # noqa: E402
 from edgedeform.core.output import write_atomically  # noqa: E402
 
@@ -211,7 +211,7 @@ def build_plotter(
     mesh: pv.PolyData,
     *,
     camera: str = DEFAULT_VIEW,
-    size: tuple[int, int] = (800, 600),
+    size: tuple[int, int] = RENDER_SIZE,
     reference_bounds: Sequence[float] | None = None,
     graph_points: np.ndarray | None = None,
     graph_lines: np.ndarray | None = None,
@@ -290,7 +290,7 @@ def render_mesh(
     path: str | os.PathLike,
     *,
     camera: str = DEFAULT_VIEW,
-    size: tuple[int, int] = (800, 600),
+    size: tuple[int, int] = RENDER_SIZE,
     reference_bounds: Sequence[float] | None = None,
     graph_points: np.ndarray | None = None,
     graph_lines: np.ndarray | None = None,

@@ -10,4 +10,6 @@ from __future__ import annotations
 
 VIEW_NAMES: tuple[str, ...] = ("iso", "front", "side", "top")
 DEFAULT_VIEW = "iso"
+#: Width and height in pixels of every render unless a command is given another (--size).
+RENDER_SIZE: tuple[int, int] = (800, 600)
 IMAGE_TOLERANCE = 200.0  # compare_images error that still passes, at 800 x 600

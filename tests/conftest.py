@@ -79,6 +79,42 @@ def python_sigint():
     signal.signal(signal.SIGINT, previous)
 
 
+def leftovers(folder: Path) -> list[str]:
+    """Names of hidden files in ``folder``: temporaries a failed write must not leave."""
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+def one_line_error(status: int, capfd, pattern: str, *unwritten: Path,
+                   max_length: int | None = 420) -> str:  # fmt: skip
+    """Assert a user's error: exit status 2, one line ``edgedeform: error: …`` on stderr, no
+    traceback, containing one of the ``|``-separated ``pattern`` s; none of ``unwritten`` exists
+    (nor a temporary file of it); the line is at most ``max_length`` characters. Returns it."""
+    err = capfd.readouterr().err
+    lines = err.strip().splitlines()
+    assert status == 2, err
+    assert len(lines) == 1 and lines[0].startswith("edgedeform: error: "), err
+    assert "Traceback" not in err
+    assert any(p in lines[0] for p in pattern.split("|")), lines[0]
+    if max_length is not None:
+        assert len(lines[0]) <= max_length, lines[0]
+    for path in unwritten:
+        assert not path.exists()
+        assert not list(path.parent.glob(f".{path.stem}*")), "a temporary file was left"
+    return lines[0]
+
+
+def graph_refuses(tmp_path: Path, capfd, path: Path, pattern: str, **kwargs) -> str:
+    """``edgedeform graph PATH`` (in this process) refuses ``path`` with one line matching
+    ``pattern`` and writes nothing."""
+    from edgedeform.app.cli import main
+
+    out = tmp_path / "g.vtp"
+    status = main(["graph", str(path), "--nodes", "4", "-o", str(out)])
+    line = one_line_error(status, capfd, pattern, **kwargs)
+    assert not out.exists() and leftovers(tmp_path) == []
+    return line
+
+
 def edgedeform(
     *args: object, cwd: Path | None = None, env: dict[str, str] | None = None
 ) -> subprocess.CompletedProcess:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import BASELINES, FAILED_DIR, bumpy_sphere, edgedeform
+from conftest import BASELINES, FAILED_DIR, bumpy_sphere, edgedeform, one_line_error
 from edgedeform.app.checks import report as report_module
 from edgedeform.app.checks.images import (
     PNG_SIGNATURE,
@@ -52,12 +52,6 @@ SMALL = ["--size", "160", "120"]
 
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def one_line_error(status, capfd, pattern):
-    err = capfd.readouterr().err.strip().splitlines()
-    assert status == 2 and len(err) == 1 and err[0].startswith("edgedeform: error: "), err
-    assert pattern in err[0], err[0]
 
 
 def no_temporaries(*folders: Path) -> None:

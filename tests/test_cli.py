@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -51,6 +52,15 @@ def test_deform_writes_a_screenshot(sphere_session, tmp_path):
     result = edgedeform("deform", session_path, "-o", tmp_path / "o.obj", "--screenshot", shot)
     assert result.returncode == 0, result.stderr
     assert shot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # It says how it was made, like `edgedeform render` does: `check` can tell what it shows.
+    from edgedeform.app.checks.images import read_png
+
+    info = read_png(shot)
+    assert info.size == (800, 600)
+    metadata = info.metadata
+    assert metadata["camera"] == "iso" and metadata["size"] == "800x600"
+    assert metadata["session_sha256"] == hashlib.sha256(session_path.read_bytes()).hexdigest()
+    assert metadata["role"] == "render"
 
 
 def _assert_clean_failure(result, pattern, *unwritten: Path):

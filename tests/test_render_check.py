@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import bumpy_sphere
+from conftest import bumpy_sphere, one_line_error
 from edgedeform.app.checks import regression
 from edgedeform.app.checks.images import HIGHLIGHT
 from edgedeform.app.checks.regression import CheckResult, png_size
@@ -49,12 +49,6 @@ def case(tmp_path_factory):
     document["moved"][0]["to"][2] += 0.3
     (folder / "changed.json").write_text(json.dumps(document))
     return folder
-
-
-def one_line_error(status, capfd, pattern):
-    err = capfd.readouterr().err.strip().splitlines()
-    assert status == 2 and len(err) == 1 and err[0].startswith("edgedeform: error: "), err
-    assert pattern in err[0], err[0]
 
 
 def red_pixels(path) -> int:

@@ -18,7 +18,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import bumpy_sphere, default_sigint, sphere_session
+from conftest import (
+    bumpy_sphere,
+    default_sigint,
+    graph_refuses,
+    leftovers,
+    one_line_error,
+    sphere_session,
+)
 from edgedeform.app.cli import main
 from edgedeform.core.errors import MeshReadError, MeshValidationError, OutputError
 from edgedeform.core.intake import prepare_mesh, read_mesh
@@ -29,25 +36,7 @@ POINTS = np.asarray(SPHERE.points, dtype=np.float32)
 FACES = np.asarray(SPHERE.regular_faces, dtype=np.int64)
 
 
-def leftovers(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
 
-
-def one_line(status: int, capfd, pattern: str) -> str:
-    err = capfd.readouterr().err
-    lines = err.strip().splitlines()
-    assert status == 2, err
-    assert len(lines) == 1 and lines[0].startswith("edgedeform: error: "), err
-    assert any(p in lines[0] for p in pattern.split("|")), lines[0]
-    assert len(lines[0]) <= 420
-    return lines[0]
-
-
-def graph_refuses(tmp_path, capfd, path: Path, pattern: str) -> str:
-    out = tmp_path / "g.vtp"
-    line = one_line(main(["graph", str(path), "--nodes", "4", "-o", str(out)]), capfd, pattern)
-    assert not out.exists() and leftovers(tmp_path) == []
-    return line
 
 
 def ascii_ply(face_rows: str, n_faces: int) -> str:
@@ -145,7 +134,8 @@ def test_a_session_on_dev_zero_is_refused(tmp_path, capfd):
     session = tmp_path / "s.json"
     session.write_text(json.dumps({"edgedeform_session": 2, "mesh": "/dev/zero", "nodes": 4}))
     out = tmp_path / "o.ply"
-    one_line(main(["deform", str(session), "-o", str(out)]), capfd, "does not exist|regular file")
+    one_line_error(main(["deform", str(session), "-o", str(out)]), capfd,
+                   "does not exist|regular file")  # fmt: skip
     assert not out.exists() and leftovers(tmp_path) == []
 
 
@@ -170,16 +160,16 @@ def test_upper_case_extensions_write_the_file(session, tmp_path, capfd):
 
 def test_outputs_are_checked_before_any_work(session, tmp_path, capfd):
     same = tmp_path / "x.vtp"
-    one_line(main(["deform", str(session), "-o", str(same), "--graph-out", str(same)]), capfd,
+    one_line_error(main(["deform", str(session), "-o", str(same), "--graph-out", str(same)]), capfd,
              "named as two outputs")  # fmt: skip
     ok = tmp_path / "ok.ply"
     started = time.perf_counter()
-    one_line(main(["deform", str(session), "-o", str(ok), "--screenshot",
+    one_line_error(main(["deform", str(session), "-o", str(ok), "--screenshot",
                    str(tmp_path / "missing" / "x.png")]), capfd, "does not exist")  # fmt: skip
     assert time.perf_counter() - started < 5  # refused before the solve
     loop = tmp_path / "loop.ply"
     loop.symlink_to(loop)
-    one_line(main(["deform", str(session), "-o", str(loop)]), capfd, "loop of symbolic links")
+    one_line_error(main(["deform", str(session), "-o", str(loop)]), capfd, "loop of symbolic links")
     loop.unlink()
     assert sorted(p.name for p in tmp_path.iterdir()) == []
 
@@ -190,7 +180,7 @@ def test_a_huge_target_is_refused_not_written_as_inf(tmp_path, capfd):
     document["moved"][0]["to"] = [1e150 * c for c in document["moved"][0]["to"]]
     session_path.write_text(json.dumps(document))
     out = tmp_path / "out.ply"
-    one_line(main(["deform", str(session_path), "-o", str(out)]), capfd,
+    one_line_error(main(["deform", str(session_path), "-o", str(out)]), capfd,
              "NaN or infinite|times the mesh's size")  # fmt: skip
     assert not out.exists() and leftovers(tmp_path) == []
 
@@ -240,8 +230,8 @@ def test_tiny_mesh_renders_something(tmp_path, capfd):
 
 def test_failed_demo_leaves_no_folders(tmp_path, capfd):
     target = tmp_path / "a" / "b" / "c"
-    one_line(main(["demo", "--mesh", str(tmp_path / "missing.ply"), "--output-dir", str(target)]),
-             capfd, "does not exist")  # fmt: skip
+    status = main(["demo", "--mesh", str(tmp_path / "missing.ply"), "--output-dir", str(target)])
+    one_line_error(status, capfd, "does not exist")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -384,10 +374,10 @@ def test_a_session_path_loop_or_a_nul_mesh_is_one_line(tmp_path, capfd):
     loop = tmp_path / "loop.json"
     loop.symlink_to(loop)
     out = tmp_path / "o.ply"
-    one_line(main(["deform", str(loop), "-o", str(out)]), capfd, "loop of symbolic links")
+    one_line_error(main(["deform", str(loop), "-o", str(out)]), capfd, "loop of symbolic links")
     loop.unlink()
     session = tmp_path / "s.json"
     session.write_text(json.dumps({"edgedeform_session": 2, "mesh": "m\u0000.ply", "nodes": 4}))
-    one_line(main(["deform", str(session), "-o", str(out)]), capfd,
+    one_line_error(main(["deform", str(session), "-o", str(out)]), capfd,
              "does not exist|NUL|must be a path")  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"]

@@ -14,38 +14,16 @@ import os
 import re
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import bumpy_sphere, sphere_session
+from conftest import bumpy_sphere, graph_refuses, one_line_error, sphere_session
 from edgedeform.app.cli import main
 from edgedeform.app.paths import REPO
 from edgedeform.core.errors import MeshReadError
 from edgedeform.core.intake import read_mesh
 from edgedeform.core.output import write_mesh
-
-
-def leftovers(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
-
-
-def one_line(status: int, capfd, pattern: str) -> str:
-    err = capfd.readouterr().err
-    lines = err.strip().splitlines()
-    assert status == 2, err
-    assert len(lines) == 1 and lines[0].startswith("edgedeform: error: "), err
-    assert pattern in lines[0], lines[0]
-    return lines[0]
-
-
-def graph_refuses(tmp_path, capfd, path: Path, pattern: str) -> str:
-    out = tmp_path / "g.vtp"
-    line = one_line(main(["graph", str(path), "--nodes", "4", "-o", str(out)]), capfd, pattern)
-    assert not out.exists() and leftovers(tmp_path) == []
-    return line
-
 
 # -- triangle strips ----------------------------------------------------------------------------
 
@@ -214,7 +192,7 @@ def test_a_target_beyond_the_solves_reach_is_refused_naming_the_handle(tmp_path,
     document["moved"][0]["to"] = [factor * c for c in document["moved"][0]["to"]]
     session.write_text(json.dumps(document))
     out = tmp_path / "out.ply"
-    line = one_line(main(["deform", str(session), "-o", str(out)]), capfd,
+    line = one_line_error(main(["deform", str(session), "-o", str(out)]), capfd,
                     f"the target of vertex {vertex} is")  # fmt: skip
     assert "times the mesh's size" in line and not out.exists()
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import pyvista as pv
-from conftest import bumpy_sphere, sphere_session
+from conftest import bumpy_sphere, leftovers, one_line_error, sphere_session
 from edgedeform.app.cli import main
 from edgedeform.app.paths import REPO
 from edgedeform.core import output
@@ -38,17 +38,6 @@ OLD = b"the user's previous file\n"
 MESH_FORMATS = [".ply", ".obj", ".stl", ".vtk", ".vtp"]
 
 
-def leftovers(folder: Path) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
-
-
-def one_line(status: int, capfd, pattern: str) -> str:
-    err = capfd.readouterr().err
-    lines = err.strip().splitlines()
-    assert status == 2, err
-    assert len(lines) == 1 and lines[0].startswith("edgedeform: error: "), err
-    assert pattern in lines[0], lines[0]
-    return lines[0]
 
 
 def child_env() -> dict[str, str]:
@@ -208,7 +197,7 @@ def test_a_full_disk_keeps_the_previous_file(full_disk, sessions, capfd, suffix)
     out = full_disk / f"out{suffix}"
     out.write_bytes(OLD)
     status = main(["deform", str(sessions[0]), "-o", str(out)])
-    one_line(status, capfd, "no space left on the device")
+    one_line_error(status, capfd, "no space left on the device")
     assert out.read_bytes() == OLD and leftovers(full_disk) == []
 
 
@@ -217,7 +206,7 @@ def test_a_full_disk_under_the_screenshot_keeps_both_files(full_disk, sessions, 
     mesh_out.write_bytes(OLD)
     shot.write_bytes(OLD)
     status = main(["deform", str(sessions[1]), "-o", str(mesh_out), "--screenshot", str(shot)])
-    one_line(status, capfd, "no space left on the device")
+    one_line_error(status, capfd, "no space left on the device")
     assert mesh_out.read_bytes() == OLD and shot.read_bytes() == OLD
     assert leftovers(full_disk) == [] and leftovers(tmp_path) == []
 
@@ -266,7 +255,7 @@ def test_compare_json_and_figure_are_all_or_nothing(full_disk, sessions, capfd, 
     results.write_bytes(OLD)
     status = main(["compare", str(sessions[1]), "--quick", "--arap-iterations", "3",
                    "--json", str(results), "--figure", str(figure)])  # fmt: skip
-    line = one_line(status, capfd, "no space left on the device")
+    line = one_line_error(status, capfd, "no space left on the device")
     assert TEMP_PREFIX not in line and results.read_bytes() == OLD and not figure.exists()
     assert leftovers(full_disk) == [] and leftovers(tmp_path) == []
 
@@ -302,7 +291,7 @@ def test_bench_json_on_a_full_disk_keeps_the_previous_results(fake_bench, full_d
         except OSError:
             break
     assert (full_disk / "filler").stat().st_size >= filler_size
-    one_line(main(["bench", "--quick", "--json", str(results)]), capfd, "no space left")
+    one_line_error(main(["bench", "--quick", "--json", str(results)]), capfd, "no space left")
     assert results.read_bytes() == OLD and leftovers(full_disk) == []
 
 
@@ -345,7 +334,7 @@ def test_ply_to_ply_keeps_colours_and_scalar_properties(coloured_session, tmp_pa
 def test_a_format_that_would_drop_point_data_is_refused(coloured_session, tmp_path, capfd,
                                                          suffix):  # fmt: skip
     out = tmp_path / f"out{suffix}"
-    line = one_line(main(["deform", str(coloured_session), "-o", str(out)]), capfd,
+    line = one_line_error(main(["deform", str(coloured_session), "-o", str(out)]), capfd,
                     "would drop the point data 'RGB'")  # fmt: skip
     assert ".vtp" in line and not out.exists() and leftovers(tmp_path) == []
 

@@ -8,17 +8,13 @@ import os
 import stat
 
 import pytest
-from conftest import bumpy_sphere
+from conftest import bumpy_sphere, leftovers
 from edgedeform.app.cli import main
 from edgedeform.core import output
 from edgedeform.core.errors import OutputError
 from edgedeform.core.options import GraphOptions
 from edgedeform.core.output import write_atomically, write_mesh, write_text
 from edgedeform.core.session import load_session, save_session
-
-
-def leftovers(folder) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
 
 
 @pytest.fixture

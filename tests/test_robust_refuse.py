@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import bumpy_sphere, sphere_session
+from conftest import bumpy_sphere, one_line_error, sphere_session
 from edgedeform.app.cli import main
 from edgedeform.app.paths import REPO
 from edgedeform.core.errors import MeshReadError, MeshValidationError
@@ -145,19 +145,6 @@ def _write(folder: Path, name: str, content) -> Path:
     return path
 
 
-def assert_one_line_error(status: int, capfd, pattern: str, *unwritten: Path) -> str:
-    captured = capfd.readouterr()
-    lines = captured.err.strip().splitlines()
-    assert status == 2, captured
-    assert len(lines) == 1 and lines[0].startswith("edgedeform: error: "), captured.err
-    assert "Traceback" not in captured.err
-    assert any(p in lines[0] for p in pattern.split("|")), lines[0]
-    for path in unwritten:
-        assert not path.exists()
-        assert not list(path.parent.glob(f".{path.stem}*")), "a temporary file was left"
-    return lines[0]
-
-
 @pytest.mark.parametrize("name, content, pattern", BAD_FILES, ids=[c[0] for c in BAD_FILES])
 def test_bad_file_is_one_sentence_from_the_library(tmp_path, name, content, pattern):
     path = _write(tmp_path, name, content)
@@ -171,7 +158,7 @@ def test_bad_file_is_one_line_on_the_command_line(tmp_path, capfd, name, content
     path = _write(tmp_path, name, content)
     out = tmp_path / "graph.vtp"
     status = main(["graph", str(path), "--nodes", "4", "-o", str(out)])
-    assert_one_line_error(status, capfd, pattern, out)
+    one_line_error(status, capfd, pattern, out)
 
 
 def test_crashing_ply_files_are_refused_in_a_real_process(tmp_path):
@@ -263,7 +250,7 @@ def test_bad_session_is_one_line_for_every_command(session_folder, capfd, comman
     argv = [command, str(bad), "-o", str(out)]
     if command == "check":
         argv += ["--baseline", str(baseline)]
-    assert_one_line_error(main(argv), capfd, pattern, out)
+    one_line_error(main(argv), capfd, pattern, out)
 
 
 def test_a_session_refuses_a_changed_mesh_before_any_work(session_folder, tmp_path, capfd):
@@ -277,4 +264,4 @@ def test_a_session_refuses_a_changed_mesh_before_any_work(session_folder, tmp_pa
     edited = _write(tmp_path, "s.json", json.dumps(document))
     out = tmp_path / "o.png"
     status = main(["render", str(edited), "-o", str(out)])
-    assert_one_line_error(status, capfd, "differs from the one this session was made on", out)
+    one_line_error(status, capfd, "differs from the one this session was made on", out)

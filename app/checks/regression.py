@@ -52,7 +52,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from edgedeform.app.checks.images import ImageError, ImageTolerance, png_size  # noqa: F401
-from edgedeform.app.views import DEFAULT_VIEW
+from edgedeform.app.views import DEFAULT_VIEW, RENDER_SIZE
 from edgedeform.core.errors import EdgeDeformError
 
 MESH_TOLERANCE = 1e-5
@@ -170,8 +170,8 @@ def render_metadata(camera: str, size: Sequence[int], session_sha256: str | None
 
 
 def render_result(
-    mesh, path: str | os.PathLike, *, reference_bounds, camera: str = DEFAULT_VIEW, size=(800, 600),
-    metadata: dict[str, str] | None = None,
+    mesh, path: str | os.PathLike, *, reference_bounds, camera: str = DEFAULT_VIEW,
+    size=RENDER_SIZE, metadata: dict[str, str] | None = None,
 ) -> Path:  # fmt: skip
     """Render ``mesh`` with the camera fitted to ``reference_bounds`` (pass the *undeformed*
     mesh's bounds) and write the PNG atomically, with the permissions of an ordinary file and

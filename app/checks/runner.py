@@ -142,7 +142,8 @@ def _materialise(task: dict, scratch: Path) -> tuple[Path, dict[str, Path]]:
 
 
 def _deform_case(task: dict, session_path: Path, out: Path, cache: DeformerCache) -> dict:
-    from edgedeform.app.render import render_mesh
+    from edgedeform.app.checks.regression import render_metadata, render_result, session_sha256
+    from edgedeform.app.views import RENDER_SIZE
     from edgedeform.core.output import write_mesh
     from edgedeform.core.session import build_deformer, load_session
 
@@ -152,9 +153,10 @@ def _deform_case(task: dict, session_path: Path, out: Path, cache: DeformerCache
     files = {"mesh": write_mesh(result, out / f"{task['name']}{task['mesh_ext']}",
                                 [session.mesh, session_path])}  # fmt: skip
     if task["screenshot"]:
-        files["screenshot"] = render_mesh(
+        files["screenshot"] = render_result(
             result, out / f"{task['name']}.png", camera=task["camera"],
-            reference_bounds=deformer.mesh.bounds,
+            reference_bounds=deformer.mesh.bounds, size=RENDER_SIZE,
+            metadata=render_metadata(task["camera"], RENDER_SIZE, session_sha256(session_path)),
         )  # fmt: skip
     stats = deformer.stats
     return {"status": "ok", "files": files, "nodes": deformer.n_nodes,

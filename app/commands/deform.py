@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from edgedeform.app.commands import MESH_SUFFIXES
-from edgedeform.app.views import DEFAULT_VIEW, VIEW_NAMES
+from edgedeform.app.views import DEFAULT_VIEW, RENDER_SIZE, VIEW_NAMES
 
 BATCH_HELP = """\
 batch (--batch DIR -o OUTDIR): every DIR/NAME.json (not recursive) is deformed into
@@ -136,10 +136,17 @@ def run(args: argparse.Namespace) -> int:
                                    deformer.node_vertex_ids)  # fmt: skip
             outputs.write_mesh(graph_out, graph)
         if shot:
-            from edgedeform.app.render import render_mesh
+            from edgedeform.app.checks.regression import (
+                render_metadata,
+                render_result,
+                session_sha256,
+            )
 
-            outputs.write(shot, lambda temp: render_mesh(
-                result, temp, camera=args.camera, reference_bounds=deformer.mesh.bounds))
+            # The same text chunks as `edgedeform render` writes: how the image was made.
+            metadata = render_metadata(args.camera, RENDER_SIZE, session_sha256(args.session))
+            outputs.write(shot, lambda temp: render_result(
+                result, temp, reference_bounds=deformer.mesh.bounds, camera=args.camera,
+                size=RENDER_SIZE, metadata=metadata))  # fmt: skip
         written = outputs.commit()
     stats = deformer.stats
     print(

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 
 from edgedeform.app.commands import MESH_SUFFIXES
-from edgedeform.app.views import DEFAULT_VIEW
+from edgedeform.app.views import DEFAULT_VIEW, RENDER_SIZE
 from edgedeform.app.views import VIEW_NAMES as CAMERAS
 
 
@@ -27,7 +27,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--camera", default=DEFAULT_VIEW, choices=CAMERAS,
                         help=f"view ({DEFAULT_VIEW})")  # fmt: skip
     parser.add_argument(
-        "--size", nargs=2, type=int, default=[800, 600], metavar=("W", "H"),
+        "--size", nargs=2, type=int, default=list(RENDER_SIZE), metavar=("W", "H"),
         help="image size in pixels (800 600)",
     )  # fmt: skip
     parser.add_argument(

@@ -729,14 +729,20 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> 
     content (an error from ``write`` itself propagates unchanged, an OSError found afterwards is
     an OutputError).
     """
-    path = Path(path)
+    return _write_through_temp(Path(path), write, _settle)
+
+
+def _write_through_temp(path: Path, write: Callable[[Path], None],
+                        finish: Callable[[Path], None]) -> Path:  # fmt: skip
+    """The one atomic write: reserve a marked temporary file, ``write`` it (its errors propagate
+    unchanged), ``finish`` it (flush and check; an OSError there is an OutputError), rename."""
     temp = None
     try:
         with _signals_deferred():
             temp = _reserve_temp(path)
             write(temp)
             try:
-                _settle(temp)
+                finish(temp)
             except OSError as exc:
                 raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
                     from None
@@ -764,22 +770,8 @@ def _commit_one(temp: Path, path: Path) -> None:
 def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically, every byte checked and flushed (a full disk or
     the file-size limit is an OutputError and ``path`` keeps its old content)."""
-    path = Path(path)
-    temp = None
-    try:
-        with _signals_deferred():
-            temp = _reserve_temp(path)
-            try:
-                _write_bytes_to(temp, data)
-            except OSError as exc:
-                raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
-                    from None
-        _commit_one(temp, path)
-    except BaseException:
-        if temp is not None:
-            _discard(temp)
-        raise
-    return path
+    return _write_through_temp(Path(path), lambda temp: None,
+                               lambda temp: _write_bytes_to(temp, data))  # fmt: skip
 
 
 def write_text(path: str | os.PathLike, text: str) -> Path:

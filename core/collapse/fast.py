@@ -208,15 +208,13 @@ def _in_ring_v(w, vtab, work, m_v, large, tag):
     return False
 
 
-@nb.njit(cache=True)
-def best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
-    """``best_edge(u, ...)``: the same (cost, v), from the tables."""
-    # Faces of u, in list order.
+@nb.njit(cache=True, inline="always")
+def _gather_ring(u, corners, vtab, work):
+    """Faces of u in list order (work[FU]), its ring in first-seen order (as ``_ring``) with
+    edge-face counts (work[RING], work[EDGE_FACES]), and for face i the ring slots of its two
+    other corners in work[OTHER, 2i], work[OTHER, 2i + 1]; returns (faces, ring size,
+    whether u is on the boundary)."""
     nu = _gather_faces(u, corners, vtab, work, FU)
-    if nu == 0:
-        return INVALID, -1
-    # Ring of u in first-seen order (as ``_ring``), edge-face counts, and for face i the ring
-    # slots of its two other corners in work[OTHER, 2i], work[OTHER, 2i + 1].
     m = 0
     large = 2 * nu > SMALL_RING
     if large:
@@ -252,7 +250,13 @@ def best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_wei
     for j in range(m):
         if work[EDGE_FACES, j] == 1:
             on_boundary = True
-    # Every candidate's cost (``edge_cost``'s operations, normals from the cache).
+    return nu, m, on_boundary
+
+
+@nb.njit(cache=True, inline="always")
+def _candidate_costs(u, nu, m, on_boundary, positions, normals, work, costs, length_weight):
+    """costs[j] = C(u → ring slot j) (``edge_cost``'s operations, normals from the cache),
+    INVALID for the candidates ``best_edge`` skips; returns whether a cost is NaN."""
     has_nan = False
     for j in range(m):
         if on_boundary and work[EDGE_FACES, j] != 1:
@@ -285,17 +289,61 @@ def best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_wei
         costs[j] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) * (importance + length_weight)
         if np.isnan(costs[j]):
             has_nan = True
+    return has_nan
+
+
+@nb.njit(cache=True, inline="always")
+def _cheapest_slot(m, work, costs):
+    """The ring slot of the cheapest finite cost (ties: the smaller vertex id), or -1."""
+    best_j = -1
+    for j in range(m):
+        if costs[j] < INVALID and (
+            best_j < 0
+            or costs[j] < costs[best_j]
+            or (costs[j] == costs[best_j] and work[RING, j] < work[RING, best_j])
+        ):
+            best_j = j
+    return best_j
+
+
+@nb.njit(cache=True)
+def cheapest_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
+    """The cheapest collapse leaving u by cost alone, valid or not: (cost, v), (inf, -1) when
+    u has no candidate (``best_edge_fast`` without the validity rules; for the rounds of
+    ``greedy.simplify``, which test validity when they collapse)."""
+    nu, m, on_boundary = _gather_ring(u, corners, vtab, work)
+    if nu == 0:
+        return INVALID, -1
+    _candidate_costs(u, nu, m, on_boundary, positions, normals, work, costs, length_weight)
+    best_j = _cheapest_slot(m, work, costs)
+    if best_j < 0:
+        return INVALID, -1
+    return costs[best_j], work[RING, best_j]
+
+
+@nb.njit(cache=True)
+def edge_is_valid_fast(u, v, positions, corners, vtab, work):
+    """Whether collapsing u → v is valid now (``rules.is_valid`` and ``best_edge``'s boundary
+    rule)."""
+    nu, m, on_boundary = _gather_ring(u, corners, vtab, work)
+    j = _find(work, RING, m, v)
+    if j == m or (on_boundary and work[EDGE_FACES, j] != 1):
+        return False
+    return _is_valid_fast(u, j, positions, corners, vtab, work, nu, m)
+
+
+@nb.njit(cache=True)
+def best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
+    """``best_edge(u, ...)``: the same (cost, v), from the tables."""
+    nu, m, on_boundary = _gather_ring(u, corners, vtab, work)
+    if nu == 0:
+        return INVALID, -1
+    has_nan = _candidate_costs(u, nu, m, on_boundary, positions, normals, work, costs,
+                               length_weight)  # fmt: skip
     if not has_nan:
         # Cheapest (cost, v) first; the first valid one is ``best_edge``'s answer.
         while True:
-            best_j = -1
-            for j in range(m):
-                if costs[j] < INVALID and (
-                    best_j < 0
-                    or costs[j] < costs[best_j]
-                    or (costs[j] == costs[best_j] and work[RING, j] < work[RING, best_j])
-                ):
-                    best_j = j
+            best_j = _cheapest_slot(m, work, costs)
             if best_j < 0:
                 return INVALID, -1
             if _is_valid_fast(u, best_j, positions, corners, vtab, work, nu, m):

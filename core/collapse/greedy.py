@@ -2,7 +2,8 @@
 
 Every vertex's best edge sits in an indexed heap (``heap``); after a collapse only v and its ring
 are re-evaluated (``fast``), which gives the same sequence as the brute force
-``rules.simplify_reference``.
+``rules.simplify_reference``. Meshes over ``EXACT_VERTICES`` vertices are first collapsed in
+threshold rounds without the heap (``_simplify_in_rounds``; see ``simplify``).
 """
 
 from __future__ import annotations
@@ -22,8 +23,10 @@ from edgedeform.core.collapse.fast import (
     SMALL_RING,
     TAGS,
     best_edge_fast,
+    cheapest_edge_fast,
     collapse_fast,
     corner_after,
+    edge_is_valid_fast,
     fast_tables,
     work_table,
 )
@@ -127,7 +130,161 @@ def _run_collapses(
     return heap_size, n_alive, n_done
 
 
+@nb.njit(cache=True)
+def _mark_affected(v, corners, vtab, work, n_done):
+    """Stamp v and its ring CHANGED = n_done (every vertex whose star a collapse into v
+    changed: v, u's old neighbours, the opposite vertices); returns how many, listed in
+    work[AFFECTED] in the order of ``_run_collapses``."""
+    n_affected = 1
+    work[AFFECTED, 0] = v
+    large = 2 * vtab[v, N_FACES] > SMALL_RING
+    if large:
+        work[TAGS, 0] += 1
+    tag = work[TAGS, 0]
+    c = vtab[v, HEAD]
+    while c >= 0:
+        f = c // 3
+        for k in range(3):
+            w = corners[f, k]
+            if w == v:
+                continue
+            if large:
+                seen = vtab[w, MARK] == tag
+                vtab[w, MARK] = tag
+            else:
+                seen = False
+                for i in range(1, n_affected):
+                    if work[AFFECTED, i] == w:
+                        seen = True
+                        break
+            if not seen:
+                work[AFFECTED, n_affected] = w
+                n_affected += 1
+        c = corner_after(corners, c)
+    for i in range(n_affected):
+        vtab[work[AFFECTED, i], CHANGED] = n_done
+    return n_affected
+
+
+@nb.njit(cache=True)
+def _evaluate(positions, normals, corners, vtab, work, costs, length_weight, cost, best, start,
+              stop, n_done):  # fmt: skip
+    """cost[u], best[u] := u's cheapest collapse by cost (``cheapest_edge_fast``), for the
+    alive vertices start ≤ u < stop."""
+    for u in range(start, stop):
+        if vtab[u, HEAD] < 0:
+            continue
+        c, b = cheapest_edge_fast(u, positions, normals, corners, vtab, work, costs,
+                                  length_weight)  # fmt: skip
+        cost[u] = c
+        best[u] = b
+        vtab[u, COMPUTED] = n_done
+
+
+@nb.njit(cache=True, inline="always")
+def _stale(u, corners, vtab, since):
+    """Whether the star of u or of one of its neighbours changed after the stamp ``since``."""
+    if vtab[u, CHANGED] > since:
+        return True
+    c = vtab[u, HEAD]
+    while c >= 0:
+        f = c // 3
+        for k in range(3):
+            if vtab[corners[f, k], CHANGED] > since:
+                return True
+        c = corner_after(corners, c)
+    return False
+
+
+THRESHOLD_STRIDE = 4
+
+
+@nb.njit(cache=True)
+def _run_round(
+    positions, normals, corners, vtab, work, costs, face_alive, vertex_alive, cost, best,
+    alive, n_listed, n_alive, stop_at, sequence, n_done, length_weight, quantile,
+):  # fmt: skip
+    """One round of the large-mesh phase (see ``simplify``) over the vertices listed in
+    ``alive[:n_listed]`` (ascending; compacted here); returns (n_listed, n_alive, n_done,
+    whether anything changed)."""
+    m = 0
+    for i in range(n_listed):
+        if vertex_alive[alive[i]]:
+            alive[m] = alive[i]
+            m += 1
+    n_listed = m
+    changed = False
+    # The threshold from every THRESHOLD_STRIDE-th listed vertex's cost (a quarter of the
+    # memory of all of them; the same for the same input).
+    sample = np.empty(n_listed // THRESHOLD_STRIDE + 1)
+    m = 0
+    for i in range(n_listed):
+        u = alive[i]
+        # A vertex without a valid collapse gets another look when its neighbourhood changed.
+        if best[u] < 0 and _stale(u, corners, vtab, vtab[u, COMPUTED]):
+            c, b = best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
+            cost[u] = c
+            best[u] = b
+            vtab[u, COMPUTED] = n_done
+            changed = True
+        if best[u] >= 0 and i % THRESHOLD_STRIDE == 0:
+            sample[m] = cost[u]
+            m += 1
+    if m == 0:
+        return n_listed, n_alive, n_done, changed
+    k = min(int(quantile * m), m - 1)
+    threshold = np.partition(sample[:m], k)[k]
+    for i in range(n_listed):
+        if n_alive <= stop_at:
+            break
+        u = alive[i]
+        if best[u] < 0 or cost[u] > threshold:
+            continue
+        # C(u → v) depends on u's star only: recomputed when that changed. Validity also
+        # depends on the neighbours' stars: tested now, and when the cheapest collapse is not
+        # valid, u's cheapest valid one is taken instead.
+        if vtab[u, CHANGED] > vtab[u, COMPUTED]:
+            c, b = cheapest_edge_fast(u, positions, normals, corners, vtab, work, costs,
+                                      length_weight)  # fmt: skip
+            cost[u] = c
+            best[u] = b
+            vtab[u, COMPUTED] = n_done
+            changed = True
+            if b < 0 or c > threshold:
+                continue
+        if not edge_is_valid_fast(u, best[u], positions, corners, vtab, work):
+            c, b = best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
+            cost[u] = c
+            best[u] = b
+            vtab[u, COMPUTED] = n_done
+            changed = True
+            if b < 0 or c > threshold:
+                continue
+        v = best[u]
+        collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
+        vertex_alive[u] = False
+        best[u] = -1
+        sequence[n_done, 0] = u
+        sequence[n_done, 1] = v
+        n_done += 1
+        n_alive -= 1
+        changed = True
+        _mark_affected(v, corners, vtab, work, n_done)
+    return n_listed, n_alive, n_done, changed
+
+
 PROGRESS_CHUNK = 5_000
+# Meshes of up to this many vertices collapse in the exact greedy order all the way (bit for bit
+# the sequence of ``simplify_reference``); larger ones first in rounds (``_simplify_in_rounds``).
+EXACT_VERTICES = 50_000
+# The rounds stop at this many vertices (or 20 × target, whichever is more); the exact greedy
+# order takes the rest.
+ROUNDS_DOWN_TO = 10_000
+# A round's threshold: this quantile of the current costs (0.03, 0.1 and 0.3 measured on the
+# 776k horse: 14.9, 10.7 and 8.8 s, nodes alike; docs/BENCHMARKS.md, issue 20).
+ROUND_QUANTILE = 0.3
+# Vertices evaluated per progress report before the rounds (about 0.1 s on the 2-core machine).
+EVALUATION_CHUNK = 50_000
 
 
 def simplify(
@@ -137,8 +294,31 @@ def simplify(
     target: int,
     length_weight: float,
     progress: Callable[[float], bool | None] | None = None,
+    exact_vertices: int = EXACT_VERTICES,
 ) -> KeyPoints:
     """Collapse directed edges, cheapest first (Eq. 1–2), until ``target`` vertices remain.
+
+    Up to ``exact_vertices`` vertices (``EXACT_VERTICES``, 50,000), every collapse is the
+    cheapest valid one of the whole mesh (the paper's greedy order, the sequence of
+    ``simplify_reference``). A larger mesh is first collapsed in rounds, down to
+    ``max(ROUNDS_DOWN_TO, 20 * target)`` vertices, and the exact greedy order takes the rest.
+    Each round takes the threshold τ = the ``ROUND_QUANTILE`` quantile of the current costs
+    and, in vertex order, collapses every vertex u whose cheapest collapse costs at most τ::
+
+        for u in alive vertices, ascending, with cost[u] ≤ τ:
+            if u's star changed since cost[u]:  cost[u], best[u] = cheapest C(u → v)
+            if u → best[u] is not valid now:    cost[u], best[u] = cheapest valid C(u → v)
+            if cost[u] ≤ τ: collapse u → best[u]
+
+    The cost and validity rules are the same, every collapse is valid when it is made and
+    costs what the rules say at that moment, the survivors are original vertices and the graph
+    is the simplified mesh's edges; what is relaxed is the order among collapses below τ (as
+    in threshold-based simplifiers), so the heap and the re-evaluation of v's whole ring after
+    every collapse (about nine best-edge evaluations a collapse) are not needed: a vertex is
+    looked at when it is a candidate, its costs recomputed only when its own star changed
+    (C(u → v) depends on nothing else), its validity tested once. Measured on the 776k horse
+    (docs/BENCHMARKS.md, issue 20): about 2.2 cost evaluations and 1.1 validity tests a
+    collapse, 3× faster than the exact order, the nodes spread alike.
 
     Parameters
     ----------
@@ -155,9 +335,11 @@ def simplify(
         α in C(u → v) = ‖v − u‖ (λ_u + α) (``GraphOptions.length_weight``, whose range is
         checked here by ``core.options``). 0 is the paper's cost exactly. On flat, CAD-like
         parts λ_u is exactly 0 for most edges, every cost ties, and the paper's order
-        degenerates to vertex-id order, which heaps the key points in one corner; a small α
-        (the setting's default) makes such ties go to the shortest edge, so collapses spread
-        evenly, while barely changing the order elsewhere.
+        degenerates to vertex-id order, which heaps the key points in one corner; α > 0 makes
+        such ties go to the shortest edge, so collapses spread evenly.
+    exact_vertices : int
+        Meshes with at most this many vertices are collapsed in the exact order throughout
+        (for tests; ``EXACT_VERTICES`` otherwise).
 
     Returns
     -------
@@ -174,8 +356,13 @@ def simplify(
     work = work_table(len(state.positions), len(state.faces))
     costs = np.empty(work.shape[1])
     tables = (state.positions, normals, corners, vtab, work, costs)
+    stop_at = max(ROUNDS_DOWN_TO, 20 * target)
+    report = _Progress(progress, n_alive, target, stop_at if n_alive > exact_vertices else None)
+    if n_alive > exact_vertices and n_alive > stop_at:
+        n_alive = _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report)
+        # The exact order from here: every vertex evaluated afresh.
+        vtab[:, COMPUTED] = state.n_done
     heap, heap_size = _initial_heap(*tables, length_weight)
-    total = max(n_alive - target, 1)
     # Collapses between progress reports (Cancel checks): about 0.1 s at 1M vertices on the
     # 2-core machine. The kernel resumes where it stopped, so the sequence does not depend
     # on it.
@@ -185,7 +372,52 @@ def simplify(
             *tables, state.face_alive, state.vertex_alive, heap, heap_size, n_alive, target,
             chunk, state.sequence, state.n_done, length_weight,
         )  # fmt: skip
-        if progress is not None and progress(min(state.n_done / total, 1.0)):
-            raise InterruptedError("simplification cancelled")
+        report.collapsed(state.n_done)
     state.faces[:] = corners[:, :3]
     return state.result(target)
+
+
+class _Progress:
+    """Fractions for ``simplify``'s progress callback, in proportion to the work: with rounds,
+    the first evaluation of every vertex counts as ``EVALUATION_SHARE`` of the whole."""
+
+    EVALUATION_SHARE = 0.15
+
+    def __init__(self, callback, n_alive: int, target: int, stop_at: int | None) -> None:
+        self.callback = callback
+        self.total = max(n_alive - target, 1)
+        self.n_vertices = max(n_alive, 1)
+        self.share = self.EVALUATION_SHARE if stop_at is not None and n_alive > stop_at else 0.0
+
+    def _send(self, fraction: float) -> None:
+        if self.callback is not None and self.callback(min(max(fraction, 0.0), 1.0)):
+            raise InterruptedError("simplification cancelled")
+
+    def evaluated(self, count: int) -> None:
+        self._send(self.share * count / self.n_vertices)
+
+    def collapsed(self, n_done: int) -> None:
+        self._send(self.share + (1.0 - self.share) * n_done / self.total)
+
+
+def _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report) -> int:
+    """The rounds of ``simplify`` on a large mesh, down to ``stop_at`` vertices; returns the
+    number of vertices left."""
+    n = len(state.positions)
+    cost = np.full(n, INVALID)
+    best = np.full(n, -1, dtype=np.int64)
+    for start in range(0, n, EVALUATION_CHUNK):
+        _evaluate(*tables, length_weight, cost, best, start, min(start + EVALUATION_CHUNK, n),
+                  state.n_done)  # fmt: skip
+        report.evaluated(min(start + EVALUATION_CHUNK, n))
+    alive = np.flatnonzero(state.vertex_alive).astype(np.int32)
+    n_listed = len(alive)
+    while n_alive > stop_at:
+        n_listed, n_alive, state.n_done, changed = _run_round(
+            *tables, state.face_alive, state.vertex_alive, cost, best, alive, n_listed, n_alive,
+            stop_at, state.sequence, state.n_done, length_weight, ROUND_QUANTILE,
+        )  # fmt: skip
+        report.collapsed(state.n_done)
+        if not changed:
+            break
+    return n_alive

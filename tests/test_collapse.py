@@ -222,3 +222,113 @@ def test_paper_meshes_reduce_to_200_key_points(name, n_vertices):
     assert len(np.unique(kp.owner)) == 200
     # The graph of a connected mesh is connected.
     assert len(np.unique(_components(200, kp.graph_edges))) == 1
+
+
+# -- meshes over EXACT_VERTICES: threshold rounds, then the exact order (issue 20) -------------
+
+
+def _round_run(vertices, faces, target, length_weight, progress=None):
+    """``simplify`` with the rounds forced on a small mesh (down to 20 × target vertices)."""
+    return simplify(vertices, faces, target=target, length_weight=length_weight,
+                    progress=progress, exact_vertices=0, rounds_down_to=0)  # fmt: skip
+
+
+@pytest.mark.parametrize("length_weight", [0.0, 100.0])
+@pytest.mark.parametrize(
+    "make", [lambda: bumpy_sphere(4), lambda: bumpy_grid(40, holes=True)], ids=["sphere", "holes"]
+)
+def test_rounds_make_valid_collapses_then_the_exact_greedy_order(make, length_weight):
+    from edgedeform.core.collapse import rules
+
+    vertices, faces = _clean(make())
+    target = 12
+    kp = _round_run(vertices, faces, target, length_weight)
+    hand_over = len(vertices) - 20 * target  # the rounds stop at 20 × target vertices
+    assert len(kp.node_vertices) == target and hand_over > 0.9 * len(vertices) - 20 * target
+    state = rules.CollapseState(vertices, faces)
+    # Every collapse of the rounds is valid by the plain rules when it is made.
+    for u, v in kp.sequence[:hand_over].tolist():
+        faces_u = rules._faces_of(u, state.head, state.next_corner, state.face_alive)
+        ring_u, _ = rules._ring(u, faces_u, state.faces)
+        assert v in ring_u.tolist()
+        assert rules.is_valid(u, v, state.positions, state.faces, faces_u, ring_u, state.head,
+                              state.next_corner, state.face_alive)  # fmt: skip
+        state.collapse(u, v)
+    # From there on, the brute-force greedy loop (every cost recomputed each step).
+    for u, v in kp.sequence[hand_over:].tolist():
+        best = (np.inf, -1, -1)
+        for w in np.flatnonzero(state.vertex_alive):
+            cost, b = state.best_edge(int(w), length_weight)
+            if b >= 0 and (cost, int(w), b) < best:
+                best = (cost, int(w), b)
+        assert (u, v) == best[1:]
+        state.collapse(u, v)
+    np.testing.assert_array_equal(np.flatnonzero(state.vertex_alive), kp.node_vertices)
+
+
+def test_rounds_are_deterministic_and_report_progress_steadily():
+    vertices, faces = _clean(bumpy_sphere(5))
+    fractions: list[float] = []
+    a = _round_run(vertices, faces, 50, 100.0, progress=lambda f: fractions.append(f))
+    b = _round_run(vertices.copy(), faces.copy(), 50, 100.0)
+    assert a.sequence.tobytes() == b.sequence.tobytes()
+    assert a.graph_edges.tobytes() == b.graph_edges.tobytes()
+    assert fractions[0] == 0.0 and fractions[-1] == 1.0
+    assert np.all(np.diff(fractions) >= 0.0)
+    assert len(fractions) >= 10 and np.max(np.diff(fractions)) < 0.25
+    # Cancel in the middle of the rounds.
+    with pytest.raises(InterruptedError):
+        _round_run(vertices, faces, 50, 100.0, progress=lambda f: f > 0.3)
+
+
+def _edge_spacing_p95(vertices, kp) -> float:
+    from scipy.spatial import cKDTree
+
+    nodes = vertices[kp.node_vertices]
+    spacing = cKDTree(nodes).query(nodes, 2)[0][:, 1]
+    lengths = np.linalg.norm(nodes[kp.graph_edges[:, 0]] - nodes[kp.graph_edges[:, 1]], axis=1)
+    return float(np.percentile(lengths / np.median(spacing), 95))
+
+
+@pytest.mark.realmesh
+def test_rounds_spread_the_nodes_as_the_exact_order_does():
+    # The 48k horse through the rounds (down to 10,000 vertices) against its exact order:
+    # the graph's long edges (edge length / median nearest-node spacing, p95) as the issue
+    # measured them, and the node spacing's spread.
+    from scipy.spatial import cKDTree
+
+    tri = prepare_mesh(read_mesh(shared_mesh("horse_gatech_cyberware_48485v.ply")))
+    exact = simplify(tri.vertices, tri.faces, target=200, length_weight=100.0)
+    rounds = simplify(tri.vertices, tri.faces, target=200, length_weight=100.0, exact_vertices=0)
+    assert len(rounds.node_vertices) == 200 and not rounds.stopped_early
+    assert _edge_spacing_p95(tri.vertices, rounds) <= 1.15 * _edge_spacing_p95(tri.vertices, exact)
+
+    def spacing_cv(kp):
+        nodes = tri.vertices[kp.node_vertices]
+        spacing = cKDTree(nodes).query(nodes, 2)[0][:, 1]
+        return spacing.std() / spacing.mean()
+
+    assert spacing_cv(rounds) <= 1.15 * spacing_cv(exact)
+    assert len(np.unique(_components(200, rounds.graph_edges))) == 1
+
+
+@pytest.mark.realmesh
+@pytest.mark.parametrize(
+    "name, length_weight, digest",
+    [
+        ("horse_gatech_cyberware_48485v.ply", 100.0, "47167b64b9f41842"),
+        ("horse_gatech_cyberware_48485v.ply", 0.001, "e93d4f649a015fea"),
+        ("camel_deftransfer_reference_21887v.obj", 100.0, "5a0074f2d0d72f1b"),
+        ("horse_deftransfer_reference_8431v.obj", 100.0, "ca7f4d3ef3b57587"),
+    ],
+)
+def test_meshes_up_to_the_exact_limit_keep_their_sequence(name, length_weight, digest):
+    # sha256 of sequence, nodes, edges and owners as the code before the rounds (main at
+    # 7aeaf44) gave them: the exact path, which every mesh below 50,000 vertices takes, is
+    # unchanged bit for bit.
+    import hashlib
+
+    tri = prepare_mesh(read_mesh(shared_mesh(name)))
+    kp = simplify(tri.vertices, tri.faces, target=200, length_weight=length_weight)
+    data = b"".join(a.tobytes() for a in (kp.sequence, kp.node_vertices, kp.graph_edges, kp.owner))
+    assert hashlib.sha256(data).hexdigest()[:16] == digest

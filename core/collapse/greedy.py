@@ -295,6 +295,7 @@ def simplify(
     length_weight: float,
     progress: Callable[[float], bool | None] | None = None,
     exact_vertices: int = EXACT_VERTICES,
+    rounds_down_to: int = ROUNDS_DOWN_TO,
 ) -> KeyPoints:
     """Collapse directed edges, cheapest first (Eq. 1–2), until ``target`` vertices remain.
 
@@ -337,9 +338,10 @@ def simplify(
         parts λ_u is exactly 0 for most edges, every cost ties, and the paper's order
         degenerates to vertex-id order, which heaps the key points in one corner; α > 0 makes
         such ties go to the shortest edge, so collapses spread evenly.
-    exact_vertices : int
-        Meshes with at most this many vertices are collapsed in the exact order throughout
-        (for tests; ``EXACT_VERTICES`` otherwise).
+    exact_vertices, rounds_down_to : int
+        Meshes with at most ``exact_vertices`` vertices are collapsed in the exact order
+        throughout, larger ones in rounds down to ``max(rounds_down_to, 20 * target)``
+        (for tests and measurements; ``EXACT_VERTICES`` and ``ROUNDS_DOWN_TO`` otherwise).
 
     Returns
     -------
@@ -356,7 +358,7 @@ def simplify(
     work = work_table(len(state.positions), len(state.faces))
     costs = np.empty(work.shape[1])
     tables = (state.positions, normals, corners, vtab, work, costs)
-    stop_at = max(ROUNDS_DOWN_TO, 20 * target)
+    stop_at = max(rounds_down_to, 20 * target)
     report = _Progress(progress, n_alive, target, stop_at if n_alive > exact_vertices else None)
     if n_alive > exact_vertices and n_alive > stop_at:
         n_alive = _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report)
@@ -397,7 +399,8 @@ class _Progress:
         self._send(self.share * count / self.n_vertices)
 
     def collapsed(self, n_done: int) -> None:
-        self._send(self.share + (1.0 - self.share) * n_done / self.total)
+        done = n_done >= self.total
+        self._send(1.0 if done else self.share + (1.0 - self.share) * n_done / self.total)
 
 
 def _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report) -> int:

@@ -1,4 +1,6 @@
-"""``edgedeform bench [--quick] [--drags] [--json OUT.json]``: speed and scale, side by side."""
+"""``edgedeform bench [--quick] [--drags] [--cold] [--build] [--json OUT.json]``: speed, scale.
+
+Side by side in one run."""
 
 from __future__ import annotations
 
@@ -45,6 +47,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="only the cold solves: 32 soft handles at 200 nodes on the horse poses, stage by "
         "stage, against libigl's ARAP (under a minute)",
     )  # fmt: skip
+    parser.add_argument(
+        "--build", action="store_true",
+        help="only the graph build: farthest points, the collapse and the exact-order collapse "
+        "on the 776k horse (skipped without ../shared/meshes) and the 1M torus, CPU time and "
+        "peak memory, each in a fresh process (a few minutes)",
+    )  # fmt: skip
     parser.add_argument("--json", metavar="OUT.json", help="also write the results as JSON")
     return parser
 
@@ -76,7 +84,8 @@ def run(args: argparse.Namespace) -> int:
         results = run_batch_benchmark(quick=args.quick, echo=echo)
         print(format_batch_report(results))
     else:
-        results = run_benchmark(quick=args.quick, echo=echo, drags=args.drags, cold=args.cold)
+        results = run_benchmark(quick=args.quick, echo=echo, drags=args.drags, cold=args.cold,
+                                build=args.build)  # fmt: skip
         print(format_report(results))
     if args.json:
         # Atomic: a full disk keeps the previous results, a symbolic link is replaced, not

@@ -87,6 +87,7 @@ TARGETS = {
     "peak_1m_gib": 3.0,  # whole 1M preprocessing
     "cold_ms": 20.0,  # cold solve, 32 soft handles, 200 nodes (issue 20)
     "cold_libigl_ratio": 20.0,  # at least this many times faster than libigl's 100 iterations
+    "build_776k_ratio": 1.5,  # collapse nodes / farthest nodes, CPU s, 776k horse (issue 20)
 }
 
 Echo = Callable[[str], None]
@@ -673,7 +674,121 @@ def first_call_worker() -> dict[str, Any]:
     }
 
 
-WORKERS = {"preprocess": preprocess_worker, "fqmr": fqmr_worker, "first-call": first_call_worker}
+def _clear_peak_rss() -> bool:
+    """Reset this process's VmHWM to its current RSS (Linux ≥ 4.0), so that the peak that
+    follows is the next stage's own."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def build_worker(path: str, variant: str) -> dict[str, Any]:
+    """The graph's nodes stage (nodes, edges, owners) on the mesh at ``path``: ``farthest``
+    and ``collapse`` through ``core.graph.build_graph`` with the defaults otherwise,
+    ``exact`` the collapse in the exact greedy order throughout (``simplify`` with
+    ``exact_vertices`` above the vertex count: the code before issue 20's rounds). CPU and
+    wall seconds, the stage's peak memory, and the graph's long edges (edge length / median
+    nearest-node spacing) and node spacing spread."""
+    import pyvista as pv  # noqa: F401 - slow import, before the clock
+    from edgedeform.core.collapse import simplify
+    from edgedeform.core.graph import build_graph
+    from edgedeform.core.intake import prepare_mesh
+    from scipy.spatial import cKDTree
+
+    data = np.load(path)
+    tri = prepare_mesh(_polydata(data["vertices"], data["faces"]))
+    sampling = "farthest" if variant == "farthest" else "collapse"
+    options = GraphOptions(nodes=NODES, sampling=sampling)
+    # Compiled code loaded from the on-disk cache before the clock: a small torus through the
+    # same path (the collapse's rounds forced).
+    small_v, small_f = bumpy_torus(2_000)
+    simplify(small_v, small_f, target=10, length_weight=1.0, exact_vertices=0, rounds_down_to=0)
+    small = prepare_mesh(_polydata(small_v, small_f))
+    build_graph(small, GraphOptions(nodes=10, sampling=sampling))
+    baseline = _current_rss_mib()
+    cleared = _clear_peak_rss()
+    if variant == "exact":
+        start, cpu = time.perf_counter(), time.process_time()
+        keypoints = simplify(tri.vertices, tri.faces, target=NODES,
+                             length_weight=options.length_weight,
+                             exact_vertices=len(tri.vertices))  # fmt: skip
+        seconds, cpu_s = time.perf_counter() - start, time.process_time() - cpu
+        nodes, edges = keypoints.node_vertices, keypoints.graph_edges
+    else:
+        graph = build_graph(tri, options)
+        seconds, cpu_s = graph.seconds["nodes_s"], graph.seconds["nodes_cpu_s"]
+        nodes, edges = graph.node_vertices, graph.edges
+    peak = _peak_rss_mib()
+    positions = tri.vertices[nodes]
+    spacing = cKDTree(positions).query(positions, 2)[0][:, 1]
+    ratio = np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1)
+    ratio /= np.median(spacing)
+    return {
+        "variant": variant,
+        "vertices": int(len(tri.vertices)),
+        "nodes": int(len(nodes)),
+        "edges": int(len(edges)),
+        "nodes_s": seconds,
+        "nodes_cpu_s": cpu_s,
+        "baseline_rss_mib": baseline,
+        "peak_rss_mib": peak,
+        "peak_is_the_stage_s": cleared,
+        "edge_over_spacing_p50": float(np.percentile(ratio, 50)),
+        "edge_over_spacing_p95": float(np.percentile(ratio, 95)),
+        "spacing_cv": float(spacing.std() / spacing.mean()),
+    }
+
+
+def build_benchmark(echo: Echo) -> list[dict[str, Any]]:
+    """Issue 20's collapse build: farthest points, the collapse (default) and the exact-order
+    collapse, each in a fresh process, on the 776k horse (skipped when ``../shared/meshes``
+    lacks the horse) and the 1M torus."""
+    meshes = []
+    horse2 = subdivided_horse(2)
+    if horse2 is None:
+        echo("  the horse is not in the shared meshes: the 776k build is skipped")
+    else:
+        meshes.append(horse2)
+    meshes.append((*bumpy_torus(1_000_000), "bumpy torus"))
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="edgedeform-build-") as folder:
+        for vertices, faces, label in meshes:
+            path = Path(folder) / "mesh.npz"
+            np.savez(path, vertices=vertices, faces=faces)
+            for variant in ("farthest", "collapse", "exact"):
+                echo(f"  nodes stage, {label} ({len(vertices):,} vertices), {variant} ...")
+                row = _run_worker("build", str(path), variant)
+                row["mesh"] = label
+                rows.append(row)
+    return rows
+
+
+def _build_report(rows: list[dict[str, Any]]) -> list[str]:
+    header = ["mesh", "variant", "CPU s", "wall s", "/ farthest (CPU)", "peak MiB (stage)",
+              "edge/spacing p50", "p95", "spacing CV"]  # fmt: skip
+    table = []
+    for r in rows:
+        farthest = next(x for x in rows if x["mesh"] == r["mesh"] and x["variant"] == "farthest")
+        table.append([
+            f"{r['mesh']} ({r['vertices']:,} v)", r["variant"], f"{r['nodes_cpu_s']:.2f}",
+            f"{r['nodes_s']:.2f}", f"{r['nodes_cpu_s'] / farthest['nodes_cpu_s']:.2f}",
+            f"{r['peak_rss_mib'] - r['baseline_rss_mib']:.0f}",
+            f"{r['edge_over_spacing_p50']:.2f}", f"{r['edge_over_spacing_p95']:.2f}",
+            f"{r['spacing_cv']:.2f}",
+        ])  # fmt: skip
+    return [f"graph nodes stage ({NODES} nodes; peak memory above the stage's start; exact = "
+            "the collapse in the exact greedy order throughout, the code before issue 20):",
+            *columns(header, table)]  # fmt: skip
+
+
+WORKERS = {
+    "build": build_worker,
+    "preprocess": preprocess_worker,
+    "fqmr": fqmr_worker,
+    "first-call": first_call_worker,
+}
 
 
 def _run_worker(name: str, *args: str, env: dict[str, str] | None = None) -> dict[str, Any]:
@@ -723,15 +838,23 @@ def numba_latency(quick: bool) -> dict[str, Any]:
 
 
 def run_benchmark(
-    quick: bool = False, echo: Echo = print, drags: bool = False, cold: bool = False
+    quick: bool = False, echo: Echo = print, drags: bool = False, cold: bool = False,
+    build: bool = False,
 ) -> dict[str, Any]:
     """Every measurement of the module docstring; returns the results (JSON-ready).
     ``drags``: only the drags of issue 12 (``solver_benchmark``); ``cold``: only the cold
-    solves of issue 20 (``cold_solve_benchmark``)."""
+    solves of issue 20 (``cold_solve_benchmark``); ``build``: only issue 20's collapse build
+    (``build_benchmark``)."""
     from edgedeform.core.deformer import Deformer
 
     steps = 50 if quick else 60
     results: dict[str, Any] = {"quick": quick, "machine": machine(), "targets": TARGETS}
+    if build:
+        echo("graph nodes stage: farthest points, collapse, exact-order collapse ...")
+        results["build"] = build_benchmark(echo)
+        results["machine"]["load_average_at_end"] = [round(x, 2) for x in os.getloadavg()]
+        results["verdicts"] = verdicts(results)
+        return results
     echo("cold solves with 32 soft handles ...")
     # The defaults, then the other key points side by side (the defaults' libigl ratio only).
     cold_rows = [cold_solve_benchmark(None, echo),
@@ -798,6 +921,18 @@ def verdicts(results: dict[str, Any]) -> list[dict[str, Any]]:
             status = "met" if (value <= target if at_most else value >= target) else "missed"
         out.append({"target": name, "value": value, "limit": target, "status": status})
 
+    build = results.get("build", [])
+    for mesh in dict.fromkeys(r["mesh"] for r in build):
+        rows = {r["variant"]: r for r in build if r["mesh"] == mesh}
+        ratio = rows["collapse"]["nodes_cpu_s"] / rows["farthest"]["nodes_cpu_s"]
+        if rows["collapse"]["vertices"] < 900_000:
+            add(f"collapse build / farthest build, {mesh}, CPU (x)", ratio,
+                TARGETS["build_776k_ratio"])  # fmt: skip
+        add(f"collapse build / before (exact order), {mesh}, CPU (x)",
+            rows["collapse"]["nodes_cpu_s"] / rows["exact"]["nodes_cpu_s"], 1.0)  # fmt: skip
+        stage = {k: r["peak_rss_mib"] - r["baseline_rss_mib"] for k, r in rows.items()}
+        add(f"collapse build peak memory / before, {mesh} (x)",
+            stage["collapse"] / max(stage["exact"], 1.0), 1.0)  # fmt: skip
     for row in results.get("cold", [])[:1]:
         add("cold solve, 32 soft handles, 200 nodes (ms)", row["median"]["total_ms"],
             TARGETS["cold_ms"])  # fmt: skip
@@ -889,6 +1024,7 @@ def format_report(results: dict[str, Any]) -> str:
         f" {m.get('load_average_at_end')} at the end",
         "",
         *(_cold_report(results["cold"]) + [""] if results.get("cold") else []),
+        *(_build_report(results["build"]) + [""] if results.get("build") else []),
     ]
     if "solver" not in results:
         return "\n".join(lines + ["targets:", *_verdict_table(results)])

@@ -38,6 +38,12 @@ O(n log n). A collapse is *valid* when (decisions the paper leaves open):
 When no valid collapse is left before `target` vertices remain, simplification stops there
 (``KeyPoints.stopped_early``).
 
+Meshes of more than 50,000 vertices (``greedy.EXACT_VERTICES``) are first collapsed in
+threshold rounds, down to max(10,000, 20 × target) vertices, and then in the exact order above:
+each round collapses, in vertex order, every vertex whose cheapest collapse costs at most the
+30 % quantile of the current costs, with the same cost and validity rules (``simplify``). Below
+the limit the sequence is the exact greedy one, bit for bit.
+
 Modules: ``rules`` (the paper's rules stated plainly — λ_u, the cost, validity, ``best_edge``,
 ``collapse_edge`` — and the brute-force ``simplify_reference``), ``fast`` (their fast twin, kept
 on purpose so that tests compare two implementations), ``heap`` (the indexed heap) and

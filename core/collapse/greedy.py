@@ -234,11 +234,17 @@ def _run_round(
         return n_listed, n_alive, n_done, changed
     k = min(int(quantile * m), m - 1)
     threshold = np.partition(sample[:m], k)[k]
+    round_start = n_done
     for i in range(n_listed):
         if n_alive <= stop_at:
             break
         u = alive[i]
         if best[u] < 0 or cost[u] > threshold:
+            continue
+        # Not twice in one round where a collapse just changed u's star: in vertex order, a
+        # survivor v collapsing on into its next neighbour, and that one into the next, would
+        # zip a whole grid line away in one round.
+        if vtab[u, CHANGED] > round_start:
             continue
         # C(u → v) depends on u's star only: recomputed when that changed. Validity also
         # depends on the neighbours' stars: tested now, and when the cheapest collapse is not

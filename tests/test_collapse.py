@@ -244,7 +244,8 @@ def test_rounds_make_valid_collapses_then_the_exact_greedy_order(make, length_we
     target = 12
     kp = _round_run(vertices, faces, target, length_weight)
     hand_over = len(vertices) - 20 * target  # the rounds stop at 20 × target vertices
-    assert len(kp.node_vertices) == target and hand_over > 0.9 * len(vertices) - 20 * target
+    assert len(kp.node_vertices) == target or kp.stopped_early
+    assert len(kp.sequence) > hand_over > len(vertices) / 2
     state = rules.CollapseState(vertices, faces)
     # Every collapse of the rounds is valid by the plain rules when it is made.
     for u, v in kp.sequence[:hand_over].tolist():
@@ -264,6 +265,9 @@ def test_rounds_make_valid_collapses_then_the_exact_greedy_order(make, length_we
         assert (u, v) == best[1:]
         state.collapse(u, v)
     np.testing.assert_array_equal(np.flatnonzero(state.vertex_alive), kp.node_vertices)
+    if kp.stopped_early:  # then no valid collapse is left
+        assert all(state.best_edge(int(w), length_weight)[1] < 0
+                   for w in np.flatnonzero(state.vertex_alive))  # fmt: skip
 
 
 def test_rounds_are_deterministic_and_report_progress_steadily():

@@ -313,6 +313,7 @@ def simplify(
     and, in vertex order, collapses every vertex u whose cheapest collapse costs at most τ::
 
         for u in alive vertices, ascending, with cost[u] ≤ τ:
+            if a collapse of this round changed u's star: skip u (no chains in vertex order)
             if u's star changed since cost[u]:  cost[u], best[u] = cheapest C(u → v)
             if u → best[u] is not valid now:    cost[u], best[u] = cheapest valid C(u → v)
             if cost[u] ≤ τ: collapse u → best[u]
@@ -324,8 +325,9 @@ def simplify(
     every collapse (about nine best-edge evaluations a collapse) are not needed: a vertex is
     looked at when it is a candidate, its costs recomputed only when its own star changed
     (C(u → v) depends on nothing else), its validity tested once. Measured on the 776k horse
-    (docs/BENCHMARKS.md, issue 20): about 2.2 cost evaluations and 1.1 validity tests a
-    collapse, 3× faster than the exact order, the nodes spread alike.
+    (docs/BENCHMARKS.md, issue 20): 1.75 cost evaluations and 1.03 validity tests a
+    collapse, 4–6× faster than the exact order on the 776k horse and the 1M torus, the nodes
+    spread alike.
 
     Parameters
     ----------

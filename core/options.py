@@ -114,7 +114,7 @@ SETTINGS: dict[str, Setting] = {
         Setting("w_reg", "solver", float, 10.0,
                 "weight of E_reg (smoothness: mean relative strain of the edges)", 0.0, 1e12,
                 low_open=True),
-        Setting("w_rot", "solver", float, 5.0, "weight of E_rot (rigidity: mean over the nodes)",
+        Setting("w_rot", "solver", float, 1.0, "weight of E_rot (rigidity: mean over the nodes)",
                 0.0, 1e12, low_open=True),
         Setting(
             "w_con", "solver", float, 30000.0,

@@ -3,12 +3,12 @@
 ::
 
     {
-      "edgedeform_session": 2,
+      "edgedeform_session": 3,
       "mesh": "relative/to/this/file.ply",      # or an absolute path
       "mesh_sha256": "…",                        # optional: refuse a different mesh
       "graph": {"nodes": 200, "k": 6, "weights": "sumner", "sampling": "collapse",
                 "blending": "graph", "length_weight": 100.0},
-      "solver": {"w_reg": 10.0, "w_rot": 5.0, "w_con": 30000.0, "energy": "scale-free",
+      "solver": {"w_reg": 10.0, "w_rot": 1.0, "w_con": 30000.0, "energy": "scale-free",
                  "econ": "per-handle", "epsilon": 1e-6, "max_iterations": 50},
       "fixed": [vertex ids],
       "moved": [{"vertex": id, "to": [x, y, z]}],
@@ -216,11 +216,11 @@ def session_era(document: Any, source: str = "session", v1_energy: str | None = 
         raise _fail(
             source, f'unknown key {quoted(unknown[0])} (known: {", ".join(SESSION_KEYS)}).'
         )
-    if version == SESSION_VERSION:
+    if version in versions.BY_VERSION:
         if v1_energy is not None:
-            raise _fail(source, f"already a version {SESSION_VERSION} session (--energy is "
+            raise _fail(source, f"already a version {version} session (--energy is "
                         "for version 1 sessions only).")  # fmt: skip
-        return versions.V2
+        return versions.BY_VERSION[version]
     era = versions.v1_era(document)
     if era is not None:
         if v1_energy is not None and v1_energy != era.energy:

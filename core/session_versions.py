@@ -4,7 +4,10 @@ A session is read with *every* setting pinned: the values it holds, and for the 
 table of the version (for version 1, of the era) that wrote it, never ``core.options``' current
 defaults. So a later change of a default or of the energy cannot change the mesh an old session
 gives; changing a default of ``core.options.SETTINGS`` means a new session version (a test
-compares ``V2`` with the settings table).
+compares the current version's table, ``CURRENT``, with the settings table). Version 2 holds the
+defaults of 2026-12-16 (w_rot = 5); version 3 those since issue 20's measured change of the
+solver's balance (``docs/QUALITY.md``, "The solver's balance"): a version 2 session that leaves
+a setting out keeps version 2's value for it.
 
 Version 1 was written by four writers of main, found in its history (``git log -- core/session.py
 core/options.py core/solver/energy.py``); tests/fixtures/sessions holds a session and the mesh
@@ -40,7 +43,7 @@ from typing import Any
 
 from edgedeform.core.options import SETTINGS, GraphOptions, SolverOptions
 
-SESSION_VERSION = 2
+SESSION_VERSION = 3
 # An old session "gives its old mesh" when no point is further from it than this fraction of
 # the bounding-box diagonal: the old solves stopped at ε = 1e-6 on other paths, measured at most
 # 1.2e-4 (docs/ROBUSTNESS.md); the other era's energy is 4e-3 to 9e-2 away.
@@ -128,6 +131,21 @@ V2 = Era(
         energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
     ),  # fmt: skip
 )
+# Version 3 (issue 20): w_rot 5 → 1, less rigidity against smoothness, measured on the four
+# training sets of captured poses at 8 and 32 handles (docs/QUALITY.md); the rest as version 2.
+V3 = Era(
+    "3",
+    "by version 3",
+    _frozen(
+        nodes=200, k=6, weights="sumner",
+        sampling="collapse", blending="graph", length_weight=100.0,
+        w_reg=10.0, w_rot=1.0, w_con=30000.0,
+        energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
+    ),  # fmt: skip
+)
+# The era of each current version number (version 1 has several: ``V1_ERAS``).
+BY_VERSION = MappingProxyType({2: V2, 3: V3})
+CURRENT = BY_VERSION[SESSION_VERSION]
 V1_ERAS = (FIRST_RELEASE, GRAPH_SETTINGS, BEFORE_SCALE_FREE, SCALE_FREE)
 # ``session upgrade --energy``: the two eras that one version 1 form was written under.
 V1_BY_ENERGY = MappingProxyType({"sums": BEFORE_SCALE_FREE, "scale-free": SCALE_FREE})

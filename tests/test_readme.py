@@ -146,7 +146,7 @@ def test_upgrade_of_old_sessions_runs_as_written(tmp_path):
         done = edgedeform(*argv, cwd=tmp_path)
         assert done.returncode == 0, (argv, done.stderr)
     for name in ("new.json", "older_v2.json"):
-        assert json.loads((tmp_path / name).read_text())["edgedeform_session"] == 2
+        assert json.loads((tmp_path / name).read_text())["edgedeform_session"] == 3
     old = pv.read(fixtures / "v1-2026-12-15-before-scale-free" / "creature_soft.ply").points
     new = pv.read(tmp_path / "older.ply").points
     assert np.abs(new - old).max() < 2.5e-4 * np.linalg.norm(np.ptp(old, axis=0))

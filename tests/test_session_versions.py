@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 import pyvista as pv
 from conftest import edgedeform
+from edgedeform.app.paths import REPO
 from edgedeform.core import session_versions as versions
 from edgedeform.core.errors import SessionError
 from edgedeform.core.options import SETTINGS, GraphOptions, SolverOptions
@@ -111,11 +112,47 @@ def test_the_era_tables_are_what_those_commits_wrote():
 def test_current_version_table_is_the_settings_table():
     """Changing a default of core.options needs a new session version (or, before the version
     is released, this table): otherwise sessions that leave it out would change meaning."""
-    assert dict(versions.V2.settings) == {name: s.default for name, s in SETTINGS.items()}
+    assert versions.CURRENT is versions.BY_VERSION[versions.SESSION_VERSION] is versions.V3
+    assert dict(versions.V3.settings) == {name: s.default for name, s in SETTINGS.items()}
+
+
+def test_version_2_keeps_its_own_defaults():
+    """Version 3 changed w_rot's default (5 → 1, issue 20); version 2's table is frozen as it
+    was, and the two differ in that setting alone."""
+    v2, v3 = dict(versions.V2.settings), dict(versions.V3.settings)
+    assert {k for k in v2 if v2[k] != v3[k]} == {"w_rot"}
+    assert (v2["w_rot"], v3["w_rot"]) == (5.0, 1.0)
+
+
+def test_a_version_2_session_that_leaves_w_rot_out_keeps_its_mesh(tmp_path):
+    """A hand-written version 2 session without w_rot is solved with version 2's 5.0 (the same
+    mesh, bit for bit, as one that names it), not today's default; as version 3 it takes 1.0
+    and gives another mesh. Its upgrade writes a version 3 session naming 5.0: the same mesh."""
+    bar = REPO / "sample_meshes" / "bar.ply"
+    base = {"mesh": str(bar), "graph": {"nodes": 40}, "fixed": [], "soft_fixed": [0, 1, 2],
+            "soft_moved": [{"vertex": 3000, "to": [4.0, 3.0, 0.5]}]}  # fmt: skip
+    docs = {
+        "v2": {"edgedeform_session": 2, **base},
+        "v2-named": {"edgedeform_session": 2, **base, "solver": {"w_rot": 5.0}},
+        "v3": {"edgedeform_session": 3, **base},
+    }
+    sessions = {key: session_from_json(doc, tmp_path) for key, doc in docs.items()}
+    assert [sessions[k].solver.w_rot for k in docs] == [5.0, 5.0, 1.0]
+    points = {k: build_deformer(s).deform().points for k, s in sessions.items()}
+    assert np.array_equal(points["v2"], points["v2-named"])
+    assert np.abs(points["v2"] - points["v3"]).max() > 1e-4 * pv.read(bar).length
+    old = tmp_path / "v2.json"
+    old.write_text(json.dumps(docs["v2"]))
+    new = tmp_path / "v3.json"
+    done = edgedeform("session", "upgrade", old, "-o", new)
+    assert done.returncode == 0, done.stderr
+    document = json.loads(new.read_text())
+    assert document["edgedeform_session"] == 3 and document["solver"]["w_rot"] == 5.0
+    assert np.array_equal(build_deformer(load_session(new)).deform().points, points["v2"])
 
 
 def test_every_era_pins_every_setting():
-    for era in (*versions.V1_ERAS, versions.V2):
+    for era in (*versions.V1_ERAS, versions.V2, versions.V3):
         graph, solver = versions.pinned_options(era, {}, {})
         table = {**era.settings, **era.later}
         assert graph.to_dict() == {f.name: table[f.name] for f in fields(GraphOptions)}
@@ -152,7 +189,7 @@ def test_ambiguous_version_1_is_one_line_naming_the_conversion(tmp_path):
     message = str(info.value)
     assert "\n" not in message and "version 1" in message and "session upgrade" in message
     assert "--energy sums" in message and "138e363" in message
-    assert 'say "edgedeform_session": 2' in message  # the hand-written case
+    assert 'say "edgedeform_session": 3' in message  # the hand-written case
     out = tmp_path / "out.ply"
     done = edgedeform("deform", source, "-o", out)
     assert done.returncode == 2 and not out.exists()
@@ -218,7 +255,7 @@ def test_upgrade_refusals_are_one_line(tmp_path):
 
 
 def test_newer_and_bad_versions_are_refused():
-    for version, words in ((3, "version 3 session, from a newer edgedeform"),
+    for version, words in ((4, "version 4 session, from a newer edgedeform"),
                            (True, "not an edgedeform session"), (0, "not an edgedeform session"),
                            (1.5, "not an edgedeform session")):  # fmt: skip
         with pytest.raises(SessionError, match=words):

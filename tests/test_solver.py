@@ -218,4 +218,6 @@ def test_warm_start_at_the_solution_stops_at_once():
     x, _ = solver.solve(x0, mask, max_iterations=200)
     again, stats = solver.solve(x, mask)
     assert stats.iterations <= 1
-    np.testing.assert_allclose(again, x, atol=1e-9)
+    # "converged" includes the step test (a step below √ε), so the restart may take that one
+    # last step, no more (2.4e-5 here with w_rot = 1; none with w_rot = 5).
+    np.testing.assert_allclose(again, x, atol=np.sqrt(SolverOptions().epsilon))

@@ -336,11 +336,13 @@ def test_render_writes_how_it_was_made_and_check_uses_it(sphere, capfd):
     out = capfd.readouterr().out
     assert re.search(r"note: the session changed since the baseline was made \(SHA-256 \w{12}…",
                      out)  # fmt: skip
-    # A baseline resized since it was rendered (text chunks kept): the failure says so.
+    # A baseline resized since it was rendered (text chunks kept): the failure says so. Squashed
+    # to another aspect, so that it differs from a rendering at its new size whatever the shape
+    # (scaled to 100x75, the same aspect, it passed or failed by the shape of the bend).
     resized = sphere / "resized.png"
-    Image.open(front).resize((100, 75)).save(resized, pnginfo=_text_of(front))
+    Image.open(front).resize((120, 60)).save(resized, pnginfo=_text_of(front))
     assert main(["check", str(sphere / "bend.json"), "--baseline", str(resized)]) == 1
-    assert "note: the baseline was rendered at 120x90 but is 100x75" in capfd.readouterr().out
+    assert "note: the baseline was rendered at 120x90 but is 120x60" in capfd.readouterr().out
     # The diff files carry their role, so only they are ever removed as stale.
     assert read_png(sphere / "changed.diff.png").metadata["role"] == "diff"
     assert read_png(sphere / "changed.actual.png").metadata["role"] == "render"

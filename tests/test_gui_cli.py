@@ -48,7 +48,7 @@ def test_gui_without_a_display_fails_in_one_line(variables, pattern, tmp_path):
 def test_gui_command_opens_the_mesh_and_builds_the_graph(qapp, monkeypatch, tmp_path):
     from edgedeform.app.cli import main
     from edgedeform.app.gui.window import MainWindow
-    from PySide6.QtCore import QTimer
+    from PySide6.QtCore import QCoreApplication, QEvent, QTimer
 
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
     install_dialogs(monkeypatch)
@@ -71,3 +71,8 @@ def test_gui_command_opens_the_mesh_and_builds_the_graph(qapp, monkeypatch, tmp_
     QTimer.singleShot(100, poll)
     assert main(["gui", str(mesh), "--live", "sync"]) == 0
     assert seen == {"nodes": 200, "mesh": mesh}
+    # Not left behind as a hidden "edgedeform — bar.ply" window for the tests that follow.
+    for widget in qapp.topLevelWidgets():
+        if isinstance(widget, MainWindow):
+            widget.deleteLater()
+    QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)

@@ -2,7 +2,7 @@
 would but without asking, and unsaved work stays in the recovery file.
 
 A real ``edgedeform gui`` process on the test's X server (pytest-xvfb); the window is found with
-``xwininfo`` (x11-utils), the signal is sent with ``os.kill``.
+``xwininfo`` and ``xprop`` (x11-utils) by its process id, the signal is sent with ``os.kill``.
 """
 
 from __future__ import annotations
@@ -26,16 +26,40 @@ START_TIMEOUT_S = 180.0  # a cold start imports numba, VTK and Qt
 CLOSE_WITHIN_S = 1.0
 
 
-def window_names() -> str:
-    """The X server's window tree, with the windows' names."""
-    result = subprocess.run(["xwininfo", "-root", "-tree"], capture_output=True, text=True,
-                            timeout=10)  # fmt: skip
-    return result.stdout
+def windows_of(pid: int) -> set[tuple[str, str]]:
+    """(type: ``NORMAL`` or ``DIALOG``, title) of the mapped windows of process ``pid``.
+
+    By the process id Qt sets on its windows (``_NET_WM_PID``), not by the title: other tests
+    of the run leave windows of their own on the same X server (``test_gui_cli`` runs the
+    editor in the test process, and its hidden "edgedeform — bar.ply" stays), and a signal sent
+    on a look-alike's appearance reached this editor in the middle of its imports.
+    """
+    tree = subprocess.run(["xwininfo", "-root", "-tree"], capture_output=True, text=True,
+                          timeout=10).stdout  # fmt: skip
+    found = set()
+    for line in tree.splitlines():
+        fields = line.split()
+        if not fields or not fields[0].startswith("0x") or "edgedeform" not in line:
+            continue
+        props = subprocess.run(["xprop", "-id", fields[0], "_NET_WM_PID", "_NET_WM_WINDOW_TYPE"],
+                               capture_output=True, text=True, timeout=10).stdout  # fmt: skip
+        if f"_NET_WM_PID(CARDINAL) = {pid}" not in props:
+            continue
+        state = subprocess.run(["xwininfo", "-id", fields[0]], capture_output=True, text=True,
+                               timeout=10).stdout  # fmt: skip
+        if "IsViewable" in state:
+            title = line.split('"')[1] if line.count('"') >= 2 else ""
+            # The first type is the one meant ("_DIALOG, _NORMAL" for a message box).
+            kinds = props.partition("_NET_WM_WINDOW_TYPE(ATOM) = ")[2].split("\n")[0]
+            kind = kinds.split(",")[0].strip().removeprefix("_NET_WM_WINDOW_TYPE_")
+            found.add((kind, title))
+    return found
 
 
 def start_gui(tmp_path, *args: str) -> subprocess.Popen:
-    if shutil.which("xwininfo") is None:
-        pytest.skip("xwininfo (x11-utils) is not installed")
+    for tool in ("xwininfo", "xprop"):
+        if shutil.which(tool) is None:
+            pytest.skip(f"{tool} (x11-utils) is not installed")
     env = dict(os.environ, **{STATE_DIR_ENV: str(tmp_path / "state")})
     return subprocess.Popen(
         [sys.executable, "-m", "edgedeform.app.cli", "gui", *args, "--live", "sync"],
@@ -43,17 +67,24 @@ def start_gui(tmp_path, *args: str) -> subprocess.Popen:
     )  # fmt: skip
 
 
-def wait_for_window(process: subprocess.Popen, name: str) -> None:
+def wait_for(process: subprocess.Popen, ready, what: str) -> None:
+    """Poll until ``ready()`` (the editor still running), else fail naming ``what``."""
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
         if process.poll() is not None:
             pytest.fail(f"the editor ended early: {process.communicate()[1][-2000:]}")
-        if name in window_names():
-            time.sleep(0.5)  # mapped: let it reach the event loop
+        if ready():
             return
         time.sleep(0.2)
     process.kill()
-    pytest.fail(f"no window named {name!r} appeared")
+    pytest.fail(f"{what} did not appear")
+
+
+def wait_for_window(process: subprocess.Popen, kind: str = "NORMAL", title: str = "") -> None:
+    """Wait until the editor's own window of this kind (with ``title`` in its title) is mapped."""
+    wait_for(process, lambda: any(k == kind and title in t for k, t in windows_of(process.pid)),
+             f"no {kind} window {title!r} of the editor")  # fmt: skip
+    time.sleep(0.5)  # mapped: let it reach the event loop
 
 
 def stop_within(process: subprocess.Popen, signum: int) -> tuple[int, float]:
@@ -68,11 +99,6 @@ def stop_within(process: subprocess.Popen, signum: int) -> tuple[int, float]:
     return process.returncode, time.monotonic() - start
 
 
-# Known defect (issue 22, open): passes when this file runs alone, but inside the whole suite
-# the editor sometimes aborts or does not end when the signal comes during the recovery
-# question. Not strict, so it keeps running and reports XPASS when it passes.
-@pytest.mark.xfail(strict=False, reason="a signal during the recovery question fails inside "
-                   "the whole suite (SIGABRT or no exit), passes alone: under investigation")
 @pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP])
 def test_a_signal_during_the_recovery_question_keeps_the_work(tmp_path, signum):
     """The session manager ends the editor while it asks whether to restore unsaved work: it
@@ -83,8 +109,7 @@ def test_a_signal_during_the_recovery_question_keeps_the_work(tmp_path, signum):
     write_recovery(Session(mesh, GraphOptions(nodes=20), fixed=[0]), recovery)
     before = recovery.read_bytes()
     process = start_gui(tmp_path)
-    wait_for_window(process, "edgedeform")
-    time.sleep(1.5)  # the question is asked from the first turn of the event loop
+    wait_for_window(process, "DIALOG")  # the recovery question itself, mapped
     status, seconds = stop_within(process, signum)
     assert status == 128 + signum, process.stderr.read()[-2000:]
     assert seconds <= CLOSE_WITHIN_S
@@ -97,9 +122,10 @@ def test_sigterm_closes_an_editing_window(tmp_path):
     mesh = tmp_path / "bar.ply"
     shutil.copyfile(SAMPLES / "bar.ply", mesh)
     process = start_gui(tmp_path, str(mesh))
-    wait_for_window(process, "bar.ply")
+    wait_for_window(process, title="bar.ply")
     time.sleep(3.0)  # the graph build of the small bar
     status, seconds = stop_within(process, signal.SIGTERM)
     assert status == 128 + signal.SIGTERM, process.stderr.read()[-2000:]
     assert seconds <= CLOSE_WITHIN_S
     assert not (tmp_path / "state" / RECOVERY_NAME).exists()  # nothing unsaved: nothing kept
+

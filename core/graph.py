@@ -73,6 +73,12 @@ class DeformationGraph:
         return len(self.rest_positions)
 
 
+def _report(progress: Callable[[float], bool | None] | None, fraction: float) -> None:
+    """One progress report at a stage boundary; Cancel (a True answer) stops the build."""
+    if progress is not None and progress(fraction):
+        raise InterruptedError("graph build cancelled")
+
+
 def build_graph(
     tri,
     options: GraphOptions,
@@ -80,8 +86,10 @@ def build_graph(
 ) -> DeformationGraph:
     """Nodes, edges, owners and skin of a clean mesh (``core.intake.TriMesh``).
 
-    ``progress(fraction)`` is called during simplification; returning True cancels
-    (``InterruptedError``). A mesh with fewer usable vertices than ``options.nodes`` is refused.
+    ``progress(fraction)`` reports the key points' stage, 0..1: the collapse's own reports, or
+    for farthest points one after the sampling (½) and one after the owners and edges (1);
+    returning True cancels (``InterruptedError``). A mesh with fewer usable vertices than
+    ``options.nodes`` is refused.
     """
     n_vertices = len(tri.vertices)
     if n_vertices < options.nodes:
@@ -102,6 +110,7 @@ def build_graph(
         stopped_early = keypoints.stopped_early
     else:
         node_vertices = farthest_point_nodes(tri.vertices, options.nodes)
+        _report(progress, 0.5)  # the sampling and the owners take about the same time
         owner = geodesic_owners(tri.vertices, tri.faces, node_vertices)
         if options.blending == "graph":
             # Along the surface, like the collapse's edges (Sumner's Euclidean rule bridges
@@ -109,6 +118,7 @@ def build_graph(
             edges = cell_adjacency_edges(tri.faces, owner)
         else:
             edges = sumner_graph_edges(tri.vertices, tri.vertices[node_vertices], k=options.k)
+        _report(progress, 1.0)
     seconds = {"nodes_s": time.perf_counter() - start, "nodes_cpu_s": time.process_time() - cpu}
     start = time.perf_counter()
     rest_positions = tri.vertices[node_vertices]

@@ -150,3 +150,121 @@ def test_a_graph_that_would_drag_slowly_is_built_only_when_confirmed(window, mon
     w.build_graph((replace(graph, nodes=nodes), solver))
     assert w.task is None and w.model.deformer is before
     assert len(asked) == 1 and f"{nodes:,} nodes" in asked[0] and "frames per second" in asked[0]
+
+
+def test_the_8k_creature_drags_through_the_proxy_on_a_slow_renderer(qtbot, monkeypatch, tmp_path):
+    """Issue 22, item 13: the fastest path serves every size. With the window's own thresholds
+    (none forced), the sample creature (16k triangles) has a drag proxy, a drag draws it
+    whenever the full mesh's renders were over the budget (always so under llvmpipe here), and
+    the release shows the full mesh equal to ``Deformer.deform()``."""
+    from edgedeform.app.gui.proxy import PROXY_FACES
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
+
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    install_dialogs(monkeypatch)
+    w = MainWindow(live_mode="sync")
+    qtbot.addWidget(w)
+    w.show()  # the default size, as a user gets it
+    qtbot.waitExposed(w)
+    w.panel.nodes.setValue(NODES)
+    assert w.open_mesh(SAMPLE)
+    wait_idle(qtbot, w)
+    model, scene, deformer = w.model, w.scene, w.model.deformer
+    proxy = model.proxy
+    assert proxy is not None, "the 8k creature has no drag proxy"
+    assert proxy.n_faces <= 1.25 * PROXY_FACES < len(deformer.tri.faces)
+    w.editor.show_exact()  # full-resolution renders: what the drag's choice looks at
+    w.editor.show_exact()
+    slow = min(w.editor.exact_render_ms) > interaction.DRAG_RENDER_BUDGET_MS
+    node = pickable_nodes(w)[0]
+    start = widget_point(w, node_display(w, node))
+    QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, start)
+    for i in range(1, 11):
+        QTest.mouseMove(w.plotter, start + QPoint(round(50 * i / 10), round(-40 * i / 10)))
+        qtbot.wait(15)
+    assert model.dragging and w.editor.frame_log
+    assert all(f["proxy"] == slow for f in w.editor.frame_log)
+    assert scene.showing_proxy == slow and scene.surface_actor.GetVisibility() != slow
+    QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                       start + QPoint(50, -40))  # fmt: skip
+    qtbot.wait(20)
+    assert not model.dragging and model.undo_label() == "move"
+    assert not scene.showing_proxy and scene.surface_actor.GetVisibility()
+    shown = np.array(scene.surface.points)
+    deformed = deformer.deform()
+    assert shown.astype(deformed.points.dtype).tobytes() == np.asarray(deformed.points).tobytes()
+    print(f"full renders {list(w.editor.exact_render_ms)} ms, proxy drawn: {slow}")
+    w.model.mark_saved()
+    w.close()
+
+
+def proxy_resolution(tri, target_faces: int) -> float:
+    """The proxy's resolution: the diagonal of a clustering cell (``decimate``'s side √3), how
+    far a proxy vertex may sit from the surface points it stands for."""
+    from edgedeform.app.gui.proxy import FACES_PER_AREA
+
+    corners = tri.vertices[tri.faces]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0],
+                                         corners[:, 2] - corners[:, 0]), axis=1).sum()  # fmt: skip
+    return float(np.sqrt(area * FACES_PER_AREA / target_faces) * np.sqrt(3.0))
+
+
+def test_the_released_horse_is_what_the_proxy_drag_showed(qtbot, monkeypatch, tmp_path):
+    """Issue 22, item 10: the 48k horse, its four hooves held by one node each, the head
+    dragged up through the proxy with real mouse events; after the pointer rested, the last drag
+    frame's proxy vertices are where the released full mesh has their source vertices, within
+    the proxy's resolution, everywhere (a hoof that twisted on release would be off by its
+    size)."""
+    from edgedeform.app.gui.proxy import PROXY_FACES
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
+    from edgedeform.app.paths import shared_mesh
+    from edgedeform.app.studies.bench import HORSE, drag_constraints
+
+    horse = shared_mesh(HORSE)
+    if horse is None:
+        pytest.skip(f"{HORSE} is not in ../shared/meshes")
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    install_dialogs(monkeypatch)
+    monkeypatch.setattr(interaction, "DRAG_RENDER_BUDGET_MS", 0.0)  # the proxy on any renderer
+    w = MainWindow(live_mode="sync")
+    qtbot.addWidget(w)
+    w.show()
+    qtbot.waitExposed(w)
+    assert w.open_mesh(horse)
+    wait_idle(qtbot, w)
+    model, scene, deformer = w.model, w.scene, w.model.deformer
+    fixed, _ = drag_constraints(deformer.rest_positions)
+    model.fix_many([model.node_vertex_id(i) for i in fixed], "hooves")
+    w.editor.show_exact()
+    width, height = w.plotter.window_size
+    free = [n for n in pickable_nodes(w) if n not in fixed]
+    node = max(free, key=lambda n: node_display(w, n)[1] if node_display(w, n)[1] < 0.7 * height
+               else -1)  # fmt: skip
+    start = widget_point(w, node_display(w, node))
+    rise = round(0.2 * w.plotter.height())
+    QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, start)
+    for i in range(1, 21):
+        QTest.mouseMove(w.plotter, start + QPoint(0, -round(rise * i / 20)))
+        qtbot.wait(10)
+    qtbot.wait(300)  # the pointer rests: what the user sees before letting go
+    assert model.dragging and scene.showing_proxy
+    proxy = model.proxy
+    shown = np.array(scene.proxy_surface.points)
+    QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                       start + QPoint(0, -rise))  # fmt: skip
+    qtbot.wait(20)
+    assert not model.dragging and not scene.showing_proxy
+    released = np.array(scene.surface.points)
+    moved = np.linalg.norm(released[proxy.source] - proxy.points, axis=1).max()
+    deviation = np.linalg.norm(shown - released[proxy.source], axis=1)
+    resolution = proxy_resolution(deformer.tri, PROXY_FACES)
+    diagonal = deformer.tri.bbox_diagonal
+    print(f"moved up to {moved / diagonal:.3f}, proxy vs released: max "
+          f"{deviation.max() / diagonal:.4f}, resolution {resolution / diagonal:.4f} (of the "
+          "diagonal)")  # fmt: skip
+    assert moved > 2 * resolution  # a real drag, not one within the tolerance
+    assert deviation.max() <= resolution
+    w.model.mark_saved()
+    w.close()

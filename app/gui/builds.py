@@ -163,6 +163,8 @@ class BuildCommands:
         if self.editor.dragging:
             self.style.cancel()
             self.editor.cancel_drag()
+        elif self.loading is not None:
+            self._load_cancelled = True  # ``_load_mesh`` returns at once and says so
         elif self.task is not None:
             # Abandon the task at once, whatever it is doing (the core checks Cancel only between
             # steps): its thread stops at its next check or finishes unseen, and every signal it

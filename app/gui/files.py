@@ -12,6 +12,7 @@ from pathlib import Path
 from edgedeform.app.gui.builds import collapse_share, with_proxy
 from edgedeform.app.gui.guard import TITLE, count, guarded, idle
 from edgedeform.app.gui.state import add_recent, clear_recovery, load_recent, read_recovery
+from edgedeform.app.gui.workers import run_responsive
 from edgedeform.core.errors import EdgeDeformError, OutputError
 from edgedeform.core.intake import MESH_EXTENSIONS, prepare_mesh, read_mesh
 from edgedeform.core.output import (
@@ -99,14 +100,13 @@ class FileCommands:
         path = Path(path)
         if path.suffix.lower() == ".json":
             return self.load_session(path)
-        QApplication.setOverrideCursor(Qt.CursorShape.WaitCursor)
-        try:
-            # Read and check the file first: a bad file is refused before anything is asked
-            # (the unsaved-changes question) or changes.
-            mesh = read_mesh(path)
-            tri = prepare_mesh(mesh, str(path))
-        finally:
-            QApplication.restoreOverrideCursor()
+        # Read and check the file first: a bad file is refused before anything is asked (the
+        # unsaved-changes question) or changes. In a thread: a big scan takes seconds (776k
+        # vertices: 3 s to read, 4 s to check under load), and the window must not freeze.
+        loaded = self._load_mesh(path)
+        if loaded is None:
+            return False
+        mesh, tri = loaded
         if not self._confirm_discard("open another mesh"):
             return False
         self._stop_task()
@@ -116,6 +116,40 @@ class FileCommands:
         if build:
             self.build_graph()
         return True
+
+    def _load_mesh(self, path: Path):
+        """(mesh, its ``prepare_mesh``) read in the background (``workers.run_responsive``)
+        with a busy bar and Cancel; None when cancelled (Esc, Cancel, closing the window)."""
+        self.loading = path
+        self._load_cancelled = False
+        self.editor.enabled = False
+        self.panel.set_building(True)
+        self.panel.progress.setRange(0, 0)  # busy: a file's read has no fraction to show
+        self.say(f"loading {path.name}…")
+        self._update_ui()
+        QApplication.setOverrideCursor(Qt.CursorShape.BusyCursor)
+        try:
+            return run_responsive(
+                lambda: self._read_checked(path),
+                lambda: self._load_cancelled or self._closing or self.terminated_by is not None,
+            )  # fmt: skip
+        except InterruptedError:
+            if not self._closing:
+                self.say("cancelled; nothing changed", 5000)
+            return None
+        finally:
+            QApplication.restoreOverrideCursor()
+            self.loading = None
+            self.panel.progress.setRange(0, 100)
+            if not self._closing:
+                self.panel.set_building(self.task is not None)
+                self.editor.enabled = self.task is None
+                self._update_ui()
+
+    @staticmethod
+    def _read_checked(path: Path):
+        mesh = read_mesh(path)
+        return mesh, prepare_mesh(mesh, str(path))
 
     def _fill_recent_menu(self) -> None:
         self.recent_menu.clear()

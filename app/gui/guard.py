@@ -18,6 +18,7 @@ TITLE = "edgedeform"
 # What a command that needs an idle model says while a mouse button is down on the view (in the
 # status bar: a dialog would take the pointer, and the drag would never see its release).
 DRAG_FIRST = "Finish the drag first: release the mouse button."
+LOADING_FIRST = "A mesh is loading: wait for it, or press Esc to cancel."
 
 
 def capitalised(message: str) -> str:
@@ -52,12 +53,16 @@ def guarded(method: Callable[..., Any]) -> Callable[..., Any]:
 
 def idle(method: Callable[..., Any]) -> Callable[..., Any]:
     """Refuse a command while a mouse button is down on the view (a drag, a click, a camera
-    move): before any dialog opens, with a status-bar message, and nothing changes."""
+    move) or a mesh loads: before any dialog opens, with a status-bar message, and nothing
+    changes."""
 
     @functools.wraps(method)
     def wrapper(self, *args: Any, **kwargs: Any) -> Any:
         if self.pointer_busy():
             self.say(DRAG_FIRST)
+            return None
+        if getattr(self, "loading", None) is not None:
+            self.say(LOADING_FIRST)
             return None
         return method(self, *args, **kwargs)
 

@@ -65,7 +65,9 @@ FRAME_LOG_LENGTH = 10_000
 # 2-core test machine (the batched 3 × 3 SVD dominates), ~23 ms for the 5k lion, 335 ms for the
 # 48k horse; bigger meshes are coloured on release only.
 DISTORTION_LIVE_MAX_POINTS = 5_000
-DRAG_RENDER_BUDGET_MS = 40.0  # render time of a drag frame above which coarser drawing is used
+# Render time above which a drag draws coarser (proxy, then ½ resolution): half of a frame at
+# 24 fps, the rest being solve, upload and Qt's composition of the window (docs/BENCHMARKS.md).
+DRAG_RENDER_BUDGET_MS = 0.5 * 1e3 / 24
 REDUCED_SCALE = 2  # render 1/REDUCED_SCALE of the pixels per axis while a drag is too slow
 SLOW_RENDERS = 2  # consecutive slow drag renders before the resolution drops
 EXACT_RENDERS_KEPT = 3  # full-resolution render times the proxy decision looks at (their min)

@@ -50,6 +50,7 @@ from edgedeform.app.gui.records import (  # noqa: F401 - the records are the mod
 )
 from edgedeform.core.deformer import Deformer
 from edgedeform.core.errors import ConstraintError, EdgeDeformError
+from edgedeform.core.graph import build_graph
 from edgedeform.core.intake import file_sha256, prepare_mesh
 from edgedeform.core.options import GraphOptions, SolverOptions
 from edgedeform.core.session import Session, save_session, session_from_deformer
@@ -86,6 +87,7 @@ class EditModel(SurfaceHandles, DragFrames):
         self.mesh_path: Path | None = None
         self.mesh_sha256: str | None = None
         self.rest_normals: np.ndarray | None = None
+        self.tri = None  # ``core.intake.TriMesh`` of ``mesh`` (its check, reused by the build)
         self.deformer: Deformer | None = None
         self._proxy: tuple[Deformer, Proxy | None] | None = None  # (for this deformer, proxy)
         self.graph_options = GraphOptions()
@@ -128,6 +130,7 @@ class EditModel(SurfaceHandles, DragFrames):
         self.mesh = mesh
         self.mesh_path = Path(path)
         self.mesh_sha256 = file_sha256(path) if Path(path).is_file() else None
+        self.tri = tri
         self.rest_normals = vertex_normals(tri)
         self.deformer = None
         self.session_path = None
@@ -150,7 +153,11 @@ class EditModel(SurfaceHandles, DragFrames):
         """
         if self.mesh is None:
             raise EdgeDeformError("there is no mesh; open one first.")
-        return Deformer(self.mesh, graph, solver, progress=progress)
+        tri = self.tri if self.tri is not None else prepare_mesh(self.mesh)
+        # The mesh was checked when it opened (``prepare_mesh``: 4 s at 776k vertices under
+        # load, spent at 0 % when ``Deformer`` did it again); equal to ``Deformer(mesh, graph,
+        # solver)`` bit for bit (``Deformer.from_graph``).
+        return Deformer.from_graph(self.mesh, tri, build_graph(tri, graph, progress), solver)
 
     @staticmethod
     def make_proxy(deformer: Deformer) -> Proxy | None:
@@ -214,7 +221,7 @@ class EditModel(SurfaceHandles, DragFrames):
             self.rest_normals = vertex_normals(deformer.tri)
         self.deformer = deformer
         self._proxy = None if proxy is False else (deformer, proxy)
-        self.mesh = deformer.mesh
+        self.mesh, self.tri = deformer.mesh, deformer.tri
         self.graph_options = deformer.graph_options
         self.solver_options = deformer.solver_options
         self._constraints = kept
@@ -238,7 +245,7 @@ class EditModel(SurfaceHandles, DragFrames):
             file_sha256(session.mesh) if Path(session.mesh).is_file() else None
         )
         self.session_path = path
-        self.mesh = deformer.mesh
+        self.mesh, self.tri = deformer.mesh, deformer.tri
         self.rest_normals = vertex_normals(deformer.tri)
         self.deformer = None
         self._constraints = {}

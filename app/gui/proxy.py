@@ -26,7 +26,10 @@ from edgedeform.core.skin import Skin, blend_normals, blend_points, nearest_node
 
 PROXY_FACES = 8_000  # triangles of the drag proxy (about; the clustering grid is cubic)
 FACES_PER_AREA = 2.6
-PROXY_MIN_FACES = 30_000  # meshes with fewer triangles are drawn as they are
+# Meshes with fewer triangles are drawn as they are: a proxy of about PROXY_FACES would not be
+# much lighter. 1.5 × PROXY_FACES gives the 8k sample creature (16k triangles) one too: drawn in
+# full it dragged at 18.6 fps where the proxied horses reach 27–29 (issue 22, item 13).
+PROXY_MIN_FACES = 12_000
 
 
 @dataclass(frozen=True)

@@ -87,6 +87,8 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         self.landmarks = LandmarkLayer(self)  # File ▸ Load landmarks (app.gui.landmarks)
         self.editor.landmarks = self.landmarks  # the interactor style drags their markers
         self.task: TaskThread | None = None
+        self.loading: Path | None = None  # the mesh file being read (``open_mesh``)
+        self._load_cancelled = False
         self._task_success: Callable[[Any], None] | None = None
         self._closing = False
         self.terminated_by: int | None = None  # the signal that ends the window (``terminate``)
@@ -226,7 +228,7 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         m = self.model
         has_mesh = m.mesh is not None
         has_graph = m.deformer is not None
-        busy = self.task is not None
+        busy = self.task is not None or self.loading is not None
         if has_mesh:
             # The file's name is in the title bar; the field keeps to the numbers.
             self.mesh_label.setText(f"{m.mesh.n_points:,} points, {m.mesh.n_cells:,} faces")

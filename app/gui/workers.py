@@ -92,3 +92,40 @@ class TaskThread(QThread):
             return
         self.outcome = "succeeded"
         self.succeeded.emit(result)
+
+
+def run_responsive(
+    work: Callable[[], Any], cancelled: Callable[[], bool], interval_ms: int = 20
+) -> Any:
+    """``work()`` in a thread while a local Qt event loop runs: the window repaints, its
+    progress indicator moves and Esc reaches it. Returns the result or raises the work's error;
+    ``InterruptedError`` as soon as ``cancelled()`` is true (or the application exits), the
+    thread then finishing unseen (nothing it made is used).
+
+    For work that must finish before the caller goes on (reading a mesh before anything asks or
+    changes): a :class:`TaskThread` suits work whose result arrives later, in a slot.
+    """
+    from PySide6.QtCore import QEventLoop, QTimer
+
+    outcome: dict[str, Any] = {}
+
+    def target() -> None:
+        try:
+            outcome["value"] = work()
+        except BaseException as exc:  # noqa: BLE001 - re-raised on the GUI thread
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=target, name="edgedeform-load", daemon=True)
+    loop = QEventLoop()
+    timer = QTimer()
+    timer.setInterval(int(interval_ms))
+    timer.timeout.connect(lambda: (not thread.is_alive() or cancelled()) and loop.quit())
+    thread.start()
+    timer.start()
+    loop.exec()
+    timer.stop()
+    if thread.is_alive() or cancelled():
+        raise InterruptedError("cancelled")
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome["value"]

@@ -146,3 +146,13 @@ def test_soft_handles_anywhere_pull_the_surface(sphere):
     d.fix(anchor[:3].tolist() + [int(d.node_vertex_ids[0])])
     d.clear()
     np.testing.assert_allclose(d.deform().points, sphere.points, atol=1e-12)
+
+
+def test_farthest_point_builds_report_their_stages_and_cancel_between_them(sphere):
+    """Farthest points report ½ after the sampling and 1 after the owners (they reported
+    nothing: a GUI bar sat at 0 %); True from the callback stops the build there."""
+    seen = []
+    Deformer(sphere, nodes=40, sampling="farthest", progress=lambda f: seen.append(f) and None)
+    assert seen == [0.5, 1.0]
+    with pytest.raises(InterruptedError):
+        Deformer(sphere, nodes=40, sampling="farthest", progress=lambda f: f >= 0.5)

@@ -142,7 +142,11 @@ def test_click_fixes_drag_moves_and_undo_restores(opened, qtbot, tmp_path):
         qtbot.wait(15)
     # The mesh follows during the drag, before the release.
     assert model.dragging and len(w.editor.frame_log) >= 3
-    assert np.abs(surface_points(w) - after_click).max() > 0.02
+    if scene.showing_proxy:  # a slow renderer draws the drag proxy (app.gui.proxy) meanwhile
+        drawn, before = np.array(scene.proxy_surface.points), model.proxy.points  # rest: a hold
+    else:
+        drawn, before = surface_points(w), after_click
+    assert np.abs(drawn - before).max() > 0.02
     assert "fps" in w.fps_label.text()
     QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, end)
     assert not model.dragging

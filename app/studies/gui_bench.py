@@ -54,7 +54,8 @@ RENDER_ONLY_REPEATS = 10
 FRAME_TIMEOUT_S = 30.0
 XVFB_SCREEN = "1920x1080x24"
 GUI_BENCH_ENV = "EDGEDEFORM_GUI_BENCH_XVFB"  # set inside the xvfb-run child (no second wrap)
-TARGETS = {"fps_horse": 15.0, "fps_bunny": 15.0, "fps_1m": 10.0, "overhead_ms": 15.0}
+TARGETS = {"fps_horse": 15.0, "fps_bunny": 15.0, "fps_1m": 10.0, "overhead_ms": 15.0,
+           "fps_every": 24.0}  # issue 22: every mesh of the table, the 8k creature included
 
 Echo = Callable[[str], None]
 
@@ -290,6 +291,8 @@ def gui_verdicts(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     add("fps, 776k-1M mesh", big and big["fps"], TARGETS["fps_1m"], True)
     for r in rows:
         add(f"overhead ms, {r['mesh']}", r["overhead_ms"], TARGETS["overhead_ms"], False)
+    for r in rows:
+        add(f"fps, {r['mesh']} (every mesh)", r["fps"], TARGETS["fps_every"], True)
     return out
 
 

@@ -38,6 +38,7 @@ import numpy as np
 import pyvista as pv
 from edgedeform.app.gui.frames import DragFrames
 from edgedeform.app.gui.handles import SurfaceHandles
+from edgedeform.app.gui.history import UndoHistory
 from edgedeform.app.gui.proxy import PROXY_MIN_FACES, Proxy, build_proxy
 from edgedeform.app.gui.records import (  # noqa: F401 - the records are the model's words too
     FIXED,
@@ -59,7 +60,7 @@ from edgedeform.core.skin import Skin, blend_points, vertex_normals
 HISTORY_LIMIT = 1000
 LIVE_ITERATIONS = 3
 
-class EditModel(SurfaceHandles, DragFrames):
+class EditModel(SurfaceHandles, DragFrames, UndoHistory):
     """The document the GUI edits.
 
     Parameters
@@ -449,88 +450,6 @@ class EditModel(SurfaceHandles, DragFrames):
         """Free every vertex (one undo step)."""
         return self._change("reset all", dict.fromkeys(self._constraints))
 
-    def _change(
-        self, label: str, values: dict[int, Constraint], *, keeps_shape: bool = False,
-        group: bool = False,
-    ) -> Change | None:  # fmt: skip
-        self.require_graph()
-        self.require_idle()
-        items = []
-        for vid, value in values.items():
-            vid = int(vid)
-            value = frozen(value)
-            self.deformer.is_key_point(vid)  # ConstraintError before anything changes
-            before = self._constraints.get(vid)
-            if before != value:
-                items.append((vid, before, value))
-        if not items:
-            return None
-        gid = self._next_group if group else None
-        self._next_group += bool(group)
-        groups = tuple(
-            (vid, self._group_of.get(vid),
-             None if after is None else (gid if group else self._group_of.get(vid)))
-            for vid, _, after in items
-        )  # fmt: skip
-        change = Change(label, tuple(items), keeps_shape, groups)
-        self._apply(change, forward=True)
-        del self._history[self._position :]
-        self._history.append(change)
-        if len(self._history) > self.history_limit:
-            del self._history[: len(self._history) - self.history_limit]
-        self._position = len(self._history)
-        self._changed()
-        return change
-
-    # -- undo -----------------------------------------------------------------------------------
-
-    @property
-    def history_length(self) -> int:
-        """Undo steps recorded (undone ones included: Redo can repeat them)."""
-        return len(self._history)
-
-    @property
-    def can_undo(self) -> bool:
-        return self._position > 0
-
-    @property
-    def can_redo(self) -> bool:
-        return self._position < len(self._history)
-
-    def undo_label(self) -> str | None:
-        """Label of the step Undo would revert."""
-        return self._history[self._position - 1].label if self.can_undo else None
-
-    def redo_label(self) -> str | None:
-        """Label of the step Redo would repeat."""
-        return self._history[self._position].label if self.can_redo else None
-
-    def undo(self) -> Change | None:
-        """Revert the last change; None when there is nothing to undo."""
-        self.require_idle()
-        if not self.can_undo:
-            return None
-        self._position -= 1
-        change = self._history[self._position]
-        self._apply(change, forward=False)
-        self._changed()
-        return change
-
-    def redo(self) -> Change | None:
-        """Repeat the last undone change; None when there is nothing to redo."""
-        self.require_idle()
-        if not self.can_redo:
-            return None
-        change = self._history[self._position]
-        self._position += 1
-        self._apply(change, forward=True)
-        self._changed()
-        return change
-
-    def _reset_history(self) -> None:
-        self._history.clear()
-        self._position = 0
-
     # -- internals ------------------------------------------------------------------------------
 
     def require_graph(self) -> None:
@@ -542,32 +461,6 @@ class EditModel(SurfaceHandles, DragFrames):
         """The rule for changes of document: no drag in progress."""
         if self._drag is not None:
             raise EdgeDeformError("finish the drag first.")
-
-    @staticmethod
-    def _apply_to(deformer: Deformer, vid: int, value: Constraint) -> None:
-        if value is None:
-            deformer.release(vid)
-        elif isinstance(value, str) and value == FIXED:
-            deformer.fix([vid])
-        else:
-            deformer.move({vid: value})
-
-    def _apply(self, change: Change, forward: bool) -> None:
-        self._solution_current = self._solution_current and change.keeps_shape
-        items = change.items if forward else reversed(change.items)
-        for vid, before, after in items:
-            value = after if forward else before
-            self._apply_to(self.deformer, vid, value)
-            if value is None:
-                self._constraints.pop(vid, None)
-            else:
-                self._constraints[vid] = value
-        for vid, before, after in change.groups:
-            value = after if forward else before
-            if value is None:
-                self._group_of.pop(vid, None)
-            else:
-                self._group_of[vid] = value
 
     def _changed(self) -> None:
         self._autosave()

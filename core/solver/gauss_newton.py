@@ -24,7 +24,13 @@ import numpy as np
 from edgedeform.core.solver.pattern import Factorisation, JtJPattern
 from edgedeform.core.solver.pcg import preconditioned_cg, symmetric_product
 
-_MU_MIN = 1e-9
+# μ starts at _MU_MIN, grows tenfold per failed step and falls back tenfold per accepted one.
+# μ·s·D acts as a trust region in the flat valleys of many soft handles (rotations nearly free
+# of energy, s inflated by E_con's per-handle weight): at 1e-9 it damped the steps there to a
+# fraction of the Gauss–Newton step, and cold solves with 32 handles on the horse poses crept
+# (47 iterations median, most at the limit of 50, up to 2 % of the diagonal short of the
+# minimiser); at 1e-12 they need 6 (issue 20, docs/BENCHMARKS.md).
+_MU_MIN = 1e-12
 _MU_MAX = 1e12
 _BACKTRACKS = 6
 # Solve the steps after the first by conjugate gradients preconditioned by the kept factor

@@ -469,7 +469,8 @@ class Deformer:
 
         Starts from the previous solution (warm start, for interaction) or, with ``cold``, from
         a start that depends on the constraints alone (``GraphSolver.initial_guess``: the
-        linear part of the problem snapped to rotations, or the identity if that is better).
+        linear part of the problem snapped to rotations, or the identity if that is better),
+        refactorising at every iteration (``GraphSolver.solve``'s ``kept_factor``).
         """
         self._update_soft_handles()
         if cold:
@@ -484,7 +485,9 @@ class Deformer:
         x0, eliminated = self.solver.apply_constraints(self._x, fixed, moved, targets)
         if cold and not eliminated.all():
             x0 = self.solver.initial_guess(x0, eliminated)
-        self._x, solve_stats = self.solver.solve(x0, eliminated, max_iterations)
+        self._x, solve_stats = self.solver.solve(
+            x0, eliminated, max_iterations, kept_factor=not cold
+        )
         self._solved = True
         self.stats = DeformStats.from_solve(solve_stats)
         return self.stats

@@ -146,3 +146,22 @@ def test_the_r_block_elimination_solves_the_whole_system(case):
     for backend in ("cholmod", "qdldl"):
         step = Factorisation(solver.pattern, backend).factor_and_solve(data, rhs)
         assert np.max(np.abs(step - reference)) <= 1e-10 * np.max(np.abs(reference))
+
+
+def test_nothing_eliminated_shortcut_gives_the_general_maps():
+    """When soft handles tie most nodes' R together, the shortcut's index maps (S = the whole
+    pattern) are the general construction's, array for array and dtype for dtype."""
+    from edgedeform.core.solver.elimination import RBlockElimination
+
+    solver, _, _ = _soft_sphere(nodes=40, handles=20)
+    fast = RBlockElimination(solver.pattern)
+    general = RBlockElimination(solver.pattern, shortcut=False)
+    assert fast.ne == general.ne == 0
+    names = ("kept", "block_unknowns", "d_positions", "coupled_columns", "column_ptr", "b_ptr",
+             "b_positions", "pair_ptr", "pair_positions", "s_indices", "s_indptr",
+             "s_entry_col", "c_source", "c_target")  # fmt: skip
+    for name in names:
+        a, b = getattr(fast, name), getattr(general, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert (fast.n, fast.nk) == (general.n, general.nk)

@@ -219,3 +219,38 @@ def test_warm_start_at_the_solution_stops_at_once():
     again, stats = solver.solve(x, mask)
     assert stats.iterations <= 1
     np.testing.assert_allclose(again, x, atol=1e-9)
+
+
+@pytest.mark.parametrize("case", ["soft handles and a fixed node", "a held coordinate"])
+def test_initial_guess_by_coordinates_equals_a_dense_solve_of_the_whole_system(case):
+    """The linear start solves its 12m-unknown system as three coordinate systems of 4m with
+    one matrix; its minimiser is a dense solve of the whole system (before the snap to
+    rotations), also when a mask holds one coordinate of a node and not the others (then the
+    whole system is solved)."""
+    from edgedeform.core.solver.initial_guess import linear_start, rotation_smoothing
+
+    positions, edges, scale = _graph(bumpy_sphere(2), 40)
+    solver = GraphSolver(positions, edges, scale=scale)
+    rng = np.random.default_rng(3)
+    chosen = rng.choice(40, size=(12, 3), replace=False)
+    points = positions[chosen].mean(axis=1)
+    solver.set_soft_handles(points, chosen, np.full((12, 3), 1.0 / 3.0))
+    solver.set_handle_targets(points + rng.normal(scale=0.1 * scale, size=points.shape))
+    x, mask = solver.apply_constraints(identity_transforms(40), [5], [9], [positions[9] + 0.2])
+    if case == "a held coordinate":
+        mask = mask.copy()
+        mask[12 * 17 + 9] = True  # T_17's x only
+    smoothing = rotation_smoothing(solver.a_reg, edges, 40, 1e-2, 1e-8)
+    laplacian, p = smoothing
+    matrix = (solver.a_lin + laplacian).toarray()
+    gradient = matrix @ x - solver.b_lin - p * identity_transforms(40)
+    free = ~mask
+    expected = x.copy()
+    expected[free] -= np.linalg.solve(matrix[np.ix_(free, free)], gradient[free])
+    start = linear_start(x, mask, solver.a_lin, solver.b_lin, smoothing)
+    rotations = expected.reshape(-1, 12)[:, :9].reshape(-1, 3, 3)
+    u, _, vt = np.linalg.svd(rotations)
+    u[np.linalg.det(u @ vt) < 0, :, 2] *= -1.0
+    expected.reshape(-1, 12)[:, :9] = (u @ vt).reshape(-1, 9)
+    expected[mask] = x[mask]
+    np.testing.assert_allclose(start, expected, atol=1e-9)

@@ -40,7 +40,7 @@ class RBlockElimination:
     s_indptr, s_indices : CSC upper-triangle pattern of S (nk × nk).
     """
 
-    def __init__(self, pattern) -> None:
+    def __init__(self, pattern, shortcut: bool = True) -> None:
         n = pattern.n
         rows, cols = pattern.entry_row, pattern.entry_col
         node_of = np.arange(n) // 12
@@ -54,6 +54,9 @@ class RBlockElimination:
             # Soft handles tie most nodes' R together: S would be nearly the whole matrix, and
             # the sparse factorisation does better on its own.
             coupled[:] = True
+            if shortcut:
+                self._nothing_eliminated(pattern)
+                return
         nodes = np.flatnonzero(~coupled)
         eliminated = is_rotation & ~coupled[node_of]
         self.kept = np.flatnonzero(~eliminated)
@@ -118,6 +121,28 @@ class RBlockElimination:
         # The kernels stream these per factorisation: 32-bit halves the memory traffic.
         for name in ("d_positions", "b_positions", "pair_positions", "c_source", "c_target"):
             setattr(self, name, getattr(self, name).astype(np.int32))
+
+    def _nothing_eliminated(self, pattern) -> None:
+        """The maps when nothing is eliminated: S is the whole matrix, in the pattern's own
+        order (what the general construction gives then, without its sorts: a third of a
+        32-soft-handle set-up on the horse)."""
+        n, nnz = pattern.n, len(pattern.indices)
+        empty = np.zeros(0, dtype=np.int64)
+        self.kept = np.arange(n)
+        self.block_unknowns = np.zeros((0, 9), dtype=np.int64)
+        self.d_positions = np.zeros((0, 9, 9), dtype=np.int32)
+        self.coupled_columns = empty
+        self.column_ptr = np.zeros(1, dtype=np.int64)
+        self.b_ptr = np.zeros(1, dtype=np.int64)
+        self.b_positions = np.zeros(0, dtype=np.int32)
+        self.pair_ptr = np.zeros(1, dtype=np.int64)
+        self.pair_positions = np.zeros(0, dtype=np.int32)
+        self.s_indices = pattern.indices.astype(np.int64)
+        self.s_indptr = pattern.indptr.astype(np.int64)
+        self.s_entry_col = pattern.entry_col.astype(np.int64)
+        self.c_source = np.arange(nnz, dtype=np.int32)
+        self.c_target = np.arange(nnz, dtype=np.int32)
+        self.n, self.nk, self.ne = n, n, 0
 
     def blocks(self) -> tuple[np.ndarray, np.ndarray]:
         """Empty (L_i (ne, 9, 9), W_i (flat)) for one factorisation's numeric blocks."""

@@ -157,6 +157,7 @@ def gauss_newton(
     epsilon: float,
     max_iterations: int,
     stop_when: str = "all",
+    kept_factor: bool = True,
 ) -> tuple[np.ndarray, SolveStats]:
     """Minimise F from x0 (already carrying the constraint values) over the free unknowns.
 
@@ -170,7 +171,10 @@ def gauss_newton(
     refactorised at the current x, and so is it at every later iteration of the solve (the
     matrix then changes too fast for a kept factor: a cold solve turning parts far). A warm
     drag update thus costs one numeric factorisation. Factors are never carried over from an
-    earlier solve: the result depends on x0 and the constraints only.
+    earlier solve: the result depends on x0 and the constraints only. ``kept_factor=False``
+    refactorises at every iteration from the start: a cold solve, whose first kept-factor try
+    failed on every horse pose with 32 soft handles (issue 20), so the try only cost time
+    (eight conjugate-gradient iterations) and the steps are the same.
 
     ``x0`` (12m,), ``eliminated`` (12m,) bool. Returns the new unknown vector (12m,) and the
     statistics.
@@ -195,7 +199,7 @@ def gauss_newton(
     factor_ready = False  # the factorisation holds one made in this solve
     # Until a kept-factor step fails: then the matrix changes too fast from one iterate to the
     # next (a cold solve turning parts far), and every later iteration refactorises.
-    kept_factor_fits = _KEPT_FACTOR_STEPS
+    kept_factor_fits = _KEPT_FACTOR_STEPS and kept_factor
     product = np.empty(pattern.n)
     if stop_when not in STOP_RULES:
         raise ValueError("stop_when must be 'all' or 'any'")

@@ -255,18 +255,22 @@ class GraphSolver:
         eliminated: np.ndarray,
         max_iterations: int | None = None,
         stop_when: str = "all",
+        kept_factor: bool = True,
     ) -> tuple[np.ndarray, SolveStats]:
         """Minimise F from x0 (already carrying the constraint values, ``apply_constraints``)
         over the free unknowns (``core.solver.gauss_newton``), with ε = ``options.epsilon`` and
         at most ``max_iterations`` (default ``options.max_iterations``) iterations.
 
         ``stop_when="all"`` stops when the three tests hold together; ``"any"`` is the paper's
-        reading (``stopping_test``). Returns the new unknown vector (12m,) and the statistics.
+        reading (``stopping_test``). ``kept_factor=False`` refactorises at every iteration (a
+        cold solve: see ``gauss_newton``). Returns the new unknown vector (12m,) and the
+        statistics.
         """
         if max_iterations is None:
             max_iterations = self.options.max_iterations
         return gauss_newton(
-            self, x0, eliminated, self.options.epsilon, int(max_iterations), stop_when
+            self, x0, eliminated, self.options.epsilon, int(max_iterations), stop_when,
+            kept_factor,
         )
 
     def world_transforms(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

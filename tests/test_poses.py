@@ -137,10 +137,11 @@ def test_shared_horse_pose_against_libigl():
                             log=lambda _: None)  # fmt: skip
     mean_rule, ours, rest_row, arap, _tps = summary["methods"]
     # 32 soft handles far from rest: the solve stops on its tests, not at the limit (issue 12),
-    # under the pull that was measured with (E_con's mean: w_con / 32 each). Per handle (issue
-    # 17's default) each pulls 32 times harder: closer to the pose, but the cold solve may now
-    # reach the iteration limit (docs/QUALITY.md, "E_con per handle").
+    # under the mean pull (w_con / 32 each) and per handle (issue 17's default: each pulls 32
+    # times harder), since the damping's floor no longer crawls along the flat valleys
+    # (issue 20).
     assert mean_rule["poses"][0]["stop_reason"] == "converged"
+    assert ours["poses"][0]["stop_reason"] == "converged"
     assert ours["mean"] <= mean_rule["mean"] * 1.001
     for row in (mean_rule, ours):
         assert row["mean"] < 0.2 * rest_row["mean"]
@@ -163,3 +164,36 @@ def test_cold_solve_benchmark_splits_the_solve_into_its_stages():
     for stage in ("soft_handles_ms", "initial_guess_ms", "gauss_newton_ms", "blend_ms"):
         assert 0 < m[stage] < m["total_ms"]
     assert "nodes=60" in "\n".join(_cold_report([result]))
+
+
+@pytest.mark.realmesh
+def test_cold_solve_with_32_soft_handles_lands_on_the_minimiser_and_repeats_bit_for_bit():
+    """Issue 20: on the horse pose whose cold solve crept furthest (pose 03, handle seed 0:
+    the 50-iteration limit, 2.1 % of the diagonal short of the minimiser with the damping's
+    old floor), the default cold solve stops on its tests within 15 iterations, within 1e-3
+    of the diagonal of a solve converged to ε = 1e-14, and gives the same bytes twice."""
+    from edgedeform.app.studies.poses import load_poses, pose_handles, pose_set
+
+    found = pose_set("horse-poses")
+    if found is None:
+        pytest.skip("the shared horse poses are not there")
+    from edgedeform.core.deformer import Deformer
+    from edgedeform.core.options import SolverOptions
+
+    mesh, poses = load_poses(*found)
+    deformer = Deformer(mesh, nodes=200)
+    tri = deformer.tri
+    handles = tri.vertex_to_user[pose_handles(tri.vertices, 32, 0)]
+    moves = {int(v): poses[2][v] for v in handles}
+    tight = Deformer.from_graph(deformer.mesh, tri, deformer.graph,
+                                SolverOptions(epsilon=1e-14, max_iterations=3000))  # fmt: skip
+    results = []
+    for d in (deformer, deformer, tight):
+        d.clear()
+        d.move(moves)
+        results.append(np.asarray(d.deform().points, dtype=np.float64))
+        if d is deformer:
+            assert d.stats.stop_reason == "converged" and d.stats.iterations <= 15
+    assert results[0].tobytes() == results[1].tobytes()
+    assert tight.stats.stop_reason == "converged"
+    assert np.abs(results[0] - results[2]).max() < 1e-3 * tri.bbox_diagonal

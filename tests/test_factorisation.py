@@ -165,3 +165,29 @@ def test_nothing_eliminated_shortcut_gives_the_general_maps():
         assert a.dtype == b.dtype and a.shape == b.shape, name
         np.testing.assert_array_equal(a, b, err_msg=name)
     assert (fast.n, fast.nk) == (general.n, general.nk)
+
+
+@pytest.mark.parametrize("problem", ["sphere", "soft handles"])
+def test_pattern_by_one_sort_is_scipys_csc_pattern(problem):
+    """JᵀJ's pattern, built by one sort of (column, row) keys, is the CSC pattern scipy makes
+    of the same entries (E_reg [+ E_con], every R block, the diagonal; upper triangle), with
+    the same index dtype, and its data starts as the linear part's upper triangle."""
+    solver = _sphere()[0] if problem == "sphere" else _soft_sphere()[0]
+    pattern, m = solver.pattern, solver.m
+    n = 12 * m
+    node = np.repeat(np.arange(m), 81)
+    rows = 12 * node + np.tile(np.repeat(np.arange(9), 9), m)
+    cols = 12 * node + np.tile(np.tile(np.arange(9), 9), m)
+    upper = sp.triu(solver.a_lin).tocoo()
+    rows = np.concatenate([upper.row, rows, np.arange(n)])
+    cols = np.concatenate([upper.col, cols, np.arange(n)])
+    keep = rows <= cols
+    expected = sp.csc_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(n, n))
+    expected.sum_duplicates()
+    expected.sort_indices()
+    for name in ("indptr", "indices"):
+        got, want = getattr(pattern, name), getattr(expected, name)
+        assert got.dtype == want.dtype, name
+        np.testing.assert_array_equal(got, want, err_msg=name)
+    base = sp.csc_matrix((pattern.base_data, pattern.indices, pattern.indptr), shape=(n, n))
+    np.testing.assert_array_equal(base.toarray(), sp.triu(solver.a_lin).toarray())

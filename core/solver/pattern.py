@@ -25,6 +25,7 @@ import numpy as np
 import qdldl
 import scipy.sparse as sp
 from edgedeform.core.solver.elimination import RBlockElimination
+from edgedeform.core.unique import unique_ints
 
 try:  # CHOLMOD through cvxopt: optional (pyproject's dependencies); qdldl when absent
     from cvxopt import cholmod as _cholmod
@@ -71,14 +72,14 @@ class JtJPattern:
         rows = np.concatenate([a_upper.row, rot_rows.ravel(), np.arange(n)])
         cols = np.concatenate([a_upper.col, rot_cols.ravel(), np.arange(n)])
         keep = rows <= cols
-        pattern = sp.csc_matrix((np.ones(int(keep.sum())), (rows[keep], cols[keep])), shape=(n, n))
-        pattern.sum_duplicates()
-        pattern.sort_indices()
-        self.indptr = pattern.indptr.copy()
-        self.indices = pattern.indices.copy()
-        self.entry_col = np.repeat(np.arange(n), np.diff(self.indptr))
-        self.entry_row = self.indices.copy()
-        self._keys = self.entry_col.astype(np.int64) * n + self.entry_row
+        # The entries sorted by (column, row), duplicates merged: CSC order, by one sort of
+        # int64 keys (scipy's COO → CSC conversion took twice as long on every new handle set).
+        self._keys = unique_ints(cols[keep].astype(np.int64) * n + rows[keep])
+        self.entry_col = self._keys // n
+        self.entry_row = self._keys % n
+        index = np.int32 if max(len(self._keys), n) < 2**31 - 1 else np.int64  # scipy's rule
+        self.indptr = np.searchsorted(self.entry_col, np.arange(n + 1)).astype(index)
+        self.indices = self.entry_row.astype(index)
         self.base_data = np.zeros(len(self._keys))
         self.base_data[self.positions_of(a_upper.row, a_upper.col)] += a_upper.data
         upper = (rot_rows <= rot_cols)[0]

@@ -163,6 +163,7 @@ def test_cold_solve_benchmark_splits_the_solve_into_its_stages():
     assert m["factor_ms"] + m["assembly_ms"] + m["energy_ms"] <= 1.05 * m["gauss_newton_ms"]
     for stage in ("soft_handles_ms", "initial_guess_ms", "gauss_newton_ms", "blend_ms"):
         assert 0 < m[stage] < m["total_ms"]
+    assert m["cpu_ms"] > 0  # the process's CPU time beside the wall time
     assert "nodes=60" in "\n".join(_cold_report([result]))
 
 

@@ -388,18 +388,19 @@ def cold_solve_benchmark(
             ids = handle_sets[seeds[max(run, 0) % len(seeds)]]
             deformer.clear()
             deformer.move({int(v): pose[v] for v in ids})
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             deformer._update_soft_handles()  # the new set's E_con model and pattern
             handles_ms = (time.perf_counter() - start) * 1e3
             deformer.solve(cold=True)
             solve_ms = (time.perf_counter() - start) * 1e3 - handles_ms
             deformer.deformed_points()
             total_ms = (time.perf_counter() - start) * 1e3
+            cpu_ms = (time.process_time() - cpu) * 1e3  # this process's CPU time (all threads)
             stats = captured["stats"]
             if run < 0:
                 continue
             rows.append({
-                "total_ms": total_ms, "soft_handles_ms": handles_ms,
+                "total_ms": total_ms, "cpu_ms": cpu_ms, "soft_handles_ms": handles_ms,
                 "initial_guess_ms": captured["guess_ms"], "gauss_newton_ms": stats.solve_ms,
                 "other_ms": solve_ms - captured["guess_ms"] - stats.solve_ms,
                 "blend_ms": deformer.stats.blend_ms, "assembly_ms": stats.assembly_ms,
@@ -437,7 +438,7 @@ def cold_solve_benchmark(
 
 def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
     """The cold solves as a table (medians over the solves, ms)."""
-    header = ["settings", "total", "soft handles", "initial guess", "Gauss–Newton",
+    header = ["settings", "total", "CPU", "soft handles", "initial guess", "Gauss–Newton",
               "(factor)", "(assembly)", "(CG)", "(energy)", "blend", "iterations med/max",
               "factorisations", "libigl 100 its", "libigl / ours"]  # fmt: skip
     table = []
@@ -445,7 +446,7 @@ def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
         m, x = r["median"], r["max"]
         label = ",".join(f"{k}={v}" for k, v in r["settings"].items())
         table.append([
-            label, f"{m['total_ms']:.1f}", f"{m['soft_handles_ms']:.1f}",
+            label, f"{m['total_ms']:.1f}", f"{m['cpu_ms']:.1f}", f"{m['soft_handles_ms']:.1f}",
             f"{m['initial_guess_ms']:.1f}", f"{m['gauss_newton_ms']:.1f}",
             f"{m['factor_ms']:.1f}", f"{m['assembly_ms']:.1f}", f"{m['cg_ms']:.1f}",
             f"{m['energy_ms']:.1f}", f"{m['blend_ms']:.2f}",
@@ -456,7 +457,8 @@ def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
     first = rows[0]
     return [f"cold solves, {first['handles']} soft handles, horse poses ({first['vertices']:,} "
             f"vertices), a new handle set each, {first['solves']} solves; medians in ms "
-            f"(the parenthesised columns are parts of Gauss–Newton):",
+            f"(CPU: this process's CPU time of the same span, the measure on a shared machine; "
+            f"the parenthesised columns are parts of Gauss–Newton):",
             *columns(header, table)]  # fmt: skip
 
 

@@ -288,6 +288,9 @@ def compare_poses(
         start = time.perf_counter()
         deformer = Deformer(mesh, **variant.options())
         setup_ms = (time.perf_counter() - start) * 1e3
+        # Untimed: a process's first solve also loads the compiled kernels (numba's cache;
+        # 100–170 ms of a 75 ms solve on the horse), a one-off like libigl's own loading.
+        solve_ours(deformer, chosen_user, poses[0][chosen_user])
         per_pose = [solve_ours(deformer, chosen_user, pose[chosen_user]) for pose in poses]
         for (_, info), _pose in zip(per_pose, poses, strict=True):
             info["nodes"] = deformer.n_nodes

@@ -163,3 +163,24 @@ def test_serial_and_parallel_blends_agree_bit_for_bit():
     normals = rng.standard_normal((5000, 3))
     args = (normals, skin.node_ids, skin.weights, matrices)
     assert np.array_equal(_blend_normals_serial(*args), _blend_normals_parallel(*args))
+
+
+def test_kept_factor_false_refactorises_every_iteration_like_the_exact_path(monkeypatch):
+    """``kept_factor=False`` (what a cold ``Deformer.solve`` asks for) takes no kept-factor
+    step: the same bytes as the solver with kept-factor steps switched off, where a warm update
+    with them on does take some (issue 20)."""
+    tri = prepare_mesh(bumpy_sphere(3))
+    kp = collapse.simplify(tri.vertices, tri.faces, target=300, length_weight=0.0)
+    rest = tri.vertices[kp.node_vertices]
+    solver = GraphSolver(rest, kp.graph_edges, scale=tri.bbox_diagonal)
+    x, _, fixed, dragged, target = _drag_solves(solver, rest, steps=2)[0]
+    x0, mask = solver.apply_constraints(x, fixed, [dragged], (target + 0.05)[None])
+    kept, kept_stats = solver.solve(x0, mask)
+    cold, cold_stats = solver.solve(x0, mask, kept_factor=False)
+    monkeypatch.setattr(gauss_newton_module, "_KEPT_FACTOR_STEPS", False)
+    exact, exact_stats = solver.solve(x0, mask)
+    assert kept_stats.kept_factor_steps > 0
+    assert cold_stats.kept_factor_steps == 0 and cold_stats.cg_iterations == 0
+    assert cold_stats.factorisations == cold_stats.iterations
+    assert cold.tobytes() == exact.tobytes()
+    assert cold_stats.energies == exact_stats.energies

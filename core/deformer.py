@@ -470,7 +470,7 @@ class Deformer:
         Starts from the previous solution (warm start, for interaction) or, with ``cold``, from
         a start that depends on the constraints alone (``GraphSolver.initial_guess``: the
         linear part of the problem snapped to rotations, or the identity if that is better),
-        refactorising at every iteration (``GraphSolver.solve``'s ``kept_factor``).
+        refactorising until a step is small (``GraphSolver.solve``'s ``kept_factor``).
         """
         self._update_soft_handles()
         if cold:

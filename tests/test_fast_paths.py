@@ -165,10 +165,12 @@ def test_serial_and_parallel_blends_agree_bit_for_bit():
     assert np.array_equal(_blend_normals_serial(*args), _blend_normals_parallel(*args))
 
 
-def test_kept_factor_false_refactorises_every_iteration_like_the_exact_path(monkeypatch):
-    """``kept_factor=False`` (what a cold ``Deformer.solve`` asks for) takes no kept-factor
-    step: the same bytes as the solver with kept-factor steps switched off, where a warm update
-    with them on does take some (issue 20)."""
+def test_kept_factor_false_refactorises_until_a_step_is_small(monkeypatch):
+    """``kept_factor=False`` (what a cold ``Deformer.solve`` asks for) starts by refactorising:
+    without the retry after a small step (``_KEPT_RETRY_STEP`` = 0) it takes no kept-factor
+    step and gives the same bytes as the solver with kept-factor steps switched off, where a
+    warm update with them on does take some; with the retry, its last steps are kept-factor
+    ones and it stops on the same minimum within the step test (issue 20)."""
     tri = prepare_mesh(bumpy_sphere(3))
     kp = collapse.simplify(tri.vertices, tri.faces, target=300, length_weight=0.0)
     rest = tri.vertices[kp.node_vertices]
@@ -176,7 +178,12 @@ def test_kept_factor_false_refactorises_every_iteration_like_the_exact_path(monk
     x, _, fixed, dragged, target = _drag_solves(solver, rest, steps=2)[0]
     x0, mask = solver.apply_constraints(x, fixed, [dragged], (target + 0.05)[None])
     kept, kept_stats = solver.solve(x0, mask)
+    retried, retried_stats = solver.solve(x0, mask, kept_factor=False)
+    monkeypatch.setattr(gauss_newton_module, "_KEPT_RETRY_STEP", 0.0)
     cold, cold_stats = solver.solve(x0, mask, kept_factor=False)
+    assert 0 < retried_stats.kept_factor_steps and retried_stats.factorisations > 1
+    assert retried_stats.stop_reason == cold_stats.stop_reason == "converged"
+    np.testing.assert_allclose((retried - cold) * solver.step_scale, 0.0, atol=1e-3)
     monkeypatch.setattr(gauss_newton_module, "_KEPT_FACTOR_STEPS", False)
     exact, exact_stats = solver.solve(x0, mask)
     assert kept_stats.kept_factor_steps > 0

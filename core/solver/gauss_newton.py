@@ -38,6 +38,11 @@ _BACKTRACKS = 6
 _KEPT_FACTOR_STEPS = True
 _CG_TOLERANCE = 1e-2
 _CG_ITERATIONS = 8
+# After a refactorised step that moved less than this (in the problem's length unit, the step
+# test's measure), the kept factor is tried again: the iterate, and with it JᵀJ, hardly moves
+# any more. On the 32-soft-handle cold solves of the horse poses it took the last one to three
+# iterations off the factorisation (about 15 % less CPU time a solve; issue 20).
+_KEPT_RETRY_STEP = 3e-3
 # D, the damping per unknown of a node (R entries, then T): among equally good steps — the
 # rotations about a single handle that cost no energy — prefer the one that leaves R alone, so a
 # mesh dragged by one node with nothing fixed translates instead of also turning.
@@ -168,13 +173,14 @@ def gauss_newton(
     predicted gradient the "stationary" test would accept — so every step is a Gauss–Newton
     step to that tolerance, and no extra exact step is needed before stopping. When the
     iterations do not get there within ``_CG_ITERATIONS``, or the step does not lower F, JᵀJ is
-    refactorised at the current x, and so is it at every later iteration of the solve (the
-    matrix then changes too fast for a kept factor: a cold solve turning parts far). A warm
-    drag update thus costs one numeric factorisation. Factors are never carried over from an
+    refactorised at the current x, and so is it at the later iterations of the solve (the
+    matrix then changes too fast for a kept factor: a cold solve turning parts far) until a
+    refactorised step moves less than ``_KEPT_RETRY_STEP``; then the factor just made is tried
+    again. A warm drag update thus costs one numeric factorisation. Factors are never carried over from an
     earlier solve: the result depends on x0 and the constraints only. ``kept_factor=False``
-    refactorises at every iteration from the start: a cold solve, whose first kept-factor try
-    failed on every horse pose with 32 soft handles (issue 20), so the try only cost time
-    (eight conjugate-gradient iterations) and the steps are the same.
+    starts as if a kept-factor try had failed (refactorising until a step is small): a cold
+    solve, whose first try failed on every horse pose with 32 soft handles (issue 20), so it
+    only cost time (eight conjugate-gradient iterations) for the step then made anyway.
 
     ``x0`` (12m,), ``eliminated`` (12m,) bool. Returns the new unknown vector (12m,) and the
     statistics.
@@ -198,7 +204,8 @@ def gauss_newton(
     last_step: tuple[float | None, float | None] = (None, None)  # (F_{k−1}, ‖d_k‖_∞)
     factor_ready = False  # the factorisation holds one made in this solve
     # Until a kept-factor step fails: then the matrix changes too fast from one iterate to the
-    # next (a cold solve turning parts far), and every later iteration refactorises.
+    # next (a cold solve turning parts far), and the iterations refactorise until a step is
+    # small (``_KEPT_RETRY_STEP``).
     kept_factor_fits = _KEPT_FACTOR_STEPS and kept_factor
     product = np.empty(pattern.n)
     if stop_when not in STOP_RULES:
@@ -276,6 +283,8 @@ def gauss_newton(
         energies.append(energy)
         mu = max(mu / 10.0, _MU_MIN)
         last_step = (previous, float(np.max(np.abs(step) * problem.step_scale)))
+        if not kept and last_step[1] < _KEPT_RETRY_STEP:
+            kept_factor_fits = _KEPT_FACTOR_STEPS
         if stop_when == "any":
             # The tests known right after the step (the gradient at the new x comes next).
             stop = stopping_test(stop_when, epsilon, energy, *last_step)

@@ -262,7 +262,7 @@ class GraphSolver:
         at most ``max_iterations`` (default ``options.max_iterations``) iterations.
 
         ``stop_when="all"`` stops when the three tests hold together; ``"any"`` is the paper's
-        reading (``stopping_test``). ``kept_factor=False`` refactorises at every iteration (a
+        reading (``stopping_test``). ``kept_factor=False`` refactorises until a step is small (a
         cold solve: see ``gauss_newton``). Returns the new unknown vector (12m,) and the
         statistics.
         """

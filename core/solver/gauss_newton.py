@@ -176,8 +176,9 @@ def gauss_newton(
     refactorised at the current x, and so is it at the later iterations of the solve (the
     matrix then changes too fast for a kept factor: a cold solve turning parts far) until a
     refactorised step moves less than ``_KEPT_RETRY_STEP``; then the factor just made is tried
-    again. A warm drag update thus costs one numeric factorisation. Factors are never carried over from an
-    earlier solve: the result depends on x0 and the constraints only. ``kept_factor=False``
+    again. A warm drag update thus costs one numeric factorisation. Factors are never carried
+    over from an earlier solve: the result depends on x0 and the constraints only.
+    ``kept_factor=False``
     starts as if a kept-factor try had failed (refactorising until a step is small): a cold
     solve, whose first try failed on every horse pose with 32 soft handles (issue 20), so it
     only cost time (eight conjugate-gradient iterations) for the step then made anyway.

@@ -178,10 +178,10 @@ def gauss_newton(
     refactorised step moves less than ``_KEPT_RETRY_STEP``; then the factor just made is tried
     again. A warm drag update thus costs one numeric factorisation. Factors are never carried
     over from an earlier solve: the result depends on x0 and the constraints only.
-    ``kept_factor=False``
-    starts as if a kept-factor try had failed (refactorising until a step is small): a cold
-    solve, whose first try failed on every horse pose with 32 soft handles (issue 20), so it
-    only cost time (eight conjugate-gradient iterations) for the step then made anyway.
+    ``kept_factor=False`` starts as if a kept-factor try had failed (refactorising until a step
+    is small): a cold solve, whose first try failed on every horse pose with 32 soft handles
+    (issue 20), so it only cost time (eight conjugate-gradient iterations) for the step then
+    made anyway.
 
     ``x0`` (12m,), ``eliminated`` (12m,) bool. Returns the new unknown vector (12m,) and the
     statistics.

@@ -71,13 +71,25 @@ def test_the_other_eras_rules_give_another_mesh(folder, name, energy):
     assert deviation > 10 * TOLERANCE
 
 
-def test_main_before_the_package_layout_is_bit_identical():
-    """Sessions of the last commit before today's (5e8fd54) give the same bytes of points."""
+def test_main_sessions_old_and_new_meshes_lie_on_the_same_minimum():
+    """Sessions of the last commit before the package layout (5e8fd54) gave the same bytes of
+    points until issue 20 changed the solver (the damping's floor: another path to the same
+    minimum, within the stopping tests); now the old mesh and today's both lie within the
+    tolerance of a solve converged to ε = 1e-14 (measured: 1.3e-4 / 1.5e-4 old, 6.9e-5 / 2.2e-4
+    today), so what moved is where the iterations stop, not the problem solved."""
     for name in ("bar_demo.json", "creature_soft.json"):
         path = FIXTURES / "v1-2026-12-15-main" / name
         session = load_session(path, v1_energy="scale-free")
-        _, identical = _deviation(session, path.with_suffix(".ply"))
-        assert identical, name
+        tight = replace(session, solver=replace(session.solver, epsilon=1e-14,
+                                                max_iterations=3000))  # fmt: skip
+        deformer = build_deformer(tight)
+        minimum = np.asarray(deformer.deform().points, dtype=np.float64)
+        assert deformer.stats.stop_reason == "converged"
+        size = deformer.mesh.length
+        old = np.asarray(pv.read(path.with_suffix(".ply")).points, dtype=np.float64)
+        today = np.asarray(build_deformer(session).deform().points, dtype=np.float64)
+        assert np.abs(old - minimum).max() < TOLERANCE * size, name
+        assert np.abs(today - minimum).max() < TOLERANCE * size, name
 
 
 def test_first_forms_are_recognised_by_their_keys():

@@ -39,9 +39,10 @@ _KEPT_FACTOR_STEPS = True
 _CG_TOLERANCE = 1e-2
 _CG_ITERATIONS = 8
 # After a refactorised step that moved less than this (in the problem's length unit, the step
-# test's measure), the kept factor is tried again: the iterate, and with it JᵀJ, hardly moves
-# any more. On the 32-soft-handle cold solves of the horse poses it took the last one to three
-# iterations off the factorisation (about 15 % less CPU time a solve; issue 20).
+# test's measure), the kept factor is tried again (until such a try fails): the iterate, and
+# with it JᵀJ, hardly moves any more. On the 32-soft-handle cold solves of the horse poses it
+# took the last one to three iterations off the factorisation (about 15 % less CPU time a
+# solve; issue 20).
 _KEPT_RETRY_STEP = 3e-3
 # D, the damping per unknown of a node (R entries, then T): among equally good steps — the
 # rotations about a single handle that cost no energy — prefer the one that leaves R alone, so a
@@ -208,6 +209,8 @@ def gauss_newton(
     # next (a cold solve turning parts far), and the iterations refactorise until a step is
     # small (``_KEPT_RETRY_STEP``).
     kept_factor_fits = _KEPT_FACTOR_STEPS and kept_factor
+    retry = True  # the kept factor may be tried again after a small step, until such a try fails
+    retrying = False  # the next kept-factor try is such a retry
     product = np.empty(pattern.n)
     if stop_when not in STOP_RULES:
         raise ValueError("stop_when must be 'all' or 'any'")
@@ -255,6 +258,9 @@ def gauss_newton(
                 if found is not None:
                     candidate, candidate_energy, step = found
                     accepted = kept = True
+            # A failed try after a small step ends the tries (each costs CG iterations).
+            retry = retry and (accepted or not retrying)
+            retrying = False
             kept_factor_fits = accepted
         if not accepted:
             while mu <= _MU_MAX:
@@ -284,8 +290,8 @@ def gauss_newton(
         energies.append(energy)
         mu = max(mu / 10.0, _MU_MIN)
         last_step = (previous, float(np.max(np.abs(step) * problem.step_scale)))
-        if not kept and last_step[1] < _KEPT_RETRY_STEP:
-            kept_factor_fits = _KEPT_FACTOR_STEPS
+        if not kept and retry and last_step[1] < _KEPT_RETRY_STEP:
+            kept_factor_fits = retrying = _KEPT_FACTOR_STEPS
         if stop_when == "any":
             # The tests known right after the step (the gradient at the new x comes next).
             stop = stopping_test(stop_when, epsilon, energy, *last_step)

@@ -24,7 +24,13 @@ import numpy as np
 from edgedeform.core.solver.pattern import Factorisation, JtJPattern
 from edgedeform.core.solver.pcg import preconditioned_cg, symmetric_product
 
-_MU_MIN = 1e-9
+# μ starts at _MU_MIN, grows tenfold per failed step and falls back tenfold per accepted one.
+# μ·s·D acts as a trust region in the flat valleys of many soft handles (rotations nearly free
+# of energy, s inflated by E_con's per-handle weight): at 1e-9 it damped the steps there to a
+# fraction of the Gauss–Newton step, and cold solves with 32 handles on the horse poses crept
+# (47 iterations median, most at the limit of 50, up to 2 % of the diagonal short of the
+# minimiser); at 1e-12 they need 6 (issue 20, docs/BENCHMARKS.md).
+_MU_MIN = 1e-12
 _MU_MAX = 1e12
 _BACKTRACKS = 6
 # Solve the steps after the first by conjugate gradients preconditioned by the kept factor
@@ -32,6 +38,12 @@ _BACKTRACKS = 6
 _KEPT_FACTOR_STEPS = True
 _CG_TOLERANCE = 1e-2
 _CG_ITERATIONS = 8
+# After a refactorised step that moved less than this (in the problem's length unit, the step
+# test's measure), the kept factor is tried again (until such a try fails): the iterate, and
+# with it JᵀJ, hardly moves any more. On the 32-soft-handle cold solves of the horse poses it
+# took the last one to three iterations off the factorisation (about 15 % less CPU time a
+# solve; issue 20).
+_KEPT_RETRY_STEP = 3e-3
 # D, the damping per unknown of a node (R entries, then T): among equally good steps — the
 # rotations about a single handle that cost no energy — prefer the one that leaves R alone, so a
 # mesh dragged by one node with nothing fixed translates instead of also turning.
@@ -151,6 +163,7 @@ def gauss_newton(
     epsilon: float,
     max_iterations: int,
     stop_when: str = "all",
+    kept_factor: bool = True,
 ) -> tuple[np.ndarray, SolveStats]:
     """Minimise F from x0 (already carrying the constraint values) over the free unknowns.
 
@@ -161,10 +174,15 @@ def gauss_newton(
     predicted gradient the "stationary" test would accept — so every step is a Gauss–Newton
     step to that tolerance, and no extra exact step is needed before stopping. When the
     iterations do not get there within ``_CG_ITERATIONS``, or the step does not lower F, JᵀJ is
-    refactorised at the current x, and so is it at every later iteration of the solve (the
-    matrix then changes too fast for a kept factor: a cold solve turning parts far). A warm
-    drag update thus costs one numeric factorisation. Factors are never carried over from an
-    earlier solve: the result depends on x0 and the constraints only.
+    refactorised at the current x, and so is it at the later iterations of the solve (the
+    matrix then changes too fast for a kept factor: a cold solve turning parts far) until a
+    refactorised step moves less than ``_KEPT_RETRY_STEP``; then the factor just made is tried
+    again. A warm drag update thus costs one numeric factorisation. Factors are never carried
+    over from an earlier solve: the result depends on x0 and the constraints only.
+    ``kept_factor=False`` starts as if a kept-factor try had failed (refactorising until a step
+    is small): a cold solve, whose first try failed on every horse pose with 32 soft handles
+    (issue 20), so it only cost time (eight conjugate-gradient iterations) for the step then
+    made anyway.
 
     ``x0`` (12m,), ``eliminated`` (12m,) bool. Returns the new unknown vector (12m,) and the
     statistics.
@@ -188,8 +206,11 @@ def gauss_newton(
     last_step: tuple[float | None, float | None] = (None, None)  # (F_{k−1}, ‖d_k‖_∞)
     factor_ready = False  # the factorisation holds one made in this solve
     # Until a kept-factor step fails: then the matrix changes too fast from one iterate to the
-    # next (a cold solve turning parts far), and every later iteration refactorises.
-    kept_factor_fits = _KEPT_FACTOR_STEPS
+    # next (a cold solve turning parts far), and the iterations refactorise until a step is
+    # small (``_KEPT_RETRY_STEP``).
+    kept_factor_fits = _KEPT_FACTOR_STEPS and kept_factor
+    retry = True  # the kept factor may be tried again after a small step, until such a try fails
+    retrying = False  # the next kept-factor try is such a retry
     product = np.empty(pattern.n)
     if stop_when not in STOP_RULES:
         raise ValueError("stop_when must be 'all' or 'any'")
@@ -237,6 +258,9 @@ def gauss_newton(
                 if found is not None:
                     candidate, candidate_energy, step = found
                     accepted = kept = True
+            # A failed try after a small step ends the tries (each costs CG iterations).
+            retry = retry and (accepted or not retrying)
+            retrying = False
             kept_factor_fits = accepted
         if not accepted:
             while mu <= _MU_MAX:
@@ -266,6 +290,8 @@ def gauss_newton(
         energies.append(energy)
         mu = max(mu / 10.0, _MU_MIN)
         last_step = (previous, float(np.max(np.abs(step) * problem.step_scale)))
+        if not kept and retry and last_step[1] < _KEPT_RETRY_STEP:
+            kept_factor_fits = retrying = _KEPT_FACTOR_STEPS
         if stop_when == "any":
             # The tests known right after the step (the gradient at the new x comes next).
             stop = stopping_test(stop_when, epsilon, energy, *last_step)

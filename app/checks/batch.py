@@ -660,7 +660,7 @@ def run_deform_batch(
     ``<ext>`` is ``fmt`` or the session's mesh's extension. Rows come in the sessions' sorted
     order; ``progress(name, status, message, running)`` as each case finishes.
     """
-    from edgedeform.app.checks.regression import batch_cases
+    from edgedeform.app.checks.regression import batch_cases, session_sha256
     from edgedeform.core.output import MESH_OUTPUT_EXTENSIONS
 
     sessions = session_files(folder)
@@ -684,9 +684,12 @@ def run_deform_batch(
             dest["screenshot"] = output / f"{session.stem}.png"
         destinations.append(dest)
         protected.append([session, _session_mesh(session)])
+        # The screenshot records the user's session file, not the copy a worker may be shipped.
+        digest = session_sha256(session) if screenshot else None
         tasks.append({"kind": "deform", "name": session.stem, "session": str(session),
                       "mesh_ext": ext, "screenshot": screenshot, "camera": camera,
-                      "timeout": timeout, "scratch_folder": str(output)})  # fmt: skip
+                      "timeout": timeout, "scratch_folder": str(output),
+                      "session_sha256": digest})  # fmt: skip
     guarded = [[("session", session), ("mesh", mesh), ("baseline image", case.baseline),
                 ("reference mesh", case.reference)]
                for session, (_, mesh), case in zip(sessions, protected, cases, strict=True)]

@@ -156,7 +156,8 @@ def _deform_case(task: dict, session_path: Path, out: Path, cache: DeformerCache
         files["screenshot"] = render_result(
             result, out / f"{task['name']}.png", camera=task["camera"],
             reference_bounds=deformer.mesh.bounds, size=RENDER_SIZE,
-            metadata=render_metadata(task["camera"], RENDER_SIZE, session_sha256(session_path)),
+            metadata=render_metadata(task["camera"], RENDER_SIZE,
+                                     task.get("session_sha256") or session_sha256(session_path)),
         )  # fmt: skip
     stats = deformer.stats
     return {"status": "ok", "files": files, "nodes": deformer.n_nodes,

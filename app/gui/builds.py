@@ -12,7 +12,6 @@ from collections.abc import Callable
 from typing import Any
 
 from edgedeform.app.gui.guard import TITLE, count, guarded, idle
-from edgedeform.app.gui.model import EditModel
 from edgedeform.app.gui.workers import TaskThread
 from edgedeform.core.errors import EdgeDeformError
 from edgedeform.core.options import GraphOptions, SolverOptions
@@ -41,11 +40,14 @@ def drag_estimate_ms(nodes: int) -> float:
 
 
 def with_proxy(deformer, progress: Callable[[float], bool]) -> tuple[Any, Any]:
-    """(deformer, its drag proxy or None): the proxy is built in the worker too (about a second
-    at 1M vertices), after a last chance to cancel."""
+    """(deformer, False) after a last chance to cancel: the drag proxy is *not* built in the
+    worker. Its decimation is VTK, and a VTK call in a worker beside the view's render
+    deadlocked (paintGL's make-current callback waiting for the GIL the worker held); the GUI
+    thread builds it when it adopts the deformer (``EditModel.proxy``, about a second at 1M
+    vertices)."""
     if progress(COLLAPSE_SHARE):
         raise InterruptedError
-    return deformer, EditModel.make_proxy(deformer)
+    return deformer, False
 
 
 class BuildCommands:
@@ -100,6 +102,7 @@ class BuildCommands:
             deformer, proxy = result
             first = self.model.deformer is None
             kept, dropped = self.model.adopt_deformer(deformer, proxy=proxy)
+            self.model.proxy  # noqa: B018 - built now, on the GUI thread, not at the first drag
             note = f"; {dropped} constraints did not fit the new graph" if dropped else ""
             self.say(f"graph built: {deformer.n_nodes} nodes{note}", 8000)
             if first:

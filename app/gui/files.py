@@ -128,6 +128,10 @@ class FileCommands:
         self.say(f"loading {path.name}…")
         self._update_ui()
         QApplication.setOverrideCursor(Qt.CursorShape.BusyCursor)
+        # The reader is VTK, and VTK must not run on two threads at once: a render beside a
+        # worker's VTK call deadlocked (paintGL's make-current callback waiting for the GIL the
+        # worker held). The view keeps its last picture meanwhile; the rest of the window runs.
+        self.plotter.setUpdatesEnabled(False)
         try:
             return run_responsive(
                 lambda: self._read_checked(path),
@@ -138,6 +142,7 @@ class FileCommands:
                 self.say("cancelled; nothing changed", 5000)
             return None
         finally:
+            self.plotter.setUpdatesEnabled(True)
             QApplication.restoreOverrideCursor()
             self.loading = None
             self.panel.progress.setRange(0, 100)
@@ -273,6 +278,7 @@ class FileCommands:
         def done(result) -> None:
             deformer, proxy = result
             self.model.adopt_session(session, deformer, path=path, saved=saved, proxy=proxy)
+            self.model.proxy  # noqa: B018 - built now, on the GUI thread (see with_proxy)
             self.panel.show_options(self.model.graph_options, self.model.solver_options)
             self.scene.reset_camera()
             self.editor.render()

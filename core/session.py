@@ -195,9 +195,11 @@ def _options(
 def session_era(document: Any, source: str = "session", v1_energy: str | None = None):
     """The ``core.session_versions.Era`` a parsed document was written under.
 
-    Version 1 documents of a form that two eras wrote (``v1_era`` gives None) need
+    Version 1 documents of the form that two eras wrote (``v1_of_both_eras``) need
     ``v1_energy`` ("sums": written before the scale-free energy, "scale-free": since); without
-    it they are refused in one line that says how to convert them.
+    it they are refused in one line that says how to convert them. Other version 1 forms no
+    writer made were written by hand: the last version 1 release's rules
+    (``HAND_WRITTEN_V1``).
     """
     if not isinstance(document, dict):
         raise _fail(source, "the top level must be a JSON object.")
@@ -231,6 +233,8 @@ def session_era(document: Any, source: str = "session", v1_energy: str | None = 
         return versions.V1_BY_ENERGY[v1_energy]
     if v1_energy is not None:
         raise _fail(source, f'--energy must be one of {", ".join(versions.V1_BY_ENERGY)}.')
+    if not versions.v1_of_both_eras(document):
+        return versions.HAND_WRITTEN_V1
     raise _fail(
         source,
         "a version 1 session of a form saved both before and after the energy change of "

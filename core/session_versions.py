@@ -150,8 +150,16 @@ V1_ERAS = (FIRST_RELEASE, GRAPH_SETTINGS, BEFORE_SCALE_FREE, SCALE_FREE)
 # ``session upgrade --energy``: the two eras that one version 1 form was written under.
 V1_BY_ENERGY = MappingProxyType({"sums": BEFORE_SCALE_FREE, "scale-free": SCALE_FREE})
 
+#: A version 1 session in none of the writers' forms was written by hand: it is read with the
+#: rules of the last version 1 release (whose README showed how to write one).
+HAND_WRITTEN_V1 = SCALE_FREE
+
 _FIRST_SOLVER = {"w_reg", "w_rot", "epsilon", "max_iterations"}
 _SIDE_KEYS = {"edgedeform_session", "mesh", "mesh_sha256", "scenario", "recovery"}
+# What every writer from 1730ca7 to 9300bb2 wrote, before and after 138e363 alike.
+_BOTH_ERAS_TOP = {"mesh", "mesh_sha256", "graph", "solver", "fixed", "moved"}
+_BOTH_ERAS_GRAPH = {"nodes", "k", "weights", "sampling", "blending", "length_weight"}
+_BOTH_ERAS_SOLVER = _FIRST_SOLVER | {"w_con"}
 
 
 def _keys(value: Any) -> set | None:
@@ -164,7 +172,8 @@ def v1_era(document: dict) -> Era | None:
     The first release wrote ``nodes``, ``k``, ``weights``, ``fixed``, ``moved`` and a ``solver``
     of exactly w_reg, w_rot, epsilon, max_iterations, and no ``graph``; from 067a1f9 a ``graph``
     of exactly sampling, blending, length_weight joined them (and ``w_con``, soft handles from
-    3855d44). Any other form (every writer since 1730ca7, and hand-written sessions) is None.
+    3855d44). Any other form (every writer since 1730ca7, ``v1_of_both_eras``, and hand-written
+    sessions) is None.
     """
     top = set(document) - _SIDE_KEYS
     solver = _keys(document.get("solver"))
@@ -179,6 +188,19 @@ def v1_era(document: dict) -> Era | None:
     ):
         return GRAPH_SETTINGS
     return None
+
+
+def v1_of_both_eras(document: dict) -> bool:
+    """True for the version 1 form that the writers made both before and after the energy change
+    of 138e363 (every graph setting and the five solver settings of then, with the mesh's
+    SHA-256): only ``session upgrade --energy`` or ``--reference-mesh`` can tell which it is.
+    Any other form ``v1_era`` does not know was written by hand (``HAND_WRITTEN_V1``)."""
+    top = set(document) - {"edgedeform_session", "scenario", "recovery"}
+    return (
+        _BOTH_ERAS_TOP <= top <= _BOTH_ERAS_TOP | {"soft_fixed", "soft_moved"}
+        and _keys(document.get("graph")) == _BOTH_ERAS_GRAPH
+        and _keys(document.get("solver")) == _BOTH_ERAS_SOLVER
+    )
 
 
 def pinned_options(

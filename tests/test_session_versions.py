@@ -208,6 +208,33 @@ def test_ambiguous_version_1_is_one_line_naming_the_conversion(tmp_path):
     assert done.stderr.count("\n") == 1 and "edgedeform session upgrade" in done.stderr
 
 
+def test_a_hand_written_version_1_session_is_read_with_the_last_version_1_rules(tmp_path):
+    """A version 1 session in a form no writer made (here: no mesh_sha256, graph options of a
+    key-point list from `edgedeform graph`) was written by hand after that release's README: it
+    is read with the last version 1 era's rules (the scale-free energy and its defaults), the
+    same mesh as its upgrade with --energy scale-free; the writers' own form stays refused."""
+    bar = REPO / "sample_meshes" / "bar.ply"
+    writer = json.loads((FIXTURES / "v1-2026-12-15-scale-free" / "bar_demo.json").read_text())
+    assert versions.v1_of_both_eras(writer)
+    by_hand = {k: v for k, v in writer.items() if k != "mesh_sha256"}
+    by_hand["mesh"] = str(bar)
+    by_hand["solver"] = {"w_reg": 10.0}
+    assert not versions.v1_of_both_eras(by_hand)
+    assert session_era(by_hand) is versions.HAND_WRITTEN_V1 is versions.SCALE_FREE
+    session = session_from_json(by_hand, tmp_path)
+    assert session.solver.energy == "scale-free" and session.solver.w_rot == 5.0
+    assert session.graph.sampling == "farthest"  # that era's default, not today's
+    old = tmp_path / "by_hand.json"
+    old.write_text(json.dumps(by_hand))
+    new = tmp_path / "v3.json"
+    done = edgedeform("session", "upgrade", old, "-o", new, "--energy", "scale-free")
+    assert done.returncode == 0, done.stderr
+    assert np.array_equal(build_deformer(load_session(old)).deform().points,
+                          build_deformer(load_session(new)).deform().points)  # fmt: skip
+    with pytest.raises(SessionError, match="138e363"):
+        session_era(dict(writer, mesh=str(bar)))
+
+
 def test_upgrade_writes_a_version_2_session_with_the_same_mesh(tmp_path):
     old = FIXTURES / "v1-2026-12-15-before-scale-free" / "creature_soft.json"
     before = old.read_bytes()

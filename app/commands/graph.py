@@ -12,9 +12,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "graph",
         help="extract the key points and deformation graph of a mesh",
         description="Pick the key points of MESH with the graph options a session uses "
-        "(farthest-point sampling by default, the paper's directed edge collapse with --sampling "
-        "collapse) and write them (point data 'vertex_id': their index in MESH) and the graph "
-        "edges (lines) as a VTP file.",
+        "(the paper's directed edge collapse or farthest-point sampling: --sampling; each "
+        "option's default is listed below) and write them (point data 'vertex_id': their "
+        "index in MESH) and the graph edges (lines) as a VTP file.",
     )
     parser.add_argument("mesh", help="input mesh (STL, PLY, OBJ, VTK, VTP, OFF)")
     parser.add_argument("-o", "--output", required=True, help="graph file to write (.vtp)")

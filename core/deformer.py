@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 import pyvista as pv
-from edgedeform.core.errors import ConstraintError, SettingError
+from edgedeform.core.errors import ConstraintError, NotAKeyPointError, SettingError
 from edgedeform.core.graph import DeformationGraph, build_graph
 from edgedeform.core.handles import surface_skin
 from edgedeform.core.intake import MeshLike, TriMesh, as_polydata, prepare_mesh
@@ -239,7 +239,7 @@ class Deformer:
         vid = self._vertex(vertex_id)
         node = int(self._user_node[vid])
         if node < 0:
-            raise ConstraintError(
+            raise NotAKeyPointError(
                 f"vertex {vid} is not a key point; pick one of the graph nodes, or hold it as a "
                 "soft handle (any vertex may be one: soft_fixed / soft_moved in a session)."
             )

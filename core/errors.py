@@ -28,6 +28,10 @@ class ConstraintError(EdgeDeformError):
     """A constraint names a vertex that does not exist or is not a key point, or a bad target."""
 
 
+class NotAKeyPointError(ConstraintError):
+    """An exact constraint names a vertex that is not a key point of the graph."""
+
+
 class LandmarkError(EdgeDeformError):
     """A landmark file is malformed, or its points do not pair up or do not lie on the mesh."""
 

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 from edgedeform.core import session_versions as versions
-from edgedeform.core.errors import EdgeDeformError, SessionError, quoted
+from edgedeform.core.errors import EdgeDeformError, NotAKeyPointError, SessionError, quoted
 from edgedeform.core.intake import file_sha256, read_input_bytes, read_mesh
 from edgedeform.core.options import GraphOptions, SolverOptions
 from edgedeform.core.output import write_text
@@ -452,5 +452,16 @@ def build_deformer(
                 [m.to for m in session.landmarks],
             )  # fmt: skip
     except EdgeDeformError as exc:
-        raise SessionError(f"the session does not fit its mesh: {exc}") from None
+        hint = _key_point_hint(session) if isinstance(exc, NotAKeyPointError) else ""
+        raise SessionError(f"the session does not fit its mesh: {exc}{hint}") from None
     return deformer
+
+
+def _key_point_hint(session: Session) -> str:
+    """For a session whose graph options are not today's defaults (an older version's, or its
+    own): the ``edgedeform graph`` flags that list its key points. Empty otherwise."""
+    today = versions.CURRENT.settings
+    graph = session.graph.to_dict()
+    flags = [f"--{name.replace('_', '-')} {graph[name]}" for name in graph
+             if graph[name] != today[name]]  # fmt: skip
+    return f" Its key points are listed by: edgedeform graph {' '.join(flags)}." if flags else ""

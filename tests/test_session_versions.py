@@ -233,6 +233,16 @@ def test_a_hand_written_version_1_session_is_read_with_the_last_version_1_rules(
                           build_deformer(load_session(new)).deform().points)  # fmt: skip
     with pytest.raises(SessionError, match="138e363"):
         session_era(dict(writer, mesh=str(bar)))
+    # Key points of today's `edgedeform graph` are not that era's: the refusal names the flags
+    # that list its own.
+    bare = dict(by_hand, graph={}, fixed=[], moved=[])
+    key_points = {version: set(build_deformer(session_from_json(
+        dict(bare, edgedeform_session=version), tmp_path)).node_vertex_ids.tolist())
+        for version in (1, 3)}  # fmt: skip
+    others = sorted(key_points[3] - key_points[1])
+    with pytest.raises(SessionError) as info:
+        build_deformer(session_from_json(dict(bare, fixed=others[:1]), tmp_path))
+    assert str(info.value).endswith("edgedeform graph --sampling farthest --length-weight 0.001.")
 
 
 def test_upgrade_writes_a_version_2_session_with_the_same_mesh(tmp_path):

@@ -93,35 +93,7 @@ def _run_collapses(
         n_alive -= 1
         steps += 1
         # v and its ring, in the order of ``_ring``: every vertex whose best edge may change.
-        n_affected = 1
-        work[AFFECTED, 0] = v
-        large = 2 * vtab[v, N_FACES] > SMALL_RING
-        if large:
-            work[TAGS, 0] += 1
-        tag = work[TAGS, 0]
-        c = vtab[v, HEAD]
-        while c >= 0:
-            f = c // 3
-            for k in range(3):
-                w = corners[f, k]
-                if w == v:
-                    continue
-                if large:
-                    seen = vtab[w, MARK] == tag
-                    vtab[w, MARK] = tag
-                else:
-                    seen = False
-                    for i in range(1, n_affected):
-                        if work[AFFECTED, i] == w:
-                            seen = True
-                            break
-                if not seen:
-                    work[AFFECTED, n_affected] = w
-                    n_affected += 1
-            c = corner_after(corners, c)
-        # Their faces changed (v, u's old neighbours, the opposite vertices are all here).
-        for i in range(n_affected):
-            vtab[work[AFFECTED, i], CHANGED] = n_done
+        n_affected = _mark_affected(v, corners, vtab, work, n_done)
         for i in range(n_affected):
             a = work[AFFECTED, i]
             c, b = best_edge_fast(a, positions, normals, corners, vtab, work, costs, length_weight)

@@ -444,19 +444,55 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM (or SIGHUP) arrived: unwinds like Ctrl-C so temporary files are removed."""
 
 
+SIGNAL_RETRY_S = 0.02  # a signal that arrived during an import is taken again this much later
+
+
+def _importing(frame) -> bool:
+    """Whether the main thread is inside an ``import`` (importlib's frames on its stack)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _unless_importing(signum, frame) -> bool:
+    """True when the signal may take effect now; else it is sent again shortly.
+
+    An exception raised inside an import that VTK's lazy loading runs from C++ (``import vtk``,
+    a reader's module) ended the process with signal 11 instead of unwinding. Python runs
+    handlers in the main thread between bytecodes, so a handler that finds importlib on the
+    stack returns and a timer thread re-sends the signal until it lands outside the import."""
+    if frame is None or not _importing(frame):
+        return True
+    retry = threading.Timer(SIGNAL_RETRY_S, os.kill, (os.getpid(), signum))
+    retry.daemon = True
+    retry.start()
+    return False
+
+
 def _on_terminate(signum, frame) -> None:
-    raise Terminated(signal.Signals(signum).name)
+    if _unless_importing(signum, frame):
+        raise Terminated(signal.Signals(signum).name)
+
+
+def _on_interrupt(signum, frame) -> None:
+    if _unless_importing(signum, frame):
+        raise KeyboardInterrupt
 
 
 def install_signal_handlers() -> dict:
-    """Turn SIGTERM and SIGHUP into ``Terminated`` (Ctrl-C already is KeyboardInterrupt), so
-    ``finally`` blocks and :class:`Outputs` remove their temporary files. Returns the previous
-    handlers ({signal number: handler}); does nothing outside the main thread."""
+    """Turn SIGTERM and SIGHUP into ``Terminated`` and SIGINT into ``KeyboardInterrupt``, each
+    raised outside imports (see :func:`_unless_importing`), so ``finally`` blocks and
+    :class:`Outputs` remove their temporary files. Returns the previous handlers ({signal
+    number: handler}); does nothing outside the main thread."""
     previous = {}
     if threading.current_thread() is not threading.main_thread():
         return previous
     for number in (signal.SIGTERM, signal.SIGHUP):
         previous[number] = signal.signal(number, _on_terminate)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
+        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_interrupt)
     return previous
 
 

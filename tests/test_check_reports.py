@@ -657,7 +657,9 @@ def test_sigterm_at_any_moment_leaves_a_whole_report_or_none(sphere):
         time.sleep(delay)
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=120)
-        # -15: still importing, before the CLI's handler (nothing started); 143: unwound.
+        # -15: before the CLI's handlers (still importing) or after them (the outputs are
+        # committed, the interpreter is shutting down); 143: unwound. -11 was a signal inside
+        # ``import vtk`` (test_a_signal_during_an_import_lands_after_it).
         assert process.returncode in (1, 143, -15), err
         assert "Traceback" not in err, err
         outcomes.add(process.returncode)

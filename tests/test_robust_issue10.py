@@ -311,6 +311,33 @@ def test_a_signal_during_a_run_leaves_nothing(session, tmp_path, number, status)
     assert not out.exists() and leftovers(work) == []
 
 
+@pytest.mark.parametrize("number, raised", [(signal.SIGTERM, "Terminated"),
+                                           (signal.SIGINT, "KeyboardInterrupt")])  # fmt: skip
+def test_a_signal_during_an_import_lands_after_it(tmp_path, number, raised):
+    """A real process with the CLI's handlers sends itself the signal from inside a module's
+    body (as VTK's lazy imports were caught by SIGTERM in CI, ending with signal 11): the
+    import finishes, then the signal unwinds as usual."""
+    (tmp_path / "slow_module.py").write_text(
+        f"import os, time\nos.kill(os.getpid(), {int(number)})\ntime.sleep(0.2)\nWHOLE = True\n"
+    )
+    script = (
+        "import sys, time\n"
+        f"sys.path.insert(0, {str(tmp_path)!r})\n"
+        "from edgedeform.core.output import install_signal_handlers\n"
+        "install_signal_handlers()\n"
+        "try:\n"
+        "    import slow_module\n"
+        "    time.sleep(5)\n"
+        "    print('never interrupted')\n"
+        "except KeyboardInterrupt as exc:\n"
+        "    print(type(exc).__name__, getattr(sys.modules.get('slow_module'), 'WHOLE', False))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == [raised, "True"]
+
+
 def test_ctrl_c_inside_a_write_waits_for_the_writer_then_cleans_up(tmp_path, python_sigint):
     """SIGINT while a writer runs is held until the writer returns (it never lands inside VTK);
     then it interrupts, the temporary file is removed and the target keeps its old content."""

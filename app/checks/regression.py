@@ -499,15 +499,15 @@ def run_context() -> dict[str, str]:
     import shlex
 
     import numpy
-    import vtk
     from edgedeform import __version__
+    from vtkmodules.vtkCommonCore import vtkVersion  # not ``vtk``: that loads all 220 modules
 
     return {
         "command": "edgedeform " + shlex.join(sys.argv[1:]),
         "edgedeform": __version__,
         "python": platform.python_version(),
         "numpy": numpy.__version__,
-        "vtk": vtk.vtkVersion.GetVTKVersion(),
+        "vtk": vtkVersion.GetVTKVersion(),
         "machine": f"{platform.node()} ({platform.platform()}, {os.cpu_count()} cores)",
         "hostname": platform.node(),
         "timestamp": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%S"),

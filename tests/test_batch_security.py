@@ -9,6 +9,7 @@ accepts and never answers. Everything listens on 127.0.0.1.
 
 from __future__ import annotations
 
+import contextlib
 import datetime
 import json
 import os
@@ -346,12 +347,11 @@ def test_a_scheduler_without_workers_is_one_line_within_seconds(cases, tmp_path)
     assert seconds - startup < NO_WORKERS_WAIT + 2 * CONNECT_TIMEOUT  # before: no end
 
 
-def test_a_cluster_that_loses_its_last_worker_ends_the_batch_in_one_line(cases, tmp_path):
-    """The only worker is killed while it runs a (hanging) case: before issue 21 the client
-    waited for a worker for ever; now the batch ends once there has been none for 10 s."""
-    import psutil
-    from edgedeform.app.checks.batch import NO_WORKERS_WAIT, PING_INTERVAL
-
+@contextlib.contextmanager
+def a_batch_running_a_hanging_case(cases: Path, tmp_path: Path):
+    """A scheduler and one worker (own processes, 127.0.0.1) and a ``deform --batch`` on them
+    whose only case hangs; yields (batch, worker, scheduler, address) once the case runs. The
+    batch is killed and the cluster stopped (a stopped scheduler continued) afterwards."""
     folder = tmp_path / "cases"
     folder.mkdir()
     session = json.loads((cases / "sphere0.json").read_text())
@@ -376,17 +376,28 @@ def test_a_cluster_that_loses_its_last_worker_ends_the_batch_in_one_line(cases, 
         while not running_case_process(worker.pid):
             assert batch.poll() is None and time.monotonic() < deadline, batch.communicate()
             time.sleep(0.2)
+        yield batch, worker, scheduler, address
+    finally:
+        if batch is not None and batch.poll() is None:
+            os.killpg(batch.pid, signal.SIGKILL)
+            batch.wait()
+        scheduler.send_signal(signal.SIGCONT)
+        stop(worker, scheduler)
+
+
+def test_a_cluster_that_loses_its_last_worker_ends_the_batch_in_one_line(cases, tmp_path):
+    """The only worker is killed while it runs a (hanging) case: before issue 21 the client
+    waited for a worker for ever; now the batch ends once there has been none for 10 s."""
+    import psutil
+    from edgedeform.app.checks.batch import NO_WORKERS_WAIT, PING_INTERVAL
+
+    with a_batch_running_a_hanging_case(cases, tmp_path) as (batch, worker, _, address):
         for child in psutil.Process(worker.pid).children(recursive=True):
             child.kill()  # the case process too: nothing of the worker is left
         stop(worker)
         killed = time.monotonic()
         _, stderr = batch.communicate(timeout=120)
         seconds = time.monotonic() - killed
-    finally:
-        if batch is not None and batch.poll() is None:
-            os.killpg(batch.pid, signal.SIGKILL)
-            batch.wait()
-        stop(worker, scheduler)
     assert batch.returncode == 2, stderr
     assert error_lines(stderr)[-1] == (
         f"edgedeform: error: the Dask scheduler at {address} has had no workers for "
@@ -398,38 +409,9 @@ def test_a_cluster_that_loses_its_last_worker_ends_the_batch_in_one_line(cases, 
 def test_a_scheduler_that_stops_answering_ends_the_batch_in_one_line(cases, tmp_path):
     """The scheduler is stopped (SIGSTOP) while a (hanging) case runs: its connections stay
     open and silent. The batch's look at it every few seconds has a time limit: one line."""
-    folder = tmp_path / "cases"
-    folder.mkdir()
-    session = json.loads((cases / "sphere0.json").read_text())
-    session["mesh"] = str((cases / session["mesh"]).resolve())
-    (folder / "zz_hang.json").write_text(json.dumps(session))
-    port = free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    env = environment(EDGEDEFORM_DEBUG_CASE_FAULT="zz_hang=hang")
-    scheduler = dask_process("scheduler", "--host", "127.0.0.1", "--port", str(port),
-                             "--no-dashboard", env=env)  # fmt: skip
-    worker = dask_process("worker", address, "--host", "127.0.0.1", "--nworkers", "1",
-                          "--nthreads", "1", "--no-dashboard", "--no-nanny", env=env)
-    batch = None
-    try:
-        wait_for_workers(address, 1)
-        batch = subprocess.Popen(
-            [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(folder), "-o",
-             str(tmp_path / "out"), "--scheduler", address], env=environment(),
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
-        )  # fmt: skip
-        deadline = time.monotonic() + 150
-        while not running_case_process(worker.pid):
-            assert batch.poll() is None and time.monotonic() < deadline, batch.communicate()
-            time.sleep(0.2)
+    with a_batch_running_a_hanging_case(cases, tmp_path) as (batch, _, scheduler, address):
         scheduler.send_signal(signal.SIGSTOP)
         _, stderr = batch.communicate(timeout=240)
-    finally:
-        if batch is not None and batch.poll() is None:
-            os.killpg(batch.pid, signal.SIGKILL)
-            batch.wait()
-        scheduler.send_signal(signal.SIGCONT)
-        stop(worker, scheduler)
     assert batch.returncode == 2, stderr
     assert error_lines(stderr)[-1].startswith(
         f"edgedeform: error: lost the Dask scheduler at {address}"), stderr

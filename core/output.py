@@ -554,18 +554,9 @@ class Outputs:
         """Write ``path``'s content to its temporary file with ``write(temp)``; then the file
         is flushed and checked (see :func:`_settle`)."""
         temp = self._temps[Path(path)]
-        try:
-            with _signals_deferred():
-                write(temp)
-                _settle(temp)
-        except (OutputError, KeyboardInterrupt):
-            raise
-        except OSError as exc:
-            raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
-                from None
-        except Exception as exc:
-            reason = _tell(exc, temp, path)
-            raise OutputError(f"could not write {_name(path)} ({reason}).") from None
+        with _failures_named(path, temp), _signals_deferred():
+            write(temp)
+            _settle(temp)
         self._written.add(Path(path))
 
     def add_folder(self, path: str | os.PathLike, replaceable: Callable[[Path], bool]) -> Path:
@@ -606,13 +597,8 @@ class Outputs:
     def write_folder(self, path: Path, write: Callable[[Path], None]) -> None:
         """Fill ``path``'s temporary folder with ``write(temp_folder)``."""
         temp = self._folders[Path(path)]
-        try:
+        with _failures_named(path, temp):
             write(temp)
-        except (OutputError, KeyboardInterrupt):
-            raise
-        except Exception as exc:
-            reason = _tell(exc, temp, path)
-            raise OutputError(f"could not write {_name(path)} ({reason}).") from None
         self._written.add(Path(path))
 
     def write_bytes(self, path: Path, data: bytes) -> None:
@@ -634,18 +620,8 @@ class Outputs:
         path = Path(path)
         check_finite(mesh, path)
         check_point_data_fits(mesh, path)
-        temp = self._temps[path]
-        try:
-            with _signals_deferred():
-                data = mesh_bytes(mesh, path.suffix.lower())
-        except (OutputError, KeyboardInterrupt):
-            raise
-        except OSError as exc:
-            raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
-                from None
-        except Exception as exc:
-            raise OutputError(f"could not write {_name(path)} ({_tell(exc, temp, path)}).") \
-                from None
+        with _failures_named(path, self._temps[path]), _signals_deferred():
+            data = mesh_bytes(mesh, path.suffix.lower())
         self.write_bytes(path, data)
 
     def drop(self, path: Path) -> None:
@@ -753,6 +729,22 @@ def _backup(path: Path) -> Path | None:
 def _tell_os(exc: OSError, temp: Path, path: Path) -> str:
     return _why(exc) if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) else \
         _tell(exc, temp, path)
+
+
+@contextlib.contextmanager
+def _failures_named(path: Path, temp: Path):
+    """Any failure of writing ``temp`` for ``path`` as one OutputError that names ``path`` (a
+    full disk or the file-size limit in the words of :func:`_why`); OutputError, Ctrl-C and
+    Terminated pass unchanged."""
+    try:
+        yield
+    except (OutputError, KeyboardInterrupt):
+        raise
+    except OSError as exc:
+        raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
+            from None
+    except Exception as exc:
+        raise OutputError(f"could not write {_name(path)} ({_tell(exc, temp, path)}).") from None
 
 
 def write_atomically(path: str | os.PathLike, write: Callable[[Path], None]) -> Path:

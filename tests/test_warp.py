@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from conftest import edgedeform, shared_mesh
 from edgedeform.app.paths import SAMPLES
+from edgedeform.app.studies.landmark_example import case_points
 from edgedeform.core.intake import prepare_mesh, read_mesh
 from edgedeform.core.landmarks import markups_json, read_landmarks
 
@@ -173,14 +174,7 @@ def test_femur_landmarks_reach_their_targets_and_the_held_condyles_stay(tmp_path
     the output mesh, and the session re-runs to the same bytes."""
     femur = shared_mesh("femur_gfxmorph_10156v.stl")
     tri = prepare_mesh(read_mesh(femur))
-    z = tri.vertices[:, 2]
-    centroids = tri.vertices[tri.faces].mean(axis=1)
-    rng = np.random.default_rng(1)
-    top = rng.choice(np.flatnonzero(centroids[:, 2] > z.max() - 40), 3, replace=False)
-    bary = np.array([[0.2, 0.3, 0.5], [0.6, 0.25, 0.15], [0.1, 0.45, 0.45]])
-    at = np.einsum("nk,nka->na", bary, tri.vertices[tri.faces[top]])
-    holds = centroids[rng.choice(np.flatnonzero(centroids[:, 2] < z.min() + 30), 3,
-                                 replace=False)]  # fmt: skip
+    at, holds = case_points(tri)  # the points of QUALITY.md's femur example
     outputs = {}
     for system, flip in (("LPS", [1, 1, 1]), ("RAS", [-1, -1, 1])):
         names = {}

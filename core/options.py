@@ -117,6 +117,12 @@ SETTINGS: dict[str, Setting] = {
         Setting("w_rot", "solver", float, 1.0, "weight of E_rot (rigidity: mean over the nodes)",
                 0.0, 1e12, low_open=True),
         Setting(
+            "scale_rigidity", "solver", float, 1.0,
+            "E_rot's uniform-scale part, relative to its shear part: 1 the paper's rotations, "
+            "0 as-similar-as-possible (a node may grow or shrink, never shear)",
+            0.0, 1e6,
+        ),
+        Setting(
             "w_con", "solver", float, 30000.0,
             "weight of the soft handles' E_con (per handle, or their mean: see econ)",
             0.0, 1e12, low_open=True,
@@ -218,6 +224,10 @@ class SolverOptions:
     w_reg, w_rot : float
         Weights of E_reg (mean relative strain over the edges) and E_rot (mean over the nodes),
         ``core.solver.energy``: scale-free, so they mean the same at any node count and size.
+    scale_rigidity : float
+        λ, the weight of E_rot's uniform-scale part 3 (s² − 1)² against its shear part (s² the
+        mean squared column length of a node's R): 1 is the paper's E_rot, 0 lets a node scale
+        uniformly at no cost (``core.solver.energy.rotation_energy``).
     w_con : float
         Weight of E_con (in units of the bounding-box diagonal).
     energy : {"scale-free", "sums"}
@@ -234,6 +244,7 @@ class SolverOptions:
 
     w_reg: float = _default("w_reg")
     w_rot: float = _default("w_rot")
+    scale_rigidity: float = _default("scale_rigidity")
     w_con: float = _default("w_con")
     energy: str = _default("energy")
     econ: str = _default("econ")

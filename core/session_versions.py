@@ -75,7 +75,8 @@ def _frozen(**values: Any) -> Mapping[str, Any]:
 # Settings that version 1 never had, pinned to what every version 1 session was solved with.
 # THE ONE SPOT for later settings: ``econ`` (how E_con weighs the soft handles, issue 17)
 # gives version 1 sessions their rule, a mean over all handles.
-V1_LATER_SETTINGS = MappingProxyType({"econ": "mean"})
+# ``scale_rigidity`` (issue 20) gives every era before it the paper's E_rot, λ = 1.
+V1_LATER_SETTINGS = MappingProxyType({"econ": "mean", "scale_rigidity": 1.0})
 
 FIRST_RELEASE = Era(
     "first-release",
@@ -129,6 +130,7 @@ V2 = Era(
         sampling="collapse", blending="graph", length_weight=100.0,
         w_reg=10.0, w_rot=5.0, w_con=30000.0,
         energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
+        scale_rigidity=1.0,  # added with the setting (issue 20): the paper's E_rot, as then
     ),  # fmt: skip
 )
 # Version 3 (issue 20): w_rot 5 → 1, less rigidity against smoothness, measured on the four
@@ -141,6 +143,7 @@ V3 = Era(
         sampling="collapse", blending="graph", length_weight=100.0,
         w_reg=10.0, w_rot=1.0, w_con=30000.0,
         energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
+        scale_rigidity=1.0,  # added with the setting (issue 20): the paper's E_rot, as then
     ),  # fmt: skip
 )
 # The era of each current version number (version 1 has several: ``V1_ERAS``).

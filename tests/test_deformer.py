@@ -29,6 +29,25 @@ def test_exact_rigid_motion(sphere, weights):
     assert np.abs(np.asarray(out.points) - expected).max() < 1e-6 * diagonal
 
 
+@pytest.mark.parametrize("scale_rigidity", [0.0, 1.0])
+def test_uniform_growth_is_free_only_without_scale_rigidity(sphere, scale_rigidity):
+    """Soft handles that ask for a uniform growth by 1.25 about a point: with λ = 0 (as similar
+    as possible) R_i = 1.25 I is an exact minimum (F = 0) and the whole mesh grows; with the
+    paper's E_rot (λ = 1) the nodes resist the scale and the mesh misses it."""
+    d = Deformer(sphere, nodes=40, scale_rigidity=scale_rigidity)
+    points = np.asarray(sphere.points)
+    centre = points.mean(axis=0)
+    ids = np.linspace(0, len(points) - 1, 12).astype(int)
+    d.move({int(v): centre + 1.25 * (points[v] - centre) for v in ids}, soft=True)
+    out = np.asarray(d.deform().points)
+    diagonal = np.linalg.norm(np.ptp(points, axis=0))
+    miss = np.abs(out - (centre + 1.25 * (points - centre))).max() / diagonal
+    if scale_rigidity == 0.0:
+        assert miss < 1e-5
+    else:
+        assert miss > 1e-3
+
+
 def test_constraints_hold_and_no_constraint_gives_the_input(sphere):
     d = Deformer(sphere, nodes=50)
     ids = d.node_vertex_ids

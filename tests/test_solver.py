@@ -19,7 +19,7 @@ def _graph(mesh, nodes):
     return tri.vertices[kp.node_vertices], kp.graph_edges, tri.bbox_diagonal
 
 
-def _tiny_problem(scale=3.0, econ="per-handle"):
+def _tiny_problem(scale=3.0, econ="per-handle", scale_rigidity=1.0):
     """Six nodes on two triangles joined by an edge, world units; two soft handles."""
     rng = np.random.default_rng(4)
     positions = scale * rng.standard_normal((6, 3))
@@ -28,7 +28,8 @@ def _tiny_problem(scale=3.0, econ="per-handle"):
     handle_nodes = np.array([[0, 2], [3, 5]])
     handle_weights = np.array([[0.7, 0.3], [0.25, 0.75]])
     handle_targets = handle_points + scale * 0.2 * rng.standard_normal((2, 3))
-    options = SolverOptions(w_reg=10.0, w_rot=2.0, w_con=50.0, econ=econ)
+    options = SolverOptions(w_reg=10.0, w_rot=2.0, w_con=50.0, econ=econ,
+                            scale_rigidity=scale_rigidity)  # fmt: skip
     solver = GraphSolver(positions, edges, scale, options)
     solver.set_soft_handles(handle_points, handle_nodes, handle_weights)
     solver.set_handle_targets(handle_targets)
@@ -53,6 +54,11 @@ def _reference_residuals(x, positions, edges, points, nodes, weights, targets, o
     for b in blocks:
         c1, c2, c3 = b[:9].reshape(3, 3).T
         rot = [c1 @ c2, c1 @ c3, c2 @ c3, c1 @ c1 - 1, c2 @ c2 - 1, c3 @ c3 - 1]
+        if options.scale_rigidity != 1.0:
+            # The shape / uniform-scale split of the length terms, the scale part weighed by λ.
+            s2 = (c1 @ c1 + c2 @ c2 + c3 @ c3) / 3
+            rot = [*rot[:3], c1 @ c1 - s2, c2 @ c2 - s2, c3 @ c3 - s2,
+                   np.sqrt(3 * options.scale_rigidity) * (s2 - 1)]  # fmt: skip
         out.extend(np.sqrt(options.w_rot / len(blocks)) * np.array(rot))
     for v, ks, ws, q in zip(points, nodes, weights, targets, strict=True):
         blended = sum(
@@ -71,9 +77,11 @@ def _dense_upper(solver, data):
     return upper + upper.T - np.diag(np.diag(upper))
 
 
-@pytest.mark.parametrize("econ", ["per-handle", "mean"])
-def test_energy_matches_the_papers_sums(econ):
-    solver, x, reference = _tiny_problem(econ=econ)
+@pytest.mark.parametrize(("econ", "scale_rigidity"),
+                         [("per-handle", 1.0), ("mean", 1.0), ("per-handle", 0.0),
+                          ("per-handle", 0.3)])  # fmt: skip
+def test_energy_matches_the_papers_sums(econ, scale_rigidity):
+    solver, x, reference = _tiny_problem(econ=econ, scale_rigidity=scale_rigidity)
     f = _reference_residuals(x, *reference)
     assert solver.energy(x) == pytest.approx(f @ f, rel=1e-12)
 
@@ -105,8 +113,9 @@ def test_energy_terms_are_means_independent_of_node_count(count):
     assert mean.energy(identity_transforms(count)) == pytest.approx(50.0 * 0.01, rel=1e-12)
 
 
-def test_gradient_matches_finite_differences_of_the_energy():
-    solver, x, _ = _tiny_problem()
+@pytest.mark.parametrize("scale_rigidity", [1.0, 0.0, 0.3])
+def test_gradient_matches_finite_differences_of_the_energy(scale_rigidity):
+    solver, x, _ = _tiny_problem(scale_rigidity=scale_rigidity)
     h = 1e-6
     numeric = np.array([
         (solver.energy(x + h * e) - solver.energy(x - h * e)) / (4 * h) for e in np.eye(len(x))
@@ -114,9 +123,11 @@ def test_gradient_matches_finite_differences_of_the_energy():
     np.testing.assert_allclose(solver.gradient(x), numeric, atol=1e-6 * np.abs(numeric).max())
 
 
-@pytest.mark.parametrize("econ", ["per-handle", "mean"])
-def test_gradient_and_normal_matrix_match_a_dense_jacobian(econ):
-    solver, x, reference = _tiny_problem(econ=econ)
+@pytest.mark.parametrize(("econ", "scale_rigidity"),
+                         [("per-handle", 1.0), ("mean", 1.0), ("per-handle", 0.0),
+                          ("per-handle", 0.3)])  # fmt: skip
+def test_gradient_and_normal_matrix_match_a_dense_jacobian(econ, scale_rigidity):
+    solver, x, reference = _tiny_problem(econ=econ, scale_rigidity=scale_rigidity)
     # f is quadratic in x, so central differences give its Jacobian up to rounding.
     h = 1e-4
     jacobian = np.stack([
@@ -130,6 +141,43 @@ def test_gradient_and_normal_matrix_match_a_dense_jacobian(econ):
     # The eliminated rows and columns of the solve are the only ones the pattern may lack: every
     # entry of JᵀJ is inside it.
     assert np.abs(jtj)[_dense_upper(solver, np.ones(len(solver.matrix(x)))) == 0].max() == 0
+
+
+def test_the_scale_split_is_exact_so_lambda_one_is_the_papers_rotation_term():
+    """Σ_k (n_k − 1)² = Σ_k (n_k − s²)² + 3 (s² − 1)²: the seven-residual form just below λ = 1
+    gives the paper's six-residual energy, gradient and JᵀJ (the two code paths agree)."""
+    paper, x, _ = _tiny_problem()
+    split, _, _ = _tiny_problem(scale_rigidity=1.0 - 1e-12)
+    assert split.energy(x) == pytest.approx(paper.energy(x), rel=1e-10)
+    np.testing.assert_allclose(split.gradient(x), paper.gradient(x), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(split.matrix(x), paper.matrix(x), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("scale_rigidity", [0.0, 0.3, 1.0])
+def test_uniform_scale_costs_lambda_and_shear_costs_alike(scale_rigidity):
+    """Analytic: R = s I costs 3λ (s² − 1)² per node in E_rot (a mean, times w_rot); a shear
+    R = I + γ e1 e2ᵀ costs (c1·c2)² + (c2·c2 − s²)²-type terms that do not depend on λ, and
+    with λ = 1 its paper's value γ² + γ⁴."""
+    count, w_rot, s = 4, 2.0, 1.3
+    positions = np.eye(4, 3) * [1.0, 2.0, 3.0]
+    edges = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    solver = GraphSolver(positions, edges, 1.0, SolverOptions(w_rot=w_rot, w_reg=1e-30,
+                                                              scale_rigidity=scale_rigidity))
+    scaled = identity_transforms(count).reshape(-1, 12)
+    scaled[:, :9] *= s
+    scaled[:, 9:] = (s - 1) * positions  # E_reg is zero: a global similarity
+    assert solver.energy(scaled.ravel()) == pytest.approx(
+        w_rot * 3 * scale_rigidity * (s**2 - 1) ** 2, rel=1e-9, abs=1e-15)
+    gamma = 0.2
+    sheared = identity_transforms(count).reshape(-1, 12)
+    sheared[:, 1] = gamma  # R[0, 1]: c2 = (γ, 1, 0), c1·c2 = γ, n2 = 1 + γ²
+    n = np.array([1.0, 1 + gamma**2, 1.0])
+    s2 = n.mean()
+    expected = gamma**2 + ((n - s2) ** 2).sum() + 3 * scale_rigidity * (s2 - 1) ** 2
+    # (E_reg's weight 1e-30 leaves its part far below the tolerance.)
+    assert solver.energy(sheared.ravel()) == pytest.approx(w_rot * expected, rel=1e-9)
+    if scale_rigidity == 1.0:
+        assert expected == pytest.approx(gamma**2 + gamma**4, rel=1e-12)
 
 
 def test_world_units_enter_and_leave_at_the_boundary():

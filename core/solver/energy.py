@@ -8,6 +8,7 @@ whether it is alone or one of 2,000 held vertices (issue 17; ``econ="per-handle"
 
     E_reg = 1/d Σ_i Σ_{l ∈ N(i)} ‖R_i g_il + P_i + T_i − (P_l + T_l)‖² / ‖g_il‖²  (regularisation)
     E_rot = 1/m Σ_i (c1·c2)² + (c1·c3)² + (c2·c3)² + (c1·c1 − 1)² + (c2·c2 − 1)² + (c3·c3 − 1)²
+            (with ``scale_rigidity`` λ ≠ 1 its uniform-scale part weighed by λ: ``rotation_energy``)
     E_con = Σ_c ‖ṽ_c − q_c‖²            (soft handles, ṽ_c the blended point: ``core.handles``)
 
 ``econ="mean"`` (sessions of the first format) keeps the earlier E_con = 1/h Σ_c ‖ṽ_c − q_c‖²,
@@ -171,22 +172,37 @@ def sum_of_squares(v):
 
 
 @nb.njit(cache=True, inline="always")
-def _rotation_residuals(x, b, res):
-    """The six E_rot residuals of the node whose R starts at x[b] (R row by row), into res:
-    c1·c2, c1·c3, c2·c3, c1·c1 − 1, c2·c2 − 1, c3·c3 − 1."""
+def _rotation_residuals(x, b, scale, res):
+    """The E_rot residuals of the node whose R starts at x[b] (R row by row), into res (7,):
+    c1·c2, c1·c3, c2·c3, then with ``scale`` λ = 1 (the paper's) c_k·c_k − 1 (k = 1..3) and
+    res[6] = 0; with any other λ the split c_k·c_k − s² (k = 1..3, s² = Σ_k c_k·c_k / 3) and
+    res[6] = √(3λ) (s² − 1) (``rotation_energy``)."""
     # Column k of R_i is (x[b + k], x[b + 3 + k], x[b + 6 + k]).
     res[0] = x[b] * x[b + 1] + x[b + 3] * x[b + 4] + x[b + 6] * x[b + 7]
     res[1] = x[b] * x[b + 2] + x[b + 3] * x[b + 5] + x[b + 6] * x[b + 8]
     res[2] = x[b + 1] * x[b + 2] + x[b + 4] * x[b + 5] + x[b + 7] * x[b + 8]
-    res[3] = x[b] * x[b] + x[b + 3] * x[b + 3] + x[b + 6] * x[b + 6] - 1.0
-    res[4] = x[b + 1] * x[b + 1] + x[b + 4] * x[b + 4] + x[b + 7] * x[b + 7] - 1.0
-    res[5] = x[b + 2] * x[b + 2] + x[b + 5] * x[b + 5] + x[b + 8] * x[b + 8] - 1.0
+    n1 = x[b] * x[b] + x[b + 3] * x[b + 3] + x[b + 6] * x[b + 6]
+    n2 = x[b + 1] * x[b + 1] + x[b + 4] * x[b + 4] + x[b + 7] * x[b + 7]
+    n3 = x[b + 2] * x[b + 2] + x[b + 5] * x[b + 5] + x[b + 8] * x[b + 8]
+    if scale == 1.0:  # the paper's terms, computed as they always were (the same bytes)
+        res[3] = n1 - 1.0
+        res[4] = n2 - 1.0
+        res[5] = n3 - 1.0
+        res[6] = 0.0
+        return
+    s2 = (n1 + n2 + n3) / 3.0
+    res[3] = n1 - s2
+    res[4] = n2 - s2
+    res[5] = n3 - s2
+    res[6] = np.sqrt(3.0 * scale) * (s2 - 1.0)
 
 
 @nb.njit(cache=True, inline="always")
-def _rotation_jacobian(x, b, jac):
-    """jac (6, 9)[row, 3a + k] = d residual_row / d R[a, k] of the node at x[b]; the entries
-    that are always zero are left as they are (zero)."""
+def _rotation_jacobian(x, b, scale, jac):
+    """jac (7, 9)[row, 3a + k] = d residual_row / d R[a, k] of the node at x[b]
+    (``_rotation_residuals``); with λ = 1 the entries that are always zero are left as they
+    are (zero)."""
+    iso = np.sqrt(3.0 * scale) * 2.0 / 3.0
     for a in range(3):
         c1 = x[b + 3 * a]
         c2 = x[b + 3 * a + 1]
@@ -197,26 +213,36 @@ def _rotation_jacobian(x, b, jac):
         jac[1, 3 * a + 2] = c1
         jac[2, 3 * a + 1] = c3
         jac[2, 3 * a + 2] = c2
-        jac[3, 3 * a] = 2.0 * c1
-        jac[4, 3 * a + 1] = 2.0 * c2
-        jac[5, 3 * a + 2] = 2.0 * c3
+        if scale == 1.0:
+            jac[3, 3 * a] = 2.0 * c1
+            jac[4, 3 * a + 1] = 2.0 * c2
+            jac[5, 3 * a + 2] = 2.0 * c3
+            continue
+        # d(c_j·c_j − s²)/d R[a, k] = 2 c_k[a] (δ_jk − 1/3); d(s² − 1)/d R[a, k] = 2 c_k[a] / 3.
+        for k in range(3):
+            c = x[b + 3 * a + k]
+            for j in range(3):
+                jac[3 + j, 3 * a + k] = 2.0 * c * ((1.0 if j == k else 0.0) - 1.0 / 3.0)
+            jac[6, 3 * a + k] = iso * c
 
 
 @nb.njit(cache=True)
-def _rotation_kernel(x, w_rot, gradient, data, rot_positions, mode):
-    """The one E_rot kernel, node by node (x (12m,) the unknowns).
+def _rotation_kernel(x, w_rot, scale, gradient, data, rot_positions, mode):
+    """The one E_rot kernel, node by node (x (12m,) the unknowns, ``scale`` λ the weight of the
+    uniform-scale part, ``rotation_energy``).
 
     - ``mode == ENERGY``: returns E_rot(x), unweighted; ``gradient`` and ``data`` are untouched.
     - ``mode >= GRADIENT``: adds w_rot J_rotᵀ f_rot to ``gradient`` (12m,) and returns 0;
     - ``mode == GRADIENT_AND_MATRIX``: also adds w_rot J_rotᵀ J_rot, the upper triangle of each
       node's 9×9 R block, to ``data`` at ``rot_positions`` (m, 45) (``pattern.JtJPattern``).
     """
-    res = np.empty(6)
-    jac = np.zeros((6, 9))
+    res = np.empty(7)
+    jac = np.zeros((7, 9))
+    rows = 6 if scale == 1.0 else 7  # λ = 1: the paper's six residuals
     total = 0.0
     for i in range(len(x) // 12):
         b = 12 * i
-        _rotation_residuals(x, b, res)
+        _rotation_residuals(x, b, scale, res)
         if mode == ENERGY:
             total += (
                 res[0] * res[0]
@@ -226,11 +252,13 @@ def _rotation_kernel(x, w_rot, gradient, data, rot_positions, mode):
                 + res[4] * res[4]
                 + res[5] * res[5]
             )
+            if rows == 7:
+                total += res[6] * res[6]
             continue
-        _rotation_jacobian(x, b, jac)
+        _rotation_jacobian(x, b, scale, jac)
         for p in range(9):
             s = 0.0
-            for r in range(6):
+            for r in range(rows):
                 s += jac[r, p] * res[r]
             gradient[b + p] += w_rot * s
         if mode != GRADIENT_AND_MATRIX:
@@ -239,7 +267,7 @@ def _rotation_kernel(x, w_rot, gradient, data, rot_positions, mode):
         for p in range(9):
             for q in range(p, 9):
                 s = 0.0
-                for r in range(6):
+                for r in range(rows):
                     s += jac[r, p] * jac[r, q]
                 data[rot_positions[i, k]] += w_rot * s
                 k += 1
@@ -250,22 +278,34 @@ _NO_DATA = np.zeros(0)
 _NO_POSITIONS = np.zeros((0, 45), dtype=np.int64)
 
 
-def rotation_energy(x: np.ndarray) -> float:
-    """m E_rot(x): the plain sum over the nodes, unweighted (x (12m,) the unknowns)."""
-    return _rotation_kernel(x, 1.0, _NO_DATA, _NO_DATA, _NO_POSITIONS, ENERGY)
+def rotation_energy(x: np.ndarray, scale: float) -> float:
+    """m E_rot(x): the plain sum over the nodes, unweighted (x (12m,) the unknowns).
+
+    With n_k = c_k·c_k and s² = (n_1 + n_2 + n_3) / 3 the paper's length terms split exactly
+    into a shape part and a uniform-scale part, Σ_k (n_k − 1)² = Σ_k (n_k − s²)² + 3 (s² − 1)²;
+    ``scale`` λ (the setting ``scale_rigidity``) weighs the second::
+
+        E_rot,i = (c1·c2)² + (c1·c3)² + (c2·c3)² + Σ_k (n_k − s²)² + 3λ (s² − 1)²
+
+    λ = 1 is the paper's E_rot (computed with its own six residuals, the same bytes); λ = 0
+    is as-similar-as-possible: a node may grow or shrink uniformly (growth, breathing, another
+    body's proportions) but not shear or stretch one way.
+    """
+    return _rotation_kernel(x, 1.0, scale, _NO_DATA, _NO_DATA, _NO_POSITIONS, ENERGY)
 
 
-def add_rotation_gradient(x: np.ndarray, w_rot: float, gradient: np.ndarray) -> None:
-    """gradient (12m,) += w_rot J_rotᵀ f_rot at x."""
-    _rotation_kernel(x, w_rot, gradient, _NO_DATA, _NO_POSITIONS, GRADIENT)
+def add_rotation_gradient(x: np.ndarray, w_rot: float, scale: float, gradient: np.ndarray) -> None:
+    """gradient (12m,) += w_rot J_rotᵀ f_rot at x (``scale`` λ: ``rotation_energy``)."""
+    _rotation_kernel(x, w_rot, scale, gradient, _NO_DATA, _NO_POSITIONS, GRADIENT)
 
 
 def add_rotation_matrix(
-    x: np.ndarray, w_rot: float, data: np.ndarray, rot_positions: np.ndarray
+    x: np.ndarray, w_rot: float, scale: float, data: np.ndarray, rot_positions: np.ndarray
 ) -> None:
-    """data (nnz,) += w_rot J_rotᵀ J_rot at x, the upper 9×9 block per node at rot_positions."""
+    """data (nnz,) += w_rot J_rotᵀ J_rot at x, the upper 9×9 block per node at rot_positions
+    (``scale`` λ: ``rotation_energy``)."""
     scratch = np.zeros(len(x))
-    _rotation_kernel(x, w_rot, scratch, data, rot_positions, GRADIENT_AND_MATRIX)
+    _rotation_kernel(x, w_rot, scale, scratch, data, rot_positions, GRADIENT_AND_MATRIX)
 
 
 def energy(
@@ -279,16 +319,18 @@ def energy(
     con_weight: float,
     *,
     energy: str,
+    scale: float,
 ) -> float:
     """F(x) = w_reg ‖J_reg x − g‖² + w_rot E_rot(x) [+ w_con E_con(x)]: under the "scale-free"
     rule E_reg and E_rot are means (``rotation_weight``; J_reg already carries E_reg's), plain
     sums under "sums"; ``con_weight`` is the factor of E_con's plain sum
-    (``constraint_weight``)."""
+    (``constraint_weight``); ``scale`` λ weighs E_rot's uniform-scale part
+    (``rotation_energy``)."""
     f_reg = j_reg @ x - g_reg
     # Not f_reg @ f_reg: BLAS's threaded dot waits for a second thread, which on a busy
     # two-core machine cost milliseconds per call (the line search calls this often).
     w_rot_sum = rotation_weight(w_rot, len(x) // 12, energy=energy)
-    total = w_reg * sum_of_squares(f_reg) + w_rot_sum * rotation_energy(x)
+    total = w_reg * sum_of_squares(f_reg) + w_rot_sum * rotation_energy(x, scale)
     if handles is not None:
         f_con = handles.jacobian @ x + handles.offset - targets
         total += con_weight * sum_of_squares(f_con)

@@ -112,6 +112,7 @@ class GraphSolver:
         return terms.energy(
             x, self.j_reg, self.g_reg, self.w_reg, self.w_rot,
             self.handles, self.handle_targets, self.con_weight, energy=self.options.energy,
+            scale=self.options.scale_rigidity,
         )  # fmt: skip
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
@@ -121,14 +122,16 @@ class GraphSolver:
         symmetric_product(pattern.indptr, pattern.indices, pattern.base_data, x, gradient)
         gradient -= self.b_lin
         w_rot = terms.rotation_weight(self.w_rot, self.m, energy=self.options.energy)
-        terms.add_rotation_gradient(x, w_rot, gradient)
+        terms.add_rotation_gradient(x, w_rot, self.options.scale_rigidity, gradient)
         return gradient
 
     def matrix(self, x: np.ndarray) -> np.ndarray:
         """The data array (in ``self.pattern``) of JᵀJ's upper triangle at x."""
         data = self.pattern.base_data.copy()
         w_rot = terms.rotation_weight(self.w_rot, self.m, energy=self.options.energy)
-        terms.add_rotation_matrix(x, w_rot, data, self.pattern.rot_positions)
+        terms.add_rotation_matrix(
+            x, w_rot, self.options.scale_rigidity, data, self.pattern.rot_positions
+        )
         return data
 
     # -- constraints -----------------------------------------------------------------------------

@@ -76,6 +76,7 @@ LABELS = {
     "length_weight": "Length weight α",
     "w_reg": "w_reg",
     "w_rot": "w_rot",
+    "scale_rigidity": "Scale rigidity λ",
     "w_con": "w_con",
     "energy": "Energy",
     "epsilon": "ε",

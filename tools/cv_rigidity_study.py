@@ -20,7 +20,8 @@ One JSON line per (set, handles, seed, pose), appended as it goes. ``--summary``
 (set, handles, seed), the mean / p95 (% of D, averaged over the poses) of each fixed grid value,
 the best fixed value of the set ("oracle set"), the best value of each pose ("oracle pose"), each
 CV scheme's choice (the values it picked, pose by pose) and its CV time; at seed 0 also the
-ratios against the best anchors of the set's ``compare --poses`` block (``ANCHORS``).
+ratios against the best anchors of the set's ``compare --poses`` block (``ANCHORS``). Files
+with different grids may be summarised together (one table per grid).
 """
 
 from __future__ import annotations
@@ -114,7 +115,7 @@ def summary(paths) -> str:
     rows = [json.loads(line) for p in paths for line in Path(p).read_text().splitlines() if line]
     groups = defaultdict(list)
     for r in rows:
-        groups[(r["set"], r["handles"], r["seed"])].append(r)
+        groups[(r["set"], r["handles"], r["seed"], tuple(r["full"]))].append(r)  # one per grid
     lines = []
     for key, rs in groups.items():
         grid = list(rs[0]["full"])
@@ -130,7 +131,7 @@ def summary(paths) -> str:
             result[label] = (value, f"  CV {cost:.2f} s/pose")
         anchor = ANCHORS.get(key[:2]) if key[2] == 0 else None
         full_ms = np.mean([np.mean(list(r["full_ms"].values())) for r in rs])
-        lines.append(f"\n{key}  {len(rs)} poses, one solve {full_ms:.0f} ms")
+        lines.append(f"\n{key[:3]}  {len(rs)} poses, one solve {full_ms:.0f} ms")
         for label, (v, extra) in result.items():
             ratio = f"  {v[0] / anchor[0]:.3f} / {v[1] / anchor[1]:.3f}" if anchor else ""
             lines.append(f"  {label:44s} {v[0]:.3f} / {v[1]:.3f}{ratio}{extra}")

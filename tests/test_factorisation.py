@@ -191,3 +191,90 @@ def test_pattern_by_one_sort_is_scipys_csc_pattern(problem):
         np.testing.assert_array_equal(got, want, err_msg=name)
     base = sp.csc_matrix((pattern.base_data, pattern.indices, pattern.indptr), shape=(n, n))
     np.testing.assert_array_equal(base.toarray(), sp.triu(solver.a_lin).toarray())
+
+
+def _assert_same_pattern(got, want, exact_data=True):
+    """Two ``JtJPattern``s: the same structure and maps, array for array and dtype for dtype,
+    and the same data (to round-off unless ``exact_data``)."""
+    for name in ("indptr", "indices", "entry_row", "entry_col", "rot_positions",
+                 "diag_positions"):  # fmt: skip
+        a, b = getattr(got, name), getattr(want, name)
+        assert a.dtype == b.dtype and a.shape == b.shape, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    if exact_data:
+        np.testing.assert_array_equal(got.base_data, want.base_data)
+    else:
+        np.testing.assert_allclose(got.base_data, want.base_data, rtol=1e-13,
+                                   atol=1e-13 * np.max(np.abs(want.base_data)))  # fmt: skip
+
+
+@pytest.mark.parametrize("case", ["vertex handles", "vertex and surface handles", "many"])
+def test_a_handle_set_added_to_the_graph_pattern_is_the_freshly_built_pattern(case):
+    """A soft-handle set's pattern is the graph's (kept from the constructor) with E_con's
+    entries merged in (``JtJPattern.with_gram``, no sort of the graph's entries): the same
+    structure, maps and data as a pattern built from scratch of a_lin = A_reg + w J_conᵀJ_con
+    (scipy's product), also for surface-point handles (3K nodes each) and for handles that
+    tie most of the graph; and removing the handles gives the graph's pattern back."""
+    from edgedeform.core.solver.pattern import JtJPattern
+
+    nodes = 40 if case == "many" else 60
+    solver, _, _ = _soft_sphere(nodes=nodes, handles=20 if case == "many" else 3)
+    if case == "vertex and surface handles":
+        rng = np.random.default_rng(5)
+        chosen = rng.choice(nodes, size=(4, 2), replace=False)
+        points = solver.to_world(solver.positions[chosen].mean(axis=1))
+        entry_nodes = rng.choice(nodes, size=(2, 6))
+        entry_points = solver.to_world(solver.positions[entry_nodes])
+        solver.set_soft_handles(points, chosen, np.full((4, 2), 0.5),
+                                surface=(entry_points, entry_nodes, np.full((2, 6), 1 / 6)))
+    fresh = JtJPattern(solver.a_lin, solver.m)
+    assert len(fresh.indices) > len(solver._graph_pattern.indices)  # E_con adds entries
+    _assert_same_pattern(solver.pattern, fresh, exact_data=False)
+    solver.set_soft_handles(None)
+    _assert_same_pattern(solver.pattern, JtJPattern(solver.a_reg, solver.m))
+
+
+def test_solve_upper_backends_agree_with_a_dense_solve(monkeypatch):
+    """``solve_upper`` (the linear start's one-off factorisation, several right-hand sides)
+    solves an SPD system given by its upper triangle, with CHOLMOD (None for a matrix that is
+    not positive definite) and with qdldl."""
+    from edgedeform.core.solver.pattern import solve_upper
+
+    rng = np.random.default_rng(2)
+    a = sp.random(30, 30, density=0.15, random_state=rng)
+    full = (a @ a.T + sp.eye(30)).toarray()
+    upper = sp.csc_matrix(np.triu(full))
+    rhs = rng.standard_normal((30, 3))
+    reference = np.linalg.solve(full, rhs)
+    got = solve_upper(upper.indptr, upper.indices, upper.data, rhs)
+    np.testing.assert_allclose(got, reference, rtol=1e-10, atol=1e-12)
+    assert solve_upper(upper.indptr, upper.indices, -upper.data, rhs) is None  # not SPD
+    monkeypatch.setattr(pattern_module, "_cholmod", None)  # qdldl's LDLᵀ
+    got = solve_upper(upper.indptr, upper.indices, upper.data, rhs)
+    np.testing.assert_allclose(got, reference, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("backend", ["cholmod", "qdldl"])
+def test_a_solve_without_eliminated_blocks_skips_the_block_passes_bit_for_bit(backend):
+    """With nothing eliminated (soft handles tying most nodes), ``Factorisation`` hands the
+    matrix and right-hand side to the backend directly; the result has the same bytes as the
+    R-block passes around it (``reduce``, ``forward``, ``backward``) give."""
+    solver, x, mask = _soft_sphere(nodes=40, handles=20)
+    data, rhs = _system(solver, x, mask)
+    factorisation = Factorisation(solver.pattern, backend)
+    assert factorisation.elimination.ne == 0
+    step = factorisation.factor_and_solve(data, rhs)
+    elimination = factorisation.elimination
+    lower, w = elimination.blocks()
+    reference = Factorisation(solver.pattern, backend)
+    s_data = elimination.reduce(data, lower, w)
+    np.testing.assert_array_equal(s_data, data)
+    assert reference.factor_and_solve(s_data, rhs) is not None
+    y, reduced = elimination.forward(rhs, lower, w)
+    if backend == "cholmod":
+        solution = pattern_module._cvx_matrix(reduced)
+        pattern_module._cholmod.solve(reference._symbolic, solution)
+        kept = np.array(solution).ravel()
+    else:
+        kept = reference.solver.solve(reduced)
+    np.testing.assert_array_equal(step, elimination.backward(y, kept, lower, w))

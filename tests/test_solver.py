@@ -229,7 +229,11 @@ def test_initial_guess_by_coordinates_equals_a_dense_solve_of_the_whole_system(c
     one matrix; its minimiser is a dense solve of the whole system (before the snap to
     rotations), also when a mask holds one coordinate of a node and not the others (then the
     whole system is solved)."""
-    from edgedeform.core.solver.initial_guess import linear_start, rotation_smoothing
+    from edgedeform.core.solver.initial_guess import (
+        coordinate_system,
+        linear_start,
+        rotation_smoothing,
+    )
 
     positions, edges, scale = _graph(bumpy_sphere(2), 40)
     solver = GraphSolver(positions, edges, scale=scale)
@@ -243,16 +247,45 @@ def test_initial_guess_by_coordinates_equals_a_dense_solve_of_the_whole_system(c
         mask = mask.copy()
         mask[12 * 17 + 9] = True  # T_17's x only
     smoothing = rotation_smoothing(solver.a_reg, edges, 40, 1e-2, 1e-8)
-    laplacian, p = smoothing
+    laplacian, p = smoothing.laplacian, smoothing.pull
     matrix = (solver.a_lin + laplacian).toarray()
     gradient = matrix @ x - solver.b_lin - p * identity_transforms(40)
     free = ~mask
     expected = x.copy()
     expected[free] -= np.linalg.solve(matrix[np.ix_(free, free)], gradient[free])
-    start = linear_start(x, mask, solver.a_lin, solver.b_lin, smoothing)
+    system = coordinate_system(smoothing, solver.handles.jacobian, solver.con_weight)
+    start = linear_start(x, mask, solver.pattern, solver.b_lin, smoothing, system)
     rotations = expected.reshape(-1, 12)[:, :9].reshape(-1, 3, 3)
     u, _, vt = np.linalg.svd(rotations)
     u[np.linalg.det(u @ vt) < 0, :, 2] *= -1.0
     expected.reshape(-1, 12)[:, :9] = (u @ vt).reshape(-1, 9)
     expected[mask] = x[mask]
     np.testing.assert_allclose(start, expected, atol=1e-9)
+
+
+def test_coordinate_system_is_each_coordinates_block_of_the_linear_start_matrix():
+    """The linear start's coordinate system (``coordinate_system``: the graph's E_reg and
+    smoothness block, made once, plus w J₀ᵀJ₀ of the handles' coordinate-0 rows) is the block
+    of a_lin + laplacian over the unknowns of each coordinate a (row a of every R_i, T_i[a])."""
+    from edgedeform.core.solver.initial_guess import (
+        _coordinate_unknowns,
+        coordinate_system,
+        rotation_smoothing,
+    )
+
+    positions, edges, scale = _graph(bumpy_sphere(2), 40)
+    solver = GraphSolver(positions, edges, scale=scale)
+    rng = np.random.default_rng(4)
+    chosen = rng.choice(40, size=(10, 3), replace=False)
+    solver.set_soft_handles(positions[chosen].mean(axis=1), chosen, np.full((10, 3), 1 / 3))
+    smoothing = rotation_smoothing(solver.a_reg, edges, 40, 1e-2, 1e-8)
+    whole = (solver.a_lin + smoothing.laplacian).toarray()
+    for jacobian, weight in ((solver.handles.jacobian, solver.con_weight), (None, 0.0)):
+        if jacobian is None:
+            whole = (solver.a_reg + smoothing.laplacian).toarray()
+        indptr, rows, values = coordinate_system(smoothing, jacobian, weight)
+        upper = sp.csc_matrix((values, rows, indptr), shape=(160, 160)).toarray()
+        got = upper + np.triu(upper, 1).T
+        for unknowns in _coordinate_unknowns(40):
+            block = whole[np.ix_(unknowns, unknowns)]
+            np.testing.assert_allclose(got, block, rtol=1e-12, atol=1e-12 * np.abs(block).max())

@@ -14,6 +14,7 @@ The nodes of a graph component that holds no constraint (and no soft handle) kee
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from edgedeform.core.errors import MeshValidationError
 from edgedeform.core.handles import SoftHandles, soft_handles, stack_handles
 from edgedeform.core.meshops import graph_components
@@ -21,7 +22,11 @@ from edgedeform.core.options import SolverOptions
 from edgedeform.core.solver import energy as terms
 from edgedeform.core.solver.energy import identity_transforms, split_transforms
 from edgedeform.core.solver.gauss_newton import SolveStats, gauss_newton
-from edgedeform.core.solver.initial_guess import linear_start, rotation_smoothing
+from edgedeform.core.solver.initial_guess import (
+    coordinate_system,
+    linear_start,
+    rotation_smoothing,
+)
 from edgedeform.core.solver.pattern import Factorisation, JtJPattern
 from edgedeform.core.solver.pcg import symmetric_product
 
@@ -66,10 +71,14 @@ class GraphSolver:
         # The linear part of F: E_reg, plus E_con once soft handles are set.
         self.handles: SoftHandles | None = None
         self.handle_targets = np.empty(0)
-        self.a_lin = self.a_reg
+        self._a_lin: sp.csc_matrix | None = self.a_reg
         self.b_lin = self.b_reg
         self._smoothing_key: tuple[float, float] | None = None
-        self._build_pattern()
+        self._system_pattern: JtJPattern | None = None  # the pattern ``_system`` was made for
+        # JᵀJ's pattern without soft handles, kept: a handle set adds its entries to it
+        # (``JtJPattern.with_gram``).
+        self._graph_pattern = JtJPattern(self.a_reg, m)
+        self._build_pattern(self._graph_pattern)
 
     @property
     def w_reg(self) -> float:
@@ -103,8 +112,17 @@ class GraphSolver:
 
     # -- the terms of F --------------------------------------------------------------------------
 
-    def _build_pattern(self) -> None:
-        self.pattern = JtJPattern(self.a_lin, self.m)
+    @property
+    def a_lin(self) -> sp.csc_matrix:
+        """The linear part's matrix w_reg J_regᵀJ_reg (+ w_con J_conᵀJ_con), (12m, 12m) CSC;
+        made on first use (the solver itself reads it from ``pattern.base_data``)."""
+        if self._a_lin is None:
+            con = terms.constraint_normal_equations(self.handles, self._gram_weight)
+            self._a_lin = (self.a_reg + con).tocsc()
+        return self._a_lin
+
+    def _build_pattern(self, pattern: JtJPattern) -> None:
+        self.pattern = pattern
         self.factorisation = Factorisation(self.pattern)
 
     def energy(self, x: np.ndarray) -> float:
@@ -200,18 +218,21 @@ class GraphSolver:
             groups.append(surface)
         if not groups:
             self.handles = None
-            self.a_lin = self.a_reg
+            self._a_lin = self.a_reg
             self.handle_targets = np.empty(0)
+            pattern = self._graph_pattern
         else:
             built = [soft_handles(self.to_units(np.asarray(p, dtype=np.float64)), n, w,
                                   self.positions, self.m) for p, n, w in groups]  # fmt: skip
             self.handles = built[0] if len(built) == 1 else stack_handles(*built)
-            self.a_lin = (
-                self.a_reg + terms.constraint_normal_equations(self.handles, self.con_weight)
-            ).tocsc()
+            self._a_lin = None
+            self._gram_weight = self.con_weight
             self.handle_targets = self.handles.offset.copy()
+            # E_con's w_con J_conᵀ J_con (``terms.constraint_normal_equations``) added to
+            # the graph's pattern.
+            pattern = self._graph_pattern.with_gram(self.handles.jacobian, self._gram_weight)
         self.b_lin = self.b_reg
-        self._build_pattern()
+        self._build_pattern(pattern)
 
     def set_handle_targets(self, targets: np.ndarray) -> None:
         """World targets (3h,) or (h, 3) of the soft handles, in their order."""
@@ -244,7 +265,15 @@ class GraphSolver:
         if self._smoothing_key != key:
             self._smoothing_key = key
             self._smoothing = rotation_smoothing(self.a_reg, self.edges, self.m, smoothness, pull)
-        linear = linear_start(x, eliminated, self.a_lin, self.b_lin, self._smoothing)
+            self._system_pattern = None
+        if self._system_pattern is not self.pattern:  # a new handle set
+            self._system_pattern = self.pattern
+            jacobian = None if self.handles is None else self.handles.jacobian
+            weight = 0.0 if self.handles is None else self._gram_weight
+            self._system = coordinate_system(self._smoothing, jacobian, weight)
+        linear = linear_start(
+            x, eliminated, self.pattern, self.b_lin, self._smoothing, self._system
+        )
         if linear is None:
             return x
         return linear if self.energy(linear) < self.energy(x) else x

@@ -22,16 +22,43 @@ factorisation instead of a 2,400-unknown one (issue 20).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import qdldl
 import scipy.sparse as sp
 from edgedeform.core.solver.energy import identity_transforms
+from edgedeform.core.solver.pattern import JtJPattern, add_gram, solve_upper
+from edgedeform.core.solver.pcg import symmetric_product
+
+
+@dataclass(frozen=True)
+class RotationSmoothing:
+    """The smoothness and pull of the linear start (``rotation_smoothing``) for one graph.
+
+    Attributes
+    ----------
+    laplacian : (12m, 12m) CSC
+        s Σ_(i,l) ‖R_i − R_l‖² + p Σ_i ‖R_i‖²'s matrix (½ xᵀ laplacian x up to the linear part).
+    pull : float
+        p.
+    indptr, rows, values : coordinate 0's upper-triangular CSC (4m × 4m, in its own numbering,
+        ``_coordinate_index``) of w_reg E_reg's matrix plus the laplacian: the same for every
+        coordinate, and the start of every handle set's coordinate system
+        (``coordinate_system``).
+    """
+
+    laplacian: sp.csc_matrix
+    pull: float
+    indptr: np.ndarray
+    rows: np.ndarray
+    values: np.ndarray
 
 
 def rotation_smoothing(
     a_reg: sp.spmatrix, edges: np.ndarray, m: int, smoothness: float, pull: float
-) -> tuple[sp.csc_matrix, float]:
-    """The s Σ_(i,l) ‖R_i − R_l‖² + p Σ_i ‖R_i‖² matrix (12m, 12m) and p.
+) -> RotationSmoothing:
+    """The s Σ_(i,l) ‖R_i − R_l‖² + p Σ_i ‖R_i‖² term of the linear start.
 
     ``smoothness`` and ``pull`` are relative to the mean R-diagonal of E_reg's matrix ``a_reg``
     (so s = smoothness · unit, p = pull · unit); ``edges`` (e, 2) the graph edges.
@@ -46,32 +73,67 @@ def rotation_smoothing(
         (np.r_[np.full(2 * len(i), s), np.full(2 * len(i), -s), np.full(len(r_index), p)],
          (np.r_[i, j, i, j, r_index], np.r_[i, j, j, i, r_index])), shape=(n, n),
     ).tocsc()  # fmt: skip
-    return laplacian, p
+    upper = sp.triu(a_reg + laplacian).tocoo()
+    coordinate, local = _coordinate_index(m)
+    own = (coordinate[upper.row] == 0) & (coordinate[upper.col] == 0)
+    system = sp.csc_matrix(
+        (upper.data[own], (local[upper.row[own]], local[upper.col[own]])), shape=(4 * m, 4 * m)
+    )
+    system.sum_duplicates()
+    return RotationSmoothing(laplacian, p, system.indptr.astype(np.int64),
+                             system.indices.astype(np.int64), system.data)  # fmt: skip
+
+
+def coordinate_system(
+    smoothing: RotationSmoothing, jacobian: sp.spmatrix | None, weight: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Coordinate 0's matrix of the linear start, (indptr, rows, values) of its upper-triangular
+    CSC in its own numbering: the graph's (``smoothing``) plus ``weight`` · J₀ᵀJ₀, J₀ the rows
+    of coordinate 0 of E_con's Jacobian ``jacobian`` (3h, 12m) (rows 3c; None: no soft
+    handles). A handle's row for coordinate a touches only coordinate a's unknowns, with the
+    same values for every a, so this is each coordinate's block of a_lin + laplacian."""
+    if jacobian is None:
+        return smoothing.indptr, smoothing.rows, smoothing.values
+    m = jacobian.shape[1] // 12
+    _, local = _coordinate_index(m)
+    own = sp.csr_matrix(jacobian)[0::3]
+    own = sp.csr_matrix((own.data, local[own.indices], own.indptr), shape=(own.shape[0], 4 * m))
+    rows, indptr, moved, gram = add_gram(smoothing.indptr, smoothing.rows, own)
+    values = np.zeros(len(rows))
+    values[moved] = smoothing.values
+    values += weight * gram
+    return indptr, rows, values
 
 
 def linear_start(
     x: np.ndarray,
     eliminated: np.ndarray,
-    a_lin: sp.spmatrix,
+    pattern: JtJPattern,
     b_lin: np.ndarray,
-    smoothing: tuple[sp.csc_matrix, float],
+    smoothing: RotationSmoothing,
+    system: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> np.ndarray | None:
     """The minimiser of the linear part plus ``smoothing`` over the free unknowns, with every
     R_i snapped to its nearest rotation (SVD, det = +1); None when that system cannot be solved.
 
     ``x`` (12m,) carries the constraint values; ``eliminated`` (12m,) bool the held unknowns;
-    the linear part is ½ xᵀ a_lin x − b_linᵀ x (up to a constant).
+    the linear part is ½ xᵀ A x − b_linᵀ x (up to a constant), A the matrix whose upper triangle
+    ``pattern.base_data`` holds (``JtJPattern``: E_reg and E_con); ``system`` is coordinate 0's
+    block of A + laplacian (``coordinate_system``).
     """
     x = np.array(x, dtype=np.float64)
-    laplacian, p = smoothing
     m = len(x) // 12
-    matrix = (a_lin + laplacian).tocsc()
-    gradient = a_lin @ x - b_lin + laplacian @ x - p * identity_transforms(m)
+    gradient = np.empty(len(x))
+    symmetric_product(pattern.indptr, pattern.indices, pattern.base_data, x, gradient)
+    gradient += smoothing.laplacian @ x - b_lin - smoothing.pull * identity_transforms(m)
     coordinates = _coordinate_unknowns(m)
     held = eliminated[coordinates]
     if np.array_equal(held[0], held[1]) and np.array_equal(held[0], held[2]):
-        step = _coordinate_step(matrix, gradient, coordinates, ~held[0])
+        step = _coordinate_step(system, gradient, coordinates, ~held[0])
     else:  # a mask that holds one coordinate of a node and not another: the whole system
+        upper = sp.csc_matrix((pattern.base_data, pattern.indices, pattern.indptr),
+                              shape=(len(x), len(x)))  # fmt: skip
+        matrix = (upper + sp.triu(upper, 1).T + smoothing.laplacian).tocsc()
         step = _whole_step(matrix, gradient, eliminated)
     if step is None or not np.all(np.isfinite(step)):
         return None
@@ -92,22 +154,41 @@ def _coordinate_unknowns(m: int) -> np.ndarray:
                      for a in range(3)])  # fmt: skip
 
 
+def _coordinate_index(m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per unknown (12m,): its coordinate a (row a of R_i, T_i[a]) and its place in that
+    coordinate's own numbering (``_coordinate_unknowns``: 4i + 0..2 for R_i's row, 4i + 3 for
+    T_i[a]), which keeps the order of the unknowns."""
+    k = np.arange(12)
+    coordinate = np.where(k < 9, k // 3, k - 9)
+    offset = np.where(k < 9, k % 3, 3)
+    node = np.repeat(np.arange(m), 12)
+    return np.tile(coordinate, m), 4 * node + np.tile(offset, m)
+
+
 def _coordinate_step(
-    matrix: sp.csc_matrix, gradient: np.ndarray, coordinates: np.ndarray, free: np.ndarray
+    system: tuple[np.ndarray, np.ndarray, np.ndarray],
+    gradient: np.ndarray,
+    coordinates: np.ndarray,
+    free: np.ndarray,
 ) -> np.ndarray | None:
-    """The step (12m,) of the system ``matrix`` step = −``gradient`` over the free unknowns,
-    solved as the three coordinate systems (one matrix: coordinate 0's) with ``free`` (4m,)
-    the free unknowns of every coordinate. None when it cannot be factorised."""
-    own = coordinates[0][free]
-    reduced = sp.triu(matrix[own][:, own]).tocsc()
-    try:
-        solver = qdldl.Solver(reduced, upper=True)
-    except (ValueError, RuntimeError):
+    """The step (12m,) of the system (A + laplacian) step = −``gradient`` over the free
+    unknowns, solved as the three coordinate systems with one matrix, coordinate 0's
+    (``system``), over ``free`` (4m,), the free unknowns of every coordinate. None when it
+    cannot be factorised."""
+    indptr, rows, values = system
+    cols = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+    keep = free[rows] & free[cols]
+    number = np.cumsum(free) - 1
+    size = int(np.count_nonzero(free))
+    kept_cols = number[cols[keep]]
+    # Still in CSC order (the numbering keeps the order): no conversion, no sort.
+    chosen = coordinates[:, free]  # (3, size)
+    solution = solve_upper(np.searchsorted(kept_cols, np.arange(size + 1)), number[rows[keep]],
+                           values[keep], -gradient[chosen].T)  # fmt: skip
+    if solution is None:
         return None
     step = np.zeros(len(gradient))
-    for unknowns in coordinates:
-        chosen = unknowns[free]
-        step[chosen] = solver.solve(-gradient[chosen])
+    step[chosen] = solution.T
     return step
 
 

@@ -21,6 +21,7 @@ more.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 import qdldl
 import scipy.sparse as sp
@@ -75,19 +76,71 @@ class JtJPattern:
         # The entries sorted by (column, row), duplicates merged: CSC order, by one sort of
         # int64 keys (scipy's COO → CSC conversion took twice as long on every new handle set).
         self._keys = unique_ints(cols[keep].astype(np.int64) * n + rows[keep])
-        self.entry_col = self._keys // n
-        self.entry_row = self._keys % n
-        index = np.int32 if max(len(self._keys), n) < 2**31 - 1 else np.int64  # scipy's rule
-        self.indptr = np.searchsorted(self.entry_col, np.arange(n + 1)).astype(index)
-        self.indices = self.entry_row.astype(index)
-        self.base_data = np.zeros(len(self._keys))
-        self.base_data[self.positions_of(a_upper.row, a_upper.col)] += a_upper.data
+        base_data = np.zeros(len(self._keys))
+        base_data[self.positions_of(a_upper.row, a_upper.col)] += a_upper.data
         upper = (rot_rows <= rot_cols)[0]
-        self.rot_positions = self.positions_of(rot_rows[:, upper], rot_cols[:, upper])
-        self.diag_positions = self.positions_of(np.arange(n), np.arange(n))
+        self._finish(
+            self._keys, base_data, self.positions_of(rot_rows[:, upper], rot_cols[:, upper]),
+            self.positions_of(np.arange(n), np.arange(n)),
+        )  # fmt: skip
+
+    def _finish(
+        self, keys: np.ndarray, base_data: np.ndarray, rot_positions: np.ndarray,
+        diag_positions: np.ndarray,
+        columns: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
+    ) -> None:  # fmt: skip
+        """Set the structure from the sorted (column·n + row) ``keys`` and the maps;
+        ``columns``, when known, are (indptr, entry_row, entry_col) of the same keys."""
+        n = self.n
+        self._keys = keys
+        if columns is None:
+            self.entry_col = keys // n
+            self.entry_row = keys % n
+            indptr = np.searchsorted(self.entry_col, np.arange(n + 1))
+        else:
+            indptr, self.entry_row, self.entry_col = columns
+        index = np.int32 if max(len(keys), n) < 2**31 - 1 else np.int64  # scipy's rule
+        self.indptr = indptr.astype(index)
+        self.indices = self.entry_row.astype(index)
+        self.base_data = base_data
+        self.rot_positions = rot_positions
+        self.diag_positions = diag_positions
         self._mask_key: bytes | None = None
         self._mask_cache: tuple[np.ndarray, ...] = ()
         self._elimination: RBlockElimination | None = None
+
+    def with_gram(self, jacobian: sp.csr_matrix, weight: float) -> JtJPattern:
+        """The pattern of this one's matrix plus ``weight`` · JᵀJ (J = ``jacobian``, CSR with
+        this pattern's n columns): this pattern's entries and the pairs of entries of every row
+        of J, upper triangle; its data starts as this one's plus weight · JᵀJ.
+
+        The same pattern and data (to round-off: the sums run in another order) as
+        ``JtJPattern(a_lin + weight · JᵀJ, m)``, without sorting this pattern's entries again:
+        a new soft-handle set (E_con's J) then costs a sort of its own entries only (issue 20:
+        on the horse with 32 handles the pattern took 5 of a cold solve's 40 ms).
+        """
+        n = self.n
+        merged_rows, merged_indptr, moved, gram = add_gram(self.indptr, self.entry_row, jacobian)
+        new = np.ones(len(merged_rows), dtype=bool)
+        new[moved] = False
+        dropped = new & (gram == 0.0)
+        if dropped.any():
+            # New entries whose sum is exactly zero (a handle on a node's own rest point adds
+            # zero R coefficients): scipy's product leaves them out of a_lin, and so does this.
+            keep = ~dropped
+            merged_rows, gram = merged_rows[keep], gram[keep]
+            moved = (np.cumsum(keep) - 1)[moved]
+            merged_indptr = np.concatenate([[0], np.cumsum(keep)])[merged_indptr]
+        merged_cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(merged_indptr))
+        merged = merged_cols * n + merged_rows
+        base_data = np.zeros(len(merged))
+        base_data[moved] = self.base_data
+        base_data += weight * gram
+        out = object.__new__(JtJPattern)
+        out.n = n
+        out._finish(merged, base_data, moved[self.rot_positions], moved[self.diag_positions],
+                    (merged_indptr, merged_rows, merged_cols))  # fmt: skip
+        return out
 
     @property
     def elimination(self) -> RBlockElimination:
@@ -122,6 +175,133 @@ class JtJPattern:
         return self._mask_cache
 
 
+def add_gram(
+    indptr: np.ndarray, entry_row: np.ndarray, jacobian: sp.spmatrix
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The union of an upper-triangular CSC pattern (``indptr``, ``entry_row``, n columns) and
+    the pattern of JᵀJ's upper triangle (J = ``jacobian``, n columns): the union's rows and
+    column pointers, where each of the pattern's entries went, and JᵀJ's values in the union
+    (``gram_entries``, ``merge_columns``)."""
+    jacobian = sp.csr_matrix(jacobian)
+    if not jacobian.has_sorted_indices:
+        jacobian = jacobian.sorted_indices()
+    width = np.diff(jacobian.indptr)
+    count = int(np.sum(width * (width + 1) // 2))
+    rows, cols = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
+    products = np.empty(count)
+    gram_entries(jacobian.indptr, jacobian.indices, jacobian.data, rows, cols, products)
+    return merge_columns(np.asarray(indptr, dtype=np.int64), np.asarray(entry_row, np.int64),
+                         rows, cols, products, len(indptr) - 1)  # fmt: skip
+
+
+@nb.njit(cache=True)
+def gram_entries(indptr, indices, data, rows, cols, products):
+    """Every pair (a ≤ b) of entries of each row of a CSR matrix J with sorted indices: the
+    upper-triangle entry (col_a, col_b) of JᵀJ it adds to, and data_a·data_b, row by row."""
+    t = 0
+    for r in range(len(indptr) - 1):
+        for p in range(indptr[r], indptr[r + 1]):
+            column, value = indices[p], data[p]
+            for q in range(p, indptr[r + 1]):
+                rows[t] = column
+                cols[t] = indices[q]
+                products[t] = value * data[q]
+                t += 1
+
+
+@nb.njit(cache=True)
+def merge_columns(indptr, entry_row, rows, cols, products, n):
+    """The union of a CSC pattern (``indptr``, ``entry_row``: rows ascending per column) and the
+    entries (``rows``, ``cols``), column by column with a marker per row (no sort of the
+    entries, only of each column's few new rows). Returns the union's rows and column pointers,
+    where each old entry went, and the sum of ``products`` per union entry (in the entries'
+    order, as ``np.bincount``)."""
+    count = np.zeros(n + 1, dtype=np.int64)
+    for t in range(len(cols)):
+        count[cols[t] + 1] += 1
+    for j in range(n):
+        count[j + 1] += count[j]
+    bucket = np.empty(len(cols), dtype=np.int64)  # the entries by column, in their order
+    fill = count[:-1].copy()
+    for t in range(len(cols)):
+        bucket[fill[cols[t]]] = t
+        fill[cols[t]] += 1
+    out_rows = np.empty(len(entry_row) + len(cols), dtype=np.int64)
+    out_indptr = np.zeros(n + 1, dtype=np.int64)
+    moved = np.empty(len(entry_row), dtype=np.int64)
+    slot = np.full(n, -1, dtype=np.int64)  # a row's place in the current column (−1: none)
+    extra = np.empty(n, dtype=np.int64)
+    where = np.empty(len(cols), dtype=np.int64)
+    out = 0
+    for j in range(n):
+        for p in range(indptr[j], indptr[j + 1]):
+            slot[entry_row[p]] = -2
+        added = 0
+        for b in range(count[j], count[j + 1]):
+            r = rows[bucket[b]]
+            if slot[r] == -1:
+                slot[r] = -3
+                extra[added] = r
+                added += 1
+        new_rows = np.sort(extra[:added])
+        p, q = indptr[j], 0
+        while p < indptr[j + 1] or q < added:
+            if q == added or (p < indptr[j + 1] and entry_row[p] < new_rows[q]):
+                moved[p] = out
+                out_rows[out] = entry_row[p]
+                slot[entry_row[p]] = out
+                p += 1
+            else:
+                out_rows[out] = new_rows[q]
+                slot[new_rows[q]] = out
+                q += 1
+            out += 1
+        out_indptr[j + 1] = out
+        for b in range(count[j], count[j + 1]):
+            where[bucket[b]] = slot[rows[bucket[b]]]
+        for p in range(out_indptr[j], out):
+            slot[out_rows[p]] = -1
+    gram = np.zeros(out)
+    for t in range(len(cols)):
+        gram[where[t]] += products[t]
+    return out_rows[:out], out_indptr, moved, gram
+
+
+def solve_upper(
+    indptr: np.ndarray, rows: np.ndarray, values: np.ndarray, rhs: np.ndarray
+) -> np.ndarray | None:
+    """Solve A X = ``rhs`` (n, k) for the symmetric positive definite A whose upper triangle is
+    the CSC (``indptr``, ``rows``, ``values``), by one factorisation (ordering included) with
+    the first available backend (``available_backends``); None when it fails. For a system
+    solved once (the linear start's): CHOLMOD's supernodal factorisation with its analysis took
+    1.4 ms on the horse's 800-unknown coordinate system against qdldl's 2.1 ms."""
+    n = len(indptr) - 1
+    if _cholmod is not None:
+        cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+        matrix = _cvx_spmatrix(_cvx_matrix(values), _cvx_matrix(np.asarray(rows, np.int64)),
+                               _cvx_matrix(cols), (n, n))  # fmt: skip
+        solution = _cvx_matrix(np.asarray(rhs, dtype=np.float64))
+        saved = dict(_cholmod.options)
+        _cholmod.options.clear()
+        _cholmod.options.update({"supernodal": 2, "postorder": True})
+        try:
+            factor = _cholmod.symbolic(matrix, uplo="U")
+            _cholmod.numeric(matrix, factor)
+            _cholmod.solve(factor, solution)
+        except (ArithmeticError, ValueError):
+            return None
+        finally:
+            _cholmod.options.clear()
+            _cholmod.options.update(saved)
+        return np.array(solution).reshape(rhs.shape)
+    matrix = sp.csc_matrix((values, rows, indptr), shape=(n, n))
+    try:
+        solver = qdldl.Solver(matrix, upper=True)
+    except (ValueError, RuntimeError):
+        return None
+    return np.column_stack([solver.solve(np.ascontiguousarray(b)) for b in rhs.T])
+
+
 class Factorisation:
     """A factorisation of matrices with one ``JtJPattern``: the R blocks are eliminated densely
     (``core.solver.elimination``), and the remaining system S is factorised by the backend;
@@ -149,7 +329,10 @@ class Factorisation:
 
         None when the factorisation fails or the solution is not finite (then the next call
         starts symbolically again)."""
-        s_data = self.elimination.reduce(data, self._lower, self._w)
+        if self.elimination.ne == 0:  # nothing eliminated: S is the matrix itself
+            s_data = data
+        else:
+            s_data = self.elimination.reduce(data, self._lower, self._w)
         if s_data is None:
             return None
         if self.backend == "cholmod":
@@ -205,12 +388,19 @@ class Factorisation:
         return True
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        """A solve with the last factorisation: the R blocks' triangular solves around S's."""
-        y, reduced = self.elimination.forward(rhs, self._lower, self._w)
+        """A solve with the last factorisation: the R blocks' triangular solves around S's
+        (skipped when nothing is eliminated: then S's solution is the solution, the same
+        bytes without the two passes' overhead, once per conjugate-gradient iteration)."""
+        elimination = self.elimination
+        nothing = elimination.ne == 0
+        if nothing:
+            reduced = np.array(rhs, dtype=np.float64)
+        else:
+            y, reduced = elimination.forward(rhs, self._lower, self._w)
         if self.backend == "cholmod":
             solution = _cvx_matrix(reduced)
             _cholmod.solve(self._symbolic, solution)
             kept = np.array(solution).ravel()
         else:
             kept = self.solver.solve(reduced)
-        return self.elimination.backward(y, kept, self._lower, self._w)
+        return kept if nothing else elimination.backward(y, kept, self._lower, self._w)

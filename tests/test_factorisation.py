@@ -278,3 +278,24 @@ def test_a_solve_without_eliminated_blocks_skips_the_block_passes_bit_for_bit(ba
     else:
         kept = reference.solver.solve(reduced)
     np.testing.assert_array_equal(step, elimination.backward(y, kept, lower, w))
+
+
+def test_a_gram_of_rows_with_a_repeated_column_is_the_product():
+    """``add_gram`` of a Jacobian whose rows name a column twice (not summed yet) and in any
+    order adds JᵀJ exactly as scipy's product of the summed matrix does."""
+    from edgedeform.core.solver.pattern import JtJPattern
+
+    rng = np.random.default_rng(6)
+    n, m = 24, 2
+    cols = rng.integers(0, n, size=30)
+    cols[1] = cols[0]  # row 0 names a column twice
+    # Built from its arrays, so the repeat and the order stay (a COO conversion sums them).
+    jacobian = sp.csr_matrix((rng.standard_normal(30), cols, np.arange(0, 31, 6)), shape=(5, n))
+    assert not jacobian.has_canonical_format
+    base = JtJPattern(sp.csc_matrix((n, n)), m)
+    merged = base.with_gram(jacobian, 2.0)
+    summed = jacobian.copy()
+    summed.sum_duplicates()
+    want = np.triu((2.0 * summed.T @ summed).toarray())
+    got = sp.csc_matrix((merged.base_data, merged.indices, merged.indptr), shape=(n, n))
+    np.testing.assert_allclose(got.toarray(), want, rtol=1e-13, atol=1e-13)

@@ -95,8 +95,10 @@ def coordinate_system(
     if jacobian is None:
         return smoothing.indptr, smoothing.rows, smoothing.values
     m = jacobian.shape[1] // 12
-    _, local = _coordinate_index(m)
+    coordinate, local = _coordinate_index(m)
     own = sp.csr_matrix(jacobian)[0::3]
+    if np.any(coordinate[own.indices] != 0):  # core.handles' layout: row 3c + a, coordinate a
+        raise ValueError("a soft handle's coordinate-0 row touches another coordinate")
     own = sp.csr_matrix((own.data, local[own.indices], own.indptr), shape=(own.shape[0], 4 * m))
     rows, indptr, moved, gram = add_gram(smoothing.indptr, smoothing.rows, own)
     values = np.zeros(len(rows))

@@ -183,8 +183,11 @@ def add_gram(
     column pointers, where each of the pattern's entries went, and JᵀJ's values in the union
     (``gram_entries``, ``merge_columns``)."""
     jacobian = sp.csr_matrix(jacobian)
-    if not jacobian.has_sorted_indices:
-        jacobian = jacobian.sorted_indices()
+    if not jacobian.has_canonical_format:
+        # Sorted, and no column twice in a row (the pairs of a repeated column would miss
+        # their cross term).
+        jacobian = jacobian.copy()
+        jacobian.sum_duplicates()
     width = np.diff(jacobian.indptr)
     count = int(np.sum(width * (width + 1) // 2))
     rows, cols = np.empty(count, dtype=np.int64), np.empty(count, dtype=np.int64)
@@ -196,8 +199,9 @@ def add_gram(
 
 @nb.njit(cache=True)
 def gram_entries(indptr, indices, data, rows, cols, products):
-    """Every pair (a ≤ b) of entries of each row of a CSR matrix J with sorted indices: the
-    upper-triangle entry (col_a, col_b) of JᵀJ it adds to, and data_a·data_b, row by row."""
+    """Every pair (a ≤ b) of entries of each row of a canonical CSR matrix J (sorted, no
+    duplicates): the upper-triangle entry (col_a, col_b) of JᵀJ it adds to, and
+    data_a·data_b, row by row (JᵀJ_ab = Σ_r J_ra J_rb)."""
     t = 0
     for r in range(len(indptr) - 1):
         for p in range(indptr[r], indptr[r + 1]):

@@ -6,7 +6,8 @@ constrained unknowns are eliminated by replacing their rows and columns with the
 once, and only the numeric factorisation is redone (once per solve when the kept factor serves
 the later steps, ``core.solver.gauss_newton``). The pattern
 is the union of the linear terms' entries (E_reg, E_con), each node's 9×9 R block (E_rot) and the
-diagonal (the damping), upper triangle only, CSC.
+diagonal (the damping), upper triangle only, CSC. The graph's part is built once; a soft-handle
+set adds E_con's entries to it (``JtJPattern.with_gram``: a merge, not a rebuild).
 
 ``Factorisation`` first eliminates each node's 9×9 R block densely (``core.solver.elimination``:
 the Schur complement S, a quarter of the unknowns without soft handles), then factorises S with

@@ -289,3 +289,94 @@ def test_coordinate_system_is_each_coordinates_block_of_the_linear_start_matrix(
         for unknowns in _coordinate_unknowns(40):
             block = whole[np.ix_(unknowns, unknowns)]
             np.testing.assert_allclose(got, block, rtol=1e-12, atol=1e-12 * np.abs(block).max())
+
+
+def _handle_set(positions, rng, count=10):
+    chosen = rng.choice(len(positions), size=(count, 3), replace=False)
+    return positions[chosen].mean(axis=1), chosen, np.full((count, 3), 1 / 3)
+
+
+def _cold_solve(solver, points, targets):
+    """A cold solve with only soft handles, as ``Deformer.solve(cold=True)`` runs it."""
+    solver.set_handle_targets(targets)
+    x, mask = solver.apply_constraints(identity_transforms(solver.m), [], [], np.empty((0, 3)))
+    x = solver.initial_guess(x, mask)
+    return solver.solve(x, mask)[0]
+
+
+def test_a_handle_set_taken_back_reuses_its_pattern_factorisation_and_start_factor(monkeypatch):
+    """Switching back to one of the last ``_HANDLE_SETS_KEPT`` handle sets takes its pattern,
+    factorisation (CHOLMOD's analysis) and linear-start factorisation back instead of building
+    them again; only the same bytes of E_con's Jacobian and weight count as the same set, and
+    the solves give the same bytes as a solver that meets each set for the first time."""
+    from edgedeform.core.solver import graph_solver, initial_guess
+    from edgedeform.core.solver.pattern import UpperFactor
+
+    positions, edges, scale = _graph(bumpy_sphere(2), 40)
+    rng = np.random.default_rng(6)
+    sets = [_handle_set(positions, rng) for _ in range(graph_solver._HANDLE_SETS_KEPT + 1)]
+    targets = [p + rng.normal(scale=0.1 * scale, size=p.shape) for p, _, _ in sets]
+    built = []
+    monkeypatch.setattr(initial_guess, "UpperFactor",
+                        lambda *a: built.append(1) or UpperFactor(*a))  # fmt: skip
+    solver = GraphSolver(positions, edges, scale=scale)
+    solver.set_soft_handles(*sets[0])
+    first = solver.pattern, solver.factorisation
+    x_first = _cold_solve(solver, sets[0][0], targets[0])
+    solver.set_soft_handles(*sets[1])
+    assert solver.pattern is not first[0]
+    _cold_solve(solver, sets[1][0], targets[1])
+    assert len(built) == 2
+    solver.set_soft_handles(*sets[0])  # back to the first set: nothing built
+    assert (solver.pattern, solver.factorisation) == first
+    again = _cold_solve(solver, sets[0][0], targets[1])
+    assert len(built) == 2
+    fresh = GraphSolver(positions, edges, scale=scale)
+    fresh.set_soft_handles(*sets[0])
+    np.testing.assert_array_equal(x_first, _cold_solve(fresh, sets[0][0], targets[0]))
+    np.testing.assert_array_equal(again, _cold_solve(fresh, sets[0][0], targets[1]))
+    # Another weight (or a moved rest point) is another set, though the structure is the same.
+    points, nodes, weights = sets[0]
+    solver.set_soft_handles(points, nodes, weights[:, [1, 0, 2]] + [0.1, -0.1, 0.0])
+    assert solver.pattern is not first[0]
+    solver.set_soft_handles(points + 1e-9 * scale, nodes, weights)
+    assert solver.pattern is not first[0]
+    # Past the last _HANDLE_SETS_KEPT sets the first one is built again.
+    for handle_set in sets[1:]:
+        solver.set_soft_handles(*handle_set)
+    solver.set_soft_handles(*sets[0])
+    assert solver.pattern is not first[0]
+    np.testing.assert_array_equal(again, _cold_solve(solver, sets[0][0], targets[1]))
+
+
+def test_the_linear_start_keeps_a_factorisation_per_free_mask():
+    """``linear_start`` with ``factors`` keeps the coordinate system's factorisation per free
+    mask and reuses it: the same bytes as a start without it, a new mask adds one, and no more
+    than ``_FACTORS_KEPT`` masks are kept (the newest)."""
+    from edgedeform.core.solver import initial_guess
+    from edgedeform.core.solver.initial_guess import (
+        coordinate_system,
+        linear_start,
+        rotation_smoothing,
+    )
+
+    positions, edges, scale = _graph(bumpy_sphere(2), 40)
+    solver = GraphSolver(positions, edges, scale=scale)
+    rng = np.random.default_rng(7)
+    points, nodes, weights = _handle_set(positions, rng, 12)
+    solver.set_soft_handles(points, nodes, weights)
+    solver.set_handle_targets(points + rng.normal(scale=0.1 * scale, size=points.shape))
+    smoothing = rotation_smoothing(solver.a_reg, edges, 40, 1e-2, 1e-8)
+    system = coordinate_system(smoothing, solver.handles.jacobian, solver.con_weight)
+    factors: dict = {}
+    for fixed in ([], [], [5], [5]):
+        x, mask = solver.apply_constraints(identity_transforms(40), fixed, [], np.empty((0, 3)))
+        plain = linear_start(x, mask, solver.pattern, solver.b_lin, smoothing, system)
+        kept = linear_start(x, mask, solver.pattern, solver.b_lin, smoothing, system, factors)
+        np.testing.assert_array_equal(kept, plain)
+    assert len(factors) == 2  # the free mask without and with node 5's T held
+    for fixed in ([6], [7], [8], [9]):  # more masks than are kept: the oldest go
+        x, mask = solver.apply_constraints(identity_transforms(40), fixed, [], np.empty((0, 3)))
+        linear_start(x, mask, solver.pattern, solver.b_lin, smoothing, system, factors)
+    assert len(factors) == initial_guess._FACTORS_KEPT
+    assert (~mask[initial_guess._coordinate_unknowns(40)[0]]).tobytes() in factors

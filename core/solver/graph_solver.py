@@ -13,6 +13,9 @@ The nodes of a graph component that holds no constraint (and no soft handle) kee
 
 from __future__ import annotations
 
+from collections import OrderedDict
+from dataclasses import dataclass, field
+
 import numpy as np
 import scipy.sparse as sp
 from edgedeform.core.errors import MeshValidationError
@@ -27,8 +30,36 @@ from edgedeform.core.solver.initial_guess import (
     linear_start,
     rotation_smoothing,
 )
-from edgedeform.core.solver.pattern import Factorisation, JtJPattern
+from edgedeform.core.solver.pattern import Factorisation, JtJPattern, UpperFactor
 from edgedeform.core.solver.pcg import symmetric_product
+
+# Handle sets whose pattern, factorisation (CHOLMOD's symbolic analysis) and linear-start
+# system are kept: switching back to one of them (undo, alternating handle sets, a batch cycling
+# them) skips the Gram merge, cvxopt's triplet build and both analyses (issue 20).
+_HANDLE_SETS_KEPT = 4
+
+
+@dataclass
+class _HandleSet:
+    """What a soft-handle set costs to set up, kept per set (``GraphSolver._handle_sets``)."""
+
+    pattern: JtJPattern
+    factorisation: Factorisation
+    system: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # ``coordinate_system``
+    system_key: tuple[float, float] | None = None  # the smoothing ``system`` was made with
+    # ``system``'s factorisations by free mask (``linear_start``), emptied with a new system
+    system_factors: dict[bytes, UpperFactor] = field(default_factory=dict)
+
+
+def _handle_key(jacobian: sp.csr_matrix, weight: float) -> bytes:
+    """The bytes that fix a handle set's pattern and systems: E_con's Jacobian (shape,
+    structure, values) and its Gram weight; equal keys give the same arrays bit for bit."""
+    jacobian = sp.csr_matrix(jacobian)
+    shape = np.array(jacobian.shape, dtype=np.int64)
+    return b"".join([shape.tobytes(), np.float64(weight).tobytes(),
+                     np.asarray(jacobian.indptr, np.int64).tobytes(),
+                     np.asarray(jacobian.indices, np.int64).tobytes(),
+                     np.asarray(jacobian.data, np.float64).tobytes()])  # fmt: skip
 
 
 class GraphSolver:
@@ -74,11 +105,12 @@ class GraphSolver:
         self._a_lin: sp.csc_matrix | None = self.a_reg
         self.b_lin = self.b_reg
         self._smoothing_key: tuple[float, float] | None = None
-        self._system_pattern: JtJPattern | None = None  # the pattern ``_system`` was made for
         # JᵀJ's pattern without soft handles, kept: a handle set adds its entries to it
         # (``JtJPattern.with_gram``).
         self._graph_pattern = JtJPattern(self.a_reg, m)
-        self._build_pattern(self._graph_pattern)
+        self._handle_sets: OrderedDict[bytes, _HandleSet] = OrderedDict()  # newest last
+        self._graph_set = _HandleSet(self._graph_pattern, Factorisation(self._graph_pattern))
+        self._use(self._graph_set)
 
     @property
     def w_reg(self) -> float:
@@ -121,9 +153,10 @@ class GraphSolver:
             self._a_lin = (self.a_reg + con).tocsc()
         return self._a_lin
 
-    def _build_pattern(self, pattern: JtJPattern) -> None:
-        self.pattern = pattern
-        self.factorisation = Factorisation(self.pattern)
+    def _use(self, handle_set: _HandleSet) -> None:
+        self._current = handle_set
+        self.pattern = handle_set.pattern
+        self.factorisation = handle_set.factorisation
 
     def energy(self, x: np.ndarray) -> float:
         """F(x) = w_reg E_reg + w_rot E_rot (+ w_con E_con), in the solver's units."""
@@ -202,8 +235,10 @@ class GraphSolver:
         surface: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """Add E_con (weight ``options.w_con``) for handle vertices and surface points, or
-        remove it (None or no points); rebuilds the pattern. The handles are held at rest until
-        ``set_handle_targets``.
+        remove it (None or no points); rebuilds the pattern, or takes back the pattern and
+        factorisation kept for one of the last ``_HANDLE_SETS_KEPT`` sets when E_con's Jacobian
+        and weight are the same bytes (the same arrays as a rebuild). The handles are held at
+        rest until ``set_handle_targets``.
 
         ``points`` (h, 3) the handle vertices' rest positions in world units; ``node_ids``,
         ``weights`` (h, K) their skin (``core.skin.Skin`` rows). ``surface``, optional: the
@@ -220,7 +255,7 @@ class GraphSolver:
             self.handles = None
             self._a_lin = self.a_reg
             self.handle_targets = np.empty(0)
-            pattern = self._graph_pattern
+            handle_set = self._graph_set
         else:
             built = [soft_handles(self.to_units(np.asarray(p, dtype=np.float64)), n, w,
                                   self.positions, self.m) for p, n, w in groups]  # fmt: skip
@@ -228,11 +263,18 @@ class GraphSolver:
             self._a_lin = None
             self._gram_weight = self.con_weight
             self.handle_targets = self.handles.offset.copy()
-            # E_con's w_con J_conᵀ J_con (``terms.constraint_normal_equations``) added to
-            # the graph's pattern.
-            pattern = self._graph_pattern.with_gram(self.handles.jacobian, self._gram_weight)
+            key = _handle_key(self.handles.jacobian, self._gram_weight)
+            handle_set = self._handle_sets.pop(key, None)
+            if handle_set is None:
+                # E_con's w_con J_conᵀ J_con (``terms.constraint_normal_equations``) added to
+                # the graph's pattern.
+                pattern = self._graph_pattern.with_gram(self.handles.jacobian, self._gram_weight)
+                handle_set = _HandleSet(pattern, Factorisation(pattern))
+            self._handle_sets[key] = handle_set
+            while len(self._handle_sets) > _HANDLE_SETS_KEPT:
+                self._handle_sets.popitem(last=False)
         self.b_lin = self.b_reg
-        self._build_pattern(pattern)
+        self._use(handle_set)
 
     def set_handle_targets(self, targets: np.ndarray) -> None:
         """World targets (3h,) or (h, 3) of the soft handles, in their order."""
@@ -265,15 +307,15 @@ class GraphSolver:
         if self._smoothing_key != key:
             self._smoothing_key = key
             self._smoothing = rotation_smoothing(self.a_reg, self.edges, self.m, smoothness, pull)
-            self._system_pattern = None
-        if self._system_pattern is not self.pattern:  # a new handle set
-            self._system_pattern = self.pattern
+        current = self._current
+        if current.system_key != key:  # a new handle set, or new smoothing
+            current.system_key = key
             jacobian = None if self.handles is None else self.handles.jacobian
             weight = 0.0 if self.handles is None else self._gram_weight
-            self._system = coordinate_system(self._smoothing, jacobian, weight)
-        linear = linear_start(
-            x, eliminated, self.pattern, self.b_lin, self._smoothing, self._system
-        )
+            current.system = coordinate_system(self._smoothing, jacobian, weight)
+            current.system_factors = {}
+        linear = linear_start(x, eliminated, self.pattern, self.b_lin, self._smoothing,
+                              current.system, current.system_factors)  # fmt: skip
         if linear is None:
             return x
         return linear if self.energy(linear) < self.energy(x) else x

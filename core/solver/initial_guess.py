@@ -28,7 +28,7 @@ import numpy as np
 import qdldl
 import scipy.sparse as sp
 from edgedeform.core.solver.energy import identity_transforms
-from edgedeform.core.solver.pattern import JtJPattern, add_gram, solve_upper
+from edgedeform.core.solver.pattern import JtJPattern, UpperFactor, add_gram
 from edgedeform.core.solver.pcg import symmetric_product
 
 
@@ -114,6 +114,7 @@ def linear_start(
     b_lin: np.ndarray,
     smoothing: RotationSmoothing,
     system: tuple[np.ndarray, np.ndarray, np.ndarray],
+    factors: dict[bytes, UpperFactor] | None = None,
 ) -> np.ndarray | None:
     """The minimiser of the linear part plus ``smoothing`` over the free unknowns, with every
     R_i snapped to its nearest rotation (SVD, det = +1); None when that system cannot be solved.
@@ -121,7 +122,10 @@ def linear_start(
     ``x`` (12m,) carries the constraint values; ``eliminated`` (12m,) bool the held unknowns;
     the linear part is ½ xᵀ A x − b_linᵀ x (up to a constant), A the matrix whose upper triangle
     ``pattern.base_data`` holds (``JtJPattern``: E_reg and E_con); ``system`` is coordinate 0's
-    block of A + laplacian (``coordinate_system``).
+    block of A + laplacian (``coordinate_system``). ``factors``, optional: the factorisations
+    of ``system`` over the free unknowns, by mask (``free.tobytes()``), kept for the next call
+    with the same ``system`` (its owner empties it when ``system`` changes); a mask found there
+    costs no factorisation, and gives the same bytes as a new one.
     """
     x = np.array(x, dtype=np.float64)
     m = len(x) // 12
@@ -131,7 +135,7 @@ def linear_start(
     coordinates = _coordinate_unknowns(m)
     held = eliminated[coordinates]
     if np.array_equal(held[0], held[1]) and np.array_equal(held[0], held[2]):
-        step = _coordinate_step(system, gradient, coordinates, ~held[0])
+        step = _coordinate_step(system, gradient, coordinates, ~held[0], factors)
     else:  # a mask that holds one coordinate of a node and not another: the whole system
         upper = sp.csc_matrix((pattern.base_data, pattern.indices, pattern.indptr),
                               shape=(len(x), len(x)))  # fmt: skip
@@ -167,28 +171,42 @@ def _coordinate_index(m: int) -> tuple[np.ndarray, np.ndarray]:
     return np.tile(coordinate, m), 4 * node + np.tile(offset, m)
 
 
+# Free masks whose coordinate-system factorisation a ``factors`` dict keeps (a cold solve per
+# set of hard constraints: a batch of poses with a few masks reuses them, more cannot grow it).
+_FACTORS_KEPT = 4
+
+
 def _coordinate_step(
     system: tuple[np.ndarray, np.ndarray, np.ndarray],
     gradient: np.ndarray,
     coordinates: np.ndarray,
     free: np.ndarray,
+    factors: dict[bytes, UpperFactor] | None = None,
 ) -> np.ndarray | None:
     """The step (12m,) of the system (A + laplacian) step = −``gradient`` over the free
     unknowns, solved as the three coordinate systems with one matrix, coordinate 0's
-    (``system``), over ``free`` (4m,), the free unknowns of every coordinate. None when it
-    cannot be factorised."""
-    indptr, rows, values = system
-    cols = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
-    keep = free[rows] & free[cols]
-    number = np.cumsum(free) - 1
-    size = int(np.count_nonzero(free))
-    kept_cols = number[cols[keep]]
-    # Still in CSC order (the numbering keeps the order): no conversion, no sort.
-    chosen = coordinates[:, free]  # (3, size)
-    solution = solve_upper(np.searchsorted(kept_cols, np.arange(size + 1)), number[rows[keep]],
-                           values[keep], -gradient[chosen].T)  # fmt: skip
-    if solution is None:
+    (``system``), over ``free`` (4m,), the free unknowns of every coordinate; its factorisation
+    taken from / kept in ``factors`` (``linear_start``). None when it cannot be factorised."""
+    key = free.tobytes()
+    factor = None if factors is None else factors.get(key)
+    if factor is None:
+        indptr, rows, values = system
+        cols = np.repeat(np.arange(len(indptr) - 1), np.diff(indptr))
+        keep = free[rows] & free[cols]
+        number = np.cumsum(free) - 1
+        size = int(np.count_nonzero(free))
+        kept_cols = number[cols[keep]]
+        # Still in CSC order (the numbering keeps the order): no conversion, no sort.
+        factor = UpperFactor(np.searchsorted(kept_cols, np.arange(size + 1)),
+                             number[rows[keep]], values[keep])  # fmt: skip
+        if factors is not None:
+            if len(factors) >= _FACTORS_KEPT:  # the oldest mask goes (insertion order)
+                del factors[next(iter(factors))]
+            factors[key] = factor
+    if not factor.ok:
         return None
+    chosen = coordinates[:, free]  # (3, size)
+    solution = factor.solve(-gradient[chosen].T)
     step = np.zeros(len(gradient))
     step[chosen] = solution.T
     return step

@@ -272,39 +272,59 @@ def merge_columns(indptr, entry_row, rows, cols, products, n):
     return out_rows[:out], out_indptr, moved, gram
 
 
+class UpperFactor:
+    """One factorisation (ordering included) of the symmetric positive definite A whose upper
+    triangle is the CSC (``indptr``, ``rows``, ``values``), by the first available backend
+    (``available_backends``), for solves with any number of right-hand sides; ``ok`` is False
+    when it failed. For a system whose matrix is fixed while its right-hand side changes (the
+    linear start's, kept per handle set: ``GraphSolver``): CHOLMOD's supernodal factorisation
+    with its analysis took 1.4 ms on the horse's 800-unknown coordinate system against qdldl's
+    2.1 ms, a solve with three right-hand sides a tenth of that."""
+
+    def __init__(self, indptr: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
+        n = len(indptr) - 1
+        self.n = n
+        self.ok = True
+        self.backend = available_backends()[0]
+        if self.backend == "cholmod":
+            cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+            matrix = _cvx_spmatrix(_cvx_matrix(values), _cvx_matrix(np.asarray(rows, np.int64)),
+                                   _cvx_matrix(cols), (n, n))  # fmt: skip
+            saved = dict(_cholmod.options)
+            _cholmod.options.clear()
+            _cholmod.options.update({"supernodal": 2, "postorder": True})
+            try:
+                self._factor = _cholmod.symbolic(matrix, uplo="U")
+                _cholmod.numeric(matrix, self._factor)
+            except (ArithmeticError, ValueError):
+                self.ok = False
+            finally:
+                _cholmod.options.clear()
+                _cholmod.options.update(saved)
+            return
+        matrix = sp.csc_matrix((values, rows, indptr), shape=(n, n))
+        try:
+            self._solver = qdldl.Solver(matrix, upper=True)
+        except (ValueError, RuntimeError):
+            self.ok = False
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """X (n, k) with A X = ``rhs`` (n, k); only when ``ok``."""
+        if self.backend == "cholmod":
+            solution = _cvx_matrix(np.asarray(rhs, dtype=np.float64))
+            _cholmod.solve(self._factor, solution)
+            return np.array(solution).reshape(rhs.shape)
+        return np.column_stack([self._solver.solve(np.ascontiguousarray(b)) for b in rhs.T])
+
+
 def solve_upper(
     indptr: np.ndarray, rows: np.ndarray, values: np.ndarray, rhs: np.ndarray
 ) -> np.ndarray | None:
-    """Solve A X = ``rhs`` (n, k) for the symmetric positive definite A whose upper triangle is
-    the CSC (``indptr``, ``rows``, ``values``), by one factorisation (ordering included) with
-    the first available backend (``available_backends``); None when it fails. For a system
-    solved once (the linear start's): CHOLMOD's supernodal factorisation with its analysis took
-    1.4 ms on the horse's 800-unknown coordinate system against qdldl's 2.1 ms."""
-    n = len(indptr) - 1
-    if _cholmod is not None:
-        cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
-        matrix = _cvx_spmatrix(_cvx_matrix(values), _cvx_matrix(np.asarray(rows, np.int64)),
-                               _cvx_matrix(cols), (n, n))  # fmt: skip
-        solution = _cvx_matrix(np.asarray(rhs, dtype=np.float64))
-        saved = dict(_cholmod.options)
-        _cholmod.options.clear()
-        _cholmod.options.update({"supernodal": 2, "postorder": True})
-        try:
-            factor = _cholmod.symbolic(matrix, uplo="U")
-            _cholmod.numeric(matrix, factor)
-            _cholmod.solve(factor, solution)
-        except (ArithmeticError, ValueError):
-            return None
-        finally:
-            _cholmod.options.clear()
-            _cholmod.options.update(saved)
-        return np.array(solution).reshape(rhs.shape)
-    matrix = sp.csc_matrix((values, rows, indptr), shape=(n, n))
-    try:
-        solver = qdldl.Solver(matrix, upper=True)
-    except (ValueError, RuntimeError):
-        return None
-    return np.column_stack([solver.solve(np.ascontiguousarray(b)) for b in rhs.T])
+    """Solve A X = ``rhs`` (n, k) by one ``UpperFactor`` of A (the symmetric positive definite
+    matrix whose upper triangle is the CSC ``indptr``, ``rows``, ``values``); None when it
+    cannot be factorised."""
+    factor = UpperFactor(indptr, rows, values)
+    return factor.solve(rhs) if factor.ok else None
 
 
 class Factorisation:

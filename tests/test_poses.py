@@ -168,6 +168,33 @@ def test_cold_solve_benchmark_splits_the_solve_into_its_stages():
 
 
 @pytest.mark.realmesh
+def test_cold_solve_benchmark_builds_every_handle_set_unless_told_they_recur(monkeypatch):
+    """The headline cold solves pay a new process's set-up (the solver's kept sets are dropped
+    before each); ``recurring`` keeps them, so the two seeds' sets are built once each."""
+    from edgedeform.app.studies.bench import _cold_report, cold_solve_benchmark
+    from edgedeform.core.solver.pattern import JtJPattern
+
+    built = []
+    real = JtJPattern.with_gram
+
+    def counting(self, *args, **kwargs):
+        built.append(1)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(JtJPattern, "with_gram", counting)
+    counts = {}
+    for recurring in (False, True):
+        built.clear()
+        result = cold_solve_benchmark({"nodes": 60}, echo=lambda _: None, libigl=False,
+                                      seeds=(0, 1), recurring=recurring)  # fmt: skip
+        if result is None:
+            pytest.skip("the shared horse poses are not there")
+        counts[recurring] = len(built)
+    assert counts == {False: 1 + 10, True: 2}  # the warm-up's set, then one a solve; or two
+    assert "seen before" in "\n".join(_cold_report([result]))
+
+
+@pytest.mark.realmesh
 def test_cold_solve_with_32_soft_handles_lands_on_the_minimiser_and_repeats_bit_for_bit():
     """Issue 20: on the horse pose whose cold solve crept furthest (pose 03, handle seed 0:
     the 50-iteration limit, 2.1 % of the diagonal short of the minimiser with the damping's

@@ -339,15 +339,20 @@ def cold_solve_benchmark(
     echo: Echo = print,
     libigl: bool = True,
     seeds: tuple[int, ...] = COLD_SEEDS,
+    recurring: bool = False,
 ) -> dict[str, Any] | None:
     """Cold solves with 32 soft handles (issue 20): what ``deform``, batches and every pose
     comparison pay.
 
     The shared horse poses (``app.studies.poses``, 8,431 vertices), 200 nodes (``settings``
     over the defaults), 32 farthest-point handle vertices sent to their pose positions. Every
-    solve has a new handle set (seeds ``COLD_SEEDS`` in turn, five poses each), so each pays
-    the soft-handle set-up (E_con's model and the sparsity pattern it changes, ``Deformer``'s
-    ``_update_soft_handles``), then the constraints and the linear initial guess, then
+    solve has another handle set than the one before (seeds ``COLD_SEEDS`` in turn, five poses
+    each). By default the solver's kept handle sets are dropped first, so each solve pays the
+    soft-handle set-up as a new process (``deform``, a batch case) does: E_con's model and the
+    sparsity pattern it changes, ``Deformer``'s ``_update_soft_handles``. ``recurring``: the
+    sets are kept, so the handle sets seen before cost only their model (a pose comparison
+    solving every pose with the same handles). Then the constraints and the linear initial
+    guess, then
     Gauss–Newton (assembly, factorisations, kept-factor conjugate gradients, line-search
     energies), then the blend. Medians over the 15 solves (5 per seed), in ms; libigl's ARAP (100
     iterations, the same handles held) on the same poses for the ratio. None without the
@@ -384,10 +389,13 @@ def cold_solve_benchmark(
     solver.solve, solver.initial_guess = recording_solve, timed_guess
     try:
         for run in range(-1, len(poses) * len(seeds)):
-            # run −1 loads the compiled code; the next ones are measured
+            # run −1 loads the compiled code (with the last seed's set, so the first measured
+            # solve's set is another); the next ones are measured
             pose = poses[max(run, 0) // len(seeds)]
-            ids = handle_sets[seeds[max(run, 0) % len(seeds)]]
+            ids = handle_sets[seeds[run % len(seeds)]]
             deformer.clear()
+            if not recurring:
+                solver.forget_handle_sets()
             deformer.move({int(v): pose[v] for v in ids})
             start, cpu = time.perf_counter(), time.process_time()
             deformer._update_soft_handles()  # the new set's E_con model and pattern
@@ -413,7 +421,8 @@ def cold_solve_benchmark(
         solver.solve, solver.initial_guess = plain_solve, plain_guess
     numbers = [k for k, v in rows[0].items() if not isinstance(v, str)]
     result: dict[str, Any] = {
-        "settings": settings, "vertices": int(len(tri.vertices)), "nodes": deformer.n_nodes,
+        "settings": settings, "recurring": recurring,
+        "vertices": int(len(tri.vertices)), "nodes": deformer.n_nodes,
         "handles": COLD_HANDLES, "solves": len(rows),
         "median": {k: float(np.median([r[k] for r in rows])) for k in numbers},
         "max": {k: float(np.max([r[k] for r in rows])) for k in numbers},
@@ -446,6 +455,7 @@ def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
     for r in rows:
         m, x = r["median"], r["max"]
         label = ",".join(f"{k}={v}" for k, v in r["settings"].items())
+        label += " (handle sets seen before)" if r.get("recurring") else ""
         table.append([
             label, f"{m['total_ms']:.1f}", f"{m['cpu_ms']:.1f}", f"{m['soft_handles_ms']:.1f}",
             f"{m['initial_guess_ms']:.1f}", f"{m['gauss_newton_ms']:.1f}",
@@ -457,7 +467,8 @@ def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
         ])  # fmt: skip
     first = rows[0]
     return [f"cold solves, {first['handles']} soft handles, horse poses ({first['vertices']:,} "
-            f"vertices), a new handle set each, {first['solves']} solves; medians in ms "
+            f"vertices), a new handle set each unless seen before, {first['solves']} solves; "
+            f"medians in ms "
             f"(CPU: this process's CPU time of the same span, the measure on a shared machine; "
             f"the parenthesised columns are parts of Gauss–Newton):",
             *columns(header, table)]  # fmt: skip
@@ -860,6 +871,7 @@ def run_benchmark(
     echo("cold solves with 32 soft handles ...")
     # The defaults, then the other key points side by side (the defaults' libigl ratio only).
     cold_rows = [cold_solve_benchmark(None, echo),
+                 cold_solve_benchmark(None, echo, libigl=False, recurring=True),
                  cold_solve_benchmark({"sampling": "farthest"}, echo, libigl=False)]  # fmt: skip
     results["cold"] = [r for r in cold_rows if r is not None]
     if cold:

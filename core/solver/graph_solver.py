@@ -279,6 +279,10 @@ class GraphSolver:
         self.b_lin = self.b_reg
         self._use(handle_set)
 
+    def forget_handle_sets(self) -> None:
+        """Drop the kept handle sets, so the next set is built as a new process builds it."""
+        self._handle_sets.clear()
+
     def set_handle_targets(self, targets: np.ndarray) -> None:
         """World targets (3h,) or (h, 3) of the soft handles, in their order."""
         if self.handles is None:

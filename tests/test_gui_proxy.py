@@ -210,17 +210,32 @@ def proxy_resolution(tri, target_faces: int) -> float:
     return float(np.sqrt(area * FACES_PER_AREA / target_faces) * np.sqrt(3.0))
 
 
-def test_the_released_horse_is_what_the_proxy_drag_showed(qtbot, monkeypatch, tmp_path):
+def rotation_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Degrees of the best-fit rotation taking the point set a (n, 3) onto b (Kabsch)."""
+    u, _, vt = np.linalg.svd((a - a.mean(axis=0)).T @ (b - b.mean(axis=0)))
+    d = np.sign(np.linalg.det(u @ vt))
+    rotation = (u @ np.diag([1.0, 1.0, d]) @ vt).T
+    return float(np.degrees(np.arccos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+# "farthest" was the default key points when issue 22 was filed (and is a choice of the panel).
+@pytest.mark.parametrize("sampling", ["default", "farthest"])
+def test_the_released_horse_is_what_the_proxy_drag_showed(qtbot, monkeypatch, tmp_path, sampling):
     """Issue 22, item 10: the 48k horse, its four hooves held by one node each, the head
-    dragged up through the proxy with real mouse events; after the pointer rested, the last drag
-    frame's proxy vertices are where the released full mesh has their source vertices, within
-    the proxy's resolution, everywhere (a hoof that twisted on release would be off by its
-    size)."""
+    dragged up through the proxy with real mouse events; after the pointer rested, the last
+    drag frame is what the release shows: the proxy under the released transforms is where it
+    was drawn, no hoof turned (best-fit rotation of each held node's part of the proxy), and
+    the released full mesh has the proxy's source vertices within the proxy's resolution,
+    everywhere. Before the rested frame was solved cold (and kept by a release where the
+    pointer rested), the farthest graph's cold release solve stopped at the iteration limit with
+    the hoof of node 118 turned by 40 degrees from the last drag frame (3.6 % of the diagonal,
+    over the 2.3 % resolution); the default graph's release differed by the warm frames' lag."""
     from edgedeform.app.gui.proxy import PROXY_FACES
     from edgedeform.app.gui.state import STATE_DIR_ENV
     from edgedeform.app.gui.window import MainWindow
     from edgedeform.app.paths import shared_mesh
     from edgedeform.app.studies.bench import HORSE, drag_constraints
+    from edgedeform.core.options import SolverOptions
 
     horse = shared_mesh(HORSE)
     if horse is None:
@@ -232,9 +247,12 @@ def test_the_released_horse_is_what_the_proxy_drag_showed(qtbot, monkeypatch, tm
     qtbot.addWidget(w)
     w.show()
     qtbot.waitExposed(w)
-    assert w.open_mesh(horse)
+    assert w.open_mesh(horse, build=False)
+    graph = GraphOptions() if sampling == "default" else GraphOptions(sampling=sampling)
+    w.build_graph((graph, SolverOptions()))
     wait_idle(qtbot, w)
     model, scene, deformer = w.model, w.scene, w.model.deformer
+    assert deformer.graph_options.sampling == graph.sampling
     fixed, _ = drag_constraints(deformer.rest_positions)
     model.fix_many([model.node_vertex_id(i) for i in fixed], "hooves")
     w.editor.show_exact()
@@ -248,7 +266,7 @@ def test_the_released_horse_is_what_the_proxy_drag_showed(qtbot, monkeypatch, tm
     for i in range(1, 21):
         QTest.mouseMove(w.plotter, start + QPoint(0, -round(rise * i / 20)))
         qtbot.wait(10)
-    qtbot.wait(300)  # the pointer rests: what the user sees before letting go
+    qtbot.wait(1500)  # the pointer rests: what the user sees before letting go
     assert model.dragging and scene.showing_proxy
     proxy = model.proxy
     shown = np.array(scene.proxy_surface.points)
@@ -257,14 +275,23 @@ def test_the_released_horse_is_what_the_proxy_drag_showed(qtbot, monkeypatch, tm
     qtbot.wait(20)
     assert not model.dragging and not scene.showing_proxy
     released = np.array(scene.surface.points)
+    rotations, translations = deformer.transforms()
+    again, _ = deform_proxy(proxy, deformer.rest_positions, rotations, translations)
+    diagonal = deformer.tri.bbox_diagonal
+    owner = proxy.skin.node_ids[np.arange(len(proxy.points)), np.argmax(proxy.skin.weights, 1)]
+    turns = {int(f): rotation_angle(shown[owner == f], again[owner == f]) for f in fixed
+             if np.count_nonzero(owner == f) >= 4}  # fmt: skip
     moved = np.linalg.norm(released[proxy.source] - proxy.points, axis=1).max()
     deviation = np.linalg.norm(shown - released[proxy.source], axis=1)
     resolution = proxy_resolution(deformer.tri, PROXY_FACES)
-    diagonal = deformer.tri.bbox_diagonal
-    print(f"moved up to {moved / diagonal:.3f}, proxy vs released: max "
+    same = np.linalg.norm(shown - again, axis=1).max() / diagonal
+    print(f"{sampling}: moved up to {moved / diagonal:.3f}, proxy vs released: max "
           f"{deviation.max() / diagonal:.4f}, resolution {resolution / diagonal:.4f} (of the "
-          "diagonal)")  # fmt: skip
+          f"diagonal); the proxy drawn vs under the released transforms {same:.2e}; held "
+          f"hooves turned {turns} degrees")  # fmt: skip
     assert moved > 2 * resolution  # a real drag, not one within the tolerance
+    assert turns and max(turns.values()) < 0.5
+    assert same < 1e-6
     assert deviation.max() <= resolution
     w.model.mark_saved()
     w.close()

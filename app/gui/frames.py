@@ -58,6 +58,7 @@ class DragFrames:
         }
         self.deformer.move(targets)
         self._drag_target = {v: frozen(t) for v, t in targets.items()}
+        self._solution_current = False
 
     def end_drag(self) -> Change | None:
         """Finish the drag as one undo step (None when nothing moved)."""
@@ -69,7 +70,11 @@ class DragFrames:
         if targets is None:
             return None
         # The constraint dict still holds ``before``; the deformer already holds the targets.
+        # A drag that settled at its last target already holds the exact solution for them.
+        settled = self._solution_current
         change = self._change("move", targets, group=len(targets) > 1)
+        if change is not None and settled:
+            self._solution_current = True
         if change is None:
             for v, value in before.items():
                 self._apply_to(self.deformer, v, value)
@@ -100,22 +105,30 @@ class DragFrames:
 
     def live_frame(
         self, target: Iterable[float] | None = None, *, proxy: bool = False,
-        track: np.ndarray | None = None,
+        track: np.ndarray | None = None, settle: bool = False,
     ) -> Frame:  # fmt: skip
         """One drag frame: move the dragged node to ``target`` and warm-start a few iterations.
 
         With ``proxy`` (and a proxy for the graph) only the drag proxy is blended, and the user
-        vertices ``track`` (t,) are blended on their own into ``Frame.tracked``.
+        vertices ``track`` (t,) are blended on their own into ``Frame.tracked``. With ``settle``
+        (the pointer rests, ``LiveDrag``) the frame solves cold instead: the exact solution the
+        release will show. Warm frames can differ from it by far more than their lag: on the 48k
+        horse with farthest-point nodes, its hooves held by one node each, the cold solve stops
+        at the iteration limit with a hoof turned by 40 degrees from the warm frames' (issue 22,
+        item 10).
         """
         self.require_graph()
         if target is not None:
             self.drag_to(target)
-        self._solution_current = False  # a live frame is not the exact solution
-        self.deformer.solve(max_iterations=self.live_iterations)
+        if settle:
+            self._solution_current = False
+            self._ensure_solved()
+        else:
+            self._solution_current = False  # a live frame is not the exact solution
+            self.deformer.solve(max_iterations=self.live_iterations)
         chosen = self.proxy if proxy else None
-        if chosen is None:
-            return self._frame(exact=False)
-        return self._proxy_frame(chosen, track)
+        frame = self._frame(exact=False) if chosen is None else self._proxy_frame(chosen, track)
+        return replace(frame, settled=True) if settle else frame
 
     def _proxy_frame(self, proxy: Proxy, track: np.ndarray | None) -> Frame:
         deformer = self.deformer

@@ -108,6 +108,7 @@ class NodeEditor(QObject):
         self._slow_renders = 0
         self._pending_scale: int | None = None  # resolution for the next drag render
         self._scene_proxy = None  # the model's Proxy the scene holds
+        self._drag_xy: tuple[int, int] | None = None  # the pointer of the newest drag target
         self._hover_xy: tuple[int, int] | None = None
         self._hover_timer = QTimer(self)
         self._hover_timer.setSingleShot(True)
@@ -160,6 +161,7 @@ class NodeEditor(QObject):
 
     def _begin_display(self) -> None:
         """Choose proxy and resolution for the drag that starts (module docstring)."""
+        self._drag_xy = None  # the pointer of the newest target
         slow = bool(self.exact_render_ms) and min(self.exact_render_ms) > DRAG_RENDER_BUDGET_MS
         proxy = self.model.proxy if slow else None
         if proxy is not None and proxy is not self._scene_proxy:
@@ -326,6 +328,7 @@ class NodeEditor(QObject):
         if self._drag is not None:
             target = self.drag_target(x, y)
             if target is not None:
+                self._drag_xy = (x, y)
                 self.live.request(target)
 
     def end_drag(self, x: int | None = None, y: int | None = None) -> None:
@@ -338,7 +341,11 @@ class NodeEditor(QObject):
         if self._drag is None:
             return
         self._end_display()
-        if x is not None and y is not None:
+        # A release where the pointer rested keeps the rested frame's target: the settled frame
+        # on screen is then what the release gives, bit for bit (a cold solve can turn a
+        # leaf-held part for a sub-pixel change of the target, issue 22 item 10).
+        rested = self.live.settled and (x, y) == self._drag_xy
+        if x is not None and y is not None and not rested:
             self.drag(x, y)
         self._drag = None
         try:

@@ -17,6 +17,11 @@ Two ways to compute a frame (``mode``):
     Starts synchronously and switches to the worker for the rest of the drag as soon as a frame's
     solve and blend take longer than ``budget_ms`` (100 ms: several frames) twice in a row.
 
+When the pointer rests (no new target for ``SETTLE_MS``) one more frame is computed, solved
+cold: the exact solution the release will show, so what the user sees before letting go is
+what the release gives (warm frames lag it, and can differ in rotations no energy term fixes:
+``EditModel.live_frame``).
+
 Why the worker is not used for every slow frame: the numba kernels, numpy and VTK's render all
 hold the GIL, so a worker cannot overlap solving with drawing; it only keeps the event loop
 alive between GIL switches. Measured on the 2-core test machine (creature, 200 nodes), the
@@ -35,6 +40,9 @@ from PySide6.QtCore import QObject, QTimer, Signal, Slot
 LIVE_MODES = ("auto", "sync", "thread")
 FRAME_BUDGET_MS = 100.0
 SLOW_FRAMES = 2  # consecutive frames over budget before switching (the first may load caches)
+# The pointer has rested this long: the settled (cold-solved) frame. Longer than the gap
+# between two moves of a hand-held drag, short enough to be done before a release.
+SETTLE_MS = 120
 
 
 class LiveDrag(QObject):
@@ -66,10 +74,21 @@ class LiveDrag(QObject):
         self._future: Future | None = None
         self._executor: ThreadPoolExecutor | None = None
         self._worker_done.connect(self._on_worker_done)
+        self._settled = True  # the last frame drawn is the settled one (or there is none)
+        self._settle_pending = False
+        self._rest = QTimer(self)
+        self._rest.setSingleShot(True)
+        self._rest.setInterval(SETTLE_MS)
+        self._rest.timeout.connect(self._on_rest)
 
     @property
     def active(self) -> bool:
         return self.model.dragging
+
+    @property
+    def settled(self) -> bool:
+        """The last frame drawn was solved cold at the newest target (the pointer rested)."""
+        return self.model.dragging and self._settled and self._latest is None and not self._busy
 
     def begin(self, vertex_id: int, patch=None) -> None:
         """Start a drag of a vertex (and of a surface patch around it, ``EditModel.begin_drag``)."""
@@ -81,6 +100,9 @@ class LiveDrag(QObject):
         self.frames_computed = 0
         self.targets_received = 0
         self._slow_frames = 0
+        self._settled = True
+        self._settle_pending = False
+        self._rest.stop()
 
     def request(self, target: np.ndarray) -> None:
         """Ask for a frame with the dragged node at ``target``; replaces any pending target."""
@@ -88,6 +110,9 @@ class LiveDrag(QObject):
             return
         self._latest = np.asarray(target, dtype=np.float64).copy()
         self.targets_received += 1
+        self._settled = False
+        self._settle_pending = False
+        self._rest.start()  # restarted by every move: fires once the pointer rests
         self._kick()
 
     def finish(self) -> Change | None:
@@ -123,33 +148,46 @@ class LiveDrag(QObject):
             self._future = None
         self._generation += 1
         self._busy = False
+        self._rest.stop()
+        self._settle_pending = False
+
+    @Slot()
+    def _on_rest(self) -> None:
+        """The pointer rests: ask for the settled frame (after any frame in flight)."""
+        if self.model.dragging and not self._settled:
+            self._settle_pending = True
+            self._kick()
 
     def _kick(self) -> None:
-        if self._busy or self._latest is None:
+        settle = self._latest is None and self._settle_pending
+        if self._busy or (self._latest is None and not settle):
             return
         self._busy = True
         if self.threaded:
             target, self._latest = self._latest, None
+            self._settle_pending = False
             if self._executor is None:
                 self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="live-drag")
             generation = self._generation
-            future = self._executor.submit(self._compute, target)
+            future = self._executor.submit(self._compute, target, settle)
             self._future = future
             future.add_done_callback(lambda done: self._worker_done.emit(generation, done))
         else:
             QTimer.singleShot(0, self._run_sync)
 
-    def _compute(self, target: np.ndarray) -> Frame:
-        return self.model.live_frame(target, proxy=self.proxy, track=self.track)
+    def _compute(self, target: np.ndarray | None, settle: bool = False) -> Frame:
+        return self.model.live_frame(target, proxy=self.proxy, track=self.track, settle=settle)
 
     @Slot()
     def _run_sync(self) -> None:
         self._busy = False
-        if not self.model.dragging or self._latest is None:
+        settle = self._latest is None and self._settle_pending
+        if not self.model.dragging or (self._latest is None and not settle):
             return
         target, self._latest = self._latest, None
+        self._settle_pending = False
         try:
-            frame = self._compute(target)
+            frame = self._compute(target, settle)
         except Exception as exc:  # noqa: BLE001 - reported, the drag goes on
             self.failed.emit(str(exc))
             return
@@ -169,7 +207,10 @@ class LiveDrag(QObject):
 
     def _after_frame(self, frame: Frame) -> None:
         self.frames_computed += 1
+        self._settled = frame.settled
         cost = frame.stats.solve_ms + frame.stats.blend_ms + frame.normals_ms
+        if frame.settled:
+            cost = 0.0  # a cold solve, once per rest: not the pace of the drag
         self._slow_frames = self._slow_frames + 1 if cost > self.budget_ms else 0
         if self.mode == "auto" and not self.threaded and self._slow_frames >= SLOW_FRAMES:
             self.threaded = True

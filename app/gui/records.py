@@ -38,6 +38,9 @@ class Change:
     # (vertex id, handle group before, after): which vertices form one surface handle (a patch
     # held or dragged together), so a click or right-click on any of it frees all of it.
     groups: tuple[tuple[int, int | None, int | None], ...] = ()
+    # (before, after) of the landmarks when the step changed them: each the whole set, in
+    # order, as (label, where given (3,), target (3,)) tuples (``EditModel._landmark_state``).
+    landmarks: tuple[tuple, tuple] | None = None
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,9 @@ class Frame:
     tracked : (t, 3) float64 or None
         Deformed positions of the user vertices ``live_frame`` was asked to track (the surface
         handles drawn as markers), when ``points`` does not hold them.
+    settled : bool
+        A drag frame solved cold because the pointer rested (``EditModel.live_frame``): what
+        the release will show.
     """
 
     points: np.ndarray
@@ -72,6 +78,7 @@ class Frame:
     exact: bool
     proxy: bool = False  # points/normals are the drag proxy's (``app.gui.proxy``), not the mesh's
     tracked: np.ndarray | None = None  # (t, 3) positions of the user vertices asked for
+    settled: bool = False
 
 
 def frozen(value: Constraint) -> Constraint:

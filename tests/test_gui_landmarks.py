@@ -144,3 +144,59 @@ def test_a_landmark_marker_is_dragged_like_a_node(opened, tmp_path, qtbot):
     shown = np.asarray(window.scene.surface.points, dtype=np.float64)
     assert np.linalg.norm(d.point_positions(shown)[2] - moved) < 1e-2  # the mesh followed
     np.testing.assert_allclose(layer.targets.points[2], moved)
+
+
+def test_loading_and_dragging_landmarks_are_undo_steps(opened, tmp_path, qtbot, monkeypatch):
+    """A landmark load and a marker drag are each one undo step, undone and redone with the
+    keyboard shortcuts: the targets, the markers and the drawn surface come back exactly."""
+    from gui_support import drag, widget_point
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+
+    window, mesh, dialogs = opened
+    source, target, _, to = _files(tmp_path, mesh)
+    answers = iter([(str(source), ""), (str(target), "")])
+    monkeypatch.setattr(QFileDialog, "getOpenFileName", lambda *a, **k: next(answers))
+    model, layer, scene = window.model, window.landmarks, window.scene
+    scene.reset_camera(view="front")
+    window.editor.render()
+    rest = np.array(scene.surface.points)
+    window.act_load_landmarks.trigger()
+    assert dialogs.errors == [] and model.undo_label() == "load landmarks"
+    assert window.act_undo.isEnabled()
+    loaded = np.array(scene.surface.points)
+    loaded_targets = np.array(layer.targets.points)
+    x, y, _ = scene.world_to_display(np.asarray(layer.markers.points)[2])  # the foot
+    start = widget_point(window, (x, y))
+    drag(qtbot, window, start, start + type(start)(0, -60))
+    assert model.undo_label() == "move landmark"
+    moved = model.deformer.points["foot"].target.copy()
+    assert moved[2] - to[2][2] > 0.05
+    dragged = np.array(scene.surface.points)
+    assert np.abs(dragged - loaded).max() > 1e-3
+
+    def key(sequence: str) -> None:
+        modifiers = Qt.KeyboardModifier.ControlModifier
+        if sequence == "redo":
+            modifiers |= Qt.KeyboardModifier.ShiftModifier
+        QTest.keyClick(window.plotter, Qt.Key.Key_Z, modifiers)
+        qtbot.wait(20)
+
+    window.raise_()
+    window.activateWindow()  # shortcuts need the active window (Xvfb has no window manager)
+    qtbot.waitUntil(window.isActiveWindow, timeout=5000)
+    key("undo")  # the drag
+    np.testing.assert_array_equal(model.deformer.points["foot"].target, to[2])
+    np.testing.assert_array_equal(np.array(layer.targets.points), loaded_targets)
+    assert np.array(scene.surface.points).tobytes() == loaded.tobytes()
+    assert model.undo_label() == "load landmarks" and model.redo_label() == "move landmark"
+    key("undo")  # the load
+    assert model.deformer.points == {} and layer.markers is None
+    assert np.array(scene.surface.points).tobytes() == rest.tobytes()
+    assert not layer.box.isVisible()
+    key("redo")
+    key("redo")
+    assert list(model.deformer.points) == ["nose", "crown", "foot"]
+    np.testing.assert_array_equal(model.deformer.points["foot"].target, moved)
+    assert np.array(scene.surface.points).tobytes() == dragged.tobytes()
+    assert dialogs.errors == []

@@ -7,6 +7,7 @@ constraints and handle groups); a drag is one record however many frames it had.
 
 from __future__ import annotations
 
+import numpy as np
 from edgedeform.app.gui.records import FIXED, Change, Constraint, frozen
 from edgedeform.core.deformer import Deformer
 
@@ -39,13 +40,33 @@ class UndoHistory:
         )  # fmt: skip
         change = Change(label, tuple(items), keeps_shape, groups)
         self._apply(change, forward=True)
+        self._record(change)
+        return change
+
+    def _landmark_change(self, label: str, edit) -> Change | None:
+        """Run ``edit()`` (it changes the deformer's landmarks, or raises before changing
+        anything) and record the landmarks before and after it as one undo step."""
+        self.require_graph()
+        self.require_idle()
+        before = self._landmark_state()
+        edit()
+        after = self._landmark_state()
+        self._solution_current = False
+        if after == before:
+            self._changed()
+            return None
+        change = Change(label, (), landmarks=(before, after))
+        self._record(change)
+        return change
+
+    def _record(self, change: Change) -> None:
+        """Append an applied change to the history (dropping the undone ones)."""
         del self._history[self._position :]
         self._history.append(change)
         if len(self._history) > self.history_limit:
             del self._history[: len(self._history) - self.history_limit]
         self._position = len(self._history)
         self._changed()
-        return change
 
     # -- undo -----------------------------------------------------------------------------------
 
@@ -121,3 +142,14 @@ class UndoHistory:
                 self._group_of.pop(vid, None)
             else:
                 self._group_of[vid] = value
+        if change.landmarks is not None:
+            self._set_landmark_state(change.landmarks[1 if forward else 0])
+
+    def _set_landmark_state(self, state: tuple) -> None:
+        """Make the deformer's landmarks exactly ``state`` (``_landmark_state``'s form)."""
+        for label in list(self.deformer.points):
+            self.deformer.release_point(label)
+        if state:
+            labels = [label for label, _, _ in state]
+            self.deformer.move_points(labels, np.array([at for _, at, _ in state]),
+                                      [np.array(target) for _, _, target in state])  # fmt: skip

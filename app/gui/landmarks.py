@@ -71,7 +71,7 @@ class LandmarkLayer:
         self.model.require_idle()
         frame = mesh_space(self.model.mesh_path) if Path(self.model.mesh_path).is_file() else "LPS"
         pairs = pair_landmarks(read_landmarks(source), read_landmarks(target), frame)
-        self.model.set_landmarks(list(pairs.labels), pairs.at, list(pairs.to))
+        self.model.set_landmarks(list(pairs.labels), pairs.at, list(pairs.to), "load landmarks")
         self.refresh()  # the model's change drew the exact frame already; this adds the markers
         self.window.editor.render()
         self.window.say(
@@ -196,4 +196,4 @@ class LandmarkLayer:
             self.refresh()
             return
         handle = self.model.deformer.points[label]
-        self.model.set_landmarks([label], handle.at[None], [target])
+        self.model.set_landmarks([label], handle.at[None], [target], "move landmark")

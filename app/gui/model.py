@@ -358,23 +358,23 @@ class EditModel(SurfaceHandles, DragFrames, UndoHistory):
         return tuple((label, tuple(h.at), tuple(h.target))
                      for label, h in self.deformer.points.items())  # fmt: skip
 
-    def set_landmarks(self, labels, at: np.ndarray, targets) -> None:
+    def set_landmarks(self, labels, at: np.ndarray, targets, label: str = "landmarks"
+                      ) -> Change | None:  # fmt: skip
         """Bind landmarks (``Deformer.move_points``: closest surface points) and send them to
-        ``targets`` (a row None: held); a label given before is replaced. Not an undo step."""
-        self.require_graph()
-        self.require_idle()
-        self.deformer.move_points(labels, at, targets)
-        self._solution_current = False
-        self._changed()
+        ``targets`` (a row None: held); a label given before is replaced. One undo step
+        (``label``); None when nothing changed."""
+        labels = list(labels)
+        return self._landmark_change(label, lambda: self.deformer.move_points(labels, at,
+                                                                              targets))
 
-    def clear_landmarks(self) -> None:
-        """Release every landmark."""
-        self.require_graph()
-        self.require_idle()
-        for label in list(self.deformer.points):
-            self.deformer.release_point(label)
-        self._solution_current = False
-        self._changed()
+    def clear_landmarks(self) -> Change | None:
+        """Release every landmark (one undo step)."""
+
+        def release() -> None:
+            for name in list(self.deformer.points):
+                self.deformer.release_point(name)
+
+        return self._landmark_change("clear landmarks", release)
 
     # -- edits ----------------------------------------------------------------------------------
 

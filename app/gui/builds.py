@@ -39,15 +39,15 @@ def drag_estimate_ms(nodes: int) -> float:
     return DRAG_MS_PER_NODE * float(nodes)
 
 
-def with_proxy(deformer, progress: Callable[[float], bool]) -> tuple[Any, Any]:
-    """(deformer, False) after a last chance to cancel: the drag proxy is *not* built in the
-    worker. Its decimation is VTK, and a VTK call in a worker beside the view's render
-    deadlocked (paintGL's make-current callback waiting for the GIL the worker held); the GUI
-    thread builds it when it adopts the deformer (``EditModel.proxy``, about a second at 1M
+def unless_cancelled(deformer, progress: Callable[[float], bool]) -> Any:
+    """``deformer`` after a last chance to cancel (the build worker's last step). The drag proxy
+    is *not* built in the worker: its decimation is VTK, and a VTK call in a worker beside the
+    view's render deadlocked (paintGL's make-current callback waiting for the GIL the worker
+    held); ``EditModel.adopt_deformer`` builds it on the GUI thread (about a second at 1M
     vertices)."""
     if progress(COLLAPSE_SHARE):
         raise InterruptedError
-    return deformer, False
+    return deformer
 
 
 class BuildCommands:
@@ -95,14 +95,13 @@ class BuildCommands:
             return
 
         def task(progress):
-            return with_proxy(self.model.new_deformer(graph, solver, collapse_share(progress)),
-                               progress)  # fmt: skip
+            return unless_cancelled(
+                self.model.new_deformer(graph, solver, collapse_share(progress)), progress
+            )
 
-        def done(result) -> None:
-            deformer, proxy = result
+        def done(deformer) -> None:
             first = self.model.deformer is None
-            kept, dropped = self.model.adopt_deformer(deformer, proxy=proxy)
-            self.model.proxy  # noqa: B018 - built now, on the GUI thread, not at the first drag
+            kept, dropped = self.model.adopt_deformer(deformer)
             note = f"; {dropped} constraints did not fit the new graph" if dropped else ""
             self.say(f"graph built: {deformer.n_nodes} nodes{note}", 8000)
             if first:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from edgedeform.app.gui.builds import collapse_share, with_proxy
+from edgedeform.app.gui.builds import collapse_share, unless_cancelled
 from edgedeform.app.gui.guard import TITLE, count, guarded, idle
 from edgedeform.app.gui.state import add_recent, clear_recovery, load_recent, read_recovery
 from edgedeform.app.gui.workers import run_responsive
@@ -275,10 +275,8 @@ class FileCommands:
         return True
 
     def _start_session(self, session, path: Path | None, saved: bool, label: str) -> None:
-        def done(result) -> None:
-            deformer, proxy = result
-            self.model.adopt_session(session, deformer, path=path, saved=saved, proxy=proxy)
-            self.model.proxy  # noqa: B018 - built now, on the GUI thread (see with_proxy)
+        def done(deformer) -> None:
+            self.model.adopt_session(session, deformer, path=path, saved=saved)
             self.panel.show_options(self.model.graph_options, self.model.solver_options)
             self.scene.reset_camera()
             self.editor.render()
@@ -286,7 +284,7 @@ class FileCommands:
 
         self._stop_task()
         self._start_task(
-            lambda progress: with_proxy(
+            lambda progress: unless_cancelled(
                 build_deformer(session, collapse_share(progress)), progress
             ),
             label,

@@ -163,14 +163,15 @@ class EditModel(SurfaceHandles, DragFrames, UndoHistory):
     @staticmethod
     def make_proxy(deformer: Deformer) -> Proxy | None:
         """The drag proxy of a deformer's mesh (``app.gui.proxy``), None for meshes with fewer
-        than PROXY_MIN_FACES triangles (drawn as they are). Pure: the build worker calls it."""
+        than PROXY_MIN_FACES triangles (drawn as they are). VTK: call it on the GUI thread."""
         if len(deformer.tri.faces) < PROXY_MIN_FACES:
             return None
         return build_proxy(deformer.tri, deformer.skin)
 
     @property
     def proxy(self) -> Proxy | None:
-        """The current graph's drag proxy (built on first use when ``adopt_deformer`` got none)."""
+        """The current graph's drag proxy (built by ``adopt_deformer``; on first use for a
+        deformer set otherwise)."""
         if self.deformer is None:
             return None
         if self._proxy is None or self._proxy[0] is not self.deformer:
@@ -187,14 +188,13 @@ class EditModel(SurfaceHandles, DragFrames, UndoHistory):
         constraints: dict[int, Constraint] | None = None,
         *,
         saved: bool = False,
-        proxy: Proxy | None | bool = False,
         landmarks: dict | None = None,
     ) -> tuple[int, int]:
         """Use a newly built graph; re-apply ``constraints`` (default: the current ones) and
         the landmarks (``landmarks``, {label: SurfaceHandle}; default: the current ones).
 
-        ``proxy``: the graph's drag proxy if the caller built it (``make_proxy``, None for none);
-        left out (False), it is built on first use.
+        The graph's drag proxy is built here (``make_proxy``), so on the caller's thread: the
+        GUI thread (VTK beside the view's render in a worker deadlocked), before the first drag.
 
         A constraint on a vertex that is not a key point of the new graph becomes a soft handle;
         only ones the deformer refuses (a vertex the mesh lacks) are dropped. The undo history
@@ -221,7 +221,7 @@ class EditModel(SurfaceHandles, DragFrames, UndoHistory):
         if self.rest_normals is None or deformer.mesh is not self.mesh:
             self.rest_normals = vertex_normals(deformer.tri)
         self.deformer = deformer
-        self._proxy = None if proxy is False else (deformer, proxy)
+        self._proxy = (deformer, self.make_proxy(deformer))
         self.mesh, self.tri = deformer.mesh, deformer.tri
         self.graph_options = deformer.graph_options
         self.solver_options = deformer.solver_options
@@ -237,7 +237,7 @@ class EditModel(SurfaceHandles, DragFrames, UndoHistory):
 
     def adopt_session(
         self, session: Session, deformer: Deformer, *, path: Path | None = None,
-        saved: bool = True, proxy: Proxy | None | bool = False,
+        saved: bool = True,
     ) -> tuple[int, int]:  # fmt: skip
         """Take a session's mesh, settings and constraints with its built deformer."""
         self.require_idle()
@@ -260,7 +260,7 @@ class EditModel(SurfaceHandles, DragFrames, UndoHistory):
         constraints.update({int(v): FIXED for v in deformer.soft_fixed_vertex_ids})
         constraints.update({int(v): tuple(map(float, to))
                             for v, to in deformer.soft_moved_targets.items()})  # fmt: skip
-        return self.adopt_deformer(deformer, constraints, saved=saved, proxy=proxy,
+        return self.adopt_deformer(deformer, constraints, saved=saved,
                                    landmarks=deformer.points)  # fmt: skip
 
     def session(self) -> Session:

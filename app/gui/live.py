@@ -17,9 +17,9 @@ Two ways to compute a frame (``mode``):
     Starts synchronously and switches to the worker for the rest of the drag as soon as a frame's
     solve and blend take longer than ``budget_ms`` (100 ms: several frames) twice in a row.
 
-When the pointer rests (no new target for ``SETTLE_MS``) one more frame is computed, solved
-cold: the exact solution the release will show, so what the user sees before letting go is
-what the release gives (warm frames lag it, and can differ in rotations no energy term fixes:
+When the pointer rests (no new target for ``SETTLE_MS`` after a frame) one more frame is
+computed, solved cold: the exact solution the release will show, so what the user sees before
+letting go is what the release gives (warm frames lag it, and can differ from it by far more:
 ``EditModel.live_frame``).
 
 Why the worker is not used for every slow frame: the numba kernels, numpy and VTK's render all
@@ -31,6 +31,7 @@ it is kept for solves long enough that an unresponsive window would be worse.
 
 from __future__ import annotations
 
+import time
 from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
@@ -43,6 +44,7 @@ SLOW_FRAMES = 2  # consecutive frames over budget before switching (the first ma
 # The pointer has rested this long: the settled (cold-solved) frame. Longer than the gap
 # between two moves of a hand-held drag, short enough to be done before a release.
 SETTLE_MS = 120
+SETTLE_MAX_MS = 1000
 
 
 class LiveDrag(QObject):
@@ -112,7 +114,7 @@ class LiveDrag(QObject):
         self.targets_received += 1
         self._settled = False
         self._settle_pending = False
-        self._rest.start()  # restarted by every move: fires once the pointer rests
+        self._rest.stop()  # started again when a frame is done and no newer target waits
         self._kick()
 
     def finish(self) -> Change | None:
@@ -214,5 +216,11 @@ class LiveDrag(QObject):
         self._slow_frames = self._slow_frames + 1 if cost > self.budget_ms else 0
         if self.mode == "auto" and not self.threaded and self._slow_frames >= SLOW_FRAMES:
             self.threaded = True
-        self.frame_ready.emit(frame)
+        start = time.perf_counter()
+        self.frame_ready.emit(frame)  # drawn now (the window renders it)
+        if not frame.settled and self._latest is None and self.model.dragging:
+            # Timed from the frame's end, not the move's, and at least 1.5 frames (solve and
+            # render): on a slow renderer the next move may come only after the paint.
+            frame_ms = cost + (time.perf_counter() - start) * 1e3
+            self._rest.start(int(min(SETTLE_MAX_MS, max(SETTLE_MS, 1.5 * frame_ms))))
         self._kick()

@@ -199,6 +199,39 @@ def test_the_8k_creature_drags_through_the_proxy_on_a_slow_renderer(qtbot, monke
     w.close()
 
 
+def test_a_slow_frame_is_not_a_rest_and_a_rest_settles_the_drag(window, qtbot):
+    """The rested frame (``LiveDrag``, issue 22 item 10) comes once the pointer rests, never
+    between the moves of a drag on a slow renderer: frames that take 250 ms to draw, each next
+    move 200 ms after the last frame (longer than ``SETTLE_MS``, shorter than 1.5 frames)."""
+    import time
+
+    from edgedeform.app.gui.live import SETTLE_MS
+
+    w = window
+    settled = []
+
+    def slow_draw(frame) -> None:
+        settled.append(frame.settled)
+        time.sleep(0.25)
+
+    w.live.frame_ready.connect(slow_draw)
+    start = widget_point(w, node_display(w, pickable_nodes(w)[0]))
+    QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, start)
+    for i in range(1, 7):
+        drawn = len(settled)
+        QTest.mouseMove(w.plotter, start + QPoint(8 * i, -6 * i))
+        qtbot.waitUntil(lambda d=drawn: len(settled) > d, timeout=5000)
+        qtbot.wait(200)
+    assert 200 > SETTLE_MS and len(settled) >= 6 and not any(settled)
+    qtbot.waitUntil(lambda: bool(settled) and settled[-1], timeout=5000)  # the pointer rests
+    assert w.live.settled and settled.count(True) == 1
+    QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                       start + QPoint(48, -36))  # fmt: skip
+    qtbot.wait(20)
+    assert not w.model.dragging and w.model.undo_label() == "move"
+    w.live.frame_ready.disconnect(slow_draw)
+
+
 def proxy_resolution(tri, target_faces: int) -> float:
     """The proxy's resolution: the diagonal of a clustering cell (``decimate``'s side √3), how
     far a proxy vertex may sit from the surface points it stands for."""

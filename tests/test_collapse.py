@@ -239,8 +239,13 @@ def _round_run(vertices, faces, target, length_weight, progress=None):
 )
 def test_rounds_make_valid_collapses_then_the_exact_greedy_order(make, length_weight):
     from edgedeform.core.collapse import rules
+    from edgedeform.core.collapse.locality import locality_order
 
     vertices, faces = _clean(make())
+    # In the rounds' own vertex order (``locality``), so that the plain rules below break
+    # exact cost ties by the same ids as the exact tail did.
+    order, faces = locality_order(vertices, faces)
+    vertices = vertices[order]
     target = 12
     kp = _round_run(vertices, faces, target, length_weight)
     hand_over = len(vertices) - 20 * target  # the rounds stop at 20 × target vertices
@@ -268,6 +273,50 @@ def test_rounds_make_valid_collapses_then_the_exact_greedy_order(make, length_we
     if kp.stopped_early:  # then no valid collapse is left
         assert all(state.best_edge(int(w), length_weight)[1] < 0
                    for w in np.flatnonzero(state.vertex_alive))  # fmt: skip
+
+
+def test_locality_order_keeps_an_ordered_mesh_and_puts_neighbours_near():
+    from edgedeform.core.collapse.locality import locality_order
+
+    vertices, faces = _clean(bumpy_sphere(5))
+    rng = np.random.default_rng(0)
+    shuffle = rng.permutation(len(vertices))
+    new_id = np.argsort(shuffle)
+    vertices, faces = vertices[shuffle], new_id[faces][rng.permutation(len(faces))]
+    order, near = locality_order(vertices, faces)
+    assert sorted(order.tolist()) == list(range(len(vertices)))
+    # The same faces (rows with the new ids), sorted by their smallest vertex.
+    np.testing.assert_array_equal(np.sort(near.ravel()), np.sort(np.argsort(order)[faces].ravel()))
+    assert np.all(np.diff(near.min(axis=1)) >= 0)
+    # Neighbours near in memory: a face's ids spread over far less than the shuffled ones.
+    spread = lambda f: np.median(f.max(axis=1) - f.min(axis=1))  # noqa: E731
+    assert spread(near) < 0.1 * spread(faces)
+    # Applied again: the identity.
+    again, near_again = locality_order(vertices[order], near)
+    np.testing.assert_array_equal(again, np.arange(len(vertices)))
+    np.testing.assert_array_equal(near_again, near)
+
+
+def test_rounds_do_not_depend_on_the_input_vertex_numbering():
+    # The rounds run on the locality-ordered copy and map back (``locality.in_input_ids``):
+    # the same mesh with its vertices renumbered gives the same key points, edges, owners and
+    # collapses, renumbered.
+    vertices, faces = _clean(bumpy_sphere(5))
+    shuffle = np.random.default_rng(1).permutation(len(vertices))  # new vertex i = old shuffle[i]
+    new_id = np.argsort(shuffle)
+    a = _round_run(vertices, faces, 50, 100.0)
+    b = _round_run(vertices[shuffle], new_id[faces], 50, 100.0)
+    np.testing.assert_array_equal(np.sort(shuffle[b.node_vertices]), a.node_vertices)
+    assert np.all(np.diff(b.node_vertices) > 0)
+    np.testing.assert_array_equal(shuffle[b.sequence], a.sequence)
+    # Node k of b is vertex shuffle[b.node_vertices[k]], node index_a[k] of a.
+    index_a = np.searchsorted(a.node_vertices, shuffle[b.node_vertices])
+    np.testing.assert_array_equal(index_a[b.owner][new_id], a.owner)
+    edges = np.sort(index_a[b.graph_edges], axis=1)
+    np.testing.assert_array_equal(edges[np.lexsort((edges[:, 1], edges[:, 0]))], a.graph_edges)
+    np.testing.assert_array_equal(np.sort(np.sort(index_a[b.simplified_faces], axis=1), axis=0),
+                                  np.sort(np.sort(a.simplified_faces, axis=1), axis=0))  # fmt: skip
+    np.testing.assert_array_equal(a.owner[a.node_vertices], np.arange(50))
 
 
 def test_rounds_are_deterministic_and_report_progress_steadily():

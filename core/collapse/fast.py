@@ -79,9 +79,10 @@ def fast_tables(positions, faces, head, next_corner):
     """(corners, normals, vtab) for the fast path from the plain state."""
     n = len(positions)
     n_faces = len(faces)
-    corners = np.empty((n_faces, 6), np.int64)
+    # int32: half the memory of the table the collapses walk most (ids < 2^31: 3·f corners).
+    corners = np.empty((n_faces, 6), np.int32)
     normals = np.empty((n_faces, 3))
-    vtab = np.zeros((n, 8), np.int64)
+    vtab = np.zeros((n, 8), np.int32)  # ids, counts and stamps < 2^31, as in corners
     for f in range(n_faces):
         for k in range(3):
             corners[f, k] = faces[f, k]
@@ -322,6 +323,28 @@ def cheapest_edge_fast(u, positions, normals, corners, vtab, work, costs, length
 
 
 @nb.njit(cache=True)
+def cheapest_edge_checked_fast(u, positions, normals, corners, vtab, work, costs, length_weight,
+                               threshold):  # fmt: skip
+    """``cheapest_edge_fast``'s (cost, v) and, when that cost is at most ``threshold``, whether
+    u → v is valid now (``edge_is_valid_fast``), tested on the ring gathered for the costs
+    instead of gathering it again (for the rounds of ``greedy.simplify``); (inf, -1, False)
+    when u has no candidate, False when the cost is above the threshold."""
+    nu, m, on_boundary = _gather_ring(u, corners, vtab, work)
+    if nu == 0:
+        return INVALID, -1, False
+    _candidate_costs(u, nu, m, on_boundary, positions, normals, work, costs, length_weight)
+    best_j = _cheapest_slot(m, work, costs)
+    if best_j < 0:
+        return INVALID, -1, False
+    cost = costs[best_j]
+    v = work[RING, best_j]
+    # (A boundary-rule candidate has cost INVALID, so best_j is never one: the rule holds.)
+    if not cost <= threshold:
+        return cost, v, False
+    return cost, v, _is_valid_fast(u, best_j, positions, corners, vtab, work, nu, m)
+
+
+@nb.njit(cache=True)
 def edge_is_valid_fast(u, v, positions, corners, vtab, work):
     """Whether collapsing u → v is valid now (``rules.is_valid`` and ``best_edge``'s boundary
     rule)."""
@@ -371,7 +394,7 @@ def _relink_fast(v, extra_head, corners, vtab, face_alive):
     """``rules._relink`` on the fast tables (a twin on purpose, see the module docstring)."""
     new_head = -1
     tail = -1
-    for start in (vtab[v, HEAD], extra_head):
+    for start in (np.int64(vtab[v, HEAD]), np.int64(extra_head)):  # one type (vtab is int32)
         c = start
         while c >= 0:
             following = corner_after(corners, c)

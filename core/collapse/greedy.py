@@ -23,6 +23,7 @@ from edgedeform.core.collapse.fast import (
     SMALL_RING,
     TAGS,
     best_edge_fast,
+    cheapest_edge_checked_fast,
     cheapest_edge_fast,
     collapse_fast,
     corner_after,
@@ -31,6 +32,7 @@ from edgedeform.core.collapse.fast import (
     work_table,
 )
 from edgedeform.core.collapse.heap import heap_set, sift_down
+from edgedeform.core.collapse.locality import in_input_ids, locality_order
 from edgedeform.core.collapse.rules import INVALID, CollapseState, KeyPoints, check_arguments
 from edgedeform.core.options import SETTINGS
 
@@ -138,6 +140,19 @@ def _mark_affected(v, corners, vtab, work, n_done):
     return n_affected
 
 
+@nb.njit(cache=True, inline="always")
+def _stamp_star(v, corners, vtab, n_done):
+    """CHANGED = n_done for v and its ring (the stamps of ``_mark_affected``, without its
+    list: every corner of v's faces, a vertex shared by two faces stamped twice)."""
+    vtab[v, CHANGED] = n_done
+    c = vtab[v, HEAD]
+    while c >= 0:
+        f = c // 3
+        for k in range(3):
+            vtab[corners[f, k], CHANGED] = n_done
+        c = corner_after(corners, c)
+
+
 @nb.njit(cache=True)
 def _evaluate(positions, normals, corners, vtab, work, costs, length_weight, cost, best, start,
               stop, n_done):  # fmt: skip
@@ -222,15 +237,17 @@ def _run_round(
         # depends on the neighbours' stars: tested now, and when the cheapest collapse is not
         # valid, u's cheapest valid one is taken instead.
         if vtab[u, CHANGED] > vtab[u, COMPUTED]:
-            c, b = cheapest_edge_fast(u, positions, normals, corners, vtab, work, costs,
-                                      length_weight)  # fmt: skip
+            c, b, valid = cheapest_edge_checked_fast(u, positions, normals, corners, vtab, work,
+                                                     costs, length_weight, threshold)  # fmt: skip
             cost[u] = c
             best[u] = b
             vtab[u, COMPUTED] = n_done
             changed = True
             if b < 0 or c > threshold:
                 continue
-        if not edge_is_valid_fast(u, best[u], positions, corners, vtab, work):
+        else:
+            valid = edge_is_valid_fast(u, best[u], positions, corners, vtab, work)
+        if not valid:
             c, b = best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
             cost[u] = c
             best[u] = b
@@ -247,7 +264,7 @@ def _run_round(
         n_done += 1
         n_alive -= 1
         changed = True
-        _mark_affected(v, corners, vtab, work, n_done)
+        _stamp_star(v, corners, vtab, n_done)
     return n_listed, n_alive, n_done, changed
 
 
@@ -257,10 +274,10 @@ PROGRESS_CHUNK = 5_000
 EXACT_VERTICES = 50_000
 # The rounds stop at this many vertices (or 20 × target, whichever is more); the exact greedy
 # order takes the rest.
-ROUNDS_DOWN_TO = 10_000
+ROUNDS_DOWN_TO = 4_000
 # A round's threshold: this quantile of the current costs (0.03, 0.1 and 0.3 measured on the
 # 776k horse: 14.9, 10.7 and 8.8 s, nodes alike; docs/BENCHMARKS.md, issue 20).
-ROUND_QUANTILE = 0.3
+ROUND_QUANTILE = 0.5
 # Vertices evaluated per progress report before the rounds (about 0.1 s on the 2-core machine).
 EVALUATION_CHUNK = 50_000
 
@@ -329,18 +346,34 @@ def simplify(
     """
     check_arguments(vertices, faces, target)
     length_weight = SETTINGS["length_weight"].check(length_weight)
-    state = CollapseState(vertices, faces)
     if progress is not None and progress(0.0):
         raise InterruptedError("simplification cancelled")
+    used = np.zeros(len(vertices), dtype=bool)
+    used[np.asarray(faces).ravel()] = True
+    n_used = int(used.sum())
+    stop_at = max(rounds_down_to, 20 * target)
+    if n_used <= exact_vertices or n_used <= stop_at:
+        return _simplify(CollapseState(vertices, faces), target, length_weight, progress, None)
+    # The rounds and the tail on a copy whose neighbours are near in memory (``locality``).
+    order, near_faces = locality_order(vertices, faces)
+    state = CollapseState(np.asarray(vertices, dtype=np.float64)[order], near_faces)
+    del near_faces  # the state holds its own copy
+    return in_input_ids(_simplify(state, target, length_weight, progress, stop_at), order)
+
+
+def _simplify(state, target, length_weight, progress, stop_at) -> KeyPoints:
+    """``simplify`` on a fresh ``CollapseState``: rounds down to ``stop_at`` vertices first
+    unless it is None, then the exact order."""
     n_alive = int(state.vertex_alive.sum())
     corners, normals, vtab = fast_tables(state.positions, state.faces, state.head,
                                           state.next_corner)  # fmt: skip
+    # The fast tables hold the corner lists from here (``result`` does not read them).
+    state.head = state.next_corner = None
     work = work_table(len(state.positions), len(state.faces))
     costs = np.empty(work.shape[1])
     tables = (state.positions, normals, corners, vtab, work, costs)
-    stop_at = max(rounds_down_to, 20 * target)
-    report = _Progress(progress, n_alive, target, stop_at if n_alive > exact_vertices else None)
-    if n_alive > exact_vertices and n_alive > stop_at:
+    report = _Progress(progress, n_alive, target, stop_at)
+    if stop_at is not None:
         n_alive = _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report)
         # The exact order from here: every vertex evaluated afresh.
         vtab[:, COMPUTED] = state.n_done

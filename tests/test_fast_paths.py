@@ -86,6 +86,44 @@ def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length
     np.testing.assert_array_equal(corners[fast.face_alive, :3], plain.faces[plain.face_alive])
 
 
+@pytest.mark.parametrize("name", list(MESHES))
+def test_checked_cheapest_edge_is_the_cheapest_edge_and_its_plain_validity(name):
+    # The rounds' fused kernel (issue 20) against the fast cheapest edge and the plain rules'
+    # validity, on every vertex halfway through a simplification.
+    vertices, faces = _clean(MESHES[name]())
+    kp = collapse.simplify(vertices, faces, target=12, length_weight=100.0)
+    plain = rules.CollapseState(vertices, faces)
+    fast = rules.CollapseState(vertices, faces)
+    corners, normals, vtab = twin.fast_tables(
+        fast.positions, fast.faces, fast.head, fast.next_corner
+    )
+    work = twin.work_table(len(vertices), len(faces))
+    costs = np.empty(work.shape[1])
+    for u, v in kp.sequence[: len(kp.sequence) // 2].tolist():
+        plain.collapse(u, v)
+        twin.collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive)
+    tables = (fast.positions, normals, corners, vtab, work, costs, 100.0)
+    answers = set()
+    for w in np.flatnonzero(plain.vertex_alive).tolist():
+        cost, b = twin.cheapest_edge_fast(w, *tables)
+        got = twin.cheapest_edge_checked_fast(w, *tables, np.inf)
+        assert got[:2] == (cost, b)
+        if b < 0:
+            assert not got[2]
+            continue
+        faces_w = rules._faces_of(w, plain.head, plain.next_corner, plain.face_alive)
+        ring, _ = rules._ring(w, faces_w, plain.faces)
+        valid = rules.is_valid(w, b, plain.positions, plain.faces, faces_w, ring, plain.head,
+                               plain.next_corner, plain.face_alive)  # fmt: skip
+        assert got[2] == valid
+        answers.add(got[2])
+        # Above the threshold: the same cost and vertex, no validity test.
+        assert twin.cheapest_edge_checked_fast(w, *tables, np.nextafter(cost, -np.inf)) == (
+            cost, b, False
+        )  # fmt: skip
+    assert True in answers
+
+
 def test_star_vertex_simplifies_as_the_brute_force_does():
     vertices, faces = _clean(star_disk())
     fast = collapse.simplify(vertices, faces, target=15, length_weight=0.0)

@@ -39,15 +39,18 @@ When no valid collapse is left before `target` vertices remain, simplification s
 (``KeyPoints.stopped_early``).
 
 Meshes of more than 50,000 vertices (``greedy.EXACT_VERTICES``) are first collapsed in
-threshold rounds, down to max(10,000, 20 × target) vertices, and then in the exact order above:
+threshold rounds, down to max(4,000, 20 × target) vertices, and then in the exact order above:
 each round collapses, in vertex order, every vertex whose cheapest collapse costs at most the
-30 % quantile of the current costs, with the same cost and validity rules (``simplify``). Below
-the limit the sequence is the exact greedy one, bit for bit.
+50 % quantile of the current costs, with the same cost and validity rules (``simplify``). Such a
+mesh is collapsed on a copy whose vertices are in Morton order (``locality``: neighbours near in
+memory), and the result is given in the input's ids. Below the limit the sequence is the exact
+greedy one, bit for bit.
 
 Modules: ``rules`` (the paper's rules stated plainly — λ_u, the cost, validity, ``best_edge``,
 ``collapse_edge`` — and the brute-force ``simplify_reference``), ``fast`` (their fast twin, kept
-on purpose so that tests compare two implementations), ``heap`` (the indexed heap) and
-``greedy`` (``simplify``: the greedy loop on the fast twin and the heap).
+on purpose so that tests compare two implementations), ``heap`` (the indexed heap),
+``locality`` (the large meshes' vertex and face order) and ``greedy`` (``simplify``: the greedy
+loop on the fast twin and the heap).
 """
 
 from edgedeform.core.collapse.greedy import simplify

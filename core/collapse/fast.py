@@ -322,7 +322,7 @@ def cheapest_edge_fast(u, positions, normals, corners, vtab, work, costs, length
     return costs[best_j], work[RING, best_j]
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def cheapest_edge_checked_fast(u, positions, normals, corners, vtab, work, costs, length_weight,
                                threshold):  # fmt: skip
     """``cheapest_edge_fast``'s (cost, v) and, when that cost is at most ``threshold``, whether
@@ -344,7 +344,7 @@ def cheapest_edge_checked_fast(u, positions, normals, corners, vtab, work, costs
     return cost, v, _is_valid_fast(u, best_j, positions, corners, vtab, work, nu, m)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def edge_is_valid_fast(u, v, positions, corners, vtab, work):
     """Whether collapsing u → v is valid now (``rules.is_valid`` and ``best_edge``'s boundary
     rule)."""
@@ -410,7 +410,7 @@ def _relink_fast(v, extra_head, corners, vtab, face_alive):
     vtab[v, HEAD] = new_head
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
     """``collapse_edge(u, v, ...)`` on the fast tables, keeping normals and face counts."""
     nu = _gather_faces(u, corners, vtab, work, FU)

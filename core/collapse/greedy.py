@@ -43,8 +43,10 @@ def _initial_heap(positions, normals, corners, vtab, work, costs, length_weight)
     heap = np.empty((max(n, 1), 3))
     size = 0
     for u in range(n):
-        c, v = best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
         vtab[u, POS] = -1
+        if vtab[u, HEAD] < 0:
+            continue  # gone (after the rounds, most are): no candidate, as best_edge_fast says
+        c, v = best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight)
         if v >= 0:
             heap[size, 0] = c
             heap[size, 1] = u
@@ -358,7 +360,9 @@ def simplify(
     order, near_faces = locality_order(vertices, faces)
     state = CollapseState(np.asarray(vertices, dtype=np.float64)[order], near_faces)
     del near_faces  # the state holds its own copy
-    return in_input_ids(_simplify(state, target, length_weight, progress, stop_at), order)
+    keypoints = _simplify(state, target, length_weight, progress, stop_at)
+    del state  # before the mapping's arrays (the stage's peak memory)
+    return in_input_ids(keypoints, order)
 
 
 def _simplify(state, target, length_weight, progress, stop_at) -> KeyPoints:

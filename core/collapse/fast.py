@@ -307,7 +307,7 @@ def _cheapest_slot(m, work, costs):
     return best_j
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def cheapest_edge_fast(u, positions, normals, corners, vtab, work, costs, length_weight):
     """The cheapest collapse leaving u by cost alone, valid or not: (cost, v), (inf, -1) when
     u has no candidate (``best_edge_fast`` without the validity rules; for the rounds of

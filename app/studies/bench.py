@@ -40,6 +40,7 @@ compilation-from-scratch measurement, in about a minute.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
@@ -689,10 +690,10 @@ def _clear_peak_rss() -> bool:
 def build_worker(path: str, variant: str) -> dict[str, Any]:
     """The graph's nodes stage (nodes, edges, owners) on the mesh at ``path``: ``farthest``
     and ``collapse`` through ``core.graph.build_graph`` with the defaults otherwise,
-    ``exact`` the collapse in the exact greedy order throughout (``simplify`` with
-    ``exact_vertices`` above the vertex count: the code before issue 20's rounds). CPU and
-    wall seconds, the stage's peak memory, and the graph's long edges (edge length / median
-    nearest-node spacing) and node spacing spread."""
+    ``exact`` the collapse in the exact greedy order throughout (``build_graph`` with its
+    ``simplify`` given ``exact_vertices`` above the vertex count: the order before issue 20's
+    rounds). CPU and wall seconds of the nodes stage, the build's peak memory, and the
+    graph's long edges (edge length / median nearest-node spacing) and node spacing spread."""
     import pyvista as pv  # noqa: F401 - slow import, before the clock
     from edgedeform.core.collapse import simplify
     from edgedeform.core.graph import build_graph
@@ -711,17 +712,18 @@ def build_worker(path: str, variant: str) -> dict[str, Any]:
     build_graph(small, GraphOptions(nodes=10, sampling=sampling))
     baseline = _current_rss_mib()
     cleared = _clear_peak_rss()
+    import edgedeform.core.graph as graph_module
+
     if variant == "exact":
-        start, cpu = time.perf_counter(), time.process_time()
-        keypoints = simplify(tri.vertices, tri.faces, target=NODES,
-                             length_weight=options.length_weight,
-                             exact_vertices=len(tri.vertices))  # fmt: skip
-        seconds, cpu_s = time.perf_counter() - start, time.process_time() - cpu
-        nodes, edges = keypoints.node_vertices, keypoints.graph_edges
-    else:
+        # The whole build as the other two (so the peaks compare), with the exact order
+        # throughout; put back after (the tests call the worker in their own process).
+        graph_module.simplify = functools.partial(simplify, exact_vertices=len(tri.vertices))
+    try:
         graph = build_graph(tri, options)
-        seconds, cpu_s = graph.seconds["nodes_s"], graph.seconds["nodes_cpu_s"]
-        nodes, edges = graph.node_vertices, graph.edges
+    finally:
+        graph_module.simplify = simplify
+    seconds, cpu_s = graph.seconds["nodes_s"], graph.seconds["nodes_cpu_s"]
+    nodes, edges = graph.node_vertices, graph.edges
     peak = _peak_rss_mib()
     positions = tri.vertices[nodes]
     spacing = cKDTree(positions).query(positions, 2)[0][:, 1]

@@ -275,10 +275,12 @@ PROGRESS_CHUNK = 5_000
 # the sequence of ``simplify_reference``); larger ones first in rounds (``_simplify_in_rounds``).
 EXACT_VERTICES = 50_000
 # The rounds stop at this many vertices (or 20 × target, whichever is more); the exact greedy
-# order takes the rest.
+# order takes the rest (its collapses cost about 30 µs each on the decimated mesh, the rounds'
+# a few; 10,000 and 4,000 measured on the 776k horse, nodes alike; docs/BENCHMARKS.md, issue 20).
 ROUNDS_DOWN_TO = 4_000
-# A round's threshold: this quantile of the current costs (0.03, 0.1 and 0.3 measured on the
-# 776k horse: 14.9, 10.7 and 8.8 s, nodes alike; docs/BENCHMARKS.md, issue 20).
+# A round's threshold: this quantile of the current costs (0.03, 0.1, 0.3, 0.5 and 0.7 measured
+# on the 776k horse and the 1M torus: 0.5 the fastest with the graph's edges as short; same
+# section).
 ROUND_QUANTILE = 0.5
 # Vertices evaluated per progress report before the rounds (about 0.1 s on the 2-core machine).
 EVALUATION_CHUNK = 50_000
@@ -299,7 +301,9 @@ def simplify(
     Up to ``exact_vertices`` vertices (``EXACT_VERTICES``, 50,000), every collapse is the
     cheapest valid one of the whole mesh (the paper's greedy order, the sequence of
     ``simplify_reference``). A larger mesh is first collapsed in rounds, down to
-    ``max(ROUNDS_DOWN_TO, 20 * target)`` vertices, and the exact greedy order takes the rest.
+    ``max(ROUNDS_DOWN_TO, 20 * target)`` vertices, and the exact greedy order takes the rest,
+    both on a copy of the mesh in Morton order (``locality``: a ring's data near in memory;
+    exact cost ties are broken by the copy's ids), the result mapped back to the input's ids.
     Each round takes the threshold τ = the ``ROUND_QUANTILE`` quantile of the current costs
     and, in vertex order, collapses every vertex u whose cheapest collapse costs at most τ::
 
@@ -315,10 +319,10 @@ def simplify(
     in threshold-based simplifiers), so the heap and the re-evaluation of v's whole ring after
     every collapse (about nine best-edge evaluations a collapse) are not needed: a vertex is
     looked at when it is a candidate, its costs recomputed only when its own star changed
-    (C(u → v) depends on nothing else), its validity tested once. Measured on the 776k horse
-    (docs/BENCHMARKS.md, issue 20): 1.75 cost evaluations and 1.03 validity tests a
-    collapse, 4–6× faster than the exact order on the 776k horse and the 1M torus, the nodes
-    spread alike.
+    (C(u → v) depends on nothing else), its validity tested once (on the ring gathered for
+    the cost when that was recomputed). Measured on the 776k horse (docs/BENCHMARKS.md, issue
+    20): 1.75 cost evaluations and 1.03 validity tests a collapse, 5–6× faster than the exact
+    order on the 776k horse and the 1M torus, the nodes spread alike.
 
     Parameters
     ----------

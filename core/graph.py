@@ -102,7 +102,7 @@ def build_graph(
     if options.sampling == "collapse":
         keypoints = simplify(
             tri.vertices, tri.faces, target=options.nodes, length_weight=options.length_weight,
-            progress=progress,
+            order=options.collapse_order, progress=progress,
         )  # fmt: skip
         node_vertices, edges, owner = (
             keypoints.node_vertices, keypoints.graph_edges, keypoints.owner

@@ -85,6 +85,10 @@ BLENDING_MODES = ("euclidean", "graph")
 # sessions written before 2026-12-15 (commit 138e363) were solved with.
 ENERGY_RULES = ("scale-free", "sums")
 ECON_MODES = ("per-handle", "mean")
+# How the collapse orders its collapses on a mesh over 50,000 vertices: threshold rounds on a
+# locality-ordered copy (issue 20, 5-6x faster), or the exact greedy order of Eq. 2 throughout,
+# which every session of versions 1 and 2 was built with (its key points; core.session_versions).
+COLLAPSE_ORDERS = ("rounds", "exact")
 
 SETTINGS: dict[str, Setting] = {
     s.name: s
@@ -110,6 +114,13 @@ SETTINGS: dict[str, Setting] = {
             "length_weight", "graph", float, 100.0,
             "α in the collapse cost ‖v − u‖ (λ_u + α); 0 is the paper's Eq. 2 exactly",
             0.0, 1e6,
+        ),
+        Setting(
+            "collapse_order", "graph", str, "rounds",
+            "the collapse's order on meshes over 50,000 vertices (smaller ones always take the "
+            "exact one): threshold rounds, faster, or the exact greedy order of Eq. 2 (sessions "
+            "of versions 1 and 2)",
+            choices=COLLAPSE_ORDERS,
         ),
         Setting("w_reg", "solver", float, 10.0,
                 "weight of E_reg (smoothness: mean relative strain of the edges)", 0.0, 1e12,
@@ -190,6 +201,11 @@ class GraphOptions:
     length_weight : float
         α in the collapse cost ‖v − u‖ (λ_u + α): 0 is the paper's cost; the default 100 makes
         the edge length dominant and λ_u break its near-ties (``docs/QUALITY.md``, issue 20).
+    collapse_order : {"rounds", "exact"}
+        On a mesh over 50,000 vertices, the collapse in threshold rounds on a locality-ordered
+        copy, then the exact order (``core.collapse.greedy.simplify``), or the exact greedy
+        order throughout (the key points of every version 1 and 2 session). Smaller meshes get
+        the exact order either way.
     """
 
     nodes: int = _default("nodes")
@@ -198,6 +214,7 @@ class GraphOptions:
     sampling: str = _default("sampling")
     blending: str = _default("blending")
     length_weight: float = _default("length_weight")
+    collapse_order: str = _default("collapse_order")
 
     def __post_init__(self) -> None:
         _checked(self)

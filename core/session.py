@@ -462,6 +462,8 @@ def _key_point_hint(session: Session) -> str:
     own): the ``edgedeform graph`` flags that list its key points. Empty otherwise."""
     today = versions.CURRENT.settings
     graph = session.graph.to_dict()
+    if graph["sampling"] != "collapse":
+        del graph["collapse_order"]  # farthest points: no collapse, the flag would mislead
     flags = [f"--{name.replace('_', '-')} {graph[name]}" for name in graph
              if graph[name] != today[name]]  # fmt: skip
     return f" Its key points are listed by: edgedeform graph {' '.join(flags)}." if flags else ""

@@ -6,8 +6,10 @@ defaults. So a later change of a default or of the energy cannot change the mesh
 gives; changing a default of ``core.options.SETTINGS`` means a new session version (a test
 compares the current version's table, ``CURRENT``, with the settings table). Version 2 holds the
 defaults of 2026-12-16 (w_rot = 5); version 3 those since issue 20's measured change of the
-solver's balance (``docs/QUALITY.md``, "The solver's balance"): a version 2 session that leaves
-a setting out keeps version 2's value for it.
+solver's balance (``docs/QUALITY.md``, "The solver's balance") and its collapse in rounds on
+meshes over 50,000 vertices (``collapse_order``: versions 1 and 2 keep the exact greedy order,
+so their key points): a version 2 session that leaves a setting out keeps version 2's value
+for it.
 
 Version 1 was written by four writers of main, found in its history (``git log -- core/session.py
 core/options.py core/solver/energy.py``); tests/fixtures/sessions holds a session and the mesh
@@ -74,8 +76,9 @@ def _frozen(**values: Any) -> Mapping[str, Any]:
 
 # Settings that version 1 never had, pinned to what every version 1 session was solved with.
 # THE ONE SPOT for later settings: ``econ`` (how E_con weighs the soft handles, issue 17)
-# gives version 1 sessions their rule, a mean over all handles.
-V1_LATER_SETTINGS = MappingProxyType({"econ": "mean"})
+# gives version 1 sessions their rule, a mean over all handles. ``collapse_order`` (issue 20)
+# gives them the exact greedy order every version 1 graph was built with (their key points).
+V1_LATER_SETTINGS = MappingProxyType({"econ": "mean", "collapse_order": "exact"})
 
 FIRST_RELEASE = Era(
     "first-release",
@@ -129,10 +132,12 @@ V2 = Era(
         sampling="collapse", blending="graph", length_weight=100.0,
         w_reg=10.0, w_rot=5.0, w_con=30000.0,
         energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
+        collapse_order="exact",  # added with the setting (issue 20): the exact order, as then
     ),  # fmt: skip
 )
 # Version 3 (issue 20): w_rot 5 → 1, less rigidity against smoothness, measured on the four
-# training sets of captured poses at 8 and 32 handles (docs/QUALITY.md); the rest as version 2.
+# training sets of captured poses at 8 and 32 handles (docs/QUALITY.md), and the collapse in
+# threshold rounds on meshes over 50,000 vertices (docs/BENCHMARKS.md); the rest as version 2.
 V3 = Era(
     "3",
     "by version 3",
@@ -141,6 +146,7 @@ V3 = Era(
         sampling="collapse", blending="graph", length_weight=100.0,
         w_reg=10.0, w_rot=1.0, w_con=30000.0,
         energy="scale-free", econ="per-handle", epsilon=1e-6, max_iterations=50,
+        collapse_order="rounds",  # issue 20: threshold rounds above 50,000 vertices
     ),  # fmt: skip
 )
 # The era of each current version number (version 1 has several: ``V1_ERAS``).

@@ -385,3 +385,19 @@ def test_meshes_up_to_the_exact_limit_keep_their_sequence(name, length_weight, d
     kp = simplify(tri.vertices, tri.faces, target=200, length_weight=length_weight)
     data = b"".join(a.tobytes() for a in (kp.sequence, kp.node_vertices, kp.graph_edges, kp.owner))
     assert hashlib.sha256(data).hexdigest()[:16] == digest
+
+
+def test_exact_collapse_order_skips_the_rounds_at_any_size():
+    # collapse_order="exact" (sessions of versions 1-2): the exact greedy sequence even where
+    # the rounds would run (forced here on a small mesh), and an unknown order is refused.
+    mesh = bumpy_sphere(4)
+    vertices, faces = np.asarray(mesh.points), np.asarray(mesh.regular_faces)
+    exact = simplify(vertices, faces, target=40, length_weight=100.0)
+    forced = dict(target=40, length_weight=100.0, exact_vertices=0, rounds_down_to=0)
+    kept = simplify(vertices, faces, order="exact", **forced)
+    assert np.array_equal(kept.sequence, exact.sequence)
+    assert np.array_equal(kept.node_vertices, exact.node_vertices)
+    rounds = simplify(vertices, faces, order="rounds", **forced)
+    assert not np.array_equal(rounds.node_vertices, exact.node_vertices)
+    with pytest.raises(SettingError, match='"collapse_order"'):
+        simplify(vertices, faces, target=40, length_weight=100.0, order="greedy")

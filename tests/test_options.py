@@ -41,6 +41,7 @@ NODES = 40
         ("length_weight", -1e-9), ("length_weight", float("nan")), ("w_reg", 0.0),
         ("w_rot", -1.0), ("w_con", float("inf")), ("epsilon", 0.0), ("epsilon", 1.0),
         ("max_iterations", 0), ("max_iterations", 10_001), ("max_iterations", False),
+        ("collapse_order", "greedy"), ("collapse_order", None),
     ],
 )  # fmt: skip
 def test_a_bad_value_is_refused_with_its_name(name, value):

@@ -129,11 +129,12 @@ def test_current_version_table_is_the_settings_table():
 
 
 def test_version_2_keeps_its_own_defaults():
-    """Version 3 changed w_rot's default (5 → 1, issue 20); version 2's table is frozen as it
-    was, and the two differ in that setting alone."""
+    """Version 3 changed w_rot's default (5 → 1, issue 20) and collapses big meshes in rounds;
+    version 2's table is frozen as it was, and the two differ in those settings alone."""
     v2, v3 = dict(versions.V2.settings), dict(versions.V3.settings)
-    assert {k for k in v2 if v2[k] != v3[k]} == {"w_rot"}
+    assert {k for k in v2 if v2[k] != v3[k]} == {"w_rot", "collapse_order"}
     assert (v2["w_rot"], v3["w_rot"]) == (5.0, 1.0)
+    assert (v2["collapse_order"], v3["collapse_order"]) == ("exact", "rounds")
 
 
 def test_a_version_2_session_that_leaves_w_rot_out_keeps_its_mesh(tmp_path):
@@ -172,6 +173,11 @@ def test_every_era_pins_every_setting():
     # Version 1 was solved with E_con a mean over all handles; a later setting for it is
     # pinned once, here (issue 17's "econ").
     assert versions.V1_LATER_SETTINGS["econ"] == "mean"
+    # Every graph of versions 1 and 2 was built in the exact greedy order (issue 20's rounds
+    # are version 3's rule).
+    assert versions.V1_LATER_SETTINGS["collapse_order"] == "exact"
+    assert (versions.V2.settings["collapse_order"], versions.V3.settings["collapse_order"]) == (
+        "exact", "rounds")
     incomplete = versions.Era("x", "by a test", {"nodes": 5})
     with pytest.raises(RuntimeError, match="pins no value"):
         versions.pinned_options(incomplete, {}, {})
@@ -333,3 +339,96 @@ def test_an_old_recovery_file_is_kept_not_discarded(tmp_path):
     assert "\n" not in str(info.value) and not recovery.exists()
     kept = list(tmp_path.glob("recovery-v1-*.json"))
     assert len(kept) == 1 and kept[0].read_bytes() == source.read_bytes()
+
+
+# -- the collapse order of a big mesh (issue 20): versions 1-2 keep the exact greedy order ------
+
+BIG_NODES = 40
+
+
+@pytest.fixture(scope="module")
+def big_grid(tmp_path_factory):
+    """A mesh just over the rounds' 50,000 vertices (a noisy 226 × 226 grid, 51,076 vertices),
+    with the key points of the exact greedy order (``simplify`` told the mesh is small: the
+    path every version 1-2 graph took, not the ``collapse_order`` setting) and of the rounds,
+    in the mesh file's ids. The exact build takes about 1.5 s."""
+    from conftest import bumpy_grid
+    from edgedeform.core.collapse import simplify
+    from edgedeform.core.collapse.greedy import EXACT_VERTICES
+    from edgedeform.core.intake import prepare_mesh, read_mesh
+    from edgedeform.core.output import write_mesh
+
+    folder = tmp_path_factory.mktemp("big")
+    path = write_mesh(bumpy_grid(226), folder / "grid.ply")
+    tri = prepare_mesh(read_mesh(path))
+    assert len(tri.vertices) > EXACT_VERTICES
+    alpha = versions.V2.settings["length_weight"]
+
+    def ids(**kwargs):
+        kp = simplify(tri.vertices, tri.faces, target=BIG_NODES, length_weight=alpha, **kwargs)
+        return np.sort(tri.vertex_to_user[kp.node_vertices])
+
+    exact, rounds = ids(exact_vertices=len(tri.vertices)), ids()
+    # The test means something only if the two orders keep other key points.
+    only_exact = np.setdiff1d(exact, rounds)
+    assert len(only_exact) >= 4
+    return folder, path, exact, rounds, only_exact
+
+
+def test_version_2_session_on_a_big_mesh_keeps_the_exact_orders_key_points(big_grid, tmp_path):
+    """A version 2 session holding handles on key points of the exact order (as version 2
+    built them) loads with those key points and gives the bytes of a version 3 session that
+    names the exact order and version 2's w_rot; as version 3 its handles are no key points
+    (the rounds keep others). Its upgrade names the exact order."""
+    folder, path, exact, rounds, only_exact = big_grid
+    points = np.asarray(pv.read(path).points)
+    moved = int(only_exact[-1])
+    base = {"mesh": str(path), "graph": {"nodes": BIG_NODES},
+            "fixed": [int(v) for v in only_exact[:3]],
+            "moved": [{"vertex": moved, "to": (points[moved] + [0.0, 0.0, 0.2]).tolist()}]}
+    v2 = session_from_json({"edgedeform_session": 2, **base}, folder)
+    assert v2.graph.collapse_order == "exact"
+    deformer = build_deformer(v2)
+    assert np.array_equal(np.sort(deformer.node_vertex_ids), exact)
+    result = np.asarray(deformer.deform().points)
+    assert result[moved, 2] - points[moved, 2] > 0.1  # the handle moved the mesh
+
+    named = {"edgedeform_session": 3, **base, "graph": {"nodes": BIG_NODES,
+             "collapse_order": "exact"}, "solver": {"w_rot": versions.V2.settings["w_rot"]}}
+    v3_named = build_deformer(session_from_json(named, folder))
+    assert np.asarray(v3_named.deform().points).tobytes() == result.tobytes()
+
+    v3 = session_from_json({"edgedeform_session": 3, **base}, folder)
+    assert v3.graph.collapse_order == "rounds"
+    with pytest.raises(SessionError, match="is not a key point"):
+        build_deformer(v3)
+
+    old = tmp_path / "v2.json"
+    old.write_text(json.dumps({"edgedeform_session": 2, **base}))
+    done = edgedeform("session", "upgrade", old, "-o", tmp_path / "v3.json")
+    assert done.returncode == 0, done.stderr
+    document = json.loads((tmp_path / "v3.json").read_text())
+    assert document["edgedeform_session"] == 3
+    assert document["graph"]["collapse_order"] == "exact"
+
+
+def test_version_3_session_on_a_big_mesh_uses_the_rounds(big_grid):
+    folder, path, exact, rounds, _ = big_grid
+    session = session_from_json({"edgedeform_session": 3, "mesh": str(path),
+                                 "graph": {"nodes": BIG_NODES}, "fixed": [int(rounds[0])],
+                                 "moved": []}, folder)  # fmt: skip
+    assert np.array_equal(np.sort(build_deformer(session).node_vertex_ids), rounds)
+
+
+def test_graph_command_lists_either_orders_key_points(big_grid, tmp_path, monkeypatch, capsys):
+    from edgedeform.app.cli import main
+
+    _, path, exact, rounds, _ = big_grid
+    monkeypatch.chdir(tmp_path)
+    for order, expected in (("exact", exact), ("rounds", rounds)):
+        listing = tmp_path / f"{order}.vtp"
+        assert main(["graph", str(path), "--nodes", str(BIG_NODES), "--collapse-order", order,
+                     "-o", str(listing)]) == 0  # fmt: skip
+        ids = np.asarray(pv.read(listing).point_data["vertex_id"])
+        assert np.array_equal(np.sort(ids), expected), order
+    capsys.readouterr()

@@ -74,6 +74,7 @@ LABELS = {
     "sampling": "Sampling",
     "blending": "Blending",
     "length_weight": "Length weight α",
+    "collapse_order": "Collapse order",
     "w_reg": "w_reg",
     "w_rot": "w_rot",
     "w_con": "w_con",

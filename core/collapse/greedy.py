@@ -293,6 +293,7 @@ def simplify(
     target: int,
     length_weight: float,
     progress: Callable[[float], bool | None] | None = None,
+    order: str = SETTINGS["collapse_order"].default,
     exact_vertices: int = EXACT_VERTICES,
     rounds_down_to: int = ROUNDS_DOWN_TO,
 ) -> KeyPoints:
@@ -341,6 +342,9 @@ def simplify(
         parts λ_u is exactly 0 for most edges, every cost ties, and the paper's order
         degenerates to vertex-id order, which heaps the key points in one corner; α > 0 makes
         such ties go to the shortest edge, so collapses spread evenly.
+    order : {"rounds", "exact"}
+        ``GraphOptions.collapse_order``: "exact" keeps the exact greedy order at any size (no
+        rounds, no Morton copy: the key points sessions of versions 1 and 2 were built with).
     exact_vertices, rounds_down_to : int
         Meshes with at most ``exact_vertices`` vertices are collapsed in the exact order
         throughout, larger ones in rounds down to ``max(rounds_down_to, 20 * target)``
@@ -352,13 +356,14 @@ def simplify(
     """
     check_arguments(vertices, faces, target)
     length_weight = SETTINGS["length_weight"].check(length_weight)
+    order = SETTINGS["collapse_order"].check(order)
     if progress is not None and progress(0.0):
         raise InterruptedError("simplification cancelled")
     used = np.zeros(len(vertices), dtype=bool)
     used[np.asarray(faces).ravel()] = True
     n_used = int(used.sum())
     stop_at = max(rounds_down_to, 20 * target)
-    if n_used <= exact_vertices or n_used <= stop_at:
+    if order == "exact" or n_used <= exact_vertices or n_used <= stop_at:
         return _simplify(CollapseState(vertices, faces), target, length_weight, progress, None)
     # The rounds and the tail on a copy whose neighbours are near in memory (``locality``).
     order, near_faces = locality_order(vertices, faces)

@@ -129,3 +129,36 @@ def test_sigterm_closes_an_editing_window(tmp_path):
     assert seconds <= CLOSE_WITHIN_S
     assert not (tmp_path / "state" / RECOVERY_NAME).exists()  # nothing unsaved: nothing kept
 
+
+
+def test_a_signal_s_exit_raises_the_threads_priorities():
+    """The exit after a signal frees the editor's memory in its last thread; Mesa's shader cache
+    thread runs at nice 19, and as the last one it made that exit take 6–9 s on a busy machine.
+    A thread at nice 19 is brought back to the main thread's nice (where this user may)."""
+    import threading
+
+    from edgedeform.app.gui.main import raise_thread_priorities
+
+    ready, done, tid = threading.Event(), threading.Event(), []
+
+    def low_priority_thread():
+        tid.append(threading.get_native_id())
+        os.setpriority(os.PRIO_PROCESS, tid[0], 19)
+        ready.set()
+        done.wait(30)
+
+    thread = threading.Thread(target=low_priority_thread, daemon=True)
+    thread.start()
+    try:
+        assert ready.wait(30)
+        assert os.getpriority(os.PRIO_PROCESS, tid[0]) == 19
+        try:
+            os.setpriority(os.PRIO_PROCESS, tid[0], 18)  # may this user raise a priority?
+        except PermissionError:
+            pytest.skip("raising a thread's priority needs CAP_SYS_NICE or RLIMIT_NICE here")
+        os.setpriority(os.PRIO_PROCESS, tid[0], 19)
+        raise_thread_priorities()
+        assert os.getpriority(os.PRIO_PROCESS, tid[0]) == os.getpriority(os.PRIO_PROCESS, 0)
+    finally:
+        done.set()
+        thread.join()

@@ -11,6 +11,29 @@ from edgedeform.core.errors import EdgeDeformError
 TERMINATE_WAIT_MS = 400  # SIGTERM: how long a running build may take to stop before exiting
 
 
+def raise_thread_priorities() -> None:
+    """Give every thread of this process the main thread's nice value, where allowed.
+
+    The last thread to exit frees the process's memory (0.7 GB for the editor). Mesa's shader
+    cache thread runs at nice 19 (SCHED_BATCH): when it was the last one, on a busy machine the
+    exit took 6–9 s instead of 0.3 s after the window had closed. Raising a priority needs
+    CAP_SYS_NICE or RLIMIT_NICE; without them nothing changes.
+    """
+    if not sys.platform.startswith("linux"):
+        return
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    try:
+        threads = os.listdir("/proc/self/task")
+    except OSError:
+        return
+    for tid in threads:
+        try:
+            if os.getpriority(os.PRIO_PROCESS, int(tid)) > mine:
+                os.setpriority(os.PRIO_PROCESS, int(tid), mine)
+        except (OSError, ValueError):
+            pass
+
+
 def check_display() -> None:
     """Raise EdgeDeformError when Qt would find no display to open a window on (Linux/BSD)."""
     if not sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
@@ -88,5 +111,6 @@ def run(
         window.wait_tasks(TERMINATE_WAIT_MS)
         sys.stdout.flush()
         sys.stderr.flush()
+        raise_thread_priorities()
         os._exit(128 + window.terminated_by)  # the shell's code for "ended by that signal"
     return status

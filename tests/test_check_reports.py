@@ -644,17 +644,23 @@ def test_sigterm_at_any_moment_leaves_a_whole_report_or_none(sphere):
     from edgedeform.app.paths import REPO
 
     env = dict(os.environ, PYTHONPATH=str(REPO))
+    report, xml = sphere / "report", sphere / "r.xml"
+    command = [sys.executable, "-m", "edgedeform.app.cli", "check", str(sphere / "changed.json"),
+               "--report", str(report), "--junit-xml", str(xml), "--diff-dir", str(sphere / "d")]
+    # The moments are fractions of an uninterrupted run on this machine, so some land while it
+    # works (after its imports, before its outputs) however fast or loaded the machine is.
+    start = time.monotonic()
+    whole = subprocess.run(command, env=env, capture_output=True, text=True, timeout=300)
+    seconds = time.monotonic() - start
+    assert whole.returncode == 1, whole.stderr  # the changed session fails its check
     outcomes = set()
-    for delay in (1.0, 3.0, 5.0, 7.0, 9.0):
-        report, xml = sphere / "report", sphere / "r.xml"
+    for fraction in (0.2, 0.45, 0.55, 0.65, 0.75, 0.9):
         shutil.rmtree(report, ignore_errors=True)
+        shutil.rmtree(sphere / "d", ignore_errors=True)
         xml.unlink(missing_ok=True)
-        process = subprocess.Popen(
-            [sys.executable, "-m", "edgedeform.app.cli", "check", str(sphere / "changed.json"),
-             "--report", str(report), "--junit-xml", str(xml), "--diff-dir", str(sphere / "d")],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        )  # fmt: skip
-        time.sleep(delay)
+        process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True)  # fmt: skip
+        time.sleep(fraction * seconds)
         process.send_signal(signal.SIGTERM)
         _, err = process.communicate(timeout=120)
         # -15: before the CLI's handlers (still importing) or after them (the outputs are

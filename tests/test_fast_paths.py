@@ -57,19 +57,25 @@ MESHES = {
 }
 
 
-@pytest.mark.parametrize("length_weight", [0.0, 1e-3, 100.0])  # 100: the default (issue 20)
-@pytest.mark.parametrize("name", list(MESHES))
-def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length_weight):
-    vertices, faces = _clean(MESHES[name]())
-    kp = collapse.simplify(vertices, faces, target=12, length_weight=length_weight)
-    sequence = kp.sequence
+def _plain_and_fast(vertices, faces):
+    """Two collapse states of one mesh, the plain rules' and the fast kernels', with the fast
+    kernels' tables: (plain, fast, corners, normals, vtab, work, costs)."""
     plain = rules.CollapseState(vertices, faces)
     fast = rules.CollapseState(vertices, faces)
     corners, normals, vtab = twin.fast_tables(
         fast.positions, fast.faces, fast.head, fast.next_corner
     )
     work = twin.work_table(len(vertices), len(faces))
-    costs = np.empty(work.shape[1])
+    return plain, fast, corners, normals, vtab, work, np.empty(work.shape[1])
+
+
+@pytest.mark.parametrize("length_weight", [0.0, 1e-3, 100.0])  # 100: the default (issue 20)
+@pytest.mark.parametrize("name", list(MESHES))
+def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length_weight):
+    vertices, faces = _clean(MESHES[name]())
+    kp = collapse.simplify(vertices, faces, target=12, length_weight=length_weight)
+    sequence = kp.sequence
+    plain, fast, corners, normals, vtab, work, costs = _plain_and_fast(vertices, faces)
     checkpoints = set(np.linspace(0, len(sequence), 5).astype(int).tolist())
     for step, (u, v) in enumerate([*sequence.tolist(), (-1, -1)]):
         if step in checkpoints:
@@ -92,13 +98,7 @@ def test_checked_cheapest_edge_is_the_cheapest_edge_and_its_plain_validity(name)
     # validity, on every vertex halfway through a simplification.
     vertices, faces = _clean(MESHES[name]())
     kp = collapse.simplify(vertices, faces, target=12, length_weight=100.0)
-    plain = rules.CollapseState(vertices, faces)
-    fast = rules.CollapseState(vertices, faces)
-    corners, normals, vtab = twin.fast_tables(
-        fast.positions, fast.faces, fast.head, fast.next_corner
-    )
-    work = twin.work_table(len(vertices), len(faces))
-    costs = np.empty(work.shape[1])
+    plain, fast, corners, normals, vtab, work, costs = _plain_and_fast(vertices, faces)
     for u, v in kp.sequence[: len(kp.sequence) // 2].tolist():
         plain.collapse(u, v)
         twin.collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive)

@@ -271,6 +271,18 @@ def test_warm_start_at_the_solution_stops_at_once():
     np.testing.assert_allclose(again, x, atol=np.sqrt(SolverOptions().epsilon))
 
 
+def _sphere_with_soft_handles(count: int, seed: int):
+    """A 40-node graph of a bumpy sphere with ``count`` soft handles, each the centre of three
+    random nodes (weights 1/3): (solver, positions, edges, rng, the handles' rest points)."""
+    positions, edges, scale = _graph(bumpy_sphere(2), 40)
+    solver = GraphSolver(positions, edges, scale=scale)
+    rng = np.random.default_rng(seed)
+    chosen = rng.choice(40, size=(count, 3), replace=False)
+    points = positions[chosen].mean(axis=1)
+    solver.set_soft_handles(points, chosen, np.full((count, 3), 1.0 / 3.0))
+    return solver, positions, edges, rng, points
+
+
 @pytest.mark.parametrize("case", ["soft handles and a fixed node", "a held coordinate"])
 def test_initial_guess_by_coordinates_equals_a_dense_solve_of_the_whole_system(case):
     """The linear start solves its 12m-unknown system as three coordinate systems of 4m with
@@ -283,13 +295,8 @@ def test_initial_guess_by_coordinates_equals_a_dense_solve_of_the_whole_system(c
         rotation_smoothing,
     )
 
-    positions, edges, scale = _graph(bumpy_sphere(2), 40)
-    solver = GraphSolver(positions, edges, scale=scale)
-    rng = np.random.default_rng(3)
-    chosen = rng.choice(40, size=(12, 3), replace=False)
-    points = positions[chosen].mean(axis=1)
-    solver.set_soft_handles(points, chosen, np.full((12, 3), 1.0 / 3.0))
-    solver.set_handle_targets(points + rng.normal(scale=0.1 * scale, size=points.shape))
+    solver, positions, edges, rng, points = _sphere_with_soft_handles(12, seed=3)
+    solver.set_handle_targets(points + rng.normal(scale=0.1 * solver.scale, size=points.shape))
     x, mask = solver.apply_constraints(identity_transforms(40), [5], [9], [positions[9] + 0.2])
     if case == "a held coordinate":
         mask = mask.copy()
@@ -321,11 +328,7 @@ def test_coordinate_system_is_each_coordinates_block_of_the_linear_start_matrix(
         rotation_smoothing,
     )
 
-    positions, edges, scale = _graph(bumpy_sphere(2), 40)
-    solver = GraphSolver(positions, edges, scale=scale)
-    rng = np.random.default_rng(4)
-    chosen = rng.choice(40, size=(10, 3), replace=False)
-    solver.set_soft_handles(positions[chosen].mean(axis=1), chosen, np.full((10, 3), 1 / 3))
+    solver, positions, edges, rng, _ = _sphere_with_soft_handles(10, seed=4)
     smoothing = rotation_smoothing(solver.a_reg, edges, 40, 1e-2, 1e-8)
     whole = (solver.a_lin + smoothing.laplacian).toarray()
     for jacobian, weight in ((solver.handles.jacobian, solver.con_weight), (None, 0.0)):

@@ -466,4 +466,10 @@ def _key_point_hint(session: Session) -> str:
         del graph["collapse_order"]  # farthest points: no collapse, the flag would mislead
     flags = [f"--{name.replace('_', '-')} {graph[name]}" for name in graph
              if graph[name] != today[name]]  # fmt: skip
-    return f" Its key points are listed by: edgedeform graph {' '.join(flags)}." if flags else ""
+    if not flags:
+        return ""
+    # Most often a session written by hand with an older "edgedeform_session" number: the
+    # settings it leaves out take that version's values, whose key points are other vertices.
+    return (" Its graph settings are not today's defaults (a setting a session leaves out takes"
+            " the value of the version it names in \"edgedeform_session\"); its key points are"
+            f" listed by: edgedeform graph {' '.join(flags)}.")

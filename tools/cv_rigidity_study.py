@@ -46,16 +46,15 @@ ANCHORS = {
 
 def run(sets, seeds, handles, grid, folds, loo_max, out: Path) -> None:
     from edgedeform.app.studies.poses import (
-        load_poses,
         parse_variant,
         pose_handles,
         pose_set,
+        prepared_poses,
         solve_ours,
         vertex_errors,
     )
     from edgedeform.core import Deformer
     from edgedeform.core.graph import build_graph
-    from edgedeform.core.intake import prepare_mesh
     from edgedeform.core.options import resolve_options
 
     for name in sets:
@@ -63,9 +62,8 @@ def run(sets, seeds, handles, grid, folds, loo_max, out: Path) -> None:
         if found is None:
             print(f"skipped {name}: not in the shared meshes")
             continue
-        mesh, poses = load_poses(*found)
-        tri = prepare_mesh(mesh)
-        truths = [pose[tri.vertex_to_user] for pose in poses]
+        problem = prepared_poses(*found)
+        mesh, tri, poses, truths = problem.mesh, problem.tri, problem.poses, problem.truths
         graph = build_graph(tri, resolve_options(nodes=200)[0])
         deformers = {}
         for g in grid:  # one graph, one Deformer per grid value

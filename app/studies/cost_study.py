@@ -52,15 +52,14 @@ def run_study(
 ) -> None:
     """Append one JSON line per (set, variant, nodes, handles, seed) to ``out``."""
     from edgedeform.app.studies.poses import (
-        load_poses,
         parse_variant,
         pose_handles,
+        prepared_poses,
         solve_ours,
         vertex_errors,
     )
     from edgedeform.core import Deformer
     from edgedeform.core.graph import build_graph
-    from edgedeform.core.intake import prepare_mesh
     from edgedeform.core.options import resolve_options
 
     for name in sets:
@@ -68,10 +67,8 @@ def run_study(
         if found is None:
             log(f"skipped {name}: not in the shared meshes")
             continue
-        rest_path, pose_paths = found
-        mesh, poses = load_poses(rest_path, pose_paths)
-        tri = prepare_mesh(mesh)
-        truths = [pose[tri.vertex_to_user] for pose in poses]
+        problem = prepared_poses(*found)
+        mesh, tri, poses, truths = problem.mesh, problem.tri, problem.poses, problem.truths
         chosen = {(h, s): pose_handles(tri.vertices, h, s) for h in handles for s in seeds}
         for count in nodes:
             for text in variants:

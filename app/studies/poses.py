@@ -163,6 +163,28 @@ def load_poses(rest_path: str | os.PathLike, pose_paths: Sequence[str | os.PathL
 
 
 @dataclass
+class PoseProblem:
+    """A pose set ready to solve: the rest mesh as read, its clean form and the poses' points."""
+
+    mesh: Any  # pv.PolyData, the rest mesh as read
+    tri: Any  # core.intake.TriMesh, its clean form (the solver's vertex order)
+    poses: list[np.ndarray]  # each pose's points (n_user, 3), the file's order
+    truths: list[np.ndarray]  # the same points in the clean order (compared with our results)
+
+
+def prepared_poses(
+    rest_path: str | os.PathLike, pose_paths: Sequence[str | os.PathLike]
+) -> PoseProblem:
+    """``load_poses`` and ``core.intake.prepare_mesh`` of the rest mesh, with each pose's points
+    taken into the clean vertex order (the one set-up of every pose study)."""
+    from edgedeform.core.intake import prepare_mesh
+
+    mesh, poses = load_poses(rest_path, pose_paths)
+    tri = prepare_mesh(mesh)
+    return PoseProblem(mesh, tri, poses, [pose[tri.vertex_to_user] for pose in poses])
+
+
+@dataclass
 class PoseRun:
     """One method on one pose: its label, result (clean order), errors and a JSON-able row."""
 
@@ -249,15 +271,13 @@ def compare_poses(
     import pyvista as pv
     from edgedeform.app.studies.quality import arap_reference
     from edgedeform.core import Deformer
-    from edgedeform.core.intake import prepare_mesh
 
-    mesh, poses = load_poses(rest_path, pose_paths)
-    tri = prepare_mesh(mesh)
+    problem = prepared_poses(rest_path, pose_paths)
+    mesh, tri, poses, truths = problem.mesh, problem.tri, problem.poses, problem.truths
     diagonal = tri.bbox_diagonal
     rest = tri.vertices
     chosen = pose_handles(rest, handles, seed)  # clean-mesh vertex ids
     chosen_user = tri.vertex_to_user[chosen]
-    truths = [pose[tri.vertex_to_user] for pose in poses]
     log(
         f"{Path(rest_path).name}: {len(rest)} vertices, {len(poses)} poses, "
         f"{len(chosen)} handles (seed {seed})"

@@ -326,12 +326,14 @@ def settings_of(group: str) -> list[Setting]:
 
 # Named presets: whole graph settings under one name (the studies, the README and users refer to
 # these instead of spelling the fields out). ``DEFAULT`` is the measured default; ``PAPER`` the
-# seed paper's method — its greedy edge-collapse key points with the exact cost of Eq. 2 (α = 0),
-# equal 1/K weights and Euclidean K-nearest blending (K is not given by the paper: the default
-# applies). ``dataclasses.replace(PAPER, nodes=100)`` changes one field.
+# seed paper's method — its greedy edge-collapse key points with the exact cost of Eq. 2 (α = 0)
+# in the exact greedy order (the rounds are our approximation for speed; they differ only on
+# meshes over 50,000 vertices), equal 1/K weights and Euclidean K-nearest blending (K is not
+# given by the paper: the default applies). ``dataclasses.replace(PAPER, nodes=100)`` changes
+# one field.
 DEFAULT = GraphOptions()
 PAPER = GraphOptions(sampling="collapse", weights="uniform", blending="euclidean",
-                     length_weight=0.0)  # fmt: skip
+                     length_weight=0.0, collapse_order="exact")  # fmt: skip
 PRESETS: dict[str, GraphOptions] = {"default": DEFAULT, "paper": PAPER}
 
 

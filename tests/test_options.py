@@ -276,6 +276,7 @@ def test_the_presets_name_whole_methods():
     assert (PAPER.sampling, PAPER.weights, PAPER.blending, PAPER.length_weight) == (
         "collapse", "uniform", "euclidean", 0.0)  # fmt: skip
     assert PAPER.nodes == 200  # the paper's examples
+    assert PAPER.collapse_order == "exact"  # the paper's greedy order, not our rounds
     assert is_paper(replace(PAPER, nodes=50, k=4)) and not is_paper(DEFAULT)
     assert not is_paper(replace(PAPER, length_weight=1e-3))
     # The comparison's variants are option objects: the first is PAPER at the session's size.

@@ -73,12 +73,13 @@ def make_variants(base: GraphOptions = DEFAULT) -> tuple[GraphOptions, ...]:
     """The paper's variant (``PAPER``), then every combination of {edge collapse with the default
     tie-break α, farthest-point} × {uniform, sumner} × {euclidean, graph}; nodes and K are
     ``base``'s (a session's graph), and so is α for farthest-point sampling (it does not use it),
-    so the variant that is the session's own graph equals it and reuses its deformer."""
+    so the variant that is the session's own graph equals it and reuses its deformer; the
+    paper's variant keeps the paper's exact collapse order too."""
     def variant(sampling: str, weights: str, blending: str, alpha: float) -> GraphOptions:
         return replace(base, sampling=sampling, weights=weights, blending=blending,
                        length_weight=alpha)  # fmt: skip
 
-    paper = variant(PAPER.sampling, PAPER.weights, PAPER.blending, PAPER.length_weight)
+    paper = replace(PAPER, nodes=base.nodes, k=base.k)
     return (paper,) + tuple(
         variant(s, w, b, DEFAULT.length_weight if s == "collapse" else base.length_weight)
         for s in ("collapse", "farthest")

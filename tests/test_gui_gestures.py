@@ -15,13 +15,21 @@ def test_readme_holds_the_gesture_table():
     assert table == markdown_table()
 
 
-def test_overlay_and_dialog_list_every_gesture():
+def test_the_dialog_lists_every_gesture_and_the_overlay_the_first_ones():
+    from edgedeform.app.gui.gestures import OVERLAY_GESTURES, OVERLAY_MORE
     from edgedeform.app.gui.scene import HELP_TEXT
 
     assert HELP_TEXT == overlay_text()
     lines = overlay_text().splitlines()
-    assert len(lines) == len(GESTURES)
+    effects = dict(GESTURES)
+    # the overlay: the chosen rows of the table, in the table's order, then where the rest is
+    assert len(lines) == len(OVERLAY_GESTURES) + 1 < len(GESTURES)
+    order = [g for g, _ in GESTURES]
+    at = [order.index(g) for g in OVERLAY_GESTURES]
+    assert at == sorted(at)
+    for gesture, line in zip(OVERLAY_GESTURES, lines, strict=False):
+        assert line == f"{gesture}: {effects[gesture].split(';')[0]}"
+    assert lines[-1] == OVERLAY_MORE and "Interaction" in OVERLAY_MORE and "F1" in OVERLAY_MORE
     html = help_html()
-    for (gesture, effect), line in zip(GESTURES, lines, strict=True):
-        assert line.startswith(gesture + ":")
+    for gesture, effect in GESTURES:
         assert f"<b>{gesture}</b>" in html and effect in html

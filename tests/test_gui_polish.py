@@ -509,6 +509,45 @@ def test_item8_overlays_and_leftovers(opened, qtbot, dialogs):
     assert not w.scene.hover_actor.GetVisibility()
 
 
+def _box(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(row0, row1, col0, col1) of the True pixels (inclusive), None when there are none."""
+    rows, cols = np.nonzero(mask)
+    if not len(rows):
+        return None
+    return int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
+
+
+def test_item8_the_help_overlay_leaves_the_model_free_at_the_default_size(opened, qtbot):
+    """At 1200 × 800 with the sample creature the help box (the pixels F1 changes) and the
+    model (the pixels the surface, spheres and lines change) do not overlap on screen."""
+    w = opened
+    assert (w.width(), w.height()) == (1200, 800)
+    scene = w.scene
+    activate(qtbot, w)
+    with_help = w.plotter.screenshot(return_img=True)
+    QTest.keyClick(w.plotter, Qt.Key.Key_F1)  # the user's key: hide the overlay
+    assert not w.act_help_overlay.isChecked()
+    without = w.plotter.screenshot(return_img=True)
+    model = [scene.surface_actor, scene.node_actor, scene.lines_actor]
+    for actor in model:
+        actor.SetVisibility(False)
+    w.editor.render()
+    background = w.plotter.screenshot(return_img=True)
+    for actor in model:
+        actor.SetVisibility(True)
+    w.editor.render()
+    QTest.keyClick(w.plotter, Qt.Key.Key_F1)
+    assert w.act_help_overlay.isChecked()
+    help_box = _box(np.any(with_help != without, axis=2))
+    model_box = _box(np.any(without != background, axis=2))
+    assert help_box is not None and model_box is not None
+    (h0, h1, hc0, hc1), (m0, m1, mc0, mc1) = help_box, model_box
+    overlap = h0 <= m1 and m0 <= h1 and hc0 <= mc1 and mc0 <= hc1
+    assert not overlap, f"help rows {h0}-{h1}, cols {hc0}-{hc1}; model {m0}-{m1}, {mc0}-{mc1}"
+    # and the overlay still names the way to every gesture
+    assert "F1" in scene.help_actor.GetText(0) and "Interaction" in scene.help_actor.GetText(0)
+
+
 # -- item 5: no flash when a drag starts ---------------------------------------------------------
 
 

@@ -1,6 +1,10 @@
 """The editor's gestures, once: the README table, the help overlay and the Help dialog are made
 from :data:`GESTURES` (``tests/test_gui_gestures.py`` checks that the README holds the table).
 
+The overlay over the 3-D view lists only :data:`OVERLAY_GESTURES`, the ones a first drag needs,
+and names where the rest is (:data:`OVERLAY_MORE`): all thirteen lines covered the lower ~170 px
+of the view at the default 1200 × 800 window, the sample creature's feet (issue 22).
+
 Each row is (gesture, effect). A "handle" on the surface is a small patch of vertices around the
 clicked point (the handle radius, ``[`` and ``]``), held softly (``core.handles``); a node is a key
 point, held exactly.
@@ -31,6 +35,18 @@ GESTURES: tuple[tuple[str, str], ...] = (
 )
 # fmt: on
 
+# The overlay's rows (gestures of GESTURES, in its order), then the line naming the rest.
+OVERLAY_GESTURES: tuple[str, ...] = (
+    "left-click a node",
+    "left-drag a node",
+    "Shift+left-drag the surface",
+    "right-click a node or a handle",
+    "[ and ]",
+    "drag elsewhere, middle-drag, wheel",
+    "Ctrl+Z, Ctrl+Shift+Z",
+)
+OVERLAY_MORE = "Help > Interaction...: every gesture; F1: hide this"
+
 
 def markdown_table() -> str:
     """The gesture table as GitHub markdown (what the README shows)."""
@@ -40,8 +56,11 @@ def markdown_table() -> str:
 
 
 def overlay_text() -> str:
-    """Plain text for the overlay over the 3-D view, one gesture a line."""
-    return "\n".join(f"{g}: {e.split(';')[0]}" for g, e in GESTURES)
+    """Plain text for the overlay over the 3-D view: one line for each of
+    ``OVERLAY_GESTURES`` (its effect up to the first ";"), then ``OVERLAY_MORE``."""
+    effects = dict(GESTURES)
+    lines = [f"{g}: {effects[g].split(';')[0]}" for g in OVERLAY_GESTURES]
+    return "\n".join([*lines, OVERLAY_MORE])
 
 
 def help_html() -> str:

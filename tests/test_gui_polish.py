@@ -436,9 +436,33 @@ def test_item2_status_messages_show_at_the_default_size(opened, qtbot, monkeypat
 # -- item 7: a distortion colour bar that explains itself; the ghost in the legend ---------------
 
 
-def test_item7_distortion_bar_has_a_unit_and_a_fitted_range(opened, qtbot):
-    from edgedeform.app.gui.scene import DISTORTION_NAME, distortion_top
+def _drawn_distortion(w) -> tuple[np.ndarray, float, float]:
+    """The values the surface is coloured by (the mapper's colour array), and the colour bar's
+    range as drawn (its lookup table's)."""
+    mapper = w.scene.surface_actor.GetMapper()
+    assert mapper.GetScalarVisibility()
+    shown = np.asarray(w.scene.surface.point_data[mapper.GetArrayName()], dtype=float)
+    low, top = w.scene.distortion_bar.GetLookupTable().GetRange()
+    return shown, float(low), float(top)
 
+
+def _visible_legend_texts(w) -> list[str]:
+    """Every legend entry the user can see: the window's visible labels and, if the view has a
+    legend, its entries."""
+    from PySide6.QtWidgets import QLabel
+
+    texts = [label.text() for label in w.findChildren(QLabel) if label.isVisible()]
+    legend = w.plotter.legend
+    if legend is not None and legend.GetVisibility():
+        texts += [legend.GetEntryString(i) for i in range(legend.GetNumberOfEntries())]
+    return texts
+
+
+def test_item7_distortion_bar_has_a_unit_and_a_fitted_range(opened, qtbot):
+    """Through the window only: D colours a bent body; the bar's title names a unit the drawn
+    values are in, its range starts at 0 and ends at a round number fitted to the values (most
+    of the body below the top colour, the top not far above them), and follows them when the
+    body is unbent; R adds a rest-shape entry to the legend and takes it away again."""
     w = opened
     nodes = pickable_nodes(w)
     xy = np.array([node_display(w, n)[:2] for n in nodes])
@@ -449,20 +473,32 @@ def test_item7_distortion_bar_has_a_unit_and_a_fitted_range(opened, qtbot):
     activate(qtbot, w)
     QTest.keyClick(w.plotter, Qt.Key.Key_D)
     assert w.act_distortion.isChecked() and w.scene.distortion_bar is not None
-    assert "%" in w.scene.distortion_bar.GetTitle()
-    shown = np.asarray(w.scene.surface.point_data[DISTORTION_NAME])
+    title = w.scene.distortion_bar.GetTitle()
+    assert "%" in title, f"no unit in the colour bar's title {title!r}"
+    shown, low, top = _drawn_distortion(w)
+    # the drawn values are the model's relative edge error in percent, the title's unit
     np.testing.assert_allclose(shown, 100 * w.model.distortion(w.scene.surface.points))
-    low, top = w.scene.surface_actor.GetMapper().GetScalarRange()
-    assert low == 0.0 and top == distortion_top(shown)
-    assert np.quantile(shown, 0.98) <= top < 5 * max(np.quantile(shown, 0.98), 0.1)
+    high = float(np.quantile(shown, 0.98))
+    assert low == 0.0 and high <= top < 5 * max(high, 0.1), (top, high, shown.max())
     assert (shown >= top).mean() <= 0.02  # the body is not drawn at the top colour
+    mantissa = top / 10.0 ** np.floor(np.log10(top))
+    assert min(abs(mantissa - m) for m in (1.0, 2.0, 5.0)) < 1e-9  # a round number
+    # unbent (undo the drag): nothing is distorted and the bar's range follows
+    QTest.keyClick(w.plotter, Qt.Key.Key_Z, Qt.KeyboardModifier.ControlModifier)
+    qtbot.waitUntil(lambda: w.model.undo_label() != "move", timeout=5000)
+    rest_shown, _, rest_top = _drawn_distortion(w)
+    assert rest_shown.max() < 1e-6 * top and rest_top < top
+    # the ghost has an entry in the legend while it shows
+    assert not any("rest" in t.lower() for t in _visible_legend_texts(w))
     QTest.keyClick(w.plotter, Qt.Key.Key_R)
-    assert w.scene.ghost_actor is not None and w.panel.legend.labels[-1].isVisible()
+    assert w.act_ghost.isChecked() and w.scene.ghost_actor is not None
+    assert any("rest" in t.lower() for t in _visible_legend_texts(w))
     QTest.keyClick(w.plotter, Qt.Key.Key_R)
-    assert not w.panel.legend.labels[-1].isVisible()
+    assert not any("rest" in t.lower() for t in _visible_legend_texts(w))
 
 
-def test_item7_distortion_top_is_a_round_number_above_the_values():
+def test_distortion_top_is_a_round_number_above_the_values():
+    """The helper behind the bar's range (``overlays.distortion_top``), on analytic cases."""
     from edgedeform.app.gui.scene import DISTORTION_MIN_TOP, distortion_top
 
     assert distortion_top(np.linspace(0.0, 3.2, 1001)) == 5.0

@@ -16,6 +16,7 @@ from edgedeform.app.studies.bench import bumpy_torus
 from edgedeform.core.options import GraphOptions
 from gui_support import install_dialogs, node_display, pickable_nodes, wait_idle, widget_point
 from PySide6.QtCore import QPoint, Qt
+from PySide6.QtGui import QImage
 from PySide6.QtTest import QTest
 
 pytestmark = pytest.mark.gui
@@ -326,5 +327,77 @@ def test_the_released_horse_is_what_the_proxy_drag_showed(qtbot, monkeypatch, tm
     assert turns and max(turns.values()) < 0.5
     assert same < 1e-6
     assert deviation.max() <= resolution
+    w.model.mark_saved()
+    w.close()
+
+
+def test_a_reduced_resolution_drag_draws_the_nodes_as_sprites_and_the_release_the_spheres(
+    qtbot, monkeypatch, tmp_path
+):
+    """Drag frames at ½ resolution draw each node as one shaded point sprite (the glyph's
+    spheres hidden) where the node is drawn, in its state's colour, of the spheres' size on
+    screen, and are shown opaque by the view's cheaper blit; the release draws the spheres
+    again, and after Undo the picture is the one before the drag to the pixel."""
+    from edgedeform.app.gui.scene import STATE_COLORS
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
+
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    install_dialogs(monkeypatch)
+    w = MainWindow(live_mode="sync")
+    qtbot.addWidget(w)
+    w.show()
+    qtbot.waitExposed(w)
+    w.panel.nodes.setValue(NODES)
+    assert w.open_mesh(SAMPLE)
+    wait_idle(qtbot, w)
+    scene = w.scene
+    before = w.plotter.screenshot(return_img=True)
+    w.editor.drag_scale = interaction.REDUCED_SCALE  # as after slow drags of this graph
+    node = pickable_nodes(w)[0]
+    start = widget_point(w, node_display(w, node))
+    QTest.mousePress(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier, start)
+    for i in range(1, 9):
+        QTest.mouseMove(w.plotter, start + QPoint(5 * i, -4 * i))
+        qtbot.wait(15)
+    assert w.model.dragging and scene.render_scale == interaction.REDUCED_SCALE
+    sprites = getattr(scene, "sprite_actor", None)
+    assert sprites is not None and sprites.GetVisibility() and not scene.node_actor.GetVisibility()
+    assert sprites.GetProperty().GetRenderPointsAsSpheres()
+    drawn = np.array(sprites.GetMapper().GetInput().GetPoints().GetData())
+    np.testing.assert_array_equal(drawn, scene.node_points)  # where the nodes are drawn
+    # the sprite's diameter is the median sphere's on screen (render-window pixels)
+    camera = scene.renderer.GetActiveCamera()
+    centre = np.array(camera.GetFocalPoint())
+    look = np.array(camera.GetDirectionOfProjection())
+    up = np.array(camera.GetViewUp()) - np.dot(camera.GetViewUp(), look) * look  # on screen
+    up /= np.linalg.norm(up)
+    on_screen = np.linalg.norm(
+        scene.world_to_display(centre + scene.radius * up)[:2] - scene.world_to_display(centre)[:2]
+    )  # widget pixels
+    expected = 2 * on_screen / scene.render_scale
+    assert abs(sprites.GetProperty().GetPointSize() - expected) <= 0.05 * expected + 0.5
+    # the dragged node's sprite is drawn in the moved colour
+    image = w.plotter.screenshot(return_img=True)
+    x, y = scene.world_to_display(scene.node_points[node])[:2] / scene.render_scale
+    pixel = image[image.shape[0] - 1 - int(round(y)), int(round(x))].astype(float)
+    colours = STATE_COLORS.astype(float)
+    hues = colours / colours.max(axis=1, keepdims=True)
+    nearest = int(np.argmin(np.linalg.norm(hues - pixel / max(pixel.max(), 1.0), axis=1)))
+    assert nearest == 2, pixel  # moved
+    # the view's cheaper blit (app.gui.view) leaves it opaque: every pixel has alpha 1
+    grabbed = w.plotter.grabFramebuffer().convertToFormat(QImage.Format.Format_ARGB32)
+    argb = np.frombuffer(grabbed.constBits(), np.uint8).reshape(grabbed.height(), -1)
+    alpha = argb[:, : 4 * grabbed.width()].reshape(grabbed.height(), grabbed.width(), 4)[..., 3]
+    assert w.plotter.reduced and alpha.min() == 255
+    QTest.mouseRelease(w.plotter, Qt.MouseButton.LeftButton, Qt.KeyboardModifier.NoModifier,
+                       start + QPoint(40, -32))  # fmt: skip
+    qtbot.wait(20)
+    assert not w.model.dragging and scene.render_scale == 1 and not w.plotter.reduced
+    assert scene.node_actor.GetVisibility() and not sprites.GetVisibility()
+    w.undo()
+    qtbot.wait(20)
+    after = w.plotter.screenshot(return_img=True)
+    assert after.shape == before.shape and np.array_equal(after, before)
     w.model.mark_saved()
     w.close()

@@ -35,11 +35,14 @@ from edgedeform.app.gui.overlays import (  # noqa: F401 - the scene's words too
     distortion_top,
 )
 from edgedeform.app.gui.picking import ViewGeometry
+from edgedeform.app.gui.view import BACKGROUND_ALPHA
 from edgedeform.app.render import detect_up_axis
 from vtkmodules.vtkCommonDataModel import vtkDataObject
 from vtkmodules.vtkFiltersCore import vtkGlyph3D
 from vtkmodules.vtkFiltersSources import vtkSphereSource
 from vtkmodules.vtkRenderingCore import vtkActor, vtkCellPicker, vtkPolyDataMapper, vtkPropPicker
+
+SPRITE_MIN_PX = 2.0  # the smallest sprite drawn (pixels of the render window)
 
 SURFACE_COLOR = (0.85, 0.70, 0.50)
 BACKGROUND = (1.0, 1.0, 1.0)
@@ -63,6 +66,10 @@ RADIUS_MIN_OF_DIAGONAL = 0.003
 RADIUS_MAX_OF_DIAGONAL = 0.02
 FULL_SPHERE = (12, 8)  # theta, phi resolution of a node sphere
 COARSE_SPHERE = (6, 4)  # the same during a drag on a slow renderer (``set_coarse_nodes``)
+# During such a drag the nodes are drawn as shaded point sprites of the median sphere's size on
+# screen instead (``render_points_as_spheres``): one point a node instead of a glyph's 36
+# triangles. docs/BENCHMARKS.md has what it saves on software GL.
+NODE_SPRITES = True
 
 HELP_TEXT = overlay_text()
 EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
@@ -108,6 +115,8 @@ class Scene(Overlays, ViewGeometry):
         self.plotter = plotter
         self.renderer = plotter.renderer
         plotter.set_background(BACKGROUND, top=BACKGROUND_TOP)
+        # Opaque frames: the view's reduced-resolution blit skips the alpha pass (app.gui.view).
+        self.renderer.SetBackgroundAlpha(BACKGROUND_ALPHA)
         self.surface: pv.PolyData | None = None
         self.surface_actor = None
         self.proxy_surface: pv.PolyData | None = None
@@ -118,6 +127,8 @@ class Scene(Overlays, ViewGeometry):
         self._full_dpi = 72
         self.nodes: pv.PolyData | None = None
         self.node_actor: vtkActor | None = None
+        self.sprite_actor: vtkActor | None = None  # the nodes as sprites (coarse drags)
+        self.coarse_nodes = False
         self.lines: pv.PolyData | None = None
         self.lines_actor = None
         self.radius = 0.0
@@ -266,6 +277,7 @@ class Scene(Overlays, ViewGeometry):
             self._full_dpi = window.GetDPI()
         width, height = self._full_size
         self.render_scale = scale
+        self.plotter.reduced = scale > 1  # app.gui.view.View: the cheaper blit
         # The help text would blur at a reduced resolution: it hides until the full one is back.
         self.help_actor.SetVisibility(self.help_visible and scale == 1)
         if scale == 1:
@@ -274,15 +286,38 @@ class Scene(Overlays, ViewGeometry):
         else:
             window.SetSize(-(-width // scale), -(-height // scale))
             window.SetDPI(max(1, round(self._full_dpi / scale)))
+        self._size_sprites()
 
     def set_coarse_nodes(self, on: bool) -> None:
-        """Draw the node spheres with fewer triangles (drags on a slow renderer: 200 spheres of
-        the full resolution are about 30k triangles, more than the drag proxy)."""
+        """Draw the nodes cheaper (drags on a slow renderer: 200 spheres of the full resolution
+        are about 30k triangles, more than the drag proxy): as sprites (``NODE_SPRITES``), else
+        as spheres of fewer triangles. Off: the full spheres, as every picture after a drag."""
+        self.coarse_nodes = bool(on)
         sphere = getattr(self, "_sphere", None)
         if sphere is not None:
             theta, phi = COARSE_SPHERE if on else FULL_SPHERE
             sphere.SetThetaResolution(theta)
             sphere.SetPhiResolution(phi)
+        if self.node_actor is not None and self.sprite_actor is not None:
+            sprites = self.coarse_nodes and NODE_SPRITES
+            self.sprite_actor.SetVisibility(sprites)
+            self.node_actor.SetVisibility(not sprites)
+            self._size_sprites()
+
+    def _size_sprites(self) -> None:
+        """Sprite diameter in render-window pixels: the median node sphere's on screen, at the
+        distance of the camera's focal point (the camera does not move during a drag)."""
+        if self.sprite_actor is None or not self.sprite_actor.GetVisibility():
+            return
+        camera = self.renderer.GetActiveCamera()
+        height = max(1, self.plotter.ren_win.GetSize()[1])
+        if camera.GetParallelProjection():
+            world_per_px = 2.0 * camera.GetParallelScale() / height
+        else:
+            distance = camera.GetDistance()
+            world_per_px = 2.0 * distance * np.tan(np.radians(camera.GetViewAngle()) / 2) / height
+        size = 2.0 * self.radius / max(world_per_px, 1e-300)
+        self.sprite_actor.GetProperty().SetPointSize(float(max(size, SPRITE_MIN_PX)))
 
     def set_graph(self, rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) -> None:
         """Show the key points as spheres and the graph edges as lines."""
@@ -322,6 +357,8 @@ class Scene(Overlays, ViewGeometry):
         prop.SetSpecularPower(30.0)
         self.plotter.add_actor(actor, name="nodes", reset_camera=False, render=False)
         self.nodes, self.node_actor, self._glyph, self._sphere = nodes, actor, glyph, sphere
+        self.sprite_actor = self._node_sprites(nodes, prop)
+        self.set_coarse_nodes(self.coarse_nodes)
 
         lines = pv.PolyData()
         lines.SetPoints(nodes.GetPoints())
@@ -335,6 +372,26 @@ class Scene(Overlays, ViewGeometry):
         self.lines_actor.SetPickable(False)
         self.lines_actor.SetVisibility(self.lines_visible)
         self._picker.AddPickList(actor)
+
+    def _node_sprites(self, nodes: pv.PolyData, look) -> vtkActor:
+        """The nodes as shaded point sprites in their colours (hidden until a coarse drag);
+        they draw the node positions and colours in place, as the glyph does."""
+        mapper = vtkPolyDataMapper()
+        mapper.SetInputData(nodes)
+        mapper.SetColorModeToDirectScalars()
+        mapper.SetScalarModeToUsePointFieldData()
+        mapper.SelectColorArray("colors")
+        mapper.ScalarVisibilityOn()
+        actor = vtkActor()
+        actor.SetMapper(mapper)
+        prop = actor.GetProperty()
+        prop.DeepCopy(look)
+        prop.SetRepresentationToPoints()
+        prop.SetRenderPointsAsSpheres(True)
+        actor.SetPickable(False)
+        actor.SetVisibility(False)
+        self.plotter.add_actor(actor, name="node sprites", reset_camera=False, render=False)
+        return actor
 
     def set_handles(self, vertex_ids, moved=()) -> None:
         """Show markers on these user vertices (the soft handles), coloured as the nodes: fixed
@@ -393,6 +450,9 @@ class Scene(Overlays, ViewGeometry):
         if self.node_actor is not None:
             self._picker.DeletePickList(self.node_actor)
             self.plotter.remove_actor(self.node_actor, render=False)
+        if self.sprite_actor is not None:
+            self.plotter.remove_actor(self.sprite_actor, render=False)
+        self.sprite_actor = None
         if self.lines_actor is not None:
             self.plotter.remove_actor(self.lines_actor, render=False)
         self.nodes = self.node_actor = self.lines = self.lines_actor = None

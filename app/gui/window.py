@@ -1,7 +1,7 @@
 """The main window: the 3-D view, side panel, status bar and dialogs, wired to the edit model.
 
 The window owns an :class:`~app.gui.model.EditModel` (the document), a
-:class:`~app.gui.scene.Scene` on a pyvistaqt ``QtInteractor`` (the view), a
+:class:`~app.gui.scene.Scene` on a pyvistaqt ``QtInteractor`` (the view, ``app.gui.view``), a
 :class:`~app.gui.interaction.NodeEditor` with its interactor style (mouse → model), and at most one
 :class:`~app.gui.workers.TaskThread` (graph building). The commands live in their own modules,
 as parts of this class: files (``app.gui.files``), graph building (``app.gui.builds``), edits and
@@ -32,11 +32,11 @@ from edgedeform.app.gui.panel import SidePanel
 from edgedeform.app.gui.scene import Scene
 from edgedeform.app.gui.state import clear_recovery, recovery_path
 from edgedeform.app.gui.status import StatusFields
+from edgedeform.app.gui.view import View
 from edgedeform.app.gui.workers import TaskThread
 from PySide6.QtCore import Qt, Slot
 from PySide6.QtGui import QCloseEvent, QDragEnterEvent, QDropEvent
 from PySide6.QtWidgets import QApplication, QDockWidget, QMainWindow, QMessageBox, QWidget
-from pyvistaqt import QtInteractor
 
 # A drag updates the status bar's numbers at most this often: each update repaints the status
 # bar, which Qt composes into the window again (measured: several ms a frame under llvmpipe).
@@ -65,7 +65,7 @@ class MainWindow(FileCommands, BuildCommands, EditCommands, ViewCommands, QMainW
         self.setAcceptDrops(True)
         self.recovery_file = recovery_path() if recovery_file is None else recovery_file
         self.model = EditModel(self.recovery_file)
-        self.plotter = QtInteractor(self, off_screen=False, auto_update=False, multi_samples=0)
+        self.plotter = View(self, off_screen=False, auto_update=False, multi_samples=0)
         self.plotter.setAcceptDrops(False)  # drops go to the window, which opens them properly
         self.plotter.iren.clear_key_event_callbacks()  # no pyvista key bindings; Qt actions rule
         self.setCentralWidget(self.plotter)

@@ -6,7 +6,10 @@ hid the part of the model dragged under it.
 Every array the GUI changes per frame is written in place into the VTK data the actors already
 draw (surface points and normals, node positions), so a drag frame costs one copy and a render.
 The node spheres are a ``vtkGlyph3D`` of one small sphere over the node positions, coloured per
-node (free / fixed / moved); the graph lines share the nodes' ``vtkPoints``.
+node (free / fixed / moved); the graph lines share the nodes' ``vtkPoints``. During drags on a
+slow renderer the nodes are drawn as shaded point sprites of the same data instead
+(``set_coarse_nodes``), and at a reduced resolution the view blits more cheaply
+(``app.gui.view``); every picture after a release is drawn with the spheres.
 
 While the mouse drags on a slow renderer the scene can draw a level-of-detail copy instead of
 the surface (``set_proxy`` / ``Frame.proxy``: ``app.gui.proxy``) and render at a fraction of the

@@ -28,8 +28,10 @@ class View(QtInteractor):
     reduced = False
 
     def _blit(self, target_id, rect) -> None:  # noqa: ANN001 - pyvistaqt's signature
-        rw, gl = self._RenderWindow, self._gl
-        if not self.reduced or rw is None or gl is None:
+        # pyvistaqt's private members: without them (another pyvistaqt) its own blit serves.
+        rw, gl = getattr(self, "_RenderWindow", None), getattr(self, "_gl", None)
+        usable = rw is not None and hasattr(gl, "draw_buffer_attachment0")
+        if not self.reduced or not usable:
             return super()._blit(target_id, rect)
         gl.glBindFramebuffer(GL_DRAW_FRAMEBUFFER, target_id)
         gl.draw_buffer_attachment0()

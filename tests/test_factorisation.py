@@ -271,7 +271,9 @@ def test_a_solve_without_eliminated_blocks_skips_the_block_passes_bit_for_bit(ba
     np.testing.assert_array_equal(s_data, data)
     assert reference.factor_and_solve(s_data, rhs) is not None
     y, reduced = elimination.forward(rhs, lower, w)
-    if backend == "cholmod":
+    if backend == "cholmod" and reference._direct is not None:
+        kept = reference._direct.solve(reduced)
+    elif backend == "cholmod":
         solution = pattern_module._cvx_matrix(reduced)
         pattern_module._cholmod.solve(reference._symbolic, solution)
         kept = np.array(solution).ravel()
@@ -299,3 +301,80 @@ def test_a_gram_of_rows_with_a_repeated_column_is_the_product():
     want = np.triu((2.0 * summed.T @ summed).toarray())
     got = sp.csc_matrix((merged.base_data, merged.indices, merged.indptr), shape=(n, n))
     np.testing.assert_allclose(got.toarray(), want, rtol=1e-13, atol=1e-13)
+
+
+def test_direct_cholmod_is_found_and_checked():
+    """Where cvxopt is installed, CHOLMOD is reached directly (``core.solver.cholmod``) and the
+    ``cholmod_common`` layout it writes is where the defaults say; the backend uses it."""
+    from edgedeform.core.solver import cholmod
+
+    assert cholmod.available() and cholmod._layout_holds(cholmod._LIBRARY)
+    assert pattern_module._DIRECT
+    solver, x, mask = _sphere()
+    data, rhs = _system(solver, x, mask)
+    factorisation = Factorisation(solver.pattern, "cholmod")
+    assert factorisation.factor_and_solve(data, rhs) is not None
+    assert factorisation._direct is not None and factorisation._symbolic is None
+
+
+@pytest.mark.parametrize("case", ["hard constraints", "many soft handles"])
+def test_direct_cholmod_equals_cvxopt_without_a_given_ordering(monkeypatch, case):
+    """Without an ordering of its own (CHOLMOD's AMD), the direct call factorises and solves
+    with the same bytes as cvxopt's interface to the same library; with the node ordering
+    (nothing eliminated: soft handles tie most nodes) it solves the system to round-off."""
+    solver, x, mask = _sphere() if case == "hard constraints" else _soft_sphere(40, 20)
+    data, rhs = _system(solver, x, mask)
+    direct = Factorisation(solver.pattern, "cholmod")
+    step = direct.factor_and_solve(data, rhs)
+    again = direct.factor_and_solve(data, 2.0 * rhs)  # a refactorisation, the analysis kept
+    monkeypatch.setattr(pattern_module, "_DIRECT", False)
+    through_cvxopt = Factorisation(solver.pattern, "cholmod")
+    expected = through_cvxopt.factor_and_solve(data, rhs)
+    assert through_cvxopt._direct is None and through_cvxopt._symbolic is not None
+    if case == "hard constraints":
+        assert step.tobytes() == expected.tobytes()
+        assert again.tobytes() == through_cvxopt.factor_and_solve(data, 2.0 * rhs).tobytes()
+    else:
+        reference = np.linalg.solve(_dense(solver, data), rhs)
+        scale = np.max(np.abs(reference))
+        assert np.max(np.abs(step - reference)) <= 1e-10 * scale
+        assert np.max(np.abs(step - expected)) <= 1e-10 * scale
+        np.testing.assert_allclose(again, 2.0 * step, rtol=0, atol=1e-10 * scale)
+
+
+def test_direct_cholmod_reports_a_matrix_that_is_not_positive_definite():
+    """A matrix with a negative pivot fails the factorisation (False), and the same factor
+    then factorises a positive definite matrix of the pattern again."""
+    from edgedeform.core.solver.cholmod import DirectFactor
+
+    rng = np.random.default_rng(3)
+    a = sp.random(40, 40, density=0.1, random_state=rng)
+    full = (a @ a.T + sp.eye(40)).toarray()
+    upper = sp.csc_matrix(np.triu(full))
+    factor = DirectFactor(upper.indptr, upper.indices)
+    bad = upper.data.copy()
+    bad[upper.indptr[1:] - 1] *= -1.0  # every diagonal entry negative
+    assert not factor.factorize(bad)
+    assert factor.factorize(upper.data)
+    rhs = rng.standard_normal((40, 2))
+    np.testing.assert_allclose(factor.solve(rhs), np.linalg.solve(full, rhs), atol=1e-12)
+
+
+def test_the_node_ordering_keeps_nodes_together_and_follows_amd_on_the_node_graph():
+    """``node_ordering``: a permutation that lists each node's unknowns together in their own
+    order, the nodes in the order AMD gives their graph (built here by brute force)."""
+    from edgedeform.core.solver import cholmod
+    from edgedeform.core.solver.pattern import node_ordering
+
+    solver, _, _ = _soft_sphere(nodes=40, handles=20)
+    pattern = solver.pattern
+    node_of = np.arange(pattern.n) // 12
+    perm = node_ordering(pattern.indptr, pattern.indices, node_of)
+    assert np.array_equal(np.sort(perm), np.arange(pattern.n))
+    blocks = perm.reshape(-1, 12)
+    assert np.all(blocks == blocks[:, :1] + np.arange(12))  # a node's 12, in their order
+    graph = np.zeros((40, 40), dtype=bool)
+    graph[node_of[pattern.entry_row], node_of[pattern.entry_col]] = True
+    upper = sp.csc_matrix(np.triu(graph | graph.T).astype(float))
+    upper.sort_indices()
+    assert np.array_equal(blocks[:, 0] // 12, cholmod.amd_order(upper.indptr, upper.indices))

@@ -46,10 +46,7 @@ class RBlockElimination:
         node_of = np.arange(n) // 12
         is_rotation = np.arange(n) % 12 < 9
         # Nodes whose R meets another node's R (soft handles) keep their R in S.
-        crossing = is_rotation[rows] & is_rotation[cols] & (node_of[rows] != node_of[cols])
-        coupled = np.zeros(n // 12, dtype=bool)
-        coupled[node_of[rows[crossing]]] = True
-        coupled[node_of[cols[crossing]]] = True
+        coupled = _coupled_nodes(rows, cols, n // 12)
         if 9 * np.count_nonzero(~coupled) < n // 2:
             # Soft handles tie most nodes' R together: S would be nearly the whole matrix, and
             # the sparse factorisation does better on its own.
@@ -295,3 +292,16 @@ def _backward(y, kept_solution, lower, w, column_ptr, b_ptr, coupled_columns):
             for p in range(i + 1, 9):
                 acc -= chol[p, i] * y[e, p]
             y[e, i] = acc / chol[i, i]
+
+
+@nb.njit(cache=True)
+def _coupled_nodes(rows, cols, m):
+    """(m,) True for the nodes whose R (unknowns 12i..12i+8) meets another node's R in an
+    entry (row, col) of the pattern."""
+    coupled = np.zeros(m, dtype=np.bool_)
+    for t in range(len(rows)):
+        r, c = rows[t], cols[t]
+        if r % 12 < 9 and c % 12 < 9 and r // 12 != c // 12:
+            coupled[r // 12] = True
+            coupled[c // 12] = True
+    return coupled

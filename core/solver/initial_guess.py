@@ -197,8 +197,10 @@ def _coordinate_step(
         size = int(np.count_nonzero(free))
         kept_cols = number[cols[keep]]
         # Still in CSC order (the numbering keeps the order): no conversion, no sort.
+        # The direct CHOLMOD orders node by node (4 unknowns of a coordinate a node).
         factor = UpperFactor(np.searchsorted(kept_cols, np.arange(size + 1)),
-                             number[rows[keep]], values[keep])  # fmt: skip
+                             number[rows[keep]], values[keep],
+                             np.flatnonzero(free) // 4)  # fmt: skip
         if factors is not None:
             if len(factors) >= _FACTORS_KEPT:  # the oldest mask goes (insertion order)
                 del factors[next(iter(factors))]

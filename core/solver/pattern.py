@@ -26,6 +26,7 @@ import numba as nb
 import numpy as np
 import qdldl
 import scipy.sparse as sp
+from edgedeform.core.solver import cholmod as _direct
 from edgedeform.core.solver.elimination import RBlockElimination
 from edgedeform.core.unique import unique_ints
 
@@ -37,6 +38,9 @@ except ImportError:  # pragma: no cover - exercised where cvxopt is not installe
     _cholmod = None
 
 BACKENDS = ("cholmod", "qdldl")
+# CHOLMOD called directly (``core.solver.cholmod``: the pattern's own columns, no cvxopt
+# matrix); cvxopt's interface to the same library otherwise. The same bytes either way.
+_DIRECT = _direct.available()
 
 
 def available_backends() -> tuple[str, ...]:
@@ -248,7 +252,14 @@ def merge_columns(indptr, entry_row, rows, cols, products, n):
                 slot[r] = -3
                 extra[added] = r
                 added += 1
-        new_rows = np.sort(extra[:added])
+        for a in range(1, added):  # insertion sort of the column's few new rows, in place
+            r = extra[a]
+            b = a - 1
+            while b >= 0 and extra[b] > r:
+                extra[b + 1] = extra[b]
+                b -= 1
+            extra[b + 1] = r
+        new_rows = extra
         p, q = indptr[j], 0
         while p < indptr[j + 1] or q < added:
             if q == added or (p < indptr[j + 1] and entry_row[p] < new_rows[q]):
@@ -281,11 +292,18 @@ class UpperFactor:
     with its analysis took 1.4 ms on the horse's 800-unknown coordinate system against qdldl's
     2.1 ms, a solve with three right-hand sides a tenth of that."""
 
-    def __init__(self, indptr: np.ndarray, rows: np.ndarray, values: np.ndarray) -> None:
+    def __init__(self, indptr: np.ndarray, rows: np.ndarray, values: np.ndarray,
+                 node_of: np.ndarray | None = None) -> None:  # fmt: skip
         n = len(indptr) - 1
         self.n = n
         self.ok = True
         self.backend = available_backends()[0]
+        self._direct = None
+        if self.backend == "cholmod" and _DIRECT:
+            perm = None if node_of is None or n == 0 else node_ordering(indptr, rows, node_of)
+            self._direct = _direct.DirectFactor(indptr, rows, perm)
+            self.ok = self._direct.factorize(values)
+            return
         if self.backend == "cholmod":
             cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
             matrix = _cvx_spmatrix(_cvx_matrix(values), _cvx_matrix(np.asarray(rows, np.int64)),
@@ -310,11 +328,61 @@ class UpperFactor:
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """X (n, k) with A X = ``rhs`` (n, k); only when ``ok``."""
+        if self._direct is not None:
+            return self._direct.solve(rhs)
         if self.backend == "cholmod":
             solution = _cvx_matrix(np.asarray(rhs, dtype=np.float64))
             _cholmod.solve(self._factor, solution)
             return np.array(solution).reshape(rhs.shape)
         return np.column_stack([self._solver.solve(np.ascontiguousarray(b)) for b in rhs.T])
+
+
+def node_ordering(indptr: np.ndarray, rows: np.ndarray, node_of: np.ndarray) -> np.ndarray:
+    """A fill-reducing ordering of the unknowns of an upper-triangular CSC pattern (``indptr``,
+    ``rows``) that keeps each node's unknowns together: AMD (CHOLMOD's ``cholmod_l_amd``) on
+    the node graph (nodes i ≤ j joined when an entry couples their unknowns; ``node_of`` (n,)
+    the node of every unknown, non-decreasing), each node's unknowns in their own order at the
+    node's place. perm (n,): unknown perm[k] goes k-th (CHOLMOD's convention); only with the
+    direct CHOLMOD (``core.solver.cholmod``).
+
+    With 32 soft handles on the horse (2,400 unknowns, 200 nodes) the analysis with this
+    ordering alone skips CHOLMOD's AMD on the whole matrix (issue 20), for a factor as sparse.
+    """
+    node_of = np.ascontiguousarray(node_of, dtype=np.int64)
+    m = int(node_of[-1]) + 1 if len(node_of) else 0
+    node_indptr, node_rows = _node_graph(np.asarray(indptr, dtype=np.int64),
+                                         np.asarray(rows, dtype=np.int64), node_of, m)  # fmt: skip
+    node_perm = _direct.amd_order(node_indptr, node_rows)
+    start = np.searchsorted(node_of, np.arange(m + 1))
+    size = np.diff(start)[node_perm]
+    shift = start[node_perm] - (np.cumsum(size) - size)  # each node's first unknown, less its place
+    return np.repeat(shift, size) + np.arange(len(node_of))
+
+
+@nb.njit(cache=True)
+def _node_graph(indptr, rows, node_of, m):
+    """The node graph's upper-triangular CSC pattern (rows ascending) of an upper-triangular
+    pattern whose unknowns belong to nodes ``node_of`` (non-decreasing): node i ≤ j has an
+    entry when some entry couples an unknown of i with one of j."""
+    n = len(indptr) - 1
+    mark = np.full(m, -1, dtype=np.int64)
+    out_ptr = np.zeros(m + 1, dtype=np.int64)
+    out_rows = np.empty(min(len(rows), m * m), dtype=np.int64)
+    count = 0
+    j = 0
+    for node in range(m):
+        first = count
+        while j < n and node_of[j] == node:
+            for p in range(indptr[j], indptr[j + 1]):
+                other = node_of[rows[p]]
+                if mark[other] != node:
+                    mark[other] = node
+                    out_rows[count] = other
+                    count += 1
+            j += 1
+        out_rows[first:count] = np.sort(out_rows[first:count])
+        out_ptr[node + 1] = count
+    return out_ptr, out_rows[:count]
 
 
 def solve_upper(
@@ -348,6 +416,7 @@ class Factorisation:
         self.solver: qdldl.Solver | None = None
         self._matrix = None  # CHOLMOD: the cvxopt matrix of S (fixed structure, values replaced)
         self._symbolic = None  # CHOLMOD: the factor (symbolic analysis kept, numeric redone)
+        self._direct: _direct.DirectFactor | None = None  # the same, called directly
 
     def factor_and_solve(self, data: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
         """Factorise the matrix with values ``data`` (nnz,) and solve for ``rhs`` (n,).
@@ -386,6 +455,19 @@ class Factorisation:
         return True
 
     def _cholmod_factor(self, s_data: np.ndarray) -> bool:
+        if _DIRECT:
+            if self._direct is None:
+                elimination = self.elimination
+                perm = None
+                if elimination.ne == 0:  # S is the whole matrix: keep each node's 12 together
+                    perm = node_ordering(elimination.s_indptr, elimination.s_indices,
+                                         np.arange(elimination.nk) // 12)  # fmt: skip
+                self._direct = _direct.DirectFactor(elimination.s_indptr, elimination.s_indices,
+                                                    perm)  # fmt: skip
+            if self._direct.factorize(s_data):
+                return True
+            self._direct = None  # as below: the next call starts symbolically again
+            return False
         values = _cvx_matrix(s_data)
         try:
             if self._symbolic is None:
@@ -422,7 +504,9 @@ class Factorisation:
             reduced = np.array(rhs, dtype=np.float64)
         else:
             y, reduced = elimination.forward(rhs, self._lower, self._w)
-        if self.backend == "cholmod":
+        if self._direct is not None:
+            kept = self._direct.solve(reduced)
+        elif self.backend == "cholmod":
             solution = _cvx_matrix(reduced)
             _cholmod.solve(self._symbolic, solution)
             kept = np.array(solution).ravel()

@@ -15,9 +15,9 @@ CHOLMOD it was linked with). The ``cholmod_common`` fields set here (``supernoda
 ``cholmod_l_start`` writes; on any mismatch, or without cvxopt, ``available()`` is False and
 ``core.solver.pattern`` keeps cvxopt's interface (or qdldl).
 
-Each ``DirectFactor`` has its own ``cholmod_common`` (CHOLMOD's workspace lives there), so
-factors used by different threads never share one; ctypes releases the interpreter lock during
-the calls.
+Each ``DirectFactor`` has its own ``cholmod_common`` (CHOLMOD's workspace lives there), and
+the calls hold the interpreter lock as cvxopt's do (``ctypes.PyDLL``): a batch's threads then
+never run CHOLMOD, or the OpenBLAS bundled with it, at the same time, as before.
 """
 
 from __future__ import annotations
@@ -85,7 +85,7 @@ class _CommonHead(ctypes.Structure):  # cholmod_common up to ``postorder``
                 ("postorder", ctypes.c_int)]  # fmt: skip
 
 
-def _load() -> ctypes.CDLL | None:
+def _load() -> ctypes.PyDLL | None:
     """CHOLMOD as cvxopt links it: through its extension module, else its bundled copy."""
     try:
         from cvxopt import cholmod
@@ -97,7 +97,7 @@ def _load() -> ctypes.CDLL | None:
         candidates += sorted(glob.glob(os.path.join(root, folder, "libcholmod*")))
     for path in candidates:
         try:
-            library = ctypes.CDLL(path)
+            library = ctypes.PyDLL(path)  # the calls keep the interpreter lock
             library.cholmod_l_start  # noqa: B018 - the symbol must be reachable from here
         except (OSError, AttributeError):
             continue
@@ -105,7 +105,7 @@ def _load() -> ctypes.CDLL | None:
     return None
 
 
-def _declare(library: ctypes.CDLL) -> None:
+def _declare(library: ctypes.PyDLL) -> None:
     pointer = ctypes.c_void_p
     for name, result, arguments in (
         ("cholmod_l_start", ctypes.c_int, [pointer]),
@@ -128,7 +128,7 @@ def _declare(library: ctypes.CDLL) -> None:
 class _Common:
     """One ``cholmod_common``, started, with cvxopt's options (supernodal, nothing printed)."""
 
-    def __init__(self, library: ctypes.CDLL) -> None:
+    def __init__(self, library: ctypes.PyDLL) -> None:
         self._library = library
         self.buffer = ctypes.create_string_buffer(_COMMON_BYTES)
         self.address = ctypes.addressof(self.buffer)
@@ -142,7 +142,7 @@ class _Common:
         self._library.cholmod_l_finish(self.address)
 
 
-def _layout_holds(library: ctypes.CDLL) -> bool:
+def _layout_holds(library: ctypes.PyDLL) -> bool:
     """Whether the fields this module writes are where ``_CommonHead`` says: the defaults
     ``cholmod_l_start`` sets (CHOLMOD's ``cholmod_l_defaults``) read back there."""
     buffer = ctypes.create_string_buffer(_COMMON_BYTES)

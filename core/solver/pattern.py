@@ -12,12 +12,14 @@ set adds E_con's entries to it (``JtJPattern.with_gram``: a merge, not a rebuild
 ``Factorisation`` first eliminates each node's 9×9 R block densely (``core.solver.elimination``:
 the Schur complement S, a quarter of the unknowns without soft handles), then factorises S with
 one of two backends, the same system solved to round-off:
-``"cholmod"``, CHOLMOD's supernodal Cholesky LLᵀ (BLAS-3 on dense column blocks) through cvxopt,
-when cvxopt is installed; otherwise ``"qdldl"``, a plain (column by column) LDLᵀ. Both use the AMD
-ordering and keep the symbolic analysis for the pattern's life. The matrix is positive definite
-(JᵀJ plus a positive damping, the identity on eliminated unknowns), so Cholesky applies; when
-round-off makes a pivot non-positive, both report a failed factorisation and the solver damps
-more.
+``"cholmod"``, CHOLMOD's supernodal Cholesky LLᵀ (BLAS-3 on dense column blocks), the library
+cvxopt ships, called directly (``core.solver.cholmod``; through cvxopt's own interface where
+that cannot be), when cvxopt is installed; otherwise ``"qdldl"``, a plain (column by column)
+LDLᵀ. Both use the AMD ordering (on the node graph, ``node_ordering``, for the direct CHOLMOD
+when nothing is eliminated) and keep the symbolic analysis for the pattern's life. The matrix
+is positive definite (JᵀJ plus a positive damping, the identity on eliminated unknowns), so
+Cholesky applies; when round-off makes a pivot non-positive, both report a failed
+factorisation and the solver damps more.
 """
 
 from __future__ import annotations
@@ -290,7 +292,9 @@ class UpperFactor:
     when it failed. For a system whose matrix is fixed while its right-hand side changes (the
     linear start's, kept per handle set: ``GraphSolver``): CHOLMOD's supernodal factorisation
     with its analysis took 1.4 ms on the horse's 800-unknown coordinate system against qdldl's
-    2.1 ms, a solve with three right-hand sides a tenth of that."""
+    2.1 ms, a solve with three right-hand sides a tenth of that. ``node_of`` (n,), optional,
+    non-decreasing: the node of every unknown; the direct CHOLMOD then orders node by node
+    (``node_ordering``: 1.0 against 1.4 ms with its AMD, issue 20)."""
 
     def __init__(self, indptr: np.ndarray, rows: np.ndarray, values: np.ndarray,
                  node_of: np.ndarray | None = None) -> None:  # fmt: skip

@@ -431,3 +431,29 @@ def test_the_linear_start_keeps_a_factorisation_per_free_mask():
         linear_start(x, mask, solver.pattern, solver.b_lin, smoothing, system, factors)
     assert len(factors) == initial_guess._FACTORS_KEPT
     assert (~mask[initial_guess._coordinate_unknowns(40)[0]]).tobytes() in factors
+
+
+def test_nearest_rotations_equal_the_svd_projection():
+    """``nearest_rotations`` (Horn's quaternion) gives U diag(1, 1, det UVᵀ) Vᵀ of each matrix
+    — the SVD's nearest rotation — for matrices near rotations, arbitrary ones, reflections
+    (det < 0, distinct singular values: else the nearest rotation is not unique), a rotation
+    itself and zero; every result is a rotation."""
+    from edgedeform.core.solver.initial_guess import nearest_rotations
+
+    rng = np.random.default_rng(11)
+    near = np.linalg.qr(rng.standard_normal((100, 3, 3)))[0]
+    near *= np.sign(np.linalg.det(near))[:, None, None]
+    matrices = np.concatenate([
+        near + 0.1 * rng.standard_normal((100, 3, 3)), rng.standard_normal((300, 3, 3)),
+        near @ np.diag([1.0, 0.7, -0.4]), near[:1], np.zeros((1, 3, 3)),
+    ])  # fmt: skip
+    u, _, vt = np.linalg.svd(matrices)
+    u[np.linalg.det(u @ vt) < 0, :, 2] *= -1.0
+    expected = u @ vt
+    expected[-1] = np.eye(3)  # zero: every rotation is as near; both give the identity
+    got = nearest_rotations(matrices)
+    assert np.max(np.abs(got - expected)) <= 1e-12
+    np.testing.assert_allclose(got @ np.swapaxes(got, 1, 2), np.broadcast_to(np.eye(3), got.shape),
+                               atol=1e-14)  # fmt: skip
+    np.testing.assert_allclose(np.linalg.det(got), 1.0, atol=1e-14)
+    assert np.max(np.abs(got[-2] - near[0])) <= 1e-14  # a rotation is its own

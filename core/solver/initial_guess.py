@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import qdldl
 import scipy.sparse as sp
@@ -145,12 +146,86 @@ def linear_start(
         return None
     linear = x + step
     blocks = linear.reshape(-1, 12)
-    u, _, vt = np.linalg.svd(blocks[:, :9].reshape(-1, 3, 3))
-    flip = np.linalg.det(u @ vt) < 0
-    u[flip, :, 2] *= -1.0
-    blocks[:, :9] = (u @ vt).reshape(-1, 9)
+    blocks[:, :9] = nearest_rotations(blocks[:, :9].reshape(-1, 3, 3)).reshape(-1, 9)
     linear[eliminated] = x[eliminated]
     return linear
+
+
+def nearest_rotations(matrices: np.ndarray) -> np.ndarray:
+    """The rotation nearest each 3×3 matrix M (Frobenius norm), (k, 3, 3) → (k, 3, 3)::
+
+        R = argmin_{R ∈ SO(3)} ‖R − M‖_F = argmax_{R ∈ SO(3)} tr(RᵀM) = U diag(1, 1, det UVᵀ) Vᵀ
+
+    (M = U Σ Vᵀ), found as Horn's (1987) unit quaternion q that maximises qᵀ N(M) q — the
+    eigenvector of the largest eigenvalue of the symmetric 4×4 N(M) (Jacobi sweeps) — and
+    R = R(q): a rotation by construction, the same as the SVD's to round-off (tested), in a
+    third of the time of numpy's batched SVD on the horse's 200 nodes (issue 20).
+    """
+    matrices = np.ascontiguousarray(matrices, dtype=np.float64)
+    out = np.empty_like(matrices)
+    _nearest_rotations(matrices, out)
+    return out
+
+
+@nb.njit(cache=True)
+def _nearest_rotations(matrices, out):  # noqa: C901 - one closed-form step after another
+    n4 = np.empty((4, 4))
+    vec = np.empty((4, 4))
+    for i in range(matrices.shape[0]):
+        s = matrices[i]
+        xx, xy, xz = s[0, 0], s[0, 1], s[0, 2]
+        yx, yy, yz = s[1, 0], s[1, 1], s[1, 2]
+        zx, zy, zz = s[2, 0], s[2, 1], s[2, 2]
+        n4[0, 0], n4[0, 1], n4[0, 2], n4[0, 3] = xx + yy + zz, zy - yz, xz - zx, yx - xy
+        n4[1, 1], n4[1, 2], n4[1, 3] = xx - yy - zz, xy + yx, zx + xz
+        n4[2, 2], n4[2, 3] = -xx + yy - zz, yz + zy
+        n4[3, 3] = -xx - yy + zz
+        total = 0.0
+        for a in range(4):
+            for b in range(4):
+                if b < a:
+                    n4[a, b] = n4[b, a]
+                vec[a, b] = 1.0 if a == b else 0.0
+                total += n4[a, b] * n4[a, b]
+        for _ in range(30):  # cyclic Jacobi; 4–6 sweeps reach round-off
+            off = 0.0
+            for a in range(4):
+                for b in range(a + 1, 4):
+                    off += n4[a, b] * n4[a, b]
+            if off <= 1e-36 * total:
+                break
+            for p in range(3):
+                for q in range(p + 1, 4):
+                    apq = n4[p, q]
+                    if apq == 0.0:
+                        continue
+                    theta = (n4[q, q] - n4[p, p]) / (2.0 * apq)
+                    t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                    c = 1.0 / np.sqrt(t * t + 1.0)
+                    sn = t * c
+                    for k in range(4):
+                        kp, kq = n4[k, p], n4[k, q]
+                        n4[k, p], n4[k, q] = c * kp - sn * kq, sn * kp + c * kq
+                    for k in range(4):
+                        pk, qk = n4[p, k], n4[q, k]
+                        n4[p, k], n4[q, k] = c * pk - sn * qk, sn * pk + c * qk
+                    for k in range(4):
+                        kp, kq = vec[k, p], vec[k, q]
+                        vec[k, p], vec[k, q] = c * kp - sn * kq, sn * kp + c * kq
+        best = 0
+        for a in range(1, 4):
+            if n4[a, a] > n4[best, best]:
+                best = a
+        w, x, y, z = vec[0, best], vec[1, best], vec[2, best], vec[3, best]
+        norm = np.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / norm, x / norm, y / norm, z / norm
+        r = out[i]  # R(q)
+        r[0, 0] = 1 - 2 * (y * y + z * z)
+        r[0, 1], r[0, 2] = 2 * (x * y - w * z), 2 * (x * z + w * y)
+        r[1, 1] = 1 - 2 * (x * x + z * z)
+        r[1, 0], r[1, 2] = 2 * (x * y + w * z), 2 * (y * z - w * x)
+        r[2, 2] = 1 - 2 * (x * x + y * y)
+        r[2, 0], r[2, 1] = 2 * (x * z - w * y), 2 * (y * z + w * x)
 
 
 def _coordinate_unknowns(m: int) -> np.ndarray:

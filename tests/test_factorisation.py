@@ -378,3 +378,52 @@ def test_the_node_ordering_keeps_nodes_together_and_follows_amd_on_the_node_grap
     upper = sp.csc_matrix(np.triu(graph | graph.T).astype(float))
     upper.sort_indices()
     assert np.array_equal(blocks[:, 0] // 12, cholmod.amd_order(upper.indptr, upper.indices))
+
+
+def test_a_handle_sets_node_order_serves_the_linear_starts_coordinate_system():
+    """``JtJPattern.node_order`` (kept per pattern) is AMD on the node graph built by brute
+    force; the linear start's coordinate system has the same node graph here, so its
+    factorisation in that order gives the same bytes as one ordered on its own graph; a free
+    mask that holds a node whole orders on its own, and every variant solves the system
+    (against a dense solve)."""
+    from edgedeform.core.solver import cholmod
+    from edgedeform.core.solver.initial_guess import (
+        _coordinate_step,
+        _coordinate_unknowns,
+        coordinate_system,
+        rotation_smoothing,
+    )
+    from edgedeform.core.solver.pattern import UpperFactor, node_graph_order
+
+    solver, _, _ = _soft_sphere(nodes=40, handles=20)
+    pattern = solver.pattern
+    order = pattern.node_order
+    assert pattern.node_order is order  # made once
+    node_of = np.arange(pattern.n) // 12
+    graph = np.zeros((40, 40), dtype=bool)
+    graph[node_of[pattern.entry_row], node_of[pattern.entry_col]] = True
+    upper = sp.csc_matrix(np.triu(graph | graph.T).astype(float))
+    upper.sort_indices()
+    assert np.array_equal(order, cholmod.amd_order(upper.indptr, upper.indices))
+    smoothing = rotation_smoothing(solver.a_reg, solver.edges, 40, 1e-2, 1e-8)
+    indptr, rows, values = coordinate_system(smoothing, solver.handles.jacobian,
+                                             solver.con_weight)  # fmt: skip
+    own_node = np.arange(len(indptr) - 1) // 4
+    assert np.array_equal(node_graph_order(indptr, rows, own_node), order)
+    rhs = np.random.default_rng(3).standard_normal((len(indptr) - 1, 3))
+    shared = UpperFactor(indptr, rows, values, own_node, order)
+    alone = UpperFactor(indptr, rows, values, own_node)
+    np.testing.assert_array_equal(shared.solve(rhs), alone.solve(rhs))
+    full = sp.csc_matrix((values, rows, indptr), shape=(160, 160)).toarray()
+    full = full + np.triu(full, 1).T
+    gradient = np.random.default_rng(4).standard_normal(pattern.n)
+    coordinates = _coordinate_unknowns(40)
+    for held_node in (None, 39):  # node 39 held whole: its own ordering (node_order unused)
+        free = np.ones(160, dtype=bool)
+        if held_node is not None:
+            free[4 * held_node:4 * held_node + 4] = False
+        step = _coordinate_step((indptr, rows, values), gradient, coordinates, free,
+                                node_order=order)  # fmt: skip
+        chosen = coordinates[:, free]
+        expected = np.linalg.solve(full[np.ix_(free, free)], -gradient[chosen].T)
+        np.testing.assert_allclose(step[chosen].T, expected, atol=1e-9 * np.abs(expected).max())

@@ -136,7 +136,8 @@ def linear_start(
     coordinates = _coordinate_unknowns(m)
     held = eliminated[coordinates]
     if np.array_equal(held[0], held[1]) and np.array_equal(held[0], held[2]):
-        step = _coordinate_step(system, gradient, coordinates, ~held[0], factors)
+        step = _coordinate_step(system, gradient, coordinates, ~held[0], factors,
+                                pattern.node_order)  # fmt: skip
     else:  # a mask that holds one coordinate of a node and not another: the whole system
         upper = sp.csc_matrix((pattern.base_data, pattern.indices, pattern.indptr),
                               shape=(len(x), len(x)))  # fmt: skip
@@ -257,11 +258,14 @@ def _coordinate_step(
     coordinates: np.ndarray,
     free: np.ndarray,
     factors: dict[bytes, UpperFactor] | None = None,
+    node_order: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The step (12m,) of the system (A + laplacian) step = −``gradient`` over the free
     unknowns, solved as the three coordinate systems with one matrix, coordinate 0's
     (``system``), over ``free`` (4m,), the free unknowns of every coordinate; its factorisation
-    taken from / kept in ``factors`` (``linear_start``). None when it cannot be factorised."""
+    taken from / kept in ``factors`` (``linear_start``); ``node_order`` (m,), optional, the
+    nodes' order of its factorisation when every node has a free unknown
+    (``JtJPattern.node_order``). None when it cannot be factorised."""
     key = free.tobytes()
     factor = None if factors is None else factors.get(key)
     if factor is None:
@@ -272,10 +276,13 @@ def _coordinate_step(
         size = int(np.count_nonzero(free))
         kept_cols = number[cols[keep]]
         # Still in CSC order (the numbering keeps the order): no conversion, no sort.
-        # The direct CHOLMOD orders node by node (4 unknowns of a coordinate a node).
+        # The direct CHOLMOD orders node by node (4 unknowns of a coordinate a node), in the
+        # handle set's node order when no node is held whole.
+        node_of = np.flatnonzero(free) // 4
+        every_node = node_order is not None and np.all(free.reshape(-1, 4).any(axis=1))
         factor = UpperFactor(np.searchsorted(kept_cols, np.arange(size + 1)),
-                             number[rows[keep]], values[keep],
-                             np.flatnonzero(free) // 4)  # fmt: skip
+                             number[rows[keep]], values[keep], node_of,
+                             node_order if every_node else None)  # fmt: skip
         if factors is not None:
             if len(factors) >= _FACTORS_KEPT:  # the oldest mask goes (insertion order)
                 del factors[next(iter(factors))]

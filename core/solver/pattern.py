@@ -115,6 +115,7 @@ class JtJPattern:
         self._mask_key: bytes | None = None
         self._mask_cache: tuple[np.ndarray, ...] = ()
         self._elimination: RBlockElimination | None = None
+        self._node_order: np.ndarray | None = None
 
     def with_gram(self, jacobian: sp.csr_matrix, weight: float) -> JtJPattern:
         """The pattern of this one's matrix plus ``weight`` · JᵀJ (J = ``jacobian``, CSR with
@@ -128,26 +129,29 @@ class JtJPattern:
         """
         n = self.n
         merged_rows, merged_indptr, moved, gram = add_gram(self.indptr, self.entry_row, jacobian)
-        new = np.ones(len(merged_rows), dtype=bool)
-        new[moved] = False
-        dropped = new & (gram == 0.0)
-        if dropped.any():
-            # New entries whose sum is exactly zero (a handle on a node's own rest point adds
-            # zero R coefficients): scipy's product leaves them out of a_lin, and so does this.
-            keep = ~dropped
-            merged_rows, gram = merged_rows[keep], gram[keep]
-            moved = (np.cumsum(keep) - 1)[moved]
-            merged_indptr = np.concatenate([[0], np.cumsum(keep)])[merged_indptr]
-        merged_cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(merged_indptr))
-        merged = merged_cols * n + merged_rows
-        base_data = np.zeros(len(merged))
-        base_data[moved] = self.base_data
-        base_data += weight * gram
+        # New entries whose sum is exactly zero (a handle on a node's own rest point adds zero
+        # R coefficients) are left out, as scipy's product leaves them out of a_lin.
+        columns, merged, base_data, moved = _gram_pattern(
+            merged_rows, merged_indptr, moved, gram, self.base_data, weight, n
+        )
         out = object.__new__(JtJPattern)
         out.n = n
         out._finish(merged, base_data, moved[self.rot_positions], moved[self.diag_positions],
-                    (merged_indptr, merged_rows, merged_cols))  # fmt: skip
+                    columns)  # fmt: skip
         return out
+
+    @property
+    def node_order(self) -> np.ndarray:
+        """(m,) AMD's order of the nodes on this pattern's node graph (``node_graph_order``),
+        made on first use and kept: the linear start's coordinate system and Gauss–Newton's
+        matrix of one handle set share it, 0.3 ms less a new set (issue 20). The coordinate
+        system's node graph is part of this one (a block of this matrix plus the rotation
+        smoothing over the graph's edges, which E_reg couples already); on the horse's sets
+        both graphs give the same order."""
+        if self._node_order is None:
+            node_of = np.arange(self.n) // 12
+            self._node_order = node_graph_order(self.indptr, self.entry_row, node_of)
+        return self._node_order
 
     @property
     def elimination(self) -> RBlockElimination:
@@ -285,6 +289,43 @@ def merge_columns(indptr, entry_row, rows, cols, products, n):
     return out_rows[:out], out_indptr, moved, gram
 
 
+
+@nb.njit(cache=True)
+def _gram_pattern(merged_rows, merged_indptr, moved, gram, old_data, weight, n):
+    """``with_gram``'s pattern from ``merge_columns``' union: the union less its new entries
+    whose Gram sum is exactly zero, as ((indptr, entry_row, entry_col), keys column·n + row,
+    data = old data (0 for a new entry) + weight · gram, where each old entry went), in one
+    pass (0.4 ms of numpy masks, cumsums and repeats before, issue 20)."""
+    total = len(merged_rows)
+    old_at = np.zeros(total)
+    is_old = np.zeros(total, dtype=np.bool_)
+    for k in range(len(moved)):
+        old_at[moved[k]] = old_data[k]
+        is_old[moved[k]] = True
+    place = np.empty(total, dtype=np.int64)
+    rows = np.empty(total, dtype=np.int64)
+    cols = np.empty(total, dtype=np.int64)
+    keys = np.empty(total, dtype=np.int64)
+    data = np.empty(total)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    out = 0
+    for j in range(n):
+        for p in range(merged_indptr[j], merged_indptr[j + 1]):
+            if not is_old[p] and gram[p] == 0.0:
+                place[p] = -1
+                continue
+            place[p] = out
+            rows[out] = merged_rows[p]
+            cols[out] = j
+            keys[out] = j * n + merged_rows[p]
+            data[out] = old_at[p] + weight * gram[p]
+            out += 1
+        indptr[j + 1] = out
+    new_moved = np.empty(len(moved), dtype=np.int64)
+    for k in range(len(moved)):
+        new_moved[k] = place[moved[k]]
+    return (indptr, rows[:out], cols[:out]), keys[:out], data[:out], new_moved
+
 class UpperFactor:
     """One factorisation (ordering included) of the symmetric positive definite A whose upper
     triangle is the CSC (``indptr``, ``rows``, ``values``), by the first available backend
@@ -294,17 +335,20 @@ class UpperFactor:
     with its analysis took 1.4 ms on the horse's 800-unknown coordinate system against qdldl's
     2.1 ms, a solve with three right-hand sides a tenth of that. ``node_of`` (n,), optional,
     non-decreasing: the node of every unknown; the direct CHOLMOD then orders node by node
-    (``node_ordering``: 1.0 against 1.4 ms with its AMD, issue 20)."""
+    (``node_ordering``: 1.0 against 1.4 ms with its AMD, issue 20), in ``node_order`` (m,)
+    when given (``JtJPattern.node_order``)."""
 
     def __init__(self, indptr: np.ndarray, rows: np.ndarray, values: np.ndarray,
-                 node_of: np.ndarray | None = None) -> None:  # fmt: skip
+                 node_of: np.ndarray | None = None,
+                 node_order: np.ndarray | None = None) -> None:  # fmt: skip
         n = len(indptr) - 1
         self.n = n
         self.ok = True
         self.backend = available_backends()[0]
         self._direct = None
         if self.backend == "cholmod" and _DIRECT:
-            perm = None if node_of is None or n == 0 else node_ordering(indptr, rows, node_of)
+            perm = (None if node_of is None or n == 0
+                    else node_ordering(indptr, rows, node_of, node_order))  # fmt: skip
             self._direct = _direct.DirectFactor(indptr, rows, perm)
             self.ok = self._direct.factorize(values)
             return
@@ -341,26 +385,38 @@ class UpperFactor:
         return np.column_stack([self._solver.solve(np.ascontiguousarray(b)) for b in rhs.T])
 
 
-def node_ordering(indptr: np.ndarray, rows: np.ndarray, node_of: np.ndarray) -> np.ndarray:
+def node_ordering(indptr: np.ndarray, rows: np.ndarray, node_of: np.ndarray,
+                  node_order: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
     """A fill-reducing ordering of the unknowns of an upper-triangular CSC pattern (``indptr``,
     ``rows``) that keeps each node's unknowns together: AMD (CHOLMOD's ``cholmod_l_amd``) on
     the node graph (nodes i ≤ j joined when an entry couples their unknowns; ``node_of`` (n,)
-    the node of every unknown, non-decreasing), each node's unknowns in their own order at the
-    node's place. perm (n,): unknown perm[k] goes k-th (CHOLMOD's convention); only with the
-    direct CHOLMOD (``core.solver.cholmod``).
+    the node of every unknown, non-decreasing, every node from 0 to its last present), each
+    node's unknowns in their own order at the node's place. ``node_order``, optional: the
+    nodes' order, when known (``JtJPattern.node_order``), instead of AMD on this pattern's node
+    graph. perm (n,): unknown perm[k] goes k-th (CHOLMOD's convention); only with the direct
+    CHOLMOD (``core.solver.cholmod``).
 
     With 32 soft handles on the horse (2,400 unknowns, 200 nodes) the analysis with this
     ordering alone skips CHOLMOD's AMD on the whole matrix (issue 20), for a factor as sparse.
     """
     node_of = np.ascontiguousarray(node_of, dtype=np.int64)
     m = int(node_of[-1]) + 1 if len(node_of) else 0
+    if node_order is None:
+        node_order = node_graph_order(indptr, rows, node_of)
+    start = np.searchsorted(node_of, np.arange(m + 1))
+    size = np.diff(start)[node_order]
+    shift = start[node_order] - (np.cumsum(size) - size)  # a node's first unknown less its place
+    return np.repeat(shift, size) + np.arange(len(node_of))
+
+
+def node_graph_order(indptr: np.ndarray, rows: np.ndarray, node_of: np.ndarray) -> np.ndarray:
+    """(m,) AMD's order (``cholmod_l_amd``) of the node graph of an upper-triangular CSC
+    pattern whose unknowns belong to the nodes ``node_of`` (non-decreasing, ``_node_graph``)."""
+    node_of = np.ascontiguousarray(node_of, dtype=np.int64)
+    m = int(node_of[-1]) + 1 if len(node_of) else 0
     node_indptr, node_rows = _node_graph(np.asarray(indptr, dtype=np.int64),
                                          np.asarray(rows, dtype=np.int64), node_of, m)  # fmt: skip
-    node_perm = _direct.amd_order(node_indptr, node_rows)
-    start = np.searchsorted(node_of, np.arange(m + 1))
-    size = np.diff(start)[node_perm]
-    shift = start[node_perm] - (np.cumsum(size) - size)  # each node's first unknown, less its place
-    return np.repeat(shift, size) + np.arange(len(node_of))
+    return _direct.amd_order(node_indptr, node_rows)
 
 
 @nb.njit(cache=True)
@@ -465,7 +521,8 @@ class Factorisation:
                 perm = None
                 if elimination.ne == 0:  # S is the whole matrix: keep each node's 12 together
                     perm = node_ordering(elimination.s_indptr, elimination.s_indices,
-                                         np.arange(elimination.nk) // 12)  # fmt: skip
+                                         np.arange(elimination.nk) // 12,
+                                         self.pattern.node_order)  # fmt: skip
                 self._direct = _direct.DirectFactor(elimination.s_indptr, elimination.s_indices,
                                                     perm)  # fmt: skip
             if self._direct.factorize(s_data):

@@ -129,22 +129,32 @@ class JtJPattern:
         """
         n = self.n
         merged_rows, merged_indptr, moved, gram = add_gram(self.indptr, self.entry_row, jacobian)
-        # New entries whose sum is exactly zero (a handle on a node's own rest point adds zero
-        # R coefficients) are left out, as scipy's product leaves them out of a_lin.
-        columns, merged, base_data, moved = _gram_pattern(
-            merged_rows, merged_indptr, moved, gram, self.base_data, weight, n
-        )
+        new = np.ones(len(merged_rows), dtype=bool)
+        new[moved] = False
+        dropped = new & (gram == 0.0)
+        if dropped.any():
+            # New entries whose sum is exactly zero (a handle on a node's own rest point adds
+            # zero R coefficients): scipy's product leaves them out of a_lin, and so does this.
+            keep = ~dropped
+            merged_rows, gram = merged_rows[keep], gram[keep]
+            moved = (np.cumsum(keep) - 1)[moved]
+            merged_indptr = np.concatenate([[0], np.cumsum(keep)])[merged_indptr]
+        merged_cols = np.repeat(np.arange(n, dtype=np.int64), np.diff(merged_indptr))
+        merged = merged_cols * n + merged_rows
+        base_data = np.zeros(len(merged))
+        base_data[moved] = self.base_data
+        base_data += weight * gram
         out = object.__new__(JtJPattern)
         out.n = n
         out._finish(merged, base_data, moved[self.rot_positions], moved[self.diag_positions],
-                    columns)  # fmt: skip
+                    (merged_indptr, merged_rows, merged_cols))  # fmt: skip
         return out
 
     @property
     def node_order(self) -> np.ndarray:
         """(m,) AMD's order of the nodes on this pattern's node graph (``node_graph_order``),
         made on first use and kept: the linear start's coordinate system and Gauss–Newton's
-        matrix of one handle set share it, 0.3 ms less a new set (issue 20). The coordinate
+        matrix of one handle set share it, 0.2 ms less a new set (issue 20). The coordinate
         system's node graph is part of this one (a block of this matrix plus the rotation
         smoothing over the graph's edges, which E_reg couples already); on the horse's sets
         both graphs give the same order."""
@@ -289,43 +299,6 @@ def merge_columns(indptr, entry_row, rows, cols, products, n):
     return out_rows[:out], out_indptr, moved, gram
 
 
-
-@nb.njit(cache=True)
-def _gram_pattern(merged_rows, merged_indptr, moved, gram, old_data, weight, n):
-    """``with_gram``'s pattern from ``merge_columns``' union: the union less its new entries
-    whose Gram sum is exactly zero, as ((indptr, entry_row, entry_col), keys column·n + row,
-    data = old data (0 for a new entry) + weight · gram, where each old entry went), in one
-    pass (0.4 ms of numpy masks, cumsums and repeats before, issue 20)."""
-    total = len(merged_rows)
-    old_at = np.zeros(total)
-    is_old = np.zeros(total, dtype=np.bool_)
-    for k in range(len(moved)):
-        old_at[moved[k]] = old_data[k]
-        is_old[moved[k]] = True
-    place = np.empty(total, dtype=np.int64)
-    rows = np.empty(total, dtype=np.int64)
-    cols = np.empty(total, dtype=np.int64)
-    keys = np.empty(total, dtype=np.int64)
-    data = np.empty(total)
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    out = 0
-    for j in range(n):
-        for p in range(merged_indptr[j], merged_indptr[j + 1]):
-            if not is_old[p] and gram[p] == 0.0:
-                place[p] = -1
-                continue
-            place[p] = out
-            rows[out] = merged_rows[p]
-            cols[out] = j
-            keys[out] = j * n + merged_rows[p]
-            data[out] = old_at[p] + weight * gram[p]
-            out += 1
-        indptr[j + 1] = out
-    new_moved = np.empty(len(moved), dtype=np.int64)
-    for k in range(len(moved)):
-        new_moved[k] = place[moved[k]]
-    return (indptr, rows[:out], cols[:out]), keys[:out], data[:out], new_moved
-
 class UpperFactor:
     """One factorisation (ordering included) of the symmetric positive definite A whose upper
     triangle is the CSC (``indptr``, ``rows``, ``values``), by the first available backend
@@ -390,11 +363,11 @@ def node_ordering(indptr: np.ndarray, rows: np.ndarray, node_of: np.ndarray,
     """A fill-reducing ordering of the unknowns of an upper-triangular CSC pattern (``indptr``,
     ``rows``) that keeps each node's unknowns together: AMD (CHOLMOD's ``cholmod_l_amd``) on
     the node graph (nodes i ≤ j joined when an entry couples their unknowns; ``node_of`` (n,)
-    the node of every unknown, non-decreasing, every node from 0 to its last present), each
-    node's unknowns in their own order at the node's place. ``node_order``, optional: the
-    nodes' order, when known (``JtJPattern.node_order``), instead of AMD on this pattern's node
-    graph. perm (n,): unknown perm[k] goes k-th (CHOLMOD's convention); only with the direct
-    CHOLMOD (``core.solver.cholmod``).
+    the node of every unknown, non-decreasing), each node's unknowns in their own order at the
+    node's place. ``node_order``, optional: the nodes' order, when known
+    (``JtJPattern.node_order``), instead of AMD on this pattern's node graph. perm (n,):
+    unknown perm[k] goes k-th (CHOLMOD's convention); only with the direct CHOLMOD
+    (``core.solver.cholmod``).
 
     With 32 soft handles on the horse (2,400 unknowns, 200 nodes) the analysis with this
     ordering alone skips CHOLMOD's AMD on the whole matrix (issue 20), for a factor as sparse.

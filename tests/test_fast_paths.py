@@ -88,7 +88,48 @@ def test_fast_best_edge_equals_the_plain_one_along_a_simplification(name, length
         if u < 0:
             break
         plain.collapse(u, v)
-        twin.collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive)
+        twin.collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive, -1)
+    np.testing.assert_array_equal(corners[fast.face_alive, :3], plain.faces[plain.face_alive])
+
+
+def _plain_list(w, state):
+    out, c = [], state.head[w]
+    while c >= 0:
+        out.append(int(c))
+        c = state.next_corner[c]
+    return out
+
+
+def _fast_list(w, corners, vtab):
+    out, c = [], vtab[w, twin.HEAD]
+    while c >= 0:
+        out.append(int(c))
+        c = twin.corner_after(corners, c)
+    return out
+
+
+@pytest.mark.parametrize("name", list(MESHES))
+def test_fast_collapse_leaves_the_plain_corner_lists_and_stamps_the_new_star(name):
+    # Issue 20: the fast collapse unlinks only the dead corners and chains u's kept corners
+    # from its gathered faces; every list must come out as rules._relink leaves it (the cost
+    # sums run in list order), and its stamps must be v and every corner of v's new faces.
+    vertices, faces = _clean(MESHES[name]())
+    kp = collapse.simplify(vertices, faces, target=12, length_weight=1e-3)
+    plain, fast, corners, normals, vtab, work, costs = _plain_and_fast(vertices, faces)
+    for step, (u, v) in enumerate(kp.sequence.tolist()):
+        before = vtab[:, twin.CHANGED].copy()
+        plain.collapse(u, v)
+        twin.collapse_fast(
+            u, v, fast.positions, normals, corners, vtab, work, fast.face_alive, step + 1
+        )
+        star = {v} | {int(w) for c in _plain_list(v, plain) for w in plain.faces[c // 3]}
+        changed = set(np.flatnonzero(vtab[:, twin.CHANGED] != before).tolist())
+        assert changed == star, step  # stamps only grow: every earlier one is below step + 1
+        assert np.all(vtab[sorted(star), twin.CHANGED] == step + 1)
+        if step % 7 == 0 or step == len(kp.sequence) - 1:
+            for w in np.flatnonzero(plain.vertex_alive).tolist():
+                assert _fast_list(w, corners, vtab) == _plain_list(w, plain), (step, w)
+            assert _fast_list(u, corners, vtab) == []
     np.testing.assert_array_equal(corners[fast.face_alive, :3], plain.faces[plain.face_alive])
 
 
@@ -101,7 +142,7 @@ def test_checked_cheapest_edge_is_the_cheapest_edge_and_its_plain_validity(name)
     plain, fast, corners, normals, vtab, work, costs = _plain_and_fast(vertices, faces)
     for u, v in kp.sequence[: len(kp.sequence) // 2].tolist():
         plain.collapse(u, v)
-        twin.collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive)
+        twin.collapse_fast(u, v, fast.positions, normals, corners, vtab, work, fast.face_alive, -1)
     tables = (fast.positions, normals, corners, vtab, work, costs, 100.0)
     answers = set()
     for w in np.flatnonzero(plain.vertex_alive).tolist():

@@ -389,30 +389,52 @@ def best_edge_fast(u, positions, normals, corners, vtab, work, costs, length_wei
     return best_cost, best_v
 
 
-@nb.njit(cache=True)
-def _relink_fast(v, extra_head, corners, vtab, face_alive):
-    """``rules._relink`` on the fast tables (a twin on purpose, see the module docstring)."""
-    new_head = -1
-    tail = -1
-    for start in (np.int64(vtab[v, HEAD]), np.int64(extra_head)):  # one type (vtab is int32)
-        c = start
-        while c >= 0:
-            following = corner_after(corners, c)
-            if face_alive[c // 3]:
-                if tail < 0:
-                    new_head = c
-                else:
-                    corners[tail // 3, 3 + tail % 3] = c
-                tail = c
-            c = following
-    if tail >= 0:
-        corners[tail // 3, 3 + tail % 3] = -1
-    vtab[v, HEAD] = new_head
+@nb.njit(cache=True, inline="always")
+def _set_next(corners, c, following):
+    corners[c // 3, 3 + c % 3] = following
 
 
 @nb.njit(cache=True, inline="always")
-def collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
-    """``collapse_edge(u, v, ...)`` on the fast tables, keeping normals and face counts."""
+def _unlink_dead(w, corners, vtab, face_alive, n_dead, stamp):
+    """Drop the corners of dead faces from w's list, keeping the others' order (what
+    ``rules._relink`` leaves of that list); returns its last kept corner (-1: none).
+
+    With ``n_dead`` > 0 the walk stops once that many are dropped (and returns -2): only the
+    faces a collapse just killed are dead in a list. With ``stamp`` ≥ 0 every corner of a kept
+    face gets CHANGED = stamp (so the walk must go to the end: n_dead < 0)."""
+    prev = np.int64(-1)
+    c = np.int64(vtab[w, HEAD])
+    while c >= 0:
+        following = np.int64(corner_after(corners, c))
+        f = c // 3
+        if face_alive[f]:
+            prev = c
+            if stamp >= 0:
+                for k in range(3):
+                    vtab[corners[f, k], CHANGED] = stamp
+        else:
+            if prev < 0:
+                vtab[w, HEAD] = following
+            else:
+                _set_next(corners, prev, following)
+            n_dead -= 1
+            if n_dead == 0:
+                return np.int64(-2)
+        c = following
+    return prev
+
+
+@nb.njit(cache=True, inline="always")
+def collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive, stamp):
+    """``collapse_edge(u, v, ...)`` on the fast tables, keeping normals and face counts.
+
+    The lists come out as ``rules._relink`` leaves them — v's alive corners in their order,
+    then u's — but only the dead corners are unlinked (v's list walked once, the opposite
+    vertices' up to their dead corner) and u's kept corners, known from its gathered faces,
+    are chained without walking its list again (replaying the 776k horse's rounds: 1.19 →
+    0.88 s, docs/BENCHMARKS.md, issue 20). With ``stamp`` ≥ 0, v and every corner of its
+    faces afterwards get CHANGED = stamp (the vertices ``greedy._mark_affected`` stamps), in
+    the same walk."""
     nu = _gather_faces(u, corners, vtab, work, FU)
     for i in range(nu):
         f = work[FU, i]
@@ -421,19 +443,42 @@ def collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive):
             for k in range(3):
                 vtab[corners[f, k], N_FACES] -= 1
     n_opposite = 0
+    n_kept = 0
     for i in range(nu):
         f = work[FU, i]
         if face_alive[f]:
             for k in range(3):
                 if corners[f, k] == u:
                     corners[f, k] = v
+                    work[SHARED, n_kept] = 3 * f + k  # u's kept corners, in its list order
+                    n_kept += 1
             _store_unit_normal(positions, corners, f, normals)
             vtab[v, N_FACES] += 1
         else:
             work[OPPOSITE, n_opposite] = corners[f, 0] + corners[f, 1] + corners[f, 2] - u - v
             n_opposite += 1
     vtab[u, N_FACES] = 0
-    _relink_fast(v, vtab[u, HEAD], corners, vtab, face_alive)
+    if stamp >= 0:
+        vtab[v, CHANGED] = stamp
+    tail = _unlink_dead(v, corners, vtab, face_alive, -1, stamp)
+    for i in range(n_kept):
+        c = work[SHARED, i]
+        if tail < 0:
+            vtab[v, HEAD] = c
+        else:
+            _set_next(corners, tail, c)
+        tail = c
+        if stamp >= 0:
+            f = c // 3
+            for k in range(3):
+                vtab[corners[f, k], CHANGED] = stamp
+    if tail >= 0:
+        _set_next(corners, tail, -1)
     vtab[u, HEAD] = -1
     for i in range(n_opposite):
-        _relink_fast(work[OPPOSITE, i], -1, corners, vtab, face_alive)
+        w = work[OPPOSITE, i]
+        n_dead = 0  # w's dead corners: one per killed face it is opposite in
+        for j in range(n_opposite):
+            if work[OPPOSITE, j] == w:
+                n_dead += 1
+        _unlink_dead(w, corners, vtab, face_alive, n_dead, -1)

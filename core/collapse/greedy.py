@@ -89,7 +89,7 @@ def _run_collapses(
                 heap_size = heap_set(heap, vtab, heap_size, u, c, b)
                 continue
         heap_size = heap_set(heap, vtab, heap_size, u, INVALID, -1)
-        collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
+        collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive, -1)
         vertex_alive[u] = False
         sequence[n_done, 0] = u
         sequence[n_done, 1] = v
@@ -140,19 +140,6 @@ def _mark_affected(v, corners, vtab, work, n_done):
     for i in range(n_affected):
         vtab[work[AFFECTED, i], CHANGED] = n_done
     return n_affected
-
-
-@nb.njit(cache=True, inline="always")
-def _stamp_star(v, corners, vtab, n_done):
-    """CHANGED = n_done for v and its ring (the stamps of ``_mark_affected``, without its
-    list: every corner of v's faces, a vertex shared by two faces stamped twice)."""
-    vtab[v, CHANGED] = n_done
-    c = vtab[v, HEAD]
-    while c >= 0:
-        f = c // 3
-        for k in range(3):
-            vtab[corners[f, k], CHANGED] = n_done
-        c = corner_after(corners, c)
 
 
 @nb.njit(cache=True)
@@ -258,7 +245,8 @@ def _run_round(
             if b < 0 or c > threshold:
                 continue
         v = best[u]
-        collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive)
+        # Stamps v and its ring CHANGED = n_done + 1, the number of collapses once it is made.
+        collapse_fast(u, v, positions, normals, corners, vtab, work, face_alive, n_done + 1)
         vertex_alive[u] = False
         best[u] = -1
         sequence[n_done, 0] = u
@@ -266,7 +254,6 @@ def _run_round(
         n_done += 1
         n_alive -= 1
         changed = True
-        _stamp_star(v, corners, vtab, n_done)
     return n_listed, n_alive, n_done, changed
 
 

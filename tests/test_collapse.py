@@ -297,6 +297,34 @@ def test_locality_order_keeps_an_ordered_mesh_and_puts_neighbours_near():
     np.testing.assert_array_equal(near_again, near)
 
 
+def test_locality_order_is_the_stable_sort_of_the_bit_by_bit_morton_codes():
+    # The codes by magic-number bit spreading and the radix sort (issue 20) against the
+    # formula of ``locality``'s docstring, bit by bit, and numpy's stable argsort; with many
+    # equal codes (repeated and nearly equal points), whose ties keep the input order.
+    from edgedeform.core.collapse import locality
+
+    rng = np.random.default_rng(4)
+    points = rng.standard_normal((3000, 3)) * [1.0, 0.3, 2.0]
+    points = np.concatenate([points, points[:500], points[:200] + 1e-9])[rng.permutation(3700)]
+    lo = points.min(axis=0)
+    top = (1 << locality.MORTON_BITS) - 1
+    q = np.clip(((points - lo) / (points.max(axis=0) - lo).max() * top).astype(np.int64), 0, top)
+    expected = np.zeros(len(points), np.int64)
+    for b in range(locality.MORTON_BITS):
+        for k in range(3):
+            expected |= ((q[:, k] >> b) & 1) << (3 * b + k)
+    codes = locality._morton_codes(points)
+    np.testing.assert_array_equal(codes, expected)
+    assert len(np.unique(codes)) < 3200  # ties to break
+    np.testing.assert_array_equal(locality._stable_argsort(codes),
+                                  np.argsort(expected, kind="stable"))  # fmt: skip
+    wide = rng.integers(0, 1 << 62, 5000)  # every digit used
+    wide[::3] = wide[1::3][: len(wide[::3])]
+    np.testing.assert_array_equal(locality._stable_argsort(wide), np.argsort(wide, kind="stable"))
+    order, _ = locality.locality_order(points, np.zeros((0, 3), np.int64))
+    np.testing.assert_array_equal(order, np.argsort(expected, kind="stable"))
+
+
 def test_rounds_do_not_depend_on_the_input_vertex_numbering():
     # The rounds run on the locality-ordered copy and map back (``locality.in_input_ids``):
     # the same mesh with its vertices renumbered gives the same key points, edges, owners and

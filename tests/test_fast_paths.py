@@ -62,9 +62,7 @@ def _plain_and_fast(vertices, faces):
     kernels' tables: (plain, fast, corners, normals, vtab, work, costs)."""
     plain = rules.CollapseState(vertices, faces)
     fast = rules.CollapseState(vertices, faces)
-    corners, normals, vtab = twin.fast_tables(
-        fast.positions, fast.faces, fast.head, fast.next_corner
-    )
+    corners, normals, vtab = twin.fast_tables(fast.positions, fast.faces)
     work = twin.work_table(len(vertices), len(faces))
     return plain, fast, corners, normals, vtab, work, np.empty(work.shape[1])
 
@@ -116,6 +114,10 @@ def test_fast_collapse_leaves_the_plain_corner_lists_and_stamps_the_new_star(nam
     vertices, faces = _clean(MESHES[name]())
     kp = collapse.simplify(vertices, faces, target=12, length_weight=1e-3)
     plain, fast, corners, normals, vtab, work, costs = _plain_and_fast(vertices, faces)
+    for w in range(len(vertices)):  # fast_tables links them as rules._link_corners does
+        assert _fast_list(w, corners, vtab) == _plain_list(w, plain), w
+    counts = np.bincount(faces.ravel(), minlength=len(vertices))
+    assert np.array_equal(vtab[:, twin.N_FACES], counts)
     for step, (u, v) in enumerate(kp.sequence.tolist()):
         before = vtab[:, twin.CHANGED].copy()
         plain.collapse(u, v)

@@ -75,22 +75,26 @@ def _store_unit_normal(positions, corners, f, normals):
 
 
 @nb.njit(cache=True)
-def fast_tables(positions, faces, head, next_corner):
-    """(corners, normals, vtab) for the fast path from the plain state."""
+def fast_tables(positions, faces):
+    """(corners, normals, vtab) for the fast path, straight from the faces: every vertex's
+    corner list in ascending corner order (the lists of ``rules.CollapseState``, linked as
+    ``rules._link_corners`` does, from the last corner to the first)."""
     n = len(positions)
     n_faces = len(faces)
     # int32: half the memory of the table the collapses walk most (ids < 2^31: 3·f corners).
     corners = np.empty((n_faces, 6), np.int32)
     normals = np.empty((n_faces, 3))
     vtab = np.zeros((n, 8), np.int32)  # ids, counts and stamps < 2^31, as in corners
-    for f in range(n_faces):
-        for k in range(3):
-            corners[f, k] = faces[f, k]
-            corners[f, 3 + k] = next_corner[3 * f + k]
-            vtab[faces[f, k], N_FACES] += 1
-        _store_unit_normal(positions, corners, f, normals)
     for v in range(n):
-        vtab[v, HEAD] = head[v]
+        vtab[v, HEAD] = -1
+    for f in range(n_faces - 1, -1, -1):
+        for k in range(2, -1, -1):
+            v = faces[f, k]
+            corners[f, k] = v
+            corners[f, 3 + k] = vtab[v, HEAD]
+            vtab[v, HEAD] = 3 * f + k
+            vtab[v, N_FACES] += 1
+        _store_unit_normal(positions, corners, f, normals)
     return corners, normals, vtab
 
 

@@ -351,11 +351,13 @@ def simplify(
     n_used = int(used.sum())
     stop_at = max(rounds_down_to, 20 * target)
     if order == "exact" or n_used <= exact_vertices or n_used <= stop_at:
-        return _simplify(CollapseState(vertices, faces), target, length_weight, progress, None)
+        state = CollapseState(vertices, faces, lists=False)
+        return _simplify(state, target, length_weight, progress, None)
     # The rounds and the tail on a copy whose neighbours are near in memory (``locality``).
     order, near_faces = locality_order(vertices, faces)
-    state = CollapseState(np.asarray(vertices, dtype=np.float64)[order], near_faces)
-    del near_faces  # the state holds its own copy
+    state = CollapseState(np.asarray(vertices, dtype=np.float64)[order], near_faces,
+                          lists=False, copy=False)  # fmt: skip
+    del near_faces  # the state's faces now
     keypoints = _simplify(state, target, length_weight, progress, stop_at)
     del state  # before the mapping's arrays (the stage's peak memory)
     return in_input_ids(keypoints, order)
@@ -365,10 +367,9 @@ def _simplify(state, target, length_weight, progress, stop_at) -> KeyPoints:
     """``simplify`` on a fresh ``CollapseState``: rounds down to ``stop_at`` vertices first
     unless it is None, then the exact order."""
     n_alive = int(state.vertex_alive.sum())
-    corners, normals, vtab = fast_tables(state.positions, state.faces, state.head,
-                                          state.next_corner)  # fmt: skip
-    # The fast tables hold the corner lists from here (``result`` does not read them).
-    state.head = state.next_corner = None
+    # The fast tables link their own corner lists (the state has none: ``result`` does not
+    # read them).
+    corners, normals, vtab = fast_tables(state.positions, state.faces)
     work = work_table(len(state.positions), len(state.faces))
     costs = np.empty(work.shape[1])
     tables = (state.positions, normals, corners, vtab, work, costs)

@@ -49,10 +49,47 @@ def _morton_codes(positions):
         for k in range(3):
             q = int((positions[i, k] - lo[k]) / side * top)
             q = min(max(q, 0), top)
-            for b in range(MORTON_BITS):
-                code |= ((q >> b) & 1) << (3 * b + k)
+            code |= _spread_bits(q) << k
         codes[i] = code
     return codes
+
+
+@nb.njit(cache=True, inline="always")
+def _spread_bits(q):
+    """Bit b of q (b < 21) moved to bit 3b (the usual magic-number steps)."""
+    q &= 0x1FFFFF
+    q = (q | (q << 32)) & 0x1F00000000FFFF
+    q = (q | (q << 16)) & 0x1F0000FF0000FF
+    q = (q | (q << 8)) & 0x100F00F00F00F00F
+    q = (q | (q << 4)) & 0x10C30C30C30C30C3
+    q = (q | (q << 2)) & 0x1249249249249249
+    return q
+
+
+@nb.njit(cache=True)
+def _stable_argsort(codes):
+    """``np.argsort(codes, kind="stable")`` for non-negative int64 codes: a least
+    significant digit radix sort, 8 bits a pass (stable, so ties keep their input order);
+    passes whose digit is the same for every code are skipped."""
+    n = len(codes)
+    order = np.arange(n)
+    spare = np.empty(n, np.int64)
+    count = np.empty(257, np.int64)
+    for shift in range(0, 64, 8):
+        count[:] = 0
+        for i in range(n):
+            count[((codes[i] >> shift) & 0xFF) + 1] += 1
+        if count.max() == n:
+            continue  # one digit for all: the pass would keep the order
+        for d in range(256):
+            count[d + 1] += count[d]
+        for i in range(n):
+            j = order[i]
+            d = (codes[j] >> shift) & 0xFF
+            spare[count[d]] = j
+            count[d] += 1
+        order, spare = spare, order
+    return order
 
 
 @nb.njit(cache=True)
@@ -84,7 +121,7 @@ def locality_order(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray,
     sorted by their smallest vertex. An input already in this order comes back unchanged
     (``order`` the identity, the faces the same rows)."""
     positions = np.ascontiguousarray(vertices, dtype=np.float64)
-    order = np.argsort(_morton_codes(positions), kind="stable").astype(np.int64)
+    order = _stable_argsort(_morton_codes(positions))
     new_id = np.empty(len(order), np.int64)
     new_id[order] = np.arange(len(order))
     return order, _faces_by_first_vertex(np.ascontiguousarray(faces, dtype=np.int64), new_id)

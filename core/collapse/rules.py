@@ -324,15 +324,26 @@ class CollapseState:
     """Mutable mesh connectivity that collapses act on (shared by both drivers: the plain rules
     act on it directly, the fast twin builds its tables from it)."""
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+    def __init__(
+        self, vertices: np.ndarray, faces: np.ndarray, *, lists: bool = True, copy: bool = True
+    ) -> None:
+        """``lists=False`` leaves out the plain corner lists (``head`` and ``next_corner`` are
+        None; the fast twin links its own, ``fast.fast_tables``); ``copy=False`` takes
+        ``faces`` as they are when they are already a C-ordered int64 array (the collapses
+        then change the caller's array: for a copy the caller made itself)."""
         self.positions = np.ascontiguousarray(vertices, dtype=np.float64)
-        self.faces = np.array(faces, dtype=np.int64, order="C")
+        if copy:
+            self.faces = np.array(faces, dtype=np.int64, order="C")
+        else:
+            self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         n = len(self.positions)
         corners = self.faces.ravel()
-        # Corner lists in ascending corner order: deterministic traversal everywhere.
-        self.head = np.full(n, -1, dtype=np.int64)
-        self.next_corner = np.full(len(corners), -1, dtype=np.int64)
-        _link_corners(corners, self.head, self.next_corner)
+        self.head = self.next_corner = None
+        if lists:
+            # Corner lists in ascending corner order: deterministic traversal everywhere.
+            self.head = np.full(n, -1, dtype=np.int64)
+            self.next_corner = np.full(len(corners), -1, dtype=np.int64)
+            _link_corners(corners, self.head, self.next_corner)
         self.face_alive = np.ones(len(self.faces), dtype=bool)
         self.vertex_alive = np.zeros(n, dtype=bool)
         self.vertex_alive[corners] = True

@@ -390,6 +390,8 @@ def _simplify(state, target, length_weight, progress, stop_at) -> KeyPoints:
         )  # fmt: skip
         report.collapsed(state.n_done)
     state.faces[:] = corners[:, :3]
+    # The tables go before the result's arrays are made: the stage's peak memory was there.
+    del tables, corners, normals, vtab, work, costs, heap
     return state.result(target)
 
 

@@ -347,6 +347,38 @@ def test_rounds_do_not_depend_on_the_input_vertex_numbering():
     np.testing.assert_array_equal(a.owner[a.node_vertices], np.arange(50))
 
 
+@pytest.mark.parametrize(
+    "make", [lambda: bumpy_sphere(5), lambda: bumpy_grid(90, holes=True)], ids=["sphere", "holes"]
+)
+def test_compacted_rounds_give_the_uncompacted_result_bit_for_bit(make, monkeypatch):
+    # Issue 20: the rounds move to a compacted copy of their tables (``greedy._compact``) once
+    # few vertices are left; a monotone renumbering with every list order kept, so the result
+    # must not change by a bit, however often it happens (0: never, 0.9: nearly every round).
+    from edgedeform.core.collapse import greedy
+
+    vertices, faces = _clean(make())
+    compactions = []
+    compact = greedy._Working.compact
+
+    def counted(self, cost, best):
+        compactions.append(len(self.positions))
+        return compact(self, cost, best)
+
+    monkeypatch.setattr(greedy._Working, "compact", counted)
+    results, default = {}, greedy.COMPACT_BELOW
+    for fraction in (0.0, default, 0.9):
+        monkeypatch.setattr(greedy, "COMPACT_BELOW", fraction)
+        compactions.clear()
+        kp = _round_run(vertices, faces, 40, 100.0)
+        results[fraction] = (kp, len(compactions))
+    plain, _ = results[0.0]
+    assert results[0.0][1] == 0 and results[default][1] >= 1
+    assert results[0.9][1] > results[default][1] + 2  # compactions of compactions
+    for kp, _ in results.values():
+        for field in ("node_vertices", "graph_edges", "simplified_faces", "owner", "sequence"):
+            assert getattr(kp, field).tobytes() == getattr(plain, field).tobytes(), field
+
+
 def test_rounds_are_deterministic_and_report_progress_steadily():
     vertices, faces = _clean(bumpy_sphere(5))
     fractions: list[float] = []

@@ -257,6 +257,61 @@ def _run_round(
     return n_listed, n_alive, n_done, changed
 
 
+@nb.njit(cache=True)
+def _compact(positions, normals, corners, vtab, face_alive, vertex_alive, cost, best):
+    """The alive part of the working tables, vertices and faces renumbered in their order
+    (a monotone map: ids compare, and vertices are visited, as before), every corner list
+    in the same order and every row's data copied: the rounds go on bit for bit as on the
+    full tables, on a tenth of the memory. Returns the new tables, cost and best, and the
+    new vertices' and faces' ids in the old tables. A best target that is gone (its vertex
+    is re-evaluated before it is used, see ``_run_round``) becomes an id no vertex has."""
+    n = len(positions)
+    n_faces = len(corners)
+    new_v = np.empty(n, np.int64)
+    m = 0
+    for v in range(n):
+        new_v[v] = m if vertex_alive[v] else -1
+        m += vertex_alive[v]
+    new_f = np.empty(n_faces, np.int64)
+    m_faces = 0
+    for f in range(n_faces):
+        new_f[f] = m_faces if face_alive[f] else -1
+        m_faces += face_alive[f]
+    ids = np.empty(m, np.int64)
+    new_positions = np.empty((m, 3))
+    new_vtab = np.empty((m, vtab.shape[1]), np.int32)
+    new_cost = np.empty(m)
+    new_best = np.empty(m, np.int64)
+    for v in range(n):
+        w = new_v[v]
+        if w < 0:
+            continue
+        ids[w] = v
+        for k in range(3):
+            new_positions[w, k] = positions[v, k]
+        for k in range(vtab.shape[1]):
+            new_vtab[w, k] = vtab[v, k]
+        c = vtab[v, HEAD]
+        new_vtab[w, HEAD] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
+        new_cost[w] = cost[v]
+        b = best[v]
+        new_best[w] = -1 if b < 0 else (new_v[b] if b < n and vertex_alive[b] else m)
+    fids = np.empty(m_faces, np.int64)
+    new_corners = np.empty((m_faces, 6), np.int32)
+    new_normals = np.empty((m_faces, 3))
+    for f in range(n_faces):
+        g = new_f[f]
+        if g < 0:
+            continue
+        fids[g] = f
+        for k in range(3):
+            new_corners[g, k] = new_v[corners[f, k]]
+            c = corners[f, 3 + k]  # lists hold alive faces' corners only
+            new_corners[g, 3 + k] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
+            new_normals[g, k] = normals[f, k]
+    return (new_positions, new_normals, new_corners, new_vtab, new_cost, new_best, ids, fids)
+
+
 PROGRESS_CHUNK = 5_000
 # Meshes of up to this many vertices collapse in the exact greedy order all the way (bit for bit
 # the sequence of ``simplify_reference``); larger ones first in rounds (``_simplify_in_rounds``).
@@ -271,6 +326,10 @@ ROUNDS_DOWN_TO = 4_000
 ROUND_QUANTILE = 0.5
 # Vertices evaluated per progress report before the rounds (about 0.1 s on the 2-core machine).
 EVALUATION_CHUNK = 50_000
+# The rounds' tables are compacted to the alive part (``_compact``) once at most this fraction
+# of their vertices is left: late rounds touch few vertices spread over tables far larger
+# than the caches (docs/BENCHMARKS.md, issue 20).
+COMPACT_BELOW = 0.25
 
 
 def simplify(
@@ -372,12 +431,17 @@ def _simplify(state, target, length_weight, progress, stop_at) -> KeyPoints:
     corners, normals, vtab = fast_tables(state.positions, state.faces)
     work = work_table(len(state.positions), len(state.faces))
     costs = np.empty(work.shape[1])
-    tables = (state.positions, normals, corners, vtab, work, costs)
+    working = _Working(state.positions, normals, corners, vtab, state.face_alive,
+                       state.vertex_alive)  # fmt: skip
+    del normals, corners, vtab
     report = _Progress(progress, n_alive, target, stop_at)
     if stop_at is not None:
-        n_alive = _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report)
+        n_alive = _simplify_in_rounds(state, working, work, costs, n_alive, stop_at,
+                                      length_weight, report)  # fmt: skip
         # The exact order from here: every vertex evaluated afresh.
-        vtab[:, COMPUTED] = state.n_done
+        working.vtab[:, COMPUTED] = state.n_done
+    tables = (working.positions, working.normals, working.corners, working.vtab, work, costs)
+    tail_start = state.n_done
     heap, heap_size = _initial_heap(*tables, length_weight)
     # Collapses between progress reports (Cancel checks): about 0.1 s at 1M vertices on the
     # 2-core machine. The kernel resumes where it stopped, so the sequence does not depend
@@ -385,14 +449,61 @@ def _simplify(state, target, length_weight, progress, stop_at) -> KeyPoints:
     chunk = PROGRESS_CHUNK if progress is not None else np.iinfo(np.int64).max
     while n_alive > target and heap_size > 0:
         heap_size, n_alive, state.n_done = _run_collapses(
-            *tables, state.face_alive, state.vertex_alive, heap, heap_size, n_alive, target,
+            *tables, working.face_alive, working.vertex_alive, heap, heap_size, n_alive, target,
             chunk, state.sequence, state.n_done, length_weight,
         )  # fmt: skip
         report.collapsed(state.n_done)
-    state.faces[:] = corners[:, :3]
+    working.in_state_ids(state.sequence, tail_start, state.n_done)
+    working.write_back(state)
     # The tables go before the result's arrays are made: the stage's peak memory was there.
-    del tables, corners, normals, vtab, work, costs, heap
+    del tables, working, work, costs, heap
     return state.result(target)
+
+
+class _Working:
+    """The tables the kernels run on: the state's own (``fast_tables``) until the rounds
+    compact them (``_compact``); ``ids``/``fids`` then give their vertices' and faces' ids
+    in the state's."""
+
+    def __init__(self, positions, normals, corners, vtab, face_alive, vertex_alive) -> None:
+        self.positions, self.normals, self.corners, self.vtab = positions, normals, corners, vtab
+        self.face_alive, self.vertex_alive = face_alive, vertex_alive
+        self.ids = self.fids = None
+
+    def compact(self, cost: np.ndarray, best: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Compact the tables (``_compact``); returns cost and best renumbered."""
+        (self.positions, self.normals, self.corners, self.vtab, cost, best, ids,
+         fids) = _compact(self.positions, self.normals, self.corners, self.vtab,
+                          self.face_alive, self.vertex_alive, cost, best)  # fmt: skip
+        self.ids = ids if self.ids is None else self.ids[ids]
+        self.fids = fids if self.fids is None else self.fids[fids]
+        self.vertex_alive = np.ones(len(ids), dtype=bool)
+        self.face_alive = np.ones(len(fids), dtype=bool)
+        return cost, best
+
+    def in_state_ids(self, sequence: np.ndarray, start: int, stop: int) -> None:
+        """The collapses sequence[start:stop], written in the working ids, in the state's."""
+        if self.ids is not None:
+            sequence[start:stop] = self.ids[sequence[start:stop]]
+
+    def write_back(self, state: CollapseState) -> None:
+        """The state's faces, alive faces and alive vertices from the working tables (faces
+        dropped by the rounds come back zero but for the alive ones: all ``result`` reads)."""
+        if state.faces is None:
+            state.faces = np.zeros((len(state.face_alive), 3), np.int64)  # untouched pages
+            if self.ids is None:
+                live = np.flatnonzero(self.face_alive)
+                state.faces[live] = self.corners[live, :3]
+                return
+        if self.ids is None:
+            state.faces[:] = self.corners[:, :3]
+            return
+        state.vertex_alive[:] = False
+        state.vertex_alive[self.ids[self.vertex_alive]] = True
+        live = self.fids[self.face_alive]
+        state.face_alive[:] = False
+        state.face_alive[live] = True
+        state.faces[live] = self.ids[self.corners[self.face_alive, :3]]
 
 
 class _Progress:
@@ -419,12 +530,17 @@ class _Progress:
         self._send(1.0 if done else self.share + (1.0 - self.share) * n_done / self.total)
 
 
-def _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report) -> int:
+def _simplify_in_rounds(state, working, work, costs, n_alive, stop_at, length_weight,
+                        report) -> int:  # fmt: skip
     """The rounds of ``simplify`` on a large mesh, down to ``stop_at`` vertices; returns the
     number of vertices left."""
     n = len(state.positions)
+    # The faces are in the tables from here (``_Working.write_back`` gives the state back its
+    # alive ones): their memory goes before that of the compacted tables.
+    state.faces = None
     cost = np.full(n, INVALID)
     best = np.full(n, -1, dtype=np.int64)
+    tables = (working.positions, working.normals, working.corners, working.vtab, work, costs)
     for start in range(0, n, EVALUATION_CHUNK):
         _evaluate(*tables, length_weight, cost, best, start, min(start + EVALUATION_CHUNK, n),
                   state.n_done)  # fmt: skip
@@ -432,10 +548,18 @@ def _simplify_in_rounds(state, tables, n_alive, stop_at, length_weight, report) 
     alive = np.flatnonzero(state.vertex_alive).astype(np.int32)
     n_listed = len(alive)
     while n_alive > stop_at:
+        if n_alive <= COMPACT_BELOW * len(working.positions):
+            cost, best = working.compact(cost, best)
+            tables = (working.positions, working.normals, working.corners, working.vtab, work,
+                      costs)  # fmt: skip
+            alive = np.arange(n_alive, dtype=np.int32)
+            n_listed = n_alive
+        round_start = state.n_done
         n_listed, n_alive, state.n_done, changed = _run_round(
-            *tables, state.face_alive, state.vertex_alive, cost, best, alive, n_listed, n_alive,
-            stop_at, state.sequence, state.n_done, length_weight, ROUND_QUANTILE,
+            *tables, working.face_alive, working.vertex_alive, cost, best, alive, n_listed,
+            n_alive, stop_at, state.sequence, state.n_done, length_weight, ROUND_QUANTILE,
         )  # fmt: skip
+        working.in_state_ids(state.sequence, round_start, state.n_done)
         report.collapsed(state.n_done)
         if not changed:
             break

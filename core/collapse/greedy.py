@@ -259,57 +259,53 @@ def _run_round(
 
 @nb.njit(cache=True)
 def _compact(positions, normals, corners, vtab, face_alive, vertex_alive, cost, best):
-    """The alive part of the working tables, vertices and faces renumbered in their order
-    (a monotone map: ids compare, and vertices are visited, as before), every corner list
-    in the same order and every row's data copied: the rounds go on bit for bit as on the
-    full tables, on a tenth of the memory. Returns the new tables, cost and best, and the
-    new vertices' and faces' ids in the old tables. A best target that is gone (its vertex
-    is re-evaluated before it is used, see ``_run_round``) becomes an id no vertex has."""
+    """Move the alive vertices' and faces' rows of the working tables to their front, in
+    place, renumbered in their order (a monotone map: ids compare, and vertices are visited,
+    as before), every corner list in the same order and every row's data kept: the rounds go
+    on bit for bit as on the full tables, on the first rows only. Returns the alive counts
+    and the new vertices' and faces' ids in the old numbering. A best target that is gone
+    (its vertex is re-evaluated before it is used, see ``_run_round``) becomes an id no
+    vertex has. Row w ≤ v is written from row v in ascending order, after every row below v
+    was read: in place is safe."""
     n = len(positions)
     n_faces = len(corners)
-    new_v = np.empty(n, np.int64)
+    new_v = np.empty(n, np.int32)  # ids < 2^31, as in ``fast_tables``
     m = 0
     for v in range(n):
         new_v[v] = m if vertex_alive[v] else -1
         m += vertex_alive[v]
-    new_f = np.empty(n_faces, np.int64)
+    new_f = np.empty(n_faces, np.int32)
     m_faces = 0
     for f in range(n_faces):
         new_f[f] = m_faces if face_alive[f] else -1
         m_faces += face_alive[f]
     ids = np.empty(m, np.int64)
-    new_positions = np.empty((m, 3))
-    new_vtab = np.empty((m, vtab.shape[1]), np.int32)
-    new_cost = np.empty(m)
-    new_best = np.empty(m, np.int64)
     for v in range(n):
         w = new_v[v]
         if w < 0:
             continue
         ids[w] = v
         for k in range(3):
-            new_positions[w, k] = positions[v, k]
+            positions[w, k] = positions[v, k]
         for k in range(vtab.shape[1]):
-            new_vtab[w, k] = vtab[v, k]
-        c = vtab[v, HEAD]
-        new_vtab[w, HEAD] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
-        new_cost[w] = cost[v]
+            vtab[w, k] = vtab[v, k]
+        c = vtab[w, HEAD]
+        vtab[w, HEAD] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
+        cost[w] = cost[v]
         b = best[v]
-        new_best[w] = -1 if b < 0 else (new_v[b] if b < n and vertex_alive[b] else m)
+        best[w] = -1 if b < 0 else (new_v[b] if b < n and vertex_alive[b] else m)
     fids = np.empty(m_faces, np.int64)
-    new_corners = np.empty((m_faces, 6), np.int32)
-    new_normals = np.empty((m_faces, 3))
     for f in range(n_faces):
         g = new_f[f]
         if g < 0:
             continue
         fids[g] = f
         for k in range(3):
-            new_corners[g, k] = new_v[corners[f, k]]
+            corners[g, k] = new_v[corners[f, k]]
             c = corners[f, 3 + k]  # lists hold alive faces' corners only
-            new_corners[g, 3 + k] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
-            new_normals[g, k] = normals[f, k]
-    return (new_positions, new_normals, new_corners, new_vtab, new_cost, new_best, ids, fids)
+            corners[g, 3 + k] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
+            normals[g, k] = normals[f, k]
+    return m, m_faces, ids, fids
 
 
 PROGRESS_CHUNK = 5_000
@@ -471,10 +467,16 @@ class _Working:
         self.ids = self.fids = None
 
     def compact(self, cost: np.ndarray, best: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Compact the tables (``_compact``); returns cost and best renumbered."""
-        (self.positions, self.normals, self.corners, self.vtab, cost, best, ids,
-         fids) = _compact(self.positions, self.normals, self.corners, self.vtab,
-                          self.face_alive, self.vertex_alive, cost, best)  # fmt: skip
+        """Compact the tables in place (``_compact``: the positions are the rounds' own copy,
+        ``simplify``'s); returns cost and best renumbered (views of their first rows, as the
+        tables become; no new table, so the memory stays that of the first ones)."""
+        m, m_faces, ids, fids = _compact(
+            self.positions, self.normals, self.corners, self.vtab, self.face_alive,
+            self.vertex_alive, cost, best,
+        )  # fmt: skip
+        self.positions, self.vtab = self.positions[:m], self.vtab[:m]
+        self.normals, self.corners = self.normals[:m_faces], self.corners[:m_faces]
+        cost, best = cost[:m], best[:m]
         self.ids = ids if self.ids is None else self.ids[ids]
         self.fids = fids if self.fids is None else self.fids[fids]
         self.vertex_alive = np.ones(len(ids), dtype=bool)

@@ -37,8 +37,8 @@ from edgedeform.core.meshops import area_vector  # rules._area_vector's arithmet
 #   are a conjunction without side effects, so their order does not change the answer).
 #
 # Every vertex's corner list only ever holds corners of alive faces (a collapse deletes the faces
-# of the edge and relinks all three of their vertices' lists), so the fast path does not test
-# ``face_alive`` while walking a list.
+# of the edge and unlinks their corners from all three of their vertices' lists), so the fast
+# path does not test ``face_alive`` while walking a list.
 # ----------------------------------------------------------------------------------------------
 
 # Rings gathered from at most this many face corners are searched linearly, larger ones marked.

@@ -365,7 +365,9 @@ def simplify(
     (C(u → v) depends on nothing else), its validity tested once (on the ring gathered for
     the cost when that was recomputed). Measured on the 776k horse (docs/BENCHMARKS.md, issue
     20): 1.75 cost evaluations and 1.03 validity tests a collapse, 5–6× faster than the exact
-    order on the 776k horse and the 1M torus, the nodes spread alike.
+    order on the 776k horse and the 1M torus, the nodes spread alike. Once at most
+    ``COMPACT_BELOW`` of the tables' vertices are left, the rounds go on with the alive rows
+    moved to the front (``_compact``: the same result bit for bit, on memory the caches hold).
 
     Parameters
     ----------

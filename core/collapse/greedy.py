@@ -257,6 +257,23 @@ def _run_round(
     return n_listed, n_alive, n_done, changed
 
 
+@nb.njit(cache=True, inline="always")
+def _alive_numbers(alive):
+    """(new id of each row, -1 for a dead one: the alive rows numbered in their order; count)."""
+    new = np.empty(len(alive), np.int32)  # ids < 2^31, as in ``fast_tables``
+    m = 0
+    for i in range(len(alive)):
+        new[i] = m if alive[i] else -1
+        m += alive[i]
+    return new, m
+
+
+@nb.njit(cache=True, inline="always")
+def _renumbered_corner(c, new_f):
+    """Corner c (3 × face + k, -1 for none) under the faces' new numbering ``new_f``."""
+    return -1 if c < 0 else 3 * new_f[c // 3] + c % 3
+
+
 @nb.njit(cache=True)
 def _compact(positions, normals, corners, vtab, face_alive, vertex_alive, cost, best):
     """Move the alive vertices' and faces' rows of the working tables to their front, in
@@ -269,16 +286,8 @@ def _compact(positions, normals, corners, vtab, face_alive, vertex_alive, cost, 
     was read: in place is safe."""
     n = len(positions)
     n_faces = len(corners)
-    new_v = np.empty(n, np.int32)  # ids < 2^31, as in ``fast_tables``
-    m = 0
-    for v in range(n):
-        new_v[v] = m if vertex_alive[v] else -1
-        m += vertex_alive[v]
-    new_f = np.empty(n_faces, np.int32)
-    m_faces = 0
-    for f in range(n_faces):
-        new_f[f] = m_faces if face_alive[f] else -1
-        m_faces += face_alive[f]
+    new_v, m = _alive_numbers(vertex_alive)
+    new_f, m_faces = _alive_numbers(face_alive)
     ids = np.empty(m, np.int64)
     for v in range(n):
         w = new_v[v]
@@ -289,8 +298,7 @@ def _compact(positions, normals, corners, vtab, face_alive, vertex_alive, cost, 
             positions[w, k] = positions[v, k]
         for k in range(vtab.shape[1]):
             vtab[w, k] = vtab[v, k]
-        c = vtab[w, HEAD]
-        vtab[w, HEAD] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
+        vtab[w, HEAD] = _renumbered_corner(vtab[w, HEAD], new_f)
         cost[w] = cost[v]
         b = best[v]
         best[w] = -1 if b < 0 else (new_v[b] if b < n and vertex_alive[b] else m)
@@ -302,8 +310,8 @@ def _compact(positions, normals, corners, vtab, face_alive, vertex_alive, cost, 
         fids[g] = f
         for k in range(3):
             corners[g, k] = new_v[corners[f, k]]
-            c = corners[f, 3 + k]  # lists hold alive faces' corners only
-            corners[g, 3 + k] = -1 if c < 0 else 3 * new_f[c // 3] + c % 3
+            # lists hold alive faces' corners only
+            corners[g, 3 + k] = _renumbered_corner(corners[f, 3 + k], new_f)
             normals[g, k] = normals[f, k]
     return m, m_faces, ids, fids
 

@@ -471,5 +471,6 @@ def _key_point_hint(session: Session) -> str:
     # Most often a session written by hand with an older "edgedeform_session" number: the
     # settings it leaves out take that version's values, whose key points are other vertices.
     return (" Its graph settings are not today's defaults (a setting a session leaves out takes"
-            " the value of the version it names in \"edgedeform_session\"); its key points are"
-            f" listed by: edgedeform graph {' '.join(flags)}.")
+            " the value of the version it names in \"edgedeform_session\"; one written for"
+            f" today's key points says {SESSION_VERSION}); its key points are listed by:"
+            f" edgedeform graph {' '.join(flags)}.")

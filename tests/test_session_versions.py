@@ -250,6 +250,7 @@ def test_a_hand_written_version_1_session_is_read_with_the_last_version_1_rules(
         build_deformer(session_from_json(dict(bare, fixed=others[:1]), tmp_path))
     assert str(info.value).endswith("edgedeform graph --sampling farthest --length-weight 0.001.")
     assert "not today's defaults" in str(info.value) and '"edgedeform_session"' in str(info.value)
+    assert f"today's key points says {versions.SESSION_VERSION})" in str(info.value)
 
 
 def test_upgrade_writes_a_version_2_session_with_the_same_mesh(tmp_path):

@@ -68,11 +68,10 @@ RADIUS_OF_EDGE = 0.25
 RADIUS_MIN_OF_DIAGONAL = 0.003
 RADIUS_MAX_OF_DIAGONAL = 0.02
 FULL_SPHERE = (12, 8)  # theta, phi resolution of a node sphere
-COARSE_SPHERE = (6, 4)  # the same during a drag on a slow renderer (``set_coarse_nodes``)
-# During such a drag the nodes are drawn as shaded point sprites of the median sphere's size on
-# screen instead (``render_points_as_spheres``): one point a node instead of a glyph's 36
-# triangles. docs/BENCHMARKS.md has what it saves on software GL.
-NODE_SPRITES = True
+# During a drag on a slow renderer the nodes are drawn as shaded point sprites of the median
+# sphere's size on screen instead (``set_coarse_nodes``, ``render_points_as_spheres``): one
+# point a node instead of a glyph's triangles. docs/BENCHMARKS.md has what it saves on
+# software GL.
 
 HELP_TEXT = overlay_text()
 EMPTY_TEXT = "No mesh open.\nFile > Open... (Ctrl+O), or File > Samples."
@@ -293,18 +292,12 @@ class Scene(Overlays, ViewGeometry):
 
     def set_coarse_nodes(self, on: bool) -> None:
         """Draw the nodes cheaper (drags on a slow renderer: 200 spheres of the full resolution
-        are about 30k triangles, more than the drag proxy): as sprites (``NODE_SPRITES``), else
-        as spheres of fewer triangles. Off: the full spheres, as every picture after a drag."""
+        are about 30k triangles, more than the drag proxy): as sprites. Off: the spheres, as
+        every picture after a drag."""
         self.coarse_nodes = bool(on)
-        sphere = getattr(self, "_sphere", None)
-        if sphere is not None:
-            theta, phi = COARSE_SPHERE if on else FULL_SPHERE
-            sphere.SetThetaResolution(theta)
-            sphere.SetPhiResolution(phi)
         if self.node_actor is not None and self.sprite_actor is not None:
-            sprites = self.coarse_nodes and NODE_SPRITES
-            self.sprite_actor.SetVisibility(sprites)
-            self.node_actor.SetVisibility(not sprites)
+            self.sprite_actor.SetVisibility(self.coarse_nodes)
+            self.node_actor.SetVisibility(not self.coarse_nodes)
             self._size_sprites()
 
     def _size_sprites(self) -> None:
@@ -359,7 +352,7 @@ class Scene(Overlays, ViewGeometry):
         prop.SetSpecular(0.3)
         prop.SetSpecularPower(30.0)
         self.plotter.add_actor(actor, name="nodes", reset_camera=False, render=False)
-        self.nodes, self.node_actor, self._glyph, self._sphere = nodes, actor, glyph, sphere
+        self.nodes, self.node_actor = nodes, actor  # the pipeline keeps glyph and sphere
         self.sprite_actor = self._node_sprites(nodes, prop)
         self.set_coarse_nodes(self.coarse_nodes)
 

@@ -445,25 +445,34 @@ class Terminated(KeyboardInterrupt):
 
 
 SIGNAL_RETRY_S = 0.02  # a signal that arrived during an import is taken again this much later
+# Code an exception must not interrupt between two bytecodes: importlib (VTK's module set-up,
+# run from C++, crashed with signal 11) and numba's compiler with llvmlite (a half-built
+# llvmlite object printed a traceback from its __del__ when SIGTERM landed in a JIT compile).
+_DEFERRING_CODE = ("<frozen importlib", f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
 
 
-def _importing(frame) -> bool:
-    """Whether the main thread is inside an ``import`` (importlib's frames on its stack)."""
+def _in_deferring_code(frame) -> bool:
+    """Whether the main thread is inside an ``import`` or a numba compile (``_DEFERRING_CODE``'s
+    frames on its stack)."""
     while frame is not None:
-        if frame.f_code.co_filename.startswith("<frozen importlib"):
+        name = frame.f_code.co_filename
+        if name.startswith(_DEFERRING_CODE[0]) or any(part in name
+                                                      for part in _DEFERRING_CODE[1:]):
             return True
         frame = frame.f_back
     return False
 
 
-def _unless_importing(signum, frame) -> bool:
+def _unless_deferring(signum, frame) -> bool:
     """True when the signal may take effect now; else it is sent again shortly.
 
     An exception raised inside an import that VTK's lazy loading runs from C++ (``import vtk``,
-    a reader's module) ended the process with signal 11 instead of unwinding. Python runs
-    handlers in the main thread between bytecodes, so a handler that finds importlib on the
-    stack returns and a timer thread re-sends the signal until it lands outside the import."""
-    if frame is None or not _importing(frame):
+    a reader's module) ended the process with signal 11 instead of unwinding, and one raised
+    inside numba's compiler left llvmlite objects half built. Python runs handlers in the main
+    thread between bytecodes, so a handler that finds such code on the stack
+    (``_DEFERRING_CODE``) returns and a timer thread re-sends the signal until it lands outside
+    it."""
+    if frame is None or not _in_deferring_code(frame):
         return True
     retry = threading.Timer(SIGNAL_RETRY_S, os.kill, (os.getpid(), signum))
     retry.daemon = True
@@ -472,20 +481,20 @@ def _unless_importing(signum, frame) -> bool:
 
 
 def _on_terminate(signum, frame) -> None:
-    if _unless_importing(signum, frame):
+    if _unless_deferring(signum, frame):
         raise Terminated(signal.Signals(signum).name)
 
 
 def _on_interrupt(signum, frame) -> None:
-    if _unless_importing(signum, frame):
+    if _unless_deferring(signum, frame):
         raise KeyboardInterrupt
 
 
 def install_signal_handlers() -> dict:
     """Turn SIGTERM and SIGHUP into ``Terminated`` and SIGINT into ``KeyboardInterrupt``, each
-    raised outside imports (see :func:`_unless_importing`), so ``finally`` blocks and
-    :class:`Outputs` remove their temporary files. Returns the previous handlers ({signal
-    number: handler}); does nothing outside the main thread."""
+    raised outside imports and numba compiles (see :func:`_unless_deferring`), so ``finally``
+    blocks and :class:`Outputs` remove their temporary files. Returns the previous handlers
+    ({signal number: handler}); does nothing outside the main thread."""
     previous = {}
     if threading.current_thread() is not threading.main_thread():
         return previous

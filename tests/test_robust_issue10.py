@@ -408,3 +408,37 @@ def test_a_session_path_loop_or_a_nul_mesh_is_one_line(tmp_path, capfd):
     one_line_error(main(["deform", str(session), "-o", str(out)]), capfd,
              "does not exist|NUL|must be a path")  # fmt: skip
     assert sorted(p.name for p in tmp_path.iterdir()) == ["s.json"]
+
+
+def test_a_signal_during_a_numba_compile_lands_after_it(tmp_path):
+    """SIGTERM that arrives while numba compiles (here from inside its typing of an overload,
+    so the compiler's frames are on the stack) waits for the compile: the function works, no
+    half-built llvmlite object prints a traceback, then the signal unwinds as usual."""
+    script = (
+        "import os, signal, sys, time\n"
+        "import numba\n"
+        "from numba.extending import overload\n"
+        "from edgedeform.core.output import Terminated, install_signal_handlers\n"
+        "install_signal_handlers()\n"
+        "def twice(x):\n"
+        "    return 2 * x\n"
+        "@overload(twice)\n"
+        "def _twice(x):\n"
+        "    os.kill(os.getpid(), signal.SIGTERM)\n"
+        "    time.sleep(0.2)\n"
+        "    return lambda x: 2 * x\n"
+        "@numba.njit\n"
+        "def use(x):\n"
+        "    return twice(x) + 1\n"
+        "try:\n"
+        "    value = use(20)\n"
+        "    time.sleep(5)\n"
+        "    print('never interrupted')\n"
+        "except Terminated:\n"
+        "    print('Terminated', value)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=120)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["Terminated", "41"]
+    assert "Traceback" not in done.stderr, done.stderr

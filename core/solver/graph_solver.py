@@ -26,8 +26,12 @@ from edgedeform.core.solver import energy as terms
 from edgedeform.core.solver.energy import identity_transforms, split_transforms
 from edgedeform.core.solver.gauss_newton import SolveStats, gauss_newton
 from edgedeform.core.solver.initial_guess import (
+    coordinate_factor,
     coordinate_system,
+    graph_coordinate_factor,
+    keep_factor,
     linear_start,
+    low_rank_factor,
     rotation_smoothing,
 )
 from edgedeform.core.solver.pattern import Factorisation, JtJPattern, UpperFactor
@@ -314,18 +318,51 @@ class GraphSolver:
         if self._smoothing_key != key:
             self._smoothing_key = key
             self._smoothing = rotation_smoothing(self.a_reg, self.edges, self.m, smoothness, pull)
+            self._graph_factors = {}
         current = self._current
         if current.system_key != key:  # a new handle set, or new smoothing
             current.system_key = key
-            jacobian = None if self.handles is None else self.handles.jacobian
-            weight = 0.0 if self.handles is None else self._gram_weight
-            current.system = coordinate_system(self._smoothing, jacobian, weight)
+            current.system = None
             current.system_factors = {}
-        linear = linear_start(x, eliminated, self.pattern, self.b_lin, self._smoothing,
-                              current.system, current.system_factors)  # fmt: skip
+        linear = linear_start(x, eliminated, self.pattern, self.b_lin, self._smoothing, None,
+                              factor_for=self._coordinate_factor)  # fmt: skip
         if linear is None:
             return x
         return linear if self.energy(linear) < self.energy(x) else x
+
+    def _coordinate_factor(self, free: np.ndarray):
+        """The linear start's coordinate system of the current handle set over ``free`` (4m,),
+        kept per mask (``_HandleSet.system_factors``): around the graph's factorisation over
+        that mask (``LowRankFactor``, the graph's kept per mask too), or, with more handles
+        than ``LOW_RANK_ROWS`` (or none), the handle set's own system factorised."""
+        current = self._current
+        key = free.tobytes()
+        factor = current.system_factors.get(key)
+        if factor is not None:
+            return factor
+        if self.handles is not None:
+            if key in self._graph_factors:
+                graph = self._graph_factors[key]
+            else:
+                graph = graph_coordinate_factor(self._smoothing, free, self.component,
+                                                self._graph_pattern.node_order)  # fmt: skip
+                keep_factor(self._graph_factors, key, graph)
+            if graph is not None:
+                factor = low_rank_factor(graph, free, self.handles.jacobian, self._gram_weight,
+                                         lambda: self._own_coordinate_factor(free))  # fmt: skip
+        if factor is None:
+            factor = self._own_coordinate_factor(free)
+        keep_factor(current.system_factors, key, factor)
+        return factor
+
+    def _own_coordinate_factor(self, free: np.ndarray) -> UpperFactor:
+        """The factorisation of the current handle set's coordinate system over ``free``."""
+        current = self._current
+        if current.system is None:
+            jacobian = None if self.handles is None else self.handles.jacobian
+            weight = 0.0 if self.handles is None else self._gram_weight
+            current.system = coordinate_system(self._smoothing, jacobian, weight)
+        return coordinate_factor(current.system, free, self.pattern.node_order)
 
     def solve(
         self,

@@ -298,10 +298,17 @@ def _backward(y, kept_solution, lower, w, column_ptr, b_ptr, coupled_columns):
 def _coupled_nodes(rows, cols, m):
     """(m,) True for the nodes whose R (unknowns 12i..12i+8) meets another node's R in an
     entry (row, col) of the pattern."""
+    # Each unknown's node and kind looked up, not divided out per entry (four integer
+    # divisions an entry took 0.3 ms on the horse's 39,000 entries, issue 20).
+    node = np.empty(12 * m, dtype=np.int64)
+    rotation = np.empty(12 * m, dtype=np.bool_)
+    for u in range(12 * m):
+        node[u] = u // 12
+        rotation[u] = u % 12 < 9
     coupled = np.zeros(m, dtype=np.bool_)
     for t in range(len(rows)):
         r, c = rows[t], cols[t]
-        if r % 12 < 9 and c % 12 < 9 and r // 12 != c // 12:
-            coupled[r // 12] = True
-            coupled[c // 12] = True
+        if rotation[r] and rotation[c] and node[r] != node[c]:
+            coupled[node[r]] = True
+            coupled[node[c]] = True
     return coupled

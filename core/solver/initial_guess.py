@@ -458,9 +458,7 @@ class LowRankFactor:
         self.ok = bool(np.all(np.isfinite(self.lu))) and _lu_factor(self.lu, self.pivots)
         # ‖M‖'s scale for the residual test: G's largest entry plus w (Σ_j |J_rj|)².
         values = graph.system[2]
-        indptr, data = rows[0], np.abs(rows[2])
-        spread = max((float(np.sum(data[indptr[r]:indptr[r + 1]])) for r in range(handle_rows)),
-                     default=0.0)  # fmt: skip
+        spread = _largest_row_sum(rows[0], rows[2], handle_rows)
         self._norm = float(np.max(np.abs(values), initial=0.0)) + float(
             np.max(np.abs(weights[:handle_rows]), initial=0.0)) * spread**2  # fmt: skip
 
@@ -516,6 +514,18 @@ _REFINEMENTS = 2
 # Small dense kernels of ``LowRankFactor`` in numba, not numpy/scipy's BLAS and LAPACK: their
 # OpenBLAS starts threads for a 33 × 33 LU or an 800 × 33 product, which then spin against the
 # solver's own thread on a busy machine (5 ms a solve measured on two shared cores).
+
+
+@nb.njit(cache=True)
+def _largest_row_sum(indptr, data, rows):
+    """max over the first ``rows`` rows r of Σ_p |data_p| (CSR), 0 without rows."""
+    largest = 0.0
+    for r in range(rows):
+        total = 0.0
+        for p in range(indptr[r], indptr[r + 1]):
+            total += abs(data[p])
+        largest = max(largest, total)
+    return largest
 
 
 @nb.njit(cache=True)

@@ -448,46 +448,57 @@ def _coordinate_block(solver, free, smoothness=1e-2, pull=1e-8):
     return whole[np.ix_(unknowns, unknowns)]
 
 
-@pytest.mark.parametrize("case", ["soft handles only", "a fixed node", "a free component"])
+@pytest.mark.parametrize(
+    "case", ["soft handles only", "a fixed node", "a free component", "two handles, fixed nodes"]
+)
 def test_the_low_rank_start_solves_the_handle_sets_coordinate_system(case):
-    """The linear start's coordinate system of a handle set, M = G + w J₀ᵀJ₀, solved around the
-    graph's factorisation (``LowRankFactor``: Woodbury over the handles' rows and the pins
-    that make G regular) equals a dense solve of M to 1e-10 without falling back to a
-    factorisation of M: with only soft handles (G's translations pinned), with a fixed node
-    (a held T), and with a second graph component that holds no handle (held whole)."""
-    from edgedeform.core.solver.initial_guess import LowRankFactor
+    """The linear start's coordinate system of a handle set over its free mask, M_ff with
+    M = G + w J₀ᵀJ₀, solved around the graph's factorisation equals a dense solve of M_ff to
+    1e-10: with only soft handles and with a fixed node (a held T) through ``HeldFactor`` (the
+    graph's factorisation with every unknown free, the held ones as constraints: one for
+    every mask) without falling back; with a second graph component that holds no handle
+    (held whole: more than ``LOW_RANK_HELD`` held unknowns) through a ``LowRankFactor`` of the
+    graph's system over the mask; and with two soft handles and fixed nodes, where M itself is
+    nearly singular (the affine maps that two handles leave free), whichever way it solves."""
+    from edgedeform.core.solver.initial_guess import HeldFactor, LowRankFactor
 
     positions, edges, scale = _graph(bumpy_sphere(2), 40)
-    fixed = [5] if case == "a fixed node" else []
+    fixed = {"a fixed node": [5], "two handles, fixed nodes": [5, 17, 30]}.get(case, [])
+    count = 2 if case == "two handles, fixed nodes" else 12
     if case == "a free component":
         positions = np.concatenate([positions, positions + [3.0 * scale, 0.0, 0.0]])
         edges = np.concatenate([edges, edges + 40])
     solver = GraphSolver(positions, edges, scale=scale)
     rng = np.random.default_rng(11)
-    chosen = rng.choice(40, size=(12, 3), replace=False)
+    chosen = rng.choice(40, size=(count, 3), replace=False)
     points = positions[chosen].mean(axis=1)
-    solver.set_soft_handles(points, chosen, rng.dirichlet(np.ones(3), size=12))
+    solver.set_soft_handles(points, chosen, rng.dirichlet(np.ones(3), size=count))
     x, mask = solver.apply_constraints(identity_transforms(solver.m), fixed, [], np.empty((0, 3)))
     solver.initial_guess(x, mask)  # makes the smoothing and the graph's factorisation
     free = ~mask[12 * np.arange(solver.m)[:, None] + [0, 1, 2, 9]].ravel()
     factor = solver._coordinate_factor(free)
-    assert isinstance(factor, LowRankFactor)
+    expected_type = LowRankFactor if case == "a free component" else HeldFactor
+    assert isinstance(factor, expected_type)
     rhs = rng.standard_normal((int(free.sum()), 3))
     expected = np.linalg.solve(_coordinate_block(solver, free), rhs)
     np.testing.assert_allclose(factor.solve(rhs), expected, rtol=0,
                                atol=1e-10 * np.abs(expected).max())  # fmt: skip
-    assert factor.direct is None  # the identity held: no factorisation of M
+    if case != "two handles, fixed nodes":
+        assert factor.direct is None  # the identity held: no factorisation of M_ff
     if case == "a free component":
         assert not free[160:].any()  # the component without handles is held whole
+    else:  # one graph factorisation, with every unknown free, whatever the mask
+        assert list(solver._graph_factors) == [np.ones_like(free).tobytes()]
 
 
 def test_the_low_rank_start_falls_back_to_a_factorisation_and_many_handles_skip_it(monkeypatch):
-    """A ``LowRankFactor`` solve whose residual stays above its bound solves with a
-    factorisation of M instead (the fallback, the same solution); with more rows than
+    """A low-rank start solve (``HeldFactor`` around the graph's ``LowRankFactor``) whose
+    residual stays above its bound solves with a factorisation of M_ff instead (the
+    fallback, the same solution, kept); with more rows than
     ``LOW_RANK_ROWS`` the handle set's own system is factorised from the start; a new
     smoothing makes a new graph factorisation."""
     from edgedeform.core.solver import initial_guess
-    from edgedeform.core.solver.initial_guess import LowRankFactor
+    from edgedeform.core.solver.initial_guess import HeldFactor
     from edgedeform.core.solver.pattern import UpperFactor
 
     solver, _, _, rng, points = _sphere_with_soft_handles(12, seed=12)
@@ -499,7 +510,7 @@ def test_the_low_rank_start_falls_back_to_a_factorisation_and_many_handles_skip_
     monkeypatch.setattr(initial_guess, "_LOW_RANK_ERROR", 0.0)
     solver._current.system_factors.clear()  # the set's kept start factor: made again
     factor = solver._coordinate_factor(free)
-    assert isinstance(factor, LowRankFactor)
+    assert isinstance(factor, HeldFactor)
     got = factor.solve(rhs)
     assert isinstance(factor.direct, UpperFactor)  # fell back, and keeps the factorisation
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-10 * np.abs(expected).max())

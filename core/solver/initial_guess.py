@@ -21,11 +21,13 @@ factorisation instead of a 2,400-unknown one (issue 20).
 
 A handle set changes that matrix only by w J₀ᵀJ₀, J₀ its handles' coordinate-0 rows (one per
 handle). So the graph's own matrix G (E_reg and the smoothness) is factorised once per graph
-and free mask (``graph_coordinate_factor``, with pins that make it regular), and a handle set's
-system is solved around it by the Woodbury identity (``LowRankFactor``): a never-seen set of 32
-handles then costs a 33-column solve and a 33 × 33 LU instead of a merge, a symbolic analysis
-and a factorisation (1.1 against 2.1 ms on the horse). Beyond ``LOW_RANK_ROWS`` rows the set's
-own system is factorised (``coordinate_system``, ``coordinate_factor``).
+(``graph_coordinate_factor``, every unknown free, with pins that make it regular), a handle
+set's system is solved around it by the Woodbury identity (``LowRankFactor``), and the
+unknowns its hard constraints hold enter as constraints (``HeldFactor``): a never-seen set of
+32 handles with a new set of held key points then costs a 33-column solve and a 33 × 33 LU
+instead of a merge, a symbolic analysis and a factorisation. Beyond ``LOW_RANK_ROWS`` rows the
+set's own system is factorised (``coordinate_system``, ``coordinate_factor``); beyond
+``LOW_RANK_HELD`` held unknowns the graph's system over the mask.
 """
 
 from __future__ import annotations
@@ -436,7 +438,8 @@ class LowRankFactor:
 
     def __init__(self, graph: GraphCoordinateFactor,
                  rows: tuple[np.ndarray, np.ndarray, np.ndarray], weights: np.ndarray,
-                 handle_rows: int, fallback: Callable[[], UpperFactor]) -> None:  # fmt: skip
+                 handle_rows: int,
+                 fallback: Callable[[], UpperFactor] | None) -> None:  # fmt: skip
         self.graph = graph
         self.rows = rows
         self.weights = weights
@@ -499,10 +502,84 @@ class LowRankFactor:
                     return x
                 if refinement < _REFINEMENTS:
                     x = x + self._woodbury(residual)
+            if self._fallback is None:  # the caller falls back (``HeldFactor``)
+                return np.full(rhs.shape, np.nan)
             self.direct = self._fallback()
         if not self.direct.ok:
             return np.full(rhs.shape, np.nan)
         return self.direct.solve(rhs)
+
+
+class HeldFactor:
+    """The coordinate system over a free mask, M_ff x_f = b_f, solved with a ``LowRankFactor``
+    of the whole M (every unknown free: one graph factorisation for every mask) and the held
+    unknowns (the columns E of the identity) as constraints Eᵀx = 0::
+
+        x = z − Z λ,   z = M⁻¹ b,   Z = M⁻¹ E,   (Eᵀ Z) λ = Eᵀ z
+
+    — M_ff's solution on the free unknowns, whatever M does on the held ones. A new set of
+    held key points then costs a solve with as many columns, not a factorisation of the
+    graph's system over its mask. Every solve checks and refines its residual against M_ff as
+    ``LowRankFactor`` does; when that fails (M itself singular: fewer soft handles than the
+    affine maps need, the held ones fixing the rest) it solves with ``fallback()`` (the mask's
+    own factorisation) instead, and keeps that.
+    """
+
+    def __init__(self, whole: LowRankFactor, free: np.ndarray,
+                 fallback: Callable[[], CoordinateFactor]) -> None:  # fmt: skip
+        self.whole = whole
+        self.free = free
+        self.held = np.flatnonzero(~free)
+        self._fallback = fallback
+        self.direct: CoordinateFactor | None = None  # the fallback, once used
+        self.ok = whole.ok
+        if not self.ok:
+            self.direct = fallback()
+            self.ok = self.direct.ok
+            return
+        columns = np.zeros((len(free), len(self.held)))
+        columns[self.held, np.arange(len(self.held))] = 1.0
+        self.z = whole.solve(columns) if len(self.held) else columns  # (n, h)
+        self.schur = np.ascontiguousarray(self.z[self.held])
+        self.pivots = np.empty(len(self.held), dtype=np.int64)
+        if not (np.all(np.isfinite(self.schur)) and _lu_factor(self.schur, self.pivots)):
+            self.direct = fallback()
+            self.ok = self.direct.ok
+
+    def _once(self, rhs: np.ndarray) -> np.ndarray:
+        whole = np.zeros((len(self.free), rhs.shape[1]))
+        whole[self.free] = rhs
+        x = self.whole.solve(whole)
+        multipliers = np.ascontiguousarray(x[self.held])
+        _lu_solve(self.schur, self.pivots, multipliers)
+        _subtract_product(x, self.z, multipliers)
+        x[self.held] = 0.0
+        return x
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """X (size, k) with M_ff X = ``rhs`` (size, k); only when ``ok``."""
+        rhs = np.ascontiguousarray(rhs, dtype=np.float64)
+        if self.direct is None:
+            x = self._once(rhs)
+            for refinement in range(_REFINEMENTS + 1):
+                residual = rhs - self.whole._product(x)[self.free]
+                error = float(np.max(np.abs(residual)))
+                scale = self.whole._norm * float(np.max(np.abs(x))) + float(np.max(np.abs(rhs)))
+                if not np.isfinite(error):
+                    break
+                if error <= _LOW_RANK_ERROR * scale:
+                    return np.ascontiguousarray(x[self.free])
+                if refinement < _REFINEMENTS:
+                    x = x + self._once(residual)
+            self.direct = self._fallback()
+        if not self.direct.ok:
+            return np.full(rhs.shape, np.nan)
+        return self.direct.solve(rhs)
+
+
+# The most held unknowns (of a coordinate) a ``HeldFactor`` takes as constraints; beyond, the
+# graph's system is factorised over the mask itself (``graph_coordinate_factor``).
+LOW_RANK_HELD = 16
 
 
 # ``LowRankFactor``'s residual bound (relative to ‖M‖ ‖x‖ + ‖b‖; a factorisation's is about
@@ -658,7 +735,7 @@ def _subtract_product(z, y, c):
 
 def low_rank_factor(
     graph: GraphCoordinateFactor, free: np.ndarray, jacobian: sp.spmatrix, weight: float,
-    fallback: Callable[[], UpperFactor],
+    fallback: Callable[[], UpperFactor] | None,
 ) -> LowRankFactor | None:  # fmt: skip
     """The ``LowRankFactor`` of a handle set (E_con's Jacobian ``jacobian`` (3h, 12m), its Gram
     weight ``weight``) over ``free`` (4m,) around the graph's factor ``graph``
@@ -683,7 +760,7 @@ def low_rank_factor(
     return LowRankFactor(graph, rows, weights, h, fallback)
 
 
-CoordinateFactor = UpperFactor | LowRankFactor
+CoordinateFactor = UpperFactor | LowRankFactor | HeldFactor
 
 
 def _whole_step(

@@ -379,9 +379,14 @@ def test_a_handle_set_taken_back_reuses_its_pattern_factorisation_and_start_fact
     x_first = _cold_solve(solver, sets[0][0], targets[0])
     solver.set_soft_handles(*sets[1])
     assert solver.pattern is not first[0]
-    _cold_solve(solver, sets[1][0], targets[1])
-    # The graph's start factorisation once (the same free mask), each set's low-rank part.
+    x_second = _cold_solve(solver, sets[1][0], targets[1])
+    # The graph's start factorisation once (for every mask), each set's low-rank part.
     assert built == ["graph", "set", "set"]
+    # What the graph keeps from an earlier set changes no byte of a later set's solve.
+    other = GraphSolver(positions, edges, scale=scale)
+    other.set_soft_handles(*sets[1])
+    np.testing.assert_array_equal(x_second, _cold_solve(other, sets[1][0], targets[1]))
+    del built[3:]
     solver.set_soft_handles(*sets[0])  # back to the first set: nothing built
     assert (solver.pattern, solver.factorisation) == first
     again = _cold_solve(solver, sets[0][0], targets[1])

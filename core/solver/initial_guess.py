@@ -539,7 +539,8 @@ class HeldFactor:
             return
         columns = np.zeros((len(free), len(self.held)))
         columns[self.held, np.arange(len(self.held))] = 1.0
-        self.z = whole.solve(columns) if len(self.held) else columns  # (n, h)
+        # The identity's solves unrefined: ``solve`` refines the whole answer against M_ff.
+        self.z = whole._woodbury(columns) if len(self.held) else columns  # (n, h)
         self.schur = np.ascontiguousarray(self.z[self.held])
         self.pivots = np.empty(len(self.held), dtype=np.int64)
         if not (np.all(np.isfinite(self.schur)) and _lu_factor(self.schur, self.pivots)):
@@ -549,7 +550,7 @@ class HeldFactor:
     def _once(self, rhs: np.ndarray) -> np.ndarray:
         whole = np.zeros((len(self.free), rhs.shape[1]))
         whole[self.free] = rhs
-        x = self.whole.solve(whole)
+        x = self.whole._woodbury(whole)
         multipliers = np.ascontiguousarray(x[self.held])
         _lu_solve(self.schur, self.pivots, multipliers)
         _subtract_product(x, self.z, multipliers)

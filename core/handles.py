@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
@@ -113,6 +114,21 @@ def soft_handles(
     h, k = node_ids.shape
     points = points[:, None, :] if points.ndim == 2 else points
     local = points - node_positions[node_ids]  # (h, K, 3): v_c − P_k
+    node_ids = np.asarray(node_ids)
+    if h and _distinct_rows(np.ascontiguousarray(node_ids, dtype=np.int64)):
+        # Every skin row names each node once (a vertex's skin): the canonical CSR directly,
+        # the same arrays as the triplet build below (no duplicate to sum), without its
+        # conversion and sort (0.4 ms of a 32-handle set on the horse, issue 20).
+        indptr, indices, data = _jacobian_rows(
+            np.ascontiguousarray(node_ids, dtype=np.int64),
+            np.ascontiguousarray(weights, dtype=np.float64),
+            np.ascontiguousarray(local, dtype=np.float64),
+        )
+        index = np.int32 if max(len(data), 12 * n_nodes) < 2**31 - 1 else np.int64  # scipy's
+        jacobian = sp.csr_matrix((data, indices.astype(index), indptr.astype(index)),
+                                 shape=(3 * h, 12 * n_nodes))  # fmt: skip
+        offset = np.einsum("hk,hka->ha", weights, node_positions[node_ids]).ravel()
+        return SoftHandles(jacobian=jacobian, offset=offset, nodes=node_ids.copy())
     rows = np.arange(3 * h).reshape(h, 1, 3)  # row 3c + a
     # R_k[a, b] entries: weight · (v_c − P_k)_b, for a, b in 0..2.
     r_rows = np.broadcast_to(rows[:, :, :, None], (h, k, 3, 3))
@@ -134,3 +150,49 @@ def soft_handles(
     jacobian.sum_duplicates()
     offset = np.einsum("hk,hka->ha", weights, node_positions[node_ids]).ravel()
     return SoftHandles(jacobian=jacobian, offset=offset, nodes=node_ids.copy())
+
+
+@nb.njit(cache=True)
+def _distinct_rows(node_ids):
+    """Whether no row of ``node_ids`` (h, K) names a node twice."""
+    for c in range(node_ids.shape[0]):
+        for a in range(node_ids.shape[1]):
+            for b in range(a):
+                if node_ids[c, a] == node_ids[c, b]:
+                    return False
+    return True
+
+
+@nb.njit(cache=True)
+def _jacobian_rows(node_ids, weights, local):
+    """E_con's Jacobian as canonical CSR (``soft_handles``), rows with distinct nodes: row
+    3c + a holds, node by node in ascending order, R_k[a, 0..2] (column 12k + 3a + b, value
+    w_ck (v_c − P_k)_b) and T_k[a] (column 12k + 9 + a, value w_ck); 3a + 2 < 9 + a keeps
+    each node's four columns ascending."""
+    h, k = node_ids.shape
+    indptr = np.zeros(3 * h + 1, dtype=np.int64)
+    indices = np.empty(3 * h * 4 * k, dtype=np.int64)
+    data = np.empty(3 * h * 4 * k)
+    order = np.empty(k, dtype=np.int64)
+    t = 0
+    for c in range(h):
+        for e in range(k):  # insertion sort of the row's nodes
+            order[e] = e
+            f = e
+            while f > 0 and node_ids[c, order[f - 1]] > node_ids[c, order[f]]:
+                order[f - 1], order[f] = order[f], order[f - 1]
+                f -= 1
+        for a in range(3):
+            for e in range(k):
+                j = order[e]
+                node = node_ids[c, j]
+                w = weights[c, j]
+                for b in range(3):
+                    indices[t] = 12 * node + 3 * a + b
+                    data[t] = w * local[c, j, b]
+                    t += 1
+                indices[t] = 12 * node + 9 + a
+                data[t] = w
+                t += 1
+            indptr[3 * c + a + 1] = t
+    return indptr, indices, data

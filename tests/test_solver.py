@@ -369,10 +369,7 @@ def test_a_handle_set_taken_back_reuses_its_pattern_factorisation_and_start_fact
     targets = [p + rng.normal(scale=0.1 * scale, size=p.shape) for p, _, _ in sets]
     built = []
     monkeypatch.setattr(initial_guess, "UpperFactor",
-                        lambda *a: built.append("graph") or UpperFactor(*a))  # fmt: skip
-    low_rank = initial_guess.LowRankFactor
-    monkeypatch.setattr(initial_guess, "LowRankFactor",
-                        lambda *a: built.append("set") or low_rank(*a))  # fmt: skip
+                        lambda *a: built.append(1) or UpperFactor(*a))  # fmt: skip
     solver = GraphSolver(positions, edges, scale=scale)
     solver.set_soft_handles(*sets[0])
     first = solver.pattern, solver.factorisation
@@ -380,17 +377,16 @@ def test_a_handle_set_taken_back_reuses_its_pattern_factorisation_and_start_fact
     solver.set_soft_handles(*sets[1])
     assert solver.pattern is not first[0]
     x_second = _cold_solve(solver, sets[1][0], targets[1])
-    # The graph's start factorisation once (for every mask), each set's low-rank part.
-    assert built == ["graph", "set", "set"]
-    # What the graph keeps from an earlier set changes no byte of a later set's solve.
+    assert len(built) == 2
+    # What the solver keeps from an earlier set changes no byte of a later set's solve.
     other = GraphSolver(positions, edges, scale=scale)
     other.set_soft_handles(*sets[1])
     np.testing.assert_array_equal(x_second, _cold_solve(other, sets[1][0], targets[1]))
-    del built[3:]
+    del built[2:]
     solver.set_soft_handles(*sets[0])  # back to the first set: nothing built
     assert (solver.pattern, solver.factorisation) == first
     again = _cold_solve(solver, sets[0][0], targets[1])
-    assert len(built) == 3
+    assert len(built) == 2
     fresh = GraphSolver(positions, edges, scale=scale)
     fresh.set_soft_handles(*sets[0])
     np.testing.assert_array_equal(x_first, _cold_solve(fresh, sets[0][0], targets[0]))
@@ -440,105 +436,6 @@ def test_the_linear_start_keeps_a_factorisation_per_free_mask():
         linear_start(x, mask, solver.pattern, solver.b_lin, smoothing, system, factors)
     assert len(factors) == initial_guess._FACTORS_KEPT
     assert (~mask[initial_guess._coordinate_unknowns(40)[0]]).tobytes() in factors
-
-
-def _coordinate_block(solver, free, smoothness=1e-2, pull=1e-8):
-    """Coordinate 0's block of a_lin + laplacian over ``free`` (4m,), dense: the matrix M a
-    ``LowRankFactor`` solves with."""
-    from edgedeform.core.solver.initial_guess import _coordinate_unknowns, rotation_smoothing
-
-    smoothing = rotation_smoothing(solver.a_reg, solver.edges, solver.m, smoothness, pull)
-    whole = (solver.a_lin + smoothing.laplacian).toarray()
-    unknowns = _coordinate_unknowns(solver.m)[0][free]
-    return whole[np.ix_(unknowns, unknowns)]
-
-
-@pytest.mark.parametrize(
-    "case", ["soft handles only", "a fixed node", "a free component", "two handles, fixed nodes"]
-)
-def test_the_low_rank_start_solves_the_handle_sets_coordinate_system(case):
-    """The linear start's coordinate system of a handle set over its free mask, M_ff with
-    M = G + w J₀ᵀJ₀, solved around the graph's factorisation equals a dense solve of M_ff to
-    1e-10: with only soft handles and with a fixed node (a held T) through ``HeldFactor`` (the
-    graph's factorisation with every unknown free, the held ones as constraints: one for
-    every mask) without falling back; with a second graph component that holds no handle
-    (held whole: more than ``LOW_RANK_HELD`` held unknowns) through a ``LowRankFactor`` of the
-    graph's system over the mask; and with two soft handles and fixed nodes, where M itself is
-    nearly singular (the affine maps that two handles leave free), whichever way it solves."""
-    from edgedeform.core.solver.initial_guess import HeldFactor, LowRankFactor
-
-    positions, edges, scale = _graph(bumpy_sphere(2), 40)
-    fixed = {"a fixed node": [5], "two handles, fixed nodes": [5, 17, 30]}.get(case, [])
-    count = 2 if case == "two handles, fixed nodes" else 12
-    if case == "a free component":
-        positions = np.concatenate([positions, positions + [3.0 * scale, 0.0, 0.0]])
-        edges = np.concatenate([edges, edges + 40])
-    solver = GraphSolver(positions, edges, scale=scale)
-    rng = np.random.default_rng(11)
-    chosen = rng.choice(40, size=(count, 3), replace=False)
-    points = positions[chosen].mean(axis=1)
-    solver.set_soft_handles(points, chosen, rng.dirichlet(np.ones(3), size=count))
-    x, mask = solver.apply_constraints(identity_transforms(solver.m), fixed, [], np.empty((0, 3)))
-    solver.initial_guess(x, mask)  # makes the smoothing and the graph's factorisation
-    free = ~mask[12 * np.arange(solver.m)[:, None] + [0, 1, 2, 9]].ravel()
-    factor = solver._coordinate_factor(free)
-    expected_type = LowRankFactor if case == "a free component" else HeldFactor
-    assert isinstance(factor, expected_type)
-    rhs = rng.standard_normal((int(free.sum()), 3))
-    expected = np.linalg.solve(_coordinate_block(solver, free), rhs)
-    np.testing.assert_allclose(factor.solve(rhs), expected, rtol=0,
-                               atol=1e-10 * np.abs(expected).max())  # fmt: skip
-    if case != "two handles, fixed nodes":
-        assert factor.direct is None  # the identity held: no factorisation of M_ff
-    if case == "a free component":
-        assert not free[160:].any()  # the component without handles is held whole
-    else:  # one graph factorisation, with every unknown free, whatever the mask
-        assert list(solver._graph_factors) == [np.ones_like(free).tobytes()]
-
-
-def test_the_low_rank_start_falls_back_to_a_factorisation_and_many_handles_skip_it(monkeypatch):
-    """A low-rank start solve (``HeldFactor`` around the graph's ``LowRankFactor``) whose
-    residual stays above its bound solves with a factorisation of M_ff instead (the
-    fallback, the same solution, kept); with more rows than
-    ``LOW_RANK_ROWS`` the handle set's own system is factorised from the start; a new
-    smoothing makes a new graph factorisation."""
-    from edgedeform.core.solver import initial_guess
-    from edgedeform.core.solver.initial_guess import HeldFactor
-    from edgedeform.core.solver.pattern import UpperFactor
-
-    solver, _, _, rng, points = _sphere_with_soft_handles(12, seed=12)
-    x, mask = solver.apply_constraints(identity_transforms(40), [], [], np.empty((0, 3)))
-    solver.initial_guess(x, mask)
-    free = ~mask[12 * np.arange(40)[:, None] + [0, 1, 2, 9]].ravel()
-    rhs = rng.standard_normal((int(free.sum()), 3))
-    expected = np.linalg.solve(_coordinate_block(solver, free), rhs)
-    monkeypatch.setattr(initial_guess, "_LOW_RANK_ERROR", 0.0)
-    solver._current.system_factors.clear()  # the set's kept start factor: made again
-    factor = solver._coordinate_factor(free)
-    assert isinstance(factor, HeldFactor)
-    got = factor.solve(rhs)
-    assert isinstance(factor.direct, UpperFactor)  # fell back, and keeps the factorisation
-    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
-    np.testing.assert_array_equal(got, factor.direct.solve(rhs))
-    monkeypatch.undo()
-    # More handles than LOW_RANK_ROWS: the handle set's own factorisation.
-    count = initial_guess.LOW_RANK_ROWS + 1
-    chosen = rng.choice(40, size=(count, 3))
-    solver.set_soft_handles(solver.positions[chosen].mean(axis=1) * solver.scale, chosen,
-                            np.full((count, 3), 1 / 3))  # fmt: skip
-    solver.initial_guess(x, mask)
-    many = solver._coordinate_factor(free)
-    assert isinstance(many, UpperFactor)
-    expected = np.linalg.solve(_coordinate_block(solver, free), rhs)
-    np.testing.assert_allclose(many.solve(rhs), expected, rtol=0,
-                               atol=1e-10 * np.abs(expected).max())  # fmt: skip
-    # The graph's factorisation belongs to the smoothing: another one is made anew.
-    graph = solver._graph_factors[free.tobytes()]
-    solver.initial_guess(x, mask, smoothness=2e-2)
-    assert solver._graph_factors[free.tobytes()] is not graph
-    expected = np.linalg.solve(_coordinate_block(solver, free, smoothness=2e-2), rhs)
-    np.testing.assert_allclose(solver._coordinate_factor(free).solve(rhs), expected, rtol=0,
-                               atol=1e-10 * np.abs(expected).max())  # fmt: skip
 
 
 def test_nearest_rotations_equal_the_svd_projection():

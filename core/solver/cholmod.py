@@ -269,28 +269,6 @@ class DirectFactor:
             library.cholmod_l_free_dense(ctypes.byref(solution), common)
         return out.T.reshape(rhs.shape)
 
-    def solve_block(self, rhs: np.ndarray) -> np.ndarray:
-        """X (n, k) with A X = ``rhs`` (n, k), all columns in one ``cholmod_l_solve`` (its
-        supernodal solve then runs on column blocks: 33 columns of the horse's 800-unknown
-        start system in 0.45 against 1.7 ms one by one, issue 20). Each column agrees with
-        ``solve``'s to round-off, not bit for bit."""
-        rhs = np.asarray(rhs, dtype=np.float64).reshape(self.n, -1)
-        columns = np.asfortranarray(rhs)
-        out = np.empty_like(columns)
-        dense = _Dense()
-        dense.nrow, dense.ncol, dense.d = self.n, columns.shape[1], self.n
-        dense.nzmax = columns.size
-        dense.xtype, dense.dtype = _REAL, _DOUBLE
-        dense.x = columns.ctypes.data
-        common = self._common.address
-        solution = self._library.cholmod_l_solve(_SYSTEM_A, self._factor, ctypes.byref(dense),
-                                                 common)  # fmt: skip
-        if not solution:
-            raise MemoryError("cholmod_l_solve failed")
-        ctypes.memmove(out.ctypes.data, solution.contents.x, 8 * columns.size)
-        self._library.cholmod_l_free_dense(ctypes.byref(solution), common)
-        return np.ascontiguousarray(out)
-
     def __del__(self) -> None:
         if getattr(self, "_factor", None) is not None and self._factor.value:
             self._library.cholmod_l_free_factor(ctypes.byref(self._factor),

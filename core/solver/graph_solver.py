@@ -26,14 +26,8 @@ from edgedeform.core.solver import energy as terms
 from edgedeform.core.solver.energy import identity_transforms, split_transforms
 from edgedeform.core.solver.gauss_newton import SolveStats, gauss_newton
 from edgedeform.core.solver.initial_guess import (
-    LOW_RANK_HELD,
-    HeldFactor,
-    coordinate_factor,
     coordinate_system,
-    graph_coordinate_factor,
-    keep_factor,
     linear_start,
-    low_rank_factor,
     rotation_smoothing,
 )
 from edgedeform.core.solver.pattern import Factorisation, JtJPattern, UpperFactor
@@ -320,63 +314,18 @@ class GraphSolver:
         if self._smoothing_key != key:
             self._smoothing_key = key
             self._smoothing = rotation_smoothing(self.a_reg, self.edges, self.m, smoothness, pull)
-            self._graph_factors = {}
         current = self._current
         if current.system_key != key:  # a new handle set, or new smoothing
             current.system_key = key
-            current.system = None
-            current.system_factors = {}
-        linear = linear_start(x, eliminated, self.pattern, self.b_lin, self._smoothing, None,
-                              factor_for=self._coordinate_factor)  # fmt: skip
-        if linear is None:
-            return x
-        return linear if self.energy(linear) < self.energy(x) else x
-
-    def _coordinate_factor(self, free: np.ndarray):
-        """The linear start's coordinate system of the current handle set over ``free`` (4m,),
-        kept per mask (``_HandleSet.system_factors``): around the graph's factorisation with
-        every unknown free and the held ones as constraints (``HeldFactor``), or over the
-        mask with more than ``LOW_RANK_HELD`` held (``LowRankFactor``; the graph's
-        factorisations are kept in ``_graph_factors``), or, with more handles than
-        ``LOW_RANK_ROWS`` (or none), the handle set's own system factorised."""
-        current = self._current
-        key = free.tobytes()
-        factor = current.system_factors.get(key)
-        if factor is not None:
-            return factor
-        if self.handles is not None:
-            # Few held unknowns: the graph's factorisation with every unknown free, the held
-            # ones as constraints (``HeldFactor``); else the graph's over this mask.
-            few = np.count_nonzero(~free) <= LOW_RANK_HELD
-            mask = np.ones_like(free) if few else free
-            graph_key = mask.tobytes()
-            if graph_key in self._graph_factors:
-                graph = self._graph_factors[graph_key]
-            else:
-                graph = graph_coordinate_factor(self._smoothing, mask, self.component,
-                                                self._graph_pattern.node_order)  # fmt: skip
-                keep_factor(self._graph_factors, graph_key, graph)
-            if graph is not None:
-                own = lambda: self._own_coordinate_factor(free)  # noqa: E731
-                jacobian, weight = self.handles.jacobian, self._gram_weight
-                if few:
-                    whole = low_rank_factor(graph, mask, jacobian, weight, None)
-                    factor = None if whole is None else HeldFactor(whole, free, own)
-                else:
-                    factor = low_rank_factor(graph, free, jacobian, weight, own)
-        if factor is None:
-            factor = self._own_coordinate_factor(free)
-        keep_factor(current.system_factors, key, factor)
-        return factor
-
-    def _own_coordinate_factor(self, free: np.ndarray) -> UpperFactor:
-        """The factorisation of the current handle set's coordinate system over ``free``."""
-        current = self._current
-        if current.system is None:
             jacobian = None if self.handles is None else self.handles.jacobian
             weight = 0.0 if self.handles is None else self._gram_weight
             current.system = coordinate_system(self._smoothing, jacobian, weight)
-        return coordinate_factor(current.system, free, self.pattern.node_order)
+            current.system_factors = {}
+        linear = linear_start(x, eliminated, self.pattern, self.b_lin, self._smoothing,
+                              current.system, current.system_factors)  # fmt: skip
+        if linear is None:
+            return x
+        return linear if self.energy(linear) < self.energy(x) else x
 
     def solve(
         self,

@@ -356,13 +356,6 @@ class UpperFactor:
             return np.array(solution).reshape(rhs.shape)
         return np.column_stack([self._solver.solve(np.ascontiguousarray(b)) for b in rhs.T])
 
-    def solve_block(self, rhs: np.ndarray) -> np.ndarray:
-        """``solve`` with every column at once where the backend can (the direct CHOLMOD's
-        ``solve_block``: to round-off the same, faster for many columns)."""
-        if self._direct is not None:
-            return self._direct.solve_block(rhs)
-        return self.solve(rhs)
-
 
 def node_ordering(indptr: np.ndarray, rows: np.ndarray, node_of: np.ndarray,
                   node_order: np.ndarray | None = None) -> np.ndarray:  # fmt: skip

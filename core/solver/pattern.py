@@ -251,7 +251,9 @@ def merge_gram(indptr, entry_row, j_indptr, j_indices, j_data, n):  # noqa: C901
     gram = np.zeros(bound)
     out_indptr = np.zeros(n + 1, dtype=np.int64)
     moved = np.empty(len(entry_row), dtype=np.int64)
-    slot = np.full(n, -1, dtype=np.int64)  # −2: an old row of the column, −3: a new one
+    # A row's state in the current column: −1 none, −2 an old row, −3 a new row, −4 an old
+    # row a product lands on.
+    slot = np.full(n, -1, dtype=np.int64)
     acc = np.zeros(n)  # the column's sums, by row
     extra = np.empty(n, dtype=np.int64)
     out = 0

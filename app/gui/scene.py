@@ -111,7 +111,7 @@ def node_radius(rest_positions: np.ndarray, edges: np.ndarray, diagonal: float) 
 
 
 class Scene(Overlays, ViewGeometry):
-    """Actors of one plotter (a pyvistaqt ``QtInteractor`` or any pyvista plotter)."""
+    """Actors of one plotter (the editor's ``app.gui.view.View`` or any pyvista plotter)."""
 
     def __init__(self, plotter: pv.BasePlotter) -> None:
         self.plotter = plotter
@@ -266,8 +266,8 @@ class Scene(Overlays, ViewGeometry):
     def set_render_scale(self, scale: int) -> None:
         """Render at 1/scale of the widget's pixels per axis (1: full resolution).
 
-        The render window shrinks and ``pyvistaqt``'s paint blits it over the whole widget with
-        linear filtering; the DPI shrinks with it so text keeps its size on screen. Display
+        The render window shrinks and the view's paint (``app.gui.view``) blits it over the whole
+        widget; the DPI shrinks with it so text keeps its size on screen. Display
         coordinates stay the widget's (``world_to_display`` / ``display_to_world`` convert).
         """
         scale = max(1, int(scale))

@@ -1,7 +1,8 @@
 """The main window: the 3-D view, side panel, status bar and dialogs, wired to the edit model.
 
 The window owns an :class:`~app.gui.model.EditModel` (the document), a
-:class:`~app.gui.scene.Scene` on a pyvistaqt ``QtInteractor`` (the view, ``app.gui.view``), a
+:class:`~app.gui.scene.Scene` on a pyvista plotter drawing in a native child window (the view,
+``app.gui.view``), a
 :class:`~app.gui.interaction.NodeEditor` with its interactor style (mouse → model), and at most one
 :class:`~app.gui.workers.TaskThread` (graph building). The commands live in their own modules,
 as parts of this class: files (``app.gui.files``), graph building (``app.gui.builds``), edits and

@@ -81,12 +81,6 @@ class _Surface(QWindow):
         if self.isExposed():
             self.view._paint(render=True)  # noqa: SLF001 - the view's own paint
 
-    def event(self, event: QEvent) -> bool:
-        if event.type() == QEvent.Type.UpdateRequest:
-            self.view._paint(render=True)  # noqa: SLF001
-            return True
-        return super().event(event)
-
 
 class View(QWidget, BasePlotter):
     """A pyvista plotter drawing into a native child window (module docstring).

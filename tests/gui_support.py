@@ -1,7 +1,7 @@
 """Helpers of the GUI tests: a real window under Xvfb, dialogs captured, real mouse events.
 
-Mouse events are Qt events sent with ``QTest`` to the pyvistaqt ``QtInteractor`` widget; its
-``QVTKRenderWindowInteractor`` handlers turn them into VTK interactor events exactly as for a user.
+Mouse events are Qt events sent with ``QTest`` to the 3-D view (``app.gui.view.View``); its
+handlers (pyvistaqt's) turn them into VTK interactor events exactly as for a user.
 Screen positions come from projecting a node's world position through the renderer.
 """
 

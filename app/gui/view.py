@@ -28,6 +28,7 @@ own framebuffer, so pictures are unchanged.
 from __future__ import annotations
 
 import contextlib
+import ctypes
 from collections.abc import Iterator
 
 import pyvista
@@ -38,11 +39,9 @@ from PySide6.QtWidgets import QSizePolicy, QVBoxLayout, QWidget
 from pyvista import global_theme
 from pyvista.plotting import BasePlotter
 from pyvistaqt import QtInteractor
-from pyvistaqt._vtk import vtkGenericRenderWindowInteractor
-from pyvistaqt.plotting import _FakeEventHandler
-from pyvistaqt.rwi import _GLAPI, _default_format, _is_suitable_format
 from pyvistaqt.rwi import QVTKRenderWindowInteractor as _RWI
 from vtkmodules.vtkRenderingOpenGL2 import vtkGenericOpenGLRenderWindow
+from vtkmodules.vtkRenderingUI import vtkGenericRenderWindowInteractor
 
 BACKGROUND_ALPHA = 1.0
 GL_COLOR_BUFFER_BIT = 0x4000
@@ -52,6 +51,77 @@ GL_DRAW_FRAMEBUFFER = 0x8CA9
 GL_SCISSOR_TEST = 0x0C11
 GL_LEQUAL = 0x0203
 GL_DEPTH_TEST = 0x0B71
+GL_COLOR_ATTACHMENT0 = 0x8CE0
+
+
+# The four below follow pyvistaqt 0.14.1's rwi.py and plotting.py (MIT), which keep them
+# private: the surface format VTK renders with, the raw GL calls of the blit, and the
+# interactor's stand-in once the view is closed.
+def default_format() -> QSurfaceFormat:
+    """Desktop OpenGL 3.2 core, double-buffered, 8-bit channels, no multisampling (VTK
+    multisamples in its own framebuffers); desktop GL explicitly, as Wayland/EGL may hand back
+    GLES, whose GLSL rejects VTK's shaders."""
+    fmt = QSurfaceFormat()
+    fmt.setRenderableType(QSurfaceFormat.RenderableType.OpenGL)
+    fmt.setProfile(QSurfaceFormat.OpenGLContextProfile.CoreProfile)
+    fmt.setVersion(3, 2)
+    fmt.setSwapBehavior(QSurfaceFormat.SwapBehavior.DoubleBuffer)
+    for set_size in (fmt.setRedBufferSize, fmt.setGreenBufferSize, fmt.setBlueBufferSize,
+                     fmt.setDepthBufferSize, fmt.setAlphaBufferSize):  # fmt: skip
+        set_size(8)
+    fmt.setStencilBufferSize(0)
+    fmt.setSamples(0)
+    return fmt
+
+
+def is_suitable_format(fmt: QSurfaceFormat) -> bool:
+    """Whether VTK can render with contexts made from ``fmt``: desktop OpenGL asked for
+    explicitly, the core profile, version 3.2 or newer."""
+    return (fmt.renderableType() == QSurfaceFormat.RenderableType.OpenGL
+            and fmt.profile() == QSurfaceFormat.OpenGLContextProfile.CoreProfile
+            and (fmt.majorVersion(), fmt.minorVersion()) >= (3, 2))  # fmt: skip
+
+
+class GLCalls:
+    """The raw OpenGL entry points the blit needs, resolved through
+    ``QOpenGLContext.getProcAddress`` and called through ctypes (the Qt bindings wrap no
+    ``QOpenGLFunctions``); the context must be current when resolving and when calling."""
+
+    SIGNATURES: dict[str, tuple] = {
+        "glBindFramebuffer": (None, ctypes.c_uint, ctypes.c_uint),
+        "glDrawBuffers": (None, ctypes.c_int, ctypes.POINTER(ctypes.c_uint)),
+        "glIsEnabled": (ctypes.c_ubyte, ctypes.c_uint),
+        "glEnable": (None, ctypes.c_uint),
+        "glDisable": (None, ctypes.c_uint),
+        "glColorMask": (None, ctypes.c_ubyte, ctypes.c_ubyte, ctypes.c_ubyte, ctypes.c_ubyte),
+        "glClearColor": (None, ctypes.c_float, ctypes.c_float, ctypes.c_float, ctypes.c_float),
+        "glViewport": (None, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_int),
+        "glClear": (None, ctypes.c_uint),
+    }
+
+    def __init__(self, context: QOpenGLContext) -> None:
+        for name, (result, *args) in self.SIGNATURES.items():
+            address = context.getProcAddress(name.encode())
+            address = int(address) if address is not None else 0
+            if address == 0:  # all of them are core in any OpenGL >= 3.0
+                raise RuntimeError(f"could not resolve OpenGL function {name!r}")
+            setattr(self, name, ctypes.CFUNCTYPE(result, *args)(address))
+
+    def draw_buffer_attachment0(self) -> None:
+        """glDrawBuffers(1, [GL_COLOR_ATTACHMENT0])."""
+        self.glDrawBuffers(1, (ctypes.c_uint * 1)(GL_COLOR_ATTACHMENT0))
+
+
+class _ClosedInteractor:
+    """Takes the VTK interactor's place once the view is closed: Qt may still deliver an event
+    or two, which do nothing."""
+
+    def _ignore(self, *args, **kwargs) -> None:  # noqa: ANN002, ANN003
+        return None
+
+    SetDPI = EnterEvent = MouseMoveEvent = LeaveEvent = SetSize = _ignore
+    SetEventInformation = ConfigureEvent = SetEventInformationFlipY = _ignore
+    KeyReleaseEvent = CharEvent = _ignore
 
 
 @contextlib.contextmanager
@@ -144,8 +214,8 @@ class View(QWidget, BasePlotter):
         auto_update: float | bool = 5.0,
         multi_samples: int | None = None,
     ) -> None:
-        if not _is_suitable_format(QSurfaceFormat.defaultFormat()):
-            QSurfaceFormat.setDefaultFormat(_default_format())
+        if not is_suitable_format(QSurfaceFormat.defaultFormat()):
+            QSurfaceFormat.setDefaultFormat(default_format())
         self._url = None
         self._render_pending = False
         with _no_base_plotter_init():
@@ -264,7 +334,7 @@ class View(QWidget, BasePlotter):
         if not ctx.create() or not ctx.makeCurrent(self.surface):
             return False
         self._ctx = ctx
-        self._gl = _GLAPI(ctx)
+        self._gl = GLCalls(ctx)
         # VTK frees its GL objects while the context still lives (pyvistaqt's invariant 5).
         ctx.aboutToBeDestroyed.connect(self._teardown)
         rw = self._RenderWindow
@@ -463,7 +533,7 @@ class View(QWidget, BasePlotter):
         BasePlotter.close(self)
         QWidget.close(self)
         self._teardown()
-        self._Iren = _FakeEventHandler()  # Qt may still deliver an event or two
+        self._Iren = _ClosedInteractor()
         for key in ("_RenderWindow", "renderer"):
             with contextlib.suppress(AttributeError):
                 setattr(self, key, None)

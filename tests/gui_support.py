@@ -60,6 +60,28 @@ def wait_idle(qtbot, window, timeout: int = BUILD_TIMEOUT_MS) -> None:
     qtbot.wait(20)
 
 
+def open_editor(qtbot, monkeypatch, tmp_path, mesh, nodes: int, size=None):
+    """The editor as a user gets it: a real ``MainWindow`` (sync live mode, its state under
+    ``tmp_path``, dialogs recorded), shown at ``size`` (default: its own), with ``mesh`` opened
+    and a ``nodes``-node graph built. Returns (window, dialogs)."""
+    from edgedeform.app.gui.state import STATE_DIR_ENV
+    from edgedeform.app.gui.window import MainWindow
+
+    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
+    dialogs = install_dialogs(monkeypatch)
+    window = MainWindow(live_mode="sync")
+    qtbot.addWidget(window)
+    if size is not None:
+        window.resize(*size)
+    window.show()
+    qtbot.waitExposed(window)
+    window.panel.nodes.setValue(nodes)
+    assert window.open_mesh(mesh)
+    wait_idle(qtbot, window)
+    assert window.model.deformer is not None and dialogs.errors == []
+    return window, dialogs
+
+
 def widget_point(window, display_xy) -> QPoint:
     """Qt widget coordinates of a VTK display position (origin bottom left)."""
     plotter = window.plotter

@@ -12,7 +12,7 @@ from edgedeform.app.gui.landmarks import LandmarkLayer
 from edgedeform.app.paths import REPO
 from edgedeform.core.intake import prepare_mesh, read_mesh
 from edgedeform.core.landmarks import markups_json
-from gui_support import install_dialogs, wait_idle
+from gui_support import open_editor, wait_idle
 from PySide6.QtWidgets import QFileDialog
 
 pytestmark = pytest.mark.gui
@@ -22,21 +22,10 @@ SAMPLE = REPO / "sample_meshes" / "creature.ply"
 
 @pytest.fixture
 def opened(qtbot, tmp_path, monkeypatch):
-    from edgedeform.app.gui.state import STATE_DIR_ENV
-    from edgedeform.app.gui.window import MainWindow
-
-    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
-    dialogs = install_dialogs(monkeypatch)
-    window = MainWindow(live_mode="sync")
-    qtbot.addWidget(window)
-    window.resize(1100, 760)
-    window.show()
-    qtbot.waitExposed(window)
     mesh = tmp_path / "creature.ply"
     shutil.copyfile(SAMPLE, mesh)
-    window.panel.nodes.setValue(60)
-    assert window.open_mesh(mesh)
-    wait_idle(qtbot, window)
+    window, dialogs = open_editor(qtbot, monkeypatch, tmp_path, mesh, nodes=60,
+                                  size=(1100, 760))  # fmt: skip
     yield window, mesh, dialogs
     window.close()
 

@@ -14,7 +14,14 @@ import pytest
 from edgedeform.app.gui.proxy import build_proxy, decimate, deform_proxy
 from edgedeform.app.studies.bench import bumpy_torus
 from edgedeform.core.options import GraphOptions
-from gui_support import install_dialogs, node_display, pickable_nodes, wait_idle, widget_point
+from gui_support import (
+    install_dialogs,
+    node_display,
+    open_editor,
+    pickable_nodes,
+    wait_idle,
+    widget_point,
+)
 from PySide6.QtCore import QPoint, Qt
 from PySide6.QtGui import QImage
 from PySide6.QtTest import QTest
@@ -36,22 +43,9 @@ def test_decimate_hits_the_face_budget_and_is_deterministic():
 
 @pytest.fixture
 def window(qtbot, monkeypatch, tmp_path):
-    from edgedeform.app.gui.state import STATE_DIR_ENV
-    from edgedeform.app.gui.window import MainWindow
-
-    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
-    dialogs = install_dialogs(monkeypatch)
     monkeypatch.setattr(gui_model, "PROXY_MIN_FACES", 0)  # every mesh gets a proxy
     monkeypatch.setattr(interaction, "DRAG_RENDER_BUDGET_MS", 0.0)  # every render is "slow"
-    w = MainWindow(live_mode="sync")
-    qtbot.addWidget(w)
-    w.resize(1000, 700)
-    w.show()
-    qtbot.waitExposed(w)
-    w.panel.nodes.setValue(NODES)
-    assert w.open_mesh(SAMPLE)
-    wait_idle(qtbot, w)
-    assert w.model.deformer is not None and dialogs.errors == []
+    w, _ = open_editor(qtbot, monkeypatch, tmp_path, SAMPLE, nodes=NODES, size=(1000, 700))
     yield w
     w.model.mark_saved()
     w.close()

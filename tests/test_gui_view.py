@@ -14,9 +14,8 @@ import shutil
 
 import numpy as np
 import pytest
-from edgedeform.app.gui.state import STATE_DIR_ENV
 from edgedeform.app.paths import REPO
-from gui_support import install_dialogs, node_display, pickable_nodes, wait_idle, widget_point
+from gui_support import node_display, open_editor, pickable_nodes, widget_point
 from PySide6.QtCore import QPoint, Qt
 from PySide6.QtGui import QSurface
 from PySide6.QtOpenGLWidgets import QOpenGLWidget
@@ -33,20 +32,9 @@ NO_MODIFIER = Qt.KeyboardModifier.NoModifier
 @pytest.fixture
 def opened(qtbot, tmp_path, monkeypatch):
     """The editor at its default size with the sample creature and a 60-node graph."""
-    from edgedeform.app.gui.window import MainWindow
-
-    dialogs = install_dialogs(monkeypatch)
-    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
-    w = MainWindow(live_mode="sync")
-    qtbot.addWidget(w)
-    w.show()
-    qtbot.waitExposed(w)
     mesh = tmp_path / "creature.ply"
     shutil.copyfile(SAMPLE, mesh)
-    w.panel.nodes.setValue(60)
-    assert w.open_mesh(mesh)
-    wait_idle(qtbot, w)
-    assert w.model.deformer is not None and dialogs.errors == []
+    w, _ = open_editor(qtbot, monkeypatch, tmp_path, mesh, nodes=60)
     yield w
     w.model.mark_saved()
     w.close()

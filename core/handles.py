@@ -115,12 +115,13 @@ def soft_handles(
     points = points[:, None, :] if points.ndim == 2 else points
     local = points - node_positions[node_ids]  # (h, K, 3): v_c − P_k
     node_ids = np.asarray(node_ids)
-    if h and _distinct_rows(np.ascontiguousarray(node_ids, dtype=np.int64)):
+    ids = np.ascontiguousarray(node_ids, dtype=np.int64)  # the kernels' copy, made once
+    if h and _distinct_rows(ids):
         # Every skin row names each node once (a vertex's skin): the canonical CSR directly,
         # the same arrays as the triplet build below (no duplicate to sum), without its
         # conversion and sort (0.4 ms of a 32-handle set on the horse, issue 20).
         indptr, indices, data = _jacobian_rows(
-            np.ascontiguousarray(node_ids, dtype=np.int64),
+            ids,
             np.ascontiguousarray(weights, dtype=np.float64),
             np.ascontiguousarray(local, dtype=np.float64),
         )

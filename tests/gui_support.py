@@ -60,21 +60,37 @@ def wait_idle(qtbot, window, timeout: int = BUILD_TIMEOUT_MS) -> None:
     qtbot.wait(20)
 
 
-def open_editor(qtbot, monkeypatch, tmp_path, mesh, nodes: int, size=None):
-    """The editor as a user gets it: a real ``MainWindow`` (sync live mode, its state under
-    ``tmp_path``, dialogs recorded), shown at ``size`` (default: its own), with ``mesh`` opened
-    and a ``nodes``-node graph built. Returns (window, dialogs)."""
+def show_editor(qtbot, monkeypatch, tmp_path, size=None, active: bool = False):
+    """A real ``MainWindow`` (sync live mode, its state under ``tmp_path``), shown at ``size``
+    (default: its own) and exposed; ``active``: also the active window (``activate``)."""
     from edgedeform.app.gui.state import STATE_DIR_ENV
     from edgedeform.app.gui.window import MainWindow
 
     monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
-    dialogs = install_dialogs(monkeypatch)
     window = MainWindow(live_mode="sync")
     qtbot.addWidget(window)
     if size is not None:
         window.resize(*size)
     window.show()
     qtbot.waitExposed(window)
+    if active:
+        activate(qtbot, window)
+    return window
+
+
+def activate(qtbot, window) -> None:
+    """Make ``window`` the active window: shortcuts (Esc, Ctrl+Z) need it, and Xvfb has no
+    window manager to give it."""
+    window.raise_()
+    window.activateWindow()
+    qtbot.waitUntil(window.isActiveWindow, timeout=5000)
+
+
+def open_editor(qtbot, monkeypatch, tmp_path, mesh, nodes: int, size=None):
+    """The editor as a user gets it (``show_editor``, dialogs recorded) with ``mesh`` opened
+    and a ``nodes``-node graph built. Returns (window, dialogs)."""
+    dialogs = install_dialogs(monkeypatch)
+    window = show_editor(qtbot, monkeypatch, tmp_path, size)
     window.panel.nodes.setValue(nodes)
     assert window.open_mesh(mesh)
     wait_idle(qtbot, window)

@@ -13,9 +13,8 @@ import time
 import numpy as np
 import pytest
 import pyvista as pv
-from edgedeform.app.gui.state import STATE_DIR_ENV
 from edgedeform.app.studies.bench import bumpy_torus
-from gui_support import install_dialogs, wait_idle
+from gui_support import install_dialogs, show_editor, wait_idle
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtTest import QTest
 
@@ -26,17 +25,8 @@ BIG = 300_000  # vertices: about 2 s to read and check on the 2-core machine
 
 @pytest.fixture
 def window(qtbot, monkeypatch, tmp_path):
-    from edgedeform.app.gui.window import MainWindow
-
-    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
     dialogs = install_dialogs(monkeypatch)
-    w = MainWindow(live_mode="sync")
-    qtbot.addWidget(w)
-    w.show()
-    qtbot.waitExposed(w)
-    w.raise_()
-    w.activateWindow()
-    qtbot.waitUntil(w.isActiveWindow, timeout=5000)  # Esc is a window shortcut
+    w = show_editor(qtbot, monkeypatch, tmp_path, active=True)  # Esc is a window shortcut
     w.dialogs = dialogs
     yield w
     w.model.mark_saved()

@@ -14,7 +14,7 @@ from conftest import BASELINE_TOLERANCE, baseline_error
 from edgedeform.app.paths import REPO, shared_mesh
 from edgedeform.app.render import compare_images
 from edgedeform.core.intake import read_mesh
-from gui_support import bent_creature, install_dialogs, wait_idle
+from gui_support import bent_creature, install_dialogs, show_editor, wait_idle
 
 pytestmark = pytest.mark.gui
 
@@ -30,21 +30,12 @@ def dialogs(monkeypatch):
 
 @pytest.fixture
 def window(qtbot, dialogs, tmp_path, monkeypatch):
-    from edgedeform.app.gui.state import STATE_DIR_ENV
-    from edgedeform.app.gui.window import MainWindow
-
-    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
-    w = MainWindow(live_mode="sync")
-    qtbot.addWidget(w)
-    w.resize(1100, 760)
-    w.show()
-    qtbot.waitExposed(w)
+    w = show_editor(qtbot, monkeypatch, tmp_path, size=(1100, 760))
     w.plotter.setFixedSize(*SIZE)
     qtbot.waitUntil(lambda: tuple(w.plotter.window_size) == SIZE)
     w.act_help_overlay.setChecked(False)
     yield w
     w.close()
-
 
 
 def test_a_y_up_mesh_opens_upright(window, tmp_path):

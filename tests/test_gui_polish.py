@@ -14,12 +14,14 @@ from edgedeform.app.gui.guard import DRAG_FIRST
 from edgedeform.app.gui.state import STATE_DIR_ENV
 from edgedeform.app.paths import REPO
 from gui_support import (
+    activate,
     click,
     drag,
     free_surface_vertex,
     install_dialogs,
     node_display,
     pickable_nodes,
+    show_editor,
     wait_idle,
     widget_point,
 )
@@ -43,14 +45,7 @@ def dialogs(monkeypatch):
 @pytest.fixture
 def window(qtbot, dialogs, tmp_path, monkeypatch):
     """The editor at its default size (the window sizes itself: 1200 × 800)."""
-    from edgedeform.app.gui.window import MainWindow
-
-    monkeypatch.setenv(STATE_DIR_ENV, str(tmp_path / "state"))
-    w = MainWindow(live_mode="sync")
-    qtbot.addWidget(w)
-    w.show()
-    qtbot.waitExposed(w)
-    activate(qtbot, w)
+    w = show_editor(qtbot, monkeypatch, tmp_path, active=True)
     yield w
     w.close()
 
@@ -64,13 +59,6 @@ def opened(window, qtbot, tmp_path, dialogs):
     wait_idle(qtbot, window)
     assert window.model.deformer is not None and dialogs.errors == []
     return window
-
-
-def activate(qtbot, w) -> None:
-    """Shortcuts need the active window (Xvfb has no window manager to give it)."""
-    w.raise_()
-    w.activateWindow()
-    qtbot.waitUntil(w.isActiveWindow, timeout=5000)
 
 
 def far_node(w) -> int:

@@ -164,7 +164,9 @@ def test_cold_solve_benchmark_splits_the_solve_into_its_stages():
     for stage in ("soft_handles_ms", "initial_guess_ms", "gauss_newton_ms", "blend_ms"):
         assert 0 < m[stage] < m["total_ms"]
     assert m["cpu_ms"] > 0  # the process's CPU time beside the wall time
-    assert "nodes=60" in "\n".join(_cold_report([result]))
+    report = "\n".join(_cold_report([result]))
+    assert "nodes=60" in report
+    assert "nan" not in report  # without libigl its columns say "–"
 
 
 @pytest.mark.realmesh

@@ -463,8 +463,9 @@ def _cold_report(rows: list[dict[str, Any]]) -> list[str]:
             f"{m['factor_ms']:.1f}", f"{m['assembly_ms']:.1f}", f"{m['cg_ms']:.1f}",
             f"{m['energy_ms']:.1f}", f"{m['blend_ms']:.2f}",
             f"{m['iterations']:.0f} / {x['iterations']:.0f}", f"{m['factorisations']:.0f}",
-            f"{r.get('libigl_100_ms_median', float('nan')):.0f}",
-            f"{r.get('libigl_ratio', float('nan')):.1f}x",
+            # libigl runs once per bench (the headline row's): "–" in the other rows
+            f"{r['libigl_100_ms_median']:.0f}" if "libigl_100_ms_median" in r else "–",
+            f"{r['libigl_ratio']:.1f}x" if "libigl_ratio" in r else "–",
         ])  # fmt: skip
     first = rows[0]
     return [f"cold solves, {first['handles']} soft handles, horse poses ({first['vertices']:,} "

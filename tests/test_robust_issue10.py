@@ -316,7 +316,9 @@ def test_a_signal_during_a_run_leaves_nothing(session, tmp_path, number, status)
 def test_a_signal_during_an_import_lands_after_it(tmp_path, number, raised):
     """A real process with the CLI's handlers sends itself the signal from inside a module's
     body (as VTK's lazy imports were caught by SIGTERM in CI, ending with signal 11): the
-    import finishes, then the signal unwinds as usual."""
+    import finishes, then the signal unwinds as usual. The child gets SIGINT's default
+    (``default_sigint``): a run started with SIGINT ignored (``nohup … &``) passes it on, and
+    the handlers rightly leave an ignored SIGINT ignored."""
     (tmp_path / "slow_module.py").write_text(
         f"import os, time\nos.kill(os.getpid(), {int(number)})\ntime.sleep(0.2)\nWHOLE = True\n"
     )
@@ -333,7 +335,7 @@ def test_a_signal_during_an_import_lands_after_it(tmp_path, number, raised):
         "    print(type(exc).__name__, getattr(sys.modules.get('slow_module'), 'WHOLE', False))\n"
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=60)  # fmt: skip
+                          timeout=60, preexec_fn=default_sigint)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == [raised, "True"]
 

@@ -4,11 +4,17 @@ Formats read (``read_landmarks``, by the file name's ending):
 
 - **Slicer Markups JSON** (``.mrk.json``, ``.json``): ``markups[].controlPoints[]`` with
   ``label`` and ``position``; each markup's ``coordinateSystem`` is ``"LPS"`` (the schema's
-  default) or ``"RAS"``, its ``coordinateUnits`` ``"mm"`` (the default; others are refused).
+  default) or ``"RAS"``, its ``coordinateUnits`` ``"mm"`` (the default, also as the coded entry
+  ``["mm", "UCUM", …]``; others are refused). A control point whose ``positionStatus`` is not
+  ``"defined"`` (``"undefined"``, ``"preview"``, ``"missing"``: a template's point not placed,
+  or deliberately absent; Slicer then writes ``"position": ""``) has no position to use: it is
+  listed in ``LandmarkSet.unplaced``, not read as a point.
 - **Slicer's legacy** ``.fcsv``: ``# CoordinateSystem = LPS | RAS | 0 (RAS) | 1 (LPS)`` (a file
   without that line is RAS, as Slicer wrote them before 4.11) and ``# columns = …`` naming the
   ``x``, ``y``, ``z`` and ``label`` columns (default: Slicer's id,x,y,z,ow,ox,oy,oz,vis,sel,lock,
-  label,desc,associatedNodeID).
+  label,desc,associatedNodeID). Slicer 5 writes two more fields after ``associatedNodeID`` that
+  its columns line does not name, the position status (0 undefined, 1 preview, 2 defined,
+  3 missing) and "auto-created"; a point whose status is not 2 is unplaced, as above.
 - **CSV / TSV** (``.csv``, ``.tsv``, ``.txt``): rows ``label,x,y,z`` (comma or tab), with or
   without a header row naming the columns ``label``, ``x``, ``y``, ``z`` (any order, others
   ignored); ``#`` lines are comments, and ``# CoordinateSystem = RAS`` (or LPS) there gives the
@@ -50,6 +56,9 @@ MARKUPS_SCHEMA = (
 )
 FCSV_COLUMNS = ("id", "x", "y", "z", "ow", "ox", "oy", "oz", "vis", "sel", "lock", "label",
                 "desc", "associatedNodeID")  # fmt: skip
+# Slicer's control point position statuses (vtkMRMLMarkupsNode), in its order: .fcsv stores
+# the index, .mrk.json the name; only "defined" has a position to use.
+POSITION_STATUSES = ("undefined", "preview", "defined", "missing")
 TABLE_EXTENSIONS = (".csv", ".tsv", ".txt")
 LANDMARK_EXTENSIONS = (".mrk.json", ".json", ".fcsv", *TABLE_EXTENSIONS, *MESH_EXTENSIONS)
 _SPACE_TAG = re.compile(rb"SPACE\s*=\s*([A-Za-z0-9]+)")
@@ -70,12 +79,16 @@ class LandmarkSet:
         The file's frame; None: the mesh's own frame (CSV without a frame line).
     source : str
         The file, for messages.
+    unplaced : tuple of str
+        Labels of control points the file lists without a position (Slicer's position status
+        undefined, preview or missing), in the file's order.
     """
 
     labels: tuple[str, ...]
     points: np.ndarray
     system: str | None
     source: str
+    unplaced: tuple[str, ...] = ()
 
     def in_frame(self, frame: str) -> np.ndarray:
         """(n, 3) the points in ``frame`` ("LPS" or "RAS"): x and y negated between the two."""
@@ -137,20 +150,27 @@ def mesh_space(path: str | os.PathLike) -> str:
     return _system(match.group(1).decode("ascii", "replace"), f"{path} (its SPACE= tag)")
 
 
-def _checked(labels: Sequence[object], points, system: str | None, source: str) -> LandmarkSet:
-    """The common rules: some points, labels non-empty and unique, coordinates finite."""
+def _checked(labels: Sequence[object], points, system: str | None, source: str,
+             unplaced: Sequence[object] = ()) -> LandmarkSet:  # fmt: skip
+    """The common rules: some points, labels non-empty and unique (``unplaced`` ones too),
+    coordinates finite."""
     if not labels:
+        if unplaced:
+            raise _fail(source, f"holds no placed landmarks (its {len(unplaced)} control "
+                                "points have no defined position).")  # fmt: skip
         raise _fail(source, "holds no landmarks.")
     seen: set[str] = set()
-    clean = []
-    for label in labels:
+    clean, clean_unplaced = [], []
+    for label, out in [(label, clean) for label in labels] + [
+        (label, clean_unplaced) for label in unplaced
+    ]:
         text = label.strip() if isinstance(label, str) else None
         if not text:
             raise _fail(source, f"a landmark has an empty label ({quoted(label)}).")
         if text in seen:
             raise _fail(source, f"the label {quoted(text)} is given twice.")
         seen.add(text)
-        clean.append(text)
+        out.append(text)
     values = np.empty((len(clean), 3))
     for i, (label, point) in enumerate(zip(clean, points, strict=True)):
         if not isinstance(point, (list, tuple, np.ndarray)) or len(point) != 3:
@@ -168,7 +188,7 @@ def _checked(labels: Sequence[object], points, system: str | None, source: str) 
                 raise _fail(source, f"the position of {quoted(label)} has {quoted(value)}, "
                                     "not a finite number.")  # fmt: skip
             values[i, a] = number
-    return LandmarkSet(tuple(clean), values, system, source)
+    return LandmarkSet(tuple(clean), values, system, source, tuple(clean_unplaced))
 
 
 def _text(path: Path, source: str) -> str:
@@ -200,13 +220,16 @@ def read_markups(path: Path, source: str) -> LandmarkSet:
         raise _fail(source, 'not a Slicer markups file (needs a "markups" list).')
     labels: list = []
     points: list = []
+    unplaced: list = []
     systems = set()
     for markup in markups:
         if not isinstance(markup, dict):
             raise _fail(source, 'each entry of "markups" must be an object.')
         systems.add(_system(markup.get("coordinateSystem", "LPS"), source))
         units = markup.get("coordinateUnits", "mm")
-        if units != "mm":
+        # The schema's coded form: [code value, coding scheme, meaning], e.g. ["mm", "UCUM", …].
+        coded = isinstance(units, list) and len(units) == 3 and units[1:2] == ["UCUM"]
+        if (units[0] if coded else units) != "mm":
             raise _fail(source, f"coordinateUnits {quoted(units)} is not supported (only mm).")
         control = markup.get("controlPoints", [])
         if not isinstance(control, list):
@@ -215,13 +238,21 @@ def read_markups(path: Path, source: str) -> LandmarkSet:
             if not isinstance(point, dict):
                 raise _fail(source, "each control point must be an object.")
             label = point.get("label")
+            status = point.get("positionStatus", "defined")  # absent: defined (Slicer's rule)
+            if status not in POSITION_STATUSES:
+                raise _fail(source, f"the control point {quoted(label)} has positionStatus "
+                                    f"{quoted(status)} (Slicer writes "
+                                    f"{', '.join(POSITION_STATUSES)}).")  # fmt: skip
+            if status != "defined":
+                unplaced.append(label)
+                continue
             if "position" not in point:
                 raise _fail(source, f"the control point {quoted(label)} has no position.")
             labels.append(label)
             points.append(point["position"])
     if len(systems) > 1:
         raise _fail(source, "its markups mix the LPS and RAS coordinate systems.")
-    return _checked(labels, points, systems.pop() if systems else "LPS", source)
+    return _checked(labels, points, systems.pop() if systems else "LPS", source, unplaced)
 
 
 def _comment_value(line: str, key: str) -> str | None:
@@ -247,21 +278,32 @@ def read_fcsv(path: Path, source: str) -> LandmarkSet:
     missing = [c for c in ("x", "y", "z", "label") if c not in columns]
     if missing:
         raise _fail(source, f"its columns line has no {quoted(missing[0])} column.")
-    return _table_rows(rows, ",", columns, system, source)
+    # Slicer 5's position status, the field after associatedNodeID that the columns line
+    # leaves out.
+    status = len(columns) if columns[-1] == "associatedNodeID" else None
+    return _table_rows(rows, ",", columns, system, source, status)
 
 
-def _table_rows(rows, delimiter, columns, system, source) -> LandmarkSet:
+def _table_rows(rows, delimiter, columns, system, source, status_field=None) -> LandmarkSet:
     index = {name: columns.index(name) for name in ("label", "x", "y", "z")}
-    labels, points = [], []
+    labels, points, unplaced = [], [], []
     for number, row in enumerate(csv.reader(io.StringIO("\n".join(rows)), delimiter=delimiter),
                                  start=1):  # fmt: skip
         if len(row) <= max(index.values()):
             raise _fail(source, f"data row {number} has {len(row)} fields, fewer than the "
                                 f"{max(index.values()) + 1} its columns need.")  # fmt: skip
         label = row[index["label"]]
+        if status_field is not None and len(row) > status_field:
+            code = row[status_field].strip()
+            if code not in ("", "0", "1", "2", "3"):
+                raise _fail(source, f"data row {number} has the position status {quoted(code)}"
+                                    " (Slicer writes 0 to 3).")  # fmt: skip
+            if code not in ("", "2"):  # not defined: its coordinates are not a position
+                unplaced.append(label)
+                continue
         labels.append(label)
         points.append([_number(row[index[a]].strip(), label.strip(), source) for a in "xyz"])
-    return _checked(labels, points, system, source)
+    return _checked(labels, points, system, source, unplaced)
 
 
 def read_table(path: Path, source: str) -> LandmarkSet:
@@ -321,29 +363,42 @@ def read_landmarks(path: str | os.PathLike) -> LandmarkSet:
 @dataclass(frozen=True)
 class LandmarkPairs:
     """Landmarks paired by label: where each is (``at``) and where it goes (``to``), both in the
-    mesh's frame, in the order of the source file."""
+    mesh's frame, in the order of the source file; ``unplaced``: the labels listed without a
+    position (in either file, and placed in neither; left out)."""
 
     labels: tuple[str, ...]
     at: np.ndarray
     to: np.ndarray
+    unplaced: tuple[str, ...] = ()
 
 
 def pair_landmarks(source: LandmarkSet, target: LandmarkSet, frame: str) -> LandmarkPairs:
     """Pair the points of two files by label, in ``frame`` (the mesh's, ``mesh_space``).
 
-    Every label must be in both files (LandmarkError naming the first that is not).
+    Every placed label must be placed in both files (LandmarkError naming the first that is
+    not, and saying so when the other file lists it unplaced); a label placed in neither is
+    left out (``LandmarkPairs.unplaced``).
     """
+
+    def absent(label: str, here: LandmarkSet, there: LandmarkSet) -> LandmarkError:
+        if label in there.unplaced:
+            return LandmarkError(f"the landmark {quoted(label)} of {here.source} is not placed "
+                                 f"in {there.source} (its position status there is not "
+                                 "defined); place it, or leave it unplaced in both.")  # fmt: skip
+        return LandmarkError(f"the landmark {quoted(label)} of {here.source} is not in "
+                             f"{there.source}.")  # fmt: skip
+
     target_index = {label: i for i, label in enumerate(target.labels)}
     for label in source.labels:
         if label not in target_index:
-            raise LandmarkError(f"the landmark {quoted(label)} of {source.source} is not in "
-                                f"{target.source}.")  # fmt: skip
+            raise absent(label, source, target)
     extra = [label for label in target.labels if label not in set(source.labels)]
     if extra:
-        raise LandmarkError(f"the landmark {quoted(extra[0])} of {target.source} is not in "
-                            f"{source.source}.")  # fmt: skip
+        raise absent(extra[0], target, source)
     order = [target_index[label] for label in source.labels]
-    return LandmarkPairs(source.labels, source.in_frame(frame), target.in_frame(frame)[order])
+    unplaced = tuple(dict.fromkeys(source.unplaced + target.unplaced))  # either file's, once
+    return LandmarkPairs(source.labels, source.in_frame(frame), target.in_frame(frame)[order],
+                         unplaced)  # fmt: skip
 
 
 def markups_json(labels: Sequence[str], points: np.ndarray, system: str) -> str:

@@ -69,6 +69,80 @@ def test_fcsv_with_its_header_lines(tmp_path):
     np.testing.assert_array_equal(found.points, [[1.0, 2.0, 3.0]])
 
 
+def test_slicer_control_points_without_a_defined_position_are_listed_not_read(tmp_path):
+    """Slicer writes a point that is not placed (a template's, or one marked missing) with
+    ``"position": ""`` and its ``positionStatus``; no coordinates of it may be used."""
+    document = _markups(coordinateUnits=["mm", "UCUM", "millimeter"])  # the coded unit form
+    points = document["markups"][0]["controlPoints"]
+    points[0]["positionStatus"] = "defined"
+    points += [
+        {"label": "D", "position": "", "positionStatus": "undefined"},
+        {"label": "E", "position": [0.0, 0.0, 0.0], "positionStatus": "missing"},
+        {"label": "F", "position": [1.0, 1.0, 1.0], "positionStatus": "preview"},
+    ]
+    path = tmp_path / "template.mrk.json"
+    path.write_text(json.dumps(document))
+    found = read_landmarks(path)
+    assert found.labels == tuple(LABELS) and found.unplaced == ("D", "E", "F")
+    np.testing.assert_array_equal(found.points, POINTS)
+    # Another unit in the coded form is refused like the plain one; so is an unknown status.
+    document["markups"][0]["coordinateUnits"] = ["um", "UCUM", "micrometer"]
+    path.write_text(json.dumps(document))
+    with pytest.raises(LandmarkError, match="coordinateUnits"):
+        read_landmarks(path)
+    document["markups"][0]["coordinateUnits"] = "mm"
+    points[1]["positionStatus"] = "placed"
+    path.write_text(json.dumps(document))
+    with pytest.raises(LandmarkError, match="positionStatus"):
+        read_landmarks(path)
+    # A file with no placed point at all says so.
+    path.write_text(json.dumps({"markups": [{"controlPoints": [
+        {"label": "a", "position": "", "positionStatus": "undefined"}]}]}))  # fmt: skip
+    with pytest.raises(LandmarkError, match="no placed landmarks"):
+        read_landmarks(path)
+
+
+def test_fcsv_of_slicer_5_with_the_position_status_after_its_named_columns(tmp_path):
+    """Slicer 5 appends the position status (0 undefined … 2 defined, 3 missing) and an
+    auto-created flag after associatedNodeID; its columns line does not name them."""
+    header = ("# Markups fiducial file version = 5.6\n# CoordinateSystem = LPS\n# columns = id,x,"
+              "y,z,ow,ox,oy,oz,vis,sel,lock,label,desc,associatedNodeID\n")  # fmt: skip
+    rows = [
+        f"{i},{p[0]},{p[1]},{p[2]},0,0,0,1,1,1,0,{label},,,2,0"
+        for i, (label, p) in enumerate(zip("abc", POINTS, strict=True))
+    ]
+    rows += ["3,0,0,0,0,0,0,1,1,1,0,d,,,0,0", "4,0,0,0,0,0,0,1,1,1,0,e,,,3,0"]
+    path = tmp_path / "f.fcsv"
+    path.write_text(header + "\n".join(rows) + "\n")
+    found = read_landmarks(path)
+    assert found.labels == ("a", "b", "c") and found.unplaced == ("d", "e")
+    np.testing.assert_array_equal(found.points, POINTS)
+    path.write_text(header + rows[0].replace(",2,0", ",7,0") + "\n")
+    with pytest.raises(LandmarkError, match="position status"):
+        read_landmarks(path)
+
+
+def test_pairing_leaves_out_what_neither_file_places_and_names_what_one_does_not(tmp_path):
+    def markups(name, unplaced):
+        control = [{"label": label, "position": list(map(float, p))} for label, p in PAIRS]
+        control += [
+            {"label": label, "position": "", "positionStatus": "undefined"} for label in unplaced
+        ]
+        path = tmp_path / name
+        path.write_text(json.dumps({"markups": [{"controlPoints": control}]}))
+        return read_landmarks(path)
+
+    pairs = pair_landmarks(markups("a.mrk.json", ["X"]), markups("b.mrk.json", ["X", "Y"]), "LPS")
+    assert pairs.labels == tuple(LABELS) and pairs.unplaced == ("X", "Y")
+    placed = markups("c.mrk.json", [])
+    document = json.loads((tmp_path / "c.mrk.json").read_text())
+    document["markups"][0]["controlPoints"].append({"label": "X", "position": [1.0, 2.0, 3.0]})
+    (tmp_path / "c.mrk.json").write_text(json.dumps(document))
+    placed = read_landmarks(tmp_path / "c.mrk.json")
+    with pytest.raises(LandmarkError, match="not placed in .*a.mrk.json"):
+        pair_landmarks(placed, markups("a.mrk.json", ["X"]), "LPS")
+
+
 def test_csv_and_tsv_with_and_without_header(tmp_path):
     (tmp_path / "a.csv").write_text(landmarks_csv(LABELS, POINTS))
     (tmp_path / "b.csv").write_text("".join(f'"{label}",{p[0]},{p[1]},{p[2]}\n'

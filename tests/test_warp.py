@@ -89,6 +89,30 @@ def test_warp_reaches_the_landmarks_in_either_frame_and_reports_what_the_output_
     np.testing.assert_allclose(warped.points, [e["reached"] for e in report["landmarks"]])
 
 
+def test_a_slicer_template_point_not_placed_is_left_out_and_said(tmp_path):
+    """A control point Slicer saved without a position (``"position": ""``, positionStatus
+    "undefined", in both files) is listed and left out; the rest warp as without it."""
+    mesh = tmp_path / "bar.ply"
+    shutil.copy(SAMPLES / "bar.ply", mesh)
+    files = _landmark_files(tmp_path, mesh, move=(0.0, 0.8, 0.0))
+    for name in ("src_LPS", "dst_LPS"):
+        document = json.loads(files[name].read_text())
+        document["markups"][0]["controlPoints"].append(
+            {"label": "knee", "position": "", "positionStatus": "undefined"})
+        files[f"{name}_template"] = files[name].with_name(f"{name}_template.mrk.json")
+        files[f"{name}_template"].write_text(json.dumps(document))
+    plain = _warp(mesh, files, "LPS", tmp_path / "plain.ply", "--nodes", "60")
+    files = {**files, "src_T": files["src_LPS_template"], "dst_T": files["dst_LPS_template"],
+             "hold_T": files["hold_LPS"]}  # fmt: skip
+    template = _warp(mesh, files, "T", tmp_path / "t.ply", "--nodes", "60", "--json",
+                     tmp_path / "t.json")  # fmt: skip
+    assert plain.returncode == 0 and template.returncode == 0, template.stderr
+    assert "not placed, left out: knee" in template.stdout
+    report = json.loads((tmp_path / "t.json").read_text())
+    assert report["not_placed"] == ["knee"] and len(report["landmarks"]) == len(LABELS)
+    assert (tmp_path / "t.ply").read_bytes() == (tmp_path / "plain.ply").read_bytes()
+
+
 def test_max_residual_fails_a_warp_that_misses(tmp_path):
     mesh = tmp_path / "bar.ply"
     shutil.copy(SAMPLES / "bar.ply", mesh)

@@ -224,11 +224,13 @@ def run_new(args: argparse.Namespace) -> int:
         regions.append(Region(f"move {Path(path).name}", "sel", path=Path(path),
                               by=_floats(offset, "--move-sel")))  # fmt: skip
     landmarks: list[SessionLandmark] = []
+    unplaced: tuple[str, ...] = ()
     if args.source:
         pairs = pair_landmarks(read_landmarks(args.source), read_landmarks(args.target),
                                mesh_space(mesh))  # fmt: skip
         landmarks += [SessionLandmark(label, tuple(map(float, at)), tuple(map(float, to)))
                       for label, at, to in zip(pairs.labels, pairs.at, pairs.to, strict=True)]
+        unplaced = pairs.unplaced
     taken = {m.label for m in landmarks}
     for values in [*args.fix_point, *[v for v in args.move_point]]:
         number = len(landmarks) + 1
@@ -252,6 +254,8 @@ def run_new(args: argparse.Namespace) -> int:
     exact = len(deformer.fixed_vertex_ids) + len(deformer.moved_targets)
     print(f"wrote {out}: {len(regions)} regions ({exact} key points held exactly, {soft} "
           f"vertices softly), {len(landmarks)} landmarks, {deformer.n_nodes} nodes")
+    if unplaced:  # Slicer control points without a defined position
+        print(f"not placed, left out: {', '.join(unplaced)}")
     return 0
 
 

@@ -16,8 +16,10 @@ source landmark binds to the closest point of the surface (a triangle and baryce
 coordinates; refused, with its label, when farther than 2 % of the mesh's diagonal) and is pulled
 to its target; the points of each --hold file hold the surface within --hold-radius of them where
 it is. Files in Slicer's RAS frame are converted to the mesh's (its SPACE= header tag, else LPS).
---json writes {"landmarks": [{"label", "target", "reached", "residual"}], "rms", "max", "held"}
-in mesh units, measured on the output mesh as written. Exit status 1 when a residual exceeds
+Slicer control points without a defined position (positionStatus undefined, preview or
+missing) are left out and listed. --json writes {"landmarks": [{"label", "target", "reached",
+"residual"}], "rms", "max", "held", "not_placed"} in mesh units, measured on the output mesh as
+written. Exit status 1 when a residual exceeds
 --max-residual, 2 for a bad input (no output is written then).
 """
 
@@ -132,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
             "held": {"vertices": int(held.sum()),
                      "max_displacement": float(moved_held.max()) if held.any() else 0.0},
             "nodes": deformer.n_nodes, "iterations": deformer.stats.iterations,
-            "stop_reason": deformer.stats.stop_reason,
+            "stop_reason": deformer.stats.stop_reason, "not_placed": list(pairs.unplaced),
         }  # fmt: skip
         outputs.write_mesh(mesh_out, result)
         if report_out:
@@ -159,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {label:<{width}}  {d:.6g}")
     print(f"RMS {report['rms']:.6g}, max {report['max']:.6g} (mesh units); held surface moved "
           f"{report['held']['max_displacement']:.6g} at most")  # fmt: skip
+    if pairs.unplaced:  # Slicer control points without a defined position
+        print(f"not placed, left out: {', '.join(pairs.unplaced)}")
     for path in paths:
         print(f"wrote {path}")
     if args.max_residual is not None and report["max"] > args.max_residual:

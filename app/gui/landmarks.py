@@ -74,9 +74,9 @@ class LandmarkLayer:
         self.model.set_landmarks(list(pairs.labels), pairs.at, list(pairs.to), "load landmarks")
         self.refresh()  # the model's change drew the exact frame already; this adds the markers
         self.window.editor.render()
-        self.window.say(
-            f"{len(pairs.labels)} landmarks from {Path(source).name} → {Path(target).name}", 8000
-        )
+        left_out = f" ({len(pairs.unplaced)} not placed, left out)" if pairs.unplaced else ""
+        self.window.say(f"{len(pairs.labels)} landmarks from {Path(source).name} → "
+                        f"{Path(target).name}{left_out}", 8000)  # fmt: skip
         return len(pairs.labels)
 
     # -- drawing --------------------------------------------------------------------------------

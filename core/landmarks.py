@@ -18,7 +18,9 @@ Formats read (``read_landmarks``, by the file name's ending):
 - **CSV / TSV** (``.csv``, ``.tsv``, ``.txt``): rows ``label,x,y,z`` (comma or tab), with or
   without a header row naming the columns ``label``, ``x``, ``y``, ``z`` (any order, others
   ignored); ``#`` lines are comments, and ``# CoordinateSystem = RAS`` (or LPS) there gives the
-  frame, else the points are in the mesh's own frame.
+  frame, else the points are in the mesh's own frame. Slicer's control points table (Markups ▸
+  export to CSV: ``label,l,p,s,defined,…`` or ``label,r,a,s,defined,…``) is read with the frame
+  its column names give; a row whose ``defined`` is 0 is unplaced.
 - **A point set in any mesh format** edgedeform reads: its points, labelled by their index
   (``"0"``, ``"1"``, …), in the frame of that file's ``SPACE=`` tag (LPS without one).
 
@@ -293,6 +295,13 @@ def _table_rows(rows, delimiter, columns, system, source, status_field=None) -> 
             raise _fail(source, f"data row {number} has {len(row)} fields, fewer than the "
                                 f"{max(index.values()) + 1} its columns need.")  # fmt: skip
         label = row[index["label"]]
+        if "defined" in columns and len(row) > columns.index("defined"):  # Slicer's table
+            flag = row[columns.index("defined")].strip().lower()
+            if flag not in ("0", "1", "false", "true"):
+                raise _fail(source, f"data row {number} has defined = {quoted(flag)} (0 or 1).")
+            if flag in ("0", "false"):  # not placed: its coordinates are not a position
+                unplaced.append(label)
+                continue
         if status_field is not None and len(row) > status_field:
             code = row[status_field].strip()
             if code not in ("", "0", "1", "2", "3"):
@@ -322,6 +331,15 @@ def read_table(path: Path, source: str) -> LandmarkSet:
     delimiter = "\t" if "\t" in rows[0] else ","
     first = next(csv.reader([rows[0]], delimiter=delimiter))
     names = [c.strip().lower() for c in first]
+    # Slicer's control points table (Markups ▸ Export to CSV): label, l,p,s (LPS) or r,a,s (RAS),
+    # defined, selected, visible, locked, description; the column names give the frame.
+    for axes, frame in (("lps", "LPS"), ("ras", "RAS")):
+        if {"label", *axes} <= set(names) and not {"x", "y", "z"} & set(names):
+            if system is not None and system != frame:
+                raise _fail(source, f"its columns {','.join(axes)} are {frame} coordinates, but "
+                                    f"its CoordinateSystem line says {system}.")  # fmt: skip
+            system = frame
+            names = [dict(zip(axes, "xyz", strict=True)).get(name, name) for name in names]
     if {"label", "x", "y", "z"} <= set(names):
         return _table_rows(rows[1:], delimiter, names, system, source)
     if len(first) != 4:

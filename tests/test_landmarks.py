@@ -122,6 +122,24 @@ def test_fcsv_of_slicer_5_with_the_position_status_after_its_named_columns(tmp_p
         read_landmarks(path)
 
 
+def test_slicer_control_points_table_csv_in_either_frame(tmp_path):
+    """Markups ▸ export to CSV: label, l,p,s (or r,a,s), defined, selected, visible, locked,
+    description; the column names give the frame, defined = 0 an unplaced point."""
+    for axes, sign in (("l,p,s", 1), ("r,a,s", -1)):
+        rows = [f'"{label}",{p[0] * sign},{p[1] * sign},{p[2]},1,1,1,0,' for label, p in PAIRS]
+        path = tmp_path / "table.csv"
+        path.write_text(f"label,{axes},defined,selected,visible,locked,description\n"
+                        + "\n".join([*rows, "G,0,0,0,0,1,1,0,not yet"]) + "\n")  # fmt: skip
+        found = read_landmarks(path)
+        assert found.labels == tuple(LABELS) and found.unplaced == ("G",)
+        assert found.system == ("LPS" if sign == 1 else "RAS")
+        np.testing.assert_array_equal(found.in_frame("LPS"), POINTS)
+    # A frame line that contradicts the columns is refused.
+    path.write_text("# CoordinateSystem = LPS\nlabel,r,a,s\na,1,2,3\n")
+    with pytest.raises(LandmarkError, match="RAS coordinates"):
+        read_landmarks(path)
+
+
 def test_pairing_leaves_out_what_neither_file_places_and_names_what_one_does_not(tmp_path):
     def markups(name, unplaced):
         control = [{"label": label, "position": list(map(float, p))} for label, p in PAIRS]

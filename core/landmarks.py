@@ -15,9 +15,11 @@ Formats read (``read_landmarks``, by the file name's ending):
   label,desc,associatedNodeID). Slicer 5 writes two more fields after ``associatedNodeID`` that
   its columns line does not name, the position status (0 undefined, 1 preview, 2 defined,
   3 missing) and "auto-created"; a point whose status is not 2 is unplaced, as above.
-- **CSV / TSV** (``.csv``, ``.tsv``, ``.txt``): rows ``label,x,y,z`` (comma or tab), with or
-  without a header row naming the columns ``label``, ``x``, ``y``, ``z`` (any order, others
-  ignored); ``#`` lines are comments, and ``# CoordinateSystem = RAS`` (or LPS) there gives the
+- **CSV / TSV** (``.csv``, ``.tsv``, ``.txt``): rows ``label,x,y,z`` (comma, tab, or blanks
+  when a row has neither), with or without a header row naming the columns ``label``, ``x``,
+  ``y``, ``z`` (any order, others ignored); rows of ``x,y,z`` alone (or a header without
+  ``label``) are labelled by their row, ``"0"``, ``"1"``, …, as a point set is; ``#`` lines are
+  comments, and ``# CoordinateSystem = RAS`` (or LPS) there gives the
   frame, else the points are in the mesh's own frame. Slicer's control points table (Markups ▸
   export to CSV: ``label,l,p,s,defined,…`` or ``label,r,a,s,defined,…``) is read with the frame
   its column names give; a row whose ``defined`` is 0 is unplaced.
@@ -286,15 +288,23 @@ def read_fcsv(path: Path, source: str) -> LandmarkSet:
     return _table_rows(rows, ",", columns, system, source, status)
 
 
+def _split(rows: Sequence[str], delimiter: str | None) -> list[list[str]]:
+    """The fields of each row: CSV rules for a delimiter, runs of blanks for None."""
+    if delimiter is None:
+        return [row.split() for row in rows]
+    return list(csv.reader(io.StringIO("\n".join(rows)), delimiter=delimiter))
+
+
 def _table_rows(rows, delimiter, columns, system, source, status_field=None) -> LandmarkSet:
-    index = {name: columns.index(name) for name in ("label", "x", "y", "z")}
+    """Landmarks from data rows whose fields ``columns`` names (x, y, z, and label unless the
+    points are labelled by their row, "0", "1", …)."""
+    index = {name: columns.index(name) for name in ("label", "x", "y", "z") if name in columns}
     labels, points, unplaced = [], [], []
-    for number, row in enumerate(csv.reader(io.StringIO("\n".join(rows)), delimiter=delimiter),
-                                 start=1):  # fmt: skip
+    for number, row in enumerate(_split(rows, delimiter), start=1):
         if len(row) <= max(index.values()):
             raise _fail(source, f"data row {number} has {len(row)} fields, fewer than the "
                                 f"{max(index.values()) + 1} its columns need.")  # fmt: skip
-        label = row[index["label"]]
+        label = row[index["label"]] if "label" in index else str(number - 1)
         if "defined" in columns and len(row) > columns.index("defined"):  # Slicer's table
             flag = row[columns.index("defined")].strip().lower()
             if flag not in ("0", "1", "false", "true"):
@@ -328,8 +338,9 @@ def read_table(path: Path, source: str) -> LandmarkSet:
             rows.append(line)
     if not rows:
         raise _fail(source, "holds no landmarks.")
-    delimiter = "\t" if "\t" in rows[0] else ","
-    first = next(csv.reader([rows[0]], delimiter=delimiter))
+    # Tab, else comma, else blanks (a probe's or CAD program's "x y z" text).
+    delimiter = next((d for d in ("\t", ",") if d in rows[0]), None)
+    first = _split(rows[:1], delimiter)[0]
     names = [c.strip().lower() for c in first]
     # Slicer's control points table (Markups ▸ Export to CSV): label, l,p,s (LPS) or r,a,s (RAS),
     # defined, selected, visible, locked, description; the column names give the frame.
@@ -340,11 +351,13 @@ def read_table(path: Path, source: str) -> LandmarkSet:
                                     f"its CoordinateSystem line says {system}.")  # fmt: skip
             system = frame
             names = [dict(zip(axes, "xyz", strict=True)).get(name, name) for name in names]
-    if {"label", "x", "y", "z"} <= set(names):
+    if {"x", "y", "z"} <= set(names):  # a header row (with a label column, or by row)
         return _table_rows(rows[1:], delimiter, names, system, source)
+    if len(first) == 3:  # x,y,z rows: labelled by their row, as a point set is
+        return _table_rows(rows, delimiter, ["x", "y", "z"], system, source)
     if len(first) != 4:
-        raise _fail(source, f"rows must be label,x,y,z (the first has {len(first)} fields), or "
-                            "give a header row naming those columns.")  # fmt: skip
+        raise _fail(source, f"rows must be label,x,y,z or x,y,z (the first has {len(first)} "
+                            "fields), or give a header row naming those columns.")  # fmt: skip
     return _table_rows(rows, delimiter, ["label", "x", "y", "z"], system, source)
 
 

@@ -122,6 +122,29 @@ def test_fcsv_of_slicer_5_with_the_position_status_after_its_named_columns(tmp_p
         read_landmarks(path)
 
 
+def test_a_probes_blank_separated_text_and_unlabelled_rows(tmp_path):
+    """A probe's or CAD program's export: "label x y z" separated by blanks, or x,y,z rows
+    without labels (labelled by their row, "0", "1", …, as a point set is; paired by row)."""
+    probe = tmp_path / "probe.txt"
+    probe.write_text("# digitised\n" + "".join(f"P{i}  {p[0]}\t{p[1]} {p[2]}\n".replace("\t", " ")
+                                               for i, p in enumerate(POINTS)))  # fmt: skip
+    found = read_landmarks(probe)
+    assert found.labels == ("P0", "P1", "P2") and found.system is None
+    np.testing.assert_array_equal(found.points, POINTS)
+    plain = tmp_path / "plain.csv"
+    plain.write_text("".join(f"{p[0]},{p[1]},{p[2]}\n" for p in POINTS))
+    header = tmp_path / "header.csv"
+    header.write_text("x,y,z\n" + "".join(f"{p[0]},{p[1]},{p[2]}\n" for p in POINTS + 1))
+    a, b = read_landmarks(plain), read_landmarks(header)
+    assert a.labels == b.labels == ("0", "1", "2")
+    pairs = pair_landmarks(a, b, "LPS")
+    np.testing.assert_array_equal(pairs.to - pairs.at, np.ones((3, 3)))
+    blanks = tmp_path / "blanks.txt"
+    blanks.write_text("1 2\n")
+    with pytest.raises(LandmarkError, match="label,x,y,z or x,y,z"):
+        read_landmarks(blanks)
+
+
 def test_slicer_control_points_table_csv_in_either_frame(tmp_path):
     """Markups ▸ export to CSV: label, l,p,s (or r,a,s), defined, selected, visible, locked,
     description; the column names give the frame, defined = 0 an unplaced point."""

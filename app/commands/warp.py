@@ -8,7 +8,8 @@ import argparse
 from edgedeform.app.commands import MESH_SUFFIXES
 from edgedeform.app.commands.options import add_option_arguments
 
-FORMATS = "Slicer .mrk.json or .fcsv, CSV/TSV label,x,y,z, or a point set in a mesh format"
+FORMATS = ("Slicer .mrk.json, .fcsv or control points table, CSV/TSV/text label,x,y,z or x,y,z, "
+           "or a point set in a mesh format")
 
 EPILOG = """\
 Landmarks are paired by label (a point set in a mesh format is labelled by point index). Each

@@ -202,6 +202,14 @@ def _text(path: Path, source: str) -> str:
         raise _fail(source, "is not UTF-8 text.") from None
 
 
+def _is_number(word: str) -> bool:
+    try:
+        float(word)
+    except ValueError:
+        return False
+    return True
+
+
 def _number(word: str, label: str, source: str) -> float:
     try:
         value = float(word)
@@ -326,7 +334,8 @@ def _table_rows(rows, delimiter, columns, system, source, status_field=None) -> 
 
 
 def read_table(path: Path, source: str) -> LandmarkSet:
-    """CSV or TSV rows ``label,x,y,z``, with or without a header row."""
+    """CSV, TSV or blank-separated rows ``label,x,y,z`` or ``x,y,z``, with or without a header
+    row; Slicer's control points table (see the module docstring)."""
     system = None
     rows = []
     for line in _text(path, source).splitlines():
@@ -353,6 +362,9 @@ def read_table(path: Path, source: str) -> LandmarkSet:
             names = [dict(zip(axes, "xyz", strict=True)).get(name, name) for name in names]
     if {"x", "y", "z"} <= set(names):  # a header row (with a label column, or by row)
         return _table_rows(rows[1:], delimiter, names, system, source)
+    if not any(_is_number(word) for word in first):  # a header row, without x, y, z
+        raise _fail(source, f"its header row ({', '.join(quoted(w) for w in first[:6])}) names "
+                            "no x, y and z columns (label is optional).")  # fmt: skip
     if len(first) == 3:  # x,y,z rows: labelled by their row, as a point set is
         return _table_rows(rows, delimiter, ["x", "y", "z"], system, source)
     if len(first) != 4:

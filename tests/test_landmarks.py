@@ -143,6 +143,11 @@ def test_a_probes_blank_separated_text_and_unlabelled_rows(tmp_path):
     blanks.write_text("1 2\n")
     with pytest.raises(LandmarkError, match="label,x,y,z or x,y,z"):
         read_landmarks(blanks)
+    # A header that names its columns otherwise says so (not "'X (mm)' is not a number").
+    named = tmp_path / "named.csv"
+    named.write_text("Name,X (mm),Y (mm),Z (mm)\nP1,1,2,3\n")
+    with pytest.raises(LandmarkError, match=r"header row .*names no x, y and z columns"):
+        read_landmarks(named)
 
 
 def test_slicer_control_points_table_csv_in_either_frame(tmp_path):

@@ -101,6 +101,21 @@ def test_landmarks_survive_a_graph_rebuild_and_a_session_reload(opened, tmp_path
     assert not window.model.dirty and dialogs.errors == []
 
 
+def test_a_slicer_template_point_not_placed_is_left_out_and_said(opened, tmp_path):
+    """A control point Slicer saved without a position, in both files, is not loaded, and the
+    status bar says one was left out."""
+    window, mesh, dialogs = opened
+    source, target, _, _ = _files(tmp_path, mesh)
+    for path in (source, target):
+        document = json.loads(path.read_text())
+        document["markups"][0]["controlPoints"].append(
+            {"label": "tail", "position": "", "positionStatus": "undefined"})
+        path.write_text(json.dumps(document))
+    assert window.load_landmarks(source, target) == 3
+    assert dialogs.errors == [] and list(window.model.deformer.points) == ["nose", "crown", "foot"]
+    assert "1 not placed, left out" in window.statusBar().currentMessage()
+
+
 def test_a_bad_landmark_file_is_one_error_dialog(opened, tmp_path):
     window, mesh, dialogs = opened
     (tmp_path / "bad.mrk.json").write_text('{"markups": [{"coordinateSystem": "IJK"}]}')

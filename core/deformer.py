@@ -241,7 +241,7 @@ class Deformer:
         if node < 0:
             raise NotAKeyPointError(
                 f"vertex {vid} is not a key point; pick one of the graph nodes, or hold it as a "
-                "soft handle (any vertex may be one: soft_fixed / soft_moved in a session)."
+                "soft handle (any vertex may be one: soft_fixed / soft_moved in a session).", vid
             )
         return node
 

@@ -29,7 +29,11 @@ class ConstraintError(EdgeDeformError):
 
 
 class NotAKeyPointError(ConstraintError):
-    """An exact constraint names a vertex that is not a key point of the graph."""
+    """An exact constraint names a vertex that is not a key point of the graph (``vertex``)."""
+
+    def __init__(self, message: str, vertex: int) -> None:
+        super().__init__(message)
+        self.vertex = vertex
 
 
 class LandmarkError(EdgeDeformError):

@@ -453,13 +453,16 @@ def build_deformer(
             )  # fmt: skip
     except EdgeDeformError as exc:
         hint = _key_point_hint(session) if isinstance(exc, NotAKeyPointError) else ""
-        raise SessionError(f"the session does not fit its mesh: {exc}{hint}") from None
+        # With a hint, its reason comes first (a truncated line still shows it).
+        what = f"vertex {exc.vertex} is not a key point of its graph." if hint else str(exc)
+        raise SessionError(f"the session does not fit its mesh: {what}{hint}") from None
     return deformer
 
 
 def _key_point_hint(session: Session) -> str:
     """For a session whose graph options are not today's defaults (an older version's, or its
-    own): the ``edgedeform graph`` flags that list its key points. Empty otherwise."""
+    own): why its key points are other vertices, the alternatives, and the ``edgedeform graph``
+    flags that list its key points. Empty otherwise."""
     today = versions.CURRENT.settings
     graph = session.graph.to_dict()
     if graph["sampling"] != "collapse":
@@ -470,7 +473,8 @@ def _key_point_hint(session: Session) -> str:
         return ""
     # Most often a session written by hand with an older "edgedeform_session" number: the
     # settings it leaves out take that version's values, whose key points are other vertices.
-    return (" Its graph settings are not today's defaults (a setting a session leaves out takes"
-            " the value of the version it names in \"edgedeform_session\"; one written for"
-            f" today's key points says {SESSION_VERSION}); its key points are listed by:"
-            f" edgedeform graph {' '.join(flags)}.")
+    # Short enough that the command line's one-line error (400 characters) keeps the flags.
+    return (" Its graph settings are not today's defaults (a setting left out takes the value of"
+            " the version named in \"edgedeform_session\"; one written for today's key points"
+            f" says {SESSION_VERSION}): hold the vertex softly (soft_fixed / soft_moved) or pick"
+            f" a key point listed by: edgedeform graph {' '.join(flags)}.")

@@ -251,6 +251,14 @@ def test_a_hand_written_version_1_session_is_read_with_the_last_version_1_rules(
     assert str(info.value).endswith("edgedeform graph --sampling farthest --length-weight 0.001.")
     assert "not today's defaults" in str(info.value) and '"edgedeform_session"' in str(info.value)
     assert f"today's key points says {versions.SESSION_VERSION})" in str(info.value)
+    assert str(info.value).index("says") < 300  # the reason first, where a cut line keeps it
+    # The command line's one-line error keeps it whole, flags and all.
+    refused = tmp_path / "refused.json"
+    refused.write_text(json.dumps(dict(bare, fixed=others[:1])))
+    done = edgedeform("deform", refused, "-o", tmp_path / "refused.ply")
+    assert done.returncode == 2
+    flags = "edgedeform graph --sampling farthest --length-weight 0.001."
+    assert done.stderr.strip().endswith(flags)
 
 
 def test_upgrade_writes_a_version_2_session_with_the_same_mesh(tmp_path):

@@ -111,10 +111,10 @@ def soft_handles(
     n_nodes : int
         m.
     """
+    node_ids = np.asarray(node_ids)
     h, k = node_ids.shape
     points = points[:, None, :] if points.ndim == 2 else points
     local = points - node_positions[node_ids]  # (h, K, 3): v_c − P_k
-    node_ids = np.asarray(node_ids)
     ids = np.ascontiguousarray(node_ids, dtype=np.int64)  # the kernels' copy, made once
     if h and _distinct_rows(ids):
         # Every skin row names each node once (a vertex's skin): the canonical CSR directly,
@@ -128,27 +128,26 @@ def soft_handles(
         index = np.int32 if max(len(data), 12 * n_nodes) < 2**31 - 1 else np.int64  # scipy's
         jacobian = sp.csr_matrix((data, indices.astype(index), indptr.astype(index)),
                                  shape=(3 * h, 12 * n_nodes))  # fmt: skip
-        offset = np.einsum("hk,hka->ha", weights, node_positions[node_ids]).ravel()
-        return SoftHandles(jacobian=jacobian, offset=offset, nodes=node_ids.copy())
-    rows = np.arange(3 * h).reshape(h, 1, 3)  # row 3c + a
-    # R_k[a, b] entries: weight · (v_c − P_k)_b, for a, b in 0..2.
-    r_rows = np.broadcast_to(rows[:, :, :, None], (h, k, 3, 3))
-    r_cols = 12 * node_ids[:, :, None, None] + 3 * np.arange(3)[None, None, :, None]
-    r_cols = r_cols + np.arange(3)[None, None, None, :]
-    r_vals = np.broadcast_to((weights[:, :, None] * local)[:, :, None, :], (h, k, 3, 3))
-    # T_k[a] entries: weight.
-    t_rows = np.broadcast_to(rows, (h, k, 3))
-    t_cols = 12 * node_ids[:, :, None] + 9 + np.arange(3)
-    t_vals = np.broadcast_to(weights[:, :, None], (h, k, 3))
-    jacobian = sp.csr_matrix(
-        (
-            np.concatenate([r_vals.ravel(), t_vals.ravel()]),
-            (np.concatenate([r_rows.ravel(), t_rows.ravel()]),
-             np.concatenate([r_cols.ravel(), t_cols.ravel()])),
-        ),
-        shape=(3 * h, 12 * n_nodes),
-    )  # fmt: skip
-    jacobian.sum_duplicates()
+    else:  # a row may name a node twice (a surface point's corners): triplets, summed
+        rows = np.arange(3 * h).reshape(h, 1, 3)  # row 3c + a
+        # R_k[a, b] entries: weight · (v_c − P_k)_b, for a, b in 0..2.
+        r_rows = np.broadcast_to(rows[:, :, :, None], (h, k, 3, 3))
+        r_cols = 12 * node_ids[:, :, None, None] + 3 * np.arange(3)[None, None, :, None]
+        r_cols = r_cols + np.arange(3)[None, None, None, :]
+        r_vals = np.broadcast_to((weights[:, :, None] * local)[:, :, None, :], (h, k, 3, 3))
+        # T_k[a] entries: weight.
+        t_rows = np.broadcast_to(rows, (h, k, 3))
+        t_cols = 12 * node_ids[:, :, None] + 9 + np.arange(3)
+        t_vals = np.broadcast_to(weights[:, :, None], (h, k, 3))
+        jacobian = sp.csr_matrix(
+            (
+                np.concatenate([r_vals.ravel(), t_vals.ravel()]),
+                (np.concatenate([r_rows.ravel(), t_rows.ravel()]),
+                 np.concatenate([r_cols.ravel(), t_cols.ravel()])),
+            ),
+            shape=(3 * h, 12 * n_nodes),
+        )  # fmt: skip
+        jacobian.sum_duplicates()
     offset = np.einsum("hk,hka->ha", weights, node_positions[node_ids]).ravel()
     return SoftHandles(jacobian=jacobian, offset=offset, nodes=node_ids.copy())
 

@@ -71,13 +71,10 @@ def build_parser(modules: Sequence[ModuleType] | None = None) -> argparse.Argume
 MAX_ERROR_LINE = 400  # characters; a longer message (a path or file content quoted) is cut
 
 
-def _one_line(message: object) -> str:
-    text = " ".join(str(message).split())
-    return text if len(text) <= MAX_ERROR_LINE else text[: MAX_ERROR_LINE - 1] + "…"
-
-
 def _error(message: str) -> None:
-    print(f"{PROG}: error: {_one_line(message)}", file=sys.stderr)
+    from edgedeform.core.errors import one_line
+
+    print(f"{PROG}: error: {one_line(message, MAX_ERROR_LINE)}", file=sys.stderr)
 
 
 def _safe_streams() -> None:

@@ -55,14 +55,14 @@ class SettingError(EdgeDeformError):
 MAX_MESSAGE = 240  # characters of file content or reader text quoted in one error sentence
 
 
-def one_line(text: object) -> str:
-    r"""``text`` on one line, cut to MAX_MESSAGE characters (an error sentence stays readable).
+def one_line(text: object, limit: int = MAX_MESSAGE) -> str:
+    r"""``text`` on one line, cut to ``limit`` characters (an error sentence stays readable).
 
     >>> one_line("a   file\nname")
     'a file name'
     """
     text = " ".join(str(text).split())
-    return text if len(text) <= MAX_MESSAGE else text[: MAX_MESSAGE - 1] + "…"
+    return text if len(text) <= limit else text[: limit - 1] + "…"
 
 
 def quoted(value: object, limit: int = 60) -> str:

@@ -63,6 +63,9 @@ FCSV_COLUMNS = ("id", "x", "y", "z", "ow", "ox", "oy", "oz", "vis", "sel", "lock
 # Slicer's control point position statuses (vtkMRMLMarkupsNode), in its order: .fcsv stores
 # the index, .mrk.json the name; only "defined" has a position to use.
 POSITION_STATUSES = ("undefined", "preview", "defined", "missing")
+# How tables hold it: (codes of a placed point, every code written, its name, them in words).
+FCSV_STATUS = (("", "2"), ("", "0", "1", "2", "3"), "the position status", "0 to 3")
+TABLE_DEFINED = (("1", "true"), ("0", "1", "false", "true"), "defined", "0 or 1")  # the table
 TABLE_EXTENSIONS = (".csv", ".tsv", ".txt")
 LANDMARK_EXTENSIONS = (".mrk.json", ".json", ".fcsv", *TABLE_EXTENSIONS, *MESH_EXTENSIONS)
 _SPACE_TAG = re.compile(rb"SPACE\s*=\s*([A-Za-z0-9]+)")
@@ -292,7 +295,7 @@ def read_fcsv(path: Path, source: str) -> LandmarkSet:
         raise _fail(source, f"its columns line has no {quoted(missing[0])} column.")
     # Slicer 5's position status, the field after associatedNodeID that the columns line
     # leaves out.
-    status = len(columns) if columns[-1] == "associatedNodeID" else None
+    status = (len(columns), *FCSV_STATUS) if columns[-1] == "associatedNodeID" else None
     return _table_rows(rows, ",", columns, system, source, status)
 
 
@@ -303,9 +306,10 @@ def _split(rows: Sequence[str], delimiter: str | None) -> list[list[str]]:
     return list(csv.reader(io.StringIO("\n".join(rows)), delimiter=delimiter))
 
 
-def _table_rows(rows, delimiter, columns, system, source, status_field=None) -> LandmarkSet:
+def _table_rows(rows, delimiter, columns, system, source, status=None) -> LandmarkSet:
     """Landmarks from data rows whose fields ``columns`` names (x, y, z, and label unless the
-    points are labelled by their row, "0", "1", …)."""
+    points are labelled by their row, "0", "1", …). ``status``: (the field of Slicer's position
+    status, *``FCSV_STATUS`` or ``TABLE_DEFINED``), rows whose status is not placed unplaced."""
     index = {name: columns.index(name) for name in ("label", "x", "y", "z") if name in columns}
     labels, points, unplaced = [], [], []
     for number, row in enumerate(_split(rows, delimiter), start=1):
@@ -313,19 +317,13 @@ def _table_rows(rows, delimiter, columns, system, source, status_field=None) -> 
             raise _fail(source, f"data row {number} has {len(row)} fields, fewer than the "
                                 f"{max(index.values()) + 1} its columns need.")  # fmt: skip
         label = row[index["label"]] if "label" in index else str(number - 1)
-        if "defined" in columns and len(row) > columns.index("defined"):  # Slicer's table
-            flag = row[columns.index("defined")].strip().lower()
-            if flag not in ("0", "1", "false", "true"):
-                raise _fail(source, f"data row {number} has defined = {quoted(flag)} (0 or 1).")
-            if flag in ("0", "false"):  # not placed: its coordinates are not a position
-                unplaced.append(label)
-                continue
-        if status_field is not None and len(row) > status_field:
-            code = row[status_field].strip()
-            if code not in ("", "0", "1", "2", "3"):
-                raise _fail(source, f"data row {number} has the position status {quoted(code)}"
-                                    " (Slicer writes 0 to 3).")  # fmt: skip
-            if code not in ("", "2"):  # not defined: its coordinates are not a position
+        if status is not None and len(row) > status[0]:
+            field, placed, written, name, expected = status
+            code = row[field].strip().lower()
+            if code not in written:
+                raise _fail(source, f"data row {number} has {name} {quoted(code)} (Slicer "
+                                    f"writes {expected}).")  # fmt: skip
+            if code not in placed:  # not defined: its coordinates are not a position
                 unplaced.append(label)
                 continue
         labels.append(label)
@@ -361,7 +359,8 @@ def read_table(path: Path, source: str) -> LandmarkSet:
             system = frame
             names = [dict(zip(axes, "xyz", strict=True)).get(name, name) for name in names]
     if {"x", "y", "z"} <= set(names):  # a header row (with a label column, or by row)
-        return _table_rows(rows[1:], delimiter, names, system, source)
+        status = (names.index("defined"), *TABLE_DEFINED) if "defined" in names else None
+        return _table_rows(rows[1:], delimiter, names, system, source, status)
     if not any(_is_number(word) for word in first):  # a header row, without x, y, z
         raise _fail(source, f"its header row ({', '.join(quoted(w) for w in first[:6])}) names "
                             "no x, y and z columns (label is optional).")  # fmt: skip

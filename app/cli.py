@@ -106,7 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     # Imported here: ``core`` loads numba and VTK, which ``--help`` does not need.
     from edgedeform.core.errors import EdgeDeformError
-    from edgedeform.core.output import Terminated, install_signal_handlers
+    from edgedeform.core.signals import Terminated, install_signal_handlers
 
     previous = install_signal_handlers()  # SIGTERM unwinds like Ctrl-C: temporaries removed
     try:

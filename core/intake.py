@@ -36,6 +36,7 @@ from edgedeform.core.errors import (
     one_line,
 )
 from edgedeform.core.meshops import area_vector, fan_triangles
+from edgedeform.core.signals import signals_deferred
 
 MESH_EXTENSIONS = (".stl", ".ply", ".obj", ".vtk", ".vtp", ".off")
 TINY_DIAGONAL = 1e-100  # smaller meshes: squared lengths underflow in the solver's energies
@@ -144,6 +145,7 @@ def open_input_file(
         raise error(f"{name} cannot be opened ({exc.strerror}).") from None
     except ValueError:
         raise error(f"the path {name!r} cannot be used ({raw!r}).") from None
+    stream = None
     try:
         info = os.fstat(fd)
         if stat.S_ISDIR(info.st_mode):
@@ -157,10 +159,17 @@ def open_input_file(
                 f"{name} is {info.st_size:,} bytes, more than a {kind} file may be "
                 f"({max_bytes:,})."
             )
-        return os.fdopen(fd, "rb"), info
+        # A signal landing as os.fdopen returns would drop the new stream, which closes the
+        # descriptor, and the clean-up would close it again: EBADF in place of the signal.
+        with signals_deferred():
+            stream = os.fdopen(fd, "rb")
     except BaseException:
-        os.close(fd)
+        if stream is None:
+            os.close(fd)
+        else:  # the stream owns the descriptor
+            stream.close()
         raise
+    return stream, info
 
 
 def check_input_file(

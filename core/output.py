@@ -41,6 +41,7 @@ from pathlib import Path
 import numpy as np
 import pyvista as pv
 from edgedeform.core.errors import OutputError
+from edgedeform.core.signals import signals_deferred
 
 MESH_OUTPUT_EXTENSIONS = (".ply", ".stl", ".obj", ".vtp", ".vtk", ".off")
 TEMP_PREFIX = ".edgedeform-tmp-"
@@ -50,7 +51,6 @@ STALE_AGE_S = 24 * 3600.0  # a marked, unlocked temporary file this old is a dea
 _OWNER_TEXT = re.compile(rb"^edgedeform temporary file (\S+) \d+:\d+\n$")
 # Temporary files of this process -> the descriptor holding their lock; removed on SIGINT/TERM.
 _LIVE_TEMPS: dict[Path, int] = {}
-_BLOCKED = {signal.SIGINT, signal.SIGTERM}
 
 
 def _ignore_sigxfsz() -> None:
@@ -318,7 +318,7 @@ def _reserve_temp(path: Path) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     sweep_stale_temps(folder)
     stem = re.sub(r"[^\w.-]", "_", path.stem)[:40]
-    with _signals_deferred():
+    with signals_deferred():
         try:
             temp, fd = _create_temp(folder, stem, path.suffix.lower())
         except OSError as exc:
@@ -413,98 +413,6 @@ def _unmark(temp: Path) -> None:
             os.removexattr(temp, MARK_ATTRIBUTE, follow_symlinks=False)
 
 
-@contextlib.contextmanager
-def _signals_deferred():
-    """Hold SIGINT and SIGTERM while a writer runs, so a signal never lands inside it (VTK's
-    lazy imports said "Failed to load vtkIOLegacy", or crashed); the signal takes effect —
-    KeyboardInterrupt or Terminated, and the temporary file removed — as soon as the writer
-    returns. Python runs signal handlers in the main thread only, so there it swaps them for
-    one that notes the signal (blocking the signal would not do: another thread of VTK's or
-    numba's would take it)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    pending: list[int] = []
-    previous = {number: signal.signal(number, lambda n, frame: pending.append(n))
-                for number in _BLOCKED}  # fmt: skip
-    try:
-        yield
-    finally:
-        for number, handler in previous.items():
-            signal.signal(number, handler)
-        if pending:
-            number, handler = pending[0], previous[pending[0]]
-            if callable(handler):
-                handler(number, None)  # default_int_handler raises KeyboardInterrupt
-            elif handler == signal.SIG_DFL:
-                raise Terminated(signal.Signals(number).name)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM (or SIGHUP) arrived: unwinds like Ctrl-C so temporary files are removed."""
-
-
-SIGNAL_RETRY_S = 0.02  # a signal that arrived during an import is taken again this much later
-# Code an exception must not interrupt between two bytecodes: importlib (VTK's module set-up,
-# run from C++, crashed with signal 11) and numba's compiler with llvmlite (a half-built
-# llvmlite object printed a traceback from its __del__ when SIGTERM landed in a JIT compile).
-_DEFERRING_CODE = ("<frozen importlib", f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
-
-
-def _in_deferring_code(frame) -> bool:
-    """Whether the main thread is inside an ``import`` or a numba compile (``_DEFERRING_CODE``'s
-    frames on its stack)."""
-    while frame is not None:
-        name = frame.f_code.co_filename
-        if name.startswith(_DEFERRING_CODE[0]) or any(part in name
-                                                      for part in _DEFERRING_CODE[1:]):
-            return True
-        frame = frame.f_back
-    return False
-
-
-def _unless_deferring(signum, frame) -> bool:
-    """True when the signal may take effect now; else it is sent again shortly.
-
-    An exception raised inside an import that VTK's lazy loading runs from C++ (``import vtk``,
-    a reader's module) ended the process with signal 11 instead of unwinding, and one raised
-    inside numba's compiler left llvmlite objects half built. Python runs handlers in the main
-    thread between bytecodes, so a handler that finds such code on the stack
-    (``_DEFERRING_CODE``) returns and a timer thread re-sends the signal until it lands outside
-    it."""
-    if frame is None or not _in_deferring_code(frame):
-        return True
-    retry = threading.Timer(SIGNAL_RETRY_S, os.kill, (os.getpid(), signum))
-    retry.daemon = True
-    retry.start()
-    return False
-
-
-def _on_terminate(signum, frame) -> None:
-    if _unless_deferring(signum, frame):
-        raise Terminated(signal.Signals(signum).name)
-
-
-def _on_interrupt(signum, frame) -> None:
-    if _unless_deferring(signum, frame):
-        raise KeyboardInterrupt
-
-
-def install_signal_handlers() -> dict:
-    """Turn SIGTERM and SIGHUP into ``Terminated`` and SIGINT into ``KeyboardInterrupt``, each
-    raised outside imports and numba compiles (see :func:`_unless_deferring`), so ``finally``
-    blocks and :class:`Outputs` remove their temporary files. Returns the previous handlers
-    ({signal number: handler}); does nothing outside the main thread."""
-    previous = {}
-    if threading.current_thread() is not threading.main_thread():
-        return previous
-    for number in (signal.SIGTERM, signal.SIGHUP):
-        previous[number] = signal.signal(number, _on_terminate)
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
-        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_interrupt)
-    return previous
-
-
 def _tell(exc: BaseException, temp: Path, path: Path) -> str:
     """An exception's text with the temporary file's name replaced by the user's path."""
     return _name(str(exc).replace(str(temp), str(path)).replace(temp.name, path.name))
@@ -555,7 +463,7 @@ class Outputs:
         for other in self._temps:
             if _real(other) == _real(path) or _same_file(other, path):
                 raise OutputError(f"{_name(path)} is named as two outputs; give each its own path.")
-        with _signals_deferred():  # the temporary file is known to ``discard`` once it exists
+        with signals_deferred():  # the temporary file is known to ``discard`` once it exists
             self._temps[path] = _reserve_temp(path)
         return path
 
@@ -563,7 +471,7 @@ class Outputs:
         """Write ``path``'s content to its temporary file with ``write(temp)``; then the file
         is flushed and checked (see :func:`_settle`)."""
         temp = self._temps[Path(path)]
-        with _failures_named(path, temp), _signals_deferred():
+        with _failures_named(path, temp), signals_deferred():
             write(temp)
             _settle(temp)
         self._written.add(Path(path))
@@ -594,7 +502,7 @@ class Outputs:
         if not parent.is_dir():
             raise OutputError(f"cannot write {_name(path)}: the folder {_name(parent)} does not "
                               "exist.")  # fmt: skip
-        with _signals_deferred():
+        with signals_deferred():
             try:
                 temp = Path(tempfile.mkdtemp(prefix=f"{TEMP_PREFIX}{os.getpid()}-",
                                              suffix=f"-{path.name[:40]}", dir=parent))  # fmt: skip
@@ -614,7 +522,7 @@ class Outputs:
         """Write ``data`` as ``path``'s content, every byte checked, then ``fsync``."""
         temp = self._temps[Path(path)]
         try:
-            with _signals_deferred():
+            with signals_deferred():
                 _write_bytes_to(temp, data)
         except OSError as exc:
             raise OutputError(f"could not write {_name(path)} ({_tell_os(exc, temp, path)}).") \
@@ -629,7 +537,7 @@ class Outputs:
         path = Path(path)
         check_finite(mesh, path)
         check_point_data_fits(mesh, path)
-        with _failures_named(path, self._temps[path]), _signals_deferred():
+        with _failures_named(path, self._temps[path]), signals_deferred():
             data = mesh_bytes(mesh, path.suffix.lower())
         self.write_bytes(path, data)
 
@@ -654,7 +562,7 @@ class Outputs:
             raise OutputError(f"internal error: {_name(missing[0])} was never written.")
         done: list[Path] = []
         backups: dict[Path, Path] = {}
-        with _signals_deferred():
+        with signals_deferred():
             try:
                 for path in self._temps:
                     backup = _backup(path)
@@ -775,7 +683,7 @@ def _write_through_temp(path: Path, write: Callable[[Path], None],
     unchanged), ``finish`` it (flush and check; an OSError there is an OutputError), rename."""
     temp = None
     try:
-        with _signals_deferred():
+        with signals_deferred():
             temp = _reserve_temp(path)
             write(temp)
             try:

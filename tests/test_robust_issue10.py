@@ -325,7 +325,7 @@ def test_a_signal_during_an_import_lands_after_it(tmp_path, number, raised):
     script = (
         "import sys, time\n"
         f"sys.path.insert(0, {str(tmp_path)!r})\n"
-        "from edgedeform.core.output import install_signal_handlers\n"
+        "from edgedeform.core.signals import install_signal_handlers\n"
         "install_signal_handlers()\n"
         "try:\n"
         "    import slow_module\n"
@@ -420,7 +420,7 @@ def test_a_signal_during_a_numba_compile_lands_after_it(tmp_path):
         "import os, signal, sys, time\n"
         "import numba\n"
         "from numba.extending import overload\n"
-        "from edgedeform.core.output import Terminated, install_signal_handlers\n"
+        "from edgedeform.core.signals import Terminated, install_signal_handlers\n"
         "install_signal_handlers()\n"
         "def twice(x):\n"
         "    return 2 * x\n"
@@ -444,3 +444,29 @@ def test_a_signal_during_a_numba_compile_lands_after_it(tmp_path):
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == ["Terminated", "41"]
     assert "Traceback" not in done.stderr, done.stderr
+
+
+def test_a_signal_as_an_input_opens_unwinds_as_a_signal(tmp_path, monkeypatch):
+    """A signal that lands the moment ``os.fdopen`` has made the input's descriptor a stream
+    (CI: ``deform`` interrupted while it read its mesh exited 2 with "[Errno 9] Bad file
+    descriptor"): the stream, dropped by the unwinding, closed the descriptor and the clean-up
+    closed it again, an OSError in place of the signal. The signal must unwind as itself."""
+    from edgedeform.core import intake
+    from edgedeform.core.signals import Terminated, install_signal_handlers
+
+    path = tmp_path / "in.ply"
+    path.write_bytes(b"ply\n")
+    real_fdopen = os.fdopen
+
+    def fdopen_then_signal(fd, *args, **kwargs):
+        # The stream is on the value stack when the handler runs, as inside os.fdopen itself.
+        return (real_fdopen(fd, *args, **kwargs), os.kill(os.getpid(), signal.SIGTERM))[0]
+
+    monkeypatch.setattr(intake.os, "fdopen", fdopen_then_signal)
+    previous = install_signal_handlers()
+    try:
+        with pytest.raises(Terminated):
+            intake.read_input_bytes(path)
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)

@@ -95,8 +95,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     Exit status: what the command returns (0 on success); 2 for a bad command line or a
     ``core.errors.EdgeDeformError`` / ``OSError`` (printed as ``edgedeform: error: <message>`` on
-    one line, no traceback); 130 on Ctrl-C, 143 on SIGTERM or SIGHUP (temporary files removed).
-    Other exceptions are bugs and keep their traceback.
+    one line, no traceback); 130 on Ctrl-C, 143 on SIGTERM or SIGHUP (temporary files removed;
+    a signal ignored at the start, as ``nohup`` ignores SIGHUP, stays ignored). Other exceptions
+    are bugs and keep their traceback.
     """
     _safe_streams()
     parser = build_parser()

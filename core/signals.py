@@ -15,13 +15,15 @@ import os
 import signal
 import threading
 
-_BLOCKED = {signal.SIGINT, signal.SIGTERM}
+# The signals that unwind (SIGHUP is POSIX's); ``signals_deferred`` holds them all.
+_UNWINDING = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                   if hasattr(signal, name))  # fmt: skip
 
 
 @contextlib.contextmanager
 def signals_deferred():
-    """Hold SIGINT and SIGTERM over a step an exception must not split; the signal takes effect
-    — KeyboardInterrupt or Terminated, and the temporary files removed — as soon as it is done.
+    """Hold SIGINT, SIGTERM and SIGHUP over a step an exception must not split; the signal takes
+    effect — KeyboardInterrupt or Terminated, and the temporary files removed — once it is done.
 
     The steps: a writer (a signal inside VTK's lazy imports said "Failed to load vtkIOLegacy",
     or crashed), a temporary file's creation until it is registered, an input's descriptor
@@ -35,14 +37,14 @@ def signals_deferred():
         return
     pending: list[int] = []
     previous = {number: signal.signal(number, lambda n, frame: pending.append(n))
-                for number in _BLOCKED}  # fmt: skip
+                for number in _UNWINDING}  # fmt: skip
     try:
         yield
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
-        if pending:
-            number, handler = pending[0], previous[pending[0]]
+        for number in dict.fromkeys(pending):  # an ignored one (nohup's SIGHUP) is passed over
+            handler = previous[number]
             if callable(handler):
                 handler(number, None)  # default_int_handler raises KeyboardInterrupt
             elif handler == signal.SIG_DFL:
@@ -99,16 +101,25 @@ def _on_interrupt(signum, frame) -> None:
         raise KeyboardInterrupt
 
 
+def ignored_by_launcher(number: int) -> bool:
+    """Whether signal ``number`` is ignored as this process started (``nohup``'s SIGHUP,
+    ``trap '' INT``, a job started with ``&`` by a shell without job control): what its
+    launcher asked for, so it stays ignored."""
+    return signal.getsignal(number) == signal.SIG_IGN
+
+
 def install_signal_handlers() -> dict:
     """Turn SIGTERM and SIGHUP into ``Terminated`` and SIGINT into ``KeyboardInterrupt``, each
     raised outside imports and numba compiles (see :func:`_unless_deferring`), so ``finally``
-    blocks and :class:`Outputs` remove their temporary files. Returns the previous handlers
-    ({signal number: handler}); does nothing outside the main thread."""
+    blocks and :class:`Outputs` remove their temporary files. A signal the launcher ignores
+    stays ignored (:func:`ignored_by_launcher`): ``nohup edgedeform deform … &`` outlives the
+    terminal. Returns the previous handlers ({signal number: handler}); does nothing outside
+    the main thread."""
     previous = {}
     if threading.current_thread() is not threading.main_thread():
         return previous
-    for number in (signal.SIGTERM, signal.SIGHUP):
-        previous[number] = signal.signal(number, _on_terminate)
-    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:  # not if ignored
-        previous[signal.SIGINT] = signal.signal(signal.SIGINT, _on_interrupt)
+    for number in _UNWINDING:
+        if not ignored_by_launcher(number):
+            handler = _on_interrupt if number == signal.SIGINT else _on_terminate
+            previous[number] = signal.signal(number, handler)
     return previous

@@ -47,11 +47,20 @@ def baseline_error(image: Path, name: str) -> float:
     return error
 
 
-def default_sigint() -> None:
-    """``preexec_fn`` for a child that a test interrupts: SIGINT back to its default, so the
-    child's Python turns it into KeyboardInterrupt even when the test run itself was started with
-    SIGINT ignored (``nohup``, ``trap '' INT``, many CI runners), which children inherit."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
+def default_signals() -> None:
+    """``preexec_fn`` for a child that a test signals: SIGINT, SIGTERM and SIGHUP back to their
+    defaults, so the child's handlers take them even when the test run itself was started with
+    them ignored (``nohup`` ignores SIGHUP; ``trap '' INT`` and many CI runners SIGINT), which
+    children inherit and the CLI and the editor rightly leave ignored."""
+    for number in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(number, signal.SIG_DFL)
+
+
+def as_under_nohup() -> None:
+    """``preexec_fn``: the signals' defaults, then what ``nohup`` does before it runs a command
+    (SIGHUP ignored)."""
+    default_signals()
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
 
 
 @pytest.fixture(scope="session", autouse=True)

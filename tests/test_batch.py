@@ -22,7 +22,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from conftest import bumpy_grid, bumpy_sphere, default_sigint
+from conftest import bumpy_grid, bumpy_sphere, default_signals
 from edgedeform.app.paths import REPO
 
 pytestmark = pytest.mark.slow
@@ -294,7 +294,7 @@ def test_ctrl_c_cancels_and_leaves_no_partial_files(cases, reference, two_worker
     client = subprocess.Popen(
         [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(cases), "-o",
          str(out), "--screenshot", *engine], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-        text=True, env=environment(), start_new_session=True, preexec_fn=default_sigint,
+        text=True, env=environment(), start_new_session=True, preexec_fn=default_signals,
     )  # fmt: skip
     try:
         first_progress_line(client)

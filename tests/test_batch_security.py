@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import default_sigint
+from conftest import default_signals
 from edgedeform.app.cli import main
 from edgedeform.app.paths import REPO
 from test_batch import free_port, make_cases, outputs, wait_for_workers
@@ -183,7 +183,7 @@ def test_another_local_user_cannot_run_code_on_a_running_batch(cases, tmp_path):
         [sys.executable, "-m", "edgedeform.app.cli", "deform", "--batch", str(folder), "-o",
          str(tmp_path / "out"), "--jobs", "1"],
         env=environment(EDGEDEFORM_DEBUG_CASE_FAULT="zz_hang=hang"), stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=default_sigint,
+        stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=default_signals,
     )  # fmt: skip
     try:
         deadline = time.monotonic() + 150

@@ -15,6 +15,7 @@ import sys
 import time
 
 import pytest
+from conftest import as_under_nohup, default_signals
 from edgedeform.app.gui.state import RECOVERY_NAME, STATE_DIR_ENV, write_recovery
 from edgedeform.app.paths import REPO, SAMPLES
 from edgedeform.core.options import GraphOptions
@@ -56,7 +57,9 @@ def windows_of(pid: int) -> set[tuple[str, str]]:
     return found
 
 
-def start_gui(tmp_path, *args: str) -> subprocess.Popen:
+def start_gui(tmp_path, *args: str, preexec=default_signals) -> subprocess.Popen:
+    """Start ``edgedeform gui *args`` (its process set up by ``preexec``: the signals' defaults,
+    however the test run was started)."""
     for tool in ("xwininfo", "xprop"):
         if shutil.which(tool) is None:
             pytest.skip(f"{tool} (x11-utils) is not installed")
@@ -64,6 +67,7 @@ def start_gui(tmp_path, *args: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "edgedeform.app.cli", "gui", *args, "--live", "sync"],
         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=preexec,
     )  # fmt: skip
 
 
@@ -129,6 +133,22 @@ def test_sigterm_closes_an_editing_window(tmp_path):
     assert seconds <= CLOSE_WITHIN_S
     assert not (tmp_path / "state" / RECOVERY_NAME).exists()  # nothing unsaved: nothing kept
 
+
+
+def test_an_editor_started_under_nohup_outlives_a_hangup(tmp_path):
+    """``nohup edgedeform gui … &``: the hangup nohup set to be ignored stays ignored (the
+    editor closed on it), and SIGTERM still closes it within a second."""
+    mesh = tmp_path / "bar.ply"
+    shutil.copyfile(SAMPLES / "bar.ply", mesh)
+    process = start_gui(tmp_path, str(mesh), preexec=as_under_nohup)
+    wait_for_window(process, title="bar.ply")
+    os.kill(process.pid, signal.SIGHUP)
+    time.sleep(3 * CLOSE_WITHIN_S)
+    assert process.poll() is None, process.stderr.read()[-2000:]
+    assert any(kind == "NORMAL" for kind, _ in windows_of(process.pid))
+    status, seconds = stop_within(process, signal.SIGTERM)
+    assert status == 128 + signal.SIGTERM, process.stderr.read()[-2000:]
+    assert seconds <= CLOSE_WITHIN_S
 
 
 def test_a_signal_s_exit_raises_the_threads_priorities():

@@ -19,8 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import (
+    as_under_nohup,
     bumpy_sphere,
-    default_sigint,
+    default_signals,
     graph_refuses,
     leftovers,
     one_line_error,
@@ -282,15 +283,16 @@ def test_peer_variants_load(tmp_path):
     assert "truncated" not in str(error.value)
 
 
-def _run_and_signal(tmp_path: Path, session: Path, number: int):
-    """Start ``deform`` in a process, send ``number`` once its temporary file exists."""
+def _run_and_signal(tmp_path: Path, session: Path, number: int, preexec=default_signals):
+    """Start ``deform`` in a process (set up by ``preexec``), send ``number`` once its temporary
+    file exists."""
     out = tmp_path / "out.ply"
     env = dict(os.environ)
     process = subprocess.Popen([sys.executable, "-m", "edgedeform.app.cli", "deform",
                                 str(session), "-o", str(out), "--screenshot",
                                 str(tmp_path / "out.png")],
                                stderr=subprocess.PIPE, text=True, env=env,
-                               preexec_fn=default_sigint)  # fmt: skip
+                               preexec_fn=preexec)  # fmt: skip
     deadline = time.monotonic() + 60
     while not any(p.name.startswith(TEMP_PREFIX) for p in tmp_path.iterdir()):
         assert time.monotonic() < deadline and process.poll() is None
@@ -311,14 +313,44 @@ def test_a_signal_during_a_run_leaves_nothing(session, tmp_path, number, status)
     assert not out.exists() and leftovers(work) == []
 
 
+def test_a_run_started_under_nohup_outlives_a_hangup(session, tmp_path):
+    """``nohup edgedeform deform … &`` and then the terminal closes: SIGHUP, which nohup set to
+    be ignored, stays ignored (the handlers took it and exited 143 with nothing written), and
+    the run writes its outputs."""
+    work = tmp_path / "w"
+    work.mkdir()
+    code, err, out = _run_and_signal(work, session, signal.SIGHUP, preexec=as_under_nohup)
+    assert code == 0, err
+    assert read_mesh(out).n_points == read_mesh(session.parent / "sphere.ply").n_points
+    assert (work / "out.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert leftovers(work) == []
+
+
+def test_an_ignored_signal_inside_a_held_step_lets_the_next_one_through():
+    """Two signals inside ``signals_deferred``, the first of them ignored by the launcher (nohup's
+    SIGHUP): the ignored one is passed over and the second unwinds as itself."""
+    from edgedeform.core.signals import Terminated, install_signal_handlers, signals_deferred
+
+    previous = {number: signal.signal(number, signal.SIG_IGN) for number in [signal.SIGHUP]}
+    previous.update(install_signal_handlers())
+    try:
+        with pytest.raises(Terminated, match="SIGTERM"), signals_deferred():
+            os.kill(os.getpid(), signal.SIGHUP)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
+
+
 @pytest.mark.parametrize("number, raised", [(signal.SIGTERM, "Terminated"),
                                            (signal.SIGINT, "KeyboardInterrupt")])  # fmt: skip
 def test_a_signal_during_an_import_lands_after_it(tmp_path, number, raised):
     """A real process with the CLI's handlers sends itself the signal from inside a module's
     body (as VTK's lazy imports were caught by SIGTERM in CI, ending with signal 11): the
-    import finishes, then the signal unwinds as usual. The child gets SIGINT's default
-    (``default_sigint``): a run started with SIGINT ignored (``nohup … &``) passes it on, and
-    the handlers rightly leave an ignored SIGINT ignored."""
+    import finishes, then the signal unwinds as usual. The child gets the signals' defaults
+    (``default_signals``): a test run started with SIGINT ignored (``nohup … &``) passes that
+    on, and the handlers rightly leave an ignored signal ignored."""
     (tmp_path / "slow_module.py").write_text(
         f"import os, time\nos.kill(os.getpid(), {int(number)})\ntime.sleep(0.2)\nWHOLE = True\n"
     )
@@ -335,7 +367,7 @@ def test_a_signal_during_an_import_lands_after_it(tmp_path, number, raised):
         "    print(type(exc).__name__, getattr(sys.modules.get('slow_module'), 'WHOLE', False))\n"
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          timeout=60, preexec_fn=default_sigint)  # fmt: skip
+                          timeout=60, preexec_fn=default_signals)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert done.stdout.split() == [raised, "True"]
 

@@ -5,7 +5,8 @@ of SIGTERM would kill the window with no chance to keep anything, and a Python h
 would wait for the next Python call (possibly forever in an idle window). So the handler is a
 no-op and ``signal.set_wakeup_fd`` writes the signal's number into a socket that a
 ``QSocketNotifier`` watches: the event loop wakes at once and calls ``on_signal(signum)`` on the
-GUI thread, inside a modal dialog's loop too.
+GUI thread, inside a modal dialog's loop too. A signal the editor was started with ignored
+(``nohup``'s SIGHUP) stays ignored.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import signal
 import socket
 from collections.abc import Callable
 
+from edgedeform.core.signals import ignored_by_launcher
 from PySide6.QtCore import QObject, QSocketNotifier
 
 SIGNALS = (signal.SIGTERM, signal.SIGHUP)
@@ -26,7 +28,8 @@ def install(parent: QObject, on_signal: Callable[[int], None]) -> Callable[[], N
     reader.setblocking(False)
     writer.setblocking(False)
     previous_fd = signal.set_wakeup_fd(writer.fileno(), warn_on_full_buffer=False)
-    previous = {s: signal.signal(s, lambda *_: None) for s in SIGNALS}
+    previous = {s: signal.signal(s, lambda *_: None)
+                for s in SIGNALS if not ignored_by_launcher(s)}  # nohup's SIGHUP stays ignored
     notifier = QSocketNotifier(reader.fileno(), QSocketNotifier.Type.Read, parent)
 
     def wake() -> None:

@@ -3,9 +3,10 @@ may stop, never inside an import, a numba compile, or a step that must finish wh
 
 :func:`install_signal_handlers` turns SIGTERM and SIGHUP into :class:`Terminated` and SIGINT into
 ``KeyboardInterrupt``, so ``finally`` blocks and ``Outputs`` remove their temporary files and the
-command line exits 143 or 130. :func:`signals_deferred` holds both signals over a step that an
-exception must not split (a writer, the creation of a temporary file, a descriptor handed to
-its stream) and raises the held signal as soon as the step is done.
+command line exits 143 or 130; a signal the launcher ignores (``nohup``'s SIGHUP) stays
+ignored. :func:`signals_deferred` holds all three over a step that an exception must not split
+(a writer, the creation of a temporary file, a descriptor handed to its stream) and raises the
+held signal as soon as the step is done.
 """
 
 from __future__ import annotations
@@ -102,9 +103,9 @@ def _on_interrupt(signum, frame) -> None:
 
 
 def ignored_by_launcher(number: int) -> bool:
-    """Whether signal ``number`` is ignored as this process started (``nohup``'s SIGHUP,
-    ``trap '' INT``, a job started with ``&`` by a shell without job control): what its
-    launcher asked for, so it stays ignored."""
+    """Whether signal ``number`` is ignored (SIG_IGN), as a launcher leaves it: ``nohup``'s
+    SIGHUP, ``trap '' INT``, a job started with ``&`` by a shell without job control. Asked
+    before a handler is installed, it tells what the launcher wanted, which then stays."""
     return signal.getsignal(number) == signal.SIG_IGN
 
 

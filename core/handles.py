@@ -114,7 +114,8 @@ def soft_handles(
     node_ids = np.asarray(node_ids)
     h, k = node_ids.shape
     points = points[:, None, :] if points.ndim == 2 else points
-    local = points - node_positions[node_ids]  # (h, K, 3): v_c − P_k
+    node_points = node_positions[node_ids]  # (h, K, 3): P_k of the nodes each handle blends
+    local = points - node_points  # v_c − P_k
     ids = np.ascontiguousarray(node_ids, dtype=np.int64)  # the kernels' copy, made once
     if h and _distinct_rows(ids):
         # Every skin row names each node once (a vertex's skin): the canonical CSR directly,
@@ -148,7 +149,7 @@ def soft_handles(
             shape=(3 * h, 12 * n_nodes),
         )  # fmt: skip
         jacobian.sum_duplicates()
-    offset = np.einsum("hk,hka->ha", weights, node_positions[node_ids]).ravel()
+    offset = np.einsum("hk,hka->ha", weights, node_points).ravel()
     return SoftHandles(jacobian=jacobian, offset=offset, nodes=node_ids.copy())
 
 
